@@ -1,0 +1,33 @@
+# Two set-up-to-result commands for a fresh machine: `make demo` and `make test`.
+# Both build .venv when it is missing (ROS 2 Jazzy from the ros-jazzy-* wheels)
+# and are quick when it is there.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.precision-stage-installed
+
+# Every ROS process started from here keeps DDS on loopback.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+
+.PHONY: demo test bench typecheck clean-venv
+
+$(STAMP): requirements/dev.txt requirements/ros-wheels.txt setup.py
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements/dev.txt
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	@touch $@
+
+demo: $(STAMP)
+	$(BIN)/precision-stage simulate
+
+test: $(STAMP)
+	$(BIN)/python -m mypy
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_simulate.py
+
+clean-venv:
+	rm -rf $(VENV)

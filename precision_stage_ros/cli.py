@@ -1,0 +1,144 @@
+"""The ``precision-stage`` command.
+
+Every sub-command returns an exit code. A user mistake (bad file, bad value)
+prints one ``error: ...`` line and exits 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .config import Scenario, load_scenario
+from .errors import PrecisionStageError
+from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, format_metrics_line
+from .modes import ControlMode
+from .schema import SCHEMAS, markdown_table
+from .simulation import SimulationTrace, simulate
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+MODE_CHOICES = ("fixed", "adaptive", "both")
+
+
+def modes_for(choice: str) -> tuple[ControlMode, ...]:
+    if choice == "both":
+        return (ControlMode.FIXED, ControlMode.ADAPTIVE)
+    return (ControlMode(choice),)
+
+
+def mode_label(mode: ControlMode) -> str:
+    return mode.value.capitalize()
+
+
+def result_dict(metrics: TrackingMetrics, names: Sequence[str],
+                final_estimates: Sequence[float]) -> dict[str, object]:
+    """One mode's part of ``--json``; ``benchmark`` and ``analyze`` extend it."""
+    out: dict[str, object] = dict(metrics.as_dict())
+    out["final_estimates"] = {name: float(v) for name, v in zip(names, final_estimates)}
+    return out
+
+
+def print_table(rows: Sequence[tuple[ControlMode, TrackingMetrics]],
+                final_adaptive: Sequence[float] | None) -> None:
+    for mode, metrics in rows:
+        print(format_metrics_line(mode_label(mode), metrics))
+    if final_adaptive is not None:
+        print("Final adaptive parameter estimate:", np.array(final_adaptive))
+
+
+def write_trace_csv(path: Path, traces: Sequence[tuple[ControlMode, SimulationTrace]]) -> None:
+    """Long-format CSV: one row per mode and sample."""
+    names = traces[0][1].estimate_names
+    try:
+        handle = path.open("w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise PrecisionStageError(f"cannot write CSV {str(path)!r}: {exc.strerror}") from None
+    with handle:
+        writer = csv.writer(handle)
+        writer.writerow(["mode", "sample", "time_s", "reference_m", "measured_position_m",
+                         "true_position_m", "true_velocity_m_per_s", "error_m", "force_n",
+                         "unsaturated_force_n", "sliding_error_m_per_s", "saturated",
+                         "adaptation_active", *(f"estimate_{n}" for n in names)])
+        for mode, tr in traces:
+            assert tr.estimates is not None
+            cols = zip(tr.time_s, tr.reference_m, tr.measured_position_m, tr.true_position_m,
+                       tr.true_velocity_m_per_s, tr.error_m, tr.force_n,
+                       tr.unsaturated_force_n, tr.sliding_error_m_per_s)
+            for k, (row, sat, act, est) in enumerate(
+                    zip(cols, tr.saturated, tr.adaptation_active, tr.estimates)):
+                writer.writerow([mode.value, k, *(repr(float(v)) for v in row), int(sat),
+                                 int(act), *(repr(float(v)) for v in est)])
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    scenario: Scenario = load_scenario(args.params_file)
+    traces = []
+    for mode in modes_for(args.mode):
+        trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
+                         record_estimates=args.csv is not None)
+        traces.append((mode, trace))
+    if args.csv is not None:
+        write_trace_csv(Path(args.csv), traces)
+    rows = [(mode, tr.metrics(args.settling_time)) for mode, tr in traces]
+    if args.json:
+        print(json.dumps({mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
+                          for (mode, m), (_, tr) in zip(rows, traces)}, indent=2))
+        return EXIT_OK
+    final = next((tr.final_estimates for mode, tr in traces
+                  if mode is ControlMode.ADAPTIVE), None)
+    print_table(rows, final)
+    return EXIT_OK
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    nodes = [args.node] if args.node else list(SCHEMAS)
+    print("\n\n".join(markdown_table(node, SCHEMAS[node]) for node in nodes))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="precision-stage",
+        description="Adaptive control of a high-precision motion stage.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("simulate", help="ROS-free closed-loop run of a scenario")
+    sim.add_argument("--params-file", metavar="F",
+                     help="ROS 2 params file (default: the bundled benchmark)")
+    sim.add_argument("--mode", choices=MODE_CHOICES, default="both")
+    sim.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    sim.add_argument("--csv", metavar="F", help="write every sample to a CSV file")
+    sim.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
+                     metavar="S", help="start of the RMS/peak window (default 0.2 s)")
+    sim.set_defaults(func=cmd_simulate)
+
+    par = sub.add_parser("params", help="print the parameter tables (Markdown)")
+    par.add_argument("node", nargs="?", choices=sorted(SCHEMAS))
+    par.set_defaults(func=cmd_params)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PrecisionStageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

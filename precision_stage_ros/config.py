@@ -1,0 +1,137 @@
+"""Reading a ROS 2 ``--params-file`` into a scenario, without ROS.
+
+The file is the one the nodes read::
+
+    stage:
+      ros__parameters:
+        mass_kg: 0.65
+    controller:
+      ros__parameters:
+        mode: adaptive
+
+Node keys may be written ``stage`` or ``/stage``; ``/**`` applies to every
+node, as in ROS, and node-specific keys win over it.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import ConfigError
+from .modes import ControlMode
+from .params import (
+    ControllerParams,
+    StageParams,
+    check_consistent,
+    controller_params_from_values,
+    stage_params_from_values,
+)
+from .schema import SCHEMAS
+
+BUNDLED_BENCHMARK = Path(__file__).resolve().parent / "data" / "benchmark.yaml"
+KNOWN_NODES = ("stage", "controller", "logger")
+
+
+class _RosYamlLoader(yaml.SafeLoader):
+    """YAML as ROS reads it: ``1e-8`` is a float (PyYAML's YAML 1.1 says string)."""
+
+
+_RosYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """Both nodes' parameters, checked against each other."""
+
+    stage: StageParams
+    controller: ControllerParams
+    source: str
+
+    def with_mode(self, mode: ControlMode) -> "Scenario":
+        return replace(self, controller=replace(self.controller, mode=mode))
+
+
+def default_params_file() -> Path:
+    """The installed copy of ``config/benchmark.yaml``."""
+    return BUNDLED_BENCHMARK
+
+
+def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Per-node parameter overrides from a params file, keyed by node name."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"params file {str(path)!r} does not exist") from None
+    except OSError as exc:
+        raise ConfigError(f"params file {str(path)!r} cannot be read: {exc.strerror}") from None
+    try:
+        document = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"params file {str(path)!r} is not valid YAML{where}: {problem}") from None
+    if document is None:
+        document = {}
+    if not isinstance(document, dict):
+        raise ConfigError(f"params file {str(path)!r}: expected a mapping of node names, "
+                          f"got {type(document).__name__}")
+    wildcard: dict[str, Any] = {}
+    per_node: dict[str, dict[str, Any]] = {name: {} for name in KNOWN_NODES}
+    for key, section in document.items():
+        node = str(key)
+        if node != "/**":
+            node = node.lstrip("/")
+        if node != "/**" and node not in KNOWN_NODES:
+            raise ConfigError(f"params file {str(path)!r}: unknown node {key!r} "
+                              f"(expected one of {', '.join(KNOWN_NODES)} or /**)")
+        if not isinstance(section, dict) or set(section) != {"ros__parameters"} or \
+                not isinstance(section["ros__parameters"], dict):
+            raise ConfigError(f"params file {str(path)!r}: node {key!r} must hold exactly "
+                              "one 'ros__parameters' mapping")
+        target = wildcard if node == "/**" else per_node[node]
+        target.update(section["ros__parameters"])
+    for node in KNOWN_NODES:
+        per_node[node] = {**wildcard, **per_node[node]}
+    return per_node
+
+
+def _core_overrides(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """Drop the parameters the ROS-free core does not use (use_sim_time, topics…)."""
+    schema = {spec.name: spec for spec in SCHEMAS[node]}
+    out = {}
+    for name, value in values.items():
+        if name == "use_sim_time":
+            continue
+        spec = schema.get(name)
+        if spec is None:
+            raise ConfigError(f"{node}: unknown parameter {name!r} (value {value!r})")
+        if spec.core:
+            out[name] = value
+        else:
+            spec.check(value)
+    return out
+
+
+def load_scenario(path: str | Path | None = None, *,
+                  overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Scenario:
+    """The scenario in ``path`` (default: the bundled benchmark), plus overrides."""
+    source = Path(path) if path is not None else default_params_file()
+    per_node = read_params_file(source)
+    for node, values in (overrides or {}).items():
+        per_node.setdefault(node, {}).update(values)
+    stage = stage_params_from_values(_core_overrides("stage", per_node["stage"]))
+    controller = controller_params_from_values(
+        _core_overrides("controller", per_node["controller"]))
+    check_consistent(stage, controller)
+    return Scenario(stage=stage, controller=controller, source=str(source))

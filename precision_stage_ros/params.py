@@ -1,0 +1,207 @@
+"""Value types for the stage and controller parameters.
+
+They are frozen and keyword-only. Field names are the ROS parameter names
+declared in :mod:`precision_stage_ros.schema`, so a checked parameter mapping
+becomes a value with :func:`stage_params_from_values` /
+:func:`controller_params_from_values`, which also run the cross-field checks
+(array lengths, bounds ordering, θ₀ inside its bounds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Mapping
+
+from .errors import ConfigError
+from .modes import ControlMode
+from .schema import (
+    CONTROLLER_SCHEMA,
+    STAGE_SCHEMA,
+    ParamValue,
+    check_values,
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class StageParams:
+    """The simulated stage: plant, encoder, disturbance and run length."""
+
+    sample_rate_hz: float
+    duration_s: float
+    mass_kg: float
+    damping_n_s_per_m: float
+    stiffness_n_per_m: float
+    coulomb_friction_n: float
+    friction_velocity_scale_m_per_s: float
+    ripple_pitch_m: float
+    ripple_sin_n: tuple[float, ...]
+    ripple_cos_n: tuple[float, ...]
+    disturbance_amplitude_n: float
+    disturbance_frequency_hz: float
+    encoder_resolution_m: float
+    noise_sin_amplitudes_m: tuple[float, ...]
+    noise_sin_frequencies_hz: tuple[float, ...]
+    noise_cos_amplitudes_m: tuple[float, ...]
+    noise_cos_frequencies_hz: tuple[float, ...]
+    initial_position_m: float
+    initial_velocity_m_per_s: float
+
+    def __post_init__(self) -> None:
+        _same_length("ripple_sin_n", self.ripple_sin_n, "ripple_cos_n", self.ripple_cos_n)
+        _same_length("noise_sin_amplitudes_m", self.noise_sin_amplitudes_m,
+                     "noise_sin_frequencies_hz", self.noise_sin_frequencies_hz)
+        _same_length("noise_cos_amplitudes_m", self.noise_cos_amplitudes_m,
+                     "noise_cos_frequencies_hz", self.noise_cos_frequencies_hz)
+        samples = self.duration_s * self.sample_rate_hz
+        if abs(samples - round(samples)) > 1e-6 * max(1.0, samples):
+            raise ConfigError(
+                f"duration_s: value {self.duration_s!r} is not a whole number of samples "
+                f"at sample_rate_hz {self.sample_rate_hz!r}"
+            )
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.sample_rate_hz
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.duration_s * self.sample_rate_hz))
+
+    @property
+    def ripple_harmonics(self) -> int:
+        return len(self.ripple_sin_n)
+
+    def true_estimates(self) -> tuple[float, ...]:
+        """The plant's true values, in the controller's estimate order."""
+        ripple: list[float] = []
+        for sin_n, cos_n in zip(self.ripple_sin_n, self.ripple_cos_n):
+            ripple += [sin_n, cos_n]
+        return (self.mass_kg, self.damping_n_s_per_m, self.stiffness_n_per_m,
+                self.coulomb_friction_n, *ripple)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerParams:
+    """The adaptive controller's gains, bounds, model constants and reference."""
+
+    mode: ControlMode
+    sample_rate_hz: float
+    ripple_harmonics: int
+    lambda_per_s: float
+    ks_n_s_per_m: float
+    adaptation_gains: tuple[float, ...]
+    leakage_sigma_per_s: float
+    force_limit_n: float
+    velocity_filter_cutoff_hz: float
+    friction_velocity_scale_m_per_s: float
+    ripple_pitch_m: float
+    initial_estimates: tuple[float, ...]
+    lower_bounds: tuple[float, ...]
+    upper_bounds: tuple[float, ...]
+    reference_amplitudes_m: tuple[float, ...]
+    reference_frequencies_hz: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, ControlMode):
+            object.__setattr__(self, "mode", parse_mode(self.mode))
+        n = self.estimate_count
+        for name in ("adaptation_gains", "initial_estimates", "lower_bounds", "upper_bounds"):
+            value = getattr(self, name)
+            if len(value) != n:
+                raise ConfigError(
+                    f"{name}: value {list(value)!r} has {len(value)} elements, expected "
+                    f"{n} (4 + 2·ripple_harmonics with ripple_harmonics = "
+                    f"{self.ripple_harmonics})"
+                )
+        names = estimate_names(self.ripple_harmonics)
+        for i, (lo, hi, th0) in enumerate(
+            zip(self.lower_bounds, self.upper_bounds, self.initial_estimates)
+        ):
+            if lo > hi:
+                raise ConfigError(
+                    f"lower_bounds: value {lo!r} for {names[i]} is above "
+                    f"upper_bounds value {hi!r}"
+                )
+            if not lo <= th0 <= hi:
+                raise ConfigError(
+                    f"initial_estimates: value {th0!r} for {names[i]} is outside "
+                    f"[{lo!r}, {hi!r}]"
+                )
+        if self.lower_bounds[0] <= 0.0:
+            raise ConfigError(
+                f"lower_bounds: value {self.lower_bounds[0]!r} for mass_kg must be > 0 "
+                "(the projection must keep the mass estimate physical)"
+            )
+        _same_length("reference_amplitudes_m", self.reference_amplitudes_m,
+                     "reference_frequencies_hz", self.reference_frequencies_hz)
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.sample_rate_hz
+
+    @property
+    def estimate_count(self) -> int:
+        return 4 + 2 * self.ripple_harmonics
+
+    @property
+    def estimate_names(self) -> tuple[str, ...]:
+        return estimate_names(self.ripple_harmonics)
+
+
+def estimate_names(ripple_harmonics: int) -> tuple[str, ...]:
+    """Names of θ̂'s elements, in order: they label estimates in logs and JSON."""
+    names = ["mass_kg", "damping_n_s_per_m", "stiffness_n_per_m", "coulomb_friction_n"]
+    for j in range(1, ripple_harmonics + 1):
+        names += [f"ripple_sin_{j}_n", f"ripple_cos_{j}_n"]
+    return tuple(names)
+
+
+def parse_mode(value: object) -> ControlMode:
+    try:
+        return ControlMode(value)
+    except ValueError:
+        raise ConfigError(
+            f"mode: value {value!r} is not one of "
+            f"{', '.join(m.value for m in ControlMode)}"
+        ) from None
+
+
+def _same_length(name_a: str, a: tuple[float, ...], name_b: str,
+                 b: tuple[float, ...]) -> None:
+    if len(a) != len(b):
+        raise ConfigError(
+            f"{name_b}: value {list(b)!r} has {len(b)} elements but {name_a} has {len(a)}"
+        )
+
+
+def _core_values(values: Mapping[str, ParamValue], cls: type) -> dict[str, object]:
+    return {f.name: values[f.name] for f in fields(cls)}
+
+
+def stage_params_from_values(values: Mapping[str, object]) -> StageParams:
+    """Build StageParams from (partial) parameter values, checking each one."""
+    checked = check_values("stage", STAGE_SCHEMA, values)
+    return StageParams(**_core_values(checked, StageParams))  # type: ignore[arg-type]
+
+
+def controller_params_from_values(values: Mapping[str, object]) -> ControllerParams:
+    """Build ControllerParams from (partial) parameter values, checking each one."""
+    checked = check_values("controller", CONTROLLER_SCHEMA, values)
+    return ControllerParams(**_core_values(checked, ControllerParams))  # type: ignore[arg-type]
+
+
+def as_values(params: StageParams | ControllerParams) -> dict[str, ParamValue]:
+    """The parameter mapping for a value (the inverse of ``*_from_values``)."""
+    out: dict[str, ParamValue] = {}
+    for name, value in asdict(params).items():
+        out[name] = value.value if isinstance(value, ControlMode) else value
+    return out
+
+
+def check_consistent(stage: StageParams, controller: ControllerParams) -> None:
+    """The checks that need both nodes' parameters."""
+    if stage.sample_rate_hz != controller.sample_rate_hz:
+        raise ConfigError(
+            f"controller.sample_rate_hz: value {controller.sample_rate_hz!r} differs from "
+            f"stage.sample_rate_hz {stage.sample_rate_hz!r}"
+        )

@@ -1,0 +1,282 @@
+"""The one declaration of every node parameter.
+
+Each :class:`ParamSpec` gives a parameter's type, default, unit, range,
+read-only flag and description. Everything else is generated from these
+tables: the ROS ``ParameterDescriptor``s (``ros/parameters.py``), the value
+checks used by the params-file loader and the on-set callbacks, and the
+parameter table in the README (``precision-stage params --markdown``).
+
+The defaults are the reference benchmark (``shared/reference/benchmark.md``);
+``config/benchmark.yaml`` spells the same values out for ``--params-file``.
+
+This module is ROS-free.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Mapping, Sequence, Union
+
+from .errors import ConfigError
+
+ParamValue = Union[bool, int, float, str, tuple[float, ...], tuple[str, ...]]
+
+
+class ParamType(str, Enum):
+    """The ROS parameter types this package uses."""
+
+    BOOL = "bool"
+    INTEGER = "integer"
+    DOUBLE = "double"
+    STRING = "string"
+    DOUBLE_ARRAY = "double_array"
+    STRING_ARRAY = "string_array"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParamSpec:
+    """One parameter: what it is, what it may hold, and whether it may change."""
+
+    name: str
+    type: ParamType
+    default: ParamValue
+    unit: str
+    description: str
+    read_only: bool = False
+    minimum: float | None = None
+    maximum: float | None = None
+    min_exclusive: bool = False
+    choices: tuple[str, ...] = ()
+    core: bool = True
+    """True when the ROS-free core uses it; False for node plumbing only."""
+
+    def check(self, value: object) -> ParamValue:
+        """Return ``value`` coerced to this parameter's type, or raise ConfigError."""
+        coerced = _coerce(self, value)
+        values: Sequence[object]
+        if self.type is ParamType.DOUBLE_ARRAY:
+            values = coerced  # type: ignore[assignment]
+        elif self.type in (ParamType.DOUBLE, ParamType.INTEGER):
+            values = (coerced,)
+        else:
+            values = ()
+        for item in values:
+            assert isinstance(item, (int, float))
+            if not math.isfinite(item):
+                raise ConfigError(f"{self.name}: value {value!r} is not finite")
+            if self.minimum is not None:
+                if item < self.minimum or (self.min_exclusive and item == self.minimum):
+                    relation = ">" if self.min_exclusive else ">="
+                    raise ConfigError(
+                        f"{self.name}: value {_show(value)} must be {relation} {self.minimum:g}"
+                    )
+            if self.maximum is not None and item > self.maximum:
+                raise ConfigError(
+                    f"{self.name}: value {_show(value)} must be <= {self.maximum:g}"
+                )
+        if self.choices and coerced not in self.choices:
+            raise ConfigError(
+                f"{self.name}: value {value!r} is not one of {', '.join(self.choices)}"
+            )
+        return coerced
+
+
+def _show(value: object) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(repr(v) for v in value) + "]"
+    return repr(value)
+
+
+def _coerce(spec: ParamSpec, value: object) -> ParamValue:
+    kind = spec.type
+    if kind is ParamType.BOOL:
+        if isinstance(value, bool):
+            return value
+    elif kind is ParamType.INTEGER:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif kind is ParamType.DOUBLE:
+        # ROS params files write 2 for 2.0; accept integers where a double is due.
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif kind is ParamType.STRING:
+        if isinstance(value, str):
+            return value
+    elif kind is ParamType.DOUBLE_ARRAY:
+        if isinstance(value, (list, tuple)) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ):
+            return tuple(float(v) for v in value)
+    elif kind is ParamType.STRING_ARRAY:
+        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
+            return tuple(value)
+    raise ConfigError(
+        f"{spec.name}: value {_show(value)} has the wrong type, expected {kind.value}"
+    )
+
+
+def _d(name: str, default: float, unit: str, description: str, **kw: object) -> ParamSpec:
+    return ParamSpec(
+        name=name, type=ParamType.DOUBLE, default=float(default), unit=unit,
+        description=description, **kw,  # type: ignore[arg-type]
+    )
+
+
+def _a(name: str, default: Sequence[float], unit: str, description: str,
+       **kw: object) -> ParamSpec:
+    return ParamSpec(
+        name=name, type=ParamType.DOUBLE_ARRAY, default=tuple(float(v) for v in default),
+        unit=unit, description=description, **kw,  # type: ignore[arg-type]
+    )
+
+
+# --- the stage (plant, encoder, disturbance, run length) ---------------------
+
+STAGE_SCHEMA: tuple[ParamSpec, ...] = (
+    _d("sample_rate_hz", 10_000.0, "Hz", "Closed-loop sample rate (simulated time).",
+       read_only=True, minimum=0.0, min_exclusive=True),
+    _d("duration_s", 2.0, "s", "Length of the run in simulated time.",
+       read_only=True, minimum=0.0, min_exclusive=True),
+    _d("mass_kg", 0.65, "kg", "True moving mass m.", read_only=True,
+       minimum=0.0, min_exclusive=True),
+    _d("damping_n_s_per_m", 18.0, "N·s/m", "True viscous damping b.", read_only=True,
+       minimum=0.0),
+    _d("stiffness_n_per_m", 250.0, "N/m", "True stiffness k.", read_only=True),
+    _d("coulomb_friction_n", 0.55, "N", "True smooth Coulomb friction f_c.",
+       read_only=True, minimum=0.0),
+    _d("friction_velocity_scale_m_per_s", 2.0e-4, "m/s",
+       "Velocity scale v_s of the friction's tanh(v/v_s).", read_only=True,
+       minimum=0.0, min_exclusive=True),
+    _d("ripple_pitch_m", 5.0e-3, "m", "Spatial pitch p of the force ripple.",
+       read_only=True, minimum=0.0, min_exclusive=True),
+    _a("ripple_sin_n", (0.32,), "N",
+       "True ripple sine coefficients, one per harmonic j: a_s,j sin(2πjx/p).",
+       read_only=True),
+    _a("ripple_cos_n", (-0.20,), "N",
+       "True ripple cosine coefficients, one per harmonic j: a_c,j cos(2πjx/p).",
+       read_only=True),
+    _d("disturbance_amplitude_n", 0.04, "N", "Amplitude of the external disturbance d(t).",
+       read_only=True),
+    _d("disturbance_frequency_hz", 73.0, "Hz", "Frequency of the external disturbance.",
+       read_only=True, minimum=0.0),
+    _d("encoder_resolution_m", 1.0e-8, "m", "Encoder quantisation step.", read_only=True,
+       minimum=0.0, min_exclusive=True),
+    _a("noise_sin_amplitudes_m", (4.0e-9,), "m",
+       "Deterministic sensor noise: amplitudes of its sine terms.", read_only=True),
+    _a("noise_sin_frequencies_hz", (997.0,), "Hz",
+       "Deterministic sensor noise: frequencies of its sine terms.", read_only=True),
+    _a("noise_cos_amplitudes_m", (2.0e-9,), "m",
+       "Deterministic sensor noise: amplitudes of its cosine terms.", read_only=True),
+    _a("noise_cos_frequencies_hz", (619.0,), "Hz",
+       "Deterministic sensor noise: frequencies of its cosine terms.", read_only=True),
+    _d("initial_position_m", 0.0, "m", "True position at t = 0.", read_only=True),
+    _d("initial_velocity_m_per_s", 0.0, "m/s", "True velocity at t = 0.", read_only=True),
+)
+
+# --- the controller ------------------------------------------------------------
+
+CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
+    ParamSpec(name="mode", type=ParamType.STRING, default="adaptive", unit="",
+              description="`adaptive` (Slotine–Li update) or `fixed` (θ̂ = θ₀ always).",
+              choices=("adaptive", "fixed")),
+    _d("sample_rate_hz", 10_000.0, "Hz",
+       "Sample rate the controller assumes; must equal the stage's.",
+       read_only=True, minimum=0.0, min_exclusive=True),
+    ParamSpec(name="ripple_harmonics", type=ParamType.INTEGER, default=1, unit="",
+              description="Number N_h of ripple harmonics in the regressor (4 + 2·N_h terms).",
+              read_only=True, minimum=0),
+    _d("lambda_per_s", 300.0, "1/s", "Filtered-error bandwidth λ in s = ė + λe.",
+       minimum=0.0),
+    _d("ks_n_s_per_m", 55.0, "N·s/m", "Damping feedback gain k_s on s.", minimum=0.0),
+    _a("adaptation_gains", (2.0e2, 5.0e3, 5.0e2, 2.0e3, 4.0e2, 4.0e2), "per estimate",
+       "Diagonal of Γ, one per estimate (4 + 2·N_h).", minimum=0.0),
+    _d("leakage_sigma_per_s", 0.05, "1/s", "σ-leakage pulling θ̂ toward θ₀.", minimum=0.0),
+    _d("force_limit_n", 25.0, "N", "Actuator force limit; adaptation freezes beyond it.",
+       minimum=0.0, min_exclusive=True),
+    _d("velocity_filter_cutoff_hz", 400.0, "Hz",
+       "Cut-off of the first-order low-pass on the differentiated encoder.",
+       read_only=True, minimum=0.0, min_exclusive=True),
+    _d("friction_velocity_scale_m_per_s", 2.0e-4, "m/s",
+       "Velocity scale v_s of the friction regressor tanh(v̂/v_s).", read_only=True,
+       minimum=0.0, min_exclusive=True),
+    _d("ripple_pitch_m", 5.0e-3, "m", "Ripple pitch p used by the regressor.",
+       read_only=True, minimum=0.0, min_exclusive=True),
+    _a("initial_estimates", (0.45, 10.0, 180.0, 0.20, 0.0, 0.0), "SI per estimate",
+       "θ₀: initial and nominal estimates [m, b, k, f_c, a_s,1, a_c,1, ...]."),
+    _a("lower_bounds", (0.20, 0.0, 50.0, 0.0, -1.0, -1.0), "SI per estimate",
+       "Projection lower bounds on θ̂."),
+    _a("upper_bounds", (1.20, 50.0, 500.0, 1.5, 1.0, 1.0), "SI per estimate",
+       "Projection upper bounds on θ̂."),
+    _a("reference_amplitudes_m", (4.0e-4, 1.5e-4), "m",
+       "Multisine reference: amplitude of each sine component."),
+    _a("reference_frequencies_hz", (2.0, 5.0), "Hz",
+       "Multisine reference: frequency of each sine component.", read_only=True,
+       minimum=0.0),
+)
+
+SCHEMAS: Mapping[str, tuple[ParamSpec, ...]] = {
+    "stage": STAGE_SCHEMA,
+    "controller": CONTROLLER_SCHEMA,
+}
+
+
+def spec_by_name(schema: Sequence[ParamSpec]) -> dict[str, ParamSpec]:
+    """Index a schema by parameter name."""
+    return {spec.name: spec for spec in schema}
+
+
+def defaults(schema: Sequence[ParamSpec]) -> dict[str, ParamValue]:
+    """Every parameter's default value."""
+    return {spec.name: spec.default for spec in schema}
+
+
+def check_values(node: str, schema: Sequence[ParamSpec],
+                 overrides: Mapping[str, object]) -> dict[str, ParamValue]:
+    """Defaults overlaid with ``overrides``, each checked against its spec.
+
+    An unknown name is an error: ROS would silently ignore a typo in a
+    params file, and a typo in a gain is exactly what a user must hear about.
+    """
+    specs = spec_by_name(schema)
+    values = defaults(schema)
+    for name, raw in overrides.items():
+        spec = specs.get(name)
+        if spec is None:
+            raise ConfigError(f"{node}: unknown parameter {name!r} (value {_show(raw)})")
+        values[name] = spec.check(raw)
+    return values
+
+
+def markdown_table(node: str, schema: Sequence[ParamSpec]) -> str:
+    """The README's parameter table for one node, generated from its schema."""
+    lines = [
+        f"#### `{node}`",
+        "",
+        "| name | type | default | unit | range | dynamic | description |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for spec in schema:
+        default = spec.default
+        if isinstance(default, tuple):
+            shown = "[" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v)
+                                    for v in default) + "]"
+        elif isinstance(default, float):
+            shown = f"{default:g}"
+        else:
+            shown = str(default).lower() if isinstance(default, bool) else str(default)
+        if spec.choices:
+            rng = " \\| ".join(spec.choices)
+        elif spec.minimum is not None or spec.maximum is not None:
+            lo = "" if spec.minimum is None else (
+                f"> {spec.minimum:g}" if spec.min_exclusive else f"≥ {spec.minimum:g}")
+            hi = "" if spec.maximum is None else f"≤ {spec.maximum:g}"
+            rng = ", ".join(p for p in (lo, hi) if p)
+        else:
+            rng = ""
+        lines.append(
+            f"| `{spec.name}` | {spec.type.value} | `{shown}` | {spec.unit} | {rng} | "
+            f"{'no' if spec.read_only else 'yes'} | {spec.description} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,44 @@
+"""ament_python build of precision_stage_ros.
+
+install_requires stays ROS-clean, as in any ROS package: rclpy and the message
+packages come from a ROS distro (or, on machines without one, from the
+``ros-jazzy-*`` wheels listed in requirements/ros-wheels.txt). The pip-only
+dependencies are extras.
+"""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "precision_stage_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    package_data={PACKAGE: ["data/*.yaml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
+    ],
+    install_requires=["setuptools"],
+    extras_require={
+        # What a ROS distro does not ship for this package.
+        "core": ["numpy>=1.24", "PyYAML>=6"],
+        "mcap": ["mcap>=1.1", "mcap-ros2-support>=0.5"],
+        "plot": ["matplotlib>=3.6"],
+        "test": ["pytest>=7", "hypothesis>=6", "rosbags>=0.10", "mypy>=1.5"],
+    },
+    zip_safe=True,
+    maintainer="precision_stage_ros maintainers",
+    maintainer_email="maintainers@precision-stage.dev",
+    description="Lock-step ROS 2 adaptive control of a high-precision motion stage.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "precision-stage = precision_stage_ros.cli:main",
+        ],
+    },
+)
