@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from .kernels import make_dot_energy, make_update
 from .modes import ControlMode
 from .params import ControllerParams
 from .reference import MultisineReference
@@ -41,7 +42,7 @@ class ControlOutput(NamedTuple):
 
 class AdaptiveController:
     __slots__ = ("params", "estimates", "_reference", "_filter", "_regressor", "_adaptive",
-                 "_update_terms", "_dt", "_lambda", "_ks", "_limit", "_sigma")
+                 "_dot_energy", "_update", "_dt", "_lambda", "_ks", "_limit")
 
     def __init__(self, params: ControllerParams):
         self.params = params
@@ -63,15 +64,15 @@ class AdaptiveController:
         self._filter.alpha = smoothing_factor(params.velocity_filter_cutoff_hz, params.dt_s)
         self._filter.dt_s = params.dt_s
         self._adaptive = params.mode is ControlMode.ADAPTIVE
-        # Per-estimate constants of the update, zipped once per configuration.
-        self._update_terms = tuple(zip((-g for g in params.adaptation_gains),
-                                       params.initial_estimates, params.lower_bounds,
-                                       params.upper_bounds))
+        self._dot_energy = make_dot_energy(params.estimate_count)
+        self._update = make_update(
+            neg_gains=[-g for g in params.adaptation_gains], nominal=params.initial_estimates,
+            lower=params.lower_bounds, upper=params.upper_bounds, dt_s=params.dt_s,
+            sigma_per_s=params.leakage_sigma_per_s)
         self._dt = params.dt_s
         self._lambda = params.lambda_per_s
         self._ks = params.ks_n_s_per_m
         self._limit = params.force_limit_n
-        self._sigma = params.leakage_sigma_per_s
         if not self._adaptive:
             self.estimates = list(params.initial_estimates)
         else:
@@ -93,25 +94,12 @@ class AdaptiveController:
         s = e_dot + lam * e
         y = self._regressor.evaluate(ad - lam * e_dot, vd - lam * e, measured_position_m,
                                      v_hat)
-        theta = self.estimates
-        model = 0.0
-        for th_i, y_i in zip(theta, y):
-            model += th_i * y_i
+        model, energy = self._dot_energy(self.estimates, y)
         u_raw = model - self._ks * s
         limit = self._limit
         u = -limit if u_raw < -limit else (limit if u_raw > limit else u_raw)
         saturated = not abs(u_raw) <= limit
         adapt = self._adaptive and not saturated
         if adapt:
-            energy = 0.0
-            for y_i in y:
-                energy += y_i * y_i
-            norm = 1.0 + energy
-            sigma = self._sigma
-            updated = []
-            for th, y_i, (neg_gain, th0, lo, hi) in zip(theta, y, self._update_terms):
-                th = th + dt * (neg_gain * y_i * s / norm - sigma * (th - th0))
-                # np.clip(x, lo, hi) == min(max(x, lo), hi)
-                updated.append(hi if th > hi else (lo if th < lo else th))
-            self.estimates = updated
+            self.estimates = self._update(self.estimates, y, s, 1.0 + energy)
         return ControlOutput(u, u_raw, e, s, qd, v_hat, saturated, adapt)

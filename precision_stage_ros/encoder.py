@@ -28,12 +28,14 @@ class Encoder:
                                 zip(noise_cos_amplitudes_m, noise_cos_frequencies_hz))
 
     def noise_m(self, t_s: float) -> float:
+        sin, cos = math.sin, math.cos
         noise = 0.0
         for amplitude, w in self._sin_terms:
-            noise += amplitude * math.sin(w * t_s)
+            noise += amplitude * sin(w * t_s)
         for amplitude, w in self._cos_terms:
-            noise += amplitude * math.cos(w * t_s)
+            noise += amplitude * cos(w * t_s)
         return noise
 
     def measure(self, true_position_m: float, t_s: float) -> float:
-        return quantize(true_position_m + self.noise_m(t_s), self.resolution_m)
+        resolution = self.resolution_m
+        return round((true_position_m + self.noise_m(t_s)) / resolution) * resolution

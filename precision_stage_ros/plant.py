@@ -20,7 +20,8 @@ class PlantState(NamedTuple):
 
 
 class Plant:
-    __slots__ = ("params", "position_m", "velocity_m_per_s", "_w_dist", "_ripple")
+    __slots__ = ("params", "position_m", "velocity_m_per_s", "_w_dist", "_ripple",
+                 "_constants")
 
     def __init__(self, params: StageParams):
         self.params = params
@@ -33,6 +34,10 @@ class Plant:
             for j, (sin_n, cos_n) in enumerate(
                 zip(params.ripple_sin_n, params.ripple_cos_n), start=1)
         )
+        self._constants = (params.damping_n_s_per_m, params.stiffness_n_per_m,
+                           params.mass_kg, params.coulomb_friction_n,
+                           params.friction_velocity_scale_m_per_s,
+                           params.disturbance_amplitude_n)
 
     @property
     def state(self) -> PlantState:
@@ -42,9 +47,9 @@ class Plant:
         return self.params.disturbance_amplitude_n * math.sin(self._w_dist * t_s)
 
     def friction_n(self, position_m: float, velocity_m_per_s: float) -> float:
-        p = self.params
-        force = p.coulomb_friction_n * math.tanh(
-            velocity_m_per_s / p.friction_velocity_scale_m_per_s)
+        """f_c tanh(v/v_s) + Σ_j [a_s,j sin(2πjx/p) + a_c,j cos(2πjx/p)]."""
+        _, _, _, coulomb, v_scale, _ = self._constants
+        force = coulomb * math.tanh(velocity_m_per_s / v_scale)
         for w_j, pitch, sin_n, cos_n in self._ripple:
             phase = w_j * position_m / pitch
             force += sin_n * math.sin(phase)
@@ -53,16 +58,16 @@ class Plant:
 
     def step(self, force_n: float, t_s: float, dt_s: float) -> None:
         """Apply ``force_n`` over [t, t + dt)."""
-        p = self.params
+        damping, stiffness, mass, _, _, dist_amplitude = self._constants
         x = self.position_m
         v = self.velocity_m_per_s
         acceleration = (
             force_n
-            - p.damping_n_s_per_m * v
-            - p.stiffness_n_per_m * x
+            - damping * v
+            - stiffness * x
             - self.friction_n(x, v)
-            + self.disturbance_n(t_s)
-        ) / p.mass_kg
+            + dist_amplitude * math.sin(self._w_dist * t_s)
+        ) / mass
         v += dt_s * acceleration
         self.velocity_m_per_s = v
         self.position_m = x + dt_s * v

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple, Sequence
+
+from .kernels import Multisine, make_multisine
 
 
 class ReferenceSample(NamedTuple):
@@ -15,26 +16,10 @@ class ReferenceSample(NamedTuple):
 class MultisineReference:
     """Any number of sine components, with exact first and second derivatives."""
 
-    __slots__ = ("_components",)
+    __slots__ = ("evaluate",)
 
     def __init__(self, *, amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]):
         if len(amplitudes_m) != len(frequencies_hz):
             raise ValueError("amplitudes_m and frequencies_hz differ in length")
-        # Products are formed in the same order as the reference program
-        # (a·w·cos, -a·w²·sin), which keeps every digit identical.
-        self._components = tuple(
-            (2.0 * math.pi * f, a, a * (2.0 * math.pi * f),
-             -a * (2.0 * math.pi * f) ** 2)
-            for a, f in zip(amplitudes_m, frequencies_hz)
-        )
-
-    def evaluate(self, t_s: float) -> ReferenceSample:
-        sin, cos = math.sin, math.cos
-        q = v = a = 0.0
-        for w, amp, amp_w, neg_amp_w2 in self._components:
-            wt = w * t_s
-            s = sin(wt)
-            q += amp * s
-            v += amp_w * cos(wt)
-            a += neg_amp_w2 * s
-        return ReferenceSample(q, v, a)
+        self.evaluate: Multisine = make_multisine(amplitudes_m, frequencies_hz)
+        """t_s ↦ (q_d, q̇_d, q̈_d); see :class:`ReferenceSample` for the names."""

@@ -77,21 +77,21 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
         t = k * dt
         x = plant.position_m
         q_m = measure(x, t)
-        out = step_controller(k, q_m)
+        u, u_raw, e, s, q_d, _, saturated, adapted = step_controller(k, q_m)
         time_c[k] = t
         x_c[k] = x
         v_c[k] = plant.velocity_m_per_s
         meas_c[k] = q_m
-        ref_c[k] = out.reference_m
-        e_c[k] = out.error_m
-        u_c[k] = out.force_n
-        uraw_c[k] = out.unsaturated_force_n
-        s_c[k] = out.sliding_error_m_per_s
-        sat[k] = out.saturated
-        act[k] = out.adaptation_active
+        ref_c[k] = q_d
+        e_c[k] = e
+        u_c[k] = u
+        uraw_c[k] = u_raw
+        s_c[k] = s
+        sat[k] = saturated
+        act[k] = adapted
         if est is not None:
             est.append(controller.estimates)
-        step_plant(out.force_n, t, dt)
+        step_plant(u, t, dt)
     return SimulationTrace(
         time_s=np.frombuffer(time_c), reference_m=np.frombuffer(ref_c),
         measured_position_m=np.frombuffer(meas_c), true_position_m=np.frombuffer(x_c),

@@ -1,0 +1,30 @@
+"""Shared fixtures. Also pins every ROS process of this test run to loopback
+and to a ROS domain of its own, so parallel runs on one machine never meet."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# One domain per test run; 1..100 keeps Fast DDS's port arithmetic valid.
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parent / "data"
+BENCHMARK_YAML = REPO / "config" / "benchmark.yaml"
+
+
+@pytest.fixture(scope="session")
+def reference_data() -> dict:
+    return json.loads((DATA / "reference_benchmark.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def benchmark_scenario():
+    from precision_stage_ros.config import load_scenario
+
+    return load_scenario(BENCHMARK_YAML)

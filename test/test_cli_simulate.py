@@ -1,0 +1,134 @@
+"""``precision-stage simulate``: output formats and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from precision_stage_ros.cli import main
+from precision_stage_ros.metrics import format_metrics_line
+from precision_stage_ros.modes import ControlMode
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_default_prints_the_reference_table(capsys, reference_data):
+    code, out, err = run(capsys, "simulate")
+    assert code == 0 and err == ""
+    lines = out.splitlines()
+    for line, mode in zip(lines, ("fixed", "adaptive")):
+        ref = reference_data[mode]
+        assert line == (f"{mode.capitalize():>8s}: RMS error = {ref['rms_error_um']:8.3f} um, "
+                        f"peak error = {ref['peak_error_um']:8.3f} um, "
+                        f"max |u| = {ref['max_force_n']:6.3f} N")
+    assert lines[2].startswith("Final adaptive parameter estimate: [ 4.39719987e-01")
+
+
+def test_json_shape_and_values(capsys, reference_data):
+    code, out, _ = run(capsys, "simulate", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    assert set(doc) == {"fixed", "adaptive"}
+    for mode, part in doc.items():
+        assert set(part) == {"rms_error_um", "peak_error_um", "max_force_n",
+                             "saturated_samples", "samples", "final_estimates"}
+        for key in ("rms_error_um", "peak_error_um", "max_force_n"):
+            assert part[key] == pytest.approx(reference_data[mode][key], abs=5e-4)
+        assert part["samples"] == 20_000
+    assert list(doc["adaptive"]["final_estimates"].values()) == pytest.approx(
+        reference_data["final_adaptive_estimates"], rel=1e-6)
+
+
+def test_single_mode_and_csv(capsys, tmp_path):
+    path = tmp_path / "run.csv"
+    code, out, _ = run(capsys, "simulate", "--mode", "fixed", "--csv", str(path))
+    assert code == 0 and len(out.splitlines()) == 1 and out.startswith("   Fixed:")
+    with path.open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 20_000
+    assert {r["mode"] for r in rows} == {"fixed"}
+    assert float(rows[-1]["time_s"]) == pytest.approx(1.9999)
+    assert "estimate_mass_kg" in rows[0]
+
+
+def _params(tmp_path, stage="", controller=""):
+    path = tmp_path / "p.yaml"
+    text = "stage:\n  ros__parameters:\n"
+    text += textwrap.indent(stage or "duration_s: 0.01\n", "    ")
+    text += "controller:\n  ros__parameters:\n"
+    text += textwrap.indent(controller or "mode: adaptive\n", "    ")
+    path.write_text(text)
+    return path
+
+
+def test_partial_params_file_overrides_defaults(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", "--json", "--mode", "adaptive",
+                       "--params-file", str(_params(tmp_path)))
+    assert code == 0
+    assert json.loads(out)["adaptive"]["samples"] == 100
+
+
+@pytest.mark.parametrize(("stage", "controller", "needles"), [
+    ("mass_kg: -0.65\n", "", ["mass_kg", "-0.65"]),
+    ("mas_kg: 0.65\n", "", ["unknown parameter", "mas_kg"]),
+    ("", "initial_estimates: [0.45, 10.0, 180.0]\n", ["initial_estimates", "3 elements"]),
+    ("", "lower_bounds: [0.2, 0.0, 50.0, 0.0, -1.0, 2.0]\n", ["lower_bounds", "2.0"]),
+    ("", "mode: turbo\n", ["mode", "turbo"]),
+    ("", "force_limit_n: 0.0\n", ["force_limit_n", "0.0"]),
+    ("", "lambda_per_s: .nan\n", ["lambda_per_s", "nan"]),
+    ("", "ks_n_s_per_m: fast\n", ["ks_n_s_per_m", "fast"]),
+], ids=["negative-mass", "unknown-name", "array-length", "lower-above-upper", "bad-mode",
+        "zero-force-limit", "non-finite", "wrong-type"])
+def test_bad_values_are_one_line_errors(capsys, tmp_path, stage, controller, needles):
+    path = _params(tmp_path, stage, controller)
+    code, out, err = run(capsys, "simulate", "--params-file", str(path))
+    assert code == 2 and out == ""
+    assert err.startswith("error: ") and err.count("\n") == 1
+    for needle in needles:
+        assert needle in err
+
+
+def test_missing_file(capsys, tmp_path):
+    code, _, err = run(capsys, "simulate", "--params-file", str(tmp_path / "nope.yaml"))
+    assert code == 2 and "does not exist" in err and "nope.yaml" in err
+
+
+@pytest.mark.parametrize("text", ["stage: [unclosed\n", "stage:\n  ros__parameters: {a: 1\n",
+                                  "- just a list\n", "stage:\n  parameters: {}\n",
+                                  "stagee:\n  ros__parameters: {}\n"],
+                         ids=["yaml", "yaml-flow", "not-a-mapping", "no-ros-parameters",
+                              "unknown-node"])
+def test_malformed_file(capsys, tmp_path, text):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    code, _, err = run(capsys, "simulate", "--params-file", str(path))
+    assert code == 2 and err.startswith("error: ") and err.count("\n") == 1
+    assert "bad.yaml" in err
+
+
+def test_console_script_has_no_traceback(tmp_path):
+    path = _params(tmp_path, "mass_kg: -1.0\n")
+    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.cli", "simulate",
+                           "--params-file", str(path)], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().startswith("error: mass_kg")
+
+
+def test_format_matches_reference_program():
+    from precision_stage_ros.metrics import TrackingMetrics
+
+    m = TrackingMetrics(rms_error_um=6.55, peak_error_um=22.414, max_force_n=2.124,
+                        saturated_samples=0, samples=1)
+    assert format_metrics_line(ControlMode.ADAPTIVE.value.capitalize(), m) == \
+        "Adaptive: RMS error =    6.550 um, peak error =   22.414 um, max |u| =  2.124 N"
