@@ -39,6 +39,9 @@ setup(
     entry_points={
         "console_scripts": [
             "precision-stage = precision_stage_ros.cli:main",
+            "stage_node = precision_stage_ros.ros.stage_node:main",
+            "controller_node = precision_stage_ros.ros.controller_node:main",
+            "logger_node = precision_stage_ros.ros.logger_node:main",
         ],
     },
 )

@@ -130,6 +130,7 @@ def load_scenario(path: str | Path | None = None, *,
     per_node = read_params_file(source)
     for node, values in (overrides or {}).items():
         per_node.setdefault(node, {}).update(values)
+    _core_overrides("logger", per_node["logger"])
     stage = stage_params_from_values(_core_overrides("stage", per_node["stage"]))
     controller = controller_params_from_values(
         _core_overrides("controller", per_node["controller"]))

@@ -173,6 +173,21 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
        "Deterministic sensor noise: frequencies of its cosine terms.", read_only=True),
     _d("initial_position_m", 0.0, "m", "True position at t = 0.", read_only=True),
     _d("initial_velocity_m_per_s", 0.0, "m/s", "True velocity at t = 0.", read_only=True),
+    # Node plumbing (the lock-step protocol), not used by the ROS-free core.
+    ParamSpec(name="wait_for_subscribers", type=ParamType.BOOL, default=True, unit="",
+              description="Start only when the controller and logger are subscribed, so "
+              "that no sample is lost.", read_only=True, core=False),
+    ParamSpec(name="encoder_subscribers", type=ParamType.INTEGER, default=2, unit="",
+              description="Subscribers stage/encoder must have before the run starts "
+              "(controller + logger).", read_only=True, minimum=0, core=False),
+    ParamSpec(name="state_subscribers", type=ParamType.INTEGER, default=1, unit="",
+              description="Subscribers stage/state and /clock must have before the run "
+              "starts (logger).", read_only=True, minimum=0, core=False),
+    _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
+       "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+    _d("command_timeout_s", 1.0, "s (wall clock)", "Wait for the command of each sample; "
+       "past it the stage applies 0 N and counts a missed sample.", minimum=0.0,
+       min_exclusive=True, core=False),
 )
 
 # --- the controller ------------------------------------------------------------
@@ -214,11 +229,41 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
     _a("reference_frequencies_hz", (2.0, 5.0), "Hz",
        "Multisine reference: frequency of each sine component.", read_only=True,
        minimum=0.0),
+    # Node plumbing, not used by the ROS-free core.
+    ParamSpec(name="wait_for_subscribers", type=ParamType.BOOL, default=True, unit="",
+              description="Subscribe to the encoder only once the command and telemetry "
+              "topics have their subscribers, so that no answer is lost.", read_only=True,
+              core=False),
+    ParamSpec(name="command_subscribers", type=ParamType.INTEGER, default=2, unit="",
+              description="Subscribers controller/command must have first (stage + logger).",
+              read_only=True, minimum=0, core=False),
+    ParamSpec(name="telemetry_subscribers", type=ParamType.INTEGER, default=1, unit="",
+              description="Subscribers controller/estimates and controller/status must have "
+              "first (logger).", read_only=True, minimum=0, core=False),
+    _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
+       "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+)
+
+# --- the logger ----------------------------------------------------------------
+
+LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
+    ParamSpec(name="output_path", type=ParamType.STRING, default="run.mcap", unit="",
+              description="The MCAP file to write; its directory must exist.", read_only=True,
+              core=False),
+    ParamSpec(name="compression", type=ParamType.STRING, default="zstd", unit="",
+              description="Chunk compression.", read_only=True,
+              choices=("zstd", "lz4", "none"), core=False),
+    ParamSpec(name="chunk_size_bytes", type=ParamType.INTEGER, default=1_048_576,
+              unit="bytes", description="Target size of an MCAP chunk.", read_only=True,
+              minimum=1024, core=False),
+    _d("drain_timeout_s", 10.0, "s", "After the stage's end-of-run marker, how long to wait "
+       "for the remaining messages.", read_only=True, minimum=0.0, core=False),
 )
 
 SCHEMAS: Mapping[str, tuple[ParamSpec, ...]] = {
     "stage": STAGE_SCHEMA,
     "controller": CONTROLLER_SCHEMA,
+    "logger": LOGGER_SCHEMA,
 }
 
 

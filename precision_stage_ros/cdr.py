@@ -1,0 +1,150 @@
+"""Just enough CDR to read this package's messages fast, without ROS.
+
+Logs hold tens of thousands of sensor_msgs/JointState; a generic dynamic
+decoder spends most of the analysis time on them. Their layout is fixed, so
+they are read here with ``struct`` directly. Alignment in CDR is relative to
+the payload, which starts after the 4-byte encapsulation header.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+from .errors import LogError
+
+_HEADER = 4
+
+
+class JointStateRecord(NamedTuple):
+    stamp_ns: int
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+def _endian(buf: bytes) -> str:
+    if len(buf) < _HEADER:
+        raise LogError("CDR message shorter than its encapsulation header")
+    if buf[1] == 1:
+        return "<"
+    if buf[1] == 0:
+        return ">"
+    raise LogError(f"unsupported CDR encapsulation {buf[:2].hex()}")
+
+
+def stamp_ns(buf: bytes) -> int:
+    """The builtin_interfaces/Time that opens a message (Header.stamp, Clock.clock …)."""
+    sec, nanosec = struct.unpack_from(_endian(buf) + "iI", buf, _HEADER)
+    return sec * 1_000_000_000 + nanosec
+
+
+def _align(offset: int, size: int) -> int:
+    rel = offset - _HEADER
+    return _HEADER + (rel + size - 1) // size * size
+
+
+def decode_joint_state(buf: bytes, *, with_names: bool = True) -> JointStateRecord:
+    try:
+        e = _endian(buf)
+        sec, nanosec, frame_len = struct.unpack_from(e + "iII", buf, _HEADER)
+        offset = _HEADER + 12 + frame_len
+        offset = _align(offset, 4)
+        (count,) = struct.unpack_from(e + "I", buf, offset)
+        offset += 4
+        names: list[str] = []
+        for _ in range(count):
+            offset = _align(offset, 4)
+            (length,) = struct.unpack_from(e + "I", buf, offset)
+            offset += 4
+            if with_names:
+                names.append(buf[offset:offset + length - 1].decode("utf-8"))
+            offset += length
+        arrays = []
+        for _ in range(3):
+            offset = _align(offset, 4)
+            (count,) = struct.unpack_from(e + "I", buf, offset)
+            offset += 4
+            if count:
+                offset = _align(offset, 8)
+                arrays.append(struct.unpack_from(f"{e}{count}d", buf, offset))
+                offset += 8 * count
+            else:
+                arrays.append(())
+    except struct.error as exc:
+        raise LogError(f"truncated or malformed JointState message: {exc}") from None
+    return JointStateRecord(sec * 1_000_000_000 + nanosec, tuple(names), *arrays)
+
+
+class JointStateEncoder:
+    """Serialize JointStates of one fixed shape (names, array lengths) fast.
+
+    The loop publishes the same shape every sample; only the stamp and the
+    numbers change, so the whole message is one precompiled ``struct``.
+    """
+
+    __slots__ = ("_struct", "_prefix", "name", "lengths")
+
+    def __init__(self, *, name: tuple[str, ...] | list[str], positions: int,
+                 velocities: int = 0, efforts: int = 0, frame_id: str = ""):
+        self.name = tuple(name)
+        self.lengths = (positions, velocities, efforts)
+        fmt = ["<4siI"]  # encapsulation, stamp.sec, stamp.nanosec
+        offset = _HEADER + 8
+        frame = frame_id.encode() + b"\0"
+        fmt.append(f"I{len(frame)}s")
+        offset += 4 + len(frame)
+
+        def pad(to: int) -> None:
+            nonlocal offset
+            aligned = _align(offset, to)
+            if aligned > offset:
+                fmt.append(f"{aligned - offset}x")
+            offset = aligned
+
+        pad(4)
+        fmt.append("I")
+        offset += 4
+        for n in self.name:
+            pad(4)
+            raw = n.encode() + b"\0"
+            fmt.append(f"I{len(raw)}s")
+            offset += 4 + len(raw)
+        for count in self.lengths:
+            pad(4)
+            fmt.append("I")
+            offset += 4
+            if count:
+                pad(8)
+                fmt.append(f"{count}d")
+                offset += 8 * count
+        self._struct = struct.Struct("".join(fmt))
+        prefix: list[object] = [len(frame), frame, len(self.name)]
+        for n in self.name:
+            raw = n.encode() + b"\0"
+            prefix += [len(raw), raw]
+        self._prefix = tuple(prefix)
+
+    def encode(self, stamp_ns: int, position: tuple[float, ...] | list[float] = (),
+               velocity: tuple[float, ...] | list[float] = (),
+               effort: tuple[float, ...] | list[float] = ()) -> bytes:
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        p, v, e = self.lengths
+        if len(position) != p or len(velocity) != v or len(effort) != e:
+            raise ValueError("JointState shape differs from the encoder's")
+        args: list[object] = [b"\x00\x01\x00\x00", sec, nanosec, *self._prefix, p, *position,
+                              v, *velocity, e, *effort]
+        return self._struct.pack(*args)
+
+
+def encode_time_only(stamp_ns: int) -> bytes:
+    """A message that is just a builtin_interfaces/Time, e.g. rosgraph_msgs/Clock."""
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    return struct.pack("<4siI", b"\x00\x01\x00\x00", sec, nanosec)
+
+
+def decode_uint64(buf: bytes) -> int:
+    """std_msgs/UInt64.data."""
+    (value,) = struct.unpack_from(_endian(buf) + "Q", buf, _HEADER)
+    return int(value)

@@ -1,0 +1,194 @@
+"""What the three nodes share: topic names, QoS, stamps, message layouts and
+the direct wait-and-take loop.
+
+The lock-step loop runs at up to 10 kHz of simulated time, so the nodes do
+not use an executor per sample: each waits on an rclpy ``WaitSet`` holding
+exactly the subscriptions it needs, plus the SIGINT/SIGTERM guard condition,
+and takes messages straight from the subscription handles (the path
+``rclpy.wait_for_message`` uses). Services (parameters, reset) are put in the
+same wait set and handed to an executor only when a request is pending.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any, Sequence
+
+import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.time import Time
+
+# Default topic names (relative, so a namespace or a remap moves them).
+CLOCK_TOPIC = "/clock"
+ENCODER_TOPIC = "stage/encoder"
+STATE_TOPIC = "stage/state"
+DONE_TOPIC = "stage/done"
+COMMAND_TOPIC = "controller/command"
+ESTIMATES_TOPIC = "controller/estimates"
+STATUS_TOPIC = "controller/status"
+
+# Reliable, keep-last with a deep history. Measured here, keep-all costs
+# ~490 µs per round trip against ~110-190 µs for keep-last, so keep-all would
+# cap the loop far below real time. The lock-step topics never have more than
+# one sample in flight; only the logger could fall behind, and it would have
+# to lag by DATA_DEPTH samples to lose one. It checks the stamps for gaps
+# and reports any (see logger_node.py).
+DATA_DEPTH = 20_000
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# The end-of-run marker is latched, so a late or busy reader still sees it.
+DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# The joint name in every JointState this package publishes.
+JOINT_NAME = "stage_x"
+
+# controller/status is a named vector; this is its layout.
+STATUS_FIELDS: tuple[str, ...] = (
+    "sample_index",
+    "error_m",
+    "sliding_error_m_per_s",
+    "unsaturated_force_n",
+    "force_n",
+    "reference_m",
+    "velocity_estimate_m_per_s",
+    "saturated",
+    "adaptation_active",
+)
+
+NS_PER_S = 1_000_000_000
+
+
+def sample_time_ns(k: int, sample_rate_hz: float) -> int:
+    """t_k in integer nanoseconds (exact for rates that divide 1 GHz)."""
+    return int(round(k * NS_PER_S / sample_rate_hz))
+
+
+def sample_index(t_ns: int, sample_rate_hz: float) -> int:
+    return int(round(t_ns * sample_rate_hz / NS_PER_S))
+
+
+def stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def set_stamp(stamp: Any, t_ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
+
+
+def follow_sim_time(node: Node, t_ns: int) -> None:
+    """Advance the node's ROS clock to t_k.
+
+    The nodes run with use_sim_time; /clock carries exactly these stamps, but
+    taking it through the TimeSource's subscription would cost an executor
+    round per sample, so the loop sets the same time directly.
+    """
+    node.get_clock().set_ros_time_override(Time(nanoseconds=t_ns))
+
+
+class SampleWaitSet:
+    """A wait set over fixed subscriptions, the signal guard and the node's services."""
+
+    def __init__(self, node: Node, subscriptions: Sequence[Subscription]):
+        self._node = node
+        self._subscriptions = list(subscriptions)
+        self._signal_guard = SignalHandlerGuardCondition(context=node.context)
+        self._services: list[Service] = []
+        self._wait_set: Any = None
+        self.refresh_services()
+        self.interrupted = False
+
+    def refresh_services(self) -> None:
+        """Pick up services created after this wait set."""
+        self._services = list(self._node.services)
+        self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0,
+                                        len(self._services), 0, self._node.context.handle)
+
+    def wait(self, timeout_ns: int) -> list[int]:
+        """Wait; return the pointers of the subscriptions that are ready.
+
+        Pending service requests (parameter changes, resets) are served here,
+        that is between samples, never in the middle of one.
+        """
+        ws = self._wait_set
+        ws.clear_entities()
+        for sub in self._subscriptions:
+            ws.add_subscription(sub.handle)
+        for srv in self._services:
+            ws.add_service(srv.handle)
+        ws.add_guard_condition(self._signal_guard.handle)
+        ws.wait(timeout_ns)
+        if self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition") or \
+                not self._node.context.ok():
+            self.interrupted = True
+            return []
+        if self._services:
+            ready = ws.get_ready_entities("service")
+            if ready:
+                for srv in self._services:
+                    if srv.handle.pointer in ready:
+                        serve_one(srv)
+        return ws.get_ready_entities("subscription")
+
+    def destroy(self) -> None:
+        self._signal_guard.destroy()
+
+
+def serve_one(srv: Service) -> None:
+    """Take one request and answer it, as an executor would, but now.
+
+    An executor is not used because it would also take the node's data
+    subscriptions, whose messages belong to the lock-step loop.
+    """
+    with srv.handle:
+        taken = srv.handle.service_take_request(srv.srv_type.Request)
+    if taken is None:
+        return
+    request, header = taken
+    if header is None:
+        return
+    response = srv.callback(request, srv.srv_type.Response())
+    srv.send_response(response, header)
+
+
+def take(sub: Subscription) -> Any | None:
+    """One message (or raw bytes), or None when the queue is empty."""
+    with sub.handle:
+        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+    return None if taken is None else taken[0]
+
+
+def take_with_info(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:
+    with sub.handle:
+        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+    return taken
+
+
+def init_and_split_args(argv: Sequence[str] | None) -> list[str]:
+    """rclpy.init with the ROS arguments; return the rest for argparse."""
+    args = list(sys.argv if argv is None else argv)
+    rclpy.init(args=args)
+    return rclpy.utilities.remove_ros_args(args)[1:]
+
+
+def shutdown(node: Node | None) -> None:
+    """Destroy the node and shut the context down; safe after a signal."""
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def default_env_for_children(domain_id: int) -> dict[str, str]:
+    """Environment for node processes this package starts: loopback DDS only."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    return env

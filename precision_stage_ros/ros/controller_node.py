@@ -1,0 +1,185 @@
+"""The controller node: the adaptive law as a thin adapter over the core.
+
+For every stage/encoder sample it takes the sample index from the stamp,
+runs :meth:`AdaptiveController.step`, and publishes controller/command (stamp
+copied from the encoder sample), then controller/estimates and
+controller/status. Parameter changes are validated on set and applied before
+the next sample, never within one.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Mapping, Sequence
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64
+
+from ..cdr import JointStateEncoder, decode_joint_state
+from ..controller import AdaptiveController
+from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
+from ..params import ControllerParams, controller_params_from_values
+from ..schema import CONTROLLER_SCHEMA, ParamValue
+from .common import (
+    COMMAND_TOPIC,
+    DATA_QOS,
+    DONE_QOS,
+    DONE_TOPIC,
+    ENCODER_TOPIC,
+    ESTIMATES_TOPIC,
+    JOINT_NAME,
+    STATUS_FIELDS,
+    STATUS_TOPIC,
+    SampleWaitSet,
+    follow_sim_time,
+    init_and_split_args,
+    sample_index,
+    shutdown,
+    take,
+)
+from .parameters import declare_schema, make_validator
+
+IDLE_WAIT_NS = 100_000_000
+ACK_TIMEOUT_S = 10.0
+
+
+def _core(values: Mapping[str, ParamValue]) -> ControllerParams:
+    return controller_params_from_values({s.name: values[s.name] for s in CONTROLLER_SCHEMA
+                                          if s.core})
+
+
+class ControllerNode:
+    def __init__(self, *, context: Any = None, node_name: str = "controller"):
+        self.node = Node(node_name, context=context)
+        node = self.node
+        self.values: dict[str, ParamValue] = declare_schema(node, CONTROLLER_SCHEMA)
+        self.params = _core(self.values)
+        self.core = AdaptiveController(self.params)
+        self._pending: dict[str, ParamValue] = {}
+        node.add_on_set_parameters_callback(make_validator(
+            CONTROLLER_SCHEMA, lambda: {**self.values, **self._pending}, _core,
+            self._pending.update))
+        self.command_pub = node.create_publisher(JointState, COMMAND_TOPIC, DATA_QOS)
+        self.estimates_pub = node.create_publisher(JointState, ESTIMATES_TOPIC, DATA_QOS)
+        self.status_pub = node.create_publisher(JointState, STATUS_TOPIC, DATA_QOS)
+        self.encoder_sub: Any = None
+        self.done_sub: Any = None
+        self.waiter: SampleWaitSet | None = None
+        self.samples = 0
+        self.last_change_sample = -1
+
+    def apply_pending(self, k: int) -> None:
+        """Adopt accepted parameter changes: called at a sample boundary only."""
+        if not self._pending:
+            return
+        self.values.update(self._pending)
+        self._pending.clear()
+        self.params = _core(self.values)
+        self.core.configure(self.params)
+        self.last_change_sample = k
+
+    def wait_for_subscribers(self) -> bool:
+        """Wait for our readers, then subscribe to the encoder.
+
+        Subscribing last means the stage, which waits for the encoder's
+        subscribers, cannot start before our answers have somewhere to go.
+        """
+        waiter = SampleWaitSet(self.node, [])
+        try:
+            if self.values["wait_for_subscribers"]:
+                need_cmd = int(self.values["command_subscribers"])  # type: ignore[call-overload]
+                need_tel = int(self.values["telemetry_subscribers"])  # type: ignore[call-overload]
+                timeout = float(self.values["subscriber_timeout_s"])  # type: ignore[arg-type]
+                deadline = time.monotonic() + timeout
+                while not (self.command_pub.get_subscription_count() >= need_cmd
+                           and self.estimates_pub.get_subscription_count() >= need_tel
+                           and self.status_pub.get_subscription_count() >= need_tel):
+                    if time.monotonic() > deadline:
+                        raise PipelineError(
+                            f"controller: subscribers did not appear within {timeout} s "
+                            f"(controller/command has {self.command_pub.get_subscription_count()}"
+                            f" of {need_cmd})")
+                    waiter.wait(10_000_000)
+                    if waiter.interrupted:
+                        return False
+        finally:
+            waiter.destroy()
+        # Raw, like the stage: CDR is read and written by cdr.py.
+        self.encoder_sub = self.node.create_subscription(JointState, ENCODER_TOPIC,
+                                                         lambda _msg: None, DATA_QOS,
+                                                         raw=True)
+        self.done_sub = self.node.create_subscription(UInt64, DONE_TOPIC, lambda _msg: None,
+                                                      DONE_QOS)
+        self.waiter = SampleWaitSet(self.node, [self.encoder_sub, self.done_sub])
+        return True
+
+    def run(self) -> None:
+        """Answer encoder samples until the stage says the run is done."""
+        assert self.waiter is not None
+        waiter, encoder_sub, node = self.waiter, self.encoder_sub, self.node
+        command_cdr = JointStateEncoder(name=[JOINT_NAME], positions=0, efforts=1).encode
+        estimates_cdr = JointStateEncoder(name=self.params.estimate_names,
+                                          positions=self.params.estimate_count).encode
+        status_cdr = JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode
+        publish_command = self.command_pub.publish
+        publish_estimates = self.estimates_pub.publish
+        publish_status = self.status_pub.publish
+        rate = self.params.sample_rate_hz
+        done = False
+        while not done:
+            waiter.wait(IDLE_WAIT_NS)
+            if waiter.interrupted:
+                return
+            if take(self.done_sub) is not None:
+                done = True  # answer whatever is still queued, then stop
+            data = take(encoder_sub)
+            while data is not None:
+                sample = decode_joint_state(data, with_names=False)
+                t_ns = sample.stamp_ns
+                k = sample_index(t_ns, rate)
+                self.apply_pending(k)
+                out = self.core.step(k, sample.position[0])
+                publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
+                follow_sim_time(node, t_ns)
+                publish_estimates(estimates_cdr(t_ns, self.core.estimates))
+                publish_status(status_cdr(t_ns, (
+                    float(k), out.error_m, out.sliding_error_m_per_s, out.unsaturated_force_n,
+                    out.force_n, out.reference_m, out.velocity_estimate_m_per_s,
+                    float(out.saturated), float(out.adaptation_active))))
+                self.samples += 1
+                data = take(encoder_sub)
+        for pub in (self.command_pub, self.estimates_pub, self.status_pub):
+            pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+
+    def destroy(self) -> None:
+        if self.waiter is not None:
+            self.waiter.destroy()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    init_and_split_args(argv)
+    ctrl: ControllerNode | None = None
+    try:
+        ctrl = ControllerNode()
+        if ctrl.wait_for_subscribers():
+            ctrl.run()
+        return 0
+    except (ConfigError, LogError) as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except PrecisionStageError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if ctrl is not None:
+            ctrl.destroy()
+        shutdown(ctrl.node if ctrl is not None else None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

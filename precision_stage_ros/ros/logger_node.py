@@ -1,0 +1,181 @@
+"""The logger node: every topic of the run, as raw CDR, into one MCAP file.
+
+Messages are taken serialized (``raw=True``) and written unchanged, with
+log_time = the simulated time they carry (their stamp; for a message without
+one, the latest stamp seen), so a log replays in simulated time.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, NamedTuple, Sequence
+
+from rcl_interfaces.msg import Log, ParameterEvent
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_parameter_events,
+)
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64
+
+from ..cdr import stamp_ns
+from ..errors import ConfigError, LogError, PrecisionStageError
+from ..mcap_log import McapLogWriter, QosDescription
+from ..schema import LOGGER_SCHEMA
+from .common import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    DATA_QOS,
+    DONE_QOS,
+    DONE_TOPIC,
+    ENCODER_TOPIC,
+    ESTIMATES_TOPIC,
+    STATE_TOPIC,
+    STATUS_TOPIC,
+    SampleWaitSet,
+    init_and_split_args,
+    shutdown,
+)
+from .parameters import declare_schema
+
+ROSOUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class Recorded(NamedTuple):
+    topic: str
+    msg_type: Any
+    type_name: str
+    qos: QoSProfile
+    stamped: bool
+    """The serialized message opens with a builtin_interfaces/Time."""
+    per_sample: bool
+    """Exactly one message per sample: the run is complete when all have arrived."""
+
+
+RECORDED: tuple[Recorded, ...] = (
+    Recorded(CLOCK_TOPIC, Clock, "rosgraph_msgs/msg/Clock", DATA_QOS, True, True),
+    Recorded(ENCODER_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
+    Recorded(STATE_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
+    Recorded(COMMAND_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
+    Recorded(ESTIMATES_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
+    Recorded(STATUS_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
+    Recorded(DONE_TOPIC, UInt64, "std_msgs/msg/UInt64", DONE_QOS, False, False),
+    Recorded("/parameter_events", ParameterEvent, "rcl_interfaces/msg/ParameterEvent",
+             qos_profile_parameter_events, True, False),
+    Recorded("/rosout", Log, "rcl_interfaces/msg/Log", ROSOUT_QOS, True, False),
+)
+
+
+def _describe(qos: QoSProfile) -> QosDescription:
+    return QosDescription(
+        history="keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
+        depth=0 if qos.history == HistoryPolicy.KEEP_ALL else int(qos.depth),
+        reliability="reliable" if qos.reliability == ReliabilityPolicy.RELIABLE
+        else "best_effort",
+        durability="transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else "volatile")
+
+
+class LoggerNode:
+    def __init__(self, *, context: Any = None, node_name: str = "logger"):
+        self.node = Node(node_name, context=context)
+        self.values = declare_schema(self.node, LOGGER_SCHEMA)
+        self.writer = McapLogWriter(
+            str(self.values["output_path"]), compression=str(self.values["compression"]),
+            chunk_size_bytes=int(self.values["chunk_size_bytes"]))  # type: ignore[call-overload]
+        self.subs: list[Any] = []
+        self.channels: dict[int, tuple[int, Recorded, Any]] = {}
+        for rec in RECORDED:
+            sub = self.node.create_subscription(rec.msg_type, rec.topic, lambda _m: None,
+                                                rec.qos, raw=True)
+            channel = self.writer.add_topic(sub.topic_name, rec.type_name,
+                                            qos=_describe(rec.qos))
+            self.subs.append(sub)
+            self.channels[sub.handle.pointer] = (channel, rec, sub)
+        self.waiter = SampleWaitSet(self.node, self.subs)
+        self.latest_ns = 0
+        self.expected_samples: int | None = None
+
+    def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
+        handle, msg_type, write = sub.handle, sub.msg_type, self.writer.write
+        while True:
+            with handle:
+                taken = handle.take_message(msg_type, True)
+            if taken is None:
+                return
+            data = taken[0]
+            if rec.stamped:
+                t_ns = stamp_ns(data)
+                if t_ns > self.latest_ns:
+                    self.latest_ns = t_ns
+            else:
+                t_ns = self.latest_ns
+            write(channel, t_ns, data)
+            if rec.topic == DONE_TOPIC:
+                self.expected_samples = int.from_bytes(data[4:12], "little")
+
+    def complete(self) -> bool:
+        if self.expected_samples is None:
+            return False
+        counts = self.writer.message_counts
+        return all(counts[sub.topic_name] >= self.expected_samples
+                   for _, rec, sub in self.channels.values() if rec.per_sample)
+
+    def run(self) -> None:
+        drain_deadline: float | None = None
+        while True:
+            ready = self.waiter.wait(100_000_000)
+            if self.waiter.interrupted:
+                break
+            for pointer in ready:
+                channel, rec, sub = self.channels[pointer]
+                self._drain(sub, channel, rec)
+            if self.expected_samples is not None:
+                if self.complete():
+                    break
+                if drain_deadline is None:
+                    drain_deadline = time.monotonic() + float(self.values["drain_timeout_s"])  # type: ignore[arg-type]
+                elif time.monotonic() > drain_deadline:
+                    print(f"logger: run ended with missing messages: "
+                          f"{self.writer.message_counts}", file=sys.stderr, flush=True)
+                    break
+        # Whatever already arrived goes into the file too.
+        for channel, rec, sub in self.channels.values():
+            self._drain(sub, channel, rec)
+
+    def close(self) -> None:
+        self.waiter.destroy()
+        self.writer.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    init_and_split_args(argv)
+    logger: LoggerNode | None = None
+    try:
+        logger = LoggerNode()
+        logger.run()
+        return 0
+    except (ConfigError, LogError) as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except PrecisionStageError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if logger is not None:
+            logger.close()
+        shutdown(logger.node if logger is not None else None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""ROS parameter declarations generated from :mod:`precision_stage_ros.schema`.
+
+The schema is the one source: this module turns each spec into a
+``ParameterDescriptor`` (type, description with unit, read-only flag, range),
+declares it, refuses unknown names from a params file, and builds the
+``on_set_parameters`` validator that returns the offending value in its reason.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Mapping, Sequence
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from ..errors import ConfigError, PrecisionStageError
+from ..schema import ParamSpec, ParamType, ParamValue
+
+_ROS_TYPES = {
+    ParamType.BOOL: ParameterType.PARAMETER_BOOL,
+    ParamType.INTEGER: ParameterType.PARAMETER_INTEGER,
+    ParamType.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+    ParamType.STRING: ParameterType.PARAMETER_STRING,
+    ParamType.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    ParamType.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
+}
+_PARAMETER_TYPES = {
+    ParamType.BOOL: Parameter.Type.BOOL,
+    ParamType.INTEGER: Parameter.Type.INTEGER,
+    ParamType.DOUBLE: Parameter.Type.DOUBLE,
+    ParamType.STRING: Parameter.Type.STRING,
+    ParamType.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
+    ParamType.STRING_ARRAY: Parameter.Type.STRING_ARRAY,
+}
+# Parameters rclpy declares on every node.
+_BUILTIN = {"use_sim_time", "start_type_description_service"}
+
+
+def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    choices = f" One of: {', '.join(spec.choices)}." if spec.choices else ""
+    descriptor = ParameterDescriptor(
+        name=spec.name, type=_ROS_TYPES[spec.type],
+        description=f"{spec.description}{unit}{choices}", read_only=spec.read_only,
+    )
+    if spec.type is ParamType.DOUBLE and (spec.minimum is not None or spec.maximum is not None):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if spec.minimum is None else float(spec.minimum),
+            to_value=math.inf if spec.maximum is None else float(spec.maximum), step=0.0)]
+    elif spec.type is ParamType.INTEGER and spec.minimum is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(spec.minimum),
+            to_value=2**63 - 1 if spec.maximum is None else int(spec.maximum), step=1)]
+    return descriptor
+
+
+def _plain(value: Any) -> Any:
+    """rclpy hands arrays out as array.array or lists; the schema wants tuples."""
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
+        return tuple(value)
+    return value
+
+
+def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
+                   allow_unknown: bool = False) -> dict[str, ParamValue]:
+    """Declare every parameter of ``schema``; return the checked start values.
+
+    A name in the params file or on the command line that the schema does not
+    know is an error (ROS would silently ignore the typo), unless
+    ``allow_unknown``.
+    """
+    specs = {spec.name: spec for spec in schema}
+    overrides: dict[str, Parameter] = node._parameter_overrides  # noqa: SLF001
+    unknown = sorted(set(overrides) - set(specs) - _BUILTIN)
+    if unknown and not allow_unknown:
+        shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})"
+                          for name in unknown)
+        raise ConfigError(f"{node.get_name()}: unknown parameter {shown}")
+    values: dict[str, ParamValue] = {}
+    for spec in schema:
+        override = overrides.get(spec.name)
+        if override is not None:
+            # ROS types `2` as an integer; where a double is due, accept it.
+            checked = spec.check(_plain(override.value))
+            overrides[spec.name] = Parameter(spec.name, _PARAMETER_TYPES[spec.type], checked)
+        parameter = node.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+        values[spec.name] = spec.check(_plain(parameter.value))
+    return values
+
+
+def make_validator(
+    schema: Sequence[ParamSpec],
+    current: Callable[[], Mapping[str, ParamValue]],
+    build: Callable[[Mapping[str, ParamValue]], object],
+    accept: Callable[[dict[str, ParamValue]], None],
+) -> Callable[[list[Parameter]], SetParametersResult]:
+    """An on-set callback: check each value, then the whole set, then hand it on.
+
+    ``build`` runs the cross-field checks on the would-be values (it raises
+    ConfigError); ``accept`` receives the accepted changes, which the node
+    applies at its next sample boundary.
+    """
+    specs = {spec.name: spec for spec in schema}
+
+    def validate(parameters: list[Parameter]) -> SetParametersResult:
+        changes: dict[str, ParamValue] = {}
+        try:
+            for parameter in parameters:
+                if parameter.name in _BUILTIN:
+                    continue
+                spec = specs.get(parameter.name)
+                if spec is None:
+                    raise ConfigError(f"unknown parameter {parameter.name!r}")
+                changes[parameter.name] = spec.check(_plain(parameter.value))
+            if changes:
+                build({**current(), **changes})
+        except PrecisionStageError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if changes:
+            accept(changes)
+        return SetParametersResult(successful=True)
+
+    return validate

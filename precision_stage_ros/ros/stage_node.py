@@ -1,0 +1,228 @@
+"""The stage node: the simulated stage, driving the lock-step loop.
+
+Per sample k, with t_k = k / sample_rate_hz:
+
+1. publish /clock = t_k and stage/encoder (the quantised position, stamped t_k);
+2. wait for controller/command stamped t_k (wall-clock ``command_timeout_s``;
+   past it, apply 0 N and count a missed sample);
+3. publish stage/state (true x, v and the applied force, stamped t_k);
+4. integrate the plant to k+1.
+
+At the end it publishes stage/done (the number of samples), waits until every
+subscriber has acknowledged everything, prints a one-line JSON summary on
+stdout and exits 0.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from array import array
+from typing import Any, Sequence
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64
+
+from ..cdr import JointStateEncoder, decode_joint_state, encode_time_only
+from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
+from ..params import StageParams, stage_params_from_values
+from ..plant import Plant
+from ..schema import STAGE_SCHEMA
+from ..simulation import make_encoder
+from .common import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    DATA_QOS,
+    DONE_QOS,
+    DONE_TOPIC,
+    ENCODER_TOPIC,
+    JOINT_NAME,
+    STATE_TOPIC,
+    SampleWaitSet,
+    follow_sim_time,
+    init_and_split_args,
+    sample_time_ns,
+    shutdown,
+    take,
+)
+from .parameters import declare_schema
+
+PROGRESS_STEPS = 10
+# How long the end of the run waits for readers to acknowledge the last samples.
+ACK_TIMEOUT_S = 10.0
+
+
+class StageNode:
+    def __init__(self, *, context: Any = None, node_name: str = "stage"):
+        self.node = Node(node_name, context=context)
+        values = declare_schema(self.node, STAGE_SCHEMA)
+        self.values = values
+        self.params: StageParams = stage_params_from_values(
+            {s.name: values[s.name] for s in STAGE_SCHEMA if s.core})
+        self.command_timeout_s = float(values["command_timeout_s"])  # type: ignore[arg-type]
+        node = self.node
+        self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, DATA_QOS)
+        self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
+        self.state_pub = node.create_publisher(JointState, STATE_TOPIC, DATA_QOS)
+        self.done_pub = node.create_publisher(UInt64, DONE_TOPIC, DONE_QOS)
+        # Raw: the loop reads and writes CDR itself (cdr.py), which is several
+        # times cheaper than rclpy's conversion to and from Python messages.
+        self.command_sub = node.create_subscription(JointState, COMMAND_TOPIC,
+                                                    lambda _msg: None, DATA_QOS, raw=True)
+        self.waiter = SampleWaitSet(node, [self.command_sub])
+        self.missed_samples = 0
+        self.stale_commands = 0
+        self.invalid_commands = 0
+        self.samples_done = 0
+
+    # -- start-up ---------------------------------------------------------------
+
+    def wait_for_subscribers(self) -> bool:
+        """True once everyone listens; False on timeout or interruption."""
+        if not self.values["wait_for_subscribers"]:
+            return True
+        need_encoder = int(self.values["encoder_subscribers"])  # type: ignore[call-overload]
+        need_state = int(self.values["state_subscribers"])  # type: ignore[call-overload]
+        deadline = time.monotonic() + float(self.values["subscriber_timeout_s"])  # type: ignore[arg-type]
+        while time.monotonic() < deadline:
+            if (self.encoder_pub.get_subscription_count() >= need_encoder
+                    and self.state_pub.get_subscription_count() >= need_state
+                    and self.clock_pub.get_subscription_count() >= need_state
+                    and self.command_sub.get_publisher_count() >= 1):
+                return True
+            self.waiter.wait(10_000_000)
+            if self.waiter.interrupted:
+                return False
+        raise PipelineError(
+            f"stage: subscribers did not appear within {self.values['subscriber_timeout_s']} s "
+            f"(stage/encoder has {self.encoder_pub.get_subscription_count()} of "
+            f"{need_encoder}, stage/state {self.state_pub.get_subscription_count()} of "
+            f"{need_state}, controller/command publishers "
+            f"{self.command_sub.get_publisher_count()} of 1)")
+
+    # -- the loop -----------------------------------------------------------------
+
+    def _await_command(self, t_ns: int) -> tuple[float, bool]:
+        """(force, answered) for sample t_ns."""
+        timeout_ns = int(self.command_timeout_s * 1e9)
+        deadline = time.perf_counter_ns() + timeout_ns
+        sub = self.command_sub
+        waiter = self.waiter
+        while True:
+            data = take(sub)
+            while data is not None:
+                command = decode_joint_state(data, with_names=False)
+                if command.stamp_ns == t_ns:
+                    force = command.effort[0] if command.effort else math.nan
+                    if not math.isfinite(force):
+                        self.invalid_commands += 1
+                        return 0.0, True
+                    return float(force), True
+                self.stale_commands += 1
+                data = take(sub)
+            remaining = deadline - time.perf_counter_ns()
+            if remaining <= 0:
+                return 0.0, False
+            waiter.wait(remaining)
+            if waiter.interrupted:
+                return 0.0, False
+
+    def run(self) -> dict[str, Any]:
+        p = self.params
+        plant = Plant(p)
+        encoder = make_encoder(p)
+        n, dt, rate = p.samples, p.dt_s, p.sample_rate_hz
+        encoder_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
+        state_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1,
+                                      efforts=1).encode
+        latency_ns = array("q")
+        progress_every = max(1, n // PROGRESS_STEPS)
+        clock_pub, encoder_pub, state_pub = (self.clock_pub.publish, self.encoder_pub.publish,
+                                             self.state_pub.publish)
+        node = self.node
+        wall_start = time.perf_counter()
+        for k in range(n):
+            t_ns = sample_time_ns(k, rate)
+            t = k * dt
+            x = plant.position_m
+            measured = encoder.measure(x, t)
+            follow_sim_time(node, t_ns)
+            sent = time.perf_counter_ns()
+            clock_pub(encode_time_only(t_ns))
+            encoder_pub(encoder_cdr(t_ns, (measured,)))
+            force, answered = self._await_command(t_ns)
+            if self.waiter.interrupted:
+                break
+            latency_ns.append(time.perf_counter_ns() - sent)
+            if not answered:
+                self.missed_samples += 1
+            state_pub(state_cdr(t_ns, (x,), (plant.velocity_m_per_s,), (force,)))
+            plant.step(force, t, dt)
+            self.samples_done = k + 1
+            if (k + 1) % progress_every == 0 or k + 1 == n:
+                print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
+        wall_s = time.perf_counter() - wall_start
+        if not self.waiter.interrupted:
+            self.done_pub.publish(UInt64(data=self.samples_done))
+            for pub in (self.clock_pub, self.encoder_pub, self.state_pub, self.done_pub):
+                pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+        return self.summary(wall_s, latency_ns)
+
+    def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
+        ordered = sorted(latency_ns)
+
+        def pct(q: float) -> float:
+            if not ordered:
+                return math.nan
+            return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1000.0
+
+        sim_s = self.samples_done * self.params.dt_s
+        return {
+            "samples": self.samples_done,
+            "expected_samples": self.params.samples,
+            "missed_samples": self.missed_samples,
+            "stale_commands": self.stale_commands,
+            "invalid_commands": self.invalid_commands,
+            "wall_s": wall_s,
+            "simulated_s": sim_s,
+            "realtime_factor": sim_s / wall_s if wall_s > 0 else math.nan,
+            "latency_median_us": pct(0.5),
+            "latency_p99_us": pct(0.99),
+            "interrupted": self.waiter.interrupted,
+        }
+
+    def destroy(self) -> None:
+        self.waiter.destroy()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    init_and_split_args(argv)
+    stage: StageNode | None = None
+    try:
+        stage = StageNode()
+        if not stage.wait_for_subscribers():
+            return 0
+        summary = stage.run()
+        print(json.dumps({"summary": summary}), flush=True)
+        return 0
+    except (ConfigError, LogError) as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except PrecisionStageError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if stage is not None:
+            stage.destroy()
+        shutdown(stage.node if stage is not None else None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

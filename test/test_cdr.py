@@ -1,0 +1,77 @@
+"""The struct-based JointState reader agrees with rclpy's serializer."""
+
+from __future__ import annotations
+
+import pytest
+
+rclpy_serialization = pytest.importorskip("rclpy.serialization")
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from precision_stage_ros.cdr import decode_joint_state, stamp_ns  # noqa: E402
+from precision_stage_ros.errors import LogError  # noqa: E402
+
+
+@pytest.mark.parametrize(("names", "position", "velocity", "effort", "frame"), [
+    (["stage_x"], [1.25e-6], [], [], ""),
+    (["stage_x"], [1e-3], [2e-3], [0.5], "base"),
+    (["a", "bb", "ccc"], [1.0, 2.0, 3.0], [], [4.0, 5.0, 6.0], "odd"),
+    ([], [], [], [-2.5], "x" * 7),
+    (["mass_kg", "damping_n_s_per_m"], [0.45, 10.0], [], [], ""),
+])
+def test_round_trip(names, position, velocity, effort, frame):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 999_900_000
+    msg.header.frame_id = frame
+    msg.name, msg.position, msg.velocity, msg.effort = names, position, velocity, effort
+    data = rclpy_serialization.serialize_message(msg)
+    rec = decode_joint_state(data)
+    assert rec.stamp_ns == 1_999_900_000 == stamp_ns(data)
+    assert rec.name == tuple(names)
+    assert rec.position == tuple(position)
+    assert rec.velocity == tuple(velocity)
+    assert rec.effort == tuple(effort)
+
+
+def test_truncated_message_is_a_log_error():
+    msg = JointState()
+    msg.name, msg.position = ["stage_x"], [1.0, 2.0]
+    data = rclpy_serialization.serialize_message(msg)
+    with pytest.raises(LogError, match="truncated"):
+        decode_joint_state(data[:len(data) - 14])
+
+
+@pytest.mark.parametrize(("names", "p", "v", "e", "frame"), [
+    (["stage_x"], 1, 0, 0, ""),
+    (["stage_x"], 1, 1, 1, ""),
+    (["stage_x"], 0, 0, 1, ""),
+    (["mass_kg", "damping_n_s_per_m", "stiffness_n_per_m", "coulomb_friction_n",
+      "ripple_sin_1_n", "ripple_cos_1_n"], 6, 0, 0, ""),
+    (["a", "bb", "ccc", "dddd", "eeeee"], 5, 2, 3, "frame"),
+])
+def test_encoder_output_is_what_rclpy_reads(names, p, v, e, frame):
+    from precision_stage_ros.cdr import JointStateEncoder
+
+    enc = JointStateEncoder(name=names, positions=p, velocities=v, efforts=e, frame_id=frame)
+    pos, vel, eff = [0.1 * i for i in range(p)], [-1.5 * i for i in range(v)], \
+        [2.5e-3 * i for i in range(e)]
+    # rclpy leaves its padding bytes uninitialised, so compare what it reads back.
+    msg = rclpy_serialization.deserialize_message(enc.encode(12_345_600_000, pos, vel, eff),
+                                                  JointState)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 345_600_000)
+    assert msg.header.frame_id == frame
+    assert list(msg.name) == names
+    assert list(msg.position) == pos and list(msg.velocity) == vel and list(msg.effort) == eff
+
+
+def test_clock_and_uint64():
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import UInt64
+
+    from precision_stage_ros.cdr import decode_uint64, encode_time_only
+
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 3, 100_000
+    assert encode_time_only(3_000_100_000) == rclpy_serialization.serialize_message(clock)[:12]
+    back = rclpy_serialization.deserialize_message(encode_time_only(3_000_100_000), Clock)
+    assert (back.clock.sec, back.clock.nanosec) == (3, 100_000)
+    assert decode_uint64(rclpy_serialization.serialize_message(UInt64(data=20_000))) == 20_000
