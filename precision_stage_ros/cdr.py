@@ -37,7 +37,7 @@ def _endian(buf: bytes) -> str:
 def stamp_ns(buf: bytes) -> int:
     """The builtin_interfaces/Time that opens a message (Header.stamp, Clock.clock …)."""
     sec, nanosec = struct.unpack_from(_endian(buf) + "iI", buf, _HEADER)
-    return sec * 1_000_000_000 + nanosec
+    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 def _align(offset: int, size: int) -> int:

@@ -325,3 +325,27 @@ def markdown_table(node: str, schema: Sequence[ParamSpec]) -> str:
             f"{'no' if spec.read_only else 'yes'} | {spec.description} |"
         )
     return "\n".join(lines)
+
+
+def as_int(values: Mapping[str, ParamValue], name: str) -> int:
+    value = values[name]
+    assert isinstance(value, int) and not isinstance(value, bool), name
+    return value
+
+
+def as_float(values: Mapping[str, ParamValue], name: str) -> float:
+    value = values[name]
+    assert isinstance(value, (int, float)) and not isinstance(value, bool), name
+    return float(value)
+
+
+def as_bool(values: Mapping[str, ParamValue], name: str) -> bool:
+    value = values[name]
+    assert isinstance(value, bool), name
+    return value
+
+
+def as_str(values: Mapping[str, ParamValue], name: str) -> str:
+    value = values[name]
+    assert isinstance(value, str), name
+    return value

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Any, Sequence
+import time
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -23,6 +24,7 @@ from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.time import Time
+from rclpy.utilities import remove_ros_args, try_shutdown
 
 # Default topic names (relative, so a namespace or a remap moves them).
 CLOCK_TOPIC = "/clock"
@@ -65,6 +67,8 @@ STATUS_FIELDS: tuple[str, ...] = (
 )
 
 NS_PER_S = 1_000_000_000
+# The lock-step loops look at pending service requests every this many samples.
+SERVICE_POLL_SAMPLES = 50
 
 
 def sample_time_ns(k: int, sample_rate_hz: float) -> int:
@@ -84,62 +88,114 @@ def set_stamp(stamp: Any, t_ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
 
 
-def follow_sim_time(node: Node, t_ns: int) -> None:
-    """Advance the node's ROS clock to t_k.
+def drive_clock_from_samples(node: Node) -> None:
+    """Let the lock-step loop, not a /clock subscription, advance sim time.
 
-    The nodes run with use_sim_time; /clock carries exactly these stamps, but
-    taking it through the TimeSource's subscription would cost an executor
-    round per sample, so the loop sets the same time directly.
+    The nodes run with use_sim_time, and /clock carries exactly the sample
+    stamps t_k. rclpy's TimeSource would take every /clock message through a
+    subscription of its own: one more delivery per sample to each process,
+    which on a 2-core machine costs more than the whole control law, and it
+    would only be serviced by an executor the loop does not run. So the
+    subscription is dropped (the clock stays in ROS-time mode) and the loop
+    calls :func:`follow_sim_time` with the stamp of each sample instead.
     """
-    node.get_clock().set_ros_time_override(Time(nanoseconds=t_ns))
+    node._time_source.detach_node()  # noqa: SLF001
+
+
+def follow_sim_time(node: Node, t_ns: int) -> None:
+    """Advance the node's ROS clock to t_k (see :func:`drive_clock_from_samples`)."""
+    node.get_clock().set_ros_time_override(Time(nanoseconds=t_ns))  # type: ignore[attr-defined]
 
 
 class SampleWaitSet:
-    """A wait set over fixed subscriptions, the signal guard and the node's services."""
+    """A wait set over fixed subscriptions, the signal guard and the node's services.
+
+    Every entity in a wait set costs time on every wait, and the node's seven
+    parameter services would be most of them. So the per-sample waits leave
+    the services out (``with_services=False``) and the loop calls
+    :meth:`poll_services` every few samples instead; idle waits include them.
+    """
 
     def __init__(self, node: Node, subscriptions: Sequence[Subscription]):
         self._node = node
         self._subscriptions = list(subscriptions)
         self._signal_guard = SignalHandlerGuardCondition(context=node.context)
         self._services: list[Service] = []
-        self._wait_set: Any = None
+        self._data_only: Any = None
+        self._with_services: Any = None
+        self._services_only: Any = None
         self.refresh_services()
         self.interrupted = False
 
     def refresh_services(self) -> None:
         """Pick up services created after this wait set."""
+        handle = self._node.context.handle
         self._services = list(self._node.services)
-        self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0,
-                                        len(self._services), 0, self._node.context.handle)
+        n_subs, n_srvs = len(self._subscriptions), len(self._services)
+        self._data_only = _rclpy.WaitSet(n_subs, 1, 0, 0, 0, 0, handle)
+        self._with_services = _rclpy.WaitSet(n_subs, 1, 0, 0, n_srvs, 0, handle)
+        self._services_only = _rclpy.WaitSet(0, 1, 0, 0, n_srvs, 0, handle)
 
-    def wait(self, timeout_ns: int) -> list[int]:
+    def wait(self, timeout_ns: int, *, with_services: bool = True) -> list[int]:
         """Wait; return the pointers of the subscriptions that are ready.
 
         Pending service requests (parameter changes, resets) are served here,
         that is between samples, never in the middle of one.
         """
-        ws = self._wait_set
+        ws = self._with_services if with_services and self._services else self._data_only
         ws.clear_entities()
         for sub in self._subscriptions:
             ws.add_subscription(sub.handle)
+        if ws is self._with_services:
+            for srv in self._services:
+                ws.add_service(srv.handle)
+        ws.add_guard_condition(self._signal_guard.handle)
+        ws.wait(timeout_ns)
+        if self._check_interrupted(ws):
+            return []
+        if ws is self._with_services:
+            self._serve_ready(ws)
+        return ws.get_ready_entities("subscription")
+
+    def poll_services(self) -> None:
+        """Serve every request already waiting; do not block."""
+        if not self._services:
+            return
+        ws = self._services_only
+        ws.clear_entities()
         for srv in self._services:
             ws.add_service(srv.handle)
         ws.add_guard_condition(self._signal_guard.handle)
-        ws.wait(timeout_ns)
+        ws.wait(0)
+        if not self._check_interrupted(ws):
+            self._serve_ready(ws)
+
+    def _check_interrupted(self, ws: Any) -> bool:
         if self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition") or \
                 not self._node.context.ok():
             self.interrupted = True
-            return []
-        if self._services:
-            ready = ws.get_ready_entities("service")
-            if ready:
-                for srv in self._services:
-                    if srv.handle.pointer in ready:
-                        serve_one(srv)
-        return ws.get_ready_entities("subscription")
+        return self.interrupted
+
+    def _serve_ready(self, ws: Any) -> None:
+        ready = ws.get_ready_entities("service")
+        if ready:
+            for srv in self._services:
+                if srv.handle.pointer in ready:
+                    serve_one(srv)
 
     def destroy(self) -> None:
         self._signal_guard.destroy()
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float,
+               waiter: SampleWaitSet) -> bool:
+    """Poll ``predicate`` (graph state) while serving services; False on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline or waiter.interrupted:
+            return False
+        waiter.wait(5_000_000)
+    return True
 
 
 def serve_one(srv: Service) -> None:
@@ -148,14 +204,15 @@ def serve_one(srv: Service) -> None:
     An executor is not used because it would also take the node's data
     subscriptions, whose messages belong to the lock-step loop.
     """
+    srv_type: Any = srv.srv_type
     with srv.handle:
-        taken = srv.handle.service_take_request(srv.srv_type.Request)
+        taken = srv.handle.service_take_request(srv_type.Request)
     if taken is None:
         return
     request, header = taken
     if header is None:
         return
-    response = srv.callback(request, srv.srv_type.Response())
+    response = srv.callback(request, srv_type.Response())
     srv.send_response(response, header)
 
 
@@ -176,14 +233,14 @@ def init_and_split_args(argv: Sequence[str] | None) -> list[str]:
     """rclpy.init with the ROS arguments; return the rest for argparse."""
     args = list(sys.argv if argv is None else argv)
     rclpy.init(args=args)
-    return rclpy.utilities.remove_ros_args(args)[1:]
+    return remove_ros_args(args)[1:]
 
 
 def shutdown(node: Node | None) -> None:
     """Destroy the node and shut the context down; safe after a signal."""
     if node is not None:
         node.destroy_node()
-    rclpy.try_shutdown()
+    try_shutdown()
 
 
 def default_env_for_children(domain_id: int) -> dict[str, str]:

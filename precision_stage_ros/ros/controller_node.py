@@ -13,7 +13,6 @@ import sys
 import time
 from typing import Any, Mapping, Sequence
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
@@ -22,7 +21,7 @@ from ..cdr import JointStateEncoder, decode_joint_state
 from ..controller import AdaptiveController
 from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
 from ..params import ControllerParams, controller_params_from_values
-from ..schema import CONTROLLER_SCHEMA, ParamValue
+from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from .common import (
     COMMAND_TOPIC,
     DATA_QOS,
@@ -31,19 +30,22 @@ from .common import (
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
     JOINT_NAME,
+    SERVICE_POLL_SAMPLES,
     STATUS_FIELDS,
     STATUS_TOPIC,
     SampleWaitSet,
+    drive_clock_from_samples,
     follow_sim_time,
     init_and_split_args,
     sample_index,
     shutdown,
     take,
+    wait_until,
 )
 from .parameters import declare_schema, make_validator
 
 IDLE_WAIT_NS = 100_000_000
-ACK_TIMEOUT_S = 10.0
+FINISH_TIMEOUT_S = 15.0
 
 
 def _core(values: Mapping[str, ParamValue]) -> ControllerParams:
@@ -54,6 +56,7 @@ def _core(values: Mapping[str, ParamValue]) -> ControllerParams:
 class ControllerNode:
     def __init__(self, *, context: Any = None, node_name: str = "controller"):
         self.node = Node(node_name, context=context)
+        drive_clock_from_samples(self.node)
         node = self.node
         self.values: dict[str, ParamValue] = declare_schema(node, CONTROLLER_SCHEMA)
         self.params = _core(self.values)
@@ -89,10 +92,10 @@ class ControllerNode:
         """
         waiter = SampleWaitSet(self.node, [])
         try:
-            if self.values["wait_for_subscribers"]:
-                need_cmd = int(self.values["command_subscribers"])  # type: ignore[call-overload]
-                need_tel = int(self.values["telemetry_subscribers"])  # type: ignore[call-overload]
-                timeout = float(self.values["subscriber_timeout_s"])  # type: ignore[arg-type]
+            if as_bool(self.values, "wait_for_subscribers"):
+                need_cmd = as_int(self.values, "command_subscribers")
+                need_tel = as_int(self.values, "telemetry_subscribers")
+                timeout = as_float(self.values, "subscriber_timeout_s")
                 deadline = time.monotonic() + timeout
                 while not (self.command_pub.get_subscription_count() >= need_cmd
                            and self.estimates_pub.get_subscription_count() >= need_tel
@@ -129,13 +132,19 @@ class ControllerNode:
         publish_status = self.status_pub.publish
         rate = self.params.sample_rate_hz
         done = False
+        idle = True
         while not done:
-            waiter.wait(IDLE_WAIT_NS)
-            if waiter.interrupted:
-                return
+            # Mid-run, samples arrive every few hundred µs and services are
+            # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
+            data = take(encoder_sub)
+            if data is None:
+                waiter.wait(IDLE_WAIT_NS, with_services=idle)
+                if waiter.interrupted:
+                    return
+                data = take(encoder_sub)
+            idle = True
             if take(self.done_sub) is not None:
                 done = True  # answer whatever is still queued, then stop
-            data = take(encoder_sub)
             while data is not None:
                 sample = decode_joint_state(data, with_names=False)
                 t_ns = sample.stamp_ns
@@ -150,9 +159,15 @@ class ControllerNode:
                     out.force_n, out.reference_m, out.velocity_estimate_m_per_s,
                     float(out.saturated), float(out.adaptation_active))))
                 self.samples += 1
+                idle = False
+                if k % SERVICE_POLL_SAMPLES == 0:
+                    waiter.poll_services()
                 data = take(encoder_sub)
-        for pub in (self.command_pub, self.estimates_pub, self.status_pub):
-            pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+        # The logger leaves once it has every message; our writers must live
+        # until then, or the last samples could be lost in flight.
+        wait_until(lambda: self.status_pub.get_subscription_count() == 0
+                   and self.estimates_pub.get_subscription_count() == 0,
+                   FINISH_TIMEOUT_S, waiter)
 
     def destroy(self) -> None:
         if self.waiter is not None:

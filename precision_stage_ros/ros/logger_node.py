@@ -27,7 +27,7 @@ from std_msgs.msg import UInt64
 from ..cdr import stamp_ns
 from ..errors import ConfigError, LogError, PrecisionStageError
 from ..mcap_log import McapLogWriter, QosDescription
-from ..schema import LOGGER_SCHEMA
+from ..schema import LOGGER_SCHEMA, as_float, as_int, as_str
 from .common import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -39,11 +39,13 @@ from .common import (
     STATE_TOPIC,
     STATUS_TOPIC,
     SampleWaitSet,
+    drive_clock_from_samples,
     init_and_split_args,
     shutdown,
 )
 from .parameters import declare_schema
 
+BATCH_PAUSE_S = 0.005
 ROSOUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -87,10 +89,11 @@ def _describe(qos: QoSProfile) -> QosDescription:
 class LoggerNode:
     def __init__(self, *, context: Any = None, node_name: str = "logger"):
         self.node = Node(node_name, context=context)
+        drive_clock_from_samples(self.node)
         self.values = declare_schema(self.node, LOGGER_SCHEMA)
         self.writer = McapLogWriter(
-            str(self.values["output_path"]), compression=str(self.values["compression"]),
-            chunk_size_bytes=int(self.values["chunk_size_bytes"]))  # type: ignore[call-overload]
+            as_str(self.values, "output_path"), compression=as_str(self.values, "compression"),
+            chunk_size_bytes=as_int(self.values, "chunk_size_bytes"))
         self.subs: list[Any] = []
         self.channels: dict[int, tuple[int, Recorded, Any]] = {}
         for rec in RECORDED:
@@ -135,14 +138,19 @@ class LoggerNode:
             ready = self.waiter.wait(100_000_000)
             if self.waiter.interrupted:
                 break
-            for pointer in ready:
-                channel, rec, sub = self.channels[pointer]
-                self._drain(sub, channel, rec)
+            if ready:
+                # Latency does not matter here, CPU does: every wake-up of a
+                # wait set costs tens of µs, and the loop's two nodes share the
+                # machine's two cores with us. So let messages accumulate
+                # (the topics' history is DATA_DEPTH deep) and take them in batches.
+                time.sleep(BATCH_PAUSE_S)
+                for channel, rec, sub in self.channels.values():
+                    self._drain(sub, channel, rec)
             if self.expected_samples is not None:
                 if self.complete():
                     break
                 if drain_deadline is None:
-                    drain_deadline = time.monotonic() + float(self.values["drain_timeout_s"])  # type: ignore[arg-type]
+                    drain_deadline = time.monotonic() + as_float(self.values, "drain_timeout_s")
                 elif time.monotonic() > drain_deadline:
                     print(f"logger: run ended with missing messages: "
                           f"{self.writer.message_counts}", file=sys.stderr, flush=True)

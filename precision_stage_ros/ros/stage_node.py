@@ -22,7 +22,6 @@ import time
 from array import array
 from typing import Any, Sequence
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -32,7 +31,7 @@ from ..cdr import JointStateEncoder, decode_joint_state, encode_time_only
 from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
 from ..params import StageParams, stage_params_from_values
 from ..plant import Plant
-from ..schema import STAGE_SCHEMA
+from ..schema import STAGE_SCHEMA, as_bool, as_float, as_int
 from ..simulation import make_encoder
 from .common import (
     CLOCK_TOPIC,
@@ -42,29 +41,33 @@ from .common import (
     DONE_TOPIC,
     ENCODER_TOPIC,
     JOINT_NAME,
+    SERVICE_POLL_SAMPLES,
     STATE_TOPIC,
     SampleWaitSet,
+    drive_clock_from_samples,
     follow_sim_time,
     init_and_split_args,
     sample_time_ns,
     shutdown,
     take,
+    wait_until,
 )
 from .parameters import declare_schema
 
 PROGRESS_STEPS = 10
-# How long the end of the run waits for readers to acknowledge the last samples.
-ACK_TIMEOUT_S = 10.0
+# How long the end of the run waits for the other nodes to finish and leave.
+FINISH_TIMEOUT_S = 15.0
 
 
 class StageNode:
     def __init__(self, *, context: Any = None, node_name: str = "stage"):
         self.node = Node(node_name, context=context)
+        drive_clock_from_samples(self.node)
         values = declare_schema(self.node, STAGE_SCHEMA)
         self.values = values
         self.params: StageParams = stage_params_from_values(
             {s.name: values[s.name] for s in STAGE_SCHEMA if s.core})
-        self.command_timeout_s = float(values["command_timeout_s"])  # type: ignore[arg-type]
+        self.command_timeout_s = as_float(values, "command_timeout_s")
         node = self.node
         self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, DATA_QOS)
         self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
@@ -84,11 +87,11 @@ class StageNode:
 
     def wait_for_subscribers(self) -> bool:
         """True once everyone listens; False on timeout or interruption."""
-        if not self.values["wait_for_subscribers"]:
+        if not as_bool(self.values, "wait_for_subscribers"):
             return True
-        need_encoder = int(self.values["encoder_subscribers"])  # type: ignore[call-overload]
-        need_state = int(self.values["state_subscribers"])  # type: ignore[call-overload]
-        deadline = time.monotonic() + float(self.values["subscriber_timeout_s"])  # type: ignore[arg-type]
+        need_encoder = as_int(self.values, "encoder_subscribers")
+        need_state = as_int(self.values, "state_subscribers")
+        deadline = time.monotonic() + as_float(self.values, "subscriber_timeout_s")
         while time.monotonic() < deadline:
             if (self.encoder_pub.get_subscription_count() >= need_encoder
                     and self.state_pub.get_subscription_count() >= need_state
@@ -128,7 +131,7 @@ class StageNode:
             remaining = deadline - time.perf_counter_ns()
             if remaining <= 0:
                 return 0.0, False
-            waiter.wait(remaining)
+            waiter.wait(remaining, with_services=False)
             if waiter.interrupted:
                 return 0.0, False
 
@@ -145,32 +148,42 @@ class StageNode:
         clock_pub, encoder_pub, state_pub = (self.clock_pub.publish, self.encoder_pub.publish,
                                              self.state_pub.publish)
         node = self.node
+        previous_state: bytes | None = None
         wall_start = time.perf_counter()
         for k in range(n):
             t_ns = sample_time_ns(k, rate)
             t = k * dt
-            x = plant.position_m
+            x, v = plant.position_m, plant.velocity_m_per_s
             measured = encoder.measure(x, t)
-            follow_sim_time(node, t_ns)
             sent = time.perf_counter_ns()
-            clock_pub(encode_time_only(t_ns))
             encoder_pub(encoder_cdr(t_ns, (measured,)))
+            # The controller is at work now; what follows overlaps with it.
+            if previous_state is not None:
+                state_pub(previous_state)
+            clock_pub(encode_time_only(t_ns))
+            follow_sim_time(node, t_ns)
             force, answered = self._await_command(t_ns)
             if self.waiter.interrupted:
                 break
             latency_ns.append(time.perf_counter_ns() - sent)
             if not answered:
                 self.missed_samples += 1
-            state_pub(state_cdr(t_ns, (x,), (plant.velocity_m_per_s,), (force,)))
+            previous_state = state_cdr(t_ns, (x,), (v,), (force,))
             plant.step(force, t, dt)
             self.samples_done = k + 1
+            if k % SERVICE_POLL_SAMPLES == 0:
+                self.waiter.poll_services()
             if (k + 1) % progress_every == 0 or k + 1 == n:
                 print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
         wall_s = time.perf_counter() - wall_start
         if not self.waiter.interrupted:
+            if previous_state is not None:
+                state_pub(previous_state)
             self.done_pub.publish(UInt64(data=self.samples_done))
-            for pub in (self.clock_pub, self.encoder_pub, self.state_pub, self.done_pub):
-                pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+            # Leave last: once the controller and the logger have gone, they
+            # have everything; destroying our writers earlier could lose the tail.
+            wait_until(lambda: self.encoder_pub.get_subscription_count() == 0,
+                       FINISH_TIMEOUT_S, self.waiter)
         return self.summary(wall_s, latency_ns)
 
     def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
