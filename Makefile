@@ -20,7 +20,7 @@ $(STAMP): requirements/dev.txt requirements/ros-wheels.txt setup.py
 	@touch $@
 
 demo: $(STAMP)
-	$(BIN)/precision-stage simulate
+	$(BIN)/precision-stage benchmark
 
 test: $(STAMP)
 	$(BIN)/python -m mypy

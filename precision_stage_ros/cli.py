@@ -99,6 +99,71 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+class ProgressLine:
+    """Progress of one run on stderr: redrawn in place on a terminal, every
+    25 % otherwise (so CI logs stay short)."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self.tty = sys.stderr.isatty()
+        self.last_quarter = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        fraction = done / total if total else 1.0
+        if self.tty:
+            bar = "#" * int(30 * fraction)
+            end = "\n" if done >= total else ""
+            print(f"\r{self.label:>8s} [{bar:<30s}] {done}/{total} samples", end=end,
+                  file=sys.stderr, flush=True)
+        elif int(fraction * 4) > self.last_quarter:
+            self.last_quarter = int(fraction * 4)
+            print(f"{self.label:>8s}: {done}/{total} samples", file=sys.stderr, flush=True)
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from .config import default_params_file
+    from .pipeline import default_domain_id, read_result, run_pipeline
+
+    params_file = Path(args.params_file) if args.params_file else default_params_file()
+    scenario = load_scenario(params_file)  # fail fast, before any process starts
+    output_dir = Path(args.output_dir)
+    domain_id = default_domain_id()
+    if not args.json:
+        print(f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
+              f"each, ROS_DOMAIN_ID={domain_id}, logs in {output_dir}/", file=sys.stderr)
+    parts: dict[str, dict[str, object]] = {}
+    rows = []
+    runs = []
+    final = None
+    for mode in modes_for(args.mode):
+        run = run_pipeline(params_file=params_file, mode=mode,
+                           mcap_path=output_dir / f"{mode.value}.mcap", domain_id=domain_id,
+                           progress=None if args.json else ProgressLine(mode_label(mode)))
+        _, result = read_result(run.mcap, settling_time_s=args.settling_time)
+        summary = run.stage_summary
+        part = result_dict(result.metrics, result.estimate_names, result.final_estimates)
+        part.update(realtime_factor=summary["realtime_factor"], mcap=str(run.mcap),
+                    missed_samples=summary["missed_samples"],
+                    latency_median_us=summary["latency_median_us"],
+                    latency_p99_us=summary["latency_p99_us"])
+        parts[mode.value] = part
+        rows.append((mode, result.metrics))
+        runs.append((mode, run))
+        if mode is ControlMode.ADAPTIVE:
+            final = result.final_estimates
+    if args.json:
+        print(json.dumps(parts, indent=2))
+        return EXIT_OK
+    print_table(rows, final)
+    for mode, run in runs:
+        s = run.stage_summary
+        print(f"{mode_label(mode):>8s}: real-time factor {s['realtime_factor']:.3f}, "
+              f"round trip median {s['latency_median_us']:.0f} us, "
+              f"p99 {s['latency_p99_us']:.0f} us, missed samples {s['missed_samples']}, "
+              f"log {run.mcap}")
+    return EXIT_OK
+
+
 def cmd_params(args: argparse.Namespace) -> int:
     nodes = [args.node] if args.node else list(SCHEMAS)
     print("\n\n".join(markdown_table(node, SCHEMAS[node]) for node in nodes))
@@ -120,6 +185,18 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
                      metavar="S", help="start of the RMS/peak window (default 0.2 s)")
     sim.set_defaults(func=cmd_simulate)
+
+    bench = sub.add_parser("benchmark", help="the closed loop over ROS 2, three processes "
+                           "per mode; metrics read back from the MCAP logs")
+    bench.add_argument("--params-file", metavar="F",
+                       help="ROS 2 params file (default: the bundled benchmark)")
+    bench.add_argument("--output-dir", metavar="DIR", default="benchmark-logs",
+                       help="where fixed.mcap and adaptive.mcap go (default: benchmark-logs)")
+    bench.add_argument("--mode", choices=MODE_CHOICES, default="both")
+    bench.add_argument("--json", action="store_true", help="print the results as JSON")
+    bench.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
+                       metavar="S", help="start of the RMS/peak window (default 0.2 s)")
+    bench.set_defaults(func=cmd_benchmark)
 
     par = sub.add_parser("params", help="print the parameter tables (Markdown)")
     par.add_argument("node", nargs="?", choices=sorted(SCHEMAS))

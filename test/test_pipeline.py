@@ -1,0 +1,104 @@
+"""Wiring: the real node executables over DDS, checked through the MCAP they leave."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from precision_stage_ros.config import default_params_file, load_scenario  # noqa: E402
+from precision_stage_ros.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.modes import ControlMode  # noqa: E402
+from precision_stage_ros.pipeline import (  # noqa: E402
+    COMMAND,
+    ENCODER,
+    ESTIMATES,
+    STATE,
+    STATUS,
+    logged_result,
+    run_pipeline,
+)
+from precision_stage_ros.simulation import simulate  # noqa: E402
+
+from .ros_helpers import fastdds_shm_files, my_children  # noqa: E402
+
+SHORT_S = 0.05
+PER_SAMPLE_TOPICS = ("/clock", ENCODER, STATE, COMMAND, ESTIMATES, STATUS)
+
+
+@pytest.fixture
+def no_leftovers():
+    """Every run must end with no child process and no new Fast DDS file."""
+    before = fastdds_shm_files()
+    yield
+    assert my_children() == []
+    assert fastdds_shm_files() - before == set()
+
+
+def _domain() -> int:
+    import os
+
+    return int(os.environ["ROS_DOMAIN_ID"])
+
+
+@pytest.mark.parametrize("mode", list(ControlMode), ids=str)
+def test_short_run_matches_the_core_sample_for_sample(tmp_path, mode, no_leftovers):
+    result = run_pipeline(params_file=default_params_file(), mode=mode,
+                          mcap_path=tmp_path / "run.mcap", domain_id=_domain(),
+                          overrides={"stage": {"duration_s": SHORT_S}})
+    scenario = load_scenario(overrides={"stage": {"duration_s": SHORT_S}})
+    trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
+                     record_estimates=True)
+    n = scenario.stage.samples
+    assert result.stage_summary["samples"] == n
+    assert result.stage_summary["missed_samples"] == 0
+
+    log = read_log(result.mcap)
+    for topic in PER_SAMPLE_TOPICS:
+        assert log.counts[topic] == n, topic
+    assert log.counts["/stage/done"] == 1
+    command = log.joint_states(COMMAND)
+    encoder = log.joint_states(ENCODER)
+    state = log.joint_states(STATE)
+    estimates = log.joint_states(ESTIMATES)
+    # One message per sample, stamped t_k, in order.
+    expected_stamps = np.arange(n, dtype=np.int64) * 100_000
+    for series in (command, encoder, state, estimates):
+        assert np.array_equal(series.stamp_ns, expected_stamps)
+    np.testing.assert_allclose(command.effort[:, 0], trace.force_n, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(encoder.position[:, 0], trace.measured_position_m, rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(state.position[:, 0], trace.true_position_m, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state.effort[:, 0], trace.force_n, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(estimates.position, trace.estimates, rtol=0, atol=1e-12)
+    assert estimates.names == scenario.controller.estimate_names
+
+
+def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, no_leftovers):
+    result = run_pipeline(params_file=default_params_file(), mode=ControlMode.ADAPTIVE,
+                          mcap_path=tmp_path / "adaptive.mcap", domain_id=_domain())
+    log = read_log(result.mcap)
+    for topic in PER_SAMPLE_TOPICS:
+        assert log.counts[topic] == 20_000, topic
+    logged = logged_result(log)
+    for key in ("rms_error_um", "peak_error_um", "max_force_n"):
+        assert round(getattr(logged.metrics, key), 3) == pytest.approx(
+            reference_data["adaptive"][key], abs=1e-9)
+    assert logged.final_estimates == pytest.approx(reference_data["final_adaptive_estimates"],
+                                                   rel=1e-6)
+    assert result.stage_summary["realtime_factor"] > 0  # reported, not judged here
+
+
+def test_rosbags_reads_every_topic(tmp_path, no_leftovers):
+    rosbags = pytest.importorskip("rosbags.highlevel")
+    result = run_pipeline(params_file=default_params_file(), mode=ControlMode.FIXED,
+                          mcap_path=tmp_path / "run.mcap", domain_id=_domain(),
+                          overrides={"stage": {"duration_s": 0.01}})
+    with rosbags.AnyReader([result.mcap]) as reader:
+        counts: dict[str, int] = {}
+        for connection, _t, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    for topic in PER_SAMPLE_TOPICS:
+        assert counts[topic] == 100
