@@ -18,6 +18,8 @@ from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+RCLError = _rclpy.RCLError
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerGuardCondition
@@ -227,6 +229,11 @@ def take_with_info(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:
     with sub.handle:
         taken = sub.handle.take_message(sub.msg_type, sub.raw)
     return taken
+
+
+def interrupted_by_shutdown(node: Node, exc: Exception) -> bool:
+    """True when ``exc`` only means a signal shut the context down mid-call."""
+    return isinstance(exc, RCLError) and not node.context.ok()
 
 
 def init_and_split_args(argv: Sequence[str] | None) -> list[str]:

@@ -33,10 +33,12 @@ from .common import (
     SERVICE_POLL_SAMPLES,
     STATUS_FIELDS,
     STATUS_TOPIC,
+    RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
     init_and_split_args,
+    interrupted_by_shutdown,
     sample_index,
     shutdown,
     take,
@@ -190,6 +192,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 0
+    except RCLError as exc:
+        # A signal shut the context down in the middle of a call: a clean stop.
+        if ctrl is not None and interrupted_by_shutdown(ctrl.node, exc):
+            return 0
+        raise
     finally:
         if ctrl is not None:
             ctrl.destroy()

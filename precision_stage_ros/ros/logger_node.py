@@ -38,9 +38,11 @@ from .common import (
     ESTIMATES_TOPIC,
     STATE_TOPIC,
     STATUS_TOPIC,
+    RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
     init_and_split_args,
+    interrupted_by_shutdown,
     shutdown,
 )
 from .parameters import declare_schema
@@ -179,6 +181,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 0
+    except RCLError as exc:
+        # A signal shut the context down in the middle of a call: a clean stop.
+        if logger is not None and interrupted_by_shutdown(logger.node, exc):
+            return 0
+        raise
     finally:
         if logger is not None:
             logger.close()

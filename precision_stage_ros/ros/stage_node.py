@@ -43,16 +43,18 @@ from .common import (
     JOINT_NAME,
     SERVICE_POLL_SAMPLES,
     STATE_TOPIC,
+    RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
     init_and_split_args,
+    interrupted_by_shutdown,
     sample_time_ns,
     shutdown,
     take,
     wait_until,
 )
-from .parameters import declare_schema
+from .parameters import declare_schema, make_validator
 
 PROGRESS_STEPS = 10
 # How long the end of the run waits for the other nodes to finish and leave.
@@ -68,6 +70,13 @@ class StageNode:
         self.params: StageParams = stage_params_from_values(
             {s.name: values[s.name] for s in STAGE_SCHEMA if s.core})
         self.command_timeout_s = as_float(values, "command_timeout_s")
+        # Only command_timeout_s is dynamic; a float store is atomic, and the
+        # loop reads it once per sample, so a change applies at a sample boundary.
+        self.node.add_on_set_parameters_callback(make_validator(
+            STAGE_SCHEMA, lambda: self.values,
+            lambda v: stage_params_from_values({s.name: v[s.name] for s in STAGE_SCHEMA
+                                                if s.core}),
+            self._accept))
         node = self.node
         self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, DATA_QOS)
         self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
@@ -82,6 +91,10 @@ class StageNode:
         self.stale_commands = 0
         self.invalid_commands = 0
         self.samples_done = 0
+
+    def _accept(self, changes: dict[str, Any]) -> None:
+        self.values = {**self.values, **changes}
+        self.command_timeout_s = as_float(self.values, "command_timeout_s")
 
     # -- start-up ---------------------------------------------------------------
 
@@ -140,16 +153,42 @@ class StageNode:
         plant = Plant(p)
         encoder = make_encoder(p)
         n, dt, rate = p.samples, p.dt_s, p.sample_rate_hz
+        latency_ns = array("q")
+        wall_start = time.perf_counter()
+        wall_s = 0.0
+        try:
+            last_state = self._loop(n, dt, rate, plant, encoder, latency_ns)
+            wall_s = time.perf_counter() - wall_start
+            if not self.waiter.interrupted:
+                self._finish(last_state)
+        except RCLError as exc:
+            # A signal can shut the context down between our checks and a publish.
+            if not interrupted_by_shutdown(self.node, exc):
+                raise
+            self.waiter.interrupted = True
+        wall_s = wall_s or time.perf_counter() - wall_start
+        return self.summary(wall_s, latency_ns)
+
+    def _finish(self, last_state: bytes | None) -> None:
+        if last_state is not None:
+            self.state_pub.publish(last_state)
+        self.done_pub.publish(UInt64(data=self.samples_done))
+        # Leave last: once the controller and the logger have gone, they have
+        # everything; destroying our writers earlier could lose the tail.
+        wait_until(lambda: self.encoder_pub.get_subscription_count() == 0,
+                   FINISH_TIMEOUT_S, self.waiter)
+
+    def _loop(self, n: int, dt: float, rate: float, plant: Plant, encoder: Any,
+              latency_ns: Any) -> bytes | None:
+        """The samples; returns the last state message, not yet published."""
         encoder_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
         state_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1,
                                       efforts=1).encode
-        latency_ns = array("q")
         progress_every = max(1, n // PROGRESS_STEPS)
         clock_pub, encoder_pub, state_pub = (self.clock_pub.publish, self.encoder_pub.publish,
                                              self.state_pub.publish)
         node = self.node
         previous_state: bytes | None = None
-        wall_start = time.perf_counter()
         for k in range(n):
             t_ns = sample_time_ns(k, rate)
             t = k * dt
@@ -175,16 +214,7 @@ class StageNode:
                 self.waiter.poll_services()
             if (k + 1) % progress_every == 0 or k + 1 == n:
                 print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
-        wall_s = time.perf_counter() - wall_start
-        if not self.waiter.interrupted:
-            if previous_state is not None:
-                state_pub(previous_state)
-            self.done_pub.publish(UInt64(data=self.samples_done))
-            # Leave last: once the controller and the logger have gone, they
-            # have everything; destroying our writers earlier could lose the tail.
-            wait_until(lambda: self.encoder_pub.get_subscription_count() == 0,
-                       FINISH_TIMEOUT_S, self.waiter)
-        return self.summary(wall_s, latency_ns)
+        return previous_state
 
     def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
         ordered = sorted(latency_ns)

@@ -1,0 +1,54 @@
+"""SIGINT or SIGTERM mid-run: every node exits 0, the log is finished, no DDS files stay."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from precision_stage_ros.config import default_params_file  # noqa: E402
+from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
+
+from .ros_helpers import fastdds_shm_files  # noqa: E402
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_mid_run_shuts_down_cleanly(tmp_path, sig):
+    from mcap.reader import make_reader
+
+    before = fastdds_shm_files()
+    env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+    params = default_params_file()
+    log = tmp_path / "run.mcap"
+    procs = {
+        "logger": subprocess.Popen(node_command("logger", params, {"output_path": str(log)}),
+                                   env=env, stderr=subprocess.PIPE),
+        "controller": subprocess.Popen(node_command("controller", params), env=env,
+                                       stderr=subprocess.PIPE),
+        "stage": subprocess.Popen(node_command("stage", params, {"duration_s": 5.0}), env=env,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE),
+    }
+    try:
+        first = json.loads(procs["stage"].stdout.readline())  # the run is under way
+        assert first["progress"] > 0
+        for proc in procs.values():
+            proc.send_signal(sig)
+        codes = {name: proc.wait(timeout=30) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert codes == {"logger": 0, "controller": 0, "stage": 0}, {
+        name: proc.stderr.read().decode()[-500:] for name, proc in procs.items()}
+    with log.open("rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()  # present only when the file was finished
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count > 0
+    assert fastdds_shm_files() - before == set()
