@@ -7,6 +7,7 @@ one, the latest stamp seen), so a log replays in simulated time.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import Any, NamedTuple, Sequence
@@ -48,6 +49,7 @@ from .common import (
 from .parameters import declare_schema
 
 BATCH_PAUSE_S = 0.005
+LOGGER_NICENESS = 10
 ROSOUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -168,6 +170,12 @@ class LoggerNode:
 
 def main(argv: Sequence[str] | None = None) -> int:
     init_and_split_args(argv)
+    try:
+        # The loop's two nodes set the pace; the logger only has to keep up
+        # on average, so on a contended machine it should yield the CPU first.
+        os.nice(LOGGER_NICENESS)
+    except OSError:
+        pass
     logger: LoggerNode | None = None
     try:
         logger = LoggerNode()
