@@ -77,6 +77,30 @@ def decode_joint_state(buf: bytes, *, with_names: bool = True) -> JointStateReco
     return JointStateRecord(sec * 1_000_000_000 + nanosec, tuple(names), *arrays)
 
 
+def joint_state_layout(buf: bytes) -> list[tuple[int, int]] | None:
+    """(offset, count) of position, velocity and effort in a little-endian JointState."""
+    if len(buf) < _HEADER or buf[1] != 1:
+        return None
+    (frame_len,) = struct.unpack_from("<I", buf, _HEADER + 8)
+    offset = _align(_HEADER + 12 + frame_len, 4)
+    (count,) = struct.unpack_from("<I", buf, offset)
+    offset += 4
+    for _ in range(count):
+        offset = _align(offset, 4)
+        (length,) = struct.unpack_from("<I", buf, offset)
+        offset += 4 + length
+    layout = []
+    for _ in range(3):
+        offset = _align(offset, 4)
+        (count,) = struct.unpack_from("<I", buf, offset)
+        offset += 4
+        if count:
+            offset = _align(offset, 8)
+        layout.append((offset, count))
+        offset += 8 * count
+    return layout
+
+
 class JointStateEncoder:
     """Serialize JointStates of one fixed shape (names, array lengths) fast.
 

@@ -84,8 +84,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     traces = []
     for mode in modes_for(args.mode):
         trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
-                         record_estimates=args.csv is not None)
+                         record_estimates=args.csv is not None or args.mcap is not None)
         traces.append((mode, trace))
+        if args.mcap is not None:
+            from .offline_log import write_simulation_log
+
+            target = Path(args.mcap)
+            if args.mode == "both":
+                target = target.with_name(f"{target.stem}-{mode.value}{target.suffix}")
+            write_simulation_log(target, scenario.with_mode(mode), trace)
     if args.csv is not None:
         write_trace_csv(Path(args.csv), traces)
     rows = [(mode, tr.metrics(args.settling_time)) for mode, tr in traces]
@@ -182,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--mode", choices=MODE_CHOICES, default="both")
     sim.add_argument("--json", action="store_true", help="print the metrics as JSON")
     sim.add_argument("--csv", metavar="F", help="write every sample to a CSV file")
+    sim.add_argument("--mcap", metavar="F",
+                     help="write the run as an MCAP log, like the ROS logger's (one mode only; "
+                     "with --mode both, F gets the mode inserted: F-fixed.mcap, …)")
     sim.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
                      metavar="S", help="start of the RMS/peak window (default 0.2 s)")
     sim.set_defaults(func=cmd_simulate)

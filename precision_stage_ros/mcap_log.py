@@ -7,15 +7,17 @@ out with ``raw=True``, and the reader decodes this package's JointStates with
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Iterable, Mapping
 
 import numpy as np
 
-from .cdr import decode_joint_state
+from .cdr import decode_joint_state, joint_state_layout
 from .errors import LogError
 from .msgdef import concatenated_definition
 
@@ -70,6 +72,10 @@ class McapLogWriter:
         self._sequence: dict[int, int] = {}
         self.message_counts: dict[str, int] = {}
         self._topic_of: dict[int, str] = {}
+        self._types: dict[str, str] = {}
+        self._qos: dict[str, str] = {}
+        self.first_log_time_ns: int | None = None
+        self.last_log_time_ns: int | None = None
         self.closed = False
 
     def _guard(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
@@ -92,6 +98,8 @@ class McapLogWriter:
                                       metadata)
         self._sequence[channel_id] = 0
         self._topic_of[channel_id] = topic
+        self._types[topic] = type_name
+        self._qos[topic] = metadata["offered_qos_profiles"]
         self.message_counts[topic] = 0
         return channel_id
 
@@ -102,16 +110,48 @@ class McapLogWriter:
                     log_time_ns if publish_time_ns is None else publish_time_ns, seq)
         self._sequence[channel_id] = seq + 1
         self.message_counts[self._topic_of[channel_id]] += 1
+        if self.first_log_time_ns is None or log_time_ns < self.first_log_time_ns:
+            self.first_log_time_ns = log_time_ns
+        if self.last_log_time_ns is None or log_time_ns > self.last_log_time_ns:
+            self.last_log_time_ns = log_time_ns
 
     def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
         self._guard(self._writer.add_metadata, name, dict(values))
 
+    def add_parameters(self, node: str, values: Mapping[str, object]) -> None:
+        """One node's parameters as a metadata record (values JSON-encoded)."""
+        self.add_metadata(node, {name: json.dumps(value) for name, value in values.items()})
+
+    def rosbag2_metadata_yaml(self) -> str:
+        """rosbag2's BagMetadata, as its MCAP storage plugin stores it."""
+        start = self.first_log_time_ns or 0
+        duration = (self.last_log_time_ns or 0) - start
+        total = sum(self.message_counts.values())
+        lines = ["version: 9", "storage_identifier: mcap", "duration:",
+                 f"  nanoseconds: {duration}", "starting_time:",
+                 f"  nanoseconds_since_epoch: {start}", f"message_count: {total}",
+                 "topics_with_message_count:"]
+        for topic, count in self.message_counts.items():
+            qos = json.dumps(self._qos[topic])  # a YAML double-quoted scalar
+            lines += ["  - topic_metadata:", f"      name: {topic}",
+                      f"      type: {self._types[topic]}", "      serialization_format: cdr",
+                      f"      offered_qos_profiles: {qos}", '      type_description_hash: ""',
+                      f"    message_count: {count}"]
+        lines += ['compression_format: ""', 'compression_mode: ""', "relative_file_paths:",
+                  f"  - {self.path.name}", "files:", f"  - path: {self.path.name}",
+                  "    starting_time:", f"      nanoseconds_since_epoch: {start}",
+                  "    duration:", f"      nanoseconds: {duration}",
+                  f"    message_count: {total}", "custom_data: ~", "ros_distro: jazzy"]
+        return "\n".join(lines) + "\n"
+
     def close(self) -> None:
-        """Finish the file: last chunk, summary and indices."""
+        """Finish the file: rosbag2 metadata, last chunk, summary and indices."""
         if self.closed:
             return
         self.closed = True
         try:
+            self._guard(self._writer.add_metadata, "rosbag2",
+                        {"serialized_metadata": self.rosbag2_metadata_yaml()})
             self._guard(self._writer.finish)
         finally:
             self._file.flush()
@@ -124,7 +164,7 @@ class McapLogWriter:
 
 @dataclass(kw_only=True)
 class JointStateSeries:
-    """One JointState topic as arrays, in arrival order."""
+    """One JointState topic as arrays, in file order."""
 
     stamp_ns: np.ndarray
     names: tuple[str, ...]
@@ -152,13 +192,26 @@ class LoggedRun:
     counts: dict[str, int] = field(default_factory=dict)
     series: dict[str, JointStateSeries] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    used_summary: bool = True
+    complete: bool = True
+    """False when the file ended early (no summary): it was read up to its last whole chunk."""
+    problem: str = ""
+
+    def parameters(self, node: str) -> dict[str, object]:
+        """A node's logged parameters (metadata record ``node``)."""
+        record = self.metadata.get(node)
+        if record is None:
+            raise LogError(f"log {str(self.path)!r} records no parameters for node {node!r}")
+        try:
+            return {name: json.loads(text) for name, text in record.items()}
+        except ValueError as exc:
+            raise LogError(f"log {str(self.path)!r}: parameters of {node!r} are not "
+                           f"JSON: {exc}") from None
 
     def joint_states(self, topic: str) -> JointStateSeries:
         try:
             return self.series[topic]
         except KeyError:
-            raise LogError(f"log {str(self.path)!r} has no topic {topic!r} "
+            raise LogError(f"log {str(self.path)!r} has no {topic} messages "
                            f"(topics: {', '.join(sorted(self.topics)) or 'none'})") from None
 
 
@@ -174,44 +227,90 @@ def _stack(rows: list[tuple[float, ...]]) -> np.ndarray:
     return out
 
 
+def _joint_states(datas: list[bytes]) -> JointStateSeries:
+    """Decode many JointStates: one numpy view when they share a layout, else one by one."""
+    first = decode_joint_state(datas[0])
+    length = len(datas[0])
+    layout = joint_state_layout(datas[0])
+    if layout is not None and all(len(d) == length for d in datas):
+        blob = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), length)
+        prefix_end = layout[0][0]
+        if (blob[:, 12:prefix_end] == blob[0, 12:prefix_end]).all():
+            sec = blob[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+            nsec = blob[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+            arrays = [blob[:, off:off + 8 * count].copy().view("<f8") if count
+                      else np.zeros((len(datas), 0)) for off, count in layout]
+            return JointStateSeries(stamp_ns=sec * 1_000_000_000 + nsec, names=first.name,
+                                    position=arrays[0], velocity=arrays[1], effort=arrays[2])
+    records = [decode_joint_state(d, with_names=False) for d in datas]
+    return JointStateSeries(
+        stamp_ns=np.array([r.stamp_ns for r in records], dtype=np.int64), names=first.name,
+        position=_stack([r.position for r in records]),
+        velocity=_stack([r.velocity for r in records]),
+        effort=_stack([r.effort for r in records]))
+
+
 def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> LoggedRun:
-    """Read the JointState topics of a log (all of them unless ``topics``)."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    """Read a log by scanning it front to back.
+
+    A scan needs no summary, so a file whose writer was killed reads up to its
+    last whole chunk (``complete`` is then False and ``problem`` says why).
+    """
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, Footer, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
 
     path = Path(path)
     wanted = None if topics is None else set(topics)
-    run = LoggedRun(path=path)
-    rows: dict[str, dict[str, list[Any]]] = {}
+    run = LoggedRun(path=path, complete=False)
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    data: dict[int, list[bytes]] = {}
     try:
         handle = path.open("rb")
     except OSError as exc:
         raise LogError(f"cannot read log {str(path)!r}: {exc.strerror}") from None
     with handle:
+        reader = StreamReader(handle, skip_magic=False, emit_chunks=False)
         try:
-            reader = make_reader(handle)
-            for schema, channel, message in reader.iter_messages():
-                run.topics[channel.topic] = schema.name if schema is not None else ""
-                run.counts[channel.topic] = run.counts.get(channel.topic, 0) + 1
-                if schema is None or schema.name != JOINT_STATE:
-                    continue
-                if wanted is not None and channel.topic not in wanted:
-                    continue
-                rec = decode_joint_state(message.data, with_names=channel.topic not in rows)
-                cols = rows.get(channel.topic)
-                if cols is None:
-                    cols = rows[channel.topic] = {"stamp": [], "names": [rec.name], "p": [],
-                                                  "v": [], "e": []}
-                cols["stamp"].append(rec.stamp_ns)
-                cols["p"].append(rec.position)
-                cols["v"].append(rec.velocity)
-                cols["e"].append(rec.effort)
-            for record in reader.iter_metadata():
-                run.metadata[record.name] = dict(record.metadata)
-        except (McapError, ValueError, EOFError) as exc:
-            raise LogError(f"{str(path)!r} is not a readable MCAP file: {exc}") from None
-    for topic, cols in rows.items():
-        run.series[topic] = JointStateSeries(
-            stamp_ns=np.array(cols["stamp"], dtype=np.int64), names=cols["names"][0],
-            position=_stack(cols["p"]), velocity=_stack(cols["v"]), effort=_stack(cols["e"]))
+            for record in reader.records:
+                if isinstance(record, Message):
+                    bucket = data.get(record.channel_id)
+                    if bucket is not None:
+                        bucket.append(record.data)
+                    elif record.channel_id in channels:
+                        run.counts[channels[record.channel_id][0]] += 1
+                elif isinstance(record, Channel):
+                    if record.id in channels:
+                        continue  # repeated in the summary section
+                    type_name = schemas.get(record.schema_id, "")
+                    channels[record.id] = (record.topic, type_name)
+                    run.topics[record.topic] = type_name
+                    run.counts.setdefault(record.topic, 0)
+                    if type_name == JOINT_STATE and (wanted is None or record.topic in wanted):
+                        data[record.id] = []
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Metadata):
+                    run.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Footer):
+                    run.complete = True
+        except InvalidMagic:
+            raise LogError(f"{str(path)!r} is not an MCAP file") from None
+        except (McapError, EOFError, ValueError, struct.error, OSError) as exc:
+            if not channels:
+                raise LogError(f"{str(path)!r} is not a readable MCAP file: "
+                               f"{exc or type(exc).__name__}") from None
+            run.problem = f"the file ends early ({exc or type(exc).__name__})"
+        except Exception as exc:  # zstd/lz4 errors on a cut chunk have their own types
+            if not channels or "compress" not in type(exc).__module__ + str(exc).lower():
+                raise LogError(f"{str(path)!r} is not a readable MCAP file: {exc}") from None
+            run.problem = f"the file ends early ({exc})"
+    if not run.complete and not run.problem:
+        run.problem = "the file has no footer"
+    for channel_id, datas in data.items():
+        topic = channels[channel_id][0]
+        run.counts[topic] += len(datas)
+        if datas:
+            run.series[topic] = _joint_states(datas)
     return run

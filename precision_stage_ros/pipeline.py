@@ -31,12 +31,7 @@ NODE_MODULES = {
     "controller": "precision_stage_ros.ros.controller_node",
     "logger": "precision_stage_ros.ros.logger_node",
 }
-# Topic names as the logger records them (fully qualified).
-ENCODER = "/stage/encoder"
-STATE = "/stage/state"
-COMMAND = "/controller/command"
-ESTIMATES = "/controller/estimates"
-STATUS = "/controller/status"
+from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS  # noqa: E402
 
 Progress = Callable[[int, int], None]
 
@@ -204,8 +199,9 @@ def logged_result(run: LoggedRun, *,
                        f"{len(status)} status messages")
     # t_k = k·dt exactly as the controller computed it: from the sample index.
     k = status.column("sample_index")
-    rate_hz = float(run.metadata.get("controller", {}).get("sample_rate_hz", "nan"))
-    if not np.isfinite(rate_hz):
+    if "controller" in run.metadata:
+        rate_hz = float(run.parameters("controller")["sample_rate_hz"])  # type: ignore[arg-type]
+    else:
         dt_ns = np.diff(status.stamp_ns)
         rate_hz = 1e9 / float(np.median(dt_ns)) if dt_ns.size else 1.0
     time_s = k * (1.0 / rate_hz)

@@ -43,6 +43,7 @@ class SimulationTrace:
     force_n: np.ndarray
     unsaturated_force_n: np.ndarray
     sliding_error_m_per_s: np.ndarray
+    velocity_estimate_m_per_s: np.ndarray
     saturated: np.ndarray
     adaptation_active: np.ndarray
     estimates: np.ndarray | None
@@ -66,18 +67,19 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
     n = stage.samples
     dt = stage.dt_s
     cols = {name: array("d", bytes(8 * n)) for name in (
-        "time", "ref", "meas", "x", "v", "e", "u", "uraw", "s")}
+        "time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat")}
     sat = bytearray(n)
     act = bytearray(n)
     est: list[list[float]] | None = [] if record_estimates else None
     time_c, ref_c, meas_c, x_c, v_c = cols["time"], cols["ref"], cols["meas"], cols["x"], cols["v"]
     e_c, u_c, uraw_c, s_c = cols["e"], cols["u"], cols["uraw"], cols["s"]
+    vhat_c = cols["vhat"]
     measure, step_controller, step_plant = encoder.measure, controller.step, plant.step
     for k in range(n):
         t = k * dt
         x = plant.position_m
         q_m = measure(x, t)
-        u, u_raw, e, s, q_d, _, saturated, adapted = step_controller(k, q_m)
+        u, u_raw, e, s, q_d, v_hat, saturated, adapted = step_controller(k, q_m)
         time_c[k] = t
         x_c[k] = x
         v_c[k] = plant.velocity_m_per_s
@@ -87,6 +89,7 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
         u_c[k] = u
         uraw_c[k] = u_raw
         s_c[k] = s
+        vhat_c[k] = v_hat
         sat[k] = saturated
         act[k] = adapted
         if est is not None:
@@ -98,6 +101,7 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
         true_velocity_m_per_s=np.frombuffer(v_c), error_m=np.frombuffer(e_c),
         force_n=np.frombuffer(u_c), unsaturated_force_n=np.frombuffer(uraw_c),
         sliding_error_m_per_s=np.frombuffer(s_c),
+        velocity_estimate_m_per_s=np.frombuffer(vhat_c),
         saturated=np.frombuffer(bytes(sat), dtype=np.uint8).astype(bool),
         adaptation_active=np.frombuffer(bytes(act), dtype=np.uint8).astype(bool),
         estimates=None if est is None else np.array(est, dtype=float).reshape(n, -1),

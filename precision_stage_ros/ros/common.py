@@ -28,21 +28,13 @@ from rclpy.subscription import Subscription
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
-# Default topic names (relative, so a namespace or a remap moves them).
-CLOCK_TOPIC = "/clock"
-ENCODER_TOPIC = "stage/encoder"
-STATE_TOPIC = "stage/state"
-DONE_TOPIC = "stage/done"
-COMMAND_TOPIC = "controller/command"
-ESTIMATES_TOPIC = "controller/estimates"
-STATUS_TOPIC = "controller/status"
+from ..topics import NS_PER_S
 
 # Reliable, keep-last with a deep history. Measured here, keep-all costs
 # ~490 µs per round trip against ~110-190 µs for keep-last, so keep-all would
 # cap the loop far below real time. The lock-step topics never have more than
 # one sample in flight; only the logger could fall behind, and it would have
-# to lag by DATA_DEPTH samples to lose one. It checks the stamps for gaps
-# and reports any (see logger_node.py).
+# to lag by DATA_DEPTH samples to lose one. It counts what it gets.
 DATA_DEPTH = 20_000
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -52,34 +44,8 @@ DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-# The joint name in every JointState this package publishes.
-JOINT_NAME = "stage_x"
-
-# controller/status is a named vector; this is its layout.
-STATUS_FIELDS: tuple[str, ...] = (
-    "sample_index",
-    "error_m",
-    "sliding_error_m_per_s",
-    "unsaturated_force_n",
-    "force_n",
-    "reference_m",
-    "velocity_estimate_m_per_s",
-    "saturated",
-    "adaptation_active",
-)
-
-NS_PER_S = 1_000_000_000
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50
-
-
-def sample_time_ns(k: int, sample_rate_hz: float) -> int:
-    """t_k in integer nanoseconds (exact for rates that divide 1 GHz)."""
-    return int(round(k * NS_PER_S / sample_rate_hz))
-
-
-def sample_index(t_ns: int, sample_rate_hz: float) -> int:
-    return int(round(t_ns * sample_rate_hz / NS_PER_S))
 
 
 def stamp_ns(stamp: Any) -> int:

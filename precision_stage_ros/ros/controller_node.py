@@ -22,29 +22,32 @@ from ..controller import AdaptiveController
 from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
 from ..params import ControllerParams, controller_params_from_values
 from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
-from .common import (
+from ..topics import (
     COMMAND_TOPIC,
-    DATA_QOS,
-    DONE_QOS,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
     JOINT_NAME,
-    SERVICE_POLL_SAMPLES,
     STATUS_FIELDS,
     STATUS_TOPIC,
+    sample_index,
+    status_vector,
+)
+from .common import (
+    DATA_QOS,
+    DONE_QOS,
+    SERVICE_POLL_SAMPLES,
     RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
     init_and_split_args,
     interrupted_by_shutdown,
-    sample_index,
     shutdown,
     take,
     wait_until,
 )
-from .parameters import declare_schema, make_validator
+from .parameters import declare_schema, make_validator, publish_snapshot
 
 IDLE_WAIT_NS = 100_000_000
 FINISH_TIMEOUT_S = 15.0
@@ -70,6 +73,7 @@ class ControllerNode:
         self.command_pub = node.create_publisher(JointState, COMMAND_TOPIC, DATA_QOS)
         self.estimates_pub = node.create_publisher(JointState, ESTIMATES_TOPIC, DATA_QOS)
         self.status_pub = node.create_publisher(JointState, STATUS_TOPIC, DATA_QOS)
+        self.snapshot_pub = publish_snapshot(node)
         self.encoder_sub: Any = None
         self.done_sub: Any = None
         self.waiter: SampleWaitSet | None = None
@@ -156,10 +160,10 @@ class ControllerNode:
                 publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
                 follow_sim_time(node, t_ns)
                 publish_estimates(estimates_cdr(t_ns, self.core.estimates))
-                publish_status(status_cdr(t_ns, (
-                    float(k), out.error_m, out.sliding_error_m_per_s, out.unsaturated_force_n,
+                publish_status(status_cdr(t_ns, status_vector(
+                    k, out.error_m, out.sliding_error_m_per_s, out.unsaturated_force_n,
                     out.force_n, out.reference_m, out.velocity_estimate_m_per_s,
-                    float(out.saturated), float(out.adaptation_active))))
+                    out.saturated, out.adaptation_active)))
                 self.samples += 1
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:

@@ -25,20 +25,23 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
 
-from ..cdr import stamp_ns
+from ..cdr import decode_uint64, stamp_ns
 from ..errors import ConfigError, LogError, PrecisionStageError
 from ..mcap_log import McapLogWriter, QosDescription
 from ..schema import LOGGER_SCHEMA, as_float, as_int, as_str
-from .common import (
+from ..topics import (
+    PARAMETERS_TOPIC,
     CLOCK_TOPIC,
     COMMAND_TOPIC,
-    DATA_QOS,
-    DONE_QOS,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
     STATE_TOPIC,
     STATUS_TOPIC,
+)
+from .common import (
+    DATA_QOS,
+    DONE_QOS,
     RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
@@ -46,7 +49,12 @@ from .common import (
     interrupted_by_shutdown,
     shutdown,
 )
-from .parameters import declare_schema
+from .parameters import (
+    SNAPSHOT_QOS,
+    declare_schema,
+    publish_snapshot,
+    snapshot_values,
+)
 
 BATCH_PAUSE_S = 0.005
 LOGGER_NICENESS = 10
@@ -77,6 +85,8 @@ RECORDED: tuple[Recorded, ...] = (
     Recorded("/parameter_events", ParameterEvent, "rcl_interfaces/msg/ParameterEvent",
              qos_profile_parameter_events, True, False),
     Recorded("/rosout", Log, "rcl_interfaces/msg/Log", ROSOUT_QOS, True, False),
+    Recorded(PARAMETERS_TOPIC, ParameterEvent, "rcl_interfaces/msg/ParameterEvent",
+             SNAPSHOT_QOS, True, False),
 )
 
 
@@ -110,6 +120,8 @@ class LoggerNode:
         self.waiter = SampleWaitSet(self.node, self.subs)
         self.latest_ns = 0
         self.expected_samples: int | None = None
+        self.snapshots: list[bytes] = []
+        self.snapshot_pub = publish_snapshot(self.node)
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
         handle, msg_type, write = sub.handle, sub.msg_type, self.writer.write
@@ -127,7 +139,9 @@ class LoggerNode:
                 t_ns = self.latest_ns
             write(channel, t_ns, data)
             if rec.topic == DONE_TOPIC:
-                self.expected_samples = int.from_bytes(data[4:12], "little")
+                self.expected_samples = decode_uint64(data)
+            elif rec.topic == PARAMETERS_TOPIC:
+                self.snapshots.append(data)
 
     def complete(self) -> bool:
         if self.expected_samples is None:
@@ -164,8 +178,14 @@ class LoggerNode:
             self._drain(sub, channel, rec)
 
     def close(self) -> None:
+        """Store each node's start parameters as metadata, then finish the file."""
         self.waiter.destroy()
-        self.writer.close()
+        try:
+            for data in self.snapshots:
+                node, values = snapshot_values(data)
+                self.writer.add_parameters(node, values)
+        finally:
+            self.writer.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

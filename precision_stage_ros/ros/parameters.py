@@ -15,14 +15,18 @@ from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
     ParameterDescriptor,
+    ParameterEvent,
     ParameterType,
     SetParametersResult,
 )
 from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..errors import ConfigError, PrecisionStageError
 from ..schema import ParamSpec, ParamType, ParamValue
+from ..topics import PARAMETERS_TOPIC
 
 _ROS_TYPES = {
     ParamType.BOOL: ParameterType.PARAMETER_BOOL,
@@ -129,3 +133,34 @@ def make_validator(
         return SetParametersResult(successful=True)
 
     return validate
+
+
+# Each node publishes its full parameter set once, latched, so that the
+# logger can store it in the log whatever the start order.
+SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def publish_snapshot(node: Node) -> Publisher:
+    """Publish every parameter of ``node`` as one ParameterEvent; keep the publisher."""
+    publisher = node.create_publisher(ParameterEvent, PARAMETERS_TOPIC, SNAPSHOT_QOS)
+    event = ParameterEvent()
+    event.node = node.get_fully_qualified_name()
+    names = sorted(node._parameters)  # noqa: SLF001
+    event.new_parameters = [p.to_parameter_msg() for p in node.get_parameters(names)]
+    publisher.publish(event)
+    return publisher
+
+
+def snapshot_values(data: bytes) -> tuple[str, dict[str, object]]:
+    """(node name without the leading slash, {name: value}) of a serialized snapshot."""
+    from rclpy.serialization import deserialize_message
+
+    event = deserialize_message(data, ParameterEvent)
+    values = {}
+    for parameter in event.new_parameters:
+        value = parameter_value_to_python(parameter.value)
+        values[parameter.name] = _plain(value) if not isinstance(value, str) else value
+    return event.node.lstrip("/"), {k: list(v) if isinstance(v, tuple) else v
+                                    for k, v in values.items()}

@@ -33,28 +33,30 @@ from ..params import StageParams, stage_params_from_values
 from ..plant import Plant
 from ..schema import STAGE_SCHEMA, as_bool, as_float, as_int
 from ..simulation import make_encoder
-from .common import (
+from ..topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
-    DATA_QOS,
-    DONE_QOS,
     DONE_TOPIC,
     ENCODER_TOPIC,
     JOINT_NAME,
-    SERVICE_POLL_SAMPLES,
     STATE_TOPIC,
+    sample_time_ns,
+)
+from .common import (
+    DATA_QOS,
+    DONE_QOS,
+    SERVICE_POLL_SAMPLES,
     RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
     init_and_split_args,
     interrupted_by_shutdown,
-    sample_time_ns,
     shutdown,
     take,
     wait_until,
 )
-from .parameters import declare_schema, make_validator
+from .parameters import declare_schema, make_validator, publish_snapshot
 
 PROGRESS_STEPS = 10
 # How long the end of the run waits for the other nodes to finish and leave.
@@ -86,6 +88,7 @@ class StageNode:
         # times cheaper than rclpy's conversion to and from Python messages.
         self.command_sub = node.create_subscription(JointState, COMMAND_TOPIC,
                                                     lambda _msg: None, DATA_QOS, raw=True)
+        self.snapshot_pub = publish_snapshot(node)
         self.waiter = SampleWaitSet(node, [self.command_sub])
         self.missed_samples = 0
         self.stale_commands = 0

@@ -1,0 +1,75 @@
+"""Write a ROS-free simulation as the same MCAP a ROS run leaves.
+
+Same topics, types, stamps, QoS metadata and parameter records as the logger
+writes, so ``analyze``, ``compare`` and ``replay`` treat both alike.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+from .cdr import JointStateEncoder, encode_time_only
+from .config import Scenario
+from .mcap_log import McapLogWriter, QosDescription
+from .params import as_values
+from .simulation import SimulationTrace
+from .topics import (
+    CLOCK_TOPIC,
+    COMMAND,
+    DONE,
+    ENCODER,
+    ESTIMATES,
+    JOINT_NAME,
+    STATE,
+    STATUS,
+    STATUS_FIELDS,
+    TYPES,
+    sample_time_ns,
+    status_vector,
+)
+
+_DATA_QOS = QosDescription(history="keep_last", depth=20_000)
+_DONE_QOS = QosDescription(history="keep_last", depth=1, durability="transient_local")
+
+
+def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace) -> None:
+    """``trace`` must have been recorded with ``record_estimates=True``."""
+    assert trace.estimates is not None
+    writer = McapLogWriter(path)
+    try:
+        channels = {topic: writer.add_topic(topic, TYPES[topic],
+                                            qos=_DONE_QOS if topic == DONE else _DATA_QOS)
+                    for topic in (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS,
+                                  DONE)}
+        encoder = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
+        state = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1,
+                                  efforts=1).encode
+        command = JointStateEncoder(name=[JOINT_NAME], positions=0, efforts=1).encode
+        estimates = JointStateEncoder(name=trace.estimate_names,
+                                      positions=len(trace.estimate_names)).encode
+        status = JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode
+        write = writer.write
+        rate = scenario.stage.sample_rate_hz
+        cols = zip(trace.measured_position_m.tolist(), trace.true_position_m.tolist(),
+                   trace.true_velocity_m_per_s.tolist(), trace.force_n.tolist(),
+                   trace.estimates.tolist(), trace.error_m.tolist(),
+                   trace.sliding_error_m_per_s.tolist(), trace.unsaturated_force_n.tolist(),
+                   trace.reference_m.tolist(), trace.velocity_estimate_m_per_s.tolist(),
+                   trace.saturated.tolist(), trace.adaptation_active.tolist())
+        for k, (q_m, x, v, u, theta, e, s, u_raw, q_d, v_hat, sat, act) in enumerate(cols):
+            t_ns = sample_time_ns(k, rate)
+            write(channels[ENCODER], t_ns, encoder(t_ns, (q_m,)))
+            write(channels[CLOCK_TOPIC], t_ns, encode_time_only(t_ns))
+            write(channels[COMMAND], t_ns, command(t_ns, (), (), (u,)))
+            write(channels[ESTIMATES], t_ns, estimates(t_ns, theta))
+            write(channels[STATUS], t_ns, status(t_ns, status_vector(
+                k, e, s, u_raw, u, q_d, v_hat, sat, act)))
+            write(channels[STATE], t_ns, state(t_ns, (x,), (v,), (u,)))
+        last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
+        write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00",
+                                                len(trace.time_s)))
+        writer.add_parameters("stage", as_values(scenario.stage))
+        writer.add_parameters("controller", as_values(scenario.controller))
+    finally:
+        writer.close()

@@ -1,0 +1,71 @@
+"""Names and layouts of the topics, shared by the nodes, the offline log writer
+and the analysis (ROS-free)."""
+
+from __future__ import annotations
+
+# Relative names, as the nodes create them (a namespace or a remap moves them).
+CLOCK_TOPIC = "/clock"
+ENCODER_TOPIC = "stage/encoder"
+STATE_TOPIC = "stage/state"
+DONE_TOPIC = "stage/done"
+COMMAND_TOPIC = "controller/command"
+ESTIMATES_TOPIC = "controller/estimates"
+STATUS_TOPIC = "controller/status"
+PARAMETERS_TOPIC = "/precision_stage/parameters"
+
+# As they appear in a log of nodes started without a namespace.
+ENCODER = "/" + ENCODER_TOPIC
+STATE = "/" + STATE_TOPIC
+DONE = "/" + DONE_TOPIC
+COMMAND = "/" + COMMAND_TOPIC
+ESTIMATES = "/" + ESTIMATES_TOPIC
+STATUS = "/" + STATUS_TOPIC
+PER_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS)
+
+TYPES = {
+    CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
+    ENCODER: "sensor_msgs/msg/JointState",
+    STATE: "sensor_msgs/msg/JointState",
+    COMMAND: "sensor_msgs/msg/JointState",
+    ESTIMATES: "sensor_msgs/msg/JointState",
+    STATUS: "sensor_msgs/msg/JointState",
+    DONE: "std_msgs/msg/UInt64",
+    PARAMETERS_TOPIC: "rcl_interfaces/msg/ParameterEvent",
+}
+
+# The joint name in every JointState this package publishes.
+JOINT_NAME = "stage_x"
+
+# controller/status is a named vector; this is its layout.
+STATUS_FIELDS: tuple[str, ...] = (
+    "sample_index",
+    "error_m",
+    "sliding_error_m_per_s",
+    "unsaturated_force_n",
+    "force_n",
+    "reference_m",
+    "velocity_estimate_m_per_s",
+    "saturated",
+    "adaptation_active",
+)
+
+NS_PER_S = 1_000_000_000
+
+
+def sample_time_ns(k: int, sample_rate_hz: float) -> int:
+    """t_k in integer nanoseconds (exact for rates that divide 1 GHz)."""
+    return int(round(k * NS_PER_S / sample_rate_hz))
+
+
+def sample_index(t_ns: int, sample_rate_hz: float) -> int:
+    return int(round(t_ns * sample_rate_hz / NS_PER_S))
+
+
+def status_vector(k: int, error_m: float, sliding_error_m_per_s: float,
+                  unsaturated_force_n: float, force_n: float, reference_m: float,
+                  velocity_estimate_m_per_s: float, saturated: bool,
+                  adaptation_active: bool) -> tuple[float, ...]:
+    """controller/status ``position``, in STATUS_FIELDS order."""
+    return (float(k), error_m, sliding_error_m_per_s, unsaturated_force_n, force_n,
+            reference_m, velocity_estimate_m_per_s, float(saturated),
+            float(adaptation_active))
