@@ -171,6 +171,81 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from .analysis import (
+        MissingPlotting,
+        analyze,
+        format_analysis,
+        plot_analysis,
+        write_analysis_csv,
+    )
+
+    result = analyze(args.log, settling_time_s=args.settling_time)
+    if args.csv:
+        write_analysis_csv(Path(args.csv), result)
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        print(format_analysis(result))
+    if args.plot:
+        try:
+            plot_analysis(Path(args.plot), result)
+        except MissingPlotting:
+            print("note: matplotlib is not installed (pip install "
+                  "'precision_stage_ros[plot]'); no plot written", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .analysis import MissingPlotting, analyze, format_compare, plot_compare
+
+    results = [analyze(path, settling_time_s=args.settling_time) for path in args.logs]
+    if args.json:
+        print(json.dumps([r.as_dict() for r in results], indent=2))
+    else:
+        print(format_compare(results))
+    if args.plot:
+        try:
+            plot_compare(Path(args.plot), results)
+        except MissingPlotting:
+            print("note: matplotlib is not installed; no plot written", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .analysis import open_run, parse_overrides, replay_controller, what_if
+
+    run = open_run(args.log)
+    replay = replay_controller(run)
+    out: dict[str, object] = {
+        "samples": replay.samples,
+        "max_command_difference_n": replay.max_command_difference_n,
+        "max_estimate_difference": replay.max_estimate_difference,
+    }
+    rows = []
+    if args.set:
+        from .pipeline import logged_result
+
+        scenario = what_if(run, parse_overrides(args.set))
+        trace = simulate(scenario.stage, scenario.controller)
+        logged = logged_result(run, settling_time_s=args.settling_time)
+        what_if_metrics = trace.metrics(args.settling_time)
+        out["logged"] = result_dict(logged.metrics, logged.estimate_names,
+                                    logged.final_estimates)
+        out["what_if"] = result_dict(what_if_metrics, trace.estimate_names,
+                                     trace.final_estimates)
+        rows = [("logged", logged.metrics), ("what-if", what_if_metrics)]
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return EXIT_OK
+    print(f"replayed {replay.samples} samples with the logged controller parameters: "
+          f"max |du| = {replay.max_command_difference_n:.3g} N, "
+          f"max |d theta| = {replay.max_estimate_difference:.3g}")
+    for label, metrics in rows:
+        print(format_metrics_line(label, metrics))
+    return EXIT_OK
+
+
 def cmd_params(args: argparse.Namespace) -> int:
     nodes = [args.node] if args.node else list(SCHEMAS)
     print("\n\n".join(markdown_table(node, SCHEMAS[node]) for node in nodes))
@@ -207,6 +282,33 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
                        metavar="S", help="start of the RMS/peak window (default 0.2 s)")
     bench.set_defaults(func=cmd_benchmark)
+
+    ana = sub.add_parser("analyze", help="metrics, spectra and estimates from an MCAP log")
+    ana.add_argument("log", metavar="LOG.mcap")
+    ana.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
+                     metavar="S", help="start of the RMS/peak/spectrum window (default 0.2 s)")
+    ana.add_argument("--json", action="store_true")
+    ana.add_argument("--csv", metavar="F", help="write the per-sample series to a CSV file")
+    ana.add_argument("--plot", metavar="F.png", help="draw the summary figure (needs matplotlib)")
+    ana.set_defaults(func=cmd_analyze)
+
+    cmp_ = sub.add_parser("compare", help="several logs side by side")
+    cmp_.add_argument("logs", metavar="LOG.mcap", nargs="+")
+    cmp_.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
+                      metavar="S")
+    cmp_.add_argument("--json", action="store_true")
+    cmp_.add_argument("--plot", metavar="F.png", help="overlay plot (needs matplotlib)")
+    cmp_.set_defaults(func=cmd_compare)
+
+    rep = sub.add_parser("replay", help="re-run the controller on a log; what-if re-runs")
+    rep.add_argument("log", metavar="LOG.mcap")
+    rep.add_argument("--set", action="append", default=[], metavar="NODE.NAME=VALUE",
+                     help="re-run the closed loop from the logged scenario with this change "
+                     "(repeatable), e.g. --set controller.ks_n_s_per_m=70.0")
+    rep.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
+                     metavar="S")
+    rep.add_argument("--json", action="store_true")
+    rep.set_defaults(func=cmd_replay)
 
     par = sub.add_parser("params", help="print the parameter tables (Markdown)")
     par.add_argument("node", nargs="?", choices=sorted(SCHEMAS))

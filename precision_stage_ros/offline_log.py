@@ -38,6 +38,8 @@ def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace)
     assert trace.estimates is not None
     writer = McapLogWriter(path)
     try:
+        writer.add_parameters("stage", as_values(scenario.stage))
+        writer.add_parameters("controller", as_values(scenario.controller))
         channels = {topic: writer.add_topic(topic, TYPES[topic],
                                             qos=_DONE_QOS if topic == DONE else _DATA_QOS)
                     for topic in (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS,
@@ -69,7 +71,5 @@ def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace)
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
         write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00",
                                                 len(trace.time_s)))
-        writer.add_parameters("stage", as_values(scenario.stage))
-        writer.add_parameters("controller", as_values(scenario.controller))
     finally:
         writer.close()

@@ -89,6 +89,17 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
                                                    rel=1e-6)
     assert result.stage_summary["realtime_factor"] > 0  # reported, not judged here
 
+    # analyze reads the same figures from the ROS log, and replay finds no difference.
+    from precision_stage_ros.analysis import analyze, open_run, replay_controller
+
+    analysed = analyze(result.mcap)
+    assert (round(analysed.rms_error_um, 3), round(analysed.peak_error_um, 3),
+            round(analysed.max_force_n, 3)) == (
+        reference_data["adaptive"]["rms_error_um"], reference_data["adaptive"]["peak_error_um"],
+        reference_data["adaptive"]["max_force_n"])
+    replay = replay_controller(open_run(result.mcap))
+    assert replay.max_command_difference_n == 0.0 and replay.max_estimate_difference == 0.0
+
 
 def test_rosbags_reads_every_topic(tmp_path, no_leftovers):
     rosbags = pytest.importorskip("rosbags.highlevel")

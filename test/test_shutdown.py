@@ -52,3 +52,45 @@ def test_signal_mid_run_shuts_down_cleanly(tmp_path, sig):
         assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count > 0
     assert fastdds_shm_files() - before == set()
+
+
+def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, capsys):
+    from precision_stage_ros.cli import main
+    from precision_stage_ros.mcap_log import read_log
+
+    from .ros_helpers import SHM
+
+    before = fastdds_shm_files()
+    env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+    params = default_params_file()
+    log = tmp_path / "killed.mcap"
+    procs = {
+        "logger": subprocess.Popen(node_command("logger", params, {
+            "output_path": str(log), "chunk_size_bytes": 32768}), env=env),
+        "controller": subprocess.Popen(node_command("controller", params), env=env),
+        "stage": subprocess.Popen(node_command("stage", params, {"duration_s": 5.0}), env=env,
+                                  stdout=subprocess.PIPE),
+    }
+    try:
+        json.loads(procs["stage"].stdout.readline())  # 10 % of the run is done
+        procs["logger"].kill()
+        procs["logger"].wait(timeout=10)
+        for name in ("stage", "controller"):
+            procs[name].send_signal(signal.SIGINT)
+            assert procs[name].wait(timeout=30) == 0
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        # The killed logger could not remove its shared memory; we do.
+        for name in fastdds_shm_files() - before:
+            (SHM / name).unlink(missing_ok=True)
+
+    run = read_log(log)
+    assert not run.complete
+    assert run.counts["/stage/encoder"] > 0
+    assert main(["analyze", str(log)]) == 0
+    out = capsys.readouterr().out
+    assert "read by scanning, up to the last whole chunk" in out
+    assert "measured error: RMS" in out

@@ -120,7 +120,7 @@ class LoggerNode:
         self.waiter = SampleWaitSet(self.node, self.subs)
         self.latest_ns = 0
         self.expected_samples: int | None = None
-        self.snapshots: list[bytes] = []
+        self.recorded_nodes: set[str] = set()
         self.snapshot_pub = publish_snapshot(self.node)
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
@@ -141,7 +141,12 @@ class LoggerNode:
             if rec.topic == DONE_TOPIC:
                 self.expected_samples = decode_uint64(data)
             elif rec.topic == PARAMETERS_TOPIC:
-                self.snapshots.append(data)
+                # Written at once, not at close: a log cut short by SIGKILL must
+                # still say how to re-run its scenario.
+                node, values = snapshot_values(data)
+                if node not in self.recorded_nodes:
+                    self.recorded_nodes.add(node)
+                    self.writer.add_parameters(node, values)
 
     def complete(self) -> bool:
         if self.expected_samples is None:
@@ -178,14 +183,8 @@ class LoggerNode:
             self._drain(sub, channel, rec)
 
     def close(self) -> None:
-        """Store each node's start parameters as metadata, then finish the file."""
         self.waiter.destroy()
-        try:
-            for data in self.snapshots:
-                node, values = snapshot_values(data)
-                self.writer.add_parameters(node, values)
-        finally:
-            self.writer.close()
+        self.writer.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,426 @@
+"""Replay MCAP logs into the figures a motion engineer asks for (ROS-free).
+
+Works on logs from the ROS logger and from ``simulate --mcap`` alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .config import Scenario
+from .controller import AdaptiveController
+from .errors import ConfigError, LogError
+from .mcap_log import LoggedRun, read_log
+from .metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
+from .modes import ControlMode
+from .params import (
+    ControllerParams,
+    StageParams,
+    check_consistent,
+    controller_params_from_values,
+    stage_params_from_values,
+)
+from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA
+from .topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS, TYPES
+
+PHASE_BINS = 36
+
+
+def open_run(path: str | Path) -> LoggedRun:
+    """Read a log and check that it is one of ours, with a clear error if not."""
+    run = read_log(path)
+    if ENCODER not in run.topics or run.counts.get(ENCODER, 0) == 0:
+        ours = set(TYPES)
+        foreign = sorted(t for t in run.topics if t not in ours and t not in (
+            "/parameter_events", "/rosout"))
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (" …" if len(foreign) > 5 else "")
+            raise LogError(f"{str(path)!r} has no {ENCODER} messages and unknown topics "
+                           f"({shown}): it was not written by precision_stage_ros")
+        raise LogError(f"{str(path)!r} has no {ENCODER} messages")
+    for topic in (STATUS, COMMAND, ESTIMATES):
+        if run.counts.get(topic, 0) == 0:
+            raise LogError(f"{str(path)!r} has no {topic} messages")
+    return run
+
+
+def logged_scenario(run: LoggedRun) -> Scenario:
+    """The stage and controller parameters the log records."""
+    try:
+        stage_values = run.parameters("stage")
+        controller_values = run.parameters("controller")
+        stage = stage_params_from_values({s.name: stage_values[s.name]
+                                          for s in STAGE_SCHEMA if s.core})
+        controller = controller_params_from_values({s.name: controller_values[s.name]
+                                                    for s in CONTROLLER_SCHEMA if s.core})
+    except KeyError as exc:
+        raise LogError(f"log {str(run.path)!r}: parameter {exc} is not recorded") from None
+    except ConfigError as exc:
+        raise LogError(f"log {str(run.path)!r}: recorded parameters are invalid: {exc}") from None
+    check_consistent(stage, controller)
+    return Scenario(stage=stage, controller=controller, source=str(run.path))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Line:
+    label: str
+    frequency_hz: float
+    amplitude_um: float
+
+
+@dataclass(kw_only=True)
+class Analysis:
+    path: Path
+    mode: str
+    samples: int
+    complete: bool
+    problem: str
+    settling_time_s: float
+    rms_error_um: float
+    peak_error_um: float
+    true_rms_error_um: float
+    true_peak_error_um: float
+    max_force_n: float
+    saturated_samples: int
+    saturation_duty: float
+    frozen_samples: int
+    estimates: dict[str, float]
+    true_values: dict[str, float]
+    lines: list[Line]
+    cas_total_um: float
+    cas_50_hz: float
+    cas_90_hz: float
+    ripple_residual_um: float
+    pitch_coverage: float
+    """How many ripple pitches the settled run swept."""
+    # Arrays for plots and CSV.
+    time_s: np.ndarray = field(repr=False)
+    error_m: np.ndarray = field(repr=False)
+    true_error_m: np.ndarray = field(repr=False)
+    force_n: np.ndarray = field(repr=False)
+    estimate_history: np.ndarray = field(repr=False)
+    frequency_hz: np.ndarray = field(repr=False)
+    amplitude_um: np.ndarray = field(repr=False)
+    cas_um: np.ndarray = field(repr=False)
+    phase_centres: np.ndarray = field(repr=False)
+    phase_error_um: np.ndarray = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "log": str(self.path), "mode": self.mode, "samples": self.samples,
+            "complete": self.complete, "settling_time_s": self.settling_time_s,
+            "rms_error_um": self.rms_error_um, "peak_error_um": self.peak_error_um,
+            "true_rms_error_um": self.true_rms_error_um,
+            "true_peak_error_um": self.true_peak_error_um,
+            "max_force_n": self.max_force_n, "saturated_samples": self.saturated_samples,
+            "saturation_duty": self.saturation_duty, "frozen_samples": self.frozen_samples,
+            "final_estimates": self.estimates, "true_values": self.true_values,
+            "spectral_lines": [{"label": ln.label, "frequency_hz": ln.frequency_hz,
+                                "amplitude_um": ln.amplitude_um} for ln in self.lines],
+            "cumulative_amplitude_um": self.cas_total_um,
+            "cumulative_50_percent_hz": self.cas_50_hz,
+            "cumulative_90_percent_hz": self.cas_90_hz,
+            "ripple_residual_um": self.ripple_residual_um,
+            "pitch_coverage": self.pitch_coverage,
+            "error_vs_phase": {"phase": self.phase_centres.tolist(),
+                               "mean_error_um": [None if math.isnan(v) else v
+                                                 for v in self.phase_error_um.tolist()]},
+        }
+
+
+def _line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
+    """Least-squares amplitude of a sinusoid at exactly f_hz (no leakage, no scalloping)."""
+    if e.size < 3:
+        return math.nan
+    w = 2.0 * math.pi * f_hz * t
+    basis = np.column_stack([np.sin(w), np.cos(w), np.ones_like(t)])
+    coef, *_ = np.linalg.lstsq(basis, e, rcond=None)
+    return float(math.hypot(coef[0], coef[1]))
+
+
+def analyze_run(run: LoggedRun, *,
+                settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
+    scenario = logged_scenario(run)
+    ctrl, stage = scenario.controller, scenario.stage
+    status = run.joint_states(STATUS)
+    command = run.joint_states(COMMAND)
+    estimates = run.joint_states(ESTIMATES)
+    n = min(len(status), len(command), len(estimates))
+    state = run.series.get(STATE)
+    k = status.column("sample_index")[:n]
+    t = k * ctrl.dt_s
+    e = status.column("error_m")[:n]
+    u = command.effort[:n, 0]
+    saturated = status.column("saturated")[:n] > 0.5
+    metrics = tracking_metrics(time_s=t, error_m=e, force_n=u, saturated=saturated,
+                               settling_time_s=settling_time_s)
+    reference = status.column("reference_m")[:n]
+    if state is not None and len(state) >= n:
+        true_e = state.position[:n, 0] - reference
+    else:
+        true_e = np.full(n, math.nan)
+    mask = t >= settling_time_s
+    true_settled = true_e[mask]
+    true_rms = float(1e6 * np.sqrt(np.mean(true_settled ** 2))) if true_settled.size else math.nan
+    true_peak = float(1e6 * np.max(np.abs(true_settled))) if true_settled.size else math.nan
+    frozen = int(np.count_nonzero(saturated)) if ctrl.mode is ControlMode.ADAPTIVE else 0
+
+    # Spectrum of the settled measured error: one-sided, rectangular window, so that
+    # the cumulative amplitude spectrum ends at the RMS (Parseval).
+    settled = e[mask]
+    m = settled.size
+    if m >= 2:
+        spectrum = np.fft.rfft(settled)
+        power = np.abs(spectrum) ** 2 / m ** 2
+        power[1:(m + 1) // 2] *= 2.0
+        freq = np.fft.rfftfreq(m, d=ctrl.dt_s)
+        amplitude = 1e6 * np.sqrt(power)  # one-sided RMS amplitude of each bin
+        cumulative = np.cumsum(power)
+        cas = 1e6 * np.sqrt(cumulative)
+        total = float(cumulative[-1])
+        cas_50 = float(freq[np.searchsorted(cumulative, 0.5 * total)]) if total > 0 else 0.0
+        cas_90 = float(freq[np.searchsorted(cumulative, 0.9 * total)]) if total > 0 else 0.0
+    else:
+        freq = amplitude = cas = np.zeros(0)
+        total, cas_50, cas_90 = math.nan, math.nan, math.nan
+    lines = [Line(label="disturbance", frequency_hz=stage.disturbance_frequency_hz,
+                  amplitude_um=1e6 * _line_amplitude(t[mask], settled,
+                                                     stage.disturbance_frequency_hz))]
+    for i, f in enumerate(ctrl.reference_frequencies_hz, start=1):
+        lines.append(Line(label=f"reference {i}", frequency_hz=f,
+                          amplitude_um=1e6 * _line_amplitude(t[mask], settled, f)))
+
+    # Error against the encoder's spatial phase over the ripple pitch.
+    encoder = run.joint_states(ENCODER)
+    q = encoder.position[:n, 0][mask]
+    phase = np.mod(q, ctrl.ripple_pitch_m) / ctrl.ripple_pitch_m
+    bins = np.minimum((phase * PHASE_BINS).astype(int), PHASE_BINS - 1)
+    sums = np.bincount(bins, weights=settled, minlength=PHASE_BINS)
+    counts = np.bincount(bins, minlength=PHASE_BINS)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        phase_error = 1e6 * sums / counts
+    centres = (np.arange(PHASE_BINS) + 0.5) / PHASE_BINS
+    # The first spatial harmonic of the error is identifiable only when the run
+    # sweeps a whole pitch; over less, it is confounded with the tracking error.
+    coverage = float(np.ptp(q)) / ctrl.ripple_pitch_m if q.size else 0.0
+    ripple = math.nan
+    if q.size >= 3 and coverage >= 1.0:
+        ripple = 1e6 * _line_amplitude(phase, settled, 1.0)
+
+    names = estimates.names
+    true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
+    return Analysis(
+        path=run.path, mode=ctrl.mode.value, samples=n, complete=run.complete,
+        problem=run.problem, settling_time_s=settling_time_s,
+        rms_error_um=metrics.rms_error_um, peak_error_um=metrics.peak_error_um,
+        true_rms_error_um=true_rms, true_peak_error_um=true_peak,
+        max_force_n=metrics.max_force_n, saturated_samples=metrics.saturated_samples,
+        saturation_duty=metrics.saturated_samples / n if n else math.nan,
+        frozen_samples=frozen,
+        estimates={name: float(v) for name, v in zip(names, estimates.position[n - 1])},
+        true_values={name: float(true_values.get(name, math.nan)) for name in names},
+        lines=lines, cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
+        cas_50_hz=cas_50, cas_90_hz=cas_90, ripple_residual_um=ripple,
+        pitch_coverage=coverage,
+        time_s=t, error_m=e, true_error_m=true_e, force_n=u,
+        estimate_history=estimates.position[:n], frequency_hz=freq, amplitude_um=amplitude,
+        cas_um=cas, phase_centres=centres, phase_error_um=phase_error)
+
+
+def analyze(path: str | Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
+    return analyze_run(open_run(path), settling_time_s=settling_time_s)
+
+
+def format_analysis(a: Analysis) -> str:
+    out = [f"{a.path} ({a.mode}, {a.samples} samples, settled from {a.settling_time_s:g} s)"]
+    if not a.complete:
+        out.append(f"  note: {a.problem}; read by scanning, up to the last whole chunk")
+    out += [
+        f"  measured error: RMS {a.rms_error_um:8.3f} um, peak {a.peak_error_um:8.3f} um",
+        f"  true error:     RMS {a.true_rms_error_um:8.3f} um, peak "
+        f"{a.true_peak_error_um:8.3f} um",
+        f"  max |u| = {a.max_force_n:.3f} N, saturated {a.saturated_samples} samples "
+        f"({100 * a.saturation_duty:.2f} %), frozen by the gate {a.frozen_samples}",
+        "  estimate                 final          true",
+    ]
+    for name, value in a.estimates.items():
+        out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
+    out.append("  spectral lines of the measured error:")
+    for ln in a.lines:
+        out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")
+    out.append(f"  cumulative amplitude: {a.cas_total_um:.3f} um in all; 50 % below "
+               f"{a.cas_50_hz:.2f} Hz, 90 % below {a.cas_90_hz:.2f} Hz")
+    if math.isnan(a.ripple_residual_um):
+        out.append(f"  residual ripple: not identifiable, the run sweeps "
+                   f"{100 * a.pitch_coverage:.1f} % of one ripple pitch (error against "
+                   f"encoder phase is in --json)")
+    else:
+        out.append(f"  residual ripple (1st spatial harmonic of error vs encoder phase): "
+                   f"{a.ripple_residual_um:.3f} um over {a.pitch_coverage:.1f} pitches")
+    return "\n".join(out)
+
+
+def write_analysis_csv(path: Path, a: Analysis) -> None:
+    import csv
+
+    names = list(a.estimates)
+    try:
+        handle = path.open("w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise LogError(f"cannot write CSV {str(path)!r}: {exc.strerror}") from None
+    with handle:
+        w = csv.writer(handle)
+        w.writerow(["time_s", "error_m", "true_error_m", "force_n",
+                    *(f"estimate_{n}" for n in names)])
+        for row in zip(a.time_s.tolist(), a.error_m.tolist(), a.true_error_m.tolist(),
+                       a.force_n.tolist(), a.estimate_history.tolist()):
+            w.writerow([repr(v) for v in row[:4]] + [repr(v) for v in row[4]])
+
+
+def plot_analysis(path: Path, a: Analysis) -> None:
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    ax = axes[0][0]
+    ax.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label="measured")
+    ax.plot(a.time_s, 1e6 * a.true_error_m, lw=0.7, label="true")
+    ax.set(xlabel="time (s)", ylabel="tracking error (um)", title="Tracking error")
+    ax.legend()
+    ax = axes[0][1]
+    ax.plot(a.time_s, a.force_n, lw=0.7)
+    ax.set(xlabel="time (s)", ylabel="force (N)", title="Force")
+    ax = axes[1][0]
+    names = list(a.estimates)
+    for i, name in enumerate(names):
+        true = a.true_values[name]
+        scale = abs(true) if true else 1.0
+        line, = ax.plot(a.time_s, a.estimate_history[:, i] / scale, lw=0.8, label=name)
+        ax.axhline(true / scale, color=line.get_color(), ls="--", lw=0.6)
+    ax.set(xlabel="time (s)", ylabel="estimate / |true| (dashed: true)",
+           title="Estimates against true values")
+    ax.legend(fontsize=7)
+    ax = axes[1][1]
+    ax.semilogx(a.frequency_hz[1:], a.cas_um[1:])
+    for ln in a.lines:
+        ax.axvline(ln.frequency_hz, ls=":", lw=0.8)
+        ax.text(ln.frequency_hz, 0.0, f" {ln.label}", rotation=90, fontsize=7, va="bottom")
+    ax.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)",
+           title="Cumulative amplitude spectrum")
+    fig.suptitle(f"{a.path.name}: {a.mode}")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_compare(path: Path, analyses: Sequence[Analysis]) -> None:
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 7))
+    for a in analyses:
+        top.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label=f"{a.path.name} ({a.mode})")
+        bottom.semilogx(a.frequency_hz[1:], a.cas_um[1:], label=a.path.name)
+    top.set(xlabel="time (s)", ylabel="measured error (um)")
+    bottom.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)")
+    top.legend()
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise MissingPlotting() from None
+    return plt
+
+
+def _save(fig: Any, path: Path) -> None:
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise LogError(f"cannot write plot {str(path)!r}: {exc.strerror}") from None
+
+
+class MissingPlotting(ImportError):
+    """matplotlib (the ``plot`` extra) is not installed."""
+
+
+def format_compare(analyses: Sequence[Analysis]) -> str:
+    width = max(8, *(len(a.path.name) for a in analyses))
+    out = [f"{'log':<{width}s}  {'mode':<8s} {'RMS um':>8s} {'peak um':>8s} "
+           f"{'true RMS':>8s} {'max|u| N':>8s} {'sat %':>6s}"]
+    for a in analyses:
+        out.append(f"{a.path.name:<{width}s}  {a.mode:<8s} {a.rms_error_um:8.3f} "
+                   f"{a.peak_error_um:8.3f} {a.true_rms_error_um:8.3f} {a.max_force_n:8.3f} "
+                   f"{100 * a.saturation_duty:6.2f}")
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------- replay
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayResult:
+    samples: int
+    max_command_difference_n: float
+    max_estimate_difference: float
+
+
+def replay_controller(run: LoggedRun) -> ReplayResult:
+    """Re-run the control law on the logged encoder samples, with the logged parameters."""
+    scenario = logged_scenario(run)
+    encoder = run.joint_states(ENCODER)
+    command = run.joint_states(COMMAND)
+    estimates = run.joint_states(ESTIMATES)
+    n = min(len(encoder), len(command), len(estimates))
+    ctrl = AdaptiveController(scenario.controller)
+    rate = scenario.controller.sample_rate_hz
+    ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
+    positions = encoder.position[:n, 0].tolist()
+    forces = np.empty(n)
+    thetas = np.empty((n, scenario.controller.estimate_count))
+    for i, (k, q) in enumerate(zip(ks, positions)):
+        forces[i] = ctrl.step(k, q).force_n
+        thetas[i] = ctrl.estimates
+    du = float(np.max(np.abs(forces - command.effort[:n, 0]))) if n else 0.0
+    dth = float(np.max(np.abs(thetas - estimates.position[:n]))) if n else 0.0
+    return ReplayResult(samples=n, max_command_difference_n=du, max_estimate_difference=dth)
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
+    """``controller.ks_n_s_per_m=70`` → {"controller": {"ks_n_s_per_m": 70.0}}."""
+    import yaml
+
+    from .config import _RosYamlLoader
+
+    out: dict[str, dict[str, object]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        node, dot, name = key.partition(".")
+        if not sep or not dot or node not in ("stage", "controller") or not name:
+            raise ConfigError(f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or "
+                              "controller")
+        try:
+            value = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set: value {text!r} of {key} is not valid YAML") from None
+        out.setdefault(node, {})[name] = value
+    return out
+
+
+def what_if(run: LoggedRun, overrides: Mapping[str, Mapping[str, object]]) -> Scenario:
+    """The logged scenario with overrides, checked like a params file."""
+    base = logged_scenario(run)
+    from .params import as_values
+
+    stage_values = {**as_values(base.stage), **overrides.get("stage", {})}
+    controller_values = {**as_values(base.controller), **overrides.get("controller", {})}
+    stage: StageParams = stage_params_from_values(stage_values)
+    controller: ControllerParams = controller_params_from_values(controller_values)
+    check_consistent(stage, controller)
+    return Scenario(stage=stage, controller=controller, source=f"{run.path} with overrides")

@@ -1,0 +1,154 @@
+"""MCAP logs: standard readers open them; analyze, compare and replay; bad files."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from precision_stage_ros.cli import main
+from precision_stage_ros.mcap_log import McapLogWriter, read_log
+from precision_stage_ros.topics import PER_SAMPLE_TOPICS
+
+
+@pytest.fixture(scope="module")
+def sim_logs(tmp_path_factory):
+    """The bundled benchmark, both modes, written offline as MCAP."""
+    out = tmp_path_factory.mktemp("logs")
+    assert main(["simulate", "--mcap", str(out / "run.mcap")]) == 0
+    return {"fixed": out / "run-fixed.mcap", "adaptive": out / "run-adaptive.mcap"}
+
+
+def run_json(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    return json.loads(out)
+
+
+def test_analyze_equals_simulate_to_three_decimals(capsys, sim_logs):
+    simulated = run_json(capsys, "simulate", "--json")
+    for mode, path in sim_logs.items():
+        analysed = run_json(capsys, "analyze", str(path), "--json")
+        assert analysed["mode"] == mode and analysed["samples"] == 20_000
+        for key in ("rms_error_um", "peak_error_um", "max_force_n", "saturated_samples"):
+            assert round(analysed[key], 3) == round(simulated[mode][key], 3), key
+        for name, value in simulated[mode]["final_estimates"].items():
+            assert analysed["final_estimates"][name] == pytest.approx(value, rel=1e-12)
+        assert analysed["true_values"]["mass_kg"] == 0.65
+        # Parseval: the cumulative amplitude spectrum ends at the RMS.
+        assert analysed["cumulative_amplitude_um"] == pytest.approx(
+            analysed["rms_error_um"], rel=1e-9)
+        labels = {line["label"]: line["frequency_hz"] for line in analysed["spectral_lines"]}
+        assert labels == {"disturbance": 73.0, "reference 1": 2.0, "reference 2": 5.0}
+
+
+def test_adaptation_shrinks_the_2_hz_line(capsys, sim_logs):
+    lines = {mode: {ln["label"]: ln["amplitude_um"] for ln in run_json(
+        capsys, "analyze", str(path), "--json")["spectral_lines"]}
+        for mode, path in sim_logs.items()}
+    assert lines["adaptive"]["reference 1"] < lines["fixed"]["reference 1"]
+
+
+def test_replay_reproduces_the_log_exactly(capsys, sim_logs):
+    out = run_json(capsys, "replay", str(sim_logs["adaptive"]), "--json")
+    assert out["samples"] == 20_000
+    assert out["max_command_difference_n"] == 0.0
+    assert out["max_estimate_difference"] == 0.0
+
+
+def test_replay_what_if(capsys, sim_logs):
+    out = run_json(capsys, "replay", str(sim_logs["fixed"]), "--json",
+                   "--set", "controller.mode=adaptive")
+    assert out["what_if"]["rms_error_um"] == pytest.approx(6.550, abs=5e-4)
+    assert out["logged"]["rms_error_um"] == pytest.approx(21.877, abs=5e-4)
+    code = main(["replay", str(sim_logs["fixed"]), "--set", "controller.ks=1.0"])
+    assert code == 2 and "unknown parameter 'ks'" in capsys.readouterr().err
+
+
+def test_compare_table(capsys, sim_logs):
+    code = main(["compare", str(sim_logs["fixed"]), str(sim_logs["adaptive"])])
+    out = capsys.readouterr().out.splitlines()
+    assert code == 0 and len(out) == 3
+    assert "21.877" in out[1] and "6.550" in out[2]
+
+
+def test_standard_readers_decode_every_message(sim_logs):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    path = sim_logs["adaptive"]
+    with path.open("rb") as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        counts: dict[str, int] = {}
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+            assert decoded is not None
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        header = reader.get_header()
+        assert header.profile == "ros2"
+        summary = reader.get_summary()
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "cdr"
+            qos = yaml.safe_load(channel.metadata["offered_qos_profiles"])
+            assert qos[0]["reliability"] == "reliable"
+        for schema in summary.schemas.values():
+            assert schema.encoding == "ros2msg"
+        assert all(idx.compression == "zstd" for idx in summary.chunk_indexes)
+        records = {r.name: r.metadata for r in reader.iter_metadata()}
+    for topic in PER_SAMPLE_TOPICS:
+        assert counts[topic] == 20_000
+    bag = yaml.safe_load(records["rosbag2"]["serialized_metadata"])
+    assert bag["storage_identifier"] == "mcap" and bag["message_count"] == sum(counts.values())
+    assert {t["topic_metadata"]["name"] for t in bag["topics_with_message_count"]} == set(counts)
+    with AnyReader([path]) as any_reader:
+        n = sum(1 for _ in any_reader.messages())
+    assert n == sum(counts.values())
+
+
+def test_truncated_log_reads_to_its_last_chunk(capsys, sim_logs, tmp_path):
+    data = sim_logs["adaptive"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    run = read_log(cut)
+    assert not run.complete and "ends early" in run.problem
+    assert 0 < run.counts["/stage/encoder"] < 20_000
+    code = main(["analyze", str(cut)])
+    out = capsys.readouterr().out
+    assert code == 0 and "read by scanning, up to the last whole chunk" in out
+
+
+@pytest.mark.parametrize(("content", "needle"), [
+    (b"this is not an mcap file at all", "is not an MCAP file"),
+    (b"\x89MCAP0\r\n" + b"\x00" * 3, "not a readable MCAP file"),
+])
+def test_corrupt_files_are_one_line_errors(capsys, tmp_path, content, needle):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    assert main(["analyze", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and needle in err and err.count("\n") == 1
+
+
+def test_foreign_and_empty_logs(capsys, tmp_path):
+    foreign = tmp_path / "foreign.mcap"
+    writer = McapLogWriter(foreign)
+    channel = writer.add_topic("/camera/info", "std_msgs/msg/UInt64")
+    writer.write(channel, 0, b"\x00\x01\x00\x00" + (5).to_bytes(8, "little"))
+    writer.close()
+    assert main(["analyze", str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown topics (/camera/info)" in err and err.count("\n") == 1
+
+    empty = tmp_path / "empty.mcap"
+    McapLogWriter(empty).close()
+    assert main(["analyze", str(empty)]) == 2
+    assert "has no /stage/encoder messages" in capsys.readouterr().err
+
+
+def test_unwritable_log_path_is_a_clear_error(tmp_path):
+    from precision_stage_ros.errors import LogError
+
+    with pytest.raises(LogError, match="cannot write log .*nope"):
+        McapLogWriter(tmp_path / "nope" / "run.mcap")
