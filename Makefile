@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.precision-stage-installed
 # Every ROS process started from here keeps DDS on loopback.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: demo test bench typecheck clean-venv
+.PHONY: demo test bench clean-venv
 
 $(STAMP): requirements/dev.txt requirements/ros-wheels.txt setup.py
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate.py
+	$(BIN)/python benchmarks/bench_analyze.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -153,10 +153,13 @@ class McapLogWriter:
             self._guard(self._writer.add_metadata, "rosbag2",
                         {"serialized_metadata": self.rosbag2_metadata_yaml()})
             self._guard(self._writer.finish)
+            self._guard(self._file.flush)
+            self._guard(os.fsync, self._file.fileno())
         finally:
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:
+                pass  # already reported by the guarded calls above
 
 
 # --------------------------------------------------------------------------- reading

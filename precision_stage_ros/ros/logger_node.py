@@ -215,7 +215,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
     finally:
         if logger is not None:
-            logger.close()
+            try:
+                logger.close()
+            except LogError as exc:  # e.g. the disk filled up while finishing
+                print(f"error: {exc}", file=sys.stderr, flush=True)
         shutdown(logger.node if logger is not None else None)
 
 
