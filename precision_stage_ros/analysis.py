@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .config import Scenario
-from .controller import AdaptiveController
+from .safety import SupervisedController
 from .errors import ConfigError, LogError
 from .mcap_log import LoggedRun, read_log
 from .metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
@@ -378,15 +378,15 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     command = run.joint_states(COMMAND)
     estimates = run.joint_states(ESTIMATES)
     n = min(len(encoder), len(command), len(estimates))
-    ctrl = AdaptiveController(scenario.controller)
+    ctrl = SupervisedController(scenario.controller)
     rate = scenario.controller.sample_rate_hz
     ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
     positions = encoder.position[:n, 0].tolist()
     forces = np.empty(n)
     thetas = np.empty((n, scenario.controller.estimate_count))
     for i, (k, q) in enumerate(zip(ks, positions)):
-        forces[i] = ctrl.step(k, q).force_n
-        thetas[i] = ctrl.estimates
+        forces[i] = ctrl.step(k, q).output.force_n
+        thetas[i] = ctrl.controller.estimates
     du = float(np.max(np.abs(forces - command.effort[:n, 0]))) if n else 0.0
     dth = float(np.max(np.abs(thetas - estimates.position[:n]))) if n else 0.0
     return ReplayResult(samples=n, max_command_difference_n=du, max_estimate_difference=dth)

@@ -41,12 +41,14 @@ class ControlOutput(NamedTuple):
 
 
 class AdaptiveController:
-    __slots__ = ("params", "estimates", "_reference", "_filter", "_regressor", "_adaptive",
-                 "_dot_energy", "_update", "_dt", "_lambda", "_ks", "_limit")
+    __slots__ = ("params", "estimates", "last_force_n", "_reference", "_filter", "_regressor",
+                 "_adaptive", "_dot_energy", "_update", "_dt", "_lambda", "_ks", "_limit",
+                 "_max_step")
 
     def __init__(self, params: ControllerParams):
         self.params = params
         self.estimates: list[float] = list(params.initial_estimates)
+        self.last_force_n = 0.0
         self._filter = VelocityFilter(cutoff_hz=params.velocity_filter_cutoff_hz,
                                       dt_s=params.dt_s)
         self.configure(params)
@@ -73,6 +75,7 @@ class AdaptiveController:
         self._lambda = params.lambda_per_s
         self._ks = params.ks_n_s_per_m
         self._limit = params.force_limit_n
+        self._max_step = params.slew_rate_limit_n_per_s * params.dt_s
         if not self._adaptive:
             self.estimates = list(params.initial_estimates)
         else:
@@ -83,6 +86,15 @@ class AdaptiveController:
     def reset_estimates(self) -> None:
         """θ̂ ← θ₀."""
         self.estimates = list(self.params.initial_estimates)
+
+    def hold(self, force_n: float) -> None:
+        """A sample was not run (rejected, or faulted): ``force_n`` was applied instead.
+
+        The velocity filter starts afresh with the next accepted sample, and the
+        slew limit ramps from the force actually applied.
+        """
+        self.last_force_n = force_n
+        self._filter.reprime()
 
     def step(self, k: int, measured_position_m: float) -> ControlOutput:
         dt = self._dt
@@ -99,6 +111,13 @@ class AdaptiveController:
         limit = self._limit
         u = -limit if u_raw < -limit else (limit if u_raw > limit else u_raw)
         saturated = not abs(u_raw) <= limit
+        # The slew limit binds on top of the amplitude limit; either way the
+        # applied force is not the law's, so adaptation freezes.
+        low, high = self.last_force_n - self._max_step, self.last_force_n + self._max_step
+        if u < low or u > high:
+            u = low if u < low else high
+            saturated = True
+        self.last_force_n = u
         adapt = self._adaptive and not saturated
         if adapt:
             self.estimates = self._update(self.estimates, y, s, 1.0 + energy)

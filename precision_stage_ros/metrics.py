@@ -40,7 +40,8 @@ def tracking_metrics(*, time_s: Sequence[float] | np.ndarray,
     t = np.asarray(time_s, dtype=float)
     e = np.asarray(error_m, dtype=float)
     u = np.asarray(force_n, dtype=float)
-    mask = t >= settling_time_s
+    # Samples rejected by the safety checks carry no error (NaN); they are left out.
+    mask = (t >= settling_time_s) & np.isfinite(e)
     settled = e[mask]
     if settled.size == 0:
         rms = peak = float("nan")

@@ -98,6 +98,10 @@ class ControllerParams:
     initial_estimates: tuple[float, ...]
     lower_bounds: tuple[float, ...]
     upper_bounds: tuple[float, ...]
+    slew_rate_limit_n_per_s: float
+    max_position_jump_m: float
+    safe_force_n: float
+    fault_latch_count: int
     reference_amplitudes_m: tuple[float, ...]
     reference_frequencies_hz: tuple[float, ...]
 
@@ -134,6 +138,9 @@ class ControllerParams:
             )
         _same_length("reference_amplitudes_m", self.reference_amplitudes_m,
                      "reference_frequencies_hz", self.reference_frequencies_hz)
+        if abs(self.safe_force_n) > self.force_limit_n:
+            raise ConfigError(f"safe_force_n: value {self.safe_force_n!r} exceeds "
+                              f"force_limit_n {self.force_limit_n!r}")
 
     @property
     def dt_s(self) -> float:

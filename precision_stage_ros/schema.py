@@ -224,6 +224,17 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
        "Projection lower bounds on θ̂."),
     _a("upper_bounds", (1.20, 50.0, 500.0, 1.5, 1.0, 1.0), "SI per estimate",
        "Projection upper bounds on θ̂."),
+    _d("slew_rate_limit_n_per_s", 1.0e6, "N/s", "Largest rate of change of u between "
+       "samples (on top of the force limit); adaptation freezes while it binds.",
+       minimum=0.0, min_exclusive=True),
+    _d("max_position_jump_m", 1.0e-3, "m", "Plausibility bound: an encoder sample further "
+       "than this from the previous one is rejected as a fault.", minimum=0.0,
+       min_exclusive=True),
+    _d("safe_force_n", 0.0, "N", "Force held while a sample is rejected or a fault is "
+       "latched; |safe_force_n| must not exceed force_limit_n."),
+    ParamSpec(name="fault_latch_count", type=ParamType.INTEGER, default=10, unit="samples",
+              description="Consecutive faults that latch the fault state (safe force until "
+              "controller/reset_fault).", minimum=1),
     _a("reference_amplitudes_m", (4.0e-4, 1.5e-4), "m",
        "Multisine reference: amplitude of each sine component."),
     _a("reference_frequencies_hz", (2.0, 5.0), "Hz",
@@ -242,6 +253,8 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
               "first (logger).", read_only=True, minimum=0, core=False),
     _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
        "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+    _d("encoder_timeout_s", 1.0, "s (wall clock)", "Watchdog: once samples flow, a gap this "
+       "long latches a fault.", minimum=0.0, min_exclusive=True, core=False),
 )
 
 # --- the logger ----------------------------------------------------------------

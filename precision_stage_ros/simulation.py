@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .controller import AdaptiveController
+from .safety import SupervisedController
 from .encoder import Encoder
 from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
 from .params import ControllerParams, StageParams, check_consistent
@@ -63,7 +63,10 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
     check_consistent(stage, controller_params)
     plant = Plant(stage)
     encoder = make_encoder(stage)
-    controller = AdaptiveController(controller_params)
+    # The same supervision as the controller node, so both runs agree even when
+    # a scenario produces an implausible sample.
+    supervised = SupervisedController(controller_params)
+    controller = supervised.controller
     n = stage.samples
     dt = stage.dt_s
     cols = {name: array("d", bytes(8 * n)) for name in (
@@ -74,12 +77,12 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
     time_c, ref_c, meas_c, x_c, v_c = cols["time"], cols["ref"], cols["meas"], cols["x"], cols["v"]
     e_c, u_c, uraw_c, s_c = cols["e"], cols["u"], cols["uraw"], cols["s"]
     vhat_c = cols["vhat"]
-    measure, step_controller, step_plant = encoder.measure, controller.step, plant.step
+    measure, step_controller, step_plant = encoder.measure, supervised.step, plant.step
     for k in range(n):
         t = k * dt
         x = plant.position_m
         q_m = measure(x, t)
-        u, u_raw, e, s, q_d, v_hat, saturated, adapted = step_controller(k, q_m)
+        u, u_raw, e, s, q_d, v_hat, saturated, adapted = step_controller(k, q_m).output
         time_c[k] = t
         x_c[k] = x
         v_c[k] = plant.velocity_m_per_s

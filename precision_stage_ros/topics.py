@@ -47,6 +47,10 @@ STATUS_FIELDS: tuple[str, ...] = (
     "velocity_estimate_m_per_s",
     "saturated",
     "adaptation_active",
+    "fault",
+    "fault_count",
+    "fault_latched",
+    "last_change_sample",
 )
 
 NS_PER_S = 1_000_000_000
@@ -64,8 +68,16 @@ def sample_index(t_ns: int, sample_rate_hz: float) -> int:
 def status_vector(k: int, error_m: float, sliding_error_m_per_s: float,
                   unsaturated_force_n: float, force_n: float, reference_m: float,
                   velocity_estimate_m_per_s: float, saturated: bool,
-                  adaptation_active: bool) -> tuple[float, ...]:
-    """controller/status ``position``, in STATUS_FIELDS order."""
+                  adaptation_active: bool, fault: int = 0, fault_count: int = 0,
+                  fault_latched: bool = False,
+                  last_change_sample: int = -1) -> tuple[float, ...]:
+    """controller/status ``position``, in STATUS_FIELDS order.
+
+    ``fault`` is a :class:`precision_stage_ros.safety.Fault` code (0: none);
+    ``last_change_sample`` is the sample at which the last accepted parameter
+    change took effect (-1: none yet).
+    """
     return (float(k), error_m, sliding_error_m_per_s, unsaturated_force_n, force_n,
             reference_m, velocity_estimate_m_per_s, float(saturated),
-            float(adaptation_active))
+            float(adaptation_active), float(fault), float(fault_count),
+            float(fault_latched), float(last_change_sample))

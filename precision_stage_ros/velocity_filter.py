@@ -18,14 +18,26 @@ def smoothing_factor(cutoff_hz: float, dt_s: float) -> float:
 class VelocityFilter:
     __slots__ = ("alpha", "dt_s", "estimate_m_per_s", "previous_position_m")
 
-    def __init__(self, *, cutoff_hz: float, dt_s: float,
-                 initial_position_m: float = 0.0):
+    def __init__(self, *, cutoff_hz: float, dt_s: float):
         self.alpha = smoothing_factor(cutoff_hz, dt_s)
         self.dt_s = dt_s
         self.estimate_m_per_s = 0.0
-        self.previous_position_m = initial_position_m
+        self.previous_position_m: float | None = None
+
+    def reprime(self) -> None:
+        """Forget the past: the next sample starts from zero velocity.
+
+        The first sample has no predecessor; differencing it against 0 would
+        turn the stage's absolute position into a velocity spike (think of a
+        controller restarted mid-run). For the benchmark, whose first
+        measurement is 0, this is the same as the reference program.
+        """
+        self.estimate_m_per_s = 0.0
+        self.previous_position_m = None
 
     def update(self, measured_position_m: float) -> float:
+        if self.previous_position_m is None:
+            self.previous_position_m = measured_position_m
         raw = (measured_position_m - self.previous_position_m) / self.dt_s
         alpha = self.alpha
         self.estimate_m_per_s = alpha * self.estimate_m_per_s + (1.0 - alpha) * raw

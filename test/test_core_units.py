@@ -56,10 +56,19 @@ class TestVelocityFilter:
         dt = 1e-4
         filt = VelocityFilter(cutoff_hz=400.0, dt_s=dt)
         alpha = math.exp(-2 * math.pi * 400 * dt)
+        assert filt.update(0.0) == 0.0
         first = filt.update(1e-8)  # one count in one sample
         assert first == pytest.approx((1 - alpha) * 1e-8 / dt)
         second = filt.update(1e-8)
         assert second == pytest.approx(alpha * first)
+
+
+    def test_first_sample_is_not_differenced_against_zero(self):
+        # A controller started with the stage at 1 mm must not see 10 m/s.
+        filt = VelocityFilter(cutoff_hz=400.0, dt_s=1e-4)
+        assert filt.update(1e-3) == 0.0
+        filt.reprime()
+        assert filt.update(2e-3) == 0.0
 
 
 class TestRegressor:

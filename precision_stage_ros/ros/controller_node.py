@@ -1,14 +1,16 @@
 """The controller node: the adaptive law as a thin adapter over the core.
 
 For every stage/encoder sample it takes the sample index from the stamp,
-runs :meth:`AdaptiveController.step`, and publishes controller/command (stamp
-copied from the encoder sample), then controller/estimates and
-controller/status. Parameter changes are validated on set and applied before
-the next sample, never within one.
+runs :meth:`SupervisedController.step` (measurement checks, then the law),
+and publishes controller/command (stamp copied from the encoder sample),
+then controller/estimates and controller/status. Parameter changes and the
+reset services are validated or queued when requested and applied before the
+next sample, never within one. A watchdog latches a fault when samples stop.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any, Mapping, Sequence
@@ -16,9 +18,10 @@ from typing import Any, Mapping, Sequence
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
+from std_srvs.srv import Trigger
 
 from ..cdr import JointStateEncoder, decode_joint_state
-from ..controller import AdaptiveController
+from ..safety import Fault, SupervisedController
 from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
 from ..params import ControllerParams, controller_params_from_values
 from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
@@ -65,14 +68,20 @@ class ControllerNode:
         node = self.node
         self.values: dict[str, ParamValue] = declare_schema(node, CONTROLLER_SCHEMA)
         self.params = _core(self.values)
-        self.core = AdaptiveController(self.params)
+        self.supervisor = SupervisedController(self.params)
+        self.core = self.supervisor.controller
         self._pending: dict[str, ParamValue] = {}
+        self._reset_estimates = False
+        self._reset_fault = False
+        self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
         node.add_on_set_parameters_callback(make_validator(
             CONTROLLER_SCHEMA, lambda: {**self.values, **self._pending}, _core,
             self._pending.update))
         self.command_pub = node.create_publisher(JointState, COMMAND_TOPIC, DATA_QOS)
         self.estimates_pub = node.create_publisher(JointState, ESTIMATES_TOPIC, DATA_QOS)
         self.status_pub = node.create_publisher(JointState, STATUS_TOPIC, DATA_QOS)
+        node.create_service(Trigger, "controller/reset_estimates", self._on_reset_estimates)
+        node.create_service(Trigger, "controller/reset_fault", self._on_reset_fault)
         self.snapshot_pub = publish_snapshot(node)
         self.encoder_sub: Any = None
         self.done_sub: Any = None
@@ -80,14 +89,36 @@ class ControllerNode:
         self.samples = 0
         self.last_change_sample = -1
 
+    def _on_reset_estimates(self, _request: Any, response: Any) -> Any:
+        self._reset_estimates = True
+        response.success = True
+        response.message = "θ̂ returns to initial_estimates at the next sample"
+        return response
+
+    def _on_reset_fault(self, _request: Any, response: Any) -> Any:
+        self._reset_fault = True
+        response.success = True
+        response.message = ("fault cleared at the next sample" if self.supervisor.latched
+                            else "no fault is latched")
+        return response
+
     def apply_pending(self, k: int) -> None:
-        """Adopt accepted parameter changes: called at a sample boundary only."""
+        """Adopt accepted changes and resets: called at a sample boundary only."""
+        if self._reset_fault:
+            self._reset_fault = False
+            if self.supervisor.reset_fault():
+                self.node.get_logger().info(f"fault reset before sample {k}")
+        if self._reset_estimates:
+            self._reset_estimates = False
+            self.core.reset_estimates()
+            self.last_change_sample = k
         if not self._pending:
             return
         self.values.update(self._pending)
         self._pending.clear()
         self.params = _core(self.values)
-        self.core.configure(self.params)
+        self.supervisor.configure(self.params)
+        self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
         self.last_change_sample = k
 
     def wait_for_subscribers(self) -> bool:
@@ -139,6 +170,7 @@ class ControllerNode:
         rate = self.params.sample_rate_hz
         done = False
         idle = True
+        last_sample_at: float | None = None
         while not done:
             # Mid-run, samples arrive every few hundred µs and services are
             # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
@@ -148,6 +180,13 @@ class ControllerNode:
                 if waiter.interrupted:
                     return
                 data = take(encoder_sub)
+            if data is None and last_sample_at is not None and \
+                    time.monotonic() - last_sample_at > self.encoder_timeout_s:
+                self.supervisor.watchdog_expired()
+                node.get_logger().error(
+                    f"no encoder sample for {self.encoder_timeout_s:g} s after sample "
+                    f"{self.samples}: fault latched, safe force until controller/reset_fault")
+                last_sample_at = None  # reported once per stall
             idle = True
             if take(self.done_sub) is not None:
                 done = True  # answer whatever is still queued, then stop
@@ -156,15 +195,22 @@ class ControllerNode:
                 t_ns = sample.stamp_ns
                 k = sample_index(t_ns, rate)
                 self.apply_pending(k)
-                out = self.core.step(k, sample.position[0])
+                position = sample.position[0] if sample.position else math.nan
+                out, fault, fault_count, latched = self.supervisor.step(k, position)
                 publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
                 follow_sim_time(node, t_ns)
                 publish_estimates(estimates_cdr(t_ns, self.core.estimates))
                 publish_status(status_cdr(t_ns, status_vector(
                     k, out.error_m, out.sliding_error_m_per_s, out.unsaturated_force_n,
                     out.force_n, out.reference_m, out.velocity_estimate_m_per_s,
-                    out.saturated, out.adaptation_active)))
+                    out.saturated, out.adaptation_active, fault, fault_count, latched,
+                    self.last_change_sample)))
+                if fault is not Fault.NONE and fault is not Fault.LATCHED:
+                    node.get_logger().warning(
+                        f"sample {k} rejected ({fault.name}), holding "
+                        f"{out.force_n:g} N", throttle_duration_sec=1.0)
                 self.samples += 1
+                last_sample_at = time.monotonic()
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:
                     waiter.poll_services()

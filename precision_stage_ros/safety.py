@@ -1,0 +1,125 @@
+"""Measurement safety around the controller: nothing implausible reaches the actuator.
+
+Each encoder sample is checked before the control law sees it. A non-finite
+position, a jump larger than ``max_position_jump_m``, or a sample that is not
+newer than the last one (duplicate, stale or out of order) is rejected: the
+safe force (``safe_force_n``, 0 N by default) is held, the fault is counted and
+flagged, and θ̂ does not move. ``fault_latch_count`` consecutive faults, a
+non-finite force from the law, or the encoder watchdog latch the fault state:
+safe force until :meth:`SupervisedController.reset_fault`.
+
+ROS-free; time is the sample index.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+from typing import NamedTuple
+
+from .controller import AdaptiveController, ControlOutput
+from .params import ControllerParams
+
+
+class Fault(IntEnum):
+    """Why a sample was not run (0: it was)."""
+
+    NONE = 0
+    NON_FINITE_POSITION = 1
+    POSITION_JUMP = 2
+    DUPLICATE_SAMPLE = 3
+    OUT_OF_ORDER_SAMPLE = 4
+    NON_FINITE_FORCE = 5
+    LATCHED = 6
+    """The sample itself was fine, but a latched fault holds the safe force."""
+    ENCODER_TIMEOUT = 7
+
+
+class SupervisedOutput(NamedTuple):
+    output: ControlOutput
+    fault: Fault
+    fault_count: int
+    latched: bool
+
+
+class SupervisedController:
+    __slots__ = ("controller", "fault_count", "consecutive_faults", "latched",
+                 "latch_reason", "_last_k", "_last_position")
+
+    def __init__(self, params: ControllerParams):
+        self.controller = AdaptiveController(params)
+        self.fault_count = 0
+        self.consecutive_faults = 0
+        self.latched = False
+        self.latch_reason = Fault.NONE
+        self._last_k: int | None = None
+        self._last_position: float | None = None
+
+    @property
+    def params(self) -> ControllerParams:
+        return self.controller.params
+
+    def configure(self, params: ControllerParams) -> None:
+        self.controller.configure(params)
+
+    def reset_fault(self) -> bool:
+        """Clear a latched fault; True if one was latched."""
+        was = self.latched
+        self.latched = False
+        self.latch_reason = Fault.NONE
+        self.consecutive_faults = 0
+        self._last_position = None  # the stage may have moved while we held
+        self.controller.hold(self.controller.last_force_n)
+        return was
+
+    def watchdog_expired(self) -> None:
+        """Encoder samples stopped arriving."""
+        self.fault_count += 1
+        self._latch(Fault.ENCODER_TIMEOUT)
+
+    def _latch(self, reason: Fault) -> None:
+        if not self.latched:
+            self.latched = True
+            self.latch_reason = reason
+
+    def _check(self, k: int, q: float) -> Fault:
+        if not math.isfinite(q):
+            return Fault.NON_FINITE_POSITION
+        if self._last_k is not None:
+            if k == self._last_k:
+                return Fault.DUPLICATE_SAMPLE
+            if k < self._last_k:
+                return Fault.OUT_OF_ORDER_SAMPLE
+        if self._last_position is not None and \
+                abs(q - self._last_position) > self.params.max_position_jump_m:
+            return Fault.POSITION_JUMP
+        return Fault.NONE
+
+    def _safe(self, k: int, q: float, fault: Fault) -> SupervisedOutput:
+        p = self.params
+        force = p.safe_force_n
+        self.controller.hold(force)
+        nan = math.nan
+        out = ControlOutput(force, force, nan, nan, nan, nan, False, False)
+        return SupervisedOutput(out, fault, self.fault_count, self.latched)
+
+    def step(self, k: int, measured_position_m: float) -> SupervisedOutput:
+        fault = self._check(k, measured_position_m)
+        if fault is not Fault.NONE:
+            self.fault_count += 1
+            self.consecutive_faults += 1
+            if self.consecutive_faults >= self.params.fault_latch_count:
+                self._latch(fault)
+            return self._safe(k, measured_position_m, fault)
+        # An accepted sample moves the order and jump references on.
+        self._last_k = k
+        self._last_position = measured_position_m
+        self.consecutive_faults = 0
+        if self.latched:
+            return self._safe(k, measured_position_m, Fault.LATCHED)
+        out = self.controller.step(k, measured_position_m)
+        if not math.isfinite(out.force_n):
+            self.fault_count += 1
+            self._latch(Fault.NON_FINITE_FORCE)
+            return self._safe(k, measured_position_m, Fault.NON_FINITE_FORCE)
+        return SupervisedOutput(out, Fault.NONE, self.fault_count, False)
