@@ -96,7 +96,10 @@ class AdaptiveController:
         self.last_force_n = force_n
         self._filter.reprime()
 
-    def step(self, k: int, measured_position_m: float) -> ControlOutput:
+    def step(self, k: int, measured_position_m: float,
+             force_scale: float = 1.0) -> ControlOutput:
+        """One sample. ``force_scale`` < 1 ramps the applied force in (a soft start);
+        the law's force is then not applied, so adaptation freezes."""
         dt = self._dt
         qd, vd, ad = self._reference.evaluate(k * dt)
         v_hat = self._filter.update(measured_position_m)
@@ -111,6 +114,9 @@ class AdaptiveController:
         limit = self._limit
         u = -limit if u_raw < -limit else (limit if u_raw > limit else u_raw)
         saturated = not abs(u_raw) <= limit
+        if force_scale != 1.0:
+            u *= force_scale
+            saturated = True
         # The slew limit binds on top of the amplitude limit; either way the
         # applied force is not the law's, so adaptation freezes.
         low, high = self.last_force_n - self._max_step, self.last_force_n + self._max_step

@@ -101,6 +101,7 @@ class ControllerParams:
     slew_rate_limit_n_per_s: float
     max_position_jump_m: float
     safe_force_n: float
+    resume_ramp_s: float
     fault_latch_count: int
     reference_amplitudes_m: tuple[float, ...]
     reference_frequencies_hz: tuple[float, ...]

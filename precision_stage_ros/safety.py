@@ -44,7 +44,7 @@ class SupervisedOutput(NamedTuple):
 
 class SupervisedController:
     __slots__ = ("controller", "fault_count", "consecutive_faults", "latched",
-                 "latch_reason", "_last_k", "_last_position")
+                 "latch_reason", "_last_k", "_last_position", "_ramp_from_k", "_ramp_pending")
 
     def __init__(self, params: ControllerParams):
         self.controller = AdaptiveController(params)
@@ -54,6 +54,10 @@ class SupervisedController:
         self.latch_reason = Fault.NONE
         self._last_k: int | None = None
         self._last_position: float | None = None
+        # Bumpless start: ramp in when the first sample is not sample 0
+        # (a restart mid-run) and after a fault reset.
+        self._ramp_from_k: int | None = None
+        self._ramp_pending = True
 
     @property
     def params(self) -> ControllerParams:
@@ -70,6 +74,7 @@ class SupervisedController:
         self.consecutive_faults = 0
         self._last_position = None  # the stage may have moved while we held
         self.controller.hold(self.controller.last_force_n)
+        self._ramp_pending = was
         return was
 
     def watchdog_expired(self) -> None:
@@ -117,7 +122,18 @@ class SupervisedController:
         self.consecutive_faults = 0
         if self.latched:
             return self._safe(k, measured_position_m, Fault.LATCHED)
-        out = self.controller.step(k, measured_position_m)
+        if self._ramp_pending:
+            self._ramp_pending = False
+            self._ramp_from_k = k if (k > 0 or self.fault_count) else None
+        scale = 1.0
+        if self._ramp_from_k is not None:
+            ramp_samples = self.params.resume_ramp_s * self.params.sample_rate_hz
+            done = (k - self._ramp_from_k + 1) / ramp_samples if ramp_samples > 0 else 1.0
+            if done >= 1.0:
+                self._ramp_from_k = None
+            else:
+                scale = max(0.0, done)
+        out = self.controller.step(k, measured_position_m, scale)
         if not math.isfinite(out.force_n):
             self.fault_count += 1
             self._latch(Fault.NON_FINITE_FORCE)

@@ -185,6 +185,9 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
               "starts (logger).", read_only=True, minimum=0, core=False),
     _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
        "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+    _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
+       "controller and logger to leave before leaving anyway.", read_only=True, minimum=0.0,
+       core=False),
     _d("command_timeout_s", 1.0, "s (wall clock)", "Wait for the command of each sample; "
        "past it the stage applies 0 N and counts a missed sample.", minimum=0.0,
        min_exclusive=True, core=False),
@@ -232,6 +235,9 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
        min_exclusive=True),
     _d("safe_force_n", 0.0, "N", "Force held while a sample is rejected or a fault is "
        "latched; |safe_force_n| must not exceed force_limit_n."),
+    _d("resume_ramp_s", 0.01, "s", "Soft start: a controller that starts mid-run, or "
+       "resumes after a fault reset, ramps its force in over this time (adaptation frozen).",
+       minimum=0.0),
     ParamSpec(name="fault_latch_count", type=ParamType.INTEGER, default=10, unit="samples",
               description="Consecutive faults that latch the fault state (safe force until "
               "controller/reset_fault).", minimum=1),
@@ -253,6 +259,8 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
               "first (logger).", read_only=True, minimum=0, core=False),
     _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
        "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+    _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
+       "logger to leave before leaving anyway.", read_only=True, minimum=0.0, core=False),
     _d("encoder_timeout_s", 1.0, "s (wall clock)", "Watchdog: once samples flow, a gap this "
        "long latches a fault.", minimum=0.0, min_exclusive=True, core=False),
 )

@@ -53,7 +53,6 @@ from .common import (
 from .parameters import declare_schema, make_validator, publish_snapshot
 
 IDLE_WAIT_NS = 100_000_000
-FINISH_TIMEOUT_S = 15.0
 
 
 def _core(values: Mapping[str, ParamValue]) -> ControllerParams:
@@ -219,7 +218,7 @@ class ControllerNode:
         # until then, or the last samples could be lost in flight.
         wait_until(lambda: self.status_pub.get_subscription_count() == 0
                    and self.estimates_pub.get_subscription_count() == 0,
-                   FINISH_TIMEOUT_S, waiter)
+                   as_float(self.values, "finish_timeout_s"), waiter)
 
     def destroy(self) -> None:
         if self.waiter is not None:

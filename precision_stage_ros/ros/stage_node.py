@@ -59,8 +59,6 @@ from .common import (
 from .parameters import declare_schema, make_validator, publish_snapshot
 
 PROGRESS_STEPS = 10
-# How long the end of the run waits for the other nodes to finish and leave.
-FINISH_TIMEOUT_S = 15.0
 
 
 class StageNode:
@@ -179,7 +177,7 @@ class StageNode:
         # Leave last: once the controller and the logger have gone, they have
         # everything; destroying our writers earlier could lose the tail.
         wait_until(lambda: self.encoder_pub.get_subscription_count() == 0,
-                   FINISH_TIMEOUT_S, self.waiter)
+                   as_float(self.values, "finish_timeout_s"), self.waiter)
 
     def _loop(self, n: int, dt: float, rate: float, plant: Plant, encoder: Any,
               latency_ns: Any) -> bytes | None:

@@ -1,0 +1,226 @@
+"""Multi-process: a real controller_node, driven sample by sample from this process.
+
+Parameters go through rclpy's AsyncParameterClient, the path `ros2 param set`
+uses; resets through std_srvs/Trigger clients; bad encoder samples are
+injected on stage/encoder. A local SupervisedController with the same
+parameters and the same changes at the same samples is the expected answer.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import time
+from dataclasses import replace
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rcl_interfaces.msg import ParameterEvent  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from precision_stage_ros.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
+from precision_stage_ros.config import default_params_file, load_scenario  # noqa: E402
+from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
+from precision_stage_ros.ros.common import DATA_QOS  # noqa: E402
+from precision_stage_ros.safety import Fault, SupervisedController  # noqa: E402
+from precision_stage_ros.topics import STATUS_FIELDS, sample_time_ns  # noqa: E402
+
+from .ros_helpers import fastdds_shm_files  # noqa: E402
+
+LATCH = 3
+FIELD = {name: i for i, name in enumerate(STATUS_FIELDS)}
+
+
+class Harness:
+    def __init__(self) -> None:
+        self.before = fastdds_shm_files()
+        env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+        self.proc = subprocess.Popen(node_command("controller", default_params_file(), {
+            "command_subscribers": 1, "telemetry_subscribers": 1,
+            "fault_latch_count": LATCH}), env=env, stderr=subprocess.PIPE)
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("test_driver", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.commands: dict[int, float] = {}
+        self.status: dict[int, tuple[float, ...]] = {}
+        self.estimates: dict[int, tuple[float, ...]] = {}
+        self.node.create_subscription(JointState, "controller/command", self._on_command,
+                                      DATA_QOS, raw=True)
+        self.node.create_subscription(JointState, "controller/status", self._on_status,
+                                      DATA_QOS, raw=True)
+        self.node.create_subscription(JointState, "controller/estimates", self._on_estimates,
+                                      DATA_QOS, raw=True)
+        self.parameter_events: list = []
+        self.node.create_subscription(ParameterEvent, "/parameter_events",
+                                      self.parameter_events.append, 100)
+        self.encoder_pub = self.node.create_publisher(JointState, "stage/encoder", DATA_QOS)
+        self.encode = JointStateEncoder(name=["stage_x"], positions=1).encode
+        self.params = AsyncParameterClient(self.node, "controller")
+        self.reset_fault = self.node.create_client(Trigger, "controller/reset_fault")
+        self.reset_estimates = self.node.create_client(Trigger, "controller/reset_estimates")
+        self.scenario = load_scenario()
+        self.mirror = SupervisedController(replace(self.scenario.controller,
+                                                   fault_latch_count=LATCH))
+        self.k = 0
+        self.spin_until(lambda: self.encoder_pub.get_subscription_count() >= 1, 60.0)
+
+    def _on_command(self, data: bytes) -> None:
+        rec = decode_joint_state(data)
+        self.commands[rec.stamp_ns] = rec.effort[0]
+
+    def _on_status(self, data: bytes) -> None:
+        rec = decode_joint_state(data)
+        self.status[rec.stamp_ns] = rec.position
+
+    def _on_estimates(self, data: bytes) -> None:
+        rec = decode_joint_state(data)
+        self.estimates[rec.stamp_ns] = rec.position
+
+    def spin_until(self, predicate, timeout: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, "timed out"
+            assert self.proc.poll() is None, self.proc.stderr.read().decode()[-1000:]
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def send(self, k: int, q: float):
+        """One encoder sample; returns (command, status) and the mirror's answer."""
+        t_ns = sample_time_ns(k, 10_000.0)
+        self.encoder_pub.publish(self.encode(t_ns, (q,)))
+        self.spin_until(lambda: t_ns in self.commands and t_ns in self.status
+                        and t_ns in self.estimates)
+        expected = self.mirror.step(k, q)
+        estimates = self.estimates.pop(t_ns)
+        # θ̂ after every sample is the core's, bit for bit.
+        assert list(estimates) == self.mirror.controller.estimates, (k, q)
+        return self.commands.pop(t_ns), self.status.pop(t_ns), estimates, expected
+
+    def good(self, count: int = 1):
+        """Plausible samples continuing the sequence."""
+        result = None
+        for _ in range(count):
+            result = self.send(self.k, 1e-7 * self.k)
+            self.k += 1
+        return result
+
+    def set(self, *parameters: Parameter):
+        future = self.params.set_parameters(list(parameters))
+        self.spin_until(future.done)
+        return future.result().results
+
+    def call(self, client):
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(Trigger.Request())
+        self.spin_until(future.done)
+        return future.result()
+
+    def close(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(timeout=30)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture(scope="module")
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+    assert h.proc.returncode == 0
+    assert fastdds_shm_files() - h.before == set()
+
+
+def test_commands_equal_the_core(harness):
+    for _ in range(30):
+        command, _status, estimates, expected = harness.good()
+        assert command == expected.output.force_n
+        assert list(estimates) == harness.mirror.controller.estimates
+
+
+@pytest.mark.parametrize(("name", "type_", "value", "needle"), [
+    ("ks_n_s_per_m", Parameter.Type.DOUBLE, -5.0, "-5.0"),
+    ("lambda_per_s", Parameter.Type.DOUBLE, math.nan, "nan"),
+    ("force_limit_n", Parameter.Type.DOUBLE, -1.0, "-1.0"),
+    ("mode", Parameter.Type.STRING, "turbo", "turbo"),
+    ("adaptation_gains", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0, 3.0], "3 elements"),
+    ("lower_bounds", Parameter.Type.DOUBLE_ARRAY, [0.2, 0.0, 50.0, 2.0, -1.0, -1.0], "2.0"),
+    ("initial_estimates", Parameter.Type.DOUBLE_ARRAY, [0.1, 10.0, 180.0, 0.2, 0.0, 0.0],
+     "0.1"),
+])
+def test_rejections_name_the_value(harness, name, type_, value, needle):
+    (result,) = harness.set(Parameter(name, type_, value))
+    assert not result.successful
+    assert needle in result.reason
+    command, _status, _est, expected = harness.good()
+    assert command == expected.output.force_n  # the node kept its old values
+
+
+def test_accepted_change_takes_effect_at_the_next_sample(harness):
+    (result,) = harness.set(Parameter("ks_n_s_per_m", Parameter.Type.DOUBLE, 80.0))
+    assert result.successful
+    harness.mirror.configure(replace(harness.mirror.params, ks_n_s_per_m=80.0))
+    k = harness.k
+    command, status, _est, expected = harness.good()
+    assert command == expected.output.force_n
+    assert status[FIELD["last_change_sample"]] == k
+    # ...and it is on /parameter_events, which the logger records.
+    harness.spin_until(lambda: any(
+        e.node == "/controller" and any(p.name == "ks_n_s_per_m" and p.value.double_value == 80.0
+                                        for p in e.changed_parameters)
+        for e in harness.parameter_events))
+
+
+@pytest.mark.parametrize(("make", "fault"), [
+    (lambda k: (k, math.nan), Fault.NON_FINITE_POSITION),
+    (lambda k: (k, 0.25), Fault.POSITION_JUMP),
+    (lambda k: (k - 1, 1e-7 * (k - 1)), Fault.DUPLICATE_SAMPLE),
+    (lambda k: (k - 3, 1e-7 * (k - 3)), Fault.OUT_OF_ORDER_SAMPLE),
+], ids=["nan", "jump", "duplicate", "out-of-order"])
+def test_injected_bad_samples(harness, make, fault):
+    before = harness.mirror.fault_count
+    command, status, _est, expected = harness.send(*make(harness.k))
+    assert command == 0.0 and math.isfinite(command)
+    assert status[FIELD["fault"]] == fault.value
+    assert status[FIELD["fault_count"]] == before + 1
+    assert expected.fault is fault
+    command, status, _est, expected = harness.good()
+    assert command == expected.output.force_n and status[FIELD["fault"]] == 0
+
+
+def test_latch_and_reset(harness):
+    for i in range(LATCH):
+        command, status, _est, _ = harness.send(harness.k + i, math.nan)
+        assert command == 0.0
+    harness.k += LATCH
+    assert status[FIELD["fault_latched"]] == 1.0
+    command, status, _est, _ = harness.good()
+    assert command == 0.0 and status[FIELD["fault"]] == Fault.LATCHED.value
+    assert harness.call(harness.reset_fault).success
+    harness.mirror.reset_fault()
+    command, status, _est, expected = harness.good()
+    assert status[FIELD["fault_latched"]] == 0.0 and status[FIELD["fault"]] == 0
+    assert command == expected.output.force_n
+
+
+def test_reset_estimates(harness):
+    harness.good(20)
+    assert harness.mirror.controller.estimates != list(harness.scenario.controller
+                                                       .initial_estimates)
+    assert harness.call(harness.reset_estimates).success
+    harness.mirror.controller.reset_estimates()
+    k = harness.k
+    command, status, estimates, expected = harness.good()
+    assert list(estimates) == harness.mirror.controller.estimates
+    assert command == expected.output.force_n
+    assert status[FIELD["last_change_sample"]] == k
