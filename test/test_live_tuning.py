@@ -224,3 +224,19 @@ def test_reset_estimates(harness):
     assert list(estimates) == harness.mirror.controller.estimates
     assert command == expected.output.force_n
     assert status[FIELD["last_change_sample"]] == k
+
+
+def test_encoder_watchdog_latches_a_fault(harness):
+    (result,) = harness.set(Parameter("encoder_timeout_s", Parameter.Type.DOUBLE, 0.2))
+    assert result.successful
+    harness.good()  # the change takes effect at this sample
+    time.sleep(0.8)  # no samples: the watchdog fires
+    harness.mirror.watchdog_expired()
+    command, status, _est, expected = harness.good()
+    assert command == 0.0 and status[FIELD["fault_latched"]] == 1.0
+    assert status[FIELD["fault"]] == Fault.LATCHED.value
+    assert status[FIELD["fault_count"]] == expected.fault_count
+    assert harness.call(harness.reset_fault).success
+    harness.mirror.reset_fault()
+    command, status, _est, expected = harness.good()
+    assert status[FIELD["fault_latched"]] == 0.0 and command == expected.output.force_n

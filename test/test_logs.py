@@ -152,3 +152,18 @@ def test_unwritable_log_path_is_a_clear_error(tmp_path):
 
     with pytest.raises(LogError, match="cannot write log .*nope"):
         McapLogWriter(tmp_path / "nope" / "run.mcap")
+
+
+def test_full_disk_is_reported_when_it_happens():
+    import os
+
+    from precision_stage_ros.errors import LogError
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    writer = McapLogWriter("/dev/full", chunk_size_bytes=1024)
+    channel = writer.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+    with pytest.raises(LogError, match="No space left on device"):
+        for k in range(100_000):
+            writer.write(channel, k, b"\x00\x01\x00\x00" + bytes(8))
+        writer.close()

@@ -71,6 +71,24 @@ def test_unknown_parameter_stops_the_node_at_start(make_context):
         ControllerNode(context=make_context("-p", "ks_n_s_per_mm:=70.0"))
 
 
+def test_unknown_parameters_can_be_allowed(make_context):
+    node = ControllerNode(context=make_context("-p", "ks_n_s_per_mm:=70.0"), allow_unknown=True)
+    try:
+        assert node.params.ks_n_s_per_m == 55.0
+    finally:
+        node.destroy()
+        node.node.destroy_node()
+
+
+def test_node_executable_help_needs_no_ros(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.ros.stage_node", "--help"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "--allow-unknown-parameters" in proc.stdout
+
+
 @pytest.mark.parametrize(("name", "type_", "value", "needle"), [
     ("ks_n_s_per_m", Parameter.Type.DOUBLE, -1.0, "-1.0"),
     ("lambda_per_s", Parameter.Type.DOUBLE, math.inf, "inf"),

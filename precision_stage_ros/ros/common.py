@@ -11,6 +11,7 @@ same wait set and handed to an executor only when a request is pending.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -202,11 +203,17 @@ def interrupted_by_shutdown(node: Node, exc: Exception) -> bool:
     return isinstance(exc, RCLError) and not node.context.ok()
 
 
-def init_and_split_args(argv: Sequence[str] | None) -> list[str]:
-    """rclpy.init with the ROS arguments; return the rest for argparse."""
+def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argparse.Namespace:
+    """rclpy.init with the ROS arguments; the node's own options from the rest."""
     args = list(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(description=description, usage="%(prog)s [options] "
+                                     "[--ros-args ...]")
+    parser.add_argument("--allow-unknown-parameters", action="store_true",
+                        help="warn about, instead of refusing, parameters the node does not "
+                        "declare (by default a typo in a params file stops the node)")
+    options = parser.parse_args(remove_ros_args(args)[1:])
     rclpy.init(args=args)
-    return remove_ros_args(args)[1:]
+    return options
 
 
 def shutdown(node: Node | None) -> None:

@@ -44,7 +44,7 @@ from .common import (
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
-    init_and_split_args,
+    init_and_parse_args,
     interrupted_by_shutdown,
     shutdown,
     take,
@@ -61,11 +61,13 @@ def _core(values: Mapping[str, ParamValue]) -> ControllerParams:
 
 
 class ControllerNode:
-    def __init__(self, *, context: Any = None, node_name: str = "controller"):
+    def __init__(self, *, context: Any = None, node_name: str = "controller",
+                 allow_unknown: bool = False):
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
         node = self.node
-        self.values: dict[str, ParamValue] = declare_schema(node, CONTROLLER_SCHEMA)
+        self.values: dict[str, ParamValue] = declare_schema(
+            node, CONTROLLER_SCHEMA, allow_unknown=allow_unknown)
         self.params = _core(self.values)
         self.supervisor = SupervisedController(self.params)
         self.core = self.supervisor.controller
@@ -226,10 +228,10 @@ class ControllerNode:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    init_and_split_args(argv)
+    options = init_and_parse_args(argv, "controller node of precision_stage_ros")
     ctrl: ControllerNode | None = None
     try:
-        ctrl = ControllerNode()
+        ctrl = ControllerNode(allow_unknown=options.allow_unknown_parameters)
         if ctrl.wait_for_subscribers():
             ctrl.run()
         return 0

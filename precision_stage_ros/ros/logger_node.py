@@ -45,7 +45,7 @@ from .common import (
     RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
-    init_and_split_args,
+    init_and_parse_args,
     interrupted_by_shutdown,
     shutdown,
 )
@@ -101,10 +101,11 @@ def _describe(qos: QoSProfile) -> QosDescription:
 
 
 class LoggerNode:
-    def __init__(self, *, context: Any = None, node_name: str = "logger"):
+    def __init__(self, *, context: Any = None, node_name: str = "logger",
+                 allow_unknown: bool = False):
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
-        self.values = declare_schema(self.node, LOGGER_SCHEMA)
+        self.values = declare_schema(self.node, LOGGER_SCHEMA, allow_unknown=allow_unknown)
         self.writer = McapLogWriter(
             as_str(self.values, "output_path"), compression=as_str(self.values, "compression"),
             chunk_size_bytes=as_int(self.values, "chunk_size_bytes"))
@@ -188,7 +189,7 @@ class LoggerNode:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    init_and_split_args(argv)
+    options = init_and_parse_args(argv, "logger node of precision_stage_ros")
     try:
         # The loop's two nodes set the pace; the logger only has to keep up
         # on average, so on a contended machine it should yield the CPU first.
@@ -197,7 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     logger: LoggerNode | None = None
     try:
-        logger = LoggerNode()
+        logger = LoggerNode(allow_unknown=options.allow_unknown_parameters)
         logger.run()
         return 0
     except (ConfigError, LogError) as exc:

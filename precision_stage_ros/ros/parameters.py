@@ -84,10 +84,12 @@ def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
     specs = {spec.name: spec for spec in schema}
     overrides: dict[str, Parameter] = node._parameter_overrides  # noqa: SLF001
     unknown = sorted(set(overrides) - set(specs) - _BUILTIN)
-    if unknown and not allow_unknown:
+    if unknown:
         shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})"
                           for name in unknown)
-        raise ConfigError(f"{node.get_name()}: unknown parameter {shown}")
+        if not allow_unknown:
+            raise ConfigError(f"{node.get_name()}: unknown parameter {shown}")
+        node.get_logger().warning(f"ignoring unknown parameter {shown}")
     values: dict[str, ParamValue] = {}
     for spec in schema:
         override = overrides.get(spec.name)

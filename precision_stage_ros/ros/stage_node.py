@@ -50,7 +50,7 @@ from .common import (
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
-    init_and_split_args,
+    init_and_parse_args,
     interrupted_by_shutdown,
     shutdown,
     take,
@@ -62,10 +62,11 @@ PROGRESS_STEPS = 10
 
 
 class StageNode:
-    def __init__(self, *, context: Any = None, node_name: str = "stage"):
+    def __init__(self, *, context: Any = None, node_name: str = "stage",
+                 allow_unknown: bool = False):
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
-        values = declare_schema(self.node, STAGE_SCHEMA)
+        values = declare_schema(self.node, STAGE_SCHEMA, allow_unknown=allow_unknown)
         self.values = values
         self.params: StageParams = stage_params_from_values(
             {s.name: values[s.name] for s in STAGE_SCHEMA if s.core})
@@ -245,10 +246,10 @@ class StageNode:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    init_and_split_args(argv)
+    options = init_and_parse_args(argv, "stage node of precision_stage_ros")
     stage: StageNode | None = None
     try:
-        stage = StageNode()
+        stage = StageNode(allow_unknown=options.allow_unknown_parameters)
         if not stage.wait_for_subscribers():
             return 0
         summary = stage.run()
