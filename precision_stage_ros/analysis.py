@@ -54,12 +54,14 @@ def logged_scenario(run: LoggedRun) -> Scenario:
     try:
         stage_values = run.parameters("stage")
         controller_values = run.parameters("controller")
+        # A log from an older version may lack parameters added since; they take
+        # their defaults, which never change the behaviour of older runs.
         stage = stage_params_from_values({s.name: stage_values[s.name]
-                                          for s in STAGE_SCHEMA if s.core})
-        controller = controller_params_from_values({s.name: controller_values[s.name]
-                                                    for s in CONTROLLER_SCHEMA if s.core})
-    except KeyError as exc:
-        raise LogError(f"log {str(run.path)!r}: parameter {exc} is not recorded") from None
+                                          for s in STAGE_SCHEMA
+                                          if s.core and s.name in stage_values})
+        controller = controller_params_from_values({
+            s.name: controller_values[s.name] for s in CONTROLLER_SCHEMA
+            if s.core and s.name in controller_values})
     except ConfigError as exc:
         raise LogError(f"log {str(run.path)!r}: recorded parameters are invalid: {exc}") from None
     check_consistent(stage, controller)
@@ -307,7 +309,8 @@ def plot_analysis(path: Path, a: Analysis) -> None:
     ax.semilogx(a.frequency_hz[1:], a.cas_um[1:])
     for ln in a.lines:
         ax.axvline(ln.frequency_hz, ls=":", lw=0.8)
-        ax.text(ln.frequency_hz, 0.0, f" {ln.label}", rotation=90, fontsize=7, va="bottom")
+        ax.text(ln.frequency_hz, 0.03, f" {ln.label}", rotation=90, fontsize=7, va="bottom",
+                transform=ax.get_xaxis_transform())
     ax.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)",
            title="Cumulative amplitude spectrum")
     fig.suptitle(f"{a.path.name}: {a.mode}")

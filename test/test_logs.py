@@ -167,3 +167,28 @@ def test_full_disk_is_reported_when_it_happens():
         for k in range(100_000):
             writer.write(channel, k, b"\x00\x01\x00\x00" + bytes(8))
         writer.close()
+
+
+def test_plots(capsys, sim_logs, tmp_path):
+    pytest.importorskip("matplotlib")
+    figure = tmp_path / "analysis.png"
+    assert main(["analyze", str(sim_logs["adaptive"]), "--plot", str(figure)]) == 0
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    overlay = tmp_path / "compare.png"
+    assert main(["compare", str(sim_logs["fixed"]), str(sim_logs["adaptive"]),
+                 "--plot", str(overlay)]) == 0
+    assert overlay.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_without_matplotlib_the_rest_is_still_printed(capsys, sim_logs, tmp_path, monkeypatch):
+    from precision_stage_ros import analysis
+
+    def missing():
+        raise analysis.MissingPlotting()
+
+    monkeypatch.setattr(analysis, "_pyplot", missing)
+    figure = tmp_path / "analysis.png"
+    assert main(["analyze", str(sim_logs["fixed"]), "--plot", str(figure)]) == 0
+    out, err = capsys.readouterr()
+    assert "measured error: RMS" in out and "matplotlib is not installed" in err
+    assert not figure.exists()
