@@ -26,7 +26,7 @@ from .params import (
     stage_params_from_values,
 )
 from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA
-from .topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS, TYPES
+from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES
 
 PHASE_BINS = 36
 

@@ -133,8 +133,13 @@ class SupervisedController:
                 self._ramp_from_k = None
             else:
                 scale = max(0.0, done)
-        out = self.controller.step(k, measured_position_m, scale)
-        if not math.isfinite(out.force_n):
+        try:
+            out = self.controller.step(k, measured_position_m, scale)
+        except (ValueError, OverflowError):
+            # math.sin of an overflowed phase raises instead of returning NaN: an
+            # absurd (if finite) position leaves the law without a force.
+            out = None
+        if out is None or not math.isfinite(out.force_n):
             self.fault_count += 1
             self._latch(Fault.NON_FINITE_FORCE)
             return self._safe(k, measured_position_m, Fault.NON_FINITE_FORCE)

@@ -37,7 +37,7 @@ def make_context():
 def controller(make_context):
     node = ControllerNode(context=make_context())
     yield node
-    node.destroy()
+    node.close()
     node.node.destroy_node()
 
 
@@ -52,7 +52,7 @@ def test_every_schema_parameter_is_declared_with_its_descriptor(controller, make
         assert {s.name for s in STAGE_SCHEMA} <= set(stage.node._parameters)  # noqa: SLF001
         assert stage.node.describe_parameter("mass_kg").floating_point_range[0].from_value == 0.0
     finally:
-        stage.destroy()
+        stage.close()
         stage.node.destroy_node()
 
 
@@ -62,7 +62,7 @@ def test_params_from_the_command_line_reach_the_core(make_context):
         assert node.params.mode is ControlMode.FIXED
         assert node.params.ks_n_s_per_m == 70.0  # an integer on the command line is accepted
     finally:
-        node.destroy()
+        node.close()
         node.node.destroy_node()
 
 
@@ -76,7 +76,7 @@ def test_unknown_parameters_can_be_allowed(make_context):
     try:
         assert node.params.ks_n_s_per_m == 55.0
     finally:
-        node.destroy()
+        node.close()
         node.node.destroy_node()
 
 

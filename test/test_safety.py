@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from precision_stage_ros.params import controller_params_from_values
@@ -98,6 +98,8 @@ samples = st.lists(
 
 
 @settings(max_examples=200, deadline=None)
+# Found by this test: a finite but absurd position overflowed math.sin's phase.
+@example(sequence=[(0, 1.430558742878514e305)], limit=1.0, mode="fixed")
 @given(sequence=samples, limit=st.floats(min_value=1e-3, max_value=100.0),
        mode=st.sampled_from(["fixed", "adaptive"]))
 def test_no_encoder_sequence_gives_a_non_finite_or_excessive_force(sequence, limit, mode):

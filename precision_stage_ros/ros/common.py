@@ -15,7 +15,7 @@ import argparse
 import os
 import sys
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Protocol, Sequence, TypeVar
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -29,6 +29,7 @@ from rclpy.subscription import Subscription
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
+from ..errors import ConfigError, LogError, PrecisionStageError
 from ..topics import NS_PER_S
 
 # Reliable, keep-last with a deep history. Measured here, keep-all costs
@@ -214,6 +215,49 @@ def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argpars
     options = parser.parse_args(remove_ros_args(args)[1:])
     rclpy.init(args=args)
     return options
+
+
+class NodeApp(Protocol):
+    """A node wrapper as :func:`run_node` runs it."""
+
+    node: Node
+
+    def close(self) -> None: ...
+
+
+App = TypeVar("App", bound=NodeApp)
+
+
+def run_node(argv: Sequence[str] | None, description: str, make: Callable[[bool], App],
+             body: Callable[[App], None]) -> int:
+    """The shared ``main`` of the nodes: exit codes and a clean shutdown on every path.
+
+    0: done, or stopped by SIGINT/SIGTERM; 2: a user mistake (bad parameter, unwritable
+    log), printed as one ``error:`` line; 1: the run failed (e.g. peers never appeared).
+    """
+    options = init_and_parse_args(argv, description)
+    app: App | None = None
+    try:
+        app = make(options.allow_unknown_parameters)
+        body(app)
+        return 0
+    except (ConfigError, LogError) as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except PrecisionStageError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    except RCLError as exc:
+        # A signal shut the context down in the middle of a call: a clean stop.
+        if app is not None and interrupted_by_shutdown(app.node, exc):
+            return 0
+        raise
+    finally:
+        if app is not None:
+            app.close()
+        shutdown(app.node if app is not None else None)
 
 
 def shutdown(node: Node | None) -> None:

@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from ..cdr import JointStateEncoder, decode_joint_state
 from ..safety import Fault, SupervisedController
-from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
+from ..errors import PipelineError
 from ..params import ControllerParams, controller_params_from_values
 from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..topics import (
@@ -40,13 +40,10 @@ from .common import (
     DATA_QOS,
     DONE_QOS,
     SERVICE_POLL_SAMPLES,
-    RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
-    init_and_parse_args,
-    interrupted_by_shutdown,
-    shutdown,
+    run_node,
     take,
     wait_until,
 )
@@ -222,36 +219,19 @@ class ControllerNode:
                    and self.estimates_pub.get_subscription_count() == 0,
                    as_float(self.values, "finish_timeout_s"), waiter)
 
-    def destroy(self) -> None:
+    def close(self) -> None:
         if self.waiter is not None:
             self.waiter.destroy()
 
 
+def _run(ctrl: ControllerNode) -> None:
+    if ctrl.wait_for_subscribers():
+        ctrl.run()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    options = init_and_parse_args(argv, "controller node of precision_stage_ros")
-    ctrl: ControllerNode | None = None
-    try:
-        ctrl = ControllerNode(allow_unknown=options.allow_unknown_parameters)
-        if ctrl.wait_for_subscribers():
-            ctrl.run()
-        return 0
-    except (ConfigError, LogError) as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    except PrecisionStageError as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 1
-    except KeyboardInterrupt:
-        return 0
-    except RCLError as exc:
-        # A signal shut the context down in the middle of a call: a clean stop.
-        if ctrl is not None and interrupted_by_shutdown(ctrl.node, exc):
-            return 0
-        raise
-    finally:
-        if ctrl is not None:
-            ctrl.destroy()
-        shutdown(ctrl.node if ctrl is not None else None)
+    return run_node(argv, "controller node of precision_stage_ros",
+                    lambda allow: ControllerNode(allow_unknown=allow), _run)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
 
 from ..cdr import decode_uint64, stamp_ns
-from ..errors import ConfigError, LogError, PrecisionStageError
+from ..errors import LogError
 from ..mcap_log import McapLogWriter, QosDescription
 from ..schema import LOGGER_SCHEMA, as_float, as_int, as_str
 from ..topics import (
@@ -42,12 +42,9 @@ from ..topics import (
 from .common import (
     DATA_QOS,
     DONE_QOS,
-    RCLError,
     SampleWaitSet,
     drive_clock_from_samples,
-    init_and_parse_args,
-    interrupted_by_shutdown,
-    shutdown,
+    run_node,
 )
 from .parameters import (
     SNAPSHOT_QOS,
@@ -185,42 +182,24 @@ class LoggerNode:
 
     def close(self) -> None:
         self.waiter.destroy()
-        self.writer.close()
+        try:
+            self.writer.close()
+        except LogError as exc:  # e.g. the disk filled up while finishing
+            print(f"error: {exc}", file=sys.stderr, flush=True)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    options = init_and_parse_args(argv, "logger node of precision_stage_ros")
+def _make(allow_unknown: bool) -> LoggerNode:
     try:
         # The loop's two nodes set the pace; the logger only has to keep up
         # on average, so on a contended machine it should yield the CPU first.
         os.nice(LOGGER_NICENESS)
     except OSError:
         pass
-    logger: LoggerNode | None = None
-    try:
-        logger = LoggerNode(allow_unknown=options.allow_unknown_parameters)
-        logger.run()
-        return 0
-    except (ConfigError, LogError) as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    except PrecisionStageError as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 1
-    except KeyboardInterrupt:
-        return 0
-    except RCLError as exc:
-        # A signal shut the context down in the middle of a call: a clean stop.
-        if logger is not None and interrupted_by_shutdown(logger.node, exc):
-            return 0
-        raise
-    finally:
-        if logger is not None:
-            try:
-                logger.close()
-            except LogError as exc:  # e.g. the disk filled up while finishing
-                print(f"error: {exc}", file=sys.stderr, flush=True)
-        shutdown(logger.node if logger is not None else None)
+    return LoggerNode(allow_unknown=allow_unknown)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_node(argv, "logger node of precision_stage_ros", _make, LoggerNode.run)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
 
 from ..cdr import JointStateEncoder, decode_joint_state, encode_time_only
-from ..errors import ConfigError, LogError, PipelineError, PrecisionStageError
+from ..errors import PipelineError
 from ..params import StageParams, stage_params_from_values
 from ..plant import Plant
 from ..schema import STAGE_SCHEMA, as_bool, as_float, as_int
@@ -45,14 +45,13 @@ from ..topics import (
 from .common import (
     DATA_QOS,
     DONE_QOS,
-    SERVICE_POLL_SAMPLES,
     RCLError,
+    SERVICE_POLL_SAMPLES,
     SampleWaitSet,
     drive_clock_from_samples,
     follow_sim_time,
-    init_and_parse_args,
     interrupted_by_shutdown,
-    shutdown,
+    run_node,
     take,
     wait_until,
 )
@@ -241,32 +240,18 @@ class StageNode:
             "interrupted": self.waiter.interrupted,
         }
 
-    def destroy(self) -> None:
+    def close(self) -> None:
         self.waiter.destroy()
 
 
+def _run(stage: StageNode) -> None:
+    if stage.wait_for_subscribers():
+        print(json.dumps({"summary": stage.run()}), flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    options = init_and_parse_args(argv, "stage node of precision_stage_ros")
-    stage: StageNode | None = None
-    try:
-        stage = StageNode(allow_unknown=options.allow_unknown_parameters)
-        if not stage.wait_for_subscribers():
-            return 0
-        summary = stage.run()
-        print(json.dumps({"summary": summary}), flush=True)
-        return 0
-    except (ConfigError, LogError) as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    except PrecisionStageError as exc:
-        print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 1
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        if stage is not None:
-            stage.destroy()
-        shutdown(stage.node if stage is not None else None)
+    return run_node(argv, "stage node of precision_stage_ros",
+                    lambda allow: StageNode(allow_unknown=allow), _run)
 
 
 if __name__ == "__main__":
