@@ -17,7 +17,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Callable, Mapping, Sequence
+from typing import IO, Any, Callable, Mapping
 
 import numpy as np
 
@@ -218,13 +218,3 @@ def read_result(path: Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S
                 ) -> tuple[LoggedRun, LoggedResult]:
     run = read_log(path, topics=(STATUS, COMMAND, ESTIMATES, ENCODER, STATE))
     return run, logged_result(run, settling_time_s=settling_time_s)
-
-
-def run_modes(*, params_file: Path, modes: Sequence[ControlMode], output_dir: Path,
-              domain_id: int, progress_for: Callable[[ControlMode], Progress | None],
-              overrides: Mapping[str, Mapping[str, object]] | None = None
-              ) -> list[PipelineRun]:
-    return [run_pipeline(params_file=params_file, mode=mode,
-                         mcap_path=output_dir / f"{mode.value}.mcap", domain_id=domain_id,
-                         overrides=overrides, progress=progress_for(mode))
-            for mode in modes]

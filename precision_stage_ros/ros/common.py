@@ -12,7 +12,6 @@ same wait set and handed to an executor only when a request is pending.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from typing import Any, Callable, Protocol, Sequence, TypeVar
@@ -50,12 +49,8 @@ DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 SERVICE_POLL_SAMPLES = 50
 
 
-def stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
-def set_stamp(stamp: Any, t_ns: int) -> None:
-    stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
 
 
 def drive_clock_from_samples(node: Node) -> None:
@@ -193,10 +188,6 @@ def take(sub: Subscription) -> Any | None:
     return None if taken is None else taken[0]
 
 
-def take_with_info(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:
-    with sub.handle:
-        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-    return taken
 
 
 def interrupted_by_shutdown(node: Node, exc: Exception) -> bool:
@@ -266,10 +257,3 @@ def shutdown(node: Node | None) -> None:
         node.destroy_node()
     try_shutdown()
 
-
-def default_env_for_children(domain_id: int) -> dict[str, str]:
-    """Environment for node processes this package starts: loopback DDS only."""
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    return env
