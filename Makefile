@@ -24,6 +24,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m mypy
+	$(BIN)/python -m ruff check precision_stage_ros test benchmarks
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -29,7 +29,6 @@ from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
 from ..errors import ConfigError, LogError, PrecisionStageError
-from ..topics import NS_PER_S
 
 # Reliable, keep-last with a deep history. Measured here, keep-all costs
 # ~490 µs per round trip against ~110-190 µs for keep-last, so keep-all would
