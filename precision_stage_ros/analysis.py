@@ -14,7 +14,8 @@ import numpy as np
 
 from .config import Scenario
 from .safety import SupervisedController
-from .errors import ConfigError, LogError
+from .errors import ConfigError, LogError, OutputError
+from .files import open_output
 from .mcap_log import LoggedRun, read_log
 from .metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
 from .modes import ControlMode
@@ -271,11 +272,7 @@ def write_analysis_csv(path: Path, a: Analysis) -> None:
     import csv
 
     names = list(a.estimates)
-    try:
-        handle = path.open("w", newline="", encoding="utf-8")
-    except OSError as exc:
-        raise LogError(f"cannot write CSV {str(path)!r}: {exc.strerror}") from None
-    with handle:
+    with open_output(path, "CSV") as handle:
         w = csv.writer(handle)
         w.writerow(["time_s", "error_m", "true_error_m", "force_n",
                     *(f"estimate_{n}" for n in names)])
@@ -346,7 +343,7 @@ def _save(fig: Any, path: Path) -> None:
     try:
         fig.savefig(path, dpi=120)
     except OSError as exc:
-        raise LogError(f"cannot write plot {str(path)!r}: {exc.strerror}") from None
+        raise OutputError(f"cannot write plot {str(path)!r}: {exc.strerror}") from None
 
 
 class MissingPlotting(ImportError):

@@ -18,6 +18,7 @@ import numpy as np
 
 from .config import Scenario, load_scenario
 from .errors import PrecisionStageError
+from .files import open_output
 from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, format_metrics_line
 from .modes import ControlMode
 from .schema import SCHEMAS, markdown_table
@@ -59,11 +60,7 @@ def print_table(rows: Sequence[tuple[ControlMode, TrackingMetrics]],
 def write_trace_csv(path: Path, traces: Sequence[tuple[ControlMode, SimulationTrace]]) -> None:
     """Long-format CSV: one row per mode and sample."""
     names = traces[0][1].estimate_names
-    try:
-        handle = path.open("w", newline="", encoding="utf-8")
-    except OSError as exc:
-        raise PrecisionStageError(f"cannot write CSV {str(path)!r}: {exc.strerror}") from None
-    with handle:
+    with open_output(path, "CSV") as handle:
         writer = csv.writer(handle)
         writer.writerow(["mode", "sample", "time_s", "reference_m", "measured_position_m",
                          "true_position_m", "true_velocity_m_per_s", "error_m", "force_n",

@@ -22,3 +22,7 @@ class LogError(PrecisionStageError):
 
 class PipelineError(PrecisionStageError):
     """A multi-process ROS run failed (a node crashed or timed out)."""
+
+
+class OutputError(PrecisionStageError):
+    """A result file (CSV, plot) cannot be written."""

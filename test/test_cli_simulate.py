@@ -132,3 +132,9 @@ def test_format_matches_reference_program():
                         saturated_samples=0, samples=1)
     assert format_metrics_line(ControlMode.ADAPTIVE.value.capitalize(), m) == \
         "Adaptive: RMS error =    6.550 um, peak error =   22.414 um, max |u| =  2.124 N"
+
+
+def test_unwritable_csv_is_a_one_line_error(capsys, tmp_path):
+    code, _, err = run(capsys, "simulate", "--mode", "fixed", "--csv",
+                       str(tmp_path / "missing" / "run.csv"))
+    assert code == 2 and err.startswith("error: cannot write CSV") and err.count("\n") == 1

@@ -1,4 +1,4 @@
-"""SIGINT or SIGTERM mid-run: every node exits 0, the log is finished, no DDS files stay."""
+"""Signals and failures mid-run: clean exits, finished or readable logs, no DDS leftovers."""
 
 from __future__ import annotations
 
@@ -8,86 +8,96 @@ import signal
 import subprocess
 
 import numpy as np
-
 import pytest
 
 pytest.importorskip("rclpy")
 
 from precision_stage_ros.config import default_params_file  # noqa: E402
+from precision_stage_ros.mcap_log import read_log  # noqa: E402
 from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
 
-from .ros_helpers import fastdds_shm_files  # noqa: E402
+from .ros_helpers import SHM, fastdds_shm_files  # noqa: E402
+
+
+class Nodes:
+    """Node processes of one test, stopped and cleaned up whatever happens."""
+
+    def __init__(self) -> None:
+        self.before = fastdds_shm_files()
+        self.env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.killed = False
+
+    def start(self, name: str, node: str, overrides: dict | None = None,
+              **popen) -> subprocess.Popen:
+        proc = subprocess.Popen(node_command(node, default_params_file(), overrides or {}),
+                                env=self.env, **popen)
+        self.procs[name] = proc
+        return proc
+
+    def kill(self, name: str) -> None:
+        """SIGKILL: the process cannot remove its shared memory, so teardown does."""
+        self.procs[name].kill()
+        self.procs[name].wait(timeout=10)
+        self.killed = True
+
+    def progress(self) -> dict:
+        """Block until the stage reports its next 10 % of the run."""
+        return json.loads(self.procs["stage"].stdout.readline())
+
+    def cleanup(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        leftovers = fastdds_shm_files() - self.before
+        if self.killed:
+            for name in leftovers:
+                (SHM / name).unlink(missing_ok=True)
+        else:
+            assert leftovers == set()
+
+
+@pytest.fixture
+def nodes():
+    n = Nodes()
+    yield n
+    n.cleanup()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signal_mid_run_shuts_down_cleanly(tmp_path, sig):
+def test_signal_mid_run_shuts_down_cleanly(tmp_path, nodes, sig):
     from mcap.reader import make_reader
 
-    before = fastdds_shm_files()
-    env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
-    params = default_params_file()
     log = tmp_path / "run.mcap"
-    procs = {
-        "logger": subprocess.Popen(node_command("logger", params, {"output_path": str(log)}),
-                                   env=env, stderr=subprocess.PIPE),
-        "controller": subprocess.Popen(node_command("controller", params), env=env,
-                                       stderr=subprocess.PIPE),
-        "stage": subprocess.Popen(node_command("stage", params, {"duration_s": 5.0}), env=env,
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE),
-    }
-    try:
-        first = json.loads(procs["stage"].stdout.readline())  # the run is under way
-        assert first["progress"] > 0
-        for proc in procs.values():
-            proc.send_signal(sig)
-        codes = {name: proc.wait(timeout=30) for name, proc in procs.items()}
-    finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+    nodes.start("logger", "logger", {"output_path": str(log)}, stderr=subprocess.PIPE)
+    nodes.start("controller", "controller", stderr=subprocess.PIPE)
+    nodes.start("stage", "stage", {"duration_s": 5.0}, stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE)
+    assert nodes.progress()["progress"] > 0  # the run is under way
+    for proc in nodes.procs.values():
+        proc.send_signal(sig)
+    codes = {name: proc.wait(timeout=30) for name, proc in nodes.procs.items()}
     assert codes == {"logger": 0, "controller": 0, "stage": 0}, {
-        name: proc.stderr.read().decode()[-500:] for name, proc in procs.items()}
+        name: proc.stderr.read().decode()[-500:] for name, proc in nodes.procs.items()}
     with log.open("rb") as handle:
-        reader = make_reader(handle)
-        summary = reader.get_summary()  # present only when the file was finished
+        summary = make_reader(handle).get_summary()  # present only in a finished file
         assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count > 0
-    assert fastdds_shm_files() - before == set()
 
 
-def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, capsys):
+def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, nodes, capsys):
     from precision_stage_ros.cli import main
-    from precision_stage_ros.mcap_log import read_log
 
-    from .ros_helpers import SHM
-
-    before = fastdds_shm_files()
-    env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
-    params = default_params_file()
     log = tmp_path / "killed.mcap"
-    procs = {
-        "logger": subprocess.Popen(node_command("logger", params, {
-            "output_path": str(log), "chunk_size_bytes": 32768}), env=env),
-        "controller": subprocess.Popen(node_command("controller", params), env=env),
-        "stage": subprocess.Popen(node_command("stage", params, {"duration_s": 5.0}), env=env,
-                                  stdout=subprocess.PIPE),
-    }
-    try:
-        json.loads(procs["stage"].stdout.readline())  # 10 % of the run is done
-        procs["logger"].kill()
-        procs["logger"].wait(timeout=10)
-        for name in ("stage", "controller"):
-            procs[name].send_signal(signal.SIGINT)
-            assert procs[name].wait(timeout=30) == 0
-    finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        # The killed logger could not remove its shared memory; we do.
-        for name in fastdds_shm_files() - before:
-            (SHM / name).unlink(missing_ok=True)
+    nodes.start("logger", "logger", {"output_path": str(log), "chunk_size_bytes": 32768})
+    nodes.start("controller", "controller")
+    nodes.start("stage", "stage", {"duration_s": 5.0}, stdout=subprocess.PIPE)
+    nodes.progress()
+    nodes.kill("logger")
+    for name in ("stage", "controller"):
+        nodes.procs[name].send_signal(signal.SIGINT)
+        assert nodes.procs[name].wait(timeout=30) == 0
 
     run = read_log(log)
     assert not run.complete
@@ -98,45 +108,20 @@ def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, caps
     assert "measured error: RMS" in out
 
 
-def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path):
-    from precision_stage_ros.mcap_log import read_log
-
-    from .ros_helpers import SHM
-
-    before = fastdds_shm_files()
-    env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
-    params = default_params_file()
+def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, nodes):
     log = tmp_path / "restart.mcap"
     quick = {"finish_timeout_s": 3.0}
-    controller_args = {**quick}
-    procs = {
-        "logger": subprocess.Popen(node_command("logger", params, {
-            "output_path": str(log), "drain_timeout_s": 1.0}), env=env),
-        "controller": subprocess.Popen(node_command("controller", params, controller_args),
-                                       env=env),
-        "stage": subprocess.Popen(node_command("stage", params, {
-            "duration_s": 2.0, "command_timeout_s": 0.02, **quick}), env=env,
-            stdout=subprocess.PIPE),
-    }
-    restarted = None
-    try:
-        json.loads(procs["stage"].stdout.readline())  # 10 % done
-        procs["controller"].kill()
-        procs["controller"].wait(timeout=10)
-        restarted = subprocess.Popen(node_command("controller", params, controller_args),
-                                     env=env)
-        lines = [json.loads(line) for line in procs["stage"].stdout]
-        assert procs["stage"].wait(timeout=60) == 0
-        assert restarted.wait(timeout=60) == 0
-        assert procs["logger"].wait(timeout=60) == 0
-    finally:
-        for proc in [*procs.values(), restarted]:
-            if proc is not None and proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        # The killed controller could not remove its shared memory; we do.
-        for name in fastdds_shm_files() - before:
-            (SHM / name).unlink(missing_ok=True)
+    nodes.start("logger", "logger", {"output_path": str(log), "drain_timeout_s": 1.0})
+    nodes.start("controller", "controller", quick)
+    stage = nodes.start("stage", "stage", {"duration_s": 2.0, "command_timeout_s": 0.02,
+                                           **quick}, stdout=subprocess.PIPE)
+    nodes.progress()
+    nodes.kill("controller")
+    restarted = nodes.start("restarted", "controller", quick)
+    lines = [json.loads(line) for line in stage.stdout]
+    assert stage.wait(timeout=60) == 0
+    assert restarted.wait(timeout=60) == 0
+    assert nodes.procs["logger"].wait(timeout=60) == 0
 
     summary = lines[-1]["summary"]
     assert summary["samples"] == 20_000
