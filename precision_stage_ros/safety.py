@@ -33,6 +33,8 @@ class Fault(IntEnum):
     LATCHED = 6
     """The sample itself was fine, but a latched fault holds the safe force."""
     ENCODER_TIMEOUT = 7
+    UNREADABLE_SAMPLE = 8
+    """A message on the encoder topic that does not decode: it has no answer."""
 
 
 class SupervisedOutput(NamedTuple):
@@ -76,6 +78,13 @@ class SupervisedController:
         self.controller.hold(self.controller.last_force_n)
         self._ramp_pending = was
         return was
+
+    def reject_unreadable(self) -> None:
+        """A message that is not a sample at all: counted like any other fault."""
+        self.fault_count += 1
+        self.consecutive_faults += 1
+        if self.consecutive_faults >= self.params.fault_latch_count:
+            self._latch(Fault.UNREADABLE_SAMPLE)
 
     def watchdog_expired(self) -> None:
         """Encoder samples stopped arriving."""

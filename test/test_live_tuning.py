@@ -240,3 +240,12 @@ def test_encoder_watchdog_latches_a_fault(harness):
     harness.mirror.reset_fault()
     command, status, _est, expected = harness.good()
     assert status[FIELD["fault_latched"]] == 0.0 and command == expected.output.force_n
+
+
+def test_unreadable_encoder_message_is_a_counted_fault(harness):
+    harness.encoder_pub.publish(b"\x00\x01\x00\x00\x07")  # a truncated JointState
+    harness.mirror.reject_unreadable()
+    command, status, _est, expected = harness.good()
+    assert harness.proc.poll() is None  # still running
+    assert command == expected.output.force_n
+    assert status[FIELD["fault_count"]] == harness.mirror.fault_count

@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from ..cdr import JointStateEncoder, decode_joint_state
 from ..safety import Fault, SupervisedController
-from ..errors import PipelineError
+from ..errors import LogError, PipelineError
 from ..params import ControllerParams, controller_params_from_values
 from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..topics import (
@@ -189,7 +189,15 @@ class ControllerNode:
             if take(self.done_sub) is not None:
                 done = True  # answer whatever is still queued, then stop
             while data is not None:
-                sample = decode_joint_state(data, with_names=False)
+                try:
+                    sample = decode_joint_state(data, with_names=False)
+                except LogError as exc:
+                    # No stamp, so no answer: the stage's timeout applies 0 N.
+                    self.supervisor.reject_unreadable()
+                    node.get_logger().warning(f"unreadable encoder message: {exc}",
+                                              throttle_duration_sec=1.0)
+                    data = take(encoder_sub)
+                    continue
                 t_ns = sample.stamp_ns
                 k = sample_index(t_ns, rate)
                 self.apply_pending(k)
