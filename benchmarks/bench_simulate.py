@@ -78,14 +78,23 @@ def main() -> int:
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
-        ours, ours_out = best_time([sys.executable, "-m", "precision_stage_ros.cli",
-                                    "simulate", "--mode", "both"], Path(tmp), args.repeat)
-        print(f"precision-stage simulate --mode both: {ours:.3f} s (best of {args.repeat})")
         if not args.lesson.exists():
+            ours, _ = best_time([sys.executable, "-m", "precision_stage_ros.cli", "simulate",
+                                 "--mode", "both"], Path(tmp), args.repeat)
+            print(f"precision-stage simulate --mode both: {ours:.3f} s (best of {args.repeat})")
             print(f"lesson not found at {args.lesson}; no speed-up computed")
             return 0
         program = extract_reference_program(args.lesson, Path(tmp))
-        ref, ref_out = best_time([sys.executable, str(program)], Path(tmp), args.repeat)
+        # Interleaved, so that a machine whose speed drifts treats both alike.
+        ours = ref = float("inf")
+        ours_out = ref_out = ""
+        for _ in range(args.repeat):
+            t, ours_out = best_time([sys.executable, "-m", "precision_stage_ros.cli",
+                                     "simulate", "--mode", "both"], Path(tmp), 1)
+            ours = min(ours, t)
+            t, ref_out = best_time([sys.executable, str(program)], Path(tmp), 1)
+            ref = min(ref, t)
+        print(f"precision-stage simulate --mode both: {ours:.3f} s (best of {args.repeat})")
         print(f"lesson's Python program:              {ref:.3f} s (best of {args.repeat})")
         same = table(ours_out) == table(ref_out)
         print(f"identical table: {'yes' if same else 'NO'}")
