@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -17,11 +18,11 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Callable, Mapping
+from typing import IO, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import LogError, PipelineError
+from .errors import ConfigError, LogError, OutputError, PipelineError
 from .mcap_log import LoggedRun, read_log
 from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
 from .modes import ControlMode
@@ -130,7 +131,10 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
     """One closed-loop run over DDS: logger, controller and stage, each a process."""
     overrides = overrides or {}
     env = loopback_env(domain_id)
-    mcap_path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mcap_path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create {str(mcap_path.parent)!r}: {exc.strerror}") from None
     procs = _Processes()
     started = time.monotonic()
     summary: dict[str, Any] | None = None
@@ -143,29 +147,41 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
                                                   overrides.get("stage", {})), env,
                             stdout=subprocess.PIPE)
         assert stage.stdout is not None
-        timer = threading.Timer(timeout_s, stage.kill)
-        timer.start()
-        try:
-            for raw in stage.stdout:
-                try:
-                    line = json.loads(raw)
-                except ValueError:
-                    continue
-                if "progress" in line and progress is not None:
-                    progress(int(line["progress"]), int(line["samples"]))
-                elif "summary" in line:
-                    summary = line["summary"]
-        finally:
-            timer.cancel()
+        lines: queue.Queue[bytes | None] = queue.Queue()
+
+        def read_stage(stream: IO[bytes]) -> None:
+            for raw in stream:
+                lines.put(raw)
+            lines.put(None)
+
+        threading.Thread(target=read_stage, args=(stage.stdout,), daemon=True).start()
+        while True:
+            try:
+                raw = lines.get(timeout=0.1)
+            except queue.Empty:
+                raw = b""
+                # A node that fails at start (a bad parameter, an unwritable log)
+                # must not leave the others waiting for it until their timeouts.
+                _raise_if_failed(procs, ("logger", "controller"))
+                if time.monotonic() - started > timeout_s:
+                    raise PipelineError(f"the run did not finish within {timeout_s:g} s")
+            if raw is None:
+                break
+            try:
+                line = json.loads(raw) if raw else {}
+            except ValueError:
+                continue
+            if "progress" in line and progress is not None:
+                progress(int(line["progress"]), int(line["samples"]))
+            elif "summary" in line:
+                summary = line["summary"]
         for name in ("stage", "controller", "logger"):
             proc = procs.procs[name]
             try:
-                code = proc.wait(timeout=max(1.0, timeout_s - (time.monotonic() - started)))
+                proc.wait(timeout=max(1.0, timeout_s - (time.monotonic() - started)))
             except subprocess.TimeoutExpired:
                 raise PipelineError(f"{name} did not finish within {timeout_s:g} s") from None
-            if code != 0:
-                raise PipelineError(f"{name} exited with code {code}: "
-                                    f"{procs.stderr_tail(name) or 'no output'}")
+        _raise_if_failed(procs, ("stage", "controller", "logger"))
         if summary is None:
             raise PipelineError(f"stage printed no summary: {procs.stderr_tail('stage')}")
     finally:
@@ -173,6 +189,16 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
         procs.close()
     return PipelineRun(mode=mode, mcap=mcap_path, stage_summary=summary,
                        wall_s=time.monotonic() - started)
+
+
+def _raise_if_failed(procs: _Processes, names: Sequence[str]) -> None:
+    for name in names:
+        code = procs.procs[name].poll()
+        if code is not None and code != 0:
+            tail = procs.stderr_tail(name) or "no output"
+            # The node's own one-line error is the message; a user mistake stays exit 2.
+            error = ConfigError if code == 2 else PipelineError
+            raise error(f"{name} exited with code {code}: {tail.removeprefix('error: ')}")
 
 
 # ----------------------------------------------------------------- metrics from a log

@@ -113,3 +113,13 @@ def test_rosbags_reads_every_topic(tmp_path, no_leftovers):
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
     for topic in PER_SAMPLE_TOPICS:
         assert counts[topic] == 100
+
+
+def test_a_node_failing_at_start_stops_the_run_at_once(tmp_path, no_leftovers):
+    from precision_stage_ros.errors import ConfigError
+
+    target = tmp_path / "run.mcap"
+    target.mkdir()  # the logger cannot create its file
+    with pytest.raises(ConfigError, match="logger exited with code 2: cannot write log"):
+        run_pipeline(params_file=default_params_file(), mode=ControlMode.FIXED,
+                     mcap_path=target, domain_id=_domain(), timeout_s=60.0)
