@@ -69,15 +69,17 @@ class SupervisedController:
         self.controller.configure(params)
 
     def reset_fault(self) -> bool:
-        """Clear a latched fault; True if one was latched."""
+        """Clear a latched fault; True if one was latched (otherwise nothing changes)."""
         was = self.latched
+        if not was:
+            return False
         self.latched = False
         self.latch_reason = Fault.NONE
         self.consecutive_faults = 0
         self._last_position = None  # the stage may have moved while we held
         self.controller.hold(self.controller.last_force_n)
-        self._ramp_pending = was
-        return was
+        self._ramp_pending = True
+        return True
 
     def reject_unreadable(self) -> None:
         """A message that is not a sample at all: counted like any other fault."""

@@ -111,3 +111,13 @@ def test_no_encoder_sequence_gives_a_non_finite_or_excessive_force(sequence, lim
         for th, lo, hi in zip(ctrl.controller.estimates, ctrl.params.lower_bounds,
                               ctrl.params.upper_bounds):
             assert lo <= th <= hi
+
+
+def test_reset_without_a_latched_fault_changes_nothing():
+    ctrl = supervised()
+    warm(ctrl)
+    twin = supervised()
+    warm(twin)
+    assert not ctrl.reset_fault()
+    for k in range(20, 40):
+        assert ctrl.step(k, 1e-7 * k) == twin.step(k, 1e-7 * k)
