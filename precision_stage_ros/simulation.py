@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from array import array
 from dataclasses import dataclass
+from typing import Any, Sequence
 
 import numpy as np
 
+from .fastloop import NeedsSupervision, compile_closed_loop
 from .safety import SupervisedController
 from .encoder import Encoder
 from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
@@ -58,27 +60,74 @@ class SimulationTrace:
 
 
 def simulate(stage: StageParams, controller_params: ControllerParams, *,
-             record_estimates: bool = False) -> SimulationTrace:
-    """Run the closed loop for ``stage.samples`` samples."""
+             record_estimates: bool = False, fast: bool = True) -> SimulationTrace:
+    """Run the closed loop for ``stage.samples`` samples.
+
+    By default the loop runs as one generated function (:mod:`fastloop`),
+    bit-identical to the objects; a sample that needs the safety supervisor
+    sends the run back to the objects, from the start.
+    """
     check_consistent(stage, controller_params)
+    if fast:
+        cols = _Columns(stage.samples, record_estimates)
+        try:
+            final = compile_closed_loop(stage, controller_params)(*cols.arrays())
+        except (NeedsSupervision, ValueError, OverflowError):
+            pass
+        else:
+            return cols.trace(controller_params, final)
+    return _simulate_objects(stage, controller_params, record_estimates)
+
+
+class _Columns:
+    """The per-sample recording buffers of one run."""
+
+    def __init__(self, n: int, record_estimates: bool):
+        self.n = n
+        self.cols = {name: array("d", bytes(8 * n)) for name in (
+            "time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat")}
+        self.sat = bytearray(n)
+        self.act = bytearray(n)
+        self.est: list[list[float]] | None = [] if record_estimates else None
+
+    def arrays(self) -> tuple[Any, ...]:
+        c = self.cols
+        return (c["time"], c["ref"], c["meas"], c["x"], c["v"], c["e"], c["u"], c["uraw"],
+                c["s"], c["vhat"], self.sat, self.act, self.est)
+
+    def trace(self, params: ControllerParams, final: Sequence[float]) -> SimulationTrace:
+        c = self.cols
+        return SimulationTrace(
+            time_s=np.frombuffer(c["time"]), reference_m=np.frombuffer(c["ref"]),
+            measured_position_m=np.frombuffer(c["meas"]), true_position_m=np.frombuffer(c["x"]),
+            true_velocity_m_per_s=np.frombuffer(c["v"]), error_m=np.frombuffer(c["e"]),
+            force_n=np.frombuffer(c["u"]), unsaturated_force_n=np.frombuffer(c["uraw"]),
+            sliding_error_m_per_s=np.frombuffer(c["s"]),
+            velocity_estimate_m_per_s=np.frombuffer(c["vhat"]),
+            saturated=np.frombuffer(bytes(self.sat), dtype=np.uint8).astype(bool),
+            adaptation_active=np.frombuffer(bytes(self.act), dtype=np.uint8).astype(bool),
+            estimates=None if self.est is None
+            else np.array(self.est, dtype=float).reshape(self.n, -1),
+            estimate_names=params.estimate_names,
+            final_estimates=tuple(final),
+        )
+
+
+def _simulate_objects(stage: StageParams, controller_params: ControllerParams,
+                      record_estimates: bool) -> SimulationTrace:
+    """The loop over the objects the nodes run: the reference for :mod:`fastloop`."""
     plant = Plant(stage)
     encoder = make_encoder(stage)
     # The same supervision as the controller node, so both runs agree even when
     # a scenario produces an implausible sample.
     supervised = SupervisedController(controller_params)
     controller = supervised.controller
-    n = stage.samples
     dt = stage.dt_s
-    cols = {name: array("d", bytes(8 * n)) for name in (
-        "time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat")}
-    sat = bytearray(n)
-    act = bytearray(n)
-    est: list[list[float]] | None = [] if record_estimates else None
-    time_c, ref_c, meas_c, x_c, v_c = cols["time"], cols["ref"], cols["meas"], cols["x"], cols["v"]
-    e_c, u_c, uraw_c, s_c = cols["e"], cols["u"], cols["uraw"], cols["s"]
-    vhat_c = cols["vhat"]
+    cols = _Columns(stage.samples, record_estimates)
+    (time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act,
+     est) = cols.arrays()
     measure, step_controller, step_plant = encoder.measure, supervised.step, plant.step
-    for k in range(n):
+    for k in range(stage.samples):
         t = k * dt
         x = plant.position_m
         q_m = measure(x, t)
@@ -98,16 +147,4 @@ def simulate(stage: StageParams, controller_params: ControllerParams, *,
         if est is not None:
             est.append(controller.estimates)
         step_plant(u, t, dt)
-    return SimulationTrace(
-        time_s=np.frombuffer(time_c), reference_m=np.frombuffer(ref_c),
-        measured_position_m=np.frombuffer(meas_c), true_position_m=np.frombuffer(x_c),
-        true_velocity_m_per_s=np.frombuffer(v_c), error_m=np.frombuffer(e_c),
-        force_n=np.frombuffer(u_c), unsaturated_force_n=np.frombuffer(uraw_c),
-        sliding_error_m_per_s=np.frombuffer(s_c),
-        velocity_estimate_m_per_s=np.frombuffer(vhat_c),
-        saturated=np.frombuffer(bytes(sat), dtype=np.uint8).astype(bool),
-        adaptation_active=np.frombuffer(bytes(act), dtype=np.uint8).astype(bool),
-        estimates=None if est is None else np.array(est, dtype=float).reshape(n, -1),
-        estimate_names=controller_params.estimate_names,
-        final_estimates=tuple(controller.estimates),
-    )
+    return cols.trace(controller_params, controller.estimates)
