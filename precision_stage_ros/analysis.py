@@ -26,7 +26,7 @@ from .params import (
     controller_params_from_values,
     stage_params_from_values,
 )
-from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA
+from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA, ParamSpec, spec_by_name
 from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES
 
 PHASE_BINS = 36
@@ -50,6 +50,11 @@ def open_run(path: str | Path) -> LoggedRun:
     return run
 
 
+def _known(schema: Sequence[ParamSpec], values: Mapping[str, object]) -> dict[str, object]:
+    names = spec_by_name(schema)
+    return {name: value for name, value in values.items() if name in names}
+
+
 def logged_scenario(run: LoggedRun) -> Scenario:
     """The stage and controller parameters the log records."""
     try:
@@ -57,12 +62,8 @@ def logged_scenario(run: LoggedRun) -> Scenario:
         controller_values = run.parameters("controller")
         # A log from an older version may lack parameters added since; they take
         # their defaults, which never change the behaviour of older runs.
-        stage = stage_params_from_values({s.name: stage_values[s.name]
-                                          for s in STAGE_SCHEMA
-                                          if s.core and s.name in stage_values})
-        controller = controller_params_from_values({
-            s.name: controller_values[s.name] for s in CONTROLLER_SCHEMA
-            if s.core and s.name in controller_values})
+        stage = stage_params_from_values(_known(STAGE_SCHEMA, stage_values))
+        controller = controller_params_from_values(_known(CONTROLLER_SCHEMA, controller_values))
     except ConfigError as exc:
         raise LogError(f"log {str(run.path)!r}: recorded parameters are invalid: {exc}") from None
     check_consistent(stage, controller)

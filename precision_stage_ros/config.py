@@ -31,7 +31,7 @@ from .params import (
     controller_params_from_values,
     stage_params_from_values,
 )
-from .schema import SCHEMAS
+from .schema import LOGGER_SCHEMA, check_values, without_builtins
 
 BUNDLED_BENCHMARK = Path(__file__).resolve().parent / "data" / "benchmark.yaml"
 KNOWN_NODES = ("stage", "controller", "logger")
@@ -106,23 +106,6 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     return per_node
 
 
-def _core_overrides(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
-    """Drop the parameters the ROS-free core does not use (use_sim_time, topics…)."""
-    schema = {spec.name: spec for spec in SCHEMAS[node]}
-    out = {}
-    for name, value in values.items():
-        if name == "use_sim_time":
-            continue
-        spec = schema.get(name)
-        if spec is None:
-            raise ConfigError(f"{node}: unknown parameter {name!r} (value {value!r})")
-        if spec.core:
-            out[name] = value
-        else:
-            spec.check(value)
-    return out
-
-
 def load_scenario(path: str | Path | None = None, *,
                   overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Scenario:
     """The scenario in ``path`` (default: the bundled benchmark), plus overrides."""
@@ -130,9 +113,10 @@ def load_scenario(path: str | Path | None = None, *,
     per_node = read_params_file(source)
     for node, values in (overrides or {}).items():
         per_node.setdefault(node, {}).update(values)
-    _core_overrides("logger", per_node["logger"])
-    stage = stage_params_from_values(_core_overrides("stage", per_node["stage"]))
-    controller = controller_params_from_values(
-        _core_overrides("controller", per_node["controller"]))
+    # Every name is checked against its node's schema; the value types keep the
+    # ones the ROS-free core uses (node plumbing such as timeouts is checked only).
+    check_values("logger", LOGGER_SCHEMA, without_builtins(per_node["logger"]))
+    stage = stage_params_from_values(without_builtins(per_node["stage"]))
+    controller = controller_params_from_values(without_builtins(per_node["controller"]))
     check_consistent(stage, controller)
     return Scenario(stage=stage, controller=controller, source=str(source))

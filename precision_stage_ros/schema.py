@@ -288,6 +288,14 @@ SCHEMAS: Mapping[str, tuple[ParamSpec, ...]] = {
 }
 
 
+# Parameters rclpy declares on every node; params files and logs carry them too.
+ROS_BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+def without_builtins(values: Mapping[str, object]) -> dict[str, object]:
+    return {name: v for name, v in values.items() if name not in ROS_BUILTIN_PARAMETERS}
+
+
 def spec_by_name(schema: Sequence[ParamSpec]) -> dict[str, ParamSpec]:
     """Index a schema by parameter name."""
     return {spec.name: spec for spec in schema}

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 from ..cdr import JointStateEncoder, decode_joint_state
 from ..safety import Fault, SupervisedController
 from ..errors import LogError, PipelineError
-from ..params import ControllerParams, controller_params_from_values
+from ..params import controller_params_from_values
 from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..topics import (
     COMMAND_TOPIC,
@@ -52,11 +52,6 @@ from .parameters import declare_schema, make_validator, publish_snapshot
 IDLE_WAIT_NS = 100_000_000
 
 
-def _core(values: Mapping[str, ParamValue]) -> ControllerParams:
-    return controller_params_from_values({s.name: values[s.name] for s in CONTROLLER_SCHEMA
-                                          if s.core})
-
-
 class ControllerNode:
     def __init__(self, *, context: Any = None, node_name: str = "controller",
                  allow_unknown: bool = False):
@@ -65,7 +60,7 @@ class ControllerNode:
         node = self.node
         self.values: dict[str, ParamValue] = declare_schema(
             node, CONTROLLER_SCHEMA, allow_unknown=allow_unknown)
-        self.params = _core(self.values)
+        self.params = controller_params_from_values(self.values)
         self.supervisor = SupervisedController(self.params)
         self.core = self.supervisor.controller
         self._pending: dict[str, ParamValue] = {}
@@ -73,7 +68,8 @@ class ControllerNode:
         self._reset_fault = False
         self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
         node.add_on_set_parameters_callback(make_validator(
-            CONTROLLER_SCHEMA, lambda: {**self.values, **self._pending}, _core,
+            CONTROLLER_SCHEMA, lambda: {**self.values, **self._pending},
+            controller_params_from_values,
             self._pending.update))
         self.command_pub = node.create_publisher(JointState, COMMAND_TOPIC, DATA_QOS)
         self.estimates_pub = node.create_publisher(JointState, ESTIMATES_TOPIC, DATA_QOS)
@@ -114,7 +110,7 @@ class ControllerNode:
             return
         self.values.update(self._pending)
         self._pending.clear()
-        self.params = _core(self.values)
+        self.params = controller_params_from_values(self.values)
         self.supervisor.configure(self.params)
         self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
         self.last_change_sample = k

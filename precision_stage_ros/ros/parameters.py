@@ -25,7 +25,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..errors import ConfigError, PrecisionStageError
-from ..schema import ParamSpec, ParamType, ParamValue
+from ..schema import ROS_BUILTIN_PARAMETERS, ParamSpec, ParamType, ParamValue
 from ..topics import PARAMETERS_TOPIC
 
 _ROS_TYPES = {
@@ -44,8 +44,6 @@ _PARAMETER_TYPES = {
     ParamType.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
     ParamType.STRING_ARRAY: Parameter.Type.STRING_ARRAY,
 }
-# Parameters rclpy declares on every node.
-_BUILTIN = {"use_sim_time", "start_type_description_service"}
 
 
 def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
@@ -83,7 +81,7 @@ def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
     """
     specs = {spec.name: spec for spec in schema}
     overrides: dict[str, Parameter] = node._parameter_overrides  # noqa: SLF001
-    unknown = sorted(set(overrides) - set(specs) - _BUILTIN)
+    unknown = sorted(set(overrides) - set(specs) - ROS_BUILTIN_PARAMETERS)
     if unknown:
         shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})"
                           for name in unknown)
@@ -120,7 +118,7 @@ def make_validator(
         changes: dict[str, ParamValue] = {}
         try:
             for parameter in parameters:
-                if parameter.name in _BUILTIN:
+                if parameter.name in ROS_BUILTIN_PARAMETERS:
                     continue
                 spec = specs.get(parameter.name)
                 if spec is None:

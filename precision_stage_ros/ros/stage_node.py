@@ -67,16 +67,12 @@ class StageNode:
         drive_clock_from_samples(self.node)
         values = declare_schema(self.node, STAGE_SCHEMA, allow_unknown=allow_unknown)
         self.values = values
-        self.params: StageParams = stage_params_from_values(
-            {s.name: values[s.name] for s in STAGE_SCHEMA if s.core})
+        self.params: StageParams = stage_params_from_values(values)
         self.command_timeout_s = as_float(values, "command_timeout_s")
         # Only command_timeout_s is dynamic; a float store is atomic, and the
         # loop reads it once per sample, so a change applies at a sample boundary.
         self.node.add_on_set_parameters_callback(make_validator(
-            STAGE_SCHEMA, lambda: self.values,
-            lambda v: stage_params_from_values({s.name: v[s.name] for s in STAGE_SCHEMA
-                                                if s.core}),
-            self._accept))
+            STAGE_SCHEMA, lambda: self.values, stage_params_from_values, self._accept))
         node = self.node
         self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, DATA_QOS)
         self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
