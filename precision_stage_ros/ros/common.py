@@ -1,12 +1,12 @@
-"""What the three nodes share: topic names, QoS, stamps, message layouts and
-the direct wait-and-take loop.
+"""What the three nodes share: QoS, the sim-time clock, the direct wait-and-take
+loop and the shared `main` (topic names and layouts are in ``topics.py``).
 
 The lock-step loop runs at up to 10 kHz of simulated time, so the nodes do
 not use an executor per sample: each waits on an rclpy ``WaitSet`` holding
 exactly the subscriptions it needs, plus the SIGINT/SIGTERM guard condition,
 and takes messages straight from the subscription handles (the path
-``rclpy.wait_for_message`` uses). Services (parameters, reset) are put in the
-same wait set and handed to an executor only when a request is pending.
+``rclpy.wait_for_message`` uses). Services (parameters, resets) are answered
+by calling their callbacks directly (:func:`serve_one`), between samples.
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ from typing import Any, Callable, Protocol, Sequence, TypeVar
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-RCLError = _rclpy.RCLError
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerGuardCondition
@@ -29,6 +27,8 @@ from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
 from ..errors import ConfigError, LogError, PrecisionStageError
+
+RCLError = _rclpy.RCLError
 
 # Reliable, keep-last with a deep history. Measured here, keep-all costs
 # ~490 µs per round trip against ~110-190 µs for keep-last, so keep-all would
@@ -46,10 +46,6 @@ DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50
-
-
-
-
 
 
 def drive_clock_from_samples(node: Node) -> None:
@@ -185,8 +181,6 @@ def take(sub: Subscription) -> Any | None:
     with sub.handle:
         taken = sub.handle.take_message(sub.msg_type, sub.raw)
     return None if taken is None else taken[0]
-
-
 
 
 def interrupted_by_shutdown(node: Node, exc: Exception) -> bool:

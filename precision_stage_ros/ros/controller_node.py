@@ -21,9 +21,9 @@ from std_msgs.msg import UInt64
 from std_srvs.srv import Trigger
 
 from ..cdr import JointStateEncoder, decode_joint_state
-from ..safety import Fault, SupervisedController
 from ..errors import LogError, PipelineError
 from ..params import controller_params_from_values
+from ..safety import Fault, SupervisedController
 from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..topics import (
     COMMAND_TOPIC,
@@ -127,18 +127,16 @@ class ControllerNode:
                 need_cmd = as_int(self.values, "command_subscribers")
                 need_tel = as_int(self.values, "telemetry_subscribers")
                 timeout = as_float(self.values, "subscriber_timeout_s")
-                deadline = time.monotonic() + timeout
-                while not (self.command_pub.get_subscription_count() >= need_cmd
-                           and self.estimates_pub.get_subscription_count() >= need_tel
-                           and self.status_pub.get_subscription_count() >= need_tel):
-                    if time.monotonic() > deadline:
-                        raise PipelineError(
-                            f"controller: subscribers did not appear within {timeout} s "
-                            f"(controller/command has {self.command_pub.get_subscription_count()}"
-                            f" of {need_cmd})")
-                    waiter.wait(10_000_000)
+                if not wait_until(lambda: self.command_pub.get_subscription_count() >= need_cmd
+                                  and self.estimates_pub.get_subscription_count() >= need_tel
+                                  and self.status_pub.get_subscription_count() >= need_tel,
+                                  timeout, waiter):
                     if waiter.interrupted:
                         return False
+                    raise PipelineError(
+                        f"controller: subscribers did not appear within {timeout} s "
+                        f"(controller/command has {self.command_pub.get_subscription_count()}"
+                        f" of {need_cmd})")
         finally:
             waiter.destroy()
         # Raw, like the stage: CDR is read and written by cdr.py.

@@ -44,6 +44,7 @@ from .common import (
     DONE_QOS,
     SampleWaitSet,
     drive_clock_from_samples,
+    take,
     run_node,
 )
 from .parameters import (
@@ -122,13 +123,11 @@ class LoggerNode:
         self.snapshot_pub = publish_snapshot(self.node)
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
-        handle, msg_type, write = sub.handle, sub.msg_type, self.writer.write
+        write = self.writer.write
         while True:
-            with handle:
-                taken = handle.take_message(msg_type, True)
-            if taken is None:
+            data = take(sub)  # raw: the serialized bytes
+            if data is None:
                 return
-            data = taken[0]
             if rec.stamped:
                 t_ns = stamp_ns(data)
                 if t_ns > self.latest_ns:

@@ -2,15 +2,16 @@
 
 Per sample k, with t_k = k / sample_rate_hz:
 
-1. publish /clock = t_k and stage/encoder (the quantised position, stamped t_k);
+1. publish stage/encoder (the quantised position, stamped t_k), then, while the
+   controller works, stage/state of sample k-1 and /clock = t_k;
 2. wait for controller/command stamped t_k (wall-clock ``command_timeout_s``;
    past it, apply 0 N and count a missed sample);
-3. publish stage/state (true x, v and the applied force, stamped t_k);
-4. integrate the plant to k+1.
+3. integrate the plant to k+1 with that force.
 
-At the end it publishes stage/done (the number of samples), waits until every
-subscriber has acknowledged everything, prints a one-line JSON summary on
-stdout and exits 0.
+At the end it publishes the last stage/state and stage/done (the number of
+samples), waits until the controller and the logger have left (they leave
+only once they have everything), prints a one-line JSON summary on stdout
+and exits 0.
 """
 
 from __future__ import annotations
@@ -101,16 +102,14 @@ class StageNode:
             return True
         need_encoder = as_int(self.values, "encoder_subscribers")
         need_state = as_int(self.values, "state_subscribers")
-        deadline = time.monotonic() + as_float(self.values, "subscriber_timeout_s")
-        while time.monotonic() < deadline:
-            if (self.encoder_pub.get_subscription_count() >= need_encoder
-                    and self.state_pub.get_subscription_count() >= need_state
-                    and self.clock_pub.get_subscription_count() >= need_state
-                    and self.command_sub.get_publisher_count() >= 1):
-                return True
-            self.waiter.wait(10_000_000)
-            if self.waiter.interrupted:
-                return False
+        if wait_until(lambda: self.encoder_pub.get_subscription_count() >= need_encoder
+                      and self.state_pub.get_subscription_count() >= need_state
+                      and self.clock_pub.get_subscription_count() >= need_state
+                      and self.command_sub.get_publisher_count() >= 1,
+                      as_float(self.values, "subscriber_timeout_s"), self.waiter):
+            return True
+        if self.waiter.interrupted:
+            return False
         raise PipelineError(
             f"stage: subscribers did not appear within {self.values['subscriber_timeout_s']} s "
             f"(stage/encoder has {self.encoder_pub.get_subscription_count()} of "
