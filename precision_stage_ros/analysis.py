@@ -16,8 +16,8 @@ from .config import Scenario
 from .safety import SupervisedController
 from .errors import ConfigError, LogError, OutputError
 from .files import open_output
-from .mcap_log import LoggedRun, read_log
-from .metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
+from .mcap_log import JointStateSeries, LoggedRun, read_log
+from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
 from .modes import ControlMode
 from .params import (
     ControllerParams,
@@ -147,6 +147,19 @@ def _line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
     return float(math.hypot(coef[0], coef[1]))
 
 
+def status_metrics(status: JointStateSeries, command: JointStateSeries, *, n: int,
+                   dt_s: float, settling_time_s: float) -> TrackingMetrics:
+    """simulate's metrics from the first ``n`` controller/status and command messages.
+
+    t_k = k·dt exactly as the controller computed it: from the logged sample index.
+    """
+    return tracking_metrics(time_s=status.column("sample_index")[:n] * dt_s,
+                            error_m=status.column("error_m")[:n],
+                            force_n=command.effort[:n, 0],
+                            saturated=status.column("saturated")[:n] > 0.5,
+                            settling_time_s=settling_time_s)
+
+
 def analyze_run(run: LoggedRun, *,
                 settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
     scenario = logged_scenario(run)
@@ -155,23 +168,24 @@ def analyze_run(run: LoggedRun, *,
     command = run.joint_states(COMMAND)
     estimates = run.joint_states(ESTIMATES)
     n = min(len(status), len(command), len(estimates))
-    state = run.series.get(STATE)
-    k = status.column("sample_index")[:n]
-    t = k * ctrl.dt_s
+    t = status.column("sample_index")[:n] * ctrl.dt_s
     e = status.column("error_m")[:n]
     u = command.effort[:n, 0]
     saturated = status.column("saturated")[:n] > 0.5
-    metrics = tracking_metrics(time_s=t, error_m=e, force_n=u, saturated=saturated,
-                               settling_time_s=settling_time_s)
-    reference = status.column("reference_m")[:n]
-    if state is not None and len(state) >= n:
-        true_e = state.position[:n, 0] - reference
-    else:
-        true_e = np.full(n, math.nan)
-    mask = t >= settling_time_s
-    true_settled = true_e[mask]
-    true_rms = float(1e6 * np.sqrt(np.mean(true_settled ** 2))) if true_settled.size else math.nan
-    true_peak = float(1e6 * np.max(np.abs(true_settled))) if true_settled.size else math.nan
+    metrics = status_metrics(status, command, n=n, dt_s=ctrl.dt_s,
+                             settling_time_s=settling_time_s)
+    # The true error pairs each answered sample with the stage's state of the
+    # same stamp (the stage logs every sample, the controller only those it saw).
+    true_e = np.full(n, math.nan)
+    state = run.series.get(STATE)
+    if state is not None and len(state):
+        at = np.minimum(np.searchsorted(state.stamp_ns, status.stamp_ns[:n]), len(state) - 1)
+        same = state.stamp_ns[at] == status.stamp_ns[:n]
+        true_e[same] = state.position[at[same], 0] - status.column("reference_m")[:n][same]
+    true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
+                            settling_time_s=settling_time_s)
+    # Samples the supervisor rejected carry no error; they are left out, as in the metrics.
+    mask = (t >= settling_time_s) & np.isfinite(e)
     frozen = int(np.count_nonzero(saturated)) if ctrl.mode is ControlMode.ADAPTIVE else 0
 
     # Spectrum of the settled measured error: one-sided, rectangular window, so that
@@ -222,7 +236,7 @@ def analyze_run(run: LoggedRun, *,
         path=run.path, mode=ctrl.mode.value, samples=n, complete=run.complete,
         problem=run.problem, settling_time_s=settling_time_s,
         rms_error_um=metrics.rms_error_um, peak_error_um=metrics.peak_error_um,
-        true_rms_error_um=true_rms, true_peak_error_um=true_peak,
+        true_rms_error_um=true.rms_error_um, true_peak_error_um=true.peak_error_um,
         max_force_n=metrics.max_force_n, saturated_samples=metrics.saturated_samples,
         saturation_duty=metrics.saturated_samples / n if n else math.nan,
         frozen_samples=frozen,

@@ -24,7 +24,8 @@ import numpy as np
 
 from .errors import ConfigError, LogError, OutputError, PipelineError
 from .mcap_log import LoggedRun, read_log
-from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
+from .analysis import status_metrics
+from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics
 from .modes import ControlMode
 
 NODE_MODULES = {
@@ -223,18 +224,13 @@ def logged_result(run: LoggedRun, *,
     if len(command) != len(status):
         raise LogError(f"log {str(run.path)!r}: {len(command)} commands but "
                        f"{len(status)} status messages")
-    # t_k = k·dt exactly as the controller computed it: from the sample index.
-    k = status.column("sample_index")
     if "controller" in run.metadata:
         rate_hz = float(run.parameters("controller")["sample_rate_hz"])  # type: ignore[arg-type]
     else:
         dt_ns = np.diff(status.stamp_ns)
         rate_hz = 1e9 / float(np.median(dt_ns)) if dt_ns.size else 1.0
-    time_s = k * (1.0 / rate_hz)
-    metrics = tracking_metrics(time_s=time_s, error_m=status.column("error_m"),
-                               force_n=command.effort[:, 0],
-                               saturated=status.column("saturated") > 0.5,
-                               settling_time_s=settling_time_s)
+    metrics = status_metrics(status, command, n=len(status), dt_s=1.0 / rate_hz,
+                             settling_time_s=settling_time_s)
     return LoggedResult(metrics=metrics, estimate_names=estimates.names,
                         final_estimates=tuple(float(v) for v in estimates.position[-1]),
                         samples=len(status))

@@ -143,3 +143,12 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     after = status.column("force_n")[restart:restart + 300]
     assert abs(after[0]) <= 0.5
     assert np.abs(np.diff(np.concatenate([[0.0], after]))).max() <= 1.0
+
+    # analyze pairs each answered sample with the stage's state of the same
+    # stamp: true and measured error then differ only by the encoder's
+    # quantisation and noise (10 nm counts, 6 nm noise), gap or no gap.
+    from precision_stage_ros.analysis import analyze
+
+    result = analyze(log)
+    assert np.isfinite(result.true_error_m).all()
+    assert np.nanmax(np.abs(result.true_error_m - result.error_m)) < 2e-8
