@@ -69,7 +69,6 @@ class McapLogWriter:
                               compression=CompressionType[_COMPRESSION[compression]])
         self._guard(self._writer.start, "ros2", library)
         self._schemas: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
         self.message_counts: dict[str, int] = {}
         self._topic_of: dict[int, str] = {}
         self._types: dict[str, str] = {}
@@ -96,7 +95,6 @@ class McapLogWriter:
         metadata = {"offered_qos_profiles": (qos or QosDescription()).offered_qos_profiles_yaml()}
         channel_id: int = self._guard(self._writer.register_channel, topic, "cdr", schema_id,
                                       metadata)
-        self._sequence[channel_id] = 0
         self._topic_of[channel_id] = topic
         self._types[topic] = type_name
         self._qos[topic] = metadata["offered_qos_profiles"]
@@ -105,11 +103,11 @@ class McapLogWriter:
 
     def write(self, channel_id: int, log_time_ns: int, data: bytes,
               publish_time_ns: int | None = None) -> None:
-        seq = self._sequence[channel_id]
+        topic = self._topic_of[channel_id]
+        seq = self.message_counts[topic]  # the channel's sequence number
         self._guard(self._writer.add_message, channel_id, log_time_ns, data,
                     log_time_ns if publish_time_ns is None else publish_time_ns, seq)
-        self._sequence[channel_id] = seq + 1
-        self.message_counts[self._topic_of[channel_id]] += 1
+        self.message_counts[topic] = seq + 1
         if self.first_log_time_ns is None or log_time_ns < self.first_log_time_ns:
             self.first_log_time_ns = log_time_ns
         if self.last_log_time_ns is None or log_time_ns > self.last_log_time_ns:

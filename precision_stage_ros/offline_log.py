@@ -17,6 +17,7 @@ from .simulation import SimulationTrace
 from .topics import (
     CLOCK_TOPIC,
     COMMAND,
+    DATA_DEPTH,
     DONE,
     ENCODER,
     ESTIMATES,
@@ -29,7 +30,7 @@ from .topics import (
     status_vector,
 )
 
-_DATA_QOS = QosDescription(history="keep_last", depth=20_000)
+_DATA_QOS = QosDescription(history="keep_last", depth=DATA_DEPTH)
 _DONE_QOS = QosDescription(history="keep_last", depth=1, durability="transient_local")
 
 

@@ -111,7 +111,7 @@ class SupervisedController:
             return Fault.POSITION_JUMP
         return Fault.NONE
 
-    def _safe(self, k: int, q: float, fault: Fault) -> SupervisedOutput:
+    def _safe(self, fault: Fault) -> SupervisedOutput:
         p = self.params
         force = p.safe_force_n
         self.controller.hold(force)
@@ -126,13 +126,13 @@ class SupervisedController:
             self.consecutive_faults += 1
             if self.consecutive_faults >= self.params.fault_latch_count:
                 self._latch(fault)
-            return self._safe(k, measured_position_m, fault)
+            return self._safe(fault)
         # An accepted sample moves the order and jump references on.
         self._last_k = k
         self._last_position = measured_position_m
         self.consecutive_faults = 0
         if self.latched:
-            return self._safe(k, measured_position_m, Fault.LATCHED)
+            return self._safe(Fault.LATCHED)
         if self._ramp_pending:
             self._ramp_pending = False
             self._ramp_from_k = k if (k > 0 or self.fault_count) else None
@@ -153,5 +153,5 @@ class SupervisedController:
         if out is None or not math.isfinite(out.force_n):
             self.fault_count += 1
             self._latch(Fault.NON_FINITE_FORCE)
-            return self._safe(k, measured_position_m, Fault.NON_FINITE_FORCE)
+            return self._safe(Fault.NON_FINITE_FORCE)
         return SupervisedOutput(out, Fault.NONE, self.fault_count, False)

@@ -33,6 +33,10 @@ TYPES = {
     PARAMETERS_TOPIC: "rcl_interfaces/msg/ParameterEvent",
 }
 
+# History depth of the data topics (reliable, keep-last; see ros/common.py):
+# a reader would have to fall this many samples behind to lose one.
+DATA_DEPTH = 20_000
+
 # The joint name in every JointState this package publishes.
 JOINT_NAME = "stage_x"
 

@@ -27,6 +27,7 @@ from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
 from ..errors import ConfigError, LogError, PrecisionStageError
+from ..topics import DATA_DEPTH
 
 RCLError = _rclpy.RCLError
 
@@ -35,7 +36,6 @@ RCLError = _rclpy.RCLError
 # cap the loop far below real time. The lock-step topics never have more than
 # one sample in flight; only the logger could fall behind, and it would have
 # to lag by DATA_DEPTH samples to lose one. It counts what it gets.
-DATA_DEPTH = 20_000
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
