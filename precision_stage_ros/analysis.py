@@ -147,6 +147,17 @@ def _line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
     return float(math.hypot(coef[0], coef[1]))
 
 
+def _same_stamp(series: JointStateSeries,
+                stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each stamp, the index of the message of ``series`` with that stamp, and
+    whether there is one (``series`` is in stamp order, as the stage publishes it)."""
+    if not len(series):
+        return (np.zeros(stamps_ns.size, dtype=np.intp),
+                np.zeros(stamps_ns.size, dtype=bool))
+    at = np.minimum(np.searchsorted(series.stamp_ns, stamps_ns), len(series) - 1)
+    return at, series.stamp_ns[at] == stamps_ns
+
+
 def status_metrics(status: JointStateSeries, command: JointStateSeries, *, n: int,
                    dt_s: float, settling_time_s: float) -> TrackingMetrics:
     """simulate's metrics from the first ``n`` controller/status and command messages.
@@ -176,11 +187,11 @@ def analyze_run(run: LoggedRun, *,
                              settling_time_s=settling_time_s)
     # The true error pairs each answered sample with the stage's state of the
     # same stamp (the stage logs every sample, the controller only those it saw).
+    stamps = status.stamp_ns[:n]
     true_e = np.full(n, math.nan)
     state = run.series.get(STATE)
-    if state is not None and len(state):
-        at = np.minimum(np.searchsorted(state.stamp_ns, status.stamp_ns[:n]), len(state) - 1)
-        same = state.stamp_ns[at] == status.stamp_ns[:n]
+    if state is not None:
+        at, same = _same_stamp(state, stamps)
         true_e[same] = state.position[at[same], 0] - status.column("reference_m")[:n][same]
     true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
                             settling_time_s=settling_time_s)
@@ -214,11 +225,18 @@ def analyze_run(run: LoggedRun, *,
                           amplitude_um=1e6 * _line_amplitude(t[mask], settled, f)))
 
     # Error against the encoder's spatial phase over the ripple pitch.
+    # Paired by stamp: a log cut short can hold fewer encoder samples than
+    # answered ones, and a missed sample shifts the two sequences.
     encoder = run.joint_states(ENCODER)
-    q = encoder.position[:n, 0][mask]
+    at, same = _same_stamp(encoder, stamps)
+    measured = np.full(n, math.nan)
+    measured[same] = encoder.position[at[same], 0]
+    phased = mask & same
+    q = measured[phased]
+    settled_phased = e[phased]
     phase = np.mod(q, ctrl.ripple_pitch_m) / ctrl.ripple_pitch_m
     bins = np.minimum((phase * PHASE_BINS).astype(int), PHASE_BINS - 1)
-    sums = np.bincount(bins, weights=settled, minlength=PHASE_BINS)
+    sums = np.bincount(bins, weights=settled_phased, minlength=PHASE_BINS)
     counts = np.bincount(bins, minlength=PHASE_BINS)
     with np.errstate(invalid="ignore", divide="ignore"):
         phase_error = 1e6 * sums / counts
@@ -228,7 +246,7 @@ def analyze_run(run: LoggedRun, *,
     coverage = float(np.ptp(q)) / ctrl.ripple_pitch_m if q.size else 0.0
     ripple = math.nan
     if q.size >= 3 and coverage >= 1.0:
-        ripple = 1e6 * _line_amplitude(phase, settled, 1.0)
+        ripple = 1e6 * _line_amplitude(phase, settled_phased, 1.0)
 
     names = estimates.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
@@ -387,24 +405,37 @@ class ReplayResult:
 
 
 def replay_controller(run: LoggedRun) -> ReplayResult:
-    """Re-run the control law on the logged encoder samples, with the logged parameters."""
+    """Re-run the control law on the logged encoder samples, with the logged parameters.
+
+    The law steps through every encoder sample, as the controller did; its output is
+    compared with the logged command and estimates of the same stamp, wherever the log
+    holds them (``samples`` counts those comparisons).
+    """
     scenario = logged_scenario(run)
     encoder = run.joint_states(ENCODER)
     command = run.joint_states(COMMAND)
     estimates = run.joint_states(ESTIMATES)
-    n = min(len(encoder), len(command), len(estimates))
+    answered = min(len(command), len(estimates))
+    if not answered:
+        return ReplayResult(samples=0, max_command_difference_n=0.0, max_estimate_difference=0.0)
+    # Encoder samples after the last answered one cannot be compared with anything.
+    n = int(np.searchsorted(encoder.stamp_ns, command.stamp_ns[answered - 1], side="right"))
     ctrl = SupervisedController(scenario.controller)
     rate = scenario.controller.sample_rate_hz
     ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
-    positions = encoder.position[:n, 0].tolist()
     forces = np.empty(n)
     thetas = np.empty((n, scenario.controller.estimate_count))
-    for i, (k, q) in enumerate(zip(ks, positions)):
+    for i, (k, q) in enumerate(zip(ks, encoder.position[:n, 0].tolist())):
         forces[i] = ctrl.step(k, q).output.force_n
         thetas[i] = ctrl.controller.estimates
-    du = float(np.max(np.abs(forces - command.effort[:n, 0]))) if n else 0.0
-    dth = float(np.max(np.abs(thetas - estimates.position[:n]))) if n else 0.0
-    return ReplayResult(samples=n, max_command_difference_n=du, max_estimate_difference=dth)
+    at, same = _same_stamp(command, encoder.stamp_ns[:n])
+    compared = same & (at < answered)
+    idx = at[compared]
+    du = np.abs(forces[compared] - command.effort[idx, 0])
+    dth = np.abs(thetas[compared] - estimates.position[idx])
+    return ReplayResult(samples=int(np.count_nonzero(compared)),
+                        max_command_difference_n=float(du.max()) if du.size else 0.0,
+                        max_estimate_difference=float(dth.max()) if dth.size else 0.0)
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:

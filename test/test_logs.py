@@ -9,7 +9,7 @@ import yaml
 
 from precision_stage_ros.cli import main
 from precision_stage_ros.mcap_log import McapLogWriter, read_log
-from precision_stage_ros.topics import PER_SAMPLE_TOPICS
+from precision_stage_ros.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATUS
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +117,59 @@ def test_truncated_log_reads_to_its_last_chunk(capsys, sim_logs, tmp_path):
     code = main(["analyze", str(cut)])
     out = capsys.readouterr().out
     assert code == 0 and "read by scanning, up to the last whole chunk" in out
+
+
+def _rewrite(src, dst, keep):
+    """Copy the log ``src`` to ``dst`` with only the messages ``keep(topic, stamp_ns)`` accepts."""
+    from mcap.reader import make_reader
+
+    writer = McapLogWriter(dst)
+    channels = {}
+    with open(src, "rb") as f:
+        reader = make_reader(f)
+        for record in reader.iter_metadata():
+            if record.name != "rosbag2":
+                writer.add_metadata(record.name, record.metadata)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic not in channels:
+                channels[channel.topic] = writer.add_topic(channel.topic, schema.name)
+            if keep(channel.topic, message.log_time):
+                writer.write(channels[channel.topic], message.log_time, message.data)
+    writer.close()
+
+
+def test_analysis_pairs_the_encoder_with_answered_samples_by_stamp(capsys, sim_logs, tmp_path):
+    """A log that ends early can hold fewer encoder samples than answered ones, and a
+    sample the controller missed shifts the two sequences: the error-against-phase
+    analysis must pair each answered sample with the encoder sample of its stamp."""
+    full = run_json(capsys, "analyze", "--json", str(sim_logs["adaptive"]))
+    missed_ns, encoder_end_ns = 1_000_000_000, 1_500_000_000
+    answered = (COMMAND, ESTIMATES, STATUS)
+    shifted = tmp_path / "shifted.mcap"
+    _rewrite(sim_logs["adaptive"], shifted,
+             lambda topic, t: not (topic in answered and t == missed_ns)
+             and not (topic == ENCODER and t >= encoder_end_ns))
+    run = read_log(shifted)
+    assert run.counts[ENCODER] < run.counts[STATUS] < 20_000
+    got = run_json(capsys, "analyze", "--json", str(shifted))
+    assert got["samples"] == 19_999
+    # Every answered sample the encoder covers enters the phase bins with the position
+    # of its own stamp, so the phase analysis equals that of the same log cut at the
+    # encoder's end.
+    cut = tmp_path / "cut.mcap"
+    _rewrite(sim_logs["adaptive"], cut,
+             lambda topic, t: t < encoder_end_ns and not (topic in answered and t == missed_ns))
+    expected = run_json(capsys, "analyze", "--json", str(cut))
+    assert got["error_vs_phase"] == expected["error_vs_phase"]
+    assert got["pitch_coverage"] == expected["pitch_coverage"]
+    # The tracking metrics still use every answered sample.
+    assert got["rms_error_um"] == pytest.approx(full["rms_error_um"], abs=0.01)
+    # Replay steps through every encoder sample, as the controller did, and compares
+    # where the log holds the answer: exactly, everywhere the encoder reaches.
+    replay = run_json(capsys, "replay", "--json", str(shifted))
+    assert replay["samples"] == run.counts[ENCODER] - 1
+    assert replay["max_command_difference_n"] == 0.0
+    assert replay["max_estimate_difference"] == 0.0
 
 
 @pytest.mark.parametrize(("content", "needle"), [
