@@ -25,7 +25,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m mypy
 	$(BIN)/python -m ruff check precision_stage_ros test benchmarks
-	$(BIN)/python -m pytest
+	PRECISION_STAGE_REQUIRE_ROS=1 $(BIN)/python -m pytest
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate.py

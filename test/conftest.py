@@ -10,8 +10,22 @@ from pathlib import Path
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# One domain per test run; 1..100 keeps Fast DDS's port arithmetic valid.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+# One domain per test run, whatever the shell's ROS_DOMAIN_ID (it may be the one a
+# real robot uses); 1..100 keeps Fast DDS's port arithmetic valid.
+os.environ["ROS_DOMAIN_ID"] = os.environ.get("PRECISION_STAGE_TEST_DOMAIN_ID",
+                                             str(1 + os.getpid() % 100))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # The ROS layers skip where rclpy is absent (a core-only checkout); where the
+    # ROS wheels are meant to be installed (`make test`, CI), that is a failure,
+    # never a green run with the ROS tests silently left out.
+    if os.environ.get("PRECISION_STAGE_REQUIRE_ROS") == "1":
+        try:
+            import rclpy  # noqa: F401
+        except ImportError as exc:
+            raise pytest.UsageError(
+                f"PRECISION_STAGE_REQUIRE_ROS=1 but rclpy does not import: {exc}") from None
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
