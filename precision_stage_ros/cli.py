@@ -9,20 +9,25 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from .config import Scenario, load_scenario
 from .errors import PrecisionStageError
 from .files import open_output
-from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, format_metrics_line
+from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
+                      format_metrics_line)
 from .modes import ControlMode
 from .schema import SCHEMAS, markdown_table
 from .simulation import SimulationTrace, simulate
+
+if TYPE_CHECKING:
+    from .analysis import Analysis
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -77,8 +82,69 @@ def write_trace_csv(path: Path, traces: Sequence[tuple[ControlMode, SimulationTr
                                  int(act), *(repr(float(v)) for v in est)])
 
 
+def _json_safe(value: object) -> object:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def print_json(document: object) -> None:
+    """Standard JSON (what jq and JavaScript read): a value that was not measured
+    (NaN) or is infinite is null, never the bare NaN token Python would write."""
+    print(json.dumps(_json_safe(document), indent=2, allow_nan=False))
+
+
+def resolve_settling_time(args: argparse.Namespace, *, last_sample_s: float,
+                          source: str) -> float:
+    """--settling-time, checked against the run it measures. An explicit value after
+    the last sample is a mistake; the default may leave nothing settled (a short or
+    cut-off run), and then the user is told so."""
+    if args.settling_time is None:
+        if DEFAULT_SETTLING_TIME_S > last_sample_s:
+            print(f"note: {source} ends at {last_sample_s:g} s, before the default settling "
+                  f"time {DEFAULT_SETTLING_TIME_S:g} s, so RMS and peak error are not measured "
+                  "(set --settling-time)", file=sys.stderr)
+        return DEFAULT_SETTLING_TIME_S
+    value = float(args.settling_time)
+    check_settling_time(value, last_sample_s=last_sample_s, source=source)
+    return value
+
+
+def scenario_settling_time(args: argparse.Namespace, scenario: Scenario) -> float:
+    stage = scenario.stage
+    return resolve_settling_time(args, last_sample_s=(stage.samples - 1) * stage.dt_s,
+                                 source=f"the scenario ({stage.duration_s:g} s)")
+
+
+def given_settling_time(args: argparse.Namespace) -> float:
+    """The settling time to analyse a log with, before its length is known."""
+    return DEFAULT_SETTLING_TIME_S if args.settling_time is None else float(args.settling_time)
+
+
+def settling_time_arg(text: str) -> float:
+    """argparse type of --settling-time: a finite number of seconds >= 0."""
+    try:
+        value = float(text)
+        check_settling_time(value)
+    except (ValueError, PrecisionStageError):
+        raise argparse.ArgumentTypeError(
+            f"value {text!r} is not a finite number of seconds >= 0") from None
+    return value
+
+
+def add_settling_time(parser: argparse.ArgumentParser, window: str) -> None:
+    parser.add_argument("--settling-time", type=settling_time_arg, default=None, metavar="S",
+                        help=f"start of the {window} window "
+                        f"(default {DEFAULT_SETTLING_TIME_S:g} s)")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     scenario: Scenario = load_scenario(args.params_file)
+    settling_time_s = scenario_settling_time(args, scenario)
     traces = []
     for mode in modes_for(args.mode):
         trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
@@ -93,10 +159,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             write_simulation_log(target, scenario.with_mode(mode), trace)
     if args.csv is not None:
         write_trace_csv(Path(args.csv), traces)
-    rows = [(mode, tr.metrics(args.settling_time)) for mode, tr in traces]
+    rows = [(mode, tr.metrics(settling_time_s)) for mode, tr in traces]
     if args.json:
-        print(json.dumps({mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
-                          for (mode, m), (_, tr) in zip(rows, traces)}, indent=2))
+        print_json({mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
+                          for (mode, m), (_, tr) in zip(rows, traces)})
         return EXIT_OK
     final = next((tr.final_estimates for mode, tr in traces
                   if mode is ControlMode.ADAPTIVE), None)
@@ -131,6 +197,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
+    settling_time_s = scenario_settling_time(args, scenario)
     output_dir = Path(args.output_dir)
     domain_id = default_domain_id()
     if not args.json:
@@ -144,7 +211,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         run = run_pipeline(params_file=params_file, mode=mode,
                            mcap_path=output_dir / f"{mode.value}.mcap", domain_id=domain_id,
                            progress=None if args.json else ProgressLine(mode_label(mode)))
-        _, result = read_result(run.mcap, settling_time_s=args.settling_time)
+        _, result = read_result(run.mcap, settling_time_s=settling_time_s)
         summary = run.stage_summary
         part = result_dict(result.metrics, result.estimate_names, result.final_estimates)
         part.update(realtime_factor=summary["realtime_factor"], mcap=str(run.mcap),
@@ -157,7 +224,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         if mode is ControlMode.ADAPTIVE:
             final = result.final_estimates
     if args.json:
-        print(json.dumps(parts, indent=2))
+        print_json(parts)
         return EXIT_OK
     print_table(rows, final)
     for mode, run in runs:
@@ -169,6 +236,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def check_log_settling(args: argparse.Namespace, result: "Analysis") -> None:
+    resolve_settling_time(args, last_sample_s=float(result.time_s[-1]),
+                          source=f"log {str(result.path)!r}")
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
     from .analysis import (
         MissingPlotting,
@@ -178,11 +250,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         write_analysis_csv,
     )
 
-    result = analyze(args.log, settling_time_s=args.settling_time)
+    result = analyze(args.log, settling_time_s=given_settling_time(args))
+    check_log_settling(args, result)
     if args.csv:
         write_analysis_csv(Path(args.csv), result)
     if args.json:
-        print(json.dumps(result.as_dict(), indent=2))
+        print_json(result.as_dict())
     else:
         print(format_analysis(result))
     if args.plot:
@@ -197,9 +270,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import MissingPlotting, analyze, format_compare, plot_compare
 
-    results = [analyze(path, settling_time_s=args.settling_time) for path in args.logs]
+    results = [analyze(path, settling_time_s=given_settling_time(args)) for path in args.logs]
+    for result in results:
+        check_log_settling(args, result)
     if args.json:
-        print(json.dumps([r.as_dict() for r in results], indent=2))
+        print_json([r.as_dict() for r in results])
     else:
         print(format_compare(results))
     if args.plot:
@@ -225,16 +300,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
         from .pipeline import logged_result
 
         scenario = what_if(run, parse_overrides(args.set))
+        settling_time_s = scenario_settling_time(args, scenario)
         trace = simulate(scenario.stage, scenario.controller)
-        logged = logged_result(run, settling_time_s=args.settling_time)
-        what_if_metrics = trace.metrics(args.settling_time)
+        logged = logged_result(run, settling_time_s=settling_time_s)
+        what_if_metrics = trace.metrics(settling_time_s)
         out["logged"] = result_dict(logged.metrics, logged.estimate_names,
                                     logged.final_estimates)
         out["what_if"] = result_dict(what_if_metrics, trace.estimate_names,
                                      trace.final_estimates)
         rows = [("logged", logged.metrics), ("what-if", what_if_metrics)]
     if args.json:
-        print(json.dumps(out, indent=2))
+        print_json(out)
         return EXIT_OK
     print(f"replayed {replay.samples} samples with the logged controller parameters: "
           f"max |du| = {replay.max_command_difference_n:.3g} N, "
@@ -265,8 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--mcap", metavar="F",
                      help="write the run as an MCAP log, like the ROS logger's (one mode only; "
                      "with --mode both, F gets the mode inserted: F-fixed.mcap, …)")
-    sim.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
-                     metavar="S", help="start of the RMS/peak window (default 0.2 s)")
+    add_settling_time(sim, "RMS/peak")
     sim.set_defaults(func=cmd_simulate)
 
     bench = sub.add_parser("benchmark", help="the closed loop over ROS 2, three processes "
@@ -277,14 +352,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="where fixed.mcap and adaptive.mcap go (default: benchmark-logs)")
     bench.add_argument("--mode", choices=MODE_CHOICES, default="both")
     bench.add_argument("--json", action="store_true", help="print the results as JSON")
-    bench.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
-                       metavar="S", help="start of the RMS/peak window (default 0.2 s)")
+    add_settling_time(bench, "RMS/peak")
     bench.set_defaults(func=cmd_benchmark)
 
     ana = sub.add_parser("analyze", help="metrics, spectra and estimates from an MCAP log")
     ana.add_argument("log", metavar="LOG.mcap")
-    ana.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
-                     metavar="S", help="start of the RMS/peak/spectrum window (default 0.2 s)")
+    add_settling_time(ana, "RMS/peak/spectrum")
     ana.add_argument("--json", action="store_true")
     ana.add_argument("--csv", metavar="F", help="write the per-sample series to a CSV file")
     ana.add_argument("--plot", metavar="F.png", help="draw the summary figure (needs matplotlib)")
@@ -292,8 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     cmp_ = sub.add_parser("compare", help="several logs side by side")
     cmp_.add_argument("logs", metavar="LOG.mcap", nargs="+")
-    cmp_.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
-                      metavar="S")
+    add_settling_time(cmp_, "RMS/peak")
     cmp_.add_argument("--json", action="store_true")
     cmp_.add_argument("--plot", metavar="F.png", help="overlay plot (needs matplotlib)")
     cmp_.set_defaults(func=cmd_compare)
@@ -303,8 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--set", action="append", default=[], metavar="NODE.NAME=VALUE",
                      help="re-run the closed loop from the logged scenario with this change "
                      "(repeatable), e.g. --set controller.ks_n_s_per_m=70.0")
-    rep.add_argument("--settling-time", type=float, default=DEFAULT_SETTLING_TIME_S,
-                     metavar="S")
+    add_settling_time(rep, "RMS/peak")
     rep.add_argument("--json", action="store_true")
     rep.set_defaults(func=cmd_replay)
 

@@ -6,12 +6,28 @@ settling time; max |u| is over the whole run.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
+from .errors import ConfigError
+
 DEFAULT_SETTLING_TIME_S = 0.2
+
+
+def check_settling_time(settling_time_s: float, *, last_sample_s: float | None = None,
+                        source: str = "the run") -> None:
+    """A settling time that leaves samples to measure: finite, >= 0 and, when
+    ``last_sample_s`` is given, not after the last sample of ``source``."""
+    if not math.isfinite(settling_time_s) or settling_time_s < 0.0:
+        raise ConfigError(f"settling time: value {settling_time_s!r} must be a finite "
+                          "number of seconds >= 0")
+    if last_sample_s is not None and settling_time_s > last_sample_s:
+        raise ConfigError(f"settling time: value {settling_time_s:g} s is after the last "
+                          f"sample of {source} ({last_sample_s:g} s), so no sample is "
+                          "settled")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import subprocess
 import sys
 import textwrap
@@ -138,3 +139,38 @@ def test_unwritable_csv_is_a_one_line_error(capsys, tmp_path):
     code, _, err = run(capsys, "simulate", "--mode", "fixed", "--csv",
                        str(tmp_path / "missing" / "run.csv"))
     assert code == 2 and err.startswith("error: cannot write CSV") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf", "soon"])
+@pytest.mark.parametrize("command", ["simulate", "benchmark", "analyze", "compare", "replay"])
+def test_settling_time_must_be_a_time(capsys, command, value):
+    argv = [command] + (["x.mcap"] if command in ("analyze", "compare", "replay") else [])
+    with pytest.raises(SystemExit) as exc:
+        main(argv + ["--settling-time", value])
+    assert exc.value.code == 2
+    assert f"--settling-time: value {value!r}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["simulate", "benchmark"])
+def test_settling_time_after_the_run_is_refused_before_it_starts(capsys, tmp_path, command):
+    # benchmark would start three ROS processes per mode; it must refuse first.
+    code, out, err = run(capsys, command, "--settling-time", "2.5",
+                         *(["--output-dir", str(tmp_path / "logs")] if command == "benchmark"
+                           else []))
+    assert code == 2 and out == ""
+    assert err == ("error: settling time: value 2.5 s is after the last sample of the "
+                   "scenario (2 s) (1.9999 s), so no sample is settled\n")
+
+
+def test_a_run_shorter_than_the_default_settling_time_is_measured_as_nothing(capsys, tmp_path):
+    code, out, err = run(capsys, "simulate", "--json", "--mode", "adaptive",
+                         "--params-file", str(_params(tmp_path)))
+    assert code == 0
+    # Not measured is null: standard JSON, which has no NaN.
+    doc = json.loads(out, parse_constant=lambda token: pytest.fail(f"{token} in JSON"))
+    assert doc["adaptive"]["rms_error_um"] is None
+    assert doc["adaptive"]["peak_error_um"] is None
+    assert math.isfinite(doc["adaptive"]["max_force_n"])
+    assert err.startswith("note: the scenario (0.01 s) ends at 0.0099 s, before the default "
+                          "settling time 0.2 s")
+    assert not (tmp_path / "logs").exists()

@@ -172,6 +172,27 @@ def test_analysis_pairs_the_encoder_with_answered_samples_by_stamp(capsys, sim_l
     assert replay["max_estimate_difference"] == 0.0
 
 
+def test_settling_time_against_the_log_length(capsys, sim_logs, tmp_path):
+    short = tmp_path / "short.mcap"
+    _rewrite(sim_logs["fixed"], short, lambda topic, t: t < 100_000_000)
+    code = main(["analyze", "--json", str(short)])
+    out, err = capsys.readouterr()
+    assert code == 0
+    assert err.startswith(f"note: log {str(short)!r} ends at 0.0999 s, before the default "
+                          "settling time 0.2 s")
+    doc = json.loads(out)
+    assert doc["samples"] == 1000 and doc["rms_error_um"] is None
+    assert doc["max_force_n"] > 0
+    # An explicit settling time after the end is a mistake, not an empty measurement.
+    for argv in (["analyze", str(short)], ["compare", str(sim_logs["fixed"]), str(short)]):
+        assert main(argv + ["--settling-time", "0.5"]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and err == (f"error: settling time: value 0.5 s is after the last "
+                                     f"sample of log {str(short)!r} (0.0999 s), so no "
+                                     "sample is settled\n")
+    assert main(["analyze", str(short), "--settling-time", "0.05"]) == 0
+
+
 @pytest.mark.parametrize(("content", "needle"), [
     (b"this is not an mcap file at all", "is not an MCAP file"),
     (b"\x89MCAP0\r\n" + b"\x00" * 3, "not a readable MCAP file"),
