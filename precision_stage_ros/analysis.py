@@ -27,7 +27,7 @@ from .params import (
     stage_params_from_values,
 )
 from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA, ParamSpec, spec_by_name
-from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES
+from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES, sample_index
 
 PHASE_BINS = 36
 
@@ -102,6 +102,7 @@ class Analysis:
     ripple_residual_um: float
     pitch_coverage: float
     """How many ripple pitches the settled run swept."""
+    interventions: Interventions
     # Arrays for plots and CSV.
     time_s: np.ndarray = field(repr=False)
     error_m: np.ndarray = field(repr=False)
@@ -130,6 +131,12 @@ class Analysis:
             "cumulative_50_percent_hz": self.cas_50_hz,
             "cumulative_90_percent_hz": self.cas_90_hz,
             "ripple_residual_um": self.ripple_residual_um,
+            "parameter_changes": [{"sample": c.sample, "values": c.values}
+                                  for c in self.interventions.change_list],
+            "controller_starts": sorted(self.interventions.started_at),
+            "estimate_resets": sorted(self.interventions.estimates_reset_at),
+            "fault_resets": sorted(self.interventions.fault_reset_at),
+            "watchdog_latches": sorted(self.interventions.watchdog_at),
             "pitch_coverage": self.pitch_coverage,
             "error_vs_phase": {"phase": self.phase_centres.tolist(),
                                "mean_error_um": [None if math.isnan(v) else v
@@ -262,7 +269,7 @@ def analyze_run(run: LoggedRun, *,
         true_values={name: float(true_values.get(name, math.nan)) for name in names},
         lines=lines, cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
         cas_50_hz=cas_50, cas_90_hz=cas_90, ripple_residual_um=ripple,
-        pitch_coverage=coverage,
+        pitch_coverage=coverage, interventions=logged_interventions(run),
         time_s=t, error_m=e, true_error_m=true_e, force_n=u,
         estimate_history=estimates.position[:n], frequency_hz=freq, amplitude_um=amplitude,
         cas_um=cas, phase_centres=centres, phase_error_um=phase_error)
@@ -298,7 +305,23 @@ def format_analysis(a: Analysis) -> str:
     else:
         out.append(f"  residual ripple (1st spatial harmonic of error vs encoder phase): "
                    f"{a.ripple_residual_um:.3f} um over {a.pitch_coverage:.1f} pitches")
+    out += _format_interventions(a.interventions)
     return "\n".join(out)
+
+
+def _format_interventions(ev: Interventions) -> list[str]:
+    lines: list[tuple[int, str]] = [
+        (c.sample, ", ".join(f"{name} = {value}" for name, value in sorted(c.values.items())))
+        for c in ev.change_list]
+    if len(ev.started_at) > 1:
+        lines += [(k, "controller (re)started") for k in sorted(ev.started_at)[1:]]
+    lines += [(k, "estimates reset to the initial estimates") for k in ev.estimates_reset_at]
+    lines += [(k, "latched fault reset") for k in ev.fault_reset_at]
+    lines += [(k, "encoder watchdog latched a fault") for k in ev.watchdog_at]
+    if not lines:
+        return []
+    return ["  during the run, before sample:"] + [
+        f"    {k:>8d}  {text}" for k, text in sorted(lines)]
 
 
 def write_analysis_csv(path: Path, a: Analysis) -> None:
@@ -398,18 +421,85 @@ def format_compare(analyses: Sequence[Analysis]) -> str:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ParameterChange:
+    """Controller parameters that took effect at one sample, as the log records them."""
+
+    sample: int
+    values: dict[str, object]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Interventions:
+    """What the log says happened to the controller between samples.
+
+    ``starts`` holds the parameters of each controller process in order (a
+    restart mid-run is a second start); the flags come from controller/status.
+    """
+
+    starts: list[dict[str, object]]
+    changes: dict[int, dict[str, object]]
+    started_at: frozenset[int]
+    estimates_reset_at: frozenset[int]
+    fault_reset_at: frozenset[int]
+    watchdog_at: frozenset[int]
+
+    @property
+    def change_list(self) -> list[ParameterChange]:
+        return [ParameterChange(sample=k, values=v) for k, v in sorted(self.changes.items())]
+
+
+def _flagged(status: JointStateSeries, name: str, rate_hz: float) -> frozenset[int]:
+    if name not in status.names:  # a log from before the flag existed
+        return frozenset()
+    ks = status.column("sample_index")[status.column(name) > 0.5]
+    return frozenset(int(k) for k in np.rint(ks).astype(np.int64).tolist())
+
+
+def logged_interventions(run: LoggedRun, *, node: str = "controller") -> Interventions:
+    """Parameter changes (with the sample they took effect at), resets, restarts."""
+    rate = logged_scenario(run).controller.sample_rate_hz
+    starts: list[dict[str, object]] = []
+    changes: dict[int, dict[str, object]] = {}
+    for event in run.parameter_events:
+        if event.node.lstrip("/") != node:
+            continue
+        if event.new_parameters:
+            starts.append(dict(event.new_parameters))
+        if event.changed_parameters:
+            k = sample_index(event.stamp_ns, rate)
+            changes.setdefault(k, {}).update(event.changed_parameters)
+    status = run.joint_states(STATUS)
+    started = _flagged(status, "controller_started", rate)
+    if not started and len(status):
+        started = frozenset([int(round(float(status.column("sample_index")[0])))])
+    return Interventions(
+        starts=starts or [run.parameters(node)], changes=changes, started_at=started,
+        estimates_reset_at=_flagged(status, "estimates_reset", rate),
+        fault_reset_at=_flagged(status, "fault_reset", rate),
+        watchdog_at=_flagged(status, "watchdog_expired", rate))
+
+
+@dataclass(frozen=True, kw_only=True)
 class ReplayResult:
     samples: int
     max_command_difference_n: float
     max_estimate_difference: float
+    controller_starts: int = 1
+    parameter_changes: int = 0
+    resets: int = 0
 
 
 def replay_controller(run: LoggedRun) -> ReplayResult:
     """Re-run the control law on the logged encoder samples, with the logged parameters.
 
-    The law steps through every encoder sample, as the controller did; its output is
-    compared with the logged command and estimates of the same stamp, wherever the log
-    holds them (``samples`` counts those comparisons).
+    The law steps through every encoder sample, as the controller did, with what
+    happened between samples applied before the sample it preceded, in the node's
+    order: the watchdog, a fault reset, an estimate reset, parameter changes; a
+    controller restarted mid-run is a fresh law from its first answered sample,
+    with its own start parameters. Its output is compared with the logged command
+    and estimates of the same stamp, wherever the log holds them (``samples``
+    counts those comparisons). Not replayable: messages on the encoder topic that
+    did not decode (they count as faults but leave no sample).
     """
     scenario = logged_scenario(run)
     encoder = run.joint_states(ENCODER)
@@ -418,14 +508,38 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     answered = min(len(command), len(estimates))
     if not answered:
         return ReplayResult(samples=0, max_command_difference_n=0.0, max_estimate_difference=0.0)
+    events = logged_interventions(run)
     # Encoder samples after the last answered one cannot be compared with anything.
     n = int(np.searchsorted(encoder.stamp_ns, command.stamp_ns[answered - 1], side="right"))
-    ctrl = SupervisedController(scenario.controller)
     rate = scenario.controller.sample_rate_hz
     ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
-    forces = np.empty(n)
-    thetas = np.empty((n, scenario.controller.estimate_count))
+    forces = np.full(n, math.nan)
+    thetas = np.full((n, scenario.controller.estimate_count), math.nan)
+    ctrl: SupervisedController | None = None
+    values: dict[str, object] = {}
+    starts = iter(events.starts)
+    begun: set[int] = set()
+    resets = changes = 0
     for i, (k, q) in enumerate(zip(ks, encoder.position[:n, 0].tolist())):
+        if k in events.started_at and k not in begun:
+            begun.add(k)
+            values = dict(next(starts, values))
+            ctrl = SupervisedController(_controller_params(run, values))
+        if ctrl is None:
+            continue  # no controller was running yet
+        if k in events.watchdog_at:
+            ctrl.watchdog_expired()
+        if k in events.fault_reset_at:
+            ctrl.reset_fault()
+            resets += 1
+        if k in events.estimates_reset_at:
+            ctrl.controller.reset_estimates()
+            resets += 1
+        change = events.changes.get(k)
+        if change is not None:
+            values.update(change)
+            ctrl.configure(_controller_params(run, values))
+            changes += 1
         forces[i] = ctrl.step(k, q).output.force_n
         thetas[i] = ctrl.controller.estimates
     at, same = _same_stamp(command, encoder.stamp_ns[:n])
@@ -435,7 +549,17 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     dth = np.abs(thetas[compared] - estimates.position[idx])
     return ReplayResult(samples=int(np.count_nonzero(compared)),
                         max_command_difference_n=float(du.max()) if du.size else 0.0,
-                        max_estimate_difference=float(dth.max()) if dth.size else 0.0)
+                        max_estimate_difference=float(dth.max()) if dth.size else 0.0,
+                        controller_starts=len(begun), parameter_changes=changes,
+                        resets=resets)
+
+
+def _controller_params(run: LoggedRun, values: Mapping[str, object]) -> ControllerParams:
+    try:
+        return controller_params_from_values(_known(CONTROLLER_SCHEMA, values))
+    except ConfigError as exc:
+        raise LogError(f"log {str(run.path)!r}: recorded controller parameters are "
+                       f"invalid: {exc}") from None
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:

@@ -9,7 +9,7 @@ the payload, which starts after the 4-byte encapsulation header.
 from __future__ import annotations
 
 import struct
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from .errors import LogError
 
@@ -172,3 +172,95 @@ def decode_uint64(buf: bytes) -> int:
     """std_msgs/UInt64.data."""
     (value,) = struct.unpack_from(_endian(buf) + "Q", buf, _HEADER)
     return int(value)
+
+
+# --------------------------------------------------------------------------- ParameterEvent
+
+ParameterPlain = bool | int | float | str | bytes | list[bool] | list[int] | list[float] | list[str]
+
+
+class ParameterEventRecord(NamedTuple):
+    """rcl_interfaces/ParameterEvent with the values as Python values (NOT_SET is None)."""
+
+    stamp_ns: int
+    node: str
+    new_parameters: dict[str, ParameterPlain | None]
+    changed_parameters: dict[str, ParameterPlain | None]
+    deleted_parameters: tuple[str, ...]
+
+
+class _Reader:
+    """Sequential CDR reads with the payload-relative alignment."""
+
+    def __init__(self, buf: bytes):
+        self.buf = buf
+        self.e = _endian(buf)
+        self.offset = _HEADER
+
+    def unpack(self, fmt: str, size: int) -> tuple[Any, ...]:
+        self.offset = _align(self.offset, size)
+        values = struct.unpack_from(self.e + fmt, self.buf, self.offset)
+        self.offset += struct.calcsize(self.e + fmt)
+        return values
+
+    def u32(self) -> int:
+        return int(self.unpack("I", 4)[0])
+
+    def string(self) -> str:
+        length = self.u32()
+        end = self.offset + length
+        if length == 0 or end > len(self.buf) or self.buf[end - 1] != 0:
+            raise LogError(f"CDR string of length {length} at byte {self.offset} is malformed")
+        text = self.buf[self.offset:end - 1].decode("utf-8")
+        self.offset = end
+        return text
+
+    def sequence(self, fmt: str, size: int) -> list[Any]:
+        count = self.u32()
+        if count == 0:
+            return []
+        if count > len(self.buf):
+            raise LogError(f"CDR sequence of {count} elements in a {len(self.buf)}-byte message")
+        return list(self.unpack(f"{count}{fmt}", size))
+
+
+def _parameter_value(r: _Reader) -> ParameterPlain | None:
+    kind, boolean = r.unpack("B?", 1)
+    (integer,) = r.unpack("q", 8)
+    (double,) = r.unpack("d", 8)
+    string = r.string()
+    byte_array = bytes(r.sequence("B", 1))
+    bool_array = r.sequence("?", 1)
+    integer_array = r.sequence("q", 8)
+    double_array = r.sequence("d", 8)
+    string_array = [r.string() for _ in range(r.u32())]
+    values = (None, boolean, integer, double, string, byte_array, bool_array, integer_array,
+              double_array, string_array)
+    if not isinstance(kind, int) or kind >= len(values):
+        raise LogError(f"parameter value of unknown type {kind!r}")
+    value: ParameterPlain | None = values[kind]
+    return value
+
+
+def _parameters(r: _Reader) -> dict[str, ParameterPlain | None]:
+    out: dict[str, ParameterPlain | None] = {}
+    for _ in range(r.u32()):
+        name = r.string()
+        out[name] = _parameter_value(r)
+    return out
+
+
+def decode_parameter_event(buf: bytes) -> ParameterEventRecord:
+    try:
+        r = _Reader(buf)
+        sec, nanosec = r.unpack("iI", 4)
+        node = r.string()
+        new = _parameters(r)
+        changed = _parameters(r)
+        deleted = tuple(r.string() for _ in range(r.u32()))
+    except (struct.error, UnicodeDecodeError, LogError) as exc:
+        raise LogError(f"malformed rcl_interfaces/ParameterEvent: {exc}") from None
+    return ParameterEventRecord(
+        stamp_ns=int(sec) * 1_000_000_000 + int(nanosec),
+        node=node, new_parameters=new, changed_parameters=changed,
+        deleted_parameters=deleted)

@@ -294,6 +294,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         "samples": replay.samples,
         "max_command_difference_n": replay.max_command_difference_n,
         "max_estimate_difference": replay.max_estimate_difference,
+        "controller_starts": replay.controller_starts,
+        "parameter_changes": replay.parameter_changes,
+        "resets": replay.resets,
     }
     rows = []
     if args.set:
@@ -312,7 +315,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
         return EXIT_OK
-    print(f"replayed {replay.samples} samples with the logged controller parameters: "
+    applied = []
+    if replay.parameter_changes:
+        applied.append(f"{replay.parameter_changes} live parameter change(s)")
+    if replay.resets:
+        applied.append(f"{replay.resets} reset(s)")
+    if replay.controller_starts > 1:
+        applied.append(f"{replay.controller_starts - 1} controller restart(s)")
+    print(f"replayed {replay.samples} samples with the logged controller parameters"
+          f"{' and ' + ', '.join(applied) if applied else ''}: "
           f"max |du| = {replay.max_command_difference_n:.3g} N, "
           f"max |d theta| = {replay.max_estimate_difference:.3g}")
     for label, metrics in rows:

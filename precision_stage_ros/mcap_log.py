@@ -17,9 +17,10 @@ from typing import IO, Any, Iterable, Mapping
 
 import numpy as np
 
-from .cdr import decode_joint_state, joint_state_layout
+from .cdr import ParameterEventRecord, decode_joint_state, decode_parameter_event, joint_state_layout
 from .errors import LogError
 from .msgdef import concatenated_definition
+from .topics import PARAMETERS_TOPIC
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
@@ -193,6 +194,9 @@ class LoggedRun:
     counts: dict[str, int] = field(default_factory=dict)
     series: dict[str, JointStateSeries] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    parameter_events: list[ParameterEventRecord] = field(default_factory=list)
+    """The parameter records on PARAMETERS_TOPIC, in file order: each node's start
+    snapshot and the controller's changes as they took effect."""
     complete: bool = True
     """False when the file ended early (no summary): it was read up to its last whole chunk."""
     problem: str = ""
@@ -267,6 +271,7 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
     data: dict[int, list[bytes]] = {}
+    parameters_channel = -1
     try:
         handle = path.open("rb")
     except OSError as exc:
@@ -281,6 +286,8 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
                         bucket.append(record.data)
                     elif record.channel_id in channels:
                         run.counts[channels[record.channel_id][0]] += 1
+                        if record.channel_id == parameters_channel:
+                            run.parameter_events.append(decode_parameter_event(record.data))
                 elif isinstance(record, Channel):
                     if record.id in channels:
                         continue  # repeated in the summary section
@@ -290,6 +297,8 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
                     run.counts.setdefault(record.topic, 0)
                     if type_name == JOINT_STATE and (wanted is None or record.topic in wanted):
                         data[record.id] = []
+                    elif record.topic == PARAMETERS_TOPIC:
+                        parameters_channel = record.id
                 elif isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Metadata):

@@ -67,7 +67,7 @@ def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace)
             write(channels[COMMAND], t_ns, command(t_ns, (), (), (u,)))
             write(channels[ESTIMATES], t_ns, estimates(t_ns, theta))
             write(channels[STATUS], t_ns, status(t_ns, status_vector(
-                k, e, s, u_raw, u, q_d, v_hat, sat, act)))
+                k, e, s, u_raw, u, q_d, v_hat, sat, act, controller_started=k == 0)))
             write(channels[STATE], t_ns, state(t_ns, (x,), (v,), (u,)))
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
         write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00",

@@ -55,6 +55,13 @@ STATUS_FIELDS: tuple[str, ...] = (
     "fault_count",
     "fault_latched",
     "last_change_sample",
+    # What happened before this sample, between samples; 1 on the one sample that
+    # follows it. With the applied changes on PARAMETERS_TOPIC, they let replay
+    # re-run a live-tuned, reset or restarted run exactly.
+    "controller_started",
+    "estimates_reset",
+    "fault_reset",
+    "watchdog_expired",
 )
 
 NS_PER_S = 1_000_000_000
@@ -74,14 +81,19 @@ def status_vector(k: int, error_m: float, sliding_error_m_per_s: float,
                   velocity_estimate_m_per_s: float, saturated: bool,
                   adaptation_active: bool, fault: int = 0, fault_count: int = 0,
                   fault_latched: bool = False,
-                  last_change_sample: int = -1) -> tuple[float, ...]:
+                  last_change_sample: int = -1, *, controller_started: bool = False,
+                  estimates_reset: bool = False, fault_reset: bool = False,
+                  watchdog_expired: bool = False) -> tuple[float, ...]:
     """controller/status ``position``, in STATUS_FIELDS order.
 
     ``fault`` is a :class:`precision_stage_ros.safety.Fault` code (0: none);
     ``last_change_sample`` is the sample at which the last accepted parameter
-    change took effect (-1: none yet).
+    change took effect (-1: none yet). The last four flags say what happened
+    just before this sample: it is the first this controller process answers, θ̂
+    was reset to θ₀, a latched fault was cleared, the encoder watchdog latched.
     """
     return (float(k), error_m, sliding_error_m_per_s, unsaturated_force_n, force_n,
             reference_m, velocity_estimate_m_per_s, float(saturated),
             float(adaptation_active), float(fault), float(fault_count),
-            float(fault_latched), float(last_change_sample))
+            float(fault_latched), float(last_change_sample), float(controller_started),
+            float(estimates_reset), float(fault_reset), float(watchdog_expired))

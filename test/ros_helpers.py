@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 from pathlib import Path
+
+from precision_stage_ros.config import default_params_file
+from precision_stage_ros.pipeline import loopback_env, node_command
 
 SHM = Path("/dev/shm")
 
@@ -36,3 +41,42 @@ def children_of(pid: int) -> list[int]:
 
 def my_children() -> list[int]:
     return children_of(os.getpid())
+
+
+class Nodes:
+    """Node processes of one test, stopped and cleaned up whatever happens."""
+
+    def __init__(self) -> None:
+        self.before = fastdds_shm_files()
+        self.env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.killed = False
+
+    def start(self, name: str, node: str, overrides: dict | None = None,
+              **popen) -> subprocess.Popen:
+        proc = subprocess.Popen(node_command(node, default_params_file(), overrides or {}),
+                                env=self.env, **popen)
+        self.procs[name] = proc
+        return proc
+
+    def kill(self, name: str) -> None:
+        """SIGKILL: the process cannot remove its shared memory, so teardown does."""
+        self.procs[name].kill()
+        self.procs[name].wait(timeout=10)
+        self.killed = True
+
+    def progress(self) -> dict:
+        """Block until the stage reports its next 10 % of the run."""
+        return json.loads(self.procs["stage"].stdout.readline())
+
+    def cleanup(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        leftovers = fastdds_shm_files() - self.before
+        if self.killed:
+            for name in leftovers:
+                (SHM / name).unlink(missing_ok=True)
+        else:
+            assert leftovers == set()

@@ -75,3 +75,46 @@ def test_clock_and_uint64():
     back = rclpy_serialization.deserialize_message(encode_time_only(3_000_100_000), Clock)
     assert (back.clock.sec, back.clock.nanosec) == (3, 100_000)
     assert decode_uint64(rclpy_serialization.serialize_message(UInt64(data=20_000))) == 20_000
+
+
+def _parameter(name, **value):
+    from rcl_interfaces.msg import Parameter, ParameterValue
+
+    return Parameter(name=name, value=ParameterValue(**value))
+
+
+def test_parameter_event_round_trip():
+    from rcl_interfaces.msg import ParameterEvent
+    from rcl_interfaces.msg import ParameterType as T
+
+    from precision_stage_ros.cdr import decode_parameter_event
+
+    event = ParameterEvent(node="/ns/controller")
+    event.stamp.sec, event.stamp.nanosec = 3, 100_000
+    event.new_parameters = [
+        _parameter("not_set"),
+        _parameter("flag", type=T.PARAMETER_BOOL, bool_value=True),
+        _parameter("count", type=T.PARAMETER_INTEGER, integer_value=-7),
+        _parameter("gain", type=T.PARAMETER_DOUBLE, double_value=1.5),
+        _parameter("mode", type=T.PARAMETER_STRING, string_value="adaptïve"),
+        _parameter("raw", type=T.PARAMETER_BYTE_ARRAY, byte_array_value=[b"\x01", b"\xff"]),
+        _parameter("flags", type=T.PARAMETER_BOOL_ARRAY, bool_array_value=[True, False]),
+        _parameter("counts", type=T.PARAMETER_INTEGER_ARRAY, integer_array_value=[1, -2, 3]),
+        _parameter("bounds", type=T.PARAMETER_DOUBLE_ARRAY, double_array_value=[0.25, 1e-9]),
+        _parameter("names", type=T.PARAMETER_STRING_ARRAY, string_array_value=["a", "bc"]),
+    ]
+    event.changed_parameters = [_parameter("ks_n_s_per_m", type=T.PARAMETER_DOUBLE,
+                                           double_value=70.0)]
+    event.deleted_parameters = [_parameter("old")]
+    data = rclpy_serialization.serialize_message(event)
+    rec = decode_parameter_event(data)
+    assert rec.stamp_ns == 3_000_100_000 == stamp_ns(data)
+    assert rec.node == "/ns/controller"
+    assert rec.new_parameters == {
+        "not_set": None, "flag": True, "count": -7, "gain": 1.5, "mode": "adaptïve",
+        "raw": b"\x01\xff", "flags": [True, False], "counts": [1, -2, 3],
+        "bounds": [0.25, 1e-9], "names": ["a", "bc"]}
+    assert rec.changed_parameters == {"ks_n_s_per_m": 70.0}
+    assert rec.deleted_parameters == ("old",)
+    with pytest.raises(LogError, match="ParameterEvent"):
+        decode_parameter_event(data[:60])

@@ -29,8 +29,13 @@ from precision_stage_ros.cdr import JointStateEncoder, decode_joint_state  # noq
 from precision_stage_ros.config import default_params_file, load_scenario  # noqa: E402
 from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
 from precision_stage_ros.ros.common import DATA_QOS  # noqa: E402
+from precision_stage_ros.ros.parameters import SNAPSHOT_QOS  # noqa: E402
 from precision_stage_ros.safety import Fault, SupervisedController  # noqa: E402
-from precision_stage_ros.topics import STATUS_FIELDS, sample_time_ns  # noqa: E402
+from precision_stage_ros.topics import (  # noqa: E402
+    PARAMETERS_TOPIC,
+    STATUS_FIELDS,
+    sample_time_ns,
+)
 
 from .ros_helpers import fastdds_shm_files  # noqa: E402
 
@@ -63,6 +68,9 @@ class Harness:
         self.parameter_events: list = []
         self.node.create_subscription(ParameterEvent, "/parameter_events",
                                       self.parameter_events.append, 100)
+        self.applied: list = []
+        self.node.create_subscription(ParameterEvent, PARAMETERS_TOPIC, self.applied.append,
+                                      SNAPSHOT_QOS)
         self.encoder_pub = self.node.create_publisher(JointState, "stage/encoder", DATA_QOS)
         self.encode = JointStateEncoder(name=["stage_x"], positions=1).encode
         self.params = AsyncParameterClient(self.node, "controller")
@@ -142,10 +150,15 @@ def harness():
 
 
 def test_commands_equal_the_core(harness):
+    first_k = harness.k
+    started = []
     for _ in range(30):
-        command, _status, estimates, expected = harness.good()
+        command, status, estimates, expected = harness.good()
         assert command == expected.output.force_n
         assert list(estimates) == harness.mirror.controller.estimates
+        started.append(status[FIELD["controller_started"]])
+    # The first sample this process answers says so; no other does.
+    assert started == [float(first_k == 0)] + [0.0] * 29
 
 
 @pytest.mark.parametrize(("name", "type_", "value", "needle"), [
@@ -174,7 +187,13 @@ def test_accepted_change_takes_effect_at_the_next_sample(harness):
     command, status, _est, expected = harness.good()
     assert command == expected.output.force_n
     assert status[FIELD["last_change_sample"]] == k
-    # ...and it is on /parameter_events, which the logger records.
+    # The controller records the value with the sample it took effect at...
+    harness.spin_until(lambda: any(
+        e.node == "/controller" and not e.new_parameters
+        and e.stamp.sec * 10**9 + e.stamp.nanosec == sample_time_ns(k, 10_000.0)
+        and [(p.name, p.value.double_value) for p in e.changed_parameters]
+        == [("ks_n_s_per_m", 80.0)] for e in harness.applied))
+    # ...and it is on /parameter_events, which the logger records too.
     harness.spin_until(lambda: any(
         e.node == "/controller" and any(p.name == "ks_n_s_per_m" and p.value.double_value == 80.0
                                         for p in e.changed_parameters)
@@ -206,11 +225,14 @@ def test_latch_and_reset(harness):
     assert status[FIELD["fault_latched"]] == 1.0
     command, status, _est, _ = harness.good()
     assert command == 0.0 and status[FIELD["fault"]] == Fault.LATCHED.value
+    assert status[FIELD["fault_reset"]] == 0.0
     assert harness.call(harness.reset_fault).success
     harness.mirror.reset_fault()
     command, status, _est, expected = harness.good()
     assert status[FIELD["fault_latched"]] == 0.0 and status[FIELD["fault"]] == 0
+    assert status[FIELD["fault_reset"]] == 1.0
     assert command == expected.output.force_n
+    assert harness.good()[1][FIELD["fault_reset"]] == 0.0
 
 
 def test_reset_estimates(harness):
@@ -224,6 +246,8 @@ def test_reset_estimates(harness):
     assert list(estimates) == harness.mirror.controller.estimates
     assert command == expected.output.force_n
     assert status[FIELD["last_change_sample"]] == k
+    assert status[FIELD["estimates_reset"]] == 1.0
+    assert harness.good()[1][FIELD["estimates_reset"]] == 0.0
 
 
 def test_encoder_watchdog_latches_a_fault(harness):
@@ -234,6 +258,7 @@ def test_encoder_watchdog_latches_a_fault(harness):
     harness.mirror.watchdog_expired()
     command, status, _est, expected = harness.good()
     assert command == 0.0 and status[FIELD["fault_latched"]] == 1.0
+    assert status[FIELD["watchdog_expired"]] == 1.0
     assert status[FIELD["fault"]] == Fault.LATCHED.value
     assert status[FIELD["fault_count"]] == expected.fault_count
     assert harness.call(harness.reset_fault).success

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 
@@ -12,50 +11,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.config import default_params_file  # noqa: E402
 from precision_stage_ros.mcap_log import read_log  # noqa: E402
-from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
 
-from .ros_helpers import SHM, fastdds_shm_files  # noqa: E402
-
-
-class Nodes:
-    """Node processes of one test, stopped and cleaned up whatever happens."""
-
-    def __init__(self) -> None:
-        self.before = fastdds_shm_files()
-        self.env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.killed = False
-
-    def start(self, name: str, node: str, overrides: dict | None = None,
-              **popen) -> subprocess.Popen:
-        proc = subprocess.Popen(node_command(node, default_params_file(), overrides or {}),
-                                env=self.env, **popen)
-        self.procs[name] = proc
-        return proc
-
-    def kill(self, name: str) -> None:
-        """SIGKILL: the process cannot remove its shared memory, so teardown does."""
-        self.procs[name].kill()
-        self.procs[name].wait(timeout=10)
-        self.killed = True
-
-    def progress(self) -> dict:
-        """Block until the stage reports its next 10 % of the run."""
-        return json.loads(self.procs["stage"].stdout.readline())
-
-    def cleanup(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        leftovers = fastdds_shm_files() - self.before
-        if self.killed:
-            for name in leftovers:
-                (SHM / name).unlink(missing_ok=True)
-        else:
-            assert leftovers == set()
+from .ros_helpers import Nodes  # noqa: E402
 
 
 @pytest.fixture
@@ -152,3 +110,25 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     result = analyze(log)
     assert np.isfinite(result.true_error_m).all()
     assert np.nanmax(np.abs(result.true_error_m - result.error_m)) < 2e-8
+    assert sorted(result.interventions.started_at) == [0, restart_k := int(
+        status.column("sample_index")[restart])]
+
+    # Replay starts a fresh law where the restarted controller answered first,
+    # with that process's own start parameters: both processes replay exactly.
+    from precision_stage_ros.analysis import replay_controller
+
+    replay = replay_controller(run)
+    assert replay.controller_starts == 2 and restart_k > 0
+    assert replay.samples == answered
+    assert replay.max_command_difference_n == 0.0
+    assert replay.max_estimate_difference == 0.0
+
+    # log_time never goes back within a channel, although the restarted process
+    # stamped its start snapshot with its clock before any sample (0).
+    from mcap.reader import make_reader
+
+    last: dict[int, int] = {}
+    with open(log, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            assert message.log_time >= last.get(channel.id, 0), channel.topic
+            last[channel.id] = message.log_time

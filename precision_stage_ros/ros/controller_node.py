@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -47,9 +47,24 @@ from .common import (
     take,
     wait_until,
 )
-from .parameters import declare_schema, make_validator, publish_snapshot
+from .parameters import applied_changes, declare_schema, make_validator, publish_snapshot
 
 IDLE_WAIT_NS = 100_000_000
+
+
+class BoundaryEvents(NamedTuple):
+    """What ``apply_pending`` did before one sample (reported in controller/status)."""
+
+    started: bool = False
+    """The first sample this controller process answers."""
+    estimates_reset: bool = False
+    fault_reset: bool = False
+    watchdog_expired: bool = False
+    changed: tuple[str, ...] = ()
+    """The parameters whose new values took effect."""
+
+
+NOTHING_HAPPENED = BoundaryEvents()
 
 
 class ControllerNode:
@@ -82,6 +97,8 @@ class ControllerNode:
         self.waiter: SampleWaitSet | None = None
         self.samples = 0
         self.last_change_sample = -1
+        # What happened between samples, reported with the next one (STATUS_FIELDS).
+        self._watchdog_expired = False
 
     def _on_reset_estimates(self, _request: Any, response: Any) -> Any:
         self._reset_estimates = True
@@ -96,24 +113,44 @@ class ControllerNode:
                             else "no fault is latched")
         return response
 
-    def apply_pending(self, k: int) -> None:
-        """Adopt accepted changes and resets: called at a sample boundary only."""
+    def apply_pending(self, k: int) -> BoundaryEvents:
+        """Adopt accepted changes and resets: called at a sample boundary only.
+
+        Returns what it did, for controller/status and the applied-change record.
+        """
+        if not (self._pending or self._reset_fault or self._reset_estimates
+                or self._watchdog_expired or self.samples == 0):
+            return NOTHING_HAPPENED  # nearly every sample: no allocation
+        fault_reset = estimates_reset = False
         if self._reset_fault:
             self._reset_fault = False
-            if self.supervisor.reset_fault():
+            fault_reset = self.supervisor.reset_fault()
+            if fault_reset:
                 self.node.get_logger().info(f"fault reset before sample {k}")
         if self._reset_estimates:
             self._reset_estimates = False
             self.core.reset_estimates()
             self.last_change_sample = k
-        if not self._pending:
-            return
-        self.values.update(self._pending)
-        self._pending.clear()
-        self.params = controller_params_from_values(self.values)
-        self.supervisor.configure(self.params)
-        self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
-        self.last_change_sample = k
+            estimates_reset = True
+        changed: tuple[str, ...] = ()
+        if self._pending:
+            changed = tuple(sorted(self._pending))
+            self.values.update(self._pending)
+            self._pending.clear()
+            self.params = controller_params_from_values(self.values)
+            self.supervisor.configure(self.params)
+            self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
+            self.last_change_sample = k
+        events = BoundaryEvents(started=self.samples == 0, estimates_reset=estimates_reset,
+                                fault_reset=fault_reset, watchdog_expired=self._watchdog_expired,
+                                changed=changed)
+        self._watchdog_expired = False
+        return events
+
+    def record_applied_changes(self, t_ns: int, names: tuple[str, ...]) -> None:
+        """Publish the values that took effect at the sample stamped ``t_ns``, so that a
+        log holds every value the law ran with, and from which sample."""
+        self.snapshot_pub.publish(applied_changes(self.node, t_ns, names))
 
     def wait_for_subscribers(self) -> bool:
         """Wait for our readers, then subscribe to the encoder.
@@ -175,6 +212,7 @@ class ControllerNode:
             if data is None and last_sample_at is not None and \
                     time.monotonic() - last_sample_at > self.encoder_timeout_s:
                 self.supervisor.watchdog_expired()
+                self._watchdog_expired = True
                 node.get_logger().error(
                     f"no encoder sample for {self.encoder_timeout_s:g} s after sample "
                     f"{self.samples}: fault latched, safe force until controller/reset_fault")
@@ -194,7 +232,7 @@ class ControllerNode:
                     continue
                 t_ns = sample.stamp_ns
                 k = sample_index(t_ns, rate)
-                self.apply_pending(k)
+                events = self.apply_pending(k)
                 position = sample.position[0] if sample.position else math.nan
                 out, fault, fault_count, latched = self.supervisor.step(k, position)
                 publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
@@ -204,7 +242,11 @@ class ControllerNode:
                     k, out.error_m, out.sliding_error_m_per_s, out.unsaturated_force_n,
                     out.force_n, out.reference_m, out.velocity_estimate_m_per_s,
                     out.saturated, out.adaptation_active, fault, fault_count, latched,
-                    self.last_change_sample)))
+                    self.last_change_sample, controller_started=events.started,
+                    estimates_reset=events.estimates_reset, fault_reset=events.fault_reset,
+                    watchdog_expired=events.watchdog_expired)))
+                if events.changed:
+                    self.record_applied_changes(t_ns, events.changed)
                 if fault is not Fault.NONE and fault is not Fault.LATCHED:
                     node.get_logger().warning(
                         f"sample {k} rejected ({fault.name}), holding "

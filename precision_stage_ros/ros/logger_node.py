@@ -118,6 +118,7 @@ class LoggerNode:
             self.channels[sub.handle.pointer] = (channel, rec, sub)
         self.waiter = SampleWaitSet(self.node, self.subs)
         self.latest_ns = 0
+        self.last_log_ns: dict[int, int] = {}
         self.expected_samples: int | None = None
         self.recorded_nodes: set[str] = set()
         self.snapshot_pub = publish_snapshot(self.node)
@@ -132,6 +133,13 @@ class LoggerNode:
                 t_ns = stamp_ns(data)
                 if t_ns > self.latest_ns:
                     self.latest_ns = t_ns
+                # log_time never goes back within a channel: a node started mid-run
+                # stamps its first events with its clock before any sample (0).
+                last = self.last_log_ns.get(channel, 0)
+                if t_ns < last:
+                    t_ns = last
+                else:
+                    self.last_log_ns[channel] = t_ns
             else:
                 t_ns = self.latest_ns
             write(channel, t_ns, data)
@@ -141,7 +149,7 @@ class LoggerNode:
                 # Written at once, not at close: a log cut short by SIGKILL must
                 # still say how to re-run its scenario.
                 node, values = snapshot_values(data)
-                if node not in self.recorded_nodes:
+                if values and node not in self.recorded_nodes:  # a start snapshot
                     self.recorded_nodes.add(node)
                     self.writer.add_parameters(node, values)
 

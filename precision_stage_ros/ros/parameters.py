@@ -136,8 +136,10 @@ def make_validator(
 
 
 # Each node publishes its full parameter set once, latched, so that the
-# logger can store it in the log whatever the start order.
-SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+# logger can store it in the log whatever the start order; the controller adds
+# each set of changes when it takes effect. The depth keeps the start snapshot
+# available to a late subscriber through many live changes.
+SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -151,6 +153,16 @@ def publish_snapshot(node: Node) -> Publisher:
     event.new_parameters = [p.to_parameter_msg() for p in node.get_parameters(names)]
     publisher.publish(event)
     return publisher
+
+
+def applied_changes(node: Node, stamp_ns: int, names: Sequence[str]) -> ParameterEvent:
+    """The current values of ``names`` as ``changed_parameters``, stamped with the
+    sample at which they took effect (the start snapshot uses ``new_parameters``)."""
+    event = ParameterEvent()
+    event.node = node.get_fully_qualified_name()
+    event.stamp.sec, event.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    event.changed_parameters = [p.to_parameter_msg() for p in node.get_parameters(list(names))]
+    return event
 
 
 def snapshot_values(data: bytes) -> tuple[str, dict[str, object]]:
