@@ -80,6 +80,7 @@ class Line:
 @dataclass(kw_only=True)
 class Analysis:
     path: Path
+    namespace: str
     mode: str
     samples: int
     complete: bool
@@ -117,7 +118,8 @@ class Analysis:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "log": str(self.path), "mode": self.mode, "samples": self.samples,
+            "log": str(self.path), "namespace": self.namespace, "mode": self.mode,
+            "samples": self.samples,
             "complete": self.complete, "settling_time_s": self.settling_time_s,
             "rms_error_um": self.rms_error_um, "peak_error_um": self.peak_error_um,
             "true_rms_error_um": self.true_rms_error_um,
@@ -258,7 +260,7 @@ def analyze_run(run: LoggedRun, *,
     names = estimates.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
     return Analysis(
-        path=run.path, mode=ctrl.mode.value, samples=n, complete=run.complete,
+        path=run.path, namespace=run.namespace, mode=ctrl.mode.value, samples=n, complete=run.complete,
         problem=run.problem, settling_time_s=settling_time_s,
         rms_error_um=metrics.rms_error_um, peak_error_um=metrics.peak_error_um,
         true_rms_error_um=true.rms_error_um, true_peak_error_um=true.peak_error_um,
@@ -280,7 +282,9 @@ def analyze(path: str | Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_
 
 
 def format_analysis(a: Analysis) -> str:
-    out = [f"{a.path} ({a.mode}, {a.samples} samples, settled from {a.settling_time_s:g} s)"]
+    where = f"nodes in {a.namespace}, " if a.namespace else ""
+    out = [f"{a.path} ({where}{a.mode}, {a.samples} samples, settled from "
+           f"{a.settling_time_s:g} s)"]
     if not a.complete:
         out.append(f"  note: {a.problem}; read by scanning, up to the last whole chunk")
     out += [
@@ -461,7 +465,7 @@ def logged_interventions(run: LoggedRun, *, node: str = "controller") -> Interve
     starts: list[dict[str, object]] = []
     changes: dict[int, dict[str, object]] = {}
     for event in run.parameter_events:
-        if event.node.lstrip("/") != node:
+        if event.node != run.node_name(node):
             continue
         if event.new_parameters:
             starts.append(dict(event.new_parameters))

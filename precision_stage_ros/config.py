@@ -88,13 +88,22 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
                           f"got {type(document).__name__}")
     wildcard: dict[str, Any] = {}
     per_node: dict[str, dict[str, Any]] = {name: {} for name in KNOWN_NODES}
+    namespaces: dict[str, str] = {}
     for key, section in document.items():
         node = str(key)
         if node != "/**":
-            node = node.lstrip("/")
+            # As rcl reads node keys: "stage", "/axis1/stage", "/**/stage".
+            namespace, _, node = ("/" + node.lstrip("/")).rpartition("/")
+            if namespace not in ("/**", "/*"):
+                namespaces.setdefault(namespace or "/", str(key))
         if node != "/**" and node not in KNOWN_NODES:
             raise ConfigError(f"params file {str(path)!r}: unknown node {key!r} "
-                              f"(expected one of {', '.join(KNOWN_NODES)} or /**)")
+                              f"(expected one of {', '.join(KNOWN_NODES)}, in any namespace, "
+                              "or /**)")
+        if len(namespaces) > 1:
+            raise ConfigError(f"params file {str(path)!r}: nodes in several namespaces "
+                              f"({', '.join(repr(k) for k in namespaces.values())}); "
+                              "one scenario has one stage")
         if not isinstance(section, dict) or set(section) != {"ros__parameters"} or \
                 not isinstance(section["ros__parameters"], dict):
             raise ConfigError(f"params file {str(path)!r}: node {key!r} must hold exactly "

@@ -20,7 +20,7 @@ import numpy as np
 from .cdr import ParameterEventRecord, decode_joint_state, decode_parameter_event, joint_state_layout
 from .errors import LogError
 from .msgdef import concatenated_definition
-from .topics import PARAMETERS_TOPIC
+from .topics import PARAMETERS_TOPIC, namespace_of
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
@@ -194,12 +194,19 @@ class LoggedRun:
     counts: dict[str, int] = field(default_factory=dict)
     series: dict[str, JointStateSeries] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    namespace: str = ""
+    """The namespace the nodes ran in ("" for none). Topics, parameter records and
+    node names are keyed as without one: ``/stage/encoder``, ``controller``."""
     parameter_events: list[ParameterEventRecord] = field(default_factory=list)
     """The parameter records on PARAMETERS_TOPIC, in file order: each node's start
     snapshot and the controller's changes as they took effect."""
     complete: bool = True
     """False when the file ended early (no summary): it was read up to its last whole chunk."""
     problem: str = ""
+
+    def node_name(self, node: str) -> str:
+        """The fully qualified name of one of our nodes in this run: /axis1/controller."""
+        return f"{self.namespace}/{node}"
 
     def parameters(self, node: str) -> dict[str, object]:
         """A node's logged parameters (metadata record ``node``)."""
@@ -272,6 +279,8 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
     channels: dict[int, tuple[str, str]] = {}
     data: dict[int, list[bytes]] = {}
     parameters_channel = -1
+    metadata: dict[str, dict[str, str]] = {}
+    namespace: str | None = None
     try:
         handle = path.open("rb")
     except OSError as exc:
@@ -292,19 +301,31 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
                     if record.id in channels:
                         continue  # repeated in the summary section
                     type_name = schemas.get(record.schema_id, "")
-                    channels[record.id] = (record.topic, type_name)
-                    run.topics[record.topic] = type_name
-                    run.counts.setdefault(record.topic, 0)
-                    if type_name == JOINT_STATE and (wanted is None or record.topic in wanted):
+                    topic = record.topic
+                    ns = namespace_of(topic)
+                    if ns is not None:  # one of our namespaced topics: keyed without it
+                        if namespace is None:
+                            namespace = ns
+                        elif ns != namespace:
+                            raise LogError(f"log {str(path)!r} holds the topics of nodes in "
+                                           f"two namespaces ({namespace or '/'} and "
+                                           f"{ns or '/'})")
+                        topic = topic[len(ns):]
+                    channels[record.id] = (topic, type_name)
+                    run.topics[topic] = type_name
+                    run.counts.setdefault(topic, 0)
+                    if type_name == JOINT_STATE and (wanted is None or topic in wanted):
                         data[record.id] = []
-                    elif record.topic == PARAMETERS_TOPIC:
+                    elif topic == PARAMETERS_TOPIC:
                         parameters_channel = record.id
                 elif isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Metadata):
-                    run.metadata[record.name] = dict(record.metadata)
+                    metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, Footer):
                     run.complete = True
+        except LogError:
+            raise
         except InvalidMagic:
             raise LogError(f"{str(path)!r} is not an MCAP file") from None
         except (McapError, EOFError, ValueError, struct.error, OSError) as exc:
@@ -318,6 +339,12 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
             run.problem = f"the file ends early ({exc})"
     if not run.complete and not run.problem:
         run.problem = "the file has no footer"
+    # Parameter records are named after the node ("axis1/controller"): metadata
+    # may come before the channels that tell the namespace.
+    run.namespace = namespace or ""
+    prefix = run.namespace.lstrip("/") + "/" if run.namespace else ""
+    for name, values in metadata.items():
+        run.metadata[name[len(prefix):] if prefix and name.startswith(prefix) else name] = values
     for channel_id, datas in data.items():
         topic = channels[channel_id][0]
         run.counts[topic] += len(datas)

@@ -21,6 +21,19 @@ COMMAND = "/" + COMMAND_TOPIC
 ESTIMATES = "/" + ESTIMATES_TOPIC
 STATUS = "/" + STATUS_TOPIC
 PER_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS)
+# The topics a namespace moves (the others are absolute).
+RELATIVE_TOPICS = (ENCODER, STATE, DONE, COMMAND, ESTIMATES, STATUS)
+
+
+def namespace_of(topic: str) -> str | None:
+    """The namespace that puts one of RELATIVE_TOPICS at ``topic`` ("" for none), or
+    None when ``topic`` is not one of them in any namespace."""
+    for relative in RELATIVE_TOPICS:
+        if topic == relative:
+            return ""
+        if topic.endswith(relative) and topic.startswith("/") and len(topic) > len(relative):
+            return topic[:-len(relative)]
+    return None
 
 TYPES = {
     CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",

@@ -52,10 +52,10 @@ class Nodes:
         self.procs: dict[str, subprocess.Popen] = {}
         self.killed = False
 
-    def start(self, name: str, node: str, overrides: dict | None = None,
-              **popen) -> subprocess.Popen:
-        proc = subprocess.Popen(node_command(node, default_params_file(), overrides or {}),
-                                env=self.env, **popen)
+    def start(self, name: str, node: str, overrides: dict | None = None, *,
+              params_file=None, ros_args: tuple[str, ...] = (), **popen) -> subprocess.Popen:
+        argv = node_command(node, params_file or default_params_file(), overrides or {})
+        proc = subprocess.Popen(argv + list(ros_args), env=self.env, **popen)
         self.procs[name] = proc
         return proc
 

@@ -174,3 +174,27 @@ def test_a_run_shorter_than_the_default_settling_time_is_measured_as_nothing(cap
     assert err.startswith("note: the scenario (0.01 s) ends at 0.0099 s, before the default "
                           "settling time 0.2 s")
     assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize(("stage_key", "controller_key"), [
+    ("stage", "controller"), ("/stage", "/controller"), ("/axis1/stage", "/axis1/controller"),
+    ("axis1/stage", "/**/controller"), ("/**/stage", "/*/controller"),
+])
+def test_node_keys_as_rcl_reads_them(capsys, tmp_path, stage_key, controller_key):
+    """A params file written for nodes in a namespace is the same scenario."""
+    from precision_stage_ros.config import load_scenario
+
+    path = tmp_path / "ns.yaml"
+    path.write_text(f"{stage_key}:\n  ros__parameters:\n    duration_s: 0.5\n"
+                    f"{controller_key}:\n  ros__parameters:\n    ks_n_s_per_m: 60.0\n")
+    scenario = load_scenario(path)
+    assert scenario.stage.duration_s == 0.5 and scenario.controller.ks_n_s_per_m == 60.0
+
+
+def test_nodes_in_two_namespaces_are_refused(capsys, tmp_path):
+    path = tmp_path / "two.yaml"
+    path.write_text("/a/stage:\n  ros__parameters: {duration_s: 0.5}\n"
+                    "/b/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n")
+    code, out, err = run(capsys, "simulate", "--params-file", str(path))
+    assert code == 2 and out == ""
+    assert "several namespaces ('/a/stage', '/b/controller')" in err

@@ -123,3 +123,39 @@ def test_a_node_failing_at_start_stops_the_run_at_once(tmp_path, no_leftovers):
     with pytest.raises(ConfigError, match="logger exited with code 2: cannot write log"):
         run_pipeline(params_file=default_params_file(), mode=ControlMode.FIXED,
                      mcap_path=target, domain_id=_domain(), timeout_s=60.0)
+
+
+def test_nodes_in_a_namespace(tmp_path, no_leftovers):
+    """`-r __ns:=/axis1` with a params file keyed for that namespace: the nodes get
+    its values, and analyze and replay read the namespaced log as any other."""
+    from precision_stage_ros.analysis import analyze, replay_controller
+
+    from .ros_helpers import Nodes
+
+    log = tmp_path / "axis1.mcap"
+    params = tmp_path / "axis1.yaml"
+    params.write_text("/axis1/stage:\n  ros__parameters: {duration_s: 0.3}\n"
+                      "/axis1/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n"
+                      f"/axis1/logger:\n  ros__parameters: {{output_path: '{log}'}}\n")
+    nodes = Nodes()
+    try:
+        for node in ("logger", "controller", "stage"):
+            nodes.start(node, node, params_file=params, ros_args=("-r", "__ns:=/axis1"))
+        for name, proc in nodes.procs.items():
+            assert proc.wait(timeout=120) == 0, name
+    finally:
+        nodes.cleanup()
+
+    run = read_log(log)
+    assert run.namespace == "/axis1"
+    assert run.counts[ENCODER] == run.counts[STATUS] == 3000
+    assert run.parameters("controller")["ks_n_s_per_m"] == 60.0
+    scenario = load_scenario(params)
+    trace = simulate(scenario.stage, scenario.controller)
+    logged, core = logged_result(run).metrics, trace.metrics(0.2)
+    assert logged.samples == core.samples == 3000
+    for key in ("rms_error_um", "peak_error_um", "max_force_n"):
+        assert getattr(logged, key) == pytest.approx(getattr(core, key), rel=1e-12), key
+    assert analyze(log).namespace == "/axis1"
+    replay = replay_controller(run)
+    assert replay.samples == 3000 and replay.max_command_difference_n == 0.0
