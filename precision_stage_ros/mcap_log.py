@@ -55,7 +55,8 @@ class McapLogWriter:
     """A ros2-profile MCAP file of raw CDR messages."""
 
     def __init__(self, path: str | Path, *, compression: str = "zstd",
-                 chunk_size_bytes: int = 1 << 20, library: str = "precision_stage_ros"):
+                 chunk_size_bytes: int = 1 << 20, library: str = "precision_stage_ros",
+                 overwrite: bool = True):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -63,7 +64,10 @@ class McapLogWriter:
             raise LogError(f"compression: value {compression!r} is not one of "
                            f"{', '.join(_COMPRESSION)}")
         try:
-            self._file: IO[bytes] = self.path.open("wb")
+            self._file: IO[bytes] = self.path.open("wb" if overwrite else "xb")
+        except FileExistsError:
+            raise LogError(f"log {str(self.path)!r} already exists; choose another "
+                           "output_path, or set overwrite to replace it") from None
         except OSError as exc:
             raise LogError(f"cannot write log {str(self.path)!r}: {exc.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size_bytes,

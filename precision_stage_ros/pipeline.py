@@ -141,7 +141,9 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
     summary: dict[str, Any] | None = None
     try:
         procs.start("logger", node_command("logger", params_file, {
-            "output_path": str(mcap_path), **overrides.get("logger", {})}), env)
+            # benchmark's own output directory: each run replaces the last one's logs.
+            "output_path": str(mcap_path), "overwrite": True,
+            **overrides.get("logger", {})}), env)
         procs.start("controller", node_command("controller", params_file, {
             "mode": mode.value, **overrides.get("controller", {})}), env)
         stage = procs.start("stage", node_command("stage", params_file,

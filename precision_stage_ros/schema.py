@@ -271,6 +271,10 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec(name="output_path", type=ParamType.STRING, default="run.mcap", unit="",
               description="The MCAP file to write; its directory must exist.", read_only=True,
               core=False),
+    ParamSpec(name="overwrite", type=ParamType.BOOL, default=False, unit="",
+              description="Replace an existing file at output_path; otherwise the logger "
+              "refuses to start, so that a recording is never lost to the next one.",
+              read_only=True, core=False),
     ParamSpec(name="compression", type=ParamType.STRING, default="zstd", unit="",
               description="Chunk compression.", read_only=True,
               choices=("zstd", "lz4", "none"), core=False),

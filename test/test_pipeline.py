@@ -159,3 +159,21 @@ def test_nodes_in_a_namespace(tmp_path, no_leftovers):
     assert analyze(log).namespace == "/axis1"
     replay = replay_controller(run)
     assert replay.samples == 3000 and replay.max_command_difference_n == 0.0
+
+
+def test_the_logger_never_replaces_a_recording(tmp_path, no_leftovers):
+    import subprocess
+
+    from precision_stage_ros.pipeline import loopback_env, node_command
+
+    log = tmp_path / "run.mcap"
+    log.write_bytes(b"yesterday's run")
+    done = subprocess.run(node_command("logger", default_params_file(),
+                                       {"output_path": str(log)}),
+                          env=loopback_env(_domain()), capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2
+    assert f"error: log {str(log)!r} already exists; choose another output_path, or set " \
+           "overwrite to replace it" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert log.read_bytes() == b"yesterday's run"

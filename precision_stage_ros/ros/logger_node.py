@@ -28,7 +28,7 @@ from std_msgs.msg import UInt64
 from ..cdr import decode_uint64, stamp_ns
 from ..errors import LogError
 from ..mcap_log import McapLogWriter, QosDescription
-from ..schema import LOGGER_SCHEMA, as_float, as_int, as_str
+from ..schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from ..topics import (
     PARAMETERS_TOPIC,
     CLOCK_TOPIC,
@@ -106,7 +106,8 @@ class LoggerNode:
         self.values = declare_schema(self.node, LOGGER_SCHEMA, allow_unknown=allow_unknown)
         self.writer = McapLogWriter(
             as_str(self.values, "output_path"), compression=as_str(self.values, "compression"),
-            chunk_size_bytes=as_int(self.values, "chunk_size_bytes"))
+            chunk_size_bytes=as_int(self.values, "chunk_size_bytes"),
+            overwrite=as_bool(self.values, "overwrite"))
         self.subs: list[Any] = []
         self.channels: dict[int, tuple[int, Recorded, Any]] = {}
         for rec in RECORDED:
