@@ -74,3 +74,46 @@ def test_ament_index_resolves_and_an_executable_runs(workspace):
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout.strip().splitlines()[-1])["summary"]
     assert summary["samples"] == 10 and summary["missed_samples"] == 10
+
+
+def test_launch_file_names_what_is_installed(workspace, monkeypatch):
+    """The `launch` package is not on these machines, so it is stood in for by
+    recording classes; what is checked is the launch file's content: the
+    executables it starts are installed, the params file it resolves through the
+    ament index exists, and every parameter it sets is declared by the node."""
+    import runpy
+    import types
+
+    from precision_stage_ros.schema import SCHEMAS, ROS_BUILTIN_PARAMETERS
+
+    class Recorded:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    fakes = {
+        "launch": {"LaunchDescription": Recorded},
+        "launch.actions": {"DeclareLaunchArgument": Recorded, "RegisterEventHandler": Recorded,
+                           "Shutdown": Recorded},
+        "launch.event_handlers": {"OnProcessExit": Recorded},
+        "launch.substitutions": {"LaunchConfiguration": Recorded},
+        "launch_ros": {}, "launch_ros.actions": {"Node": Recorded},
+    }
+    for name, attrs in fakes.items():
+        module = types.ModuleType(name)
+        module.__dict__.update(attrs)
+        monkeypatch.setitem(sys.modules, name, module)
+    prefix = workspace / "install" / PACKAGE
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    launch_file = prefix / "share" / PACKAGE / "launch" / "benchmark.launch.py"
+    description = runpy.run_path(str(launch_file))["generate_launch_description"]()
+
+    nodes = [a for a in description.args[0] if "executable" in a.kwargs]
+    assert sorted(n.kwargs["name"] for n in nodes) == ["controller", "logger", "stage"]
+    for node in nodes:
+        assert node.kwargs["package"] == PACKAGE
+        assert (prefix / "lib" / PACKAGE / node.kwargs["executable"]).is_file()
+        params_file, *overrides = node.kwargs["parameters"]
+        assert Path(params_file).is_file()
+        declared = {spec.name for spec in SCHEMAS[node.kwargs["name"]]}
+        for override in overrides:
+            assert set(override) <= declared | ROS_BUILTIN_PARAMETERS, override
