@@ -7,6 +7,7 @@ prints one ``error: ...`` line and exits 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import csv
 import json
 import math
@@ -18,7 +19,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from .config import Scenario, load_scenario
-from .errors import PrecisionStageError
+from .errors import PipelineError, PrecisionStageError
 from .files import open_output
 from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
                       format_metrics_line)
@@ -191,12 +192,23 @@ class ProgressLine:
             print(f"{self.label:>8s}: {done}/{total} samples", file=sys.stderr, flush=True)
 
 
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ImportError:  # a broken installation, or a parent package that will not load
+        return False
+
+
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from .config import default_params_file
     from .pipeline import default_domain_id, read_result, run_pipeline
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
+    if not _importable("rclpy"):
+        raise PipelineError("benchmark runs the ROS 2 nodes, and rclpy is not installed "
+                            "here: use a ROS 2 Jazzy environment, or pip install -r "
+                            "requirements/ros-wheels.txt (make demo does both)")
     settling_time_s = scenario_settling_time(args, scenario)
     output_dir = Path(args.output_dir)
     domain_id = default_domain_id()

@@ -38,3 +38,14 @@ def test_core_imports_without_rclpy():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("   Fixed: RMS error =   21.877 um")
+
+
+def test_benchmark_without_rclpy_says_what_to_install(tmp_path):
+    probe = PROBE.replace("sys.exit(main(['simulate', '--mode', 'fixed']))",
+                          f"sys.exit(main(['benchmark', '--output-dir', {str(tmp_path)!r}]))")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.endswith("error: benchmark runs the ROS 2 nodes, and rclpy is not "
+                                "installed here: use a ROS 2 Jazzy environment, or pip install "
+                                "-r requirements/ros-wheels.txt (make demo does both)\n")
