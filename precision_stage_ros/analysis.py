@@ -6,6 +6,7 @@ Works on logs from the ROS logger and from ``simulate --mcap`` alike.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -44,9 +45,12 @@ def open_run(path: str | Path) -> LoggedRun:
             raise LogError(f"{str(path)!r} has no {ENCODER} messages and unknown topics "
                            f"({shown}): it was not written by precision_stage_ros")
         raise LogError(f"{str(path)!r} has no {ENCODER} messages")
-    for topic in (STATUS, COMMAND, ESTIMATES):
+    for topic in (ENCODER, STATUS, COMMAND, ESTIMATES):
         if run.counts.get(topic, 0) == 0:
             raise LogError(f"{str(path)!r} has no {topic} messages")
+        if topic in run.series and not len(run.series[topic]):
+            raise LogError(f"{str(path)!r}: none of the {run.counts[topic]} messages on "
+                           f"{topic} decodes as a JointState")
     return run
 
 
@@ -104,6 +108,8 @@ class Analysis:
     pitch_coverage: float
     """How many ripple pitches the settled run swept."""
     interventions: Interventions
+    undecodable: dict[str, int]
+    """Messages per topic that do not decode, left out of the figures."""
     # Arrays for plots and CSV.
     time_s: np.ndarray = field(repr=False)
     error_m: np.ndarray = field(repr=False)
@@ -139,6 +145,7 @@ class Analysis:
             "estimate_resets": sorted(self.interventions.estimates_reset_at),
             "fault_resets": sorted(self.interventions.fault_reset_at),
             "watchdog_latches": sorted(self.interventions.watchdog_at),
+            "undecodable_messages": self.undecodable,
             "pitch_coverage": self.pitch_coverage,
             "error_vs_phase": {"phase": self.phase_centres.tolist(),
                                "mean_error_um": [None if math.isnan(v) else v
@@ -260,8 +267,8 @@ def analyze_run(run: LoggedRun, *,
     names = estimates.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
     return Analysis(
-        path=run.path, namespace=run.namespace, mode=ctrl.mode.value, samples=n, complete=run.complete,
-        problem=run.problem, settling_time_s=settling_time_s,
+        path=run.path, namespace=run.namespace, mode=ctrl.mode.value, samples=n,
+        complete=run.complete, problem=run.problem, settling_time_s=settling_time_s,
         rms_error_um=metrics.rms_error_um, peak_error_um=metrics.peak_error_um,
         true_rms_error_um=true.rms_error_um, true_peak_error_um=true.peak_error_um,
         max_force_n=metrics.max_force_n, saturated_samples=metrics.saturated_samples,
@@ -271,7 +278,10 @@ def analyze_run(run: LoggedRun, *,
         true_values={name: float(true_values.get(name, math.nan)) for name in names},
         lines=lines, cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
         cas_50_hz=cas_50, cas_90_hz=cas_90, ripple_residual_um=ripple,
-        pitch_coverage=coverage, interventions=logged_interventions(run),
+        pitch_coverage=coverage,
+        interventions=logged_interventions(run, sample_rate_hz=ctrl.sample_rate_hz),
+        undecodable={topic: len(series.undecodable) for topic, series in run.series.items()
+                     if series.undecodable},
         time_s=t, error_m=e, true_error_m=true_e, force_n=u,
         estimate_history=estimates.position[:n], frequency_hz=freq, amplitude_um=amplitude,
         cas_um=cas, phase_centres=centres, phase_error_um=phase_error)
@@ -287,6 +297,9 @@ def format_analysis(a: Analysis) -> str:
            f"{a.settling_time_s:g} s)"]
     if not a.complete:
         out.append(f"  note: {a.problem}; read by scanning, up to the last whole chunk")
+    for topic, count in sorted(a.undecodable.items()):
+        out.append(f"  note: {count} message(s) on {topic} do not decode as a JointState; "
+                   "left out")
     out += [
         f"  measured error: RMS {a.rms_error_um:8.3f} um, peak {a.peak_error_um:8.3f} um",
         f"  true error:     RMS {a.true_rms_error_um:8.3f} um, peak "
@@ -452,16 +465,16 @@ class Interventions:
         return [ParameterChange(sample=k, values=v) for k, v in sorted(self.changes.items())]
 
 
-def _flagged(status: JointStateSeries, name: str, rate_hz: float) -> frozenset[int]:
+def _flagged(status: JointStateSeries, name: str) -> frozenset[int]:
     if name not in status.names:  # a log from before the flag existed
         return frozenset()
     ks = status.column("sample_index")[status.column(name) > 0.5]
     return frozenset(int(k) for k in np.rint(ks).astype(np.int64).tolist())
 
 
-def logged_interventions(run: LoggedRun, *, node: str = "controller") -> Interventions:
+def logged_interventions(run: LoggedRun, *, sample_rate_hz: float,
+                         node: str = "controller") -> Interventions:
     """Parameter changes (with the sample they took effect at), resets, restarts."""
-    rate = logged_scenario(run).controller.sample_rate_hz
     starts: list[dict[str, object]] = []
     changes: dict[int, dict[str, object]] = {}
     for event in run.parameter_events:
@@ -470,17 +483,20 @@ def logged_interventions(run: LoggedRun, *, node: str = "controller") -> Interve
         if event.new_parameters:
             starts.append(dict(event.new_parameters))
         if event.changed_parameters:
-            k = sample_index(event.stamp_ns, rate)
+            k = sample_index(event.stamp_ns, sample_rate_hz)
             changes.setdefault(k, {}).update(event.changed_parameters)
     status = run.joint_states(STATUS)
-    started = _flagged(status, "controller_started", rate)
-    if not started and len(status):
-        started = frozenset([int(round(float(status.column("sample_index")[0])))])
+    started = _flagged(status, "controller_started")
+    encoder = run.series.get(ENCODER)
+    if not started and encoder is not None and len(encoder):
+        # No start in the log (it began late, or predates the flag): the controller
+        # is taken to have seen every logged encoder sample.
+        started = frozenset([sample_index(int(encoder.stamp_ns[0]), sample_rate_hz)])
     return Interventions(
         starts=starts or [run.parameters(node)], changes=changes, started_at=started,
-        estimates_reset_at=_flagged(status, "estimates_reset", rate),
-        fault_reset_at=_flagged(status, "fault_reset", rate),
-        watchdog_at=_flagged(status, "watchdog_expired", rate))
+        estimates_reset_at=_flagged(status, "estimates_reset"),
+        fault_reset_at=_flagged(status, "fault_reset"),
+        watchdog_at=_flagged(status, "watchdog_expired"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -500,10 +516,10 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     happened between samples applied before the sample it preceded, in the node's
     order: the watchdog, a fault reset, an estimate reset, parameter changes; a
     controller restarted mid-run is a fresh law from its first answered sample,
-    with its own start parameters. Its output is compared with the logged command
-    and estimates of the same stamp, wherever the log holds them (``samples``
-    counts those comparisons). Not replayable: messages on the encoder topic that
-    did not decode (they count as faults but leave no sample).
+    with its own start parameters; a message on the encoder topic that does not
+    decode is the fault it was to the controller. Its output is compared with the
+    logged command and estimates of the same stamp, wherever the log holds them
+    (``samples`` counts those comparisons).
     """
     scenario = logged_scenario(run)
     encoder = run.joint_states(ENCODER)
@@ -512,10 +528,10 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     answered = min(len(command), len(estimates))
     if not answered:
         return ReplayResult(samples=0, max_command_difference_n=0.0, max_estimate_difference=0.0)
-    events = logged_interventions(run)
+    rate = scenario.controller.sample_rate_hz
+    events = logged_interventions(run, sample_rate_hz=rate)
     # Encoder samples after the last answered one cannot be compared with anything.
     n = int(np.searchsorted(encoder.stamp_ns, command.stamp_ns[answered - 1], side="right"))
-    rate = scenario.controller.sample_rate_hz
     ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
     forces = np.full(n, math.nan)
     thetas = np.full((n, scenario.controller.estimate_count), math.nan)
@@ -523,39 +539,65 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     values: dict[str, object] = {}
     starts = iter(events.starts)
     begun: set[int] = set()
+    seen: set[int] = set()
     resets = changes = 0
+    unreadable_before = Counter(encoder.undecodable)
     for i, (k, q) in enumerate(zip(ks, encoder.position[:n, 0].tolist())):
         if k in events.started_at and k not in begun:
             begun.add(k)
-            values = dict(next(starts, values))
+            # A restarted process reads the same params file as the first.
+            values = dict(next(starts, events.starts[0]))
             ctrl = SupervisedController(_controller_params(run, values))
         if ctrl is None:
             continue  # no controller was running yet
-        if k in events.watchdog_at:
-            ctrl.watchdog_expired()
-        if k in events.fault_reset_at:
-            ctrl.reset_fault()
-            resets += 1
-        if k in events.estimates_reset_at:
-            ctrl.controller.reset_estimates()
-            resets += 1
-        change = events.changes.get(k)
-        if change is not None:
-            values.update(change)
-            ctrl.configure(_controller_params(run, values))
-            changes += 1
+        for _ in range(unreadable_before[i]):
+            ctrl.reject_unreadable()
+        if k not in seen:  # a duplicated sample follows what preceded its first copy
+            seen.add(k)
+            if k in events.watchdog_at:
+                ctrl.watchdog_expired()
+            if k in events.fault_reset_at:
+                ctrl.reset_fault()
+                resets += 1
+            if k in events.estimates_reset_at:
+                ctrl.controller.reset_estimates()
+                resets += 1
+            change = events.changes.get(k)
+            if change is not None:
+                values.update(change)
+                ctrl.configure(_controller_params(run, values))
+                changes += 1
         forces[i] = ctrl.step(k, q).output.force_n
         thetas[i] = ctrl.controller.estimates
-    at, same = _same_stamp(command, encoder.stamp_ns[:n])
-    compared = same & (at < answered)
-    idx = at[compared]
-    du = np.abs(forces[compared] - command.effort[idx, 0])
-    dth = np.abs(thetas[compared] - estimates.position[idx])
-    return ReplayResult(samples=int(np.count_nonzero(compared)),
+    replayed, logged = _answers(encoder.stamp_ns[:n], command.stamp_ns[:answered])
+    du = np.abs(forces[replayed] - command.effort[logged, 0])
+    dth = np.abs(thetas[replayed] - estimates.position[logged])
+    return ReplayResult(samples=int(replayed.size),
                         max_command_difference_n=float(du.max()) if du.size else 0.0,
                         max_estimate_difference=float(dth.max()) if dth.size else 0.0,
                         controller_starts=len(begun), parameter_changes=changes,
                         resets=resets)
+
+
+def _answers(asked_ns: np.ndarray, answered_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (encoder message, its command): the j-th message of a stamp is
+    answered by the j-th command of that stamp. Stamps may repeat or go back (a
+    duplicated or out-of-order sample is answered too), so this is not a search."""
+    def keyed(stamps: np.ndarray) -> dict[tuple[int, int], int]:
+        seen: dict[int, int] = {}
+        out = {}
+        for i, stamp in enumerate(stamps.tolist()):
+            j = seen.get(stamp, 0)
+            seen[stamp] = j + 1
+            out[(stamp, j)] = i
+        return out
+
+    asked, answered = keyed(asked_ns), keyed(answered_ns)
+    pairs = [(i, answered[key]) for key, i in asked.items() if key in answered]
+    if not pairs:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    a, b = zip(*pairs)
+    return np.asarray(a, dtype=np.intp), np.asarray(b, dtype=np.intp)
 
 
 def _controller_params(run: LoggedRun, values: Mapping[str, object]) -> ControllerParams:

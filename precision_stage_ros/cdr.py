@@ -36,7 +36,10 @@ def _endian(buf: bytes) -> str:
 
 def stamp_ns(buf: bytes) -> int:
     """The builtin_interfaces/Time that opens a message (Header.stamp, Clock.clock …)."""
-    sec, nanosec = struct.unpack_from(_endian(buf) + "iI", buf, _HEADER)
+    try:
+        sec, nanosec = struct.unpack_from(_endian(buf) + "iI", buf, _HEADER)
+    except struct.error:
+        raise LogError(f"a {len(buf)}-byte message is too short for its stamp") from None
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
@@ -72,7 +75,7 @@ def decode_joint_state(buf: bytes, *, with_names: bool = True) -> JointStateReco
                 offset += 8 * count
             else:
                 arrays.append(())
-    except struct.error as exc:
+    except (struct.error, UnicodeDecodeError) as exc:
         raise LogError(f"truncated or malformed JointState message: {exc}") from None
     return JointStateRecord(sec * 1_000_000_000 + nanosec, tuple(names), *arrays)
 
@@ -170,7 +173,10 @@ def encode_time_only(stamp_ns: int) -> bytes:
 
 def decode_uint64(buf: bytes) -> int:
     """std_msgs/UInt64.data."""
-    (value,) = struct.unpack_from(_endian(buf) + "Q", buf, _HEADER)
+    try:
+        (value,) = struct.unpack_from(_endian(buf) + "Q", buf, _HEADER)
+    except struct.error:
+        raise LogError(f"a {len(buf)}-byte message is too short for a UInt64") from None
     return int(value)
 
 

@@ -17,7 +17,13 @@ from typing import IO, Any, Iterable, Mapping
 
 import numpy as np
 
-from .cdr import ParameterEventRecord, decode_joint_state, decode_parameter_event, joint_state_layout
+from .cdr import (
+    JointStateRecord,
+    ParameterEventRecord,
+    decode_joint_state,
+    decode_parameter_event,
+    joint_state_layout,
+)
 from .errors import LogError
 from .msgdef import concatenated_definition
 from .topics import PARAMETERS_TOPIC, namespace_of
@@ -177,6 +183,9 @@ class JointStateSeries:
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+    undecodable: tuple[int, ...] = ()
+    """Where messages that do not decode as a JointState sat: for each, the index of
+    the decoded message that followed it. They are left out of the arrays."""
 
     def __len__(self) -> int:
         return int(self.stamp_ns.size)
@@ -244,10 +253,14 @@ def _stack(rows: list[tuple[float, ...]]) -> np.ndarray:
 
 
 def _joint_states(datas: list[bytes]) -> JointStateSeries:
-    """Decode many JointStates: one numpy view when they share a layout, else one by one."""
-    first = decode_joint_state(datas[0])
+    """Decode many JointStates: one numpy view when they share a layout, else one by one
+    (leaving out, and noting where, any message that does not decode)."""
+    try:
+        first = decode_joint_state(datas[0])
+        layout = joint_state_layout(datas[0])
+    except (LogError, struct.error):
+        layout = None
     length = len(datas[0])
-    layout = joint_state_layout(datas[0])
     if layout is not None and all(len(d) == length for d in datas):
         blob = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), length)
         prefix_end = layout[0][0]
@@ -258,12 +271,23 @@ def _joint_states(datas: list[bytes]) -> JointStateSeries:
                       else np.zeros((len(datas), 0)) for off, count in layout]
             return JointStateSeries(stamp_ns=sec * 1_000_000_000 + nsec, names=first.name,
                                     position=arrays[0], velocity=arrays[1], effort=arrays[2])
-    records = [decode_joint_state(d, with_names=False) for d in datas]
+    records: list[JointStateRecord] = []
+    undecodable: list[int] = []
+    names: tuple[str, ...] | None = None
+    for data in datas:
+        try:
+            record = decode_joint_state(data, with_names=names is None)
+        except LogError:
+            undecodable.append(len(records))
+            continue
+        if names is None:
+            names = record.name
+        records.append(record)
     return JointStateSeries(
-        stamp_ns=np.array([r.stamp_ns for r in records], dtype=np.int64), names=first.name,
+        stamp_ns=np.array([r.stamp_ns for r in records], dtype=np.int64), names=names or (),
         position=_stack([r.position for r in records]),
         velocity=_stack([r.velocity for r in records]),
-        effort=_stack([r.effort for r in records]))
+        effort=_stack([r.effort for r in records]), undecodable=tuple(undecodable))
 
 
 def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> LoggedRun:

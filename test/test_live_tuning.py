@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import subprocess
 import time
 from dataclasses import replace
@@ -29,7 +30,12 @@ from precision_stage_ros.cdr import JointStateEncoder, decode_joint_state  # noq
 from precision_stage_ros.config import default_params_file, load_scenario  # noqa: E402
 from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
 from precision_stage_ros.ros.common import DATA_QOS  # noqa: E402
-from precision_stage_ros.ros.parameters import SNAPSHOT_QOS  # noqa: E402
+from precision_stage_ros.ros.parameters import (  # noqa: E402
+    SNAPSHOT_QOS,
+    declare_schema,
+    publish_snapshot,
+)
+from precision_stage_ros.schema import STAGE_SCHEMA  # noqa: E402
 from precision_stage_ros.safety import Fault, SupervisedController  # noqa: E402
 from precision_stage_ros.topics import (  # noqa: E402
     PARAMETERS_TOPIC,
@@ -44,16 +50,26 @@ FIELD = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
 class Harness:
-    def __init__(self) -> None:
+    def __init__(self, log_path) -> None:
         self.before = fastdds_shm_files()
         env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+        # A logger records everything below, for the replay test at the end.
+        self.log_path = log_path
+        self.logger = subprocess.Popen(node_command("logger", default_params_file(), {
+            "output_path": str(log_path)}), env=env, stderr=subprocess.PIPE)
         self.proc = subprocess.Popen(node_command("controller", default_params_file(), {
-            "command_subscribers": 1, "telemetry_subscribers": 1,
+            # This process and the logger: the controller subscribes to the encoder
+            # only when both get its answers, so the log holds every one.
+            "command_subscribers": 2, "telemetry_subscribers": 2,
             "fault_latch_count": LATCH}), env=env, stderr=subprocess.PIPE)
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]),
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("test_driver", context=self.context)
+        # This process is the stage: its parameters go into the log, as the real one's.
+        self.stage = rclpy.create_node("stage", context=self.context)
+        declare_schema(self.stage, STAGE_SCHEMA)
+        self.stage_snapshot = publish_snapshot(self.stage)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.commands: dict[int, float] = {}
@@ -80,7 +96,8 @@ class Harness:
         self.mirror = SupervisedController(replace(self.scenario.controller,
                                                    fault_latch_count=LATCH))
         self.k = 0
-        self.spin_until(lambda: self.encoder_pub.get_subscription_count() >= 1, 60.0)
+        # The controller and the logger.
+        self.spin_until(lambda: self.encoder_pub.get_subscription_count() >= 2, 60.0)
 
     def _on_command(self, data: bytes) -> None:
         rec = decode_joint_state(data)
@@ -132,17 +149,24 @@ class Harness:
         self.spin_until(future.done)
         return future.result()
 
+    def stop_logger(self) -> int:
+        if self.logger.poll() is None:
+            self.logger.send_signal(signal.SIGINT)  # finishes the file
+        return self.logger.wait(timeout=30)
+
     def close(self) -> None:
         self.proc.terminate()
         self.proc.wait(timeout=30)
+        self.stop_logger()
         self.executor.shutdown()
+        self.stage.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture(scope="module")
-def harness():
-    h = Harness()
+def harness(tmp_path_factory):
+    h = Harness(tmp_path_factory.mktemp("harness") / "harness.mcap")
     yield h
     h.close()
     assert h.proc.returncode == 0
@@ -274,3 +298,24 @@ def test_unreadable_encoder_message_is_a_counted_fault(harness):
     assert harness.proc.poll() is None  # still running
     assert command == expected.output.force_n
     assert status[FIELD["fault_count"]] == harness.mirror.fault_count
+
+
+def test_the_log_of_all_the_above_replays_exactly(harness):
+    """Whatever this module did before (live changes, resets, injected NaN, jump,
+    duplicate, out-of-order and unreadable samples, the watchdog), the logger
+    recorded it, and replay re-runs it to the last bit."""
+    from precision_stage_ros.analysis import analyze, replay_controller
+    from precision_stage_ros.mcap_log import read_log
+
+    harness.good(5)
+    assert harness.stop_logger() == 0, harness.logger.stderr.read().decode()[-3000:]
+    run = read_log(harness.log_path)
+    assert run.complete
+    replay = replay_controller(run)
+    assert replay.samples == run.counts["/controller/command"] > 0
+    assert replay.max_command_difference_n == 0.0
+    assert replay.max_estimate_difference == 0.0
+    if harness.k > 100:  # the whole module ran
+        assert replay.parameter_changes >= 2 and replay.resets >= 3
+        assert len(run.joint_states("/stage/encoder").undecodable) == 1
+        assert analyze(harness.log_path).undecodable == {"/stage/encoder": 1}

@@ -12,6 +12,7 @@ by calling their callbacks directly (:func:`serve_one`), between samples.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from typing import Any, Callable, Protocol, Sequence, TypeVar
@@ -197,6 +198,11 @@ def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argpars
                         help="warn about, instead of refusing, parameters the node does not "
                         "declare (by default a typo in a params file stops the node)")
     options = parser.parse_args(remove_ros_args(args)[1:])
+    # rclpy's handler stops the loops (guard condition, context shutdown) and then
+    # calls the handler it found, which by default raises KeyboardInterrupt at some
+    # arbitrary later line: perhaps in the middle of finishing the log. So the
+    # handler it finds does nothing; the guard condition is the one way out.
+    signal.signal(signal.SIGINT, lambda _signum, _frame: None)
     rclpy.init(args=args)
     return options
 

@@ -131,7 +131,11 @@ class LoggerNode:
             if data is None:
                 return
             if rec.stamped:
-                t_ns = stamp_ns(data)
+                try:
+                    t_ns = stamp_ns(data)
+                except LogError:  # recorded all the same: the log keeps what was sent
+                    self._malformed(rec.topic, len(data))
+                    t_ns = self.latest_ns
                 if t_ns > self.latest_ns:
                     self.latest_ns = t_ns
                 # log_time never goes back within a channel: a node started mid-run
@@ -144,15 +148,23 @@ class LoggerNode:
             else:
                 t_ns = self.latest_ns
             write(channel, t_ns, data)
-            if rec.topic == DONE_TOPIC:
-                self.expected_samples = decode_uint64(data)
-            elif rec.topic == PARAMETERS_TOPIC:
-                # Written at once, not at close: a log cut short by SIGKILL must
-                # still say how to re-run its scenario.
-                node, values = snapshot_values(data)
-                if values and node not in self.recorded_nodes:  # a start snapshot
-                    self.recorded_nodes.add(node)
-                    self.writer.add_parameters(node, values)
+            try:
+                if rec.topic == DONE_TOPIC:
+                    self.expected_samples = decode_uint64(data)
+                elif rec.topic == PARAMETERS_TOPIC:
+                    # Written at once, not at close: a log cut short by SIGKILL must
+                    # still say how to re-run its scenario.
+                    node, values = snapshot_values(data)
+                    if values and node not in self.recorded_nodes:  # a start snapshot
+                        self.recorded_nodes.add(node)
+                        self.writer.add_parameters(node, values)
+            except LogError:
+                self._malformed(rec.topic, len(data))
+
+    def _malformed(self, topic: str, size: int) -> None:
+        self.node.get_logger().warning(
+            f"a {size}-byte message on {topic} does not decode; recorded as it came",
+            throttle_duration_sec=1.0)
 
     def complete(self) -> bool:
         if self.expected_samples is None:

@@ -20,10 +20,11 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.node import Node
-from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..cdr import decode_parameter_event
 from ..errors import ConfigError, PrecisionStageError
 from ..schema import ROS_BUILTIN_PARAMETERS, ParamSpec, ParamType, ParamValue
 from ..topics import PARAMETERS_TOPIC
@@ -166,13 +167,8 @@ def applied_changes(node: Node, stamp_ns: int, names: Sequence[str]) -> Paramete
 
 
 def snapshot_values(data: bytes) -> tuple[str, dict[str, object]]:
-    """(node name without the leading slash, {name: value}) of a serialized snapshot."""
-    from rclpy.serialization import deserialize_message
-
-    event = deserialize_message(data, ParameterEvent)
-    values = {}
-    for parameter in event.new_parameters:
-        value = parameter_value_to_python(parameter.value)
-        values[parameter.name] = _plain(value) if not isinstance(value, str) else value
-    return event.node.lstrip("/"), {k: list(v) if isinstance(v, tuple) else v
-                                    for k, v in values.items()}
+    """(node name without the leading slash, {name: value}) of a serialized start
+    snapshot ({} for a record of applied changes). LogError if it does not decode."""
+    event = decode_parameter_event(data)
+    return event.node.lstrip("/"), {name: list(value) if isinstance(value, bytes) else value
+                                    for name, value in event.new_parameters.items()}
