@@ -86,6 +86,7 @@ class Analysis:
     path: Path
     namespace: str
     mode: str
+    sample_rate_hz: float
     samples: int
     complete: bool
     problem: str
@@ -267,7 +268,8 @@ def analyze_run(run: LoggedRun, *,
     names = estimates.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
     return Analysis(
-        path=run.path, namespace=run.namespace, mode=ctrl.mode.value, samples=n,
+        path=run.path, namespace=run.namespace, mode=ctrl.mode.value,
+        sample_rate_hz=ctrl.sample_rate_hz, samples=n,
         complete=run.complete, problem=run.problem, settling_time_s=settling_time_s,
         rms_error_um=metrics.rms_error_um, peak_error_um=metrics.peak_error_um,
         true_rms_error_um=true.rms_error_um, true_peak_error_um=true.peak_error_um,
@@ -326,7 +328,8 @@ def format_analysis(a: Analysis) -> str:
     return "\n".join(out)
 
 
-def _format_interventions(ev: Interventions) -> list[str]:
+def _intervention_lines(ev: Interventions) -> list[tuple[int, str]]:
+    """(sample, what happened just before it), in sample order."""
     lines: list[tuple[int, str]] = [
         (c.sample, ", ".join(f"{name} = {value}" for name, value in sorted(c.values.items())))
         for c in ev.change_list]
@@ -335,10 +338,14 @@ def _format_interventions(ev: Interventions) -> list[str]:
     lines += [(k, "estimates reset to the initial estimates") for k in ev.estimates_reset_at]
     lines += [(k, "latched fault reset") for k in ev.fault_reset_at]
     lines += [(k, "encoder watchdog latched a fault") for k in ev.watchdog_at]
+    return sorted(lines)
+
+
+def _format_interventions(ev: Interventions) -> list[str]:
+    lines = _intervention_lines(ev)
     if not lines:
         return []
-    return ["  during the run, before sample:"] + [
-        f"    {k:>8d}  {text}" for k, text in sorted(lines)]
+    return ["  during the run, before sample:"] + [f"    {k:>8d}  {text}" for k, text in lines]
 
 
 def write_analysis_csv(path: Path, a: Analysis) -> None:
@@ -383,6 +390,20 @@ def plot_analysis(path: Path, a: Analysis) -> None:
                 transform=ax.get_xaxis_transform())
     ax.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)",
            title="Cumulative amplitude spectrum")
+    # Live changes, resets and restarts, where they took effect: numbered marks
+    # (staggered, as they often come close together) and a list of what they were.
+    events = _intervention_lines(a.interventions)
+    for i, (k, _text) in enumerate(events, start=1):
+        t = k / a.sample_rate_hz
+        for ax in (axes[0][0], axes[0][1], axes[1][0]):
+            ax.axvline(t, color="0.4", ls=":", lw=0.8)
+        axes[0][0].text(t, 0.97 - 0.06 * ((i - 1) % 4), f" {i}", fontsize=7, va="top",
+                        transform=axes[0][0].get_xaxis_transform())
+    if events:
+        axes[0][0].text(0.99, 0.03, "\n".join(f"{i}: sample {k}: {text}" for i, (k, text)
+                                               in enumerate(events, start=1)),
+                        fontsize=7, ha="right", va="bottom", transform=axes[0][0].transAxes,
+                        bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8})
     fig.suptitle(f"{a.path.name}: {a.mode}")
     fig.tight_layout()
     _save(fig, path)

@@ -64,7 +64,7 @@ def nodes():
     n.cleanup()
 
 
-def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes):
+def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes, capsys):
     log = tmp_path / "tuned.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     nodes.start("controller", "controller")
@@ -108,6 +108,17 @@ def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes):
     core_force = np.asarray(core.force_n)
     assert np.abs(logged[:changed_at] - core_force[:changed_at]).max() < 1e-12
     assert np.abs(logged[changed_at:] - core_force[changed_at:]).max() > 1e-3
+
+    # analyze lists them, and marks them on the figure's time plots.
+    from precision_stage_ros.cli import main
+
+    figure = tmp_path / "tuned.png"
+    assert main(["analyze", str(log), "--plot", str(figure)]) == 0
+    out = capsys.readouterr().out
+    assert "  during the run, before sample:\n" in out
+    assert f"    {changed_at:>8d}  ks_n_s_per_m = {TUNED_KS}\n" in out
+    assert f"    {reset_at:>8d}  estimates reset to the initial estimates" in out
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     replay = replay_controller(run)
     assert (replay.parameter_changes, replay.resets, replay.controller_starts) == (1, 1, 1)
