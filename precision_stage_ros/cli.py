@@ -14,7 +14,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -349,6 +349,28 @@ def cmd_params(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _ros_tool() -> Any:
+    if not _importable("rclpy"):
+        raise PipelineError("this command talks to running ROS 2 nodes, and rclpy is not "
+                            "installed here: pip install -r requirements/ros-wheels.txt")
+    from .ros import param_tool
+
+    return param_tool
+
+
+def cmd_param(args: argparse.Namespace) -> int:
+    for line in _ros_tool().param_command(args.action, args.node, args.name, args.value,
+                                          timeout_s=args.timeout):
+        print(line)
+    return EXIT_OK
+
+
+def cmd_call(args: argparse.Namespace) -> int:
+    for line in _ros_tool().call_trigger(args.node, args.service, timeout_s=args.timeout):
+        print(line)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="precision-stage",
@@ -405,6 +427,24 @@ def build_parser() -> argparse.ArgumentParser:
     par = sub.add_parser("params", help="print the parameter tables (Markdown)")
     par.add_argument("node", nargs="?", choices=sorted(SCHEMAS))
     par.set_defaults(func=cmd_params)
+
+    live = sub.add_parser("param", help="list, get or set a running node's parameters "
+                          "(what `ros2 param` does)")
+    live.add_argument("action", choices=("list", "get", "set"))
+    live.add_argument("node", metavar="NODE", help="e.g. controller or /axis1/controller")
+    live.add_argument("name", metavar="NAME", nargs="?")
+    live.add_argument("value", metavar="VALUE", nargs="?",
+                      help="YAML, as for ros2 param set: 70, [0.5, 10.0, ...], fixed")
+    live.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                      help="how long to wait for the node (default 5 s)")
+    live.set_defaults(func=cmd_param)
+
+    call = sub.add_parser("call", help="call a running controller's reset service "
+                          "(what `ros2 service call` does)")
+    call.add_argument("node", metavar="NODE", help="e.g. controller or /axis1/controller")
+    call.add_argument("service", choices=("reset_estimates", "reset_fault"))
+    call.add_argument("--timeout", type=float, default=5.0, metavar="S")
+    call.set_defaults(func=cmd_call)
     return parser
 
 

@@ -52,6 +52,11 @@ class ParamSpec:
     core: bool = True
     """True when the ROS-free core uses it; False for node plumbing only."""
 
+    def coerce(self, value: object) -> ParamValue:
+        """``value`` in this parameter's type (2 → 2.0 for a double), without the range
+        checks; ConfigError if it cannot be."""
+        return _coerce(self, value)
+
     def check(self, value: object) -> ParamValue:
         """Return ``value`` coerced to this parameter's type, or raise ConfigError."""
         coerced = _coerce(self, value)

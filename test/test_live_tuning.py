@@ -274,6 +274,47 @@ def test_reset_estimates(harness):
     assert harness.good()[1][FIELD["estimates_reset"]] == 0.0
 
 
+def test_the_param_and_call_commands(harness, capsys):
+    """`precision-stage param` / `call`: ros2 param and ros2 service call for machines
+    without the ros2 CLI, through the same services."""
+    from precision_stage_ros.cli import main
+
+    # Each command is a new DDS participant, which takes a moment to discover: the
+    # encoder watchdog must not fire meanwhile.
+    (result,) = harness.set(Parameter("encoder_timeout_s", Parameter.Type.DOUBLE, 600.0))
+    assert result.successful
+    harness.good()
+    assert main(["param", "set", "controller", "ks_n_s_per_m", "75"]) == 0
+    assert capsys.readouterr().out == ("/controller: ks_n_s_per_m = 75.0, "
+                                       "from its next sample\n")
+    harness.mirror.configure(replace(harness.mirror.params, ks_n_s_per_m=75.0))
+    command, _status, _est, expected = harness.good()
+    assert command == expected.output.force_n
+    assert main(["param", "get", "controller", "ks_n_s_per_m"]) == 0
+    assert capsys.readouterr().out == "ks_n_s_per_m: 75.0\n"
+
+    assert main(["param", "set", "controller", "ks_n_s_per_m", "-5"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: /controller refused ks_n_s_per_m = -5: ") and "-5" in err
+    assert main(["param", "set", "controller", "mode", "turbo"]) == 2
+    assert "turbo" in capsys.readouterr().err
+    assert main(["param", "get", "controller", "nosuch"]) == 2
+    assert capsys.readouterr().err == "error: /controller has no parameter 'nosuch'\n"
+    assert main(["param", "list", "controller"]) == 0
+    assert "fault_latch_count: 3\n" in capsys.readouterr().out
+
+    assert main(["call", "controller", "reset_estimates"]) == 0
+    assert capsys.readouterr().out.startswith("/controller/reset_estimates: ")
+    harness.mirror.controller.reset_estimates()
+    command, status, estimates, expected = harness.good()
+    assert status[FIELD["estimates_reset"]] == 1.0
+    assert list(estimates) == harness.mirror.controller.estimates
+    assert command == expected.output.force_n
+
+    assert main(["param", "get", "nobody", "x", "--timeout", "0.5"]) == 2
+    assert "node /nobody did not answer within 0.5 s" in capsys.readouterr().err
+
+
 def test_encoder_watchdog_latches_a_fault(harness):
     (result,) = harness.set(Parameter("encoder_timeout_s", Parameter.Type.DOUBLE, 0.2))
     assert result.successful

@@ -1,0 +1,142 @@
+"""`precision-stage param` and `precision-stage call`: what `ros2 param` and
+`ros2 service call` do for this package's nodes, for machines without the ros2 CLI.
+
+It goes through the standard parameter services (rclpy's AsyncParameterClient),
+so a change is validated by the node and applied at its next sample boundary.
+Values are read as YAML, like `ros2 param set`, then typed by the node's schema
+when it is one of ours (so `70` sets a double to 70.0).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import rclpy
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import try_shutdown
+from std_srvs.srv import Trigger
+
+from ..errors import ConfigError, PipelineError
+from ..schema import SCHEMAS, ParamValue
+
+TRIGGER_SERVICES = ("reset_estimates", "reset_fault")
+
+
+def _qualified(node: str) -> str:
+    return node if node.startswith("/") else "/" + node
+
+
+def _typed(node: str, name: str, text: str) -> Any:
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigError(f"{name}: value {text!r} is not valid YAML") from None
+    schema = SCHEMAS.get(node.rsplit("/", 1)[-1])
+    if schema is None:
+        return value  # not one of ours: the node decides
+    spec = next((s for s in schema if s.name == name), None)
+    if spec is None:
+        raise ConfigError(f"{node} has no parameter {name!r} (precision-stage params "
+                          f"{node.rsplit('/', 1)[-1]} lists them)")
+    coerced: ParamValue = spec.coerce(value)
+    return list(coerced) if isinstance(coerced, tuple) else coerced
+
+
+class _Session:
+    """A private context and node for one command; DDS on loopback unless told otherwise."""
+
+    def __init__(self, timeout_s: float):
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        self.timeout_s = timeout_s
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(f"precision_stage_cli_{os.getpid()}",
+                                      context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def wait(self, future: Any, what: str) -> Any:
+        deadline = time.monotonic() + self.timeout_s
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise PipelineError(f"{what}: no answer within {self.timeout_s:g} s")
+            self.executor.spin_once(timeout_sec=0.05)
+        return future.result()
+
+    def parameters(self, node: str) -> AsyncParameterClient:
+        client = AsyncParameterClient(self.node, node)
+        if not client.wait_for_services(timeout_sec=self.timeout_s):
+            raise PipelineError(
+                f"node {node} did not answer within {self.timeout_s:g} s: is it running, "
+                f"with ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} and "
+                f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}?")
+        return client
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        try_shutdown(context=self.context)
+
+
+def param_command(action: str, node: str, name: str | None, value: str | None, *,
+                  timeout_s: float) -> list[str]:
+    """The lines to print for ``param list|get|set``."""
+    node = _qualified(node)
+    if action in ("get", "set") and not name:
+        raise ConfigError(f"param {action}: a parameter name is needed")
+    if action == "set" and value is None:
+        raise ConfigError("param set: a value is needed")
+    typed = _typed(node, name, value) if action == "set" and name and value is not None else None
+    session = _Session(timeout_s)
+    try:
+        client = session.parameters(node)
+        if action == "list":
+            names = sorted(session.wait(client.list_parameters(), f"{node} list").result.names)
+            values = session.wait(client.get_parameters(names), f"{node} get").values
+            return [f"{n}: {_shown(v)}" for n, v in zip(names, values)]
+        assert name is not None
+        if action == "get":
+            got = session.wait(client.get_parameters([name]), f"{node} get").values
+            if not got or got[0].type == 0:  # PARAMETER_NOT_SET
+                raise ConfigError(f"{node} has no parameter {name!r}")
+            return [f"{name}: {_shown(got[0])}"]
+        (result,) = session.wait(client.set_parameters([Parameter(name, value=typed)]),
+                                 f"{node} set").results
+        if not result.successful:
+            raise ConfigError(f"{node} refused {name} = {value}: {result.reason}")
+        return [f"{node}: {name} = {typed!r}, from its next sample"]
+    finally:
+        session.close()
+
+
+def call_trigger(node: str, service: str, *, timeout_s: float) -> list[str]:
+    if service not in TRIGGER_SERVICES:
+        raise ConfigError(f"call: service {service!r} is not one of "
+                          f"{', '.join(TRIGGER_SERVICES)}")
+    name = f"{_qualified(node)}/{service}"
+    session = _Session(timeout_s)
+    try:
+        client = session.node.create_client(Trigger, name)
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise PipelineError(f"service {name} did not appear within {timeout_s:g} s")
+        response = session.wait(client.call_async(Trigger.Request()), name)
+        if not response.success:
+            raise PipelineError(f"{name}: {response.message}")
+        return [f"{name}: {response.message}"]
+    finally:
+        session.close()
+
+
+def _shown(value_msg: Any) -> str:
+    value = parameter_value_to_python(value_msg)
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
+        return "[" + ", ".join(repr(v) for v in value) + "]"
+    return repr(value)
