@@ -25,12 +25,14 @@ from .cdr import (
     joint_state_layout,
 )
 from .errors import LogError
+from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition
 from .topics import PARAMETERS_TOPIC, namespace_of
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
-_COMPRESSION = {"zstd": "ZSTD", "lz4": "LZ4", "none": "NONE"}
+# The logger's compression parameter → the chunk records' compression field.
+_COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,8 +65,6 @@ class McapLogWriter:
     def __init__(self, path: str | Path, *, compression: str = "zstd",
                  chunk_size_bytes: int = 1 << 20, library: str = "precision_stage_ros",
                  overwrite: bool = True):
-        from mcap.writer import CompressionType, Writer
-
         self.path = Path(path)
         if compression not in _COMPRESSION:
             raise LogError(f"compression: value {compression!r} is not one of "
@@ -76,8 +76,8 @@ class McapLogWriter:
                            "output_path, or set overwrite to replace it") from None
         except OSError as exc:
             raise LogError(f"cannot write log {str(self.path)!r}: {exc.strerror}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size_bytes,
-                              compression=CompressionType[_COMPRESSION[compression]])
+        self._writer = ChunkedMcapWriter(self._file, chunk_size=chunk_size_bytes,
+                                         compression=_COMPRESSION[compression])
         self._guard(self._writer.start, "ros2", library)
         self._schemas: dict[str, int] = {}
         self.message_counts: dict[str, int] = {}

@@ -1,0 +1,200 @@
+"""A chunked MCAP writer with a fast path per message (ROS-free).
+
+The logger writes six messages per sample; with the ``mcap`` package's writer,
+which builds each record from small Python objects and writes, that cost about
+7 µs per message here, all of it CPU the closed loop's two processes need. This
+writer appends each message record to the open chunk with one ``struct`` pack,
+and keeps the per-channel message index in ``array``\\ s.
+
+It writes what the MCAP specification calls a chunked, indexed file: header;
+schema, channel and metadata records in the data section (outside chunks, so a
+file cut short keeps every channel definition); chunks, each followed by its
+message indexes; data end; a summary with the schemas, channels, statistics,
+chunk and metadata indexes and the summary offsets; the footer with its CRC.
+Schemas and channels are written once registered, before any message of theirs.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from array import array
+from typing import IO, Callable, Mapping
+
+MAGIC = b"\x89MCAP0\r\n"
+
+# Opcodes (MCAP specification).
+HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+MESSAGE_INDEX, CHUNK_INDEX, STATISTICS, METADATA = 0x07, 0x08, 0x0B, 0x0C
+METADATA_INDEX, SUMMARY_OFFSET, DATA_END = 0x0D, 0x0E, 0x0F
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
+_MESSAGE_BODY = _MESSAGE_HEAD.size - 9  # the record length beyond opcode and length
+
+
+def _string(text: str) -> bytes:
+    data = text.encode("utf-8")
+    return struct.pack("<I", len(data)) + data
+
+
+def _string_map(values: Mapping[str, str]) -> bytes:
+    body = b"".join(_string(k) + _string(v) for k, v in sorted(values.items()))
+    return struct.pack("<I", len(body)) + body
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", opcode, len(body)) + body
+
+
+def _compressor(compression: str) -> Callable[[bytes], bytes]:
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdCompressor().compress
+    if compression == "lz4":
+        import lz4.frame  # type: ignore[import-untyped]
+
+        compress: Callable[[bytes], bytes] = lz4.frame.compress
+        return compress
+    if compression == "":
+        return bytes
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+class ChunkedMcapWriter:
+    """Write an MCAP file to ``stream`` (binary, positioned at its start)."""
+
+    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1 << 20,
+                 compression: str = "zstd"):
+        self._out = stream
+        self._chunk_size = chunk_size
+        self._compression = compression
+        self._compress = _compressor(compression)
+        self._position = 0
+        self._schemas: list[bytes] = []
+        self._channels: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._chunk_indexes: list[bytes] = []
+        self._channel_counts: dict[int, int] = {}
+        self._message_count = 0
+        self._start_time: int | None = None
+        self._end_time = 0
+        self._chunk = bytearray()
+        self._chunk_start = 0
+        self._chunk_end = 0
+        self._index: dict[int, array[int]] = {}  # channel → (log time, offset) pairs
+
+    def _write(self, data: bytes) -> None:
+        self._out.write(data)
+        self._position += len(data)
+
+    def start(self, profile: str, library: str) -> None:
+        self._write(MAGIC + _record(HEADER, _string(profile) + _string(library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema_id = len(self._schemas) + 1
+        record = _record(SCHEMA, struct.pack("<H", schema_id) + _string(name)
+                         + _string(encoding) + struct.pack("<I", len(data)) + data)
+        self._schemas.append(record)
+        self._write(record)
+        return schema_id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: Mapping[str, str]) -> int:
+        channel_id = len(self._channels) + 1
+        record = _record(CHANNEL, struct.pack("<HH", channel_id, schema_id) + _string(topic)
+                         + _string(message_encoding) + _string_map(metadata))
+        self._channels.append(record)
+        self._channel_counts[channel_id] = 0
+        self._write(record)
+        return channel_id
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        chunk = self._chunk
+        if not chunk:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = array("Q")
+        index.append(log_time)
+        index.append(len(chunk))
+        chunk += _MESSAGE_HEAD.pack(MESSAGE, _MESSAGE_BODY + len(data), channel_id, sequence,
+                                    log_time, publish_time)
+        chunk += data
+        self._channel_counts[channel_id] += 1
+        if len(chunk) >= self._chunk_size:
+            self._finish_chunk()
+
+    def _finish_chunk(self) -> None:
+        if not self._chunk:
+            return
+        records = bytes(self._chunk)
+        compressed = self._compress(records)
+        chunk_offset = self._position
+        chunk = _record(CHUNK, struct.pack("<QQQI", self._chunk_start, self._chunk_end,
+                                           len(records), zlib.crc32(records))
+                        + _string(self._compression)
+                        + struct.pack("<Q", len(compressed)) + compressed)
+        self._write(chunk)
+        index_offsets = bytearray()
+        index_start = self._position
+        for channel_id in sorted(self._index):
+            pairs = self._index[channel_id]
+            index_offsets += struct.pack("<HQ", channel_id, self._position)
+            self._write(_record(MESSAGE_INDEX, struct.pack("<HI", channel_id, 8 * len(pairs))
+                                + pairs.tobytes()))
+        self._chunk_indexes.append(_record(CHUNK_INDEX, struct.pack(
+            "<QQQQ", self._chunk_start, self._chunk_end, chunk_offset, len(chunk))
+            + struct.pack("<I", len(index_offsets)) + bytes(index_offsets)
+            + struct.pack("<Q", self._position - index_start) + _string(self._compression)
+            + struct.pack("<QQ", len(compressed), len(records))))
+        count = sum(len(pairs) for pairs in self._index.values()) // 2
+        self._message_count += count
+        if self._start_time is None or self._chunk_start < self._start_time:
+            self._start_time = self._chunk_start
+        self._end_time = max(self._end_time, self._chunk_end)
+        self._chunk = bytearray()
+        self._index = {}
+
+    def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
+        offset = self._position
+        record = _record(METADATA, _string(name) + _string_map(values))
+        self._write(record)
+        self._metadata_indexes.append(_record(
+            METADATA_INDEX, struct.pack("<QQ", offset, len(record)) + _string(name)))
+
+    def finish(self) -> None:
+        self._finish_chunk()
+        self._write(_record(DATA_END, struct.pack("<I", 0)))  # no data-section CRC
+        summary_start = self._position
+        summary = bytearray()
+        offsets = bytearray()
+
+        def group(opcode: int, records: list[bytes]) -> None:
+            if records:
+                offsets.extend(_record(SUMMARY_OFFSET, struct.pack(
+                    "<BQQ", opcode, summary_start + len(summary),
+                    sum(len(r) for r in records))))
+                for r in records:
+                    summary.extend(r)
+
+        counts = b"".join(struct.pack("<HQ", c, n) for c, n in self._channel_counts.items())
+        statistics = _record(STATISTICS, struct.pack(
+            "<QHIIIIQQ", self._message_count, len(self._schemas), len(self._channels), 0,
+            len(self._metadata_indexes), len(self._chunk_indexes), self._start_time or 0,
+            self._end_time) + struct.pack("<I", len(counts)) + counts)
+        group(SCHEMA, self._schemas)
+        group(CHANNEL, self._channels)
+        group(STATISTICS, [statistics])
+        group(CHUNK_INDEX, self._chunk_indexes)
+        group(METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + len(summary)
+        summary += offsets
+        footer_head = struct.pack("<BQQQ", FOOTER, 20, summary_start, summary_offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(bytes(summary)))
+        self._write(bytes(summary) + footer_head + struct.pack("<I", crc) + MAGIC)
