@@ -175,16 +175,45 @@ def _same_stamp(series: JointStateSeries,
     return at, series.stamp_ns[at] == stamps_ns
 
 
-def status_metrics(status: JointStateSeries, command: JointStateSeries, *, n: int,
-                   dt_s: float, settling_time_s: float) -> TrackingMetrics:
-    """simulate's metrics from the first ``n`` controller/status and command messages.
+def pair_by_stamp(a_ns: np.ndarray, b_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j): the j-th message of b carries the stamp of the i-th of a,
+    occurrence for occurrence (the second message of a stamp pairs with the second).
+
+    Two topics of one node are not aligned by position: a node killed between two
+    publishes leaves one more message on one of them, and a duplicated or out-of-
+    order sample is answered too, so stamps may repeat or go back.
+    """
+    if a_ns.size == b_ns.size and np.array_equal(a_ns, b_ns):
+        index = np.arange(a_ns.size, dtype=np.intp)
+        return index, index
+
+    def keyed(stamps: np.ndarray) -> dict[tuple[int, int], int]:
+        seen: dict[int, int] = {}
+        out = {}
+        for i, stamp in enumerate(stamps.tolist()):
+            j = seen.get(stamp, 0)
+            seen[stamp] = j + 1
+            out[(stamp, j)] = i
+        return out
+
+    b = keyed(b_ns)
+    pairs = [(i, b[key]) for key, i in keyed(a_ns).items() if key in b]
+    if not pairs:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    ia, ib = zip(*pairs)
+    return np.asarray(ia, dtype=np.intp), np.asarray(ib, dtype=np.intp)
+
+
+def status_metrics(status: JointStateSeries, *, dt_s: float,
+                   settling_time_s: float) -> TrackingMetrics:
+    """simulate's metrics from controller/status alone (it carries the force too).
 
     t_k = k·dt exactly as the controller computed it: from the logged sample index.
     """
-    return tracking_metrics(time_s=status.column("sample_index")[:n] * dt_s,
-                            error_m=status.column("error_m")[:n],
-                            force_n=command.effort[:n, 0],
-                            saturated=status.column("saturated")[:n] > 0.5,
+    return tracking_metrics(time_s=status.column("sample_index") * dt_s,
+                            error_m=status.column("error_m"),
+                            force_n=status.column("force_n"),
+                            saturated=status.column("saturated") > 0.5,
                             settling_time_s=settling_time_s)
 
 
@@ -192,16 +221,19 @@ def analyze_run(run: LoggedRun, *,
                 settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
     scenario = logged_scenario(run)
     ctrl, stage = scenario.controller, scenario.stage
+    # controller/status is the record of every answered sample; the other topics
+    # are paired with it by stamp.
     status = run.joint_states(STATUS)
-    command = run.joint_states(COMMAND)
     estimates = run.joint_states(ESTIMATES)
-    n = min(len(status), len(command), len(estimates))
-    t = status.column("sample_index")[:n] * ctrl.dt_s
-    e = status.column("error_m")[:n]
-    u = command.effort[:n, 0]
-    saturated = status.column("saturated")[:n] > 0.5
-    metrics = status_metrics(status, command, n=n, dt_s=ctrl.dt_s,
-                             settling_time_s=settling_time_s)
+    n = len(status)
+    t = status.column("sample_index") * ctrl.dt_s
+    e = status.column("error_m")
+    u = status.column("force_n")
+    saturated = status.column("saturated") > 0.5
+    metrics = status_metrics(status, dt_s=ctrl.dt_s, settling_time_s=settling_time_s)
+    estimate_history = np.full((n, estimates.position.shape[1]), math.nan)
+    at_status, at_estimates = pair_by_stamp(status.stamp_ns, estimates.stamp_ns)
+    estimate_history[at_status] = estimates.position[at_estimates]
     # The true error pairs each answered sample with the stage's state of the
     # same stamp (the stage logs every sample, the controller only those it saw).
     stamps = status.stamp_ns[:n]
@@ -276,7 +308,7 @@ def analyze_run(run: LoggedRun, *,
         max_force_n=metrics.max_force_n, saturated_samples=metrics.saturated_samples,
         saturation_duty=metrics.saturated_samples / n if n else math.nan,
         frozen_samples=frozen,
-        estimates={name: float(v) for name, v in zip(names, estimates.position[n - 1])},
+        estimates={name: float(v) for name, v in zip(names, estimates.position[-1])},
         true_values={name: float(true_values.get(name, math.nan)) for name in names},
         lines=lines, cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
         cas_50_hz=cas_50, cas_90_hz=cas_90, ripple_residual_um=ripple,
@@ -285,7 +317,7 @@ def analyze_run(run: LoggedRun, *,
         undecodable={topic: len(series.undecodable) for topic, series in run.series.items()
                      if series.undecodable},
         time_s=t, error_m=e, true_error_m=true_e, force_n=u,
-        estimate_history=estimates.position[:n], frequency_hz=freq, amplitude_um=amplitude,
+        estimate_history=estimate_history, frequency_hz=freq, amplitude_um=amplitude,
         cas_um=cas, phase_centres=centres, phase_error_um=phase_error)
 
 
@@ -546,13 +578,12 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     encoder = run.joint_states(ENCODER)
     command = run.joint_states(COMMAND)
     estimates = run.joint_states(ESTIMATES)
-    answered = min(len(command), len(estimates))
-    if not answered:
+    if not len(command):
         return ReplayResult(samples=0, max_command_difference_n=0.0, max_estimate_difference=0.0)
     rate = scenario.controller.sample_rate_hz
     events = logged_interventions(run, sample_rate_hz=rate)
     # Encoder samples after the last answered one cannot be compared with anything.
-    n = int(np.searchsorted(encoder.stamp_ns, command.stamp_ns[answered - 1], side="right"))
+    n = int(np.searchsorted(encoder.stamp_ns, command.stamp_ns.max(), side="right"))
     ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
     forces = np.full(n, math.nan)
     thetas = np.full((n, scenario.controller.estimate_count), math.nan)
@@ -590,35 +621,16 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
                 changes += 1
         forces[i] = ctrl.step(k, q).output.force_n
         thetas[i] = ctrl.controller.estimates
-    replayed, logged = _answers(encoder.stamp_ns[:n], command.stamp_ns[:answered])
+    asked = encoder.stamp_ns[:n]
+    replayed, logged = pair_by_stamp(asked, command.stamp_ns)
     du = np.abs(forces[replayed] - command.effort[logged, 0])
-    dth = np.abs(thetas[replayed] - estimates.position[logged])
+    replayed_e, logged_e = pair_by_stamp(asked, estimates.stamp_ns)
+    dth = np.abs(thetas[replayed_e] - estimates.position[logged_e])
     return ReplayResult(samples=int(replayed.size),
                         max_command_difference_n=float(du.max()) if du.size else 0.0,
                         max_estimate_difference=float(dth.max()) if dth.size else 0.0,
                         controller_starts=len(begun), parameter_changes=changes,
                         resets=resets)
-
-
-def _answers(asked_ns: np.ndarray, answered_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (encoder message, its command): the j-th message of a stamp is
-    answered by the j-th command of that stamp. Stamps may repeat or go back (a
-    duplicated or out-of-order sample is answered too), so this is not a search."""
-    def keyed(stamps: np.ndarray) -> dict[tuple[int, int], int]:
-        seen: dict[int, int] = {}
-        out = {}
-        for i, stamp in enumerate(stamps.tolist()):
-            j = seen.get(stamp, 0)
-            seen[stamp] = j + 1
-            out[(stamp, j)] = i
-        return out
-
-    asked, answered = keyed(asked_ns), keyed(answered_ns)
-    pairs = [(i, answered[key]) for key, i in asked.items() if key in answered]
-    if not pairs:
-        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    a, b = zip(*pairs)
-    return np.asarray(a, dtype=np.intp), np.asarray(b, dtype=np.intp)
 
 
 def _controller_params(run: LoggedRun, values: Mapping[str, object]) -> ControllerParams:

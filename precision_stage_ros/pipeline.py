@@ -219,20 +219,15 @@ def logged_result(run: LoggedRun, *,
                   settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> LoggedResult:
     """The simulate-style metrics, computed from what the log holds."""
     status = run.joint_states(STATUS)
-    command = run.joint_states(COMMAND)
     estimates = run.joint_states(ESTIMATES)
     if len(status) == 0:
         raise LogError(f"log {str(run.path)!r} holds no {STATUS} messages")
-    if len(command) != len(status):
-        raise LogError(f"log {str(run.path)!r}: {len(command)} commands but "
-                       f"{len(status)} status messages")
     if "controller" in run.metadata:
         rate_hz = float(run.parameters("controller")["sample_rate_hz"])  # type: ignore[arg-type]
     else:
         dt_ns = np.diff(status.stamp_ns)
         rate_hz = 1e9 / float(np.median(dt_ns)) if dt_ns.size else 1.0
-    metrics = status_metrics(status, command, n=len(status), dt_s=1.0 / rate_hz,
-                             settling_time_s=settling_time_s)
+    metrics = status_metrics(status, dt_s=1.0 / rate_hz, settling_time_s=settling_time_s)
     return LoggedResult(metrics=metrics, estimate_names=estimates.names,
                         final_estimates=tuple(float(v) for v in estimates.position[-1]),
                         samples=len(status))
@@ -241,4 +236,8 @@ def logged_result(run: LoggedRun, *,
 def read_result(path: Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S
                 ) -> tuple[LoggedRun, LoggedResult]:
     run = read_log(path, topics=(STATUS, COMMAND, ESTIMATES, ENCODER, STATE))
+    # A benchmark run is lock-step and complete: one answer of each kind per sample.
+    counts = {topic: run.counts.get(topic, 0) for topic in (STATUS, COMMAND, ESTIMATES)}
+    if len(set(counts.values())) != 1:
+        raise LogError(f"log {str(path)!r} is incomplete: {counts}")
     return run, logged_result(run, settling_time_s=settling_time_s)

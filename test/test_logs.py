@@ -172,6 +172,30 @@ def test_analysis_pairs_the_encoder_with_answered_samples_by_stamp(capsys, sim_l
     assert replay["max_estimate_difference"] == 0.0
 
 
+def test_a_node_killed_between_two_publishes(capsys, sim_logs, tmp_path):
+    """The command of one sample is logged but not its estimates and status (the
+    controller died in between): the topics are paired by stamp, never by position."""
+    import numpy as np
+
+    from precision_stage_ros.analysis import analyze, replay_controller
+
+    lost_ns = 1_000_000_000
+    torn = tmp_path / "torn.mcap"
+    _rewrite(sim_logs["adaptive"], torn,
+             lambda topic, t: not (topic in (ESTIMATES, STATUS) and t == lost_ns))
+    run = read_log(torn)
+    assert run.counts[COMMAND] == 20_000 and run.counts[ESTIMATES] == 19_999
+    replay = replay_controller(run)
+    assert replay.samples == 20_000
+    assert replay.max_command_difference_n == 0.0 and replay.max_estimate_difference == 0.0
+    full, cut = analyze(sim_logs["adaptive"]), analyze(torn)
+    kept = full.time_s != 1.0
+    assert cut.samples == 19_999
+    assert np.array_equal(cut.estimate_history, full.estimate_history[kept])
+    assert np.array_equal(cut.force_n, full.force_n[kept])
+    assert cut.estimates == full.estimates
+
+
 def test_settling_time_against_the_log_length(capsys, sim_logs, tmp_path):
     short = tmp_path / "short.mcap"
     _rewrite(sim_logs["fixed"], short, lambda topic, t: t < 100_000_000)
