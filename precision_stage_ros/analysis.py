@@ -164,10 +164,12 @@ def _line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
     return float(math.hypot(coef[0], coef[1]))
 
 
-def _same_stamp(series: JointStateSeries,
-                stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _at_stamp(series: JointStateSeries,
+              stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each stamp, the index of the message of ``series`` with that stamp, and
-    whether there is one (``series`` is in stamp order, as the stage publishes it)."""
+    whether there is one: a lookup in a topic the stage publishes once per sample,
+    in stamp order (stage/state: the true state at t_k, however often t_k was
+    answered). One-to-one pairing of messages is :func:`pair_by_stamp`."""
     if not len(series):
         return (np.zeros(stamps_ns.size, dtype=np.intp),
                 np.zeros(stamps_ns.size, dtype=bool))
@@ -236,12 +238,12 @@ def analyze_run(run: LoggedRun, *,
     estimate_history[at_status] = estimates.position[at_estimates]
     # The true error pairs each answered sample with the stage's state of the
     # same stamp (the stage logs every sample, the controller only those it saw).
-    stamps = status.stamp_ns[:n]
+    stamps = status.stamp_ns
     true_e = np.full(n, math.nan)
     state = run.series.get(STATE)
     if state is not None:
-        at, same = _same_stamp(state, stamps)
-        true_e[same] = state.position[at[same], 0] - status.column("reference_m")[:n][same]
+        at, same = _at_stamp(state, stamps)
+        true_e[same] = state.position[at[same], 0] - status.column("reference_m")[same]
     true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
                             settling_time_s=settling_time_s)
     # Samples the supervisor rejected carry no error; they are left out, as in the metrics.
@@ -277,10 +279,10 @@ def analyze_run(run: LoggedRun, *,
     # Paired by stamp: a log cut short can hold fewer encoder samples than
     # answered ones, and a missed sample shifts the two sequences.
     encoder = run.joint_states(ENCODER)
-    at, same = _same_stamp(encoder, stamps)
+    at_status, at_encoder = pair_by_stamp(stamps, encoder.stamp_ns)
     measured = np.full(n, math.nan)
-    measured[same] = encoder.position[at[same], 0]
-    phased = mask & same
+    measured[at_status] = encoder.position[at_encoder, 0]
+    phased = mask & np.isfinite(measured)
     q = measured[phased]
     settled_phased = e[phased]
     phase = np.mod(q, ctrl.ripple_pitch_m) / ctrl.ripple_pitch_m
