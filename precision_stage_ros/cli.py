@@ -14,7 +14,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -255,7 +255,6 @@ def check_log_settling(args: argparse.Namespace, result: "Analysis") -> None:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     from .analysis import (
-        MissingPlotting,
         analyze,
         format_analysis,
         plot_analysis,
@@ -271,16 +270,23 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     else:
         print(format_analysis(result))
     if args.plot:
-        try:
-            plot_analysis(Path(args.plot), result)
-        except MissingPlotting:
-            print("note: matplotlib is not installed (pip install "
-                  "'precision_stage_ros[plot]'); no plot written", file=sys.stderr)
+        plot_or_say_why(lambda: plot_analysis(Path(args.plot), result))
     return EXIT_OK
 
 
+def plot_or_say_why(draw: Callable[[], None]) -> None:
+    """Draw; without matplotlib (an optional extra), say so: the rest is printed."""
+    from .analysis import MissingPlotting
+
+    try:
+        draw()
+    except MissingPlotting:
+        print("note: matplotlib is not installed (pip install "
+              "'precision_stage_ros[plot]'); no plot written", file=sys.stderr)
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .analysis import MissingPlotting, analyze, format_compare, plot_compare
+    from .analysis import analyze, format_compare, plot_compare
 
     results = [analyze(path, settling_time_s=given_settling_time(args)) for path in args.logs]
     for result in results:
@@ -290,10 +296,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     else:
         print(format_compare(results))
     if args.plot:
-        try:
-            plot_compare(Path(args.plot), results)
-        except MissingPlotting:
-            print("note: matplotlib is not installed; no plot written", file=sys.stderr)
+        plot_or_say_why(lambda: plot_compare(Path(args.plot), results))
     return EXIT_OK
 
 
