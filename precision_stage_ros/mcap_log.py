@@ -213,6 +213,7 @@ class LoggedRun:
     parameter_events: list[ParameterEventRecord] = field(default_factory=list)
     """The parameter records on PARAMETERS_TOPIC, in file order: each node's start
     snapshot and the controller's changes as they took effect."""
+    undecodable_parameter_events: int = 0
     complete: bool = True
     """False when the file ended early (no summary): it was read up to its last whole chunk."""
     problem: str = ""
@@ -324,7 +325,11 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
                     elif record.channel_id in channels:
                         run.counts[channels[record.channel_id][0]] += 1
                         if record.channel_id == parameters_channel:
-                            run.parameter_events.append(decode_parameter_event(record.data))
+                            try:
+                                run.parameter_events.append(
+                                    decode_parameter_event(record.data))
+                            except LogError:  # recorded as it came; the rest still reads
+                                run.undecodable_parameter_events += 1
                 elif isinstance(record, Channel):
                     if record.id in channels:
                         continue  # repeated in the summary section

@@ -196,6 +196,16 @@ def test_a_node_killed_between_two_publishes(capsys, sim_logs, tmp_path):
     assert cut.estimates == full.estimates
 
 
+def test_a_malformed_parameter_record_leaves_the_rest_readable(capsys, sim_logs, tmp_path):
+    writer = McapLogWriter(tmp_path / "odd.mcap")
+    channel = writer.add_topic("/precision_stage/parameters", "rcl_interfaces/msg/ParameterEvent")
+    writer.write(channel, 0, b"\x00\x01\x00\x00\x05")
+    writer.close()
+    run = read_log(tmp_path / "odd.mcap")
+    assert run.counts["/precision_stage/parameters"] == 1
+    assert run.parameter_events == [] and run.undecodable_parameter_events == 1
+
+
 def test_settling_time_against_the_log_length(capsys, sim_logs, tmp_path):
     short = tmp_path / "short.mcap"
     _rewrite(sim_logs["fixed"], short, lambda topic, t: t < 100_000_000)
