@@ -46,6 +46,8 @@ from precision_stage_ros.topics import (  # noqa: E402
 from .ros_helpers import fastdds_shm_files  # noqa: E402
 
 LATCH = 3
+# A CLI command is a new DDS participant; on a loaded machine discovery is slow.
+PATIENT = ("--timeout", "30")
 FIELD = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
@@ -284,26 +286,26 @@ def test_the_param_and_call_commands(harness, capsys):
     (result,) = harness.set(Parameter("encoder_timeout_s", Parameter.Type.DOUBLE, 600.0))
     assert result.successful
     harness.good()
-    assert main(["param", "set", "controller", "ks_n_s_per_m", "75"]) == 0
+    assert main(["param", "set", "controller", "ks_n_s_per_m", "75", *PATIENT]) == 0
     assert capsys.readouterr().out == ("/controller: ks_n_s_per_m = 75.0, "
                                        "from its next sample\n")
     harness.mirror.configure(replace(harness.mirror.params, ks_n_s_per_m=75.0))
     command, _status, _est, expected = harness.good()
     assert command == expected.output.force_n
-    assert main(["param", "get", "controller", "ks_n_s_per_m"]) == 0
+    assert main(["param", "get", "controller", "ks_n_s_per_m", *PATIENT]) == 0
     assert capsys.readouterr().out == "ks_n_s_per_m: 75.0\n"
 
-    assert main(["param", "set", "controller", "ks_n_s_per_m", "-5"]) == 2
+    assert main(["param", "set", "controller", "ks_n_s_per_m", "-5", *PATIENT]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: /controller refused ks_n_s_per_m = -5: ") and "-5" in err
-    assert main(["param", "set", "controller", "mode", "turbo"]) == 2
+    assert main(["param", "set", "controller", "mode", "turbo", *PATIENT]) == 2
     assert "turbo" in capsys.readouterr().err
-    assert main(["param", "get", "controller", "nosuch"]) == 2
+    assert main(["param", "get", "controller", "nosuch", *PATIENT]) == 2
     assert capsys.readouterr().err == "error: /controller has no parameter 'nosuch'\n"
-    assert main(["param", "list", "controller"]) == 0
+    assert main(["param", "list", "controller", *PATIENT]) == 0
     assert "fault_latch_count: 3\n" in capsys.readouterr().out
 
-    assert main(["call", "controller", "reset_estimates"]) == 0
+    assert main(["call", "controller", "reset_estimates", *PATIENT]) == 0
     assert capsys.readouterr().out.startswith("/controller/reset_estimates: ")
     harness.mirror.controller.reset_estimates()
     command, status, estimates, expected = harness.good()
