@@ -98,6 +98,8 @@ class Harness:
         self.mirror = SupervisedController(replace(self.scenario.controller,
                                                    fault_latch_count=LATCH))
         self.k = 0
+        # What the tests did, for the replay test at the end.
+        self.changes_made = self.fault_resets_made = self.unreadable_sent = 0
         # The controller and the logger.
         self.spin_until(lambda: self.encoder_pub.get_subscription_count() >= 2, 60.0)
 
@@ -143,7 +145,9 @@ class Harness:
     def set(self, *parameters: Parameter):
         future = self.params.set_parameters(list(parameters))
         self.spin_until(future.done)
-        return future.result().results
+        results = future.result().results
+        self.changes_made += any(r.successful for r in results)
+        return results
 
     def call(self, client):
         assert client.wait_for_service(timeout_sec=10.0)
@@ -253,6 +257,7 @@ def test_latch_and_reset(harness):
     assert command == 0.0 and status[FIELD["fault"]] == Fault.LATCHED.value
     assert status[FIELD["fault_reset"]] == 0.0
     assert harness.call(harness.reset_fault).success
+    harness.fault_resets_made += 1
     harness.mirror.reset_fault()
     command, status, _est, expected = harness.good()
     assert status[FIELD["fault_latched"]] == 0.0 and status[FIELD["fault"]] == 0
@@ -329,6 +334,7 @@ def test_encoder_watchdog_latches_a_fault(harness):
     assert status[FIELD["fault"]] == Fault.LATCHED.value
     assert status[FIELD["fault_count"]] == expected.fault_count
     assert harness.call(harness.reset_fault).success
+    harness.fault_resets_made += 1
     harness.mirror.reset_fault()
     command, status, _est, expected = harness.good()
     assert status[FIELD["fault_latched"]] == 0.0 and command == expected.output.force_n
@@ -336,6 +342,7 @@ def test_encoder_watchdog_latches_a_fault(harness):
 
 def test_unreadable_encoder_message_is_a_counted_fault(harness):
     harness.encoder_pub.publish(b"\x00\x01\x00\x00\x07")  # a truncated JointState
+    harness.unreadable_sent += 1
     harness.mirror.reject_unreadable()
     command, status, _est, expected = harness.good()
     assert harness.proc.poll() is None  # still running
@@ -358,7 +365,9 @@ def test_the_log_of_all_the_above_replays_exactly(harness):
     assert replay.samples == run.counts["/controller/command"] > 0
     assert replay.max_command_difference_n == 0.0
     assert replay.max_estimate_difference == 0.0
-    if harness.k > 100:  # the whole module ran
-        assert replay.parameter_changes >= 2 and replay.resets >= 3
-        assert len(run.joint_states("/stage/encoder").undecodable) == 1
-        assert analyze(harness.log_path).undecodable == {"/stage/encoder": 1}
+    # Every event the log holds was applied, and the log holds what this module did.
+    events = analyze(harness.log_path).interventions
+    assert replay.parameter_changes == len(events.changes) >= harness.changes_made
+    assert replay.resets == len(events.estimates_reset_at) + len(events.fault_reset_at)
+    assert len(events.fault_reset_at) >= harness.fault_resets_made
+    assert len(run.joint_states("/stage/encoder").undecodable) == harness.unreadable_sent
