@@ -84,17 +84,17 @@ class McapLogWriter:
         self._topic_of: dict[int, str] = {}
         self._types: dict[str, str] = {}
         self._qos: dict[str, str] = {}
-        self.first_log_time_ns: int | None = None
-        self.last_log_time_ns: int | None = None
         self.closed = False
 
     def _guard(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
         except OSError as exc:
-            # A full disk or a vanished directory: say so at once, never lose silently.
-            raise LogError(f"writing log {str(self.path)!r} failed: "
-                           f"{exc.strerror or exc}") from None
+            raise self._write_failed(exc) from None
+
+    def _write_failed(self, exc: OSError) -> LogError:
+        # A full disk or a vanished directory: say so at once, never lose silently.
+        return LogError(f"writing log {str(self.path)!r} failed: {exc.strerror or exc}")
 
     def add_topic(self, topic: str, type_name: str, *,
                   qos: QosDescription | None = None) -> int:
@@ -116,13 +116,13 @@ class McapLogWriter:
               publish_time_ns: int | None = None) -> None:
         topic = self._topic_of[channel_id]
         seq = self.message_counts[topic]  # the channel's sequence number
-        self._guard(self._writer.add_message, channel_id, log_time_ns, data,
-                    log_time_ns if publish_time_ns is None else publish_time_ns, seq)
+        try:  # inline, not _guard: this is the logger's per-message path
+            self._writer.add_message(channel_id, log_time_ns, data,
+                                     log_time_ns if publish_time_ns is None else publish_time_ns,
+                                     seq)
+        except OSError as exc:
+            raise self._write_failed(exc) from None
         self.message_counts[topic] = seq + 1
-        if self.first_log_time_ns is None or log_time_ns < self.first_log_time_ns:
-            self.first_log_time_ns = log_time_ns
-        if self.last_log_time_ns is None or log_time_ns > self.last_log_time_ns:
-            self.last_log_time_ns = log_time_ns
 
     def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
         self._guard(self._writer.add_metadata, name, dict(values))
@@ -133,8 +133,8 @@ class McapLogWriter:
 
     def rosbag2_metadata_yaml(self) -> str:
         """rosbag2's BagMetadata, as its MCAP storage plugin stores it."""
-        start = self.first_log_time_ns or 0
-        duration = (self.last_log_time_ns or 0) - start
+        start, end = self._writer.message_time_range() or (0, 0)
+        duration = end - start
         total = sum(self.message_counts.values())
         lines = ["version: 9", "storage_identifier: mcap", "duration:",
                  f"  nanoseconds: {duration}", "starting_time:",

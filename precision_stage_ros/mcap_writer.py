@@ -130,6 +130,14 @@ class ChunkedMcapWriter:
         if len(chunk) >= self._chunk_size:
             self._finish_chunk()
 
+    def message_time_range(self) -> tuple[int, int] | None:
+        """(first, last) log time of the messages so far, or None before any."""
+        start, end = self._start_time, self._end_time
+        if self._chunk:
+            start = self._chunk_start if start is None else min(start, self._chunk_start)
+            end = max(end, self._chunk_end)
+        return None if start is None else (start, end)
+
     def _finish_chunk(self) -> None:
         if not self._chunk:
             return
