@@ -318,6 +318,14 @@ def test_the_param_and_call_commands(harness, capsys):
     assert list(estimates) == harness.mirror.controller.estimates
     assert command == expected.output.force_n
 
+    for argv, needle in ((["param", "get", "controller", "ks_n_s_per_m", "70"], "too many"),
+                         (["param", "list", "controller", "ks_n_s_per_m"], "too many"),
+                         (["param", "set", "controller", "ks_n_s_per_m"], "a value is needed"),
+                         (["param", "set", "controller", "ks_n_s_per_m", "[1, "], "not valid YAML"),
+                         (["param", "set", "controller", "ks_n_s_per_m", "fast"], "wrong type")):
+        assert main(argv) == 2
+        assert needle in capsys.readouterr().err, argv
+
     assert main(["param", "get", "nobody", "x", "--timeout", "0.5"]) == 2
     assert "node /nobody did not answer within 0.5 s" in capsys.readouterr().err
 

@@ -88,6 +88,8 @@ def param_command(action: str, node: str, name: str | None, value: str | None, *
                   timeout_s: float) -> list[str]:
     """The lines to print for ``param list|get|set``."""
     node = _qualified(node)
+    if (action == "list" and name) or (action == "get" and value is not None):
+        raise ConfigError(f"param {action}: too many arguments")
     if action in ("get", "set") and not name:
         raise ConfigError(f"param {action}: a parameter name is needed")
     if action == "set" and value is None:
