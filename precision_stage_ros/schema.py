@@ -196,6 +196,11 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     _d("command_timeout_s", 1.0, "s (wall clock)", "Wait for the command of each sample; "
        "past it the stage applies 0 N and counts a missed sample.", minimum=0.0,
        min_exclusive=True, core=False),
+    ParamSpec(name="max_logger_lag_samples", type=ParamType.INTEGER, default=10_000,
+              unit="samples", description="Back-pressure: when the logger has recorded this "
+              "many samples fewer than were sent, the stage holds (announcing it on "
+              "stage/paused) until it is back within half of it; the data topics keep 20 000, "
+              "so nothing is lost. 0: never hold.", read_only=True, minimum=0, core=False),
 )
 
 # --- the controller ------------------------------------------------------------

@@ -12,6 +12,10 @@ COMMAND_TOPIC = "controller/command"
 ESTIMATES_TOPIC = "controller/estimates"
 STATUS_TOPIC = "controller/status"
 PARAMETERS_TOPIC = "/precision_stage/parameters"
+# Flow control, not recorded: how many samples the logger holds on every per-sample
+# topic, and whether the stage is holding for it (back-pressure).
+LOGGER_PROGRESS_TOPIC = "logger/progress"
+STAGE_PAUSED_TOPIC = "stage/paused"
 
 # As they appear in a log of nodes started without a namespace.
 ENCODER = "/" + ENCODER_TOPIC

@@ -132,3 +132,42 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
             assert message.log_time >= last.get(channel.id, 0), channel.topic
             last[channel.id] = message.log_time
+
+
+def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
+    """Back-pressure: a logger that stops taking (SIGSTOP here; a stalled disk in life)
+    holds the stage once it is max_logger_lag_samples behind; the controller knows it
+    is a hold, not an encoder stall, so the run goes on exactly as the core's."""
+    import time
+
+    from precision_stage_ros.config import load_scenario
+    from precision_stage_ros.simulation import simulate
+
+    log = tmp_path / "held.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    nodes.start("controller", "controller", {"encoder_timeout_s": 0.3})
+    stage = nodes.start("stage", "stage", {"duration_s": 1.0, "max_logger_lag_samples": 500},
+                        stdout=subprocess.PIPE)
+    nodes.progress()
+    logger = nodes.procs["logger"]
+    logger.send_signal(signal.SIGSTOP)
+    time.sleep(1.5)
+    logger.send_signal(signal.SIGCONT)
+    lines = [json.loads(line) for line in stage.stdout]
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=60) == 0, name
+
+    summary = lines[-1]["summary"]
+    assert summary["missed_samples"] == 0
+    assert summary["logger_holds"] >= 1 and summary["logger_hold_s"] > 0.5
+    run = read_log(log)
+    for topic in ("/clock", "/stage/encoder", "/stage/state", "/controller/command",
+                  "/controller/estimates", "/controller/status"):
+        assert run.counts[topic] == 10_000, topic
+    status = run.joint_states("/controller/status")
+    assert status.column("fault_count").max() == 0
+    assert status.column("watchdog_expired").max() == 0
+    scenario = load_scenario(overrides={"stage": {"duration_s": 1.0}})
+    core = simulate(scenario.stage, scenario.controller)
+    np.testing.assert_allclose(run.joint_states("/controller/command").effort[:, 0],
+                               core.force_n, rtol=0, atol=1e-12)

@@ -45,6 +45,11 @@ DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+# Flow control: only the latest value matters; latched, so a late reader has it.
+LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50
 

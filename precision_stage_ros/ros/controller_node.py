@@ -17,7 +17,7 @@ from typing import Any, NamedTuple, Sequence
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
+from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
 from ..cdr import JointStateEncoder, decode_joint_state
@@ -31,6 +31,7 @@ from ..topics import (
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
     JOINT_NAME,
+    STAGE_PAUSED_TOPIC,
     STATUS_FIELDS,
     STATUS_TOPIC,
     sample_index,
@@ -39,6 +40,7 @@ from ..topics import (
 from .common import (
     DATA_QOS,
     DONE_QOS,
+    LATEST_QOS,
     SERVICE_POLL_SAMPLES,
     SampleWaitSet,
     drive_clock_from_samples,
@@ -92,6 +94,10 @@ class ControllerNode:
         node.create_service(Trigger, "controller/reset_estimates", self._on_reset_estimates)
         node.create_service(Trigger, "controller/reset_fault", self._on_reset_fault)
         self.snapshot_pub = publish_snapshot(node)
+        # Not in the per-sample wait: read only when the encoder watchdog is due.
+        self.paused_sub = node.create_subscription(Bool, STAGE_PAUSED_TOPIC, lambda _msg: None,
+                                                   LATEST_QOS)
+        self.stage_paused = False
         self.encoder_sub: Any = None
         self.done_sub: Any = None
         self.waiter: SampleWaitSet | None = None
@@ -146,6 +152,13 @@ class ControllerNode:
                                 changed=changed)
         self._watchdog_expired = False
         return events
+
+    def _stage_holding(self) -> bool:
+        """Whether the stage announced that it holds the run for the logger (back-
+        pressure); looked at only when the watchdog would otherwise fire."""
+        while (notice := take(self.paused_sub)) is not None:
+            self.stage_paused = bool(notice.data)
+        return self.stage_paused
 
     def record_applied_changes(self, t_ns: int, names: tuple[str, ...]) -> None:
         """Publish the values that took effect at the sample stamped ``t_ns``, so that a
@@ -211,6 +224,9 @@ class ControllerNode:
                 data = take(encoder_sub)
             if data is None and last_sample_at is not None and \
                     time.monotonic() - last_sample_at > self.encoder_timeout_s:
+                if self._stage_holding():
+                    last_sample_at = time.monotonic()  # not a stall: see stage/paused
+                    continue
                 self.supervisor.watchdog_expired()
                 self._watchdog_expired = True
                 node.get_logger().error(

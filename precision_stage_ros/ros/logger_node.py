@@ -30,6 +30,7 @@ from ..errors import LogError
 from ..mcap_log import McapLogWriter, QosDescription
 from ..schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from ..topics import (
+    LOGGER_PROGRESS_TOPIC,
     PARAMETERS_TOPIC,
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -42,6 +43,7 @@ from ..topics import (
 from .common import (
     DATA_QOS,
     DONE_QOS,
+    LATEST_QOS,
     SampleWaitSet,
     drive_clock_from_samples,
     take,
@@ -123,6 +125,12 @@ class LoggerNode:
         self.expected_samples: int | None = None
         self.recorded_nodes: set[str] = set()
         self.snapshot_pub = publish_snapshot(self.node)
+        # Back-pressure: the stage holds when we fall too far behind (stage_node).
+        self.progress_pub = self.node.create_publisher(UInt64, LOGGER_PROGRESS_TOPIC,
+                                                       LATEST_QOS)
+        self.per_sample_topics = [sub.topic_name for _, rec, sub in self.channels.values()
+                                  if rec.per_sample]
+        self.reported = -1
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
         write = self.writer.write
@@ -166,6 +174,13 @@ class LoggerNode:
             f"a {size}-byte message on {topic} does not decode; recorded as it came",
             throttle_duration_sec=1.0)
 
+    def _report_progress(self) -> None:
+        counts = self.writer.message_counts
+        recorded = min(counts[topic] for topic in self.per_sample_topics)
+        if recorded != self.reported:
+            self.reported = recorded
+            self.progress_pub.publish(UInt64(data=recorded))
+
     def complete(self) -> bool:
         if self.expected_samples is None:
             return False
@@ -187,6 +202,7 @@ class LoggerNode:
                 time.sleep(BATCH_PAUSE_S)
                 for channel, rec, sub in self.channels.values():
                     self._drain(sub, channel, rec)
+                self._report_progress()
             if self.expected_samples is not None:
                 if self.complete():
                     break

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
+from std_msgs.msg import Bool, UInt64
 
 from ..cdr import JointStateEncoder, decode_joint_state, encode_time_only
 from ..errors import PipelineError
@@ -40,12 +40,15 @@ from ..topics import (
     DONE_TOPIC,
     ENCODER_TOPIC,
     JOINT_NAME,
+    LOGGER_PROGRESS_TOPIC,
+    STAGE_PAUSED_TOPIC,
     STATE_TOPIC,
     sample_time_ns,
 )
 from .common import (
     DATA_QOS,
     DONE_QOS,
+    LATEST_QOS,
     RCLError,
     SERVICE_POLL_SAMPLES,
     SampleWaitSet,
@@ -59,6 +62,7 @@ from .common import (
 from .parameters import declare_schema, make_validator, publish_snapshot
 
 PROGRESS_STEPS = 10
+LAG_CHECK_SAMPLES = 256
 
 
 class StageNode:
@@ -85,6 +89,15 @@ class StageNode:
                                                     lambda _msg: None, DATA_QOS, raw=True)
         self.snapshot_pub = publish_snapshot(node)
         self.waiter = SampleWaitSet(node, [self.command_sub])
+        # Back-pressure from the logger (see _hold_for_logger).
+        self.max_logger_lag = as_int(values, "max_logger_lag_samples")
+        self.progress_sub = node.create_subscription(UInt64, LOGGER_PROGRESS_TOPIC,
+                                                     lambda _msg: None, LATEST_QOS)
+        self.paused_pub = node.create_publisher(Bool, STAGE_PAUSED_TOPIC, LATEST_QOS)
+        self.progress_waiter = SampleWaitSet(node, [self.progress_sub])
+        self.logger_recorded = 0
+        self.logger_holds = 0
+        self.logger_hold_s = 0.0
         self.missed_samples = 0
         self.stale_commands = 0
         self.invalid_commands = 0
@@ -118,6 +131,40 @@ class StageNode:
             f"{self.command_sub.get_publisher_count()} of 1)")
 
     # -- the loop -----------------------------------------------------------------
+
+    def _logger_lag(self, sent: int) -> int | None:
+        """Samples sent but not yet recorded on every topic; None without a logger."""
+        while (progress := take(self.progress_sub)) is not None:
+            self.logger_recorded = int(progress.data)
+        if self.progress_sub.get_publisher_count() == 0:
+            return None
+        return sent - self.logger_recorded
+
+    def _hold_for_logger(self, sent: int) -> None:
+        """Back-pressure, at a sample boundary: hold while the logger is more than
+        max_logger_lag_samples behind, until it is within half of that.
+
+        The data topics keep DATA_DEPTH samples for a reader that falls behind, so
+        holding at half of that means the logger can never lose one (a disk that
+        stalls, a machine that is busy). The hold is announced on stage/paused, so
+        that the controller's encoder watchdog does not take it for a stall.
+        """
+        lag = self._logger_lag(sent)
+        if lag is None or lag <= self.max_logger_lag:
+            return
+        started = time.perf_counter()
+        self.paused_pub.publish(Bool(data=True))
+        try:
+            while lag is not None and lag > self.max_logger_lag // 2:
+                self.progress_waiter.wait(50_000_000)
+                if self.progress_waiter.interrupted:
+                    self.waiter.interrupted = True
+                    return
+                lag = self._logger_lag(sent)
+        finally:
+            self.paused_pub.publish(Bool(data=False))
+            self.logger_holds += 1
+            self.logger_hold_s += time.perf_counter() - started
 
     def _await_command(self, t_ns: int) -> tuple[float, bool]:
         """(force, answered) for sample t_ns."""
@@ -181,11 +228,18 @@ class StageNode:
         state_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1,
                                       efforts=1).encode
         progress_every = max(1, n // PROGRESS_STEPS)
+        # Often enough that the lag cannot run far past the bound between two looks.
+        lag_every = max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4)) \
+            if self.max_logger_lag else 0
         clock_pub, encoder_pub, state_pub = (self.clock_pub.publish, self.encoder_pub.publish,
                                              self.state_pub.publish)
         node = self.node
         previous_state: bytes | None = None
         for k in range(n):
+            if lag_every and k % lag_every == 0:
+                self._hold_for_logger(k)
+                if self.waiter.interrupted:
+                    break
             t_ns = sample_time_ns(k, rate)
             t = k * dt
             x, v = plant.position_m, plant.velocity_m_per_s
@@ -232,11 +286,14 @@ class StageNode:
             "realtime_factor": sim_s / wall_s if wall_s > 0 else math.nan,
             "latency_median_us": pct(0.5),
             "latency_p99_us": pct(0.99),
+            "logger_holds": self.logger_holds,
+            "logger_hold_s": self.logger_hold_s,
             "interrupted": self.waiter.interrupted,
         }
 
     def close(self) -> None:
         self.waiter.destroy()
+        self.progress_waiter.destroy()
 
 
 def _run(stage: StageNode) -> None:
