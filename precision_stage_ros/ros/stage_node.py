@@ -8,6 +8,9 @@ Per sample k, with t_k = k / sample_rate_hz:
    past it, apply 0 N and count a missed sample);
 3. integrate the plant to k+1 with that force.
 
+Every LAG_CHECK_SAMPLES it also holds, at the sample boundary, while the logger
+is more than ``max_logger_lag_samples`` behind (back-pressure).
+
 At the end it publishes the last stage/state and stage/done (the number of
 samples), waits until the controller and the logger have left (they leave
 only once they have everything), prints a one-line JSON summary on stdout
