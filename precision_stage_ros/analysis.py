@@ -149,8 +149,7 @@ class Analysis:
             "undecodable_messages": self.undecodable,
             "pitch_coverage": self.pitch_coverage,
             "error_vs_phase": {"phase": self.phase_centres.tolist(),
-                               "mean_error_um": [None if math.isnan(v) else v
-                                                 for v in self.phase_error_um.tolist()]},
+                               "mean_error_um": self.phase_error_um.tolist()},
         }
 
 

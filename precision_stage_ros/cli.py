@@ -163,7 +163,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     rows = [(mode, tr.metrics(settling_time_s)) for mode, tr in traces]
     if args.json:
         print_json({mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
-                          for (mode, m), (_, tr) in zip(rows, traces)})
+                    for (mode, m), (_, tr) in zip(rows, traces)})
         return EXIT_OK
     final = next((tr.final_estimates for mode, tr in traces
                   if mode is ControlMode.ADAPTIVE), None)
