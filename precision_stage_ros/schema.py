@@ -137,6 +137,11 @@ def _a(name: str, default: Sequence[float], unit: str, description: str,
     )
 
 
+# The same in the stage and the controller: each waits for its readers at start.
+SUBSCRIBER_TIMEOUT = _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers "
+                        "before giving up (exit code 1).", read_only=True, minimum=0.0,
+                        core=False)
+
 # --- the stage (plant, encoder, disturbance, run length) ---------------------
 
 STAGE_SCHEMA: tuple[ParamSpec, ...] = (
@@ -188,8 +193,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec(name="state_subscribers", type=ParamType.INTEGER, default=1, unit="",
               description="Subscribers stage/state and /clock must have before the run "
               "starts (logger).", read_only=True, minimum=0, core=False),
-    _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
-       "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+    SUBSCRIBER_TIMEOUT,
     _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
        "controller and logger to leave before leaving anyway.", read_only=True, minimum=0.0,
        core=False),
@@ -267,8 +271,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec(name="telemetry_subscribers", type=ParamType.INTEGER, default=1, unit="",
               description="Subscribers controller/estimates and controller/status must have "
               "first (logger).", read_only=True, minimum=0, core=False),
-    _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers before "
-       "giving up (exit code 1).", read_only=True, minimum=0.0, core=False),
+    SUBSCRIBER_TIMEOUT,
     _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
        "logger to leave before leaving anyway.", read_only=True, minimum=0.0, core=False),
     _d("encoder_timeout_s", 1.0, "s (wall clock)", "Watchdog: once samples flow, a gap this "
