@@ -401,7 +401,7 @@ def plot_analysis(path: Path, a: Analysis) -> None:
     ax.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label="measured")
     ax.plot(a.time_s, 1e6 * a.true_error_m, lw=0.7, label="true")
     ax.set(xlabel="time (s)", ylabel="tracking error (um)", title="Tracking error")
-    ax.legend()
+    ax.legend(loc="upper right")
     ax = axes[0][1]
     ax.plot(a.time_s, a.force_n, lw=0.7)
     ax.set(xlabel="time (s)", ylabel="force (N)", title="Force")
@@ -414,7 +414,7 @@ def plot_analysis(path: Path, a: Analysis) -> None:
         ax.axhline(true / scale, color=line.get_color(), ls="--", lw=0.6)
     ax.set(xlabel="time (s)", ylabel="estimate / |true| (dashed: true)",
            title="Estimates against true values")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper right")
     ax = axes[1][1]
     ax.semilogx(a.frequency_hz[1:], a.cas_um[1:])
     for ln in a.lines:
@@ -450,7 +450,7 @@ def plot_compare(path: Path, analyses: Sequence[Analysis]) -> None:
         bottom.semilogx(a.frequency_hz[1:], a.cas_um[1:], label=a.path.name)
     top.set(xlabel="time (s)", ylabel="measured error (um)")
     bottom.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)")
-    top.legend()
+    top.legend(loc="upper right")
     fig.tight_layout()
     _save(fig, path)
 
@@ -466,11 +466,36 @@ def _pyplot() -> Any:
     return plt
 
 
+def plot_format(path: Path) -> str:
+    """The image format ``path`` names by its extension, checked before any work:
+    matplotlib would otherwise append ".png" to a name without one (writing
+    somewhere else than asked) or fail late on an unknown one."""
+    _pyplot()
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    supported = FigureCanvasBase.get_supported_filetypes()
+    fmt = path.suffix.lstrip(".").lower()
+    if not fmt:
+        raise OutputError(f"plot {str(path)!r} has no extension to name its format "
+                          f"(e.g. .png, .pdf, .svg)")
+    if fmt not in supported:
+        raise OutputError(f"plot {str(path)!r}: format {fmt!r} is not supported (one of "
+                          f"{', '.join(sorted(supported))})")
+    return fmt
+
+
 def _save(fig: Any, path: Path) -> None:
+    """Render in memory, then write: a full disk or a vanished directory is an
+    OutputError naming the file, never an exit 0 with nothing written."""
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=120, format=plot_format(path))
     try:
-        fig.savefig(path, dpi=120)
+        with path.open("wb") as handle:
+            handle.write(buffer.getvalue())
     except OSError as exc:
-        raise OutputError(f"cannot write plot {str(path)!r}: {exc.strerror}") from None
+        raise OutputError(f"cannot write plot {str(path)!r}: {exc.strerror or exc}") from None
 
 
 class MissingPlotting(ImportError):

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from .config import Scenario, load_scenario
-from .errors import PipelineError, PrecisionStageError
+from .errors import OutputError, PipelineError, PrecisionStageError
 from .files import open_output
 from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
                       format_metrics_line)
@@ -146,6 +146,18 @@ def add_settling_time(parser: argparse.ArgumentParser, window: str) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     scenario: Scenario = load_scenario(args.params_file)
     settling_time_s = scenario_settling_time(args, scenario)
+
+    def mcap_target(mode: ControlMode) -> Path:
+        target = Path(args.mcap)
+        if args.mode == "both":
+            target = target.with_name(f"{target.stem}-{mode.value}{target.suffix}")
+        return target
+
+    if args.mcap is not None and not args.overwrite:
+        for mode in modes_for(args.mode):  # refused before the work, not after it
+            if mcap_target(mode).exists():
+                raise OutputError(f"log {str(mcap_target(mode))!r} already exists; choose "
+                                  "another name, or pass --overwrite to replace it")
     traces = []
     for mode in modes_for(args.mode):
         trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
@@ -154,10 +166,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if args.mcap is not None:
             from .offline_log import write_simulation_log
 
-            target = Path(args.mcap)
-            if args.mode == "both":
-                target = target.with_name(f"{target.stem}-{mode.value}{target.suffix}")
-            write_simulation_log(target, scenario.with_mode(mode), trace)
+            write_simulation_log(mcap_target(mode), scenario.with_mode(mode), trace,
+                                 overwrite=args.overwrite)
     if args.csv is not None:
         write_trace_csv(Path(args.csv), traces)
     rows = [(mode, tr.metrics(settling_time_s)) for mode, tr in traces]
@@ -261,6 +271,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         write_analysis_csv,
     )
 
+    check_plot_destination(args.plot)
     result = analyze(args.log, settling_time_s=given_settling_time(args))
     check_log_settling(args, result)
     if args.csv:
@@ -285,9 +296,21 @@ def plot_or_say_why(draw: Callable[[], None]) -> None:
               "'precision_stage_ros[plot]'); no plot written", file=sys.stderr)
 
 
+def check_plot_destination(target: str | None) -> None:
+    """A bad --plot name is refused before the work, not after it."""
+    from .analysis import MissingPlotting, plot_format
+
+    if target:
+        try:
+            plot_format(Path(target))
+        except MissingPlotting:
+            pass  # said when the plot would be drawn
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import analyze, format_compare, plot_compare
 
+    check_plot_destination(args.plot)
     results = [analyze(path, settling_time_s=given_settling_time(args)) for path in args.logs]
     for result in results:
         check_log_settling(args, result)
@@ -389,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--mcap", metavar="F",
                      help="write the run as an MCAP log, like the ROS logger's (one mode only; "
                      "with --mode both, F gets the mode inserted: F-fixed.mcap, …)")
+    sim.add_argument("--overwrite", action="store_true",
+                     help="replace an existing --mcap file (by default it is refused)")
     add_settling_time(sim, "RMS/peak")
     sim.set_defaults(func=cmd_simulate)
 

@@ -65,13 +65,18 @@ def default_params_file() -> Path:
     return BUNDLED_BENCHMARK
 
 
-def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
-    """Per-node parameter overrides from a params file, keyed by node name."""
+def read_params_document(path: str | Path) -> dict[Any, Any]:
+    """A params file's YAML mapping, or ConfigError saying why it is not one (the
+    nodes check this much before rcl reads the file: rcl takes a file that is not
+    UTF-8, or not a mapping, as no parameters at all)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"params file {str(path)!r} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"params file {str(path)!r} is not UTF-8 text (byte "
+                          f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
     except OSError as exc:
         raise ConfigError(f"params file {str(path)!r} cannot be read: {exc.strerror}") from None
     try:
@@ -86,6 +91,12 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     if not isinstance(document, dict):
         raise ConfigError(f"params file {str(path)!r}: expected a mapping of node names, "
                           f"got {type(document).__name__}")
+    return document
+
+
+def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Per-node parameter overrides from a params file, keyed by node name."""
+    document = read_params_document(path)
     wildcard: dict[str, Any] = {}
     per_node: dict[str, dict[str, Any]] = {name: {} for name in KNOWN_NODES}
     namespaces: dict[str, str] = {}

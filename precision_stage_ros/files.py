@@ -1,16 +1,26 @@
-"""Opening result files, with the package's error on failure."""
+"""Writing result files, with the package's error on every failure."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
-from typing import IO
+from typing import IO, Iterator
 
 from .errors import OutputError
 
 
-def open_output(path: Path, what: str) -> IO[str]:
-    """``path`` opened for writing text, or OutputError naming it and why."""
+@contextmanager
+def open_output(path: Path, what: str) -> Iterator[IO[str]]:
+    """``path`` opened for writing text. A failure to open, to write (a full disk:
+    ``/dev/full``) or to finish the file is an OutputError naming it and why,
+    never a traceback and never a file silently cut short."""
     try:
-        return path.open("w", newline="", encoding="utf-8")
+        handle = path.open("w", newline="", encoding="utf-8")
     except OSError as exc:
         raise OutputError(f"cannot write {what} {str(path)!r}: {exc.strerror}") from None
+    try:
+        with handle:
+            yield handle
+    except OSError as exc:
+        raise OutputError(f"writing {what} {str(path)!r} failed: "
+                          f"{exc.strerror or exc}") from None

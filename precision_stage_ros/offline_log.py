@@ -34,10 +34,12 @@ _DATA_QOS = QosDescription(history="keep_last", depth=DATA_DEPTH)
 _DONE_QOS = QosDescription(history="keep_last", depth=1, durability="transient_local")
 
 
-def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace) -> None:
-    """``trace`` must have been recorded with ``record_estimates=True``."""
+def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace, *,
+                         overwrite: bool = False) -> None:
+    """``trace`` must have been recorded with ``record_estimates=True``. An existing
+    file is refused unless ``overwrite``, as the logger node does."""
     assert trace.estimates is not None
-    writer = McapLogWriter(path)
+    writer = McapLogWriter(path, overwrite=overwrite)
     try:
         writer.add_parameters("stage", as_values(scenario.stage))
         writer.add_parameters("controller", as_values(scenario.controller))

@@ -16,6 +16,7 @@ from .errors import ConfigError
 from .modes import ControlMode
 from .schema import (
     CONTROLLER_SCHEMA,
+    MAX_SAMPLES,
     STAGE_SCHEMA,
     ParamValue,
     check_values,
@@ -57,6 +58,12 @@ class StageParams:
             raise ConfigError(
                 f"duration_s: value {self.duration_s!r} is not a whole number of samples "
                 f"at sample_rate_hz {self.sample_rate_hz!r}"
+            )
+        if samples > MAX_SAMPLES:
+            raise ConfigError(
+                f"duration_s: value {self.duration_s!r} is {samples:.4g} samples at "
+                f"sample_rate_hz {self.sample_rate_hz!r}; at most {MAX_SAMPLES} samples "
+                f"({MAX_SAMPLES / self.sample_rate_hz:g} s at this rate) are allowed"
             )
 
     @property
@@ -206,10 +213,23 @@ def as_values(params: StageParams | ControllerParams) -> dict[str, ParamValue]:
     return out
 
 
+# Facts of the one physical set-up that the stage and the controller each hold:
+# the loop's sample rate, the magnet pitch, the friction model's velocity scale.
+# A run whose nodes disagree on one of them would run to the end with every
+# sample rejected (the rate) or a model of another machine, so they must agree:
+# offline (params files), and between running nodes (their parameter records).
+SHARED_PARAMETERS = ("sample_rate_hz", "ripple_pitch_m", "friction_velocity_scale_m_per_s")
+
+
+def disagreements(stage: Mapping[str, object], controller: Mapping[str, object]) -> list[str]:
+    """One text per shared parameter whose values differ (empty when they agree)."""
+    return [f"{name}: the controller has {controller[name]!r}, the stage {stage[name]!r}"
+            for name in SHARED_PARAMETERS
+            if name in stage and name in controller and stage[name] != controller[name]]
+
+
 def check_consistent(stage: StageParams, controller: ControllerParams) -> None:
     """The checks that need both nodes' parameters."""
-    if stage.sample_rate_hz != controller.sample_rate_hz:
-        raise ConfigError(
-            f"controller.sample_rate_hz: value {controller.sample_rate_hz!r} differs from "
-            f"stage.sample_rate_hz {stage.sample_rate_hz!r}"
-        )
+    differ = disagreements(as_values(stage), as_values(controller))
+    if differ:
+        raise ConfigError("stage and controller disagree: " + "; ".join(differ))

@@ -23,6 +23,15 @@ from .errors import ConfigError
 
 ParamValue = Union[bool, int, float, str, tuple[float, ...], tuple[str, ...]]
 
+# Sizes are refused up front, with the limit named, rather than found by the
+# interpreter (MemoryError, RecursionError in the generated loop). Arrays hold
+# per-term coefficients (ripple harmonics, noise terms, reference components):
+# 64 is far beyond any physical model. 20 million samples is 2000 s at 10 kHz;
+# `simulate --mcap` needs about 0.85 kB of memory per sample (measured: 843 MB
+# for 1 million), so that is the most these 24 GiB machines hold.
+MAX_ARRAY_ELEMENTS = 64
+MAX_SAMPLES = 20_000_000
+
 
 class ParamType(str, Enum):
     """The ROS parameter types this package uses."""
@@ -61,6 +70,10 @@ class ParamSpec:
         """Return ``value`` coerced to this parameter's type, or raise ConfigError."""
         coerced = _coerce(self, value)
         values: Sequence[object]
+        if self.type in (ParamType.DOUBLE_ARRAY, ParamType.STRING_ARRAY) and \
+                len(coerced) > MAX_ARRAY_ELEMENTS:  # type: ignore[arg-type]
+            raise ConfigError(f"{self.name}: {len(coerced)} elements; "  # type: ignore[arg-type]
+                              f"at most {MAX_ARRAY_ELEMENTS} are allowed")
         if self.type is ParamType.DOUBLE_ARRAY:
             values = coerced  # type: ignore[assignment]
         elif self.type in (ParamType.DOUBLE, ParamType.INTEGER):
@@ -141,6 +154,12 @@ def _a(name: str, default: Sequence[float], unit: str, description: str,
 SUBSCRIBER_TIMEOUT = _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers "
                         "before giving up (exit code 1).", read_only=True, minimum=0.0,
                         core=False)
+# The same in all three nodes: how long a peer may be gone mid-run.
+PEER_TIMEOUT = _d("peer_timeout_s", 5.0, "s (wall clock)", "Mid-run, how long a peer may be "
+                  "gone from the graph (the stage for the controller and the logger; the "
+                  "controller or the logger for the stage) before this node ends the run "
+                  "and leaves with exit code 1; the logger then marks the log as cut short.",
+                  read_only=True, minimum=0.0, min_exclusive=True, core=False)
 
 # --- the stage (plant, encoder, disturbance, run length) ---------------------
 
@@ -194,6 +213,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
               description="Subscribers stage/state and /clock must have before the run "
               "starts (logger).", read_only=True, minimum=0, core=False),
     SUBSCRIBER_TIMEOUT,
+    PEER_TIMEOUT,
     _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
        "controller and logger to leave before leaving anyway.", read_only=True, minimum=0.0,
        core=False),
@@ -218,7 +238,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
        read_only=True, minimum=0.0, min_exclusive=True),
     ParamSpec(name="ripple_harmonics", type=ParamType.INTEGER, default=1, unit="",
               description="Number N_h of ripple harmonics in the regressor (4 + 2·N_h terms).",
-              read_only=True, minimum=0),
+              read_only=True, minimum=0, maximum=(MAX_ARRAY_ELEMENTS - 4) // 2),
     _d("lambda_per_s", 300.0, "1/s", "Filtered-error bandwidth λ in s = ė + λe.",
        minimum=0.0),
     _d("ks_n_s_per_m", 55.0, "N·s/m", "Damping feedback gain k_s on s.", minimum=0.0),
@@ -272,6 +292,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
               description="Subscribers controller/estimates and controller/status must have "
               "first (logger).", read_only=True, minimum=0, core=False),
     SUBSCRIBER_TIMEOUT,
+    PEER_TIMEOUT,
     _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
        "logger to leave before leaving anyway.", read_only=True, minimum=0.0, core=False),
     _d("encoder_timeout_s", 1.0, "s (wall clock)", "Watchdog: once samples flow, a gap this "
@@ -296,6 +317,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
               minimum=1024, core=False),
     _d("drain_timeout_s", 10.0, "s", "After the stage's end-of-run marker, how long to wait "
        "for the remaining messages.", read_only=True, minimum=0.0, core=False),
+    PEER_TIMEOUT,
 )
 
 SCHEMAS: Mapping[str, tuple[ParamSpec, ...]] = {

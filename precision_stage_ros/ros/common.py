@@ -27,6 +27,7 @@ from rclpy.subscription import Subscription
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
+from ..config import read_params_document
 from ..errors import ConfigError, LogError, PrecisionStageError
 from ..topics import DATA_DEPTH
 
@@ -202,14 +203,46 @@ def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argpars
     parser.add_argument("--allow-unknown-parameters", action="store_true",
                         help="warn about, instead of refusing, parameters the node does not "
                         "declare (by default a typo in a params file stops the node)")
-    options = parser.parse_args(remove_ros_args(args)[1:])
+    # rcl reads a params file that is not UTF-8, or not a mapping, as no parameters
+    # at all (the node would run on its defaults) or fails with a parser message:
+    # our loader reads each first, and says which byte or line is wrong.
+    for path in _params_files(args):
+        read_params_document(path)
+    try:
+        own = remove_ros_args(args)[1:]
+    except RCLError as exc:
+        raise ConfigError(f"bad ROS arguments: {_rcl_reason(exc)}") from None
+    options = parser.parse_args(own)
     # rclpy's handler stops the loops (guard condition, context shutdown) and then
     # calls the handler it found, which by default raises KeyboardInterrupt at some
     # arbitrary later line: perhaps in the middle of finishing the log. So the
     # handler it finds does nothing; the guard condition is the one way out.
     signal.signal(signal.SIGINT, lambda _signum, _frame: None)
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:
+        raise ConfigError(f"bad ROS arguments: {_rcl_reason(exc)}") from None
     return options
+
+
+def _rcl_reason(exc: Exception) -> str:
+    """rcl's message without its source locations (", at /project/src/...")."""
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return text.split(", at /")[0]
+
+
+def _params_files(args: Sequence[str]) -> list[str]:
+    """The ``--params-file F`` arguments after ``--ros-args``."""
+    out = []
+    inside = False
+    for i, arg in enumerate(args):
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--":
+            inside = False
+        elif inside and arg == "--params-file" and i + 1 < len(args):
+            out.append(args[i + 1])
+    return out
 
 
 class NodeApp(Protocol):
@@ -230,7 +263,11 @@ def run_node(argv: Sequence[str] | None, description: str, make: Callable[[bool]
     0: done, or stopped by SIGINT/SIGTERM; 2: a user mistake (bad parameter, unwritable
     log), printed as one ``error:`` line; 1: the run failed (e.g. peers never appeared).
     """
-    options = init_and_parse_args(argv, description)
+    try:
+        options = init_and_parse_args(argv, description)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
     app: App | None = None
     try:
         app = make(options.allow_unknown_parameters)

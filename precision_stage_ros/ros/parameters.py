@@ -93,6 +93,10 @@ def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
     for spec in schema:
         override = overrides.get(spec.name)
         if override is not None:
+            if override.value is None:
+                raise ConfigError(f"{spec.name}: the value given has no type ROS can read "
+                                  f"(an empty list [] is untyped in ROS), expected "
+                                  f"{spec.type.value}")
             # ROS types `2` as an integer; where a double is due, accept it.
             checked = spec.check(_plain(override.value))
             overrides[spec.name] = Parameter(spec.name, _PARAMETER_TYPES[spec.type], checked)
