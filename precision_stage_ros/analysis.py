@@ -74,6 +74,102 @@ def logged_scenario(run: LoggedRun) -> Scenario:
     return Scenario(stage=stage, controller=controller, source=str(run.path))
 
 
+def cut_short(run: LoggedRun, expected_samples: int) -> list[str]:
+    """Why this log is not the whole run of its scenario (empty when it is): the
+    file ends early, its writer says the run did not end well, or the stage's
+    per-sample topics hold another count than the scenario's samples."""
+    reasons = []
+    if not run.complete:
+        reasons.append(f"{run.problem}; read by scanning, up to the last whole chunk")
+    record = run.run_record
+    if record is not None and not record.complete:
+        reasons.append(f"the logger says: {record.outcome.replace('_', ' ')}"
+                       + (f" ({record.reason})" if record.reason else ""))
+    for topic in (ENCODER, STATE):
+        count = run.counts.get(topic, 0)
+        if topic == STATE and count == 0:
+            continue  # a log of a controller driven without a stage
+        if count < expected_samples:
+            reasons.append(f"{topic} holds {count} of the scenario's {expected_samples} "
+                           "samples")
+        elif count > expected_samples:
+            reasons.append(f"{topic} holds {count} messages, more than the scenario's "
+                           f"{expected_samples} samples: messages of another run, or a "
+                           "log of two")
+    return reasons
+
+
+def _parameters_at(run: LoggedRun, base: ControllerParams, events: Interventions,
+                   k: int) -> ControllerParams:
+    """The controller's parameters in effect at sample k (start values plus the
+    live changes that took effect at or before k)."""
+    changes = [c for c in events.change_list if c.sample <= k]
+    if not changes:
+        return base
+    from .params import as_values
+
+    values: dict[str, object] = dict(as_values(base))
+    for change in changes:
+        values.update(change.values)
+    return _controller_params(run, values)
+
+
+def true_error(run: LoggedRun, scenario: Scenario, status: JointStateSeries,
+               events: Interventions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_k, x_k − q_d(t_k), applied force) for every stage sample in the log.
+
+    The reference is what the controller used where it answered (controller/status
+    reference_m); where it did not (a missed sample, a stalled or restarted
+    controller), q_d(t_k) from the parameters in effect then. So the true error
+    covers every sample the stage ran, answered or not.
+    """
+    state = run.series.get(STATE)
+    if state is None or not len(state):
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    rate = scenario.controller.sample_rate_hz
+    ks = np.rint(state.stamp_ns * rate / 1e9).astype(np.int64)
+    reference = np.full(len(state), math.nan)
+    first_stamps, first = np.unique(status.stamp_ns, return_index=True)
+    if first_stamps.size:
+        at = np.minimum(np.searchsorted(first_stamps, state.stamp_ns), first_stamps.size - 1)
+        answered = first_stamps[at] == state.stamp_ns
+        reference[answered] = status.column("reference_m")[first[at[answered]]]
+    from .reference import MultisineReference
+
+    cache: dict[int, Any] = {}
+    for i in np.flatnonzero(np.isnan(reference)).tolist():
+        k = int(ks[i])
+        params = _parameters_at(run, scenario.controller, events, k)
+        key = id(params)
+        evaluate = cache.get(key)
+        if evaluate is None:
+            evaluate = MultisineReference(amplitudes_m=params.reference_amplitudes_m,
+                                          frequencies_hz=params.reference_frequencies_hz
+                                          ).evaluate
+            cache[key] = evaluate
+        reference[i] = evaluate(k * scenario.controller.dt_s)[0]
+    return ks * scenario.controller.dt_s, state.position[:, 0] - reference, state.effort[:, 0]
+
+
+def _first_of_each_stamp(series: JointStateSeries,
+                         stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each stamp, the first message of ``series`` with it, and whether there is one."""
+    first_stamps, first = np.unique(series.stamp_ns, return_index=True)
+    if not first_stamps.size:
+        return np.zeros(stamps_ns.size, dtype=np.intp), np.zeros(stamps_ns.size, dtype=bool)
+    at = np.minimum(np.searchsorted(first_stamps, stamps_ns), first_stamps.size - 1)
+    return first[at], first_stamps[at] == stamps_ns
+
+
+def spans(time_s: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
+    """The [start, end] times of each run of consecutive True samples."""
+    if not mask.any():
+        return []
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(float(time_s[a]), float(time_s[b])) for a, b in zip(starts, ends)]
+
+
 @dataclass(frozen=True, kw_only=True)
 class Line:
     label: str
@@ -109,11 +205,37 @@ class Analysis:
     pitch_coverage: float
     """How many ripple pitches the settled run swept."""
     interventions: Interventions
+    expected_samples: int
+    """The scenario's sample count."""
+    cut_short: list[str]
+    """Why the log is not the whole run (empty when it is)."""
+    stage_samples: int
+    """Samples the stage ran, as stage/state records them (every one, answered or not)."""
+    true_error_samples: int
+    """Settled stage samples the true-error figures cover."""
+    measured_error_samples: int
+    """Settled stage samples with a finite measured error (the measured figures)."""
+    unanswered_samples: int
+    """Settled stage samples the controller did not answer (no controller/status)."""
+    rejected_samples: int
+    """Settled answered samples without a finite measured error (rejected by the
+    supervisor: a bad encoder sample, a latched fault)."""
+    missed_samples: int
+    """Stage samples whose applied force is not the controller's command for them
+    (no command in time: the stage applied 0 N)."""
+    faulted_samples: int
+    """Answered samples with a fault flagged (rejected, or held at the safe force)."""
     undecodable: dict[str, int]
     """Messages per topic that do not decode, left out of the figures."""
     # Arrays for plots and CSV.
     time_s: np.ndarray = field(repr=False)
     error_m: np.ndarray = field(repr=False)
+    stage_time_s: np.ndarray = field(repr=False)
+    stage_true_error_m: np.ndarray = field(repr=False)
+    missed_mask: np.ndarray = field(repr=False)
+    """Per stage sample: the applied force was not the controller's command."""
+    faulted_mask: np.ndarray = field(repr=False)
+    """Per answered sample: a fault was flagged."""
     true_error_m: np.ndarray = field(repr=False)
     force_n: np.ndarray = field(repr=False)
     estimate_history: np.ndarray = field(repr=False)
@@ -126,8 +248,15 @@ class Analysis:
     def as_dict(self) -> dict[str, Any]:
         return {
             "log": str(self.path), "namespace": self.namespace, "mode": self.mode,
-            "samples": self.samples,
-            "complete": self.complete, "settling_time_s": self.settling_time_s,
+            "samples": self.samples, "expected_samples": self.expected_samples,
+            "stage_samples": self.stage_samples,
+            "complete": self.complete and not self.cut_short, "cut_short": self.cut_short,
+            "settling_time_s": self.settling_time_s,
+            "true_error_samples": self.true_error_samples,
+            "measured_error_samples": self.measured_error_samples,
+            "unanswered_samples": self.unanswered_samples,
+            "rejected_samples": self.rejected_samples,
+            "missed_samples": self.missed_samples, "faulted_samples": self.faulted_samples,
             "rms_error_um": self.rms_error_um, "peak_error_um": self.peak_error_um,
             "true_rms_error_um": self.true_rms_error_um,
             "true_peak_error_um": self.true_peak_error_um,
@@ -235,16 +364,39 @@ def analyze_run(run: LoggedRun, *,
     estimate_history = np.full((n, estimates.position.shape[1]), math.nan)
     at_status, at_estimates = pair_by_stamp(status.stamp_ns, estimates.stamp_ns)
     estimate_history[at_status] = estimates.position[at_estimates]
-    # The true error pairs each answered sample with the stage's state of the
-    # same stamp (the stage logs every sample, the controller only those it saw).
+    # Per answered sample, the true error beside the measured one (the CSV's rows).
     stamps = status.stamp_ns
     true_e = np.full(n, math.nan)
     state = run.series.get(STATE)
     if state is not None:
         at, same = _at_stamp(state, stamps)
         true_e[same] = state.position[at[same], 0] - status.column("reference_m")[same]
-    true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
-                            settling_time_s=settling_time_s)
+    # The true-error figures cover every sample the stage ran, answered or not: a
+    # stalled controller's samples count (at 0 N they are the worst ones).
+    events = logged_interventions(run, sample_rate_hz=ctrl.sample_rate_hz)
+    stage_t, stage_e, applied = true_error(run, scenario, status, events)
+    if stage_t.size:
+        true = tracking_metrics(time_s=stage_t, error_m=stage_e, force_n=applied,
+                                saturated=np.zeros(stage_t.size, dtype=bool),
+                                settling_time_s=settling_time_s)
+    else:  # no stage in the log (a controller driven by hand): the answered samples
+        true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
+                                settling_time_s=settling_time_s)
+    faulted = status.column("fault") != 0
+    settled_status = t >= settling_time_s
+    rejected = int(np.count_nonzero(settled_status & ~np.isfinite(e)))
+    if state is not None and len(state):
+        _, has_answer = _first_of_each_stamp(status, state.stamp_ns)
+        command = run.joint_states(COMMAND)
+        commanded, has_command = _first_of_each_stamp(command, state.stamp_ns)
+        missed = ~has_command | (command.effort[commanded, 0] != applied)
+        settled_stage = stage_t >= settling_time_s
+        unanswered = int(np.count_nonzero(settled_stage & ~has_answer))
+        true_samples = int(np.count_nonzero(settled_stage & np.isfinite(stage_e)))
+    else:
+        missed = np.zeros(0, dtype=bool)
+        unanswered = 0
+        true_samples = int(np.count_nonzero(settled_status & np.isfinite(true_e)))
     # Samples the supervisor rejected carry no error; they are left out, as in the metrics.
     mask = (t >= settling_time_s) & np.isfinite(e)
     frozen = int(np.count_nonzero(saturated)) if ctrl.mode is ControlMode.ADAPTIVE else 0
@@ -314,7 +466,15 @@ def analyze_run(run: LoggedRun, *,
         lines=lines, cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
         cas_50_hz=cas_50, cas_90_hz=cas_90, ripple_residual_um=ripple,
         pitch_coverage=coverage,
-        interventions=logged_interventions(run, sample_rate_hz=ctrl.sample_rate_hz),
+        interventions=events,
+        expected_samples=stage.samples, cut_short=cut_short(run, stage.samples),
+        stage_samples=int(stage_t.size), true_error_samples=true_samples,
+        measured_error_samples=int(np.count_nonzero(settled_status & np.isfinite(e))),
+        unanswered_samples=unanswered, rejected_samples=rejected,
+        missed_samples=int(np.count_nonzero(missed)),
+        faulted_samples=int(np.count_nonzero(faulted)),
+        stage_time_s=stage_t, stage_true_error_m=stage_e, missed_mask=missed,
+        faulted_mask=faulted,
         undecodable={topic: len(series.undecodable) for topic, series in run.series.items()
                      if series.undecodable},
         time_s=t, error_m=e, true_error_m=true_e, force_n=u,
@@ -330,21 +490,28 @@ def format_analysis(a: Analysis) -> str:
     where = f"nodes in {a.namespace}, " if a.namespace else ""
     out = [f"{a.path} ({where}{a.mode}, {a.samples} samples, settled from "
            f"{a.settling_time_s:g} s)"]
-    if not a.complete:
-        out.append(f"  note: {a.problem}; read by scanning, up to the last whole chunk")
+    for reason in a.cut_short:
+        out.append(f"  note: the run was cut short: {reason}")
     for topic, count in sorted(a.undecodable.items()):
         out.append(f"  note: {count} message(s) on {topic} do not decode as a JointState; "
                    "left out")
     out += [
-        f"  measured error: RMS {a.rms_error_um:8.3f} um, peak {a.peak_error_um:8.3f} um",
+        f"  measured error: RMS {a.rms_error_um:8.3f} um, peak {a.peak_error_um:8.3f} um"
+        + _coverage(a),
         f"  true error:     RMS {a.true_rms_error_um:8.3f} um, peak "
-        f"{a.true_peak_error_um:8.3f} um",
+        f"{a.true_peak_error_um:8.3f} um (every settled sample of the stage: "
+        f"{a.true_error_samples})",
         f"  max |u| = {a.max_force_n:.3f} N, saturated {a.saturated_samples} samples "
         f"({100 * a.saturation_duty:.2f} %), frozen by the gate {a.frozen_samples}",
         "  estimate                 final          true",
     ]
     for name, value in a.estimates.items():
         out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
+    if a.missed_samples or a.faulted_samples:
+        out.insert(-len(a.estimates) - 1,
+                   f"  samples the controller did not steer: {a.missed_samples} missed (no "
+                   f"command in time: the stage applied 0 N), {a.faulted_samples} faulted "
+                   f"(rejected, or held at the safe force)")
     out.append("  spectral lines of the measured error:")
     for ln in a.lines:
         out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")
@@ -359,6 +526,21 @@ def format_analysis(a: Analysis) -> str:
                    f"{a.ripple_residual_um:.3f} um over {a.pitch_coverage:.1f} pitches")
     out += _format_interventions(a.interventions)
     return "\n".join(out)
+
+
+def _coverage(a: Analysis) -> str:
+    """What the measured-error figures leave out, and why ("" when nothing)."""
+    lacking = a.unanswered_samples + a.rejected_samples
+    if not lacking:
+        return ""
+    parts = []
+    if a.unanswered_samples:
+        parts.append(f"{a.unanswered_samples} not answered by the controller")
+    if a.rejected_samples:
+        parts.append(f"{a.rejected_samples} rejected by the supervisor")
+    return (f" (over {a.measured_error_samples} of "
+            f"{a.measured_error_samples + lacking} settled samples; "
+            f"{', '.join(parts)})")
 
 
 def _intervention_lines(ev: Interventions) -> list[tuple[int, str]]:
@@ -399,7 +581,18 @@ def plot_analysis(path: Path, a: Analysis) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
     ax = axes[0][0]
     ax.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label="measured")
-    ax.plot(a.time_s, 1e6 * a.true_error_m, lw=0.7, label="true")
+    if a.stage_time_s.size:
+        ax.plot(a.stage_time_s, 1e6 * a.stage_true_error_m, lw=0.7, label="true")
+    else:
+        ax.plot(a.time_s, 1e6 * a.true_error_m, lw=0.7, label="true")
+    # Where the controller did not steer: shaded, so a figure never hides it.
+    shaded = [(spans(a.stage_time_s, a.missed_mask), "tab:red", "missed (0 N applied)"),
+              (spans(a.time_s, a.faulted_mask), "tab:orange", "faulted (safe force)")]
+    for runs, colour, label in shaded:
+        for i, (t0, t1) in enumerate(runs):
+            for axis in (axes[0][0], axes[0][1]):
+                axis.axvspan(t0, t1 + 1.0 / a.sample_rate_hz, color=colour, alpha=0.25,
+                             lw=0, label=label if i == 0 and axis is ax else None)
     ax.set(xlabel="time (s)", ylabel="tracking error (um)", title="Tracking error")
     ax.legend(loc="upper right")
     ax = axes[0][1]
@@ -437,7 +630,10 @@ def plot_analysis(path: Path, a: Analysis) -> None:
                                                in enumerate(events, start=1)),
                         fontsize=7, ha="right", va="bottom", transform=axes[0][0].transAxes,
                         bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8})
-    fig.suptitle(f"{a.path.name}: {a.mode}")
+    title = f"{a.path.name}: {a.mode}"
+    if a.cut_short:
+        title += " (cut short: " + "; ".join(a.cut_short)[:120] + ")"
+    fig.suptitle(title)
     fig.tight_layout()
     _save(fig, path)
 
@@ -509,7 +705,13 @@ def format_compare(analyses: Sequence[Analysis]) -> str:
     for a in analyses:
         out.append(f"{a.path.name:<{width}s}  {a.mode:<8s} {a.rms_error_um:8.3f} "
                    f"{a.peak_error_um:8.3f} {a.true_rms_error_um:8.3f} {a.max_force_n:8.3f} "
-                   f"{100 * a.saturation_duty:6.2f}")
+                   f"{100 * a.saturation_duty:6.2f}" + ("  cut short" if a.cut_short else ""))
+    for a in analyses:
+        for reason in a.cut_short:
+            out.append(f"note: {a.path.name} was cut short: {reason}")
+        if a.missed_samples or a.faulted_samples:
+            out.append(f"note: {a.path.name}: {a.missed_samples} samples missed, "
+                       f"{a.faulted_samples} faulted")
     return "\n".join(out)
 
 

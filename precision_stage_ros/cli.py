@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import signal
+from contextlib import contextmanager
 import csv
 import json
 import math
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -22,7 +24,8 @@ from .config import Scenario, load_scenario
 from .errors import OutputError, PipelineError, PrecisionStageError
 from .files import open_output
 from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
-                      format_metrics_line)
+                      format_metrics_line, tracking_metrics)
+from .topics import STATUS
 from .modes import ControlMode
 from .schema import SCHEMAS, markdown_table
 from .simulation import SimulationTrace, simulate
@@ -211,7 +214,7 @@ def _importable(module: str) -> bool:
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from .config import default_params_file
-    from .pipeline import default_domain_id, read_result, run_pipeline
+    from .pipeline import DomainLease
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
@@ -221,7 +224,39 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                             "requirements/ros-wheels.txt (make demo does both)")
     settling_time_s = scenario_settling_time(args, scenario)
     output_dir = Path(args.output_dir)
-    domain_id = default_domain_id()
+    with DomainLease(args.domain_id) as lease, _signals_end_the_run():
+        return _benchmark(args, params_file, scenario, settling_time_s, output_dir,
+                          lease.domain_id)
+
+
+class Terminated(Exception):
+    """SIGTERM or SIGHUP: the run is stopped like a Ctrl-C (every node by PID)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextmanager
+def _signals_end_the_run() -> Iterator[None]:
+    """Turn SIGTERM/SIGHUP into an exception, so that every ``finally`` runs and the
+    node processes are stopped (Python's default would exit at once, orphaning them)."""
+    def raise_terminated(signum: int, _frame: object) -> None:
+        raise Terminated(signum)
+
+    previous = {sig: signal.signal(sig, raise_terminated)
+                for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _benchmark(args: argparse.Namespace, params_file: Path, scenario: Scenario,
+               settling_time_s: float, output_dir: Path, domain_id: int) -> int:
+    from .pipeline import read_result, run_pipeline
+
     if not args.json:
         print(f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
               f"each, ROS_DOMAIN_ID={domain_id}, logs in {output_dir}/", file=sys.stderr)
@@ -233,7 +268,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         run = run_pipeline(params_file=params_file, mode=mode,
                            mcap_path=output_dir / f"{mode.value}.mcap", domain_id=domain_id,
                            progress=None if args.json else ProgressLine(mode_label(mode)))
-        _, result = read_result(run.mcap, settling_time_s=settling_time_s)
+        _, result = read_result(run.mcap, settling_time_s=settling_time_s,
+                                expected_samples=scenario.stage.samples)
         summary = run.stage_summary
         part = result_dict(result.metrics, result.estimate_names, result.final_estimates)
         part.update(realtime_factor=summary["realtime_factor"], mcap=str(run.mcap),
@@ -324,11 +360,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .analysis import open_run, parse_overrides, replay_controller, what_if
+    from .analysis import (
+        cut_short,
+        logged_scenario,
+        open_run,
+        parse_overrides,
+        replay_controller,
+        what_if,
+    )
 
     run = open_run(args.log)
+    short = cut_short(run, logged_scenario(run).stage.samples)
     replay = replay_controller(run)
     out: dict[str, object] = {
+        "cut_short": short,
         "samples": replay.samples,
         "max_command_difference_n": replay.max_command_difference_n,
         "max_estimate_difference": replay.max_estimate_difference,
@@ -344,7 +389,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
         settling_time_s = scenario_settling_time(args, scenario)
         trace = simulate(scenario.stage, scenario.controller)
         logged = logged_result(run, settling_time_s=settling_time_s)
-        what_if_metrics = trace.metrics(settling_time_s)
+        # Over the same window as the logged figures: a log cut short ends early,
+        # and the what-if run must not be scored over samples the log never had.
+        last_k = int(run.joint_states(STATUS).column("sample_index").max())
+        window = slice(0, last_k + 1)
+        what_if_metrics = tracking_metrics(
+            time_s=trace.time_s[window], error_m=trace.error_m[window],
+            force_n=trace.force_n[window], saturated=trace.saturated[window],
+            settling_time_s=settling_time_s)
         out["logged"] = result_dict(logged.metrics, logged.estimate_names,
                                     logged.final_estimates)
         out["what_if"] = result_dict(what_if_metrics, trace.estimate_names,
@@ -360,6 +412,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         applied.append(f"{replay.resets} reset(s)")
     if replay.controller_starts > 1:
         applied.append(f"{replay.controller_starts - 1} controller restart(s)")
+    for reason in short:
+        print(f"note: the run was cut short: {reason}")
     print(f"replayed {replay.samples} samples with the logged controller parameters"
           f"{' and ' + ', '.join(applied) if applied else ''}: "
           f"max |du| = {replay.max_command_difference_n:.3g} N, "
@@ -425,6 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="where fixed.mcap and adaptive.mcap go (default: benchmark-logs)")
     bench.add_argument("--mode", choices=MODE_CHOICES, default="both")
     bench.add_argument("--json", action="store_true", help="print the results as JSON")
+    bench.add_argument("--domain-id", type=int, metavar="N", default=None,
+                       help="the ROS_DOMAIN_ID of the run's nodes (default: a free one of "
+                       "140..232, held for the run, so that runs never hear each other)")
     add_settling_time(bench, "RMS/peak")
     bench.set_defaults(func=cmd_benchmark)
 
@@ -487,6 +544,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"error: stopped by {exc}", file=sys.stderr)
+        return 128 + exc.signum
     except BrokenPipeError:
         # `precision-stage ... | head`: the reader left; that is not an error.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -31,6 +31,50 @@ from .topics import PARAMETERS_TOPIC, namespace_of
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
+# The metadata record in which the writer says how the run ended.
+RUN_RECORD = "precision_stage_run"
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunRecord:
+    """How a recording ended, as its writer saw it (metadata record RUN_RECORD).
+
+    ``outcome``: ``complete`` (every per-sample topic holds the stage's sample
+    count), ``incomplete`` (the stage ended the run but messages were missing
+    when the logger gave up waiting), ``interrupted`` (SIGINT/SIGTERM before the
+    end), ``stage_lost`` (the stage vanished mid-run without ending it).
+    """
+
+    outcome: str
+    expected_samples: int | None
+    """The sample count the stage announced at the end (None: it never did)."""
+    reason: str = ""
+
+    OUTCOMES = ("complete", "incomplete", "interrupted", "stage_lost")
+
+    @property
+    def complete(self) -> bool:
+        return self.outcome == "complete"
+
+    def as_metadata(self) -> dict[str, str]:
+        return {"outcome": self.outcome, "reason": self.reason,
+                "expected_samples": "" if self.expected_samples is None
+                else str(self.expected_samples)}
+
+    @classmethod
+    def from_metadata(cls, values: Mapping[str, str]) -> RunRecord:
+        outcome = values.get("outcome", "")
+        if outcome not in cls.OUTCOMES:
+            raise LogError(f"run record: outcome {outcome!r} is not one of "
+                           f"{', '.join(cls.OUTCOMES)}")
+        text = values.get("expected_samples", "")
+        try:
+            expected = int(text) if text else None
+        except ValueError:
+            raise LogError(f"run record: expected_samples {text!r} is not an integer") from None
+        return cls(outcome=outcome, expected_samples=expected, reason=values.get("reason", ""))
+
+
 # The logger's compression parameter → the chunk records' compression field.
 _COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}
 
@@ -153,12 +197,15 @@ class McapLogWriter:
                   f"    message_count: {total}", "custom_data: ~", "ros_distro: jazzy"]
         return "\n".join(lines) + "\n"
 
-    def close(self) -> None:
-        """Finish the file: rosbag2 metadata, last chunk, summary and indices."""
+    def close(self, run: RunRecord | None = None) -> None:
+        """Finish the file: how the run ended, rosbag2 metadata, last chunk, summary
+        and indices."""
         if self.closed:
             return
         self.closed = True
         try:
+            if run is not None:
+                self._guard(self._writer.add_metadata, RUN_RECORD, run.as_metadata())
             self._guard(self._writer.add_metadata, "rosbag2",
                         {"serialized_metadata": self.rosbag2_metadata_yaml()})
             self._guard(self._writer.finish)
@@ -217,6 +264,18 @@ class LoggedRun:
     complete: bool = True
     """False when the file ended early (no summary): it was read up to its last whole chunk."""
     problem: str = ""
+
+    @property
+    def run_record(self) -> RunRecord | None:
+        """How the writer says the run ended; None for a log without the record (a
+        writer killed before it finished, or an older version)."""
+        values = self.metadata.get(RUN_RECORD)
+        if values is None:
+            return None
+        try:
+            return RunRecord.from_metadata(values)
+        except LogError as exc:
+            raise LogError(f"log {str(self.path)!r}: {exc}") from None
 
     def node_name(self, node: str) -> str:
         """The fully qualified name of one of our nodes in this run: /axis1/controller."""

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .cdr import JointStateEncoder, encode_time_only
 from .config import Scenario
-from .mcap_log import McapLogWriter, QosDescription
+from .mcap_log import McapLogWriter, QosDescription, RunRecord
 from .params import as_values
 from .simulation import SimulationTrace
 from .topics import (
@@ -40,6 +40,8 @@ def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace,
     file is refused unless ``overwrite``, as the logger node does."""
     assert trace.estimates is not None
     writer = McapLogWriter(path, overwrite=overwrite)
+    outcome = RunRecord(outcome="interrupted", expected_samples=None,
+                        reason="the offline writer failed before the end")
     try:
         writer.add_parameters("stage", as_values(scenario.stage))
         writer.add_parameters("controller", as_values(scenario.controller))
@@ -74,5 +76,6 @@ def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace,
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
         write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00",
                                                 len(trace.time_s)))
+        outcome = RunRecord(outcome="complete", expected_samples=len(trace.time_s))
     finally:
-        writer.close()
+        writer.close(outcome)

@@ -33,7 +33,7 @@ NODE_MODULES = {
     "controller": "precision_stage_ros.ros.controller_node",
     "logger": "precision_stage_ros.ros.logger_node",
 }
-from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS  # noqa: E402
+from .topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS  # noqa: E402
 
 Progress = Callable[[int, int], None]
 
@@ -47,15 +47,64 @@ def loopback_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[
     return env
 
 
-def default_domain_id() -> int:
-    """ROS_DOMAIN_ID if set, else one derived from our PID (1..100)."""
-    value = os.environ.get("ROS_DOMAIN_ID")
-    if value:
+# benchmark's own domains: above the 0..100 that people and this package's
+# test suite use, up to 232, the last one Fast DDS's port arithmetic allows.
+BENCHMARK_DOMAINS = range(140, 233)
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "precision_stage_ros-domains"
+
+
+class DomainLease:
+    """A ROS domain held for one benchmark run, so that two runs never share one.
+
+    Every ROS process of a run keeps DDS on loopback, so only runs on this machine
+    can meet; they take their domain under an exclusive lock (flock) on a file per
+    domain. The kernel drops the lock when the holder exits, however it exits.
+    """
+
+    def __init__(self, domain_id: int | None = None):
         try:
-            return int(value)
-        except ValueError:
-            raise PipelineError(f"ROS_DOMAIN_ID: value {value!r} is not an integer") from None
-    return 1 + os.getpid() % 100
+            DOMAIN_LOCKS.mkdir(mode=0o1777, parents=True, exist_ok=True)
+        except OSError as exc:
+            raise PipelineError(f"cannot create {str(DOMAIN_LOCKS)!r} for the domain "
+                                f"locks: {exc.strerror}") from None
+        self._handle: IO[bytes] | None = None
+        if domain_id is not None:
+            if not self._take(domain_id):
+                raise PipelineError(f"ROS domain {domain_id} is in use by another "
+                                    "precision-stage benchmark on this machine")
+            self.domain_id = domain_id
+            return
+        first = os.getpid() % len(BENCHMARK_DOMAINS)  # spread the first tries
+        for i in range(len(BENCHMARK_DOMAINS)):
+            candidate = BENCHMARK_DOMAINS[(first + i) % len(BENCHMARK_DOMAINS)]
+            if self._take(candidate):
+                self.domain_id = candidate
+                return
+        raise PipelineError(f"every benchmark domain ({BENCHMARK_DOMAINS.start}.."
+                            f"{BENCHMARK_DOMAINS.stop - 1}) is in use by another benchmark")
+
+    def _take(self, domain_id: int) -> bool:
+        import fcntl
+
+        handle = (DOMAIN_LOCKS / f"{domain_id}.lock").open("ab")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            return False
+        self._handle = handle
+        return True
+
+    def release(self) -> None:
+        if self._handle is not None:
+            self._handle.close()  # closing drops the lock
+            self._handle = None
+
+    def __enter__(self) -> DomainLease:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.release()
 
 
 def node_command(node: str, params_file: Path,
@@ -86,6 +135,18 @@ class PipelineRun:
     wall_s: float
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the benchmark process dies, however
+    it dies (even SIGKILL), so that no node is left orphaned (Linux only)."""
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 class _Processes:
     """Processes this run started, stopped by PID only."""
 
@@ -98,7 +159,8 @@ class _Processes:
         err = tempfile.TemporaryFile()
         self.stderr[name] = err
         proc = subprocess.Popen(argv, env=env, stdout=stdout if stdout is not None
-                                else subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL)
+                                else subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL,
+                                preexec_fn=_die_with_parent)
         self.procs[name] = proc
         return proc
 
@@ -107,6 +169,14 @@ class _Processes:
         err.seek(0)
         text = err.read().decode(errors="replace").strip().splitlines()
         return " | ".join(text[-lines:])
+
+    def error_line(self, name: str) -> str:
+        """The node's own ``error:`` line (its last), else the end of its stderr."""
+        err = self.stderr[name]
+        err.seek(0)
+        text = err.read().decode(errors="replace").strip().splitlines()
+        errors = [line for line in text if line.startswith("error: ")]
+        return errors[-1] if errors else " | ".join(text[-3:])
 
     def stop_all(self, grace_s: float = 5.0) -> None:
         """SIGINT (a clean ROS shutdown), then SIGKILL whoever is still there."""
@@ -158,18 +228,28 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
             lines.put(None)
 
         threading.Thread(target=read_stage, args=(stage.stdout,), daemon=True).start()
+        stage_done = False
         while True:
+            # Every process is watched: the first to fail ends the run at once with
+            # its own error line, whichever it is (a stage refusing a parameter must
+            # not leave the others waiting for it until their timeouts).
+            _raise_if_failed(procs, ("stage", "controller", "logger"))
+            if stage_done and all(p.poll() is not None for p in procs.procs.values()):
+                break
+            if time.monotonic() - started > timeout_s:
+                waiting = [n for n, p in procs.procs.items() if p.poll() is None]
+                raise PipelineError(f"the run did not finish within {timeout_s:g} s "
+                                    f"(still running: {', '.join(waiting)})")
+            if stage_done:
+                time.sleep(0.05)
+                continue
             try:
                 raw = lines.get(timeout=0.1)
             except queue.Empty:
-                raw = b""
-                # A node that fails at start (a bad parameter, an unwritable log)
-                # must not leave the others waiting for it until their timeouts.
-                _raise_if_failed(procs, ("logger", "controller"))
-                if time.monotonic() - started > timeout_s:
-                    raise PipelineError(f"the run did not finish within {timeout_s:g} s")
+                continue
             if raw is None:
-                break
+                stage_done = True  # its stdout closed: it has exited or is exiting
+                continue
             try:
                 line = json.loads(raw) if raw else {}
             except ValueError:
@@ -178,13 +258,6 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
                 progress(int(line["progress"]), int(line["samples"]))
             elif "summary" in line:
                 summary = line["summary"]
-        for name in ("stage", "controller", "logger"):
-            proc = procs.procs[name]
-            try:
-                proc.wait(timeout=max(1.0, timeout_s - (time.monotonic() - started)))
-            except subprocess.TimeoutExpired:
-                raise PipelineError(f"{name} did not finish within {timeout_s:g} s") from None
-        _raise_if_failed(procs, ("stage", "controller", "logger"))
         if summary is None:
             raise PipelineError(f"stage printed no summary: {procs.stderr_tail('stage')}")
     finally:
@@ -198,7 +271,7 @@ def _raise_if_failed(procs: _Processes, names: Sequence[str]) -> None:
     for name in names:
         code = procs.procs[name].poll()
         if code is not None and code != 0:
-            tail = procs.stderr_tail(name) or "no output"
+            tail = procs.error_line(name) or "no output"
             # The node's own one-line error is the message; a user mistake stays exit 2.
             error = ConfigError if code == 2 else PipelineError
             raise error(f"{name} exited with code {code}: {tail.removeprefix('error: ')}")
@@ -233,11 +306,20 @@ def logged_result(run: LoggedRun, *,
                         samples=len(status))
 
 
-def read_result(path: Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S
+def read_result(path: Path, *, expected_samples: int,
+                settling_time_s: float = DEFAULT_SETTLING_TIME_S
                 ) -> tuple[LoggedRun, LoggedResult]:
+    """The benchmark's figures from its log, which must be whole: every per-sample
+    topic holds exactly the scenario's sample count (not merely as many as the
+    others: two runs in one domain once made 11 933 of a 3 000-sample scenario)."""
     run = read_log(path, topics=(STATUS, COMMAND, ESTIMATES, ENCODER, STATE))
-    # A benchmark run is lock-step and complete: one answer of each kind per sample.
-    counts = {topic: run.counts.get(topic, 0) for topic in (STATUS, COMMAND, ESTIMATES)}
-    if len(set(counts.values())) != 1:
-        raise LogError(f"log {str(path)!r} is incomplete: {counts}")
+    counts = {topic: run.counts.get(topic, 0) for topic in PER_SAMPLE_TOPICS}
+    if any(count != expected_samples for count in counts.values()):
+        raise LogError(f"log {str(path)!r} does not hold the run's {expected_samples} samples "
+                       f"on every topic: {counts}")
+    record = run.run_record
+    if not run.complete or record is None or not record.complete:
+        why = run.problem or (record.reason if record is not None else
+                              "it has no record of how the run ended")
+        raise LogError(f"log {str(path)!r} is not a complete run: {why}")
     return run, logged_result(run, settling_time_s=settling_time_s)

@@ -42,14 +42,22 @@ from .common import (
     DONE_QOS,
     LATEST_QOS,
     SERVICE_POLL_SAMPLES,
+    PeerWatch,
     SampleWaitSet,
+    check_shared_parameters,
     drive_clock_from_samples,
     follow_sim_time,
     run_node,
     take,
     wait_until,
 )
-from .parameters import applied_changes, declare_schema, make_validator, publish_snapshot
+from .parameters import (
+    applied_changes,
+    declare_schema,
+    make_validator,
+    publish_snapshot,
+    publishers_of,
+)
 
 IDLE_WAIT_NS = 100_000_000
 
@@ -102,6 +110,7 @@ class ControllerNode:
         self.done_sub: Any = None
         self.waiter: SampleWaitSet | None = None
         self.samples = 0
+        self.stage_watch = PeerWatch(as_float(self.values, "peer_timeout_s"))
         self.last_change_sample = -1
         # What happened between samples, reported with the next one (STATUS_FIELDS).
         self._watchdog_expired = False
@@ -187,6 +196,13 @@ class ControllerNode:
                         f"controller: subscribers did not appear within {timeout} s "
                         f"(controller/command has {self.command_pub.get_subscription_count()}"
                         f" of {need_cmd})")
+            if as_bool(self.values, "wait_for_subscribers"):
+                check_shared_parameters(
+                    self.node, waiter, own="controller", own_values=self.values, peer="stage",
+                    peer_topic=ENCODER_TOPIC, timeout_s=as_float(self.values,
+                                                                 "subscriber_timeout_s"))
+            if waiter.interrupted:
+                return False
         finally:
             waiter.destroy()
         # Raw, like the stage: CDR is read and written by cdr.py.
@@ -213,6 +229,7 @@ class ControllerNode:
         done = False
         idle = True
         last_sample_at: float | None = None
+        last_ran_at = time.monotonic()
         while not done:
             # Mid-run, samples arrive every few hundred µs and services are
             # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
@@ -222,16 +239,30 @@ class ControllerNode:
                 if waiter.interrupted:
                     return
                 data = take(encoder_sub)
-            if data is None and last_sample_at is not None and \
-                    time.monotonic() - last_sample_at > self.encoder_timeout_s:
+            now = time.monotonic()
+            # How long this loop itself did not run (SIGSTOP, a starved CPU): a gap
+            # that is ours, not the encoder's, and the watchdog says so.
+            own_gap_s, last_ran_at = now - last_ran_at, now
+            # The stage sends a sample at least every command_timeout_s, unless it
+            # announced a hold: silence past peer_timeout_s means it is gone.
+            if data is None and self.stage_watch.lost(self._stage_holding()):
+                raise PipelineError(
+                    f"controller: the stage stopped mid-run after {self.samples} samples "
+                    f"without ending the run (no encoder sample for "
+                    f"{self.stage_watch.timeout_s:g} s); leaving")
+            if last_sample_at is not None and now - last_sample_at > self.encoder_timeout_s \
+                    and (data is None or own_gap_s > self.encoder_timeout_s):
                 if self._stage_holding():
-                    last_sample_at = time.monotonic()  # not a stall: see stage/paused
+                    last_sample_at = now  # not a stall: see stage/paused
                     continue
                 self.supervisor.watchdog_expired()
                 self._watchdog_expired = True
+                late = (f"the controller itself did not run for {own_gap_s:.3g} s (stopped, "
+                        f"or starved of CPU)" if own_gap_s > self.encoder_timeout_s else
+                        f"no encoder sample for {now - last_sample_at:.3g} s")
                 node.get_logger().error(
-                    f"no encoder sample for {self.encoder_timeout_s:g} s after sample "
-                    f"{self.samples}: fault latched, safe force until controller/reset_fault")
+                    f"watchdog ({self.encoder_timeout_s:g} s) after sample {self.samples}: "
+                    f"{late}; fault latched, safe force until controller/reset_fault")
                 last_sample_at = None  # reported once per stall
             idle = True
             if take(self.done_sub) is not None:
@@ -263,11 +294,19 @@ class ControllerNode:
                     watchdog_expired=events.watchdog_expired)))
                 if events.changed:
                     self.record_applied_changes(t_ns, events.changed)
+                if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
+                    stages = publishers_of(node, ENCODER_TOPIC)
+                    if len(stages) > 1:
+                        raise PipelineError(
+                            f"controller: sample {k} came again or out of order, and "
+                            f"stage/encoder has {len(stages)} publishers ({', '.join(stages)})"
+                            ": another stage shares this topic; leaving")
                 if fault is not Fault.NONE and fault is not Fault.LATCHED:
                     node.get_logger().warning(
                         f"sample {k} rejected ({fault.name}), holding "
                         f"{out.force_n:g} N", throttle_duration_sec=1.0)
                 self.samples += 1
+                self.stage_watch.lost(True)
                 last_sample_at = time.monotonic()
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:

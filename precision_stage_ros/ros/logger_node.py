@@ -26,8 +26,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
 
 from ..cdr import decode_uint64, stamp_ns
-from ..errors import LogError
-from ..mcap_log import McapLogWriter, QosDescription
+from ..errors import LogError, PipelineError
+from ..mcap_log import McapLogWriter, QosDescription, RunRecord
 from ..schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from ..topics import (
     LOGGER_PROGRESS_TOPIC,
@@ -44,6 +44,7 @@ from .common import (
     DATA_QOS,
     DONE_QOS,
     LATEST_QOS,
+    PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
     take,
@@ -53,6 +54,7 @@ from .parameters import (
     SNAPSHOT_QOS,
     declare_schema,
     publish_snapshot,
+    qualified_name,
     snapshot_values,
 )
 
@@ -73,6 +75,10 @@ class Recorded(NamedTuple):
     per_sample: bool
     """Exactly one message per sample: the run is complete when all have arrived."""
 
+
+# The per-sample topics the stage publishes itself: one message each per sample,
+# whatever the controller does.
+STAGE_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER_TOPIC, STATE_TOPIC)
 
 RECORDED: tuple[Recorded, ...] = (
     Recorded(CLOCK_TOPIC, Clock, "rosgraph_msgs/msg/Clock", DATA_QOS, True, True),
@@ -131,6 +137,13 @@ class LoggerNode:
         self.per_sample_topics = [sub.topic_name for _, rec, sub in self.channels.values()
                                   if rec.per_sample]
         self.reported = -1
+        self.by_topic = {rec.topic: sub for _, rec, sub in self.channels.values()}
+        self.peer_timeout_s = as_float(self.values, "peer_timeout_s")
+        self.stage_watch = PeerWatch(self.peer_timeout_s)
+        self.encoder_count_seen = 0
+        # Until run() says otherwise: a signal or a failure before the end.
+        self.outcome = RunRecord(outcome="interrupted", expected_samples=None,
+                                 reason="the logger stopped before the stage ended the run")
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
         write = self.writer.write
@@ -186,10 +199,36 @@ class LoggerNode:
             return False
         counts = self.writer.message_counts
         return all(counts[sub.topic_name] >= self.expected_samples
-                   for _, rec, sub in self.channels.values() if rec.per_sample)
+                   for _, rec, sub in self.channels.values() if rec.per_sample) \
+            and not self.missing_snapshots()
+
+    def missing_snapshots(self) -> list[str]:
+        """Nodes of the loop (publishers on stage/encoder or controller/command) that
+        publish a parameter snapshot we have not recorded yet. The snapshot comes on
+        a topic of its own and may be matched later than the data topics (seen here:
+        a 0.3 s run ended before the controller's arrived); a log without it could
+        not say how to re-run its scenario."""
+        graph = self.node
+        snapshotting = {qualified_name(info) for info in
+                        graph.get_publishers_info_by_topic(PARAMETERS_TOPIC)}
+        loop = {qualified_name(info) for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
+                for info in graph.get_publishers_info_by_topic(
+                    self.by_topic[topic].topic_name)}
+        return sorted(name for name in loop & snapshotting
+                      if name.lstrip("/") not in self.recorded_nodes)
+
+    def _stage_lost(self) -> bool:
+        """True once no encoder sample has come for peer_timeout_s mid-run (samples
+        seen, no end-of-run marker). A stage holding for us is not silent to us: it
+        holds while we are behind, and we are busy catching up then."""
+        count = self.writer.message_counts[self.by_topic[ENCODER_TOPIC].topic_name]
+        flowing = count > self.encoder_count_seen
+        self.encoder_count_seen = count
+        return self.stage_watch.lost(flowing)
 
     def run(self) -> None:
         drain_deadline: float | None = None
+        lost = False
         while True:
             ready = self.waiter.wait(100_000_000)
             if self.waiter.interrupted:
@@ -209,17 +248,56 @@ class LoggerNode:
                 if drain_deadline is None:
                     drain_deadline = time.monotonic() + as_float(self.values, "drain_timeout_s")
                 elif time.monotonic() > drain_deadline:
-                    print(f"logger: run ended with missing messages: "
-                          f"{self.writer.message_counts}", file=sys.stderr, flush=True)
                     break
+            elif self._stage_lost():
+                lost = True
+                break
         # Whatever already arrived goes into the file too.
         for channel, rec, sub in self.channels.values():
             self._drain(sub, channel, rec)
+        self._conclude(lost)
+
+    def _conclude(self, lost: bool) -> None:
+        """Say in the log how the run ended; a run that did not end well is an error."""
+        if self.waiter.interrupted:
+            return  # a signal: the default outcome says so (the graph may be gone)
+        counts = {topic: self.writer.message_counts[topic] for topic in self.per_sample_topics}
+        expected = self.expected_samples
+        if self.complete():
+            self.outcome = RunRecord(outcome="complete", expected_samples=expected)
+            return
+        if lost:
+            self.outcome = RunRecord(
+                outcome="stage_lost", expected_samples=None,
+                reason=f"the stage stopped mid-run without ending it (no encoder sample "
+                f"for {self.peer_timeout_s:g} s); recorded {counts}")
+            raise PipelineError(f"logger: {self.outcome.reason}; the log is marked as cut "
+                                "short")
+        if expected is None:
+            return
+        missing = self.missing_snapshots()
+        stage_topics = [self.by_topic[topic].topic_name for topic in STAGE_SAMPLE_TOPICS]
+        if not missing and all(counts[topic] >= expected for topic in stage_topics):
+            # Every sample of the stage is here. The controller's topics may hold
+            # fewer: samples it did not answer in time (the stage applied 0 N and
+            # counted them); the log holds every answer that was sent.
+            answered = min(counts[topic] for topic in counts if topic not in stage_topics)
+            self.outcome = RunRecord(
+                outcome="complete", expected_samples=expected,
+                reason=f"the log holds {answered} answers of the controller for {expected} "
+                "samples")
+            return
+        self.outcome = RunRecord(
+            outcome="incomplete", expected_samples=expected,
+            reason=f"after the end of the run ({expected} samples) the logger had "
+            f"{counts}" + (f" and no parameter record of {', '.join(missing)}"
+                           if missing else ""))
+        raise PipelineError(f"logger: {self.outcome.reason}")
 
     def close(self) -> None:
         self.waiter.destroy()
         try:
-            self.writer.close()
+            self.writer.close(self.outcome)
         except LogError as exc:  # e.g. the disk filled up while finishing
             print(f"error: {exc}", file=sys.stderr, flush=True)
 

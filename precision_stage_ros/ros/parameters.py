@@ -176,3 +176,40 @@ def snapshot_values(data: bytes) -> tuple[str, dict[str, object]]:
     event = decode_parameter_event(data)
     return event.node.lstrip("/"), {name: list(value) if isinstance(value, bytes) else value
                                     for name, value in event.new_parameters.items()}
+
+
+class PeerSnapshots:
+    """The start snapshots other nodes publish on PARAMETERS_TOPIC, by node name."""
+
+    def __init__(self, node: Node):
+        self._sub = node.create_subscription(ParameterEvent, PARAMETERS_TOPIC,
+                                             lambda _msg: None, SNAPSHOT_QOS, raw=True)
+        self.by_node: dict[str, dict[str, object]] = {}
+
+    def take_all(self) -> None:
+        while True:
+            with self._sub.handle:
+                taken = self._sub.handle.take_message(self._sub.msg_type, True)
+            if taken is None:
+                return
+            try:
+                name, values = snapshot_values(taken[0])
+            except PrecisionStageError:
+                continue  # not ours to judge here; the logger records it as it came
+            if values:
+                self.by_node[name] = values
+
+    def destroy(self, node: Node) -> None:
+        node.destroy_subscription(self._sub)
+
+
+def qualified_name(info: Any) -> str:
+    """The fully qualified node name of a graph endpoint (``/axis1/stage``)."""
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
+def publishers_of(node: Node, topic: str) -> list[str]:
+    """The fully qualified names of the nodes publishing on ``topic`` (relative
+    names are resolved in ``node``'s namespace)."""
+    return sorted(qualified_name(info) for info in
+                  node.get_publishers_info_by_topic(node.resolve_topic_name(topic)))

@@ -52,17 +52,20 @@ from .common import (
     DATA_QOS,
     DONE_QOS,
     LATEST_QOS,
+    PeerWatch,
     RCLError,
     SERVICE_POLL_SAMPLES,
     SampleWaitSet,
+    check_shared_parameters,
     drive_clock_from_samples,
     follow_sim_time,
     interrupted_by_shutdown,
+    refuse_other_publishers,
     run_node,
     take,
     wait_until,
 )
-from .parameters import declare_schema, make_validator, publish_snapshot
+from .parameters import declare_schema, make_validator, publish_snapshot, publishers_of
 
 PROGRESS_STEPS = 10
 LAG_CHECK_SAMPLES = 256
@@ -105,6 +108,16 @@ class StageNode:
         self.stale_commands = 0
         self.invalid_commands = 0
         self.samples_done = 0
+        # Peers that vanish mid-run end it (after peer_timeout_s), rather than a run
+        # going on for ever unanswered or unrecorded. Seen at start when we waited.
+        waited = as_bool(values, "wait_for_subscribers")
+        peer_timeout_s = as_float(values, "peer_timeout_s")
+        self.controller_watch = PeerWatch(peer_timeout_s)
+        self.logger_watch = PeerWatch(peer_timeout_s, seen=waited)
+        self.needs_logger = waited and as_int(values, "state_subscribers") >= 1
+        self.last_answered_ns = -1
+        self.peer_lost = ""
+        """Why the run ended early: a peer that left ("" when none did)."""
 
     def _accept(self, changes: dict[str, Any]) -> None:
         self.values = {**self.values, **changes}
@@ -118,12 +131,18 @@ class StageNode:
             return True
         need_encoder = as_int(self.values, "encoder_subscribers")
         need_state = as_int(self.values, "state_subscribers")
+        timeout_s = as_float(self.values, "subscriber_timeout_s")
         if wait_until(lambda: self.encoder_pub.get_subscription_count() >= need_encoder
                       and self.state_pub.get_subscription_count() >= need_state
                       and self.clock_pub.get_subscription_count() >= need_state
                       and self.command_sub.get_publisher_count() >= 1,
-                      as_float(self.values, "subscriber_timeout_s"), self.waiter):
-            return True
+                      timeout_s, self.waiter):
+            refuse_other_publishers(self.node, self.waiter, own="stage", topic=ENCODER_TOPIC,
+                                    timeout_s=as_float(self.values, "peer_timeout_s"))
+            check_shared_parameters(self.node, self.waiter, own="stage",
+                                    own_values=self.values, peer="controller",
+                                    peer_topic=COMMAND_TOPIC, timeout_s=timeout_s)
+            return not self.waiter.interrupted
         if self.waiter.interrupted:
             return False
         raise PipelineError(
@@ -139,7 +158,12 @@ class StageNode:
         """Samples sent but not yet recorded on every topic; None without a logger."""
         while (progress := take(self.progress_sub)) is not None:
             self.logger_recorded = int(progress.data)
-        if self.progress_sub.get_publisher_count() == 0:
+        present = self.progress_sub.get_publisher_count() > 0
+        if self.needs_logger and self.logger_watch.lost(present):
+            self.peer_lost = (f"the logger left mid-run (no publisher on logger/progress for "
+                              f"{self.logger_watch.timeout_s:g} s); the run ended at sample "
+                              f"{sent} of {self.params.samples}, unrecorded from there")
+        if not present:
             return None
         return sent - self.logger_recorded
 
@@ -153,7 +177,7 @@ class StageNode:
         that the controller's encoder watchdog does not take it for a stall.
         """
         lag = self._logger_lag(sent)
-        if lag is None or lag <= self.max_logger_lag:
+        if lag is None or not self.max_logger_lag or lag <= self.max_logger_lag:
             return
         started = time.perf_counter()
         self.paused_pub.publish(Bool(data=True))
@@ -179,7 +203,16 @@ class StageNode:
             data = take(sub)
             while data is not None:
                 command = decode_joint_state(data, with_names=False)
+                if command.stamp_ns == self.last_answered_ns:
+                    # A controller answers each sample once: a second answer to the
+                    # last one is a second controller (another run, or node set).
+                    self.peer_lost = (
+                        f"sample {t_ns} ns was answered twice: controller/command has the "
+                        f"publishers {', '.join(publishers_of(self.node, COMMAND_TOPIC))}; "
+                        "another controller shares this topic, so the run ended")
+                    return 0.0, False
                 if command.stamp_ns == t_ns:
+                    self.last_answered_ns = t_ns
                     force = command.effort[0] if command.effort else math.nan
                     if not math.isfinite(force):
                         self.invalid_commands += 1
@@ -232,16 +265,17 @@ class StageNode:
                                       efforts=1).encode
         progress_every = max(1, n // PROGRESS_STEPS)
         # Often enough that the lag cannot run far past the bound between two looks.
+        # (Also where the stage looks whether the logger is still there.)
         lag_every = max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4)) \
-            if self.max_logger_lag else 0
+            if self.max_logger_lag else LAG_CHECK_SAMPLES
         clock_pub, encoder_pub, state_pub = (self.clock_pub.publish, self.encoder_pub.publish,
                                              self.state_pub.publish)
         node = self.node
         previous_state: bytes | None = None
         for k in range(n):
-            if lag_every and k % lag_every == 0:
+            if k % lag_every == 0:
                 self._hold_for_logger(k)
-                if self.waiter.interrupted:
+                if self.waiter.interrupted or self.peer_lost:
                     break
             t_ns = sample_time_ns(k, rate)
             t = k * dt
@@ -255,11 +289,18 @@ class StageNode:
             clock_pub(encode_time_only(t_ns))
             follow_sim_time(node, t_ns)
             force, answered = self._await_command(t_ns)
-            if self.waiter.interrupted:
+            if self.waiter.interrupted or self.peer_lost:
                 break
             latency_ns.append(time.perf_counter_ns() - sent)
             if not answered:
                 self.missed_samples += 1
+            # Unanswered samples for peer_timeout_s (a restarted controller is back
+            # well within it): the controller is gone, stopped or stuck.
+            if self.controller_watch.lost(answered):
+                self.peer_lost = (
+                    f"the controller stopped answering mid-run (no command for "
+                    f"{self.controller_watch.timeout_s:g} s); the run ended at sample "
+                    f"{k + 1} of {n}")
             previous_state = state_cdr(t_ns, (x,), (v,), (force,))
             plant.step(force, t, dt)
             self.samples_done = k + 1
@@ -267,6 +308,8 @@ class StageNode:
                 self.waiter.poll_services()
             if (k + 1) % progress_every == 0 or k + 1 == n:
                 print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
+            if self.peer_lost:
+                break
         return previous_state
 
     def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
@@ -292,6 +335,7 @@ class StageNode:
             "logger_holds": self.logger_holds,
             "logger_hold_s": self.logger_hold_s,
             "interrupted": self.waiter.interrupted,
+            "peer_lost": self.peer_lost,
         }
 
     def close(self) -> None:
@@ -302,6 +346,8 @@ class StageNode:
 def _run(stage: StageNode) -> None:
     if stage.wait_for_subscribers():
         print(json.dumps({"summary": stage.run()}), flush=True)
+        if stage.peer_lost:
+            raise PipelineError(f"stage: {stage.peer_lost}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
