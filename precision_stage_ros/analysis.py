@@ -221,8 +221,9 @@ class Analysis:
     """Settled answered samples without a finite measured error (rejected by the
     supervisor: a bad encoder sample, a latched fault)."""
     missed_samples: int
-    """Stage samples whose applied force is not the controller's command for them
-    (no command in time: the stage applied 0 N)."""
+    """Stage samples whose applied force is not the controller's command for them:
+    no command came in time and the stage applied 0 N (where the late command was
+    0 N too, the log cannot tell, and the sample is not counted)."""
     faulted_samples: int
     """Answered samples with a fault flagged (rejected, or held at the safe force)."""
     undecodable: dict[str, int]
@@ -509,9 +510,9 @@ def format_analysis(a: Analysis) -> str:
         out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
     if a.missed_samples or a.faulted_samples:
         out.insert(-len(a.estimates) - 1,
-                   f"  samples the controller did not steer: {a.missed_samples} missed (no "
-                   f"command in time: the stage applied 0 N), {a.faulted_samples} faulted "
-                   f"(rejected, or held at the safe force)")
+                   f"  samples the controller did not steer: {a.missed_samples} missed (the "
+                   f"stage applied 0 N, not the command: none came in time), "
+                   f"{a.faulted_samples} faulted (rejected, or held at the safe force)")
     out.append("  spectral lines of the measured error:")
     for ln in a.lines:
         out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")

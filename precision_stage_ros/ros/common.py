@@ -184,6 +184,7 @@ class PeerWatch:
 
 
 SNAPSHOT_DISCOVERY_S = 2.0
+DISCOVERY_GRACE_S = 0.5
 
 
 def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
@@ -201,11 +202,15 @@ def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
     snapshots = PeerSnapshots(node)
     try:
         started = time.monotonic()
+        seen: set[str] = set()
         while True:
             snapshots.take_all()
             peers = set(publishers_of(node, peer_topic))
+            seen |= peers
             if not peers:
-                return  # nobody to agree with (yet): the peer checks when it comes
+                # Nobody (any more): check what the peers that came and went sent.
+                peers = {name for name in seen if name.lstrip("/") in snapshots.by_node}
+                break
             snapshotting = peers & set(publishers_of(node, PARAMETERS_TOPIC))
             missing = [name for name in snapshotting
                        if name.lstrip("/") not in snapshots.by_node]
@@ -236,7 +241,14 @@ def refuse_other_publishers(node: Node, waiter: SampleWaitSet, *, own: str, topi
     to ``timeout_s`` first: a SIGKILLed node stays listed until its lease ends."""
     from .parameters import publishers_of
 
-    deadline = time.monotonic() + timeout_s
+    started = time.monotonic()
+    deadline = started + timeout_s
+    # Endpoints of one participant are discovered one by one: look for a while
+    # before taking a single publisher for the only one.
+    while time.monotonic() - started < DISCOVERY_GRACE_S and not waiter.interrupted:
+        if len(publishers_of(node, topic)) > 1:
+            break
+        waiter.wait(20_000_000)
     while len(others := publishers_of(node, topic)) > 1:
         if time.monotonic() > deadline or waiter.interrupted:
             raise ConfigError(f"{own}: {topic} has {len(others)} publishers "

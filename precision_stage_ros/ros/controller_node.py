@@ -186,21 +186,25 @@ class ControllerNode:
                 need_cmd = as_int(self.values, "command_subscribers")
                 need_tel = as_int(self.values, "telemetry_subscribers")
                 timeout = as_float(self.values, "subscriber_timeout_s")
-                if not wait_until(lambda: self.command_pub.get_subscription_count() >= need_cmd
-                                  and self.estimates_pub.get_subscription_count() >= need_tel
-                                  and self.status_pub.get_subscription_count() >= need_tel,
-                                  timeout, waiter):
+                deadline = time.monotonic() + timeout
+                ready = (lambda: self.command_pub.get_subscription_count() >= need_cmd
+                         and self.estimates_pub.get_subscription_count() >= need_tel
+                         and self.status_pub.get_subscription_count() >= need_tel)
+                encoder = self.node.resolve_topic_name(ENCODER_TOPIC)
+                # The stage first, to agree on the shared parameters before we go on
+                # (a stage that disagrees refuses before it subscribes).
+                if wait_until(lambda: ready() or self.node.count_publishers(encoder) >= 1,
+                              timeout, waiter):
+                    check_shared_parameters(
+                        self.node, waiter, own="controller", own_values=self.values,
+                        peer="stage", peer_topic=ENCODER_TOPIC, timeout_s=timeout)
+                if not wait_until(ready, max(0.0, deadline - time.monotonic()), waiter):
                     if waiter.interrupted:
                         return False
                     raise PipelineError(
                         f"controller: subscribers did not appear within {timeout} s "
                         f"(controller/command has {self.command_pub.get_subscription_count()}"
                         f" of {need_cmd})")
-            if as_bool(self.values, "wait_for_subscribers"):
-                check_shared_parameters(
-                    self.node, waiter, own="controller", own_values=self.values, peer="stage",
-                    peer_topic=ENCODER_TOPIC, timeout_s=as_float(self.values,
-                                                                 "subscriber_timeout_s"))
             if waiter.interrupted:
                 return False
         finally:

@@ -132,16 +132,21 @@ class StageNode:
         need_encoder = as_int(self.values, "encoder_subscribers")
         need_state = as_int(self.values, "state_subscribers")
         timeout_s = as_float(self.values, "subscriber_timeout_s")
+        deadline = time.monotonic() + timeout_s
+        # The controller first, to agree on the shared parameters before it
+        # subscribes (a controller that disagrees refuses before it does).
+        if wait_until(lambda: self.command_sub.get_publisher_count() >= 1, timeout_s,
+                      self.waiter):
+            check_shared_parameters(self.node, self.waiter, own="stage",
+                                    own_values=self.values, peer="controller",
+                                    peer_topic=COMMAND_TOPIC, timeout_s=timeout_s)
         if wait_until(lambda: self.encoder_pub.get_subscription_count() >= need_encoder
                       and self.state_pub.get_subscription_count() >= need_state
                       and self.clock_pub.get_subscription_count() >= need_state
                       and self.command_sub.get_publisher_count() >= 1,
-                      timeout_s, self.waiter):
+                      max(0.0, deadline - time.monotonic()), self.waiter):
             refuse_other_publishers(self.node, self.waiter, own="stage", topic=ENCODER_TOPIC,
                                     timeout_s=as_float(self.values, "peer_timeout_s"))
-            check_shared_parameters(self.node, self.waiter, own="stage",
-                                    own_values=self.values, peer="controller",
-                                    peer_topic=COMMAND_TOPIC, timeout_s=timeout_s)
             return not self.waiter.interrupted
         if self.waiter.interrupted:
             return False

@@ -1,0 +1,197 @@
+"""Issue 11, points 1-3, end to end through the analysis: runs that do not hear
+each other, peers whose loss is noticed, and figures over all that happened.
+
+Each test makes the failure happen to real node processes and then checks what
+``analyze`` (or ``benchmark``) says of the run: a fault test is done when the
+report tells the truth, not when the nodes behave."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from precision_stage_ros.analysis import analyze, format_analysis  # noqa: E402
+from precision_stage_ros.cli import main  # noqa: E402
+from precision_stage_ros.mcap_log import read_log  # noqa: E402
+
+from .ros_helpers import Nodes, children_of  # noqa: E402
+
+QUICK = {"peer_timeout_s": 1.0, "finish_timeout_s": 3.0}
+
+
+@pytest.fixture
+def nodes():
+    n = Nodes()
+    yield n
+    n.cleanup()
+
+
+def _cli(*argv: str, **popen) -> subprocess.Popen:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    return subprocess.Popen([sys.executable, "-m", "precision_stage_ros.cli", *argv],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, **popen)
+
+
+# ---------------------------------------------------------------- 1. isolated runs
+
+
+def test_two_benchmarks_at_once_both_give_the_simulate_figures(tmp_path, capsys):
+    params = tmp_path / "short.yaml"
+    params.write_text("stage:\n  ros__parameters: {duration_s: 0.3}\n")
+    assert main(["simulate", "--params-file", str(params), "--mode", "fixed",
+                 "--settling-time", "0.1", "--json"]) == 0
+    expected = json.loads(capsys.readouterr().out)["fixed"]
+    runs = [_cli("benchmark", "--params-file", str(params), "--mode", "fixed", "--json",
+                 "--settling-time", "0.1", "--output-dir", str(tmp_path / name))
+            for name in ("a", "b")]
+    results = [run.communicate(timeout=300) for run in runs]
+    for run, (out, err) in zip(runs, results):
+        assert run.returncode == 0, err
+        got = json.loads(out)["fixed"]
+        assert got["samples"] == 3000 and got["missed_samples"] == 0
+        for key in ("rms_error_um", "peak_error_um", "max_force_n", "saturated_samples"):
+            assert got[key] == expected[key], key
+
+
+def test_a_second_stage_on_the_loop_is_refused_by_name(tmp_path, nodes):
+    nodes.start("logger", "logger", {"output_path": str(tmp_path / "run.mcap")})
+    nodes.start("controller", "controller")
+    nodes.start("stage", "stage", {"duration_s": 10.0}, stdout=subprocess.PIPE)
+    nodes.progress()
+    second = nodes.start("second", "stage", {"duration_s": 10.0, "peer_timeout_s": 1.0},
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert second.wait(timeout=60) == 2
+    err = second.stderr.read().decode()
+    assert "another stage shares this topic" in err and "/stage" in err, err
+    for proc in (nodes.procs["stage"], nodes.procs["controller"], nodes.procs["logger"]):
+        proc.send_signal(signal.SIGINT)
+    for proc in nodes.procs.values():
+        proc.wait(timeout=30)
+
+
+def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
+    log = tmp_path / "rates.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    controller = nodes.start("controller", "controller", {"sample_rate_hz": 5000.0},
+                             stderr=subprocess.PIPE)
+    stage = nodes.start("stage", "stage", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    for name, proc in (("stage", stage), ("controller", controller)):
+        assert proc.wait(timeout=60) == 2, name
+        err = proc.stderr.read().decode()
+        assert "sample_rate_hz: the controller has 5000.0, the stage 10000.0" in err, err
+    nodes.procs["logger"].send_signal(signal.SIGINT)
+    assert nodes.procs["logger"].wait(timeout=30) == 0
+
+
+# ------------------------------------------------------- 2. a lost peer is noticed
+
+
+def test_a_killed_stage_ends_the_run_and_analyze_says_it_was_cut_short(tmp_path, nodes,
+                                                                       capsys):
+    log = tmp_path / "lost.mcap"
+    logger = nodes.start("logger", "logger", {"output_path": str(log), "peer_timeout_s": 1.0},
+                         stderr=subprocess.PIPE)
+    controller = nodes.start("controller", "controller", QUICK, stderr=subprocess.PIPE)
+    nodes.start("stage", "stage", {"duration_s": 5.0}, stdout=subprocess.PIPE)
+    nodes.progress()
+    nodes.kill("stage")
+    # Both leave on their own, within the peer timeout (plus start-up slack).
+    assert controller.wait(timeout=30) == 1
+    assert "the stage stopped mid-run" in controller.stderr.read().decode()
+    assert logger.wait(timeout=30) == 1
+    assert "the log is marked as cut short" in logger.stderr.read().decode()
+
+    run = read_log(log)
+    assert run.complete  # the logger finished the file
+    assert run.run_record is not None and run.run_record.outcome == "stage_lost"
+    result = analyze(log)
+    assert result.cut_short
+    text = format_analysis(result)
+    assert "cut short" in text and "of the scenario's 50000 samples" in text
+    assert main(["replay", str(log)]) == 0
+    assert "the run was cut short" in capsys.readouterr().out
+
+
+def test_benchmark_reports_a_failing_stage_at_once(tmp_path):
+    params = tmp_path / "bad.yaml"
+    # The CLI's own check passes (no harmonics); rcl cannot type an empty list, so
+    # the stage node exits 2 at start: benchmark must say so at once, in its words.
+    params.write_text("stage:\n  ros__parameters: {duration_s: 0.3, ripple_sin_n: [], "
+                      "ripple_cos_n: []}\n")
+    started = time.monotonic()
+    run = _cli("benchmark", "--params-file", str(params), "--mode", "fixed",
+               "--output-dir", str(tmp_path / "out"))
+    out, err = run.communicate(timeout=120)
+    assert run.returncode == 2, err
+    assert "stage exited with code 2" in err and "ripple_sin_n" in err, err
+    assert time.monotonic() - started < 100  # not the 600 s run timeout
+
+
+def test_sigterm_to_benchmark_stops_every_node(tmp_path):
+    params = tmp_path / "long.yaml"
+    params.write_text("stage:\n  ros__parameters: {duration_s: 20.0}\n")
+    run = _cli("benchmark", "--params-file", str(params), "--mode", "fixed",
+               "--output-dir", str(tmp_path / "out"))
+    deadline = time.monotonic() + 120
+    while len(children := children_of(run.pid)) < 3 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert len(children) == 3
+    time.sleep(2.0)
+    run.send_signal(signal.SIGTERM)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 128 + signal.SIGTERM, err
+    assert "stopped by SIGTERM" in err
+    for pid in children:  # stopped by the benchmark, not orphaned
+        assert not Path(f"/proc/{pid}").exists() or \
+            Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z", pid
+
+
+# ------------------------------------------- 3. figures over what happened, all of it
+
+
+def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
+        tmp_path, nodes):
+    log = tmp_path / "stalled.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
+    stage = nodes.start("stage", "stage", {"duration_s": 2.0, "command_timeout_s": 0.2},
+                        stdout=subprocess.PIPE)
+    nodes.progress()
+    nodes.progress()
+    controller.send_signal(signal.SIGSTOP)
+    time.sleep(3.0)
+    controller.send_signal(signal.SIGCONT)
+    summary = [json.loads(line) for line in stage.stdout][-1]["summary"]
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=60) == 0, name
+    assert summary["missed_samples"] > 0
+    # The watchdog names the one that was late: the controller itself.
+    assert "the controller itself did not run" in controller.stderr.read().decode()
+
+    result = analyze(log)
+    assert not result.cut_short  # every sample of the stage is in the log
+    settled = int(np.count_nonzero(result.stage_time_s >= result.settling_time_s))
+    assert result.stage_samples == 20_000 and result.true_error_samples == settled
+    # After the latch the stage is held at 0 N: the true error is the measure of
+    # the run, and it is large; the measured figures say what they leave out.
+    assert result.faulted_samples > 0
+    assert result.true_rms_error_um > 100.0
+    assert result.measured_error_samples + result.rejected_samples \
+        + result.unanswered_samples == settled
+    text = format_analysis(result)
+    assert "rejected by the supervisor" in text
+    assert "samples the controller did not steer" in text
+    as_json = result.as_dict()
+    assert as_json["faulted_samples"] == result.faulted_samples
+    assert as_json["true_error_samples"] == settled
