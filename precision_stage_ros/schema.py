@@ -156,10 +156,12 @@ SUBSCRIBER_TIMEOUT = _d("subscriber_timeout_s", 60.0, "s", "How long to wait for
                         core=False)
 # The same in all three nodes: how long a peer may be gone mid-run.
 PEER_TIMEOUT = _d("peer_timeout_s", 5.0, "s (wall clock)", "Mid-run, how long a peer may be "
-                  "gone from the graph (the stage for the controller and the logger; the "
-                  "controller or the logger for the stage) before this node ends the run "
-                  "and leaves with exit code 1; the logger then marks the log as cut short.",
-                  read_only=True, minimum=0.0, min_exclusive=True, core=False)
+                  "silent or gone before this node ends the run and leaves with exit code 1: "
+                  "the controller and the logger when no encoder sample has come, the stage "
+                  "when no command has come or the logger has left the graph; the logger "
+                  "then marks the log as cut short. Keep it above the stage's "
+                  "command_timeout_s.", read_only=True, minimum=0.0, min_exclusive=True,
+                  core=False)
 
 # --- the stage (plant, encoder, disturbance, run length) ---------------------
 

@@ -22,6 +22,34 @@ def fastdds_shm_files() -> set[str]:
                                   "sem.fastdds_"))}
 
 
+def mapped_shm_files() -> set[str]:
+    """Shared-memory files some live process has mapped now (from /proc/*/maps)."""
+    out = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            maps = (entry / "maps").read_text()
+        except OSError:
+            continue
+        for line in maps.splitlines():
+            at = line.find("/dev/shm/")
+            if at >= 0:
+                out.add(line[at + len("/dev/shm/"):].split(" (deleted)")[0])
+    return out
+
+
+def ours(name: str, domain_id: int) -> bool:
+    """Whether a Fast DDS file can be this test's: port files are named after the
+    port, which belongs to one domain (7400 + 250 · domain + offset)."""
+    digits = "".join(ch for ch in name.split("port", 1)[1] if ch.isdigit()) \
+        if "port" in name else ""
+    if not digits:
+        return True  # a segment: named at random, judged by who maps it
+    first = 7400 + 250 * domain_id
+    return first <= int(digits) < first + 250
+
+
 def children_of(pid: int) -> list[int]:
     """PIDs whose parent is ``pid`` (from /proc; no process-name matching)."""
     out = []
@@ -74,7 +102,12 @@ class Nodes:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-        leftovers = fastdds_shm_files() - self.before
+        # Only this test's own leftovers: a file some live process still maps
+        # (another user's ROS process, this test process's own context) is not
+        # one, nor a port file of another domain.
+        domain_id = int(self.env["ROS_DOMAIN_ID"])
+        leftovers = {name for name in fastdds_shm_files() - self.before - mapped_shm_files()
+                     if ours(name, domain_id)}
         if self.killed:
             for name in leftovers:
                 (SHM / name).unlink(missing_ok=True)

@@ -57,13 +57,17 @@ class Harness:
         env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
         # A logger records everything below, for the replay test at the end.
         self.log_path = log_path
+        # This process is the stage, and it pauses between samples as long as a test
+        # needs (a real stage sends one at least every command_timeout_s): the
+        # controller and the logger must not take a pause for a lost stage.
+        patient = {"peer_timeout_s": 600.0}
         self.logger = subprocess.Popen(node_command("logger", default_params_file(), {
-            "output_path": str(log_path)}), env=env, stderr=subprocess.PIPE)
+            "output_path": str(log_path), **patient}), env=env, stderr=subprocess.PIPE)
         self.proc = subprocess.Popen(node_command("controller", default_params_file(), {
             # This process and the logger: the controller subscribes to the encoder
             # only when both get its answers, so the log holds every one.
             "command_subscribers": 2, "telemetry_subscribers": 2,
-            "fault_latch_count": LATCH}), env=env, stderr=subprocess.PIPE)
+            "fault_latch_count": LATCH, **patient}), env=env, stderr=subprocess.PIPE)
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]),
                    signal_handler_options=SignalHandlerOptions.NO)

@@ -85,11 +85,20 @@ def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
     nodes.start("logger", "logger", {"output_path": str(log)})
     controller = nodes.start("controller", "controller", {"sample_rate_hz": 5000.0},
                              stderr=subprocess.PIPE)
-    stage = nodes.start("stage", "stage", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    stage = nodes.start("stage", "stage", {"subscriber_timeout_s": 15.0},
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    needle = "sample_rate_hz: the controller has 5000.0, the stage 10000.0"
+    codes, errors = {}, {}
     for name, proc in (("stage", stage), ("controller", controller)):
-        assert proc.wait(timeout=60) == 2, name
-        err = proc.stderr.read().decode()
-        assert "sample_rate_hz: the controller has 5000.0, the stage 10000.0" in err, err
+        codes[name] = proc.wait(timeout=60)
+        errors[name] = proc.stderr.read().decode()
+    # Each refuses once it sees the other; the one that sees it first leaves, and
+    # the other may then see nobody to disagree with (and gives up waiting for a
+    # peer). Either way the run never starts, and at least one says why.
+    refused = [name for name in codes if codes[name] == 2]
+    assert refused and all(needle in errors[name] for name in refused), (codes, errors)
+    assert set(codes.values()) <= {1, 2}, (codes, errors)
+    assert stage.stdout.read() == b""  # not a sample was run
     nodes.procs["logger"].send_signal(signal.SIGINT)
     assert nodes.procs["logger"].wait(timeout=30) == 0
 

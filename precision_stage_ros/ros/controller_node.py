@@ -283,6 +283,18 @@ class ControllerNode:
                     continue
                 t_ns = sample.stamp_ns
                 k = sample_index(t_ns, rate)
+                now = time.monotonic()
+                if now - last_ran_at > self.encoder_timeout_s and self.samples:
+                    # This sample waited in our queue while we did not run (SIGSTOP, a
+                    # starved CPU): our stall, not the encoder's.
+                    self.supervisor.watchdog_expired()
+                    self._watchdog_expired = True
+                    node.get_logger().error(
+                        f"watchdog ({self.encoder_timeout_s:g} s) after sample {self.samples}: "
+                        f"the controller itself did not run for {now - last_ran_at:.3g} s "
+                        f"(stopped, or starved of CPU); fault latched, safe force until "
+                        f"controller/reset_fault")
+                last_ran_at = now
                 events = self.apply_pending(k)
                 position = sample.position[0] if sample.position else math.nan
                 out, fault, fault_count, latched = self.supervisor.step(k, position)
