@@ -22,16 +22,20 @@ def fastdds_shm_files() -> set[str]:
                                   "sem.fastdds_"))}
 
 
+def _per_process(name: str):
+    """(pid, text of /proc/PID/NAME) for every process whose file can be read now."""
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                yield int(entry.name), (entry / name).read_text()
+            except OSError:
+                continue
+
+
 def mapped_shm_files() -> set[str]:
     """Shared-memory files some live process has mapped now (from /proc/*/maps)."""
     out = set()
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            maps = (entry / "maps").read_text()
-        except OSError:
-            continue
+    for _pid, maps in _per_process("maps"):
         for line in maps.splitlines():
             at = line.find("/dev/shm/")
             if at >= 0:
@@ -52,19 +56,9 @@ def ours(name: str, domain_id: int) -> bool:
 
 def children_of(pid: int) -> list[int]:
     """PIDs whose parent is ``pid`` (from /proc; no process-name matching)."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        # Field 4 (after the parenthesised command) is the parent PID.
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == pid:
-            out.append(int(entry.name))
-    return out
+    # Field 4 of stat (after the parenthesised command) is the parent PID.
+    return [child for child, stat in _per_process("stat")
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid]
 
 
 def my_children() -> list[int]:
