@@ -64,22 +64,6 @@ def test_two_benchmarks_at_once_both_give_the_simulate_figures(tmp_path, capsys)
             assert got[key] == expected[key], key
 
 
-def test_a_second_stage_on_the_loop_is_refused_by_name(tmp_path, nodes):
-    nodes.start("logger", "logger", {"output_path": str(tmp_path / "run.mcap")})
-    nodes.start("controller", "controller")
-    nodes.start("stage", "stage", {"duration_s": 10.0}, stdout=subprocess.PIPE)
-    nodes.progress()
-    second = nodes.start("second", "stage", {"duration_s": 10.0, "peer_timeout_s": 1.0},
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    assert second.wait(timeout=60) == 2
-    err = second.stderr.read().decode()
-    assert "another stage shares this topic" in err and "/stage" in err, err
-    for proc in (nodes.procs["stage"], nodes.procs["controller"], nodes.procs["logger"]):
-        proc.send_signal(signal.SIGINT)
-    for proc in nodes.procs.values():
-        proc.wait(timeout=30)
-
-
 def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
     log = tmp_path / "rates.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})

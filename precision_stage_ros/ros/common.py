@@ -184,7 +184,7 @@ class PeerWatch:
 
 
 SNAPSHOT_DISCOVERY_S = 2.0
-DISCOVERY_GRACE_S = 0.5
+DISCOVERY_GRACE_S = 2.0
 
 
 def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
