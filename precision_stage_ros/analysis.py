@@ -5,6 +5,7 @@ Works on logs from the ROS logger and from ``simulate --mcap`` alike.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -99,11 +100,10 @@ def cut_short(run: LoggedRun, expected_samples: int) -> list[str]:
     return reasons
 
 
-def _parameters_at(run: LoggedRun, base: ControllerParams, events: Interventions,
-                   k: int) -> ControllerParams:
-    """The controller's parameters in effect at sample k (start values plus the
-    live changes that took effect at or before k)."""
-    changes = [c for c in events.change_list if c.sample <= k]
+def _parameters_at(run: LoggedRun, base: ControllerParams,
+                   changes: Sequence[ParameterChange]) -> ControllerParams:
+    """The controller's parameters after ``changes`` (live changes, in sample order)
+    took effect on top of its start values ``base``."""
     if not changes:
         return base
     from .params import as_values
@@ -114,51 +114,39 @@ def _parameters_at(run: LoggedRun, base: ControllerParams, events: Interventions
     return _controller_params(run, values)
 
 
-def true_error(run: LoggedRun, scenario: Scenario, status: JointStateSeries,
-               events: Interventions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_k, x_k − q_d(t_k), applied force) for every stage sample in the log.
+def true_error(run: LoggedRun, scenario: Scenario, state: JointStateSeries,
+               status: JointStateSeries, answer: np.ndarray, answered: np.ndarray,
+               events: Interventions) -> tuple[np.ndarray, np.ndarray]:
+    """(t_k, x_k − q_d(t_k)) for every stage sample of ``state``.
 
-    The reference is what the controller used where it answered (controller/status
-    reference_m); where it did not (a missed sample, a stalled or restarted
-    controller), q_d(t_k) from the parameters in effect then. So the true error
-    covers every sample the stage ran, answered or not.
+    ``answer``/``answered``: for each stage sample, its controller/status message
+    (:func:`_at_stamp`). The reference is what the controller used where it
+    answered with one (reference_m); elsewhere (a missed or rejected sample, a
+    stalled or restarted controller), q_d(t_k) with the parameters in effect at k. So the true
+    error covers every sample the stage ran, answered or not.
     """
-    state = run.series.get(STATE)
-    if state is None or not len(state):
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    rate = scenario.controller.sample_rate_hz
-    ks = np.rint(state.stamp_ns * rate / 1e9).astype(np.int64)
+    dt_s = scenario.controller.dt_s
+    ks = np.rint(state.stamp_ns * scenario.controller.sample_rate_hz / 1e9).astype(np.int64)
     reference = np.full(len(state), math.nan)
-    first_stamps, first = np.unique(status.stamp_ns, return_index=True)
-    if first_stamps.size:
-        at = np.minimum(np.searchsorted(first_stamps, state.stamp_ns), first_stamps.size - 1)
-        answered = first_stamps[at] == state.stamp_ns
-        reference[answered] = status.column("reference_m")[first[at[answered]]]
+    reference[answered] = status.column("reference_m")[answer[answered]]
     from .reference import MultisineReference
 
-    cache: dict[int, Any] = {}
-    for i in np.flatnonzero(np.isnan(reference)).tolist():
+    changes = events.change_list
+    change_samples = [c.sample for c in changes]
+    # One reference per set of changes in effect (keyed by how many there are).
+    evaluators: dict[int, Any] = {}
+    # Also where it answered without one: a rejected or latched sample carries NaN.
+    for i in np.flatnonzero(~np.isfinite(reference)).tolist():
         k = int(ks[i])
-        params = _parameters_at(run, scenario.controller, events, k)
-        key = id(params)
-        evaluate = cache.get(key)
+        in_effect = bisect.bisect_right(change_samples, k)
+        evaluate = evaluators.get(in_effect)
         if evaluate is None:
-            evaluate = MultisineReference(amplitudes_m=params.reference_amplitudes_m,
-                                          frequencies_hz=params.reference_frequencies_hz
-                                          ).evaluate
-            cache[key] = evaluate
-        reference[i] = evaluate(k * scenario.controller.dt_s)[0]
-    return ks * scenario.controller.dt_s, state.position[:, 0] - reference, state.effort[:, 0]
-
-
-def _first_of_each_stamp(series: JointStateSeries,
-                         stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each stamp, the first message of ``series`` with it, and whether there is one."""
-    first_stamps, first = np.unique(series.stamp_ns, return_index=True)
-    if not first_stamps.size:
-        return np.zeros(stamps_ns.size, dtype=np.intp), np.zeros(stamps_ns.size, dtype=bool)
-    at = np.minimum(np.searchsorted(first_stamps, stamps_ns), first_stamps.size - 1)
-    return first[at], first_stamps[at] == stamps_ns
+            params = _parameters_at(run, scenario.controller, changes[:in_effect])
+            evaluate = evaluators[in_effect] = MultisineReference(
+                amplitudes_m=params.reference_amplitudes_m,
+                frequencies_hz=params.reference_frequencies_hz).evaluate
+        reference[i] = evaluate(k * dt_s)[0]
+    return ks * dt_s, state.position[:, 0] - reference
 
 
 def spans(time_s: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
@@ -251,7 +239,7 @@ class Analysis:
             "log": str(self.path), "namespace": self.namespace, "mode": self.mode,
             "samples": self.samples, "expected_samples": self.expected_samples,
             "stage_samples": self.stage_samples,
-            "complete": self.complete and not self.cut_short, "cut_short": self.cut_short,
+            "complete": not self.cut_short, "cut_short": self.cut_short,
             "settling_time_s": self.settling_time_s,
             "true_error_samples": self.true_error_samples,
             "measured_error_samples": self.measured_error_samples,
@@ -295,15 +283,21 @@ def _line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
 
 def _at_stamp(series: JointStateSeries,
               stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each stamp, the index of the message of ``series`` with that stamp, and
-    whether there is one: a lookup in a topic the stage publishes once per sample,
-    in stamp order (stage/state: the true state at t_k, however often t_k was
-    answered). One-to-one pairing of messages is :func:`pair_by_stamp`."""
+    """For each stamp, the index of the first message of ``series`` with that stamp,
+    and whether there is one: a lookup (stage/state: the true state at t_k, however
+    often t_k was answered; controller/status: the answer to t_k, if any). One-to-
+    one pairing of messages is :func:`pair_by_stamp`."""
     if not len(series):
         return (np.zeros(stamps_ns.size, dtype=np.intp),
                 np.zeros(stamps_ns.size, dtype=bool))
-    at = np.minimum(np.searchsorted(series.stamp_ns, stamps_ns), len(series) - 1)
-    return at, series.stamp_ns[at] == stamps_ns
+    keys = series.stamp_ns
+    if keys.size > 1 and not (np.diff(keys) > 0).all():
+        # Stamps repeat or go back (a duplicated, out-of-order or re-answered sample).
+        keys, first = np.unique(keys, return_index=True)
+    else:
+        first = np.arange(keys.size, dtype=np.intp)
+    at = np.minimum(np.searchsorted(keys, stamps_ns), keys.size - 1)
+    return first[at], keys[at] == stamps_ns
 
 
 def pair_by_stamp(a_ns: np.ndarray, b_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -375,26 +369,26 @@ def analyze_run(run: LoggedRun, *,
     # The true-error figures cover every sample the stage ran, answered or not: a
     # stalled controller's samples count (at 0 N they are the worst ones).
     events = logged_interventions(run, sample_rate_hz=ctrl.sample_rate_hz)
-    stage_t, stage_e, applied = true_error(run, scenario, status, events)
-    if stage_t.size:
-        true = tracking_metrics(time_s=stage_t, error_m=stage_e, force_n=applied,
-                                saturated=np.zeros(stage_t.size, dtype=bool),
-                                settling_time_s=settling_time_s)
-    else:  # no stage in the log (a controller driven by hand): the answered samples
-        true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
-                                settling_time_s=settling_time_s)
     faulted = status.column("fault") != 0
     settled_status = t >= settling_time_s
     rejected = int(np.count_nonzero(settled_status & ~np.isfinite(e)))
     if state is not None and len(state):
-        _, has_answer = _first_of_each_stamp(status, state.stamp_ns)
+        answer, answered = _at_stamp(status, state.stamp_ns)
+        stage_t, stage_e = true_error(run, scenario, state, status, answer, answered, events)
+        applied = state.effort[:, 0]
+        true = tracking_metrics(time_s=stage_t, error_m=stage_e, force_n=applied,
+                                saturated=np.zeros(stage_t.size, dtype=bool),
+                                settling_time_s=settling_time_s)
         command = run.joint_states(COMMAND)
-        commanded, has_command = _first_of_each_stamp(command, state.stamp_ns)
+        commanded, has_command = _at_stamp(command, state.stamp_ns)
         missed = ~has_command | (command.effort[commanded, 0] != applied)
         settled_stage = stage_t >= settling_time_s
-        unanswered = int(np.count_nonzero(settled_stage & ~has_answer))
+        unanswered = int(np.count_nonzero(settled_stage & ~answered))
         true_samples = int(np.count_nonzero(settled_stage & np.isfinite(stage_e)))
-    else:
+    else:  # no stage in the log (a controller driven by hand): the answered samples
+        stage_t = stage_e = np.zeros(0)
+        true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
+                                settling_time_s=settling_time_s)
         missed = np.zeros(0, dtype=bool)
         unanswered = 0
         true_samples = int(np.count_nonzero(settled_status & np.isfinite(true_e)))
@@ -504,15 +498,14 @@ def format_analysis(a: Analysis) -> str:
         f"{a.true_error_samples})",
         f"  max |u| = {a.max_force_n:.3f} N, saturated {a.saturated_samples} samples "
         f"({100 * a.saturation_duty:.2f} %), frozen by the gate {a.frozen_samples}",
-        "  estimate                 final          true",
     ]
-    for name, value in a.estimates.items():
-        out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
     if a.missed_samples or a.faulted_samples:
-        out.insert(-len(a.estimates) - 1,
-                   f"  samples the controller did not steer: {a.missed_samples} missed (the "
+        out.append(f"  samples the controller did not steer: {a.missed_samples} missed (the "
                    f"stage applied 0 N, not the command: none came in time), "
                    f"{a.faulted_samples} faulted (rejected, or held at the safe force)")
+    out.append("  estimate                 final          true")
+    for name, value in a.estimates.items():
+        out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
     out.append("  spectral lines of the measured error:")
     for ln in a.lines:
         out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")
