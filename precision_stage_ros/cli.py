@@ -7,14 +7,14 @@ prints one ``error: ...`` line and exits 2, without a traceback.
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import signal
-from contextlib import contextmanager
 import csv
+import importlib.util
 import json
 import math
 import os
+import signal
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
@@ -25,10 +25,10 @@ from .errors import OutputError, PipelineError, PrecisionStageError
 from .files import open_output
 from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
                       format_metrics_line, tracking_metrics)
-from .topics import STATUS
 from .modes import ControlMode
 from .schema import SCHEMAS, markdown_table
 from .simulation import SimulationTrace, simulate
+from .topics import STATUS
 
 if TYPE_CHECKING:
     from .analysis import Analysis

@@ -164,17 +164,17 @@ class _Processes:
         self.procs[name] = proc
         return proc
 
-    def stderr_tail(self, name: str, lines: int = 5) -> str:
+    def _stderr_lines(self, name: str) -> list[str]:
         err = self.stderr[name]
         err.seek(0)
-        text = err.read().decode(errors="replace").strip().splitlines()
-        return " | ".join(text[-lines:])
+        return err.read().decode(errors="replace").strip().splitlines()
+
+    def stderr_tail(self, name: str, lines: int = 5) -> str:
+        return " | ".join(self._stderr_lines(name)[-lines:])
 
     def error_line(self, name: str) -> str:
         """The node's own ``error:`` line (its last), else the end of its stderr."""
-        err = self.stderr[name]
-        err.seek(0)
-        text = err.read().decode(errors="replace").strip().splitlines()
+        text = self._stderr_lines(name)
         errors = [line for line in text if line.startswith("error: ")]
         return errors[-1] if errors else " | ".join(text[-3:])
 

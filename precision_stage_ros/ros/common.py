@@ -183,7 +183,8 @@ class PeerWatch:
         return now - self.gone_since > self.timeout_s
 
 
-SNAPSHOT_DISCOVERY_S = 2.0
+# Endpoints of one participant are discovered one by one, so a node that sees a
+# peer's data topic may see its other endpoints a little later: how long to look.
 DISCOVERY_GRACE_S = 2.0
 
 
@@ -216,8 +217,8 @@ def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
                        if name.lstrip("/") not in snapshots.by_node]
             waited = time.monotonic() - started
             # A peer's snapshot publisher may be discovered a little after its data
-            # topic; past SNAPSHOT_DISCOVERY_S a peer without one publishes none.
-            if not missing and (snapshotting == peers or waited > SNAPSHOT_DISCOVERY_S):
+            # topic; past DISCOVERY_GRACE_S a peer without one publishes none.
+            if not missing and (snapshotting == peers or waited > DISCOVERY_GRACE_S):
                 peers = snapshotting
                 break
             if waited > timeout_s or waiter.interrupted:
@@ -243,8 +244,7 @@ def refuse_other_publishers(node: Node, waiter: SampleWaitSet, *, own: str, topi
 
     started = time.monotonic()
     deadline = started + timeout_s
-    # Endpoints of one participant are discovered one by one: look for a while
-    # before taking a single publisher for the only one.
+    # Look for a while before taking a single publisher for the only one.
     while time.monotonic() - started < DISCOVERY_GRACE_S and not waiter.interrupted:
         if len(publishers_of(node, topic)) > 1:
             break

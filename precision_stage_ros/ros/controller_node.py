@@ -162,6 +162,15 @@ class ControllerNode:
         self._watchdog_expired = False
         return events
 
+    def _latch_watchdog(self, late: str) -> None:
+        """The watchdog fired: latch the fault (reported with the next sample) and say
+        what was late, the encoder or this controller itself."""
+        self.supervisor.watchdog_expired()
+        self._watchdog_expired = True
+        self.node.get_logger().error(
+            f"watchdog ({self.encoder_timeout_s:g} s) after sample {self.samples}: {late}; "
+            "fault latched, safe force until controller/reset_fault")
+
     def _stage_holding(self) -> bool:
         """Whether the stage announced that it holds the run for the logger (back-
         pressure); looked at only when the watchdog would otherwise fire."""
@@ -259,14 +268,10 @@ class ControllerNode:
                 if self._stage_holding():
                     last_sample_at = now  # not a stall: see stage/paused
                     continue
-                self.supervisor.watchdog_expired()
-                self._watchdog_expired = True
-                late = (f"the controller itself did not run for {own_gap_s:.3g} s (stopped, "
-                        f"or starved of CPU)" if own_gap_s > self.encoder_timeout_s else
-                        f"no encoder sample for {now - last_sample_at:.3g} s")
-                node.get_logger().error(
-                    f"watchdog ({self.encoder_timeout_s:g} s) after sample {self.samples}: "
-                    f"{late}; fault latched, safe force until controller/reset_fault")
+                self._latch_watchdog(
+                    f"the controller itself did not run for {own_gap_s:.3g} s (stopped, or "
+                    f"starved of CPU)" if own_gap_s > self.encoder_timeout_s else
+                    f"no encoder sample for {now - last_sample_at:.3g} s")
                 last_sample_at = None  # reported once per stall
             idle = True
             if take(self.done_sub) is not None:
@@ -285,15 +290,10 @@ class ControllerNode:
                 k = sample_index(t_ns, rate)
                 now = time.monotonic()
                 if now - last_ran_at > self.encoder_timeout_s and self.samples:
-                    # This sample waited in our queue while we did not run (SIGSTOP, a
-                    # starved CPU): our stall, not the encoder's.
-                    self.supervisor.watchdog_expired()
-                    self._watchdog_expired = True
-                    node.get_logger().error(
-                        f"watchdog ({self.encoder_timeout_s:g} s) after sample {self.samples}: "
-                        f"the controller itself did not run for {now - last_ran_at:.3g} s "
-                        f"(stopped, or starved of CPU); fault latched, safe force until "
-                        f"controller/reset_fault")
+                    # This sample waited in our queue while we did not run: our stall.
+                    self._latch_watchdog(f"the controller itself did not run for "
+                                         f"{now - last_ran_at:.3g} s (stopped, or starved "
+                                         f"of CPU)")
                 last_ran_at = now
                 events = self.apply_pending(k)
                 position = sample.position[0] if sample.position else math.nan
@@ -323,7 +323,7 @@ class ControllerNode:
                         f"{out.force_n:g} N", throttle_duration_sec=1.0)
                 self.samples += 1
                 self.stage_watch.lost(True)
-                last_sample_at = time.monotonic()
+                last_sample_at = now
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:
                     waiter.poll_services()
