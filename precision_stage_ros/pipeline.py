@@ -69,6 +69,9 @@ class DomainLease:
                                 f"locks: {exc.strerror}") from None
         self._handle: IO[bytes] | None = None
         if domain_id is not None:
+            if not 0 <= domain_id <= BENCHMARK_DOMAINS.stop - 1:
+                raise ConfigError(f"--domain-id: value {domain_id} is not a ROS domain "
+                                  f"(0..{BENCHMARK_DOMAINS.stop - 1})")
             if not self._take(domain_id):
                 raise PipelineError(f"ROS domain {domain_id} is in use by another "
                                     "precision-stage benchmark on this machine")
@@ -184,12 +187,15 @@ class _Processes:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
         deadline = time.monotonic() + grace_s
-        for proc in self.procs.values():
+        for name, proc in self.procs.items():
             try:
                 proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+                # Said, not hidden: a SIGKILLed node leaves Fast DDS files in /dev/shm.
+                print(f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed",
+                      file=sys.stderr, flush=True)
 
     def close(self) -> None:
         for err in self.stderr.values():

@@ -44,12 +44,14 @@ def mapped_shm_files() -> set[str]:
 
 
 def ours(name: str, domain_id: int) -> bool:
-    """Whether a Fast DDS file can be this test's: port files are named after the
-    port, which belongs to one domain (7400 + 250 · domain + offset)."""
+    """Whether a Fast DDS file can be this test's. Port files of the domain's ports
+    (7400 + 250 · domain + offset) are; so are segments (named at random) and the
+    ports below 7400 that every participant on loopback opens (7000 + its index,
+    whatever its domain): those are judged by who maps them."""
     digits = "".join(ch for ch in name.split("port", 1)[1] if ch.isdigit()) \
         if "port" in name else ""
-    if not digits:
-        return True  # a segment: named at random, judged by who maps it
+    if not digits or int(digits) < 7400:
+        return True
     first = 7400 + 250 * domain_id
     return first <= int(digits) < first + 250
 
@@ -92,8 +94,10 @@ class Nodes:
         return json.loads(self.procs["stage"].stdout.readline())
 
     def cleanup(self) -> None:
-        for proc in self.procs.values():
+        still_running = []
+        for name, proc in self.procs.items():
             if proc.poll() is None:
+                still_running.append(name)
                 proc.kill()
                 proc.wait()
         # Only this test's own leftovers: a file some live process still maps
@@ -102,8 +106,11 @@ class Nodes:
         domain_id = int(self.env["ROS_DOMAIN_ID"])
         leftovers = {name for name in fastdds_shm_files() - self.before - mapped_shm_files()
                      if ours(name, domain_id)}
-        if self.killed:
+        if self.killed or still_running:
+            # SIGKILLed processes cannot remove their files: teardown does, so that
+            # a failed test does not leave them behind for every later run.
             for name in leftovers:
                 (SHM / name).unlink(missing_ok=True)
-        else:
-            assert leftovers == set()
+        # A node still running at teardown did not leave when it should have.
+        assert not still_running, f"still running at teardown, killed: {still_running}"
+        assert self.killed or leftovers == set(), sorted(leftovers)

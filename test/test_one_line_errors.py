@@ -124,3 +124,10 @@ def test_node_start_up_errors_are_one_line(tmp_path, ros_args, needle):
                           text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert needle in one_error_line(proc.stderr)
+
+
+def test_benchmark_refuses_a_domain_id_that_is_not_one(capsys):
+    pytest.importorskip("rclpy")
+    code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--domain-id", "400")
+    assert code == 2
+    assert "--domain-id: value 400 is not a ROS domain (0..232)" in one_error_line(err)

@@ -64,13 +64,88 @@ def test_two_benchmarks_at_once_both_give_the_simulate_figures(tmp_path, capsys)
             assert got[key] == expected[key], key
 
 
+def test_a_second_stage_on_the_loop_never_passes_for_one_run(tmp_path, nodes):
+    """Refused at start by name when the graph shows the first stage in time; else
+    the controller sees its samples come again and leaves, naming both, and the
+    run ends. Either way every node leaves, and analyze says the log is not one
+    whole run."""
+    log = tmp_path / "two.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log), "peer_timeout_s": 1.0})
+    controller = nodes.start("controller", "controller", {"peer_timeout_s": 1.0},
+                             stderr=subprocess.PIPE)
+    first = nodes.start("stage", "stage", {"duration_s": 10.0, "peer_timeout_s": 1.0},
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    nodes.progress()
+    second = nodes.start("second", "stage", {"duration_s": 10.0, "peer_timeout_s": 1.0},
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    code = second.wait(timeout=90)
+    err = second.stderr.read().decode()
+    if code == 2:  # refused at start
+        assert "another stage shares this topic" in err and "/stage" in err, err
+        others = (first, controller, nodes.procs["logger"])
+        for proc in others:
+            proc.send_signal(signal.SIGINT)
+        for proc in others:
+            assert proc.wait(timeout=30) == 0
+        return
+    # It ran: the controller named the two stages and left; both stages ended.
+    assert controller.wait(timeout=60) == 1
+    assert "another stage shares this topic" in controller.stderr.read().decode()
+    assert code == 1 and first.wait(timeout=60) == 1, err
+    nodes.procs["logger"].wait(timeout=60)
+    result = analyze(log)
+    assert result.cut_short, format_analysis(result)
+
+
+def test_a_killed_controller_ends_the_run_and_analyze_counts_it(tmp_path, nodes):
+    log = tmp_path / "no-controller.mcap"
+    logger = nodes.start("logger", "logger", {"output_path": str(log)})
+    nodes.start("controller", "controller")
+    stage = nodes.start("stage", "stage", {"duration_s": 5.0, "command_timeout_s": 0.05,
+                                           "peer_timeout_s": 1.0},
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    nodes.progress()
+    nodes.kill("controller")
+    assert stage.wait(timeout=60) == 1
+    assert "the controller stopped answering mid-run" in stage.stderr.read().decode()
+    assert logger.wait(timeout=60) == 0  # it recorded all the stage sent
+
+    result = analyze(log)
+    text = format_analysis(result)
+    # The stage ended the run early, and its last samples went unanswered at 0 N.
+    assert any("of the scenario's 50000 samples" in r for r in result.cut_short), text
+    assert result.missed_samples >= 1 and result.unanswered_samples >= 1
+    assert result.stage_samples == result.true_error_samples + int(
+        np.count_nonzero(result.stage_time_s < result.settling_time_s))
+    assert "not answered by the controller" in text
+
+
+def test_a_second_controller_ends_the_run_by_name(tmp_path, nodes):
+    log = tmp_path / "two-controllers.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    nodes.start("controller", "controller")
+    stage = nodes.start("stage", "stage", {"duration_s": 10.0}, stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE)
+    nodes.progress()
+    nodes.start("second", "controller")
+    assert stage.wait(timeout=90) == 1
+    err = stage.stderr.read().decode()
+    assert "answered twice" in err and "another controller shares this topic" in err, err
+    for name in ("controller", "second", "logger"):
+        assert nodes.procs[name].wait(timeout=60) in (0, 1), name
+    result = analyze(log)
+    assert result.cut_short, format_analysis(result)
+
+
 def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
     log = tmp_path / "rates.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
-    controller = nodes.start("controller", "controller", {"sample_rate_hz": 5000.0},
-                             stderr=subprocess.PIPE)
-    stage = nodes.start("stage", "stage", {"subscriber_timeout_s": 15.0},
-                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # Whichever gives up waiting for a peer does so well within the test's wait.
+    patience = {"subscriber_timeout_s": 15.0}
+    controller = nodes.start("controller", "controller", {"sample_rate_hz": 5000.0,
+                                                          **patience}, stderr=subprocess.PIPE)
+    stage = nodes.start("stage", "stage", patience, stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE)
     needle = "sample_rate_hz: the controller has 5000.0, the stage 10000.0"
     codes, errors = {}, {}
     for name, proc in (("stage", stage), ("controller", controller)):
@@ -145,6 +220,7 @@ def test_sigterm_to_benchmark_stops_every_node(tmp_path):
     _, err = run.communicate(timeout=60)
     assert run.returncode == 128 + signal.SIGTERM, err
     assert "stopped by SIGTERM" in err
+    assert "killed" not in err, err  # each node left on SIGINT, cleanly
     for pid in children:  # stopped by the benchmark, not orphaned
         assert not Path(f"/proc/{pid}").exists() or \
             Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z", pid
@@ -158,8 +234,11 @@ def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
     log = tmp_path / "stalled.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
-    stage = nodes.start("stage", "stage", {"duration_s": 2.0, "command_timeout_s": 0.2},
-                        stdout=subprocess.PIPE)
+    # After a 3 s SIGSTOP the answers came back up to ~5 s later here (the DDS
+    # transport recovering what was queued), so the stage's default 5 s peer
+    # timeout could end the run; this test is of a stall that the run survives.
+    stage = nodes.start("stage", "stage", {"duration_s": 2.0, "command_timeout_s": 0.2,
+                                           "peer_timeout_s": 30.0}, stdout=subprocess.PIPE)
     nodes.progress()
     nodes.progress()
     controller.send_signal(signal.SIGSTOP)

@@ -109,15 +109,17 @@ class StageNode:
         self.invalid_commands = 0
         self.samples_done = 0
         # Peers that vanish mid-run end it (after peer_timeout_s), rather than a run
-        # going on for ever unanswered or unrecorded. Seen at start when we waited.
+        # going on for ever unanswered or unrecorded. Seen at start when we waited for
+        # them: a controller that never answers one sample is lost too.
         waited = as_bool(values, "wait_for_subscribers")
         peer_timeout_s = as_float(values, "peer_timeout_s")
-        self.controller_watch = PeerWatch(peer_timeout_s)
+        self.controller_watch = PeerWatch(peer_timeout_s, seen=waited)
         self.logger_watch = PeerWatch(peer_timeout_s, seen=waited)
         self.needs_logger = waited and as_int(values, "state_subscribers") >= 1
         self.last_answered_ns = -1
         self.peer_lost = ""
-        """Why the run ended early: a peer that left ("" when none did)."""
+        """Why the run ended early: a peer that left, or a second controller answering
+        ("" when the run went to its end or was interrupted)."""
 
     def _accept(self, changes: dict[str, Any]) -> None:
         self.values = {**self.values, **changes}
