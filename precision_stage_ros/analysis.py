@@ -34,9 +34,11 @@ from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES, sample_in
 PHASE_BINS = 36
 
 
-def open_run(path: str | Path) -> LoggedRun:
-    """Read a log and check that it is one of ours, with a clear error if not."""
-    run = read_log(path)
+def open_run(path: str | Path, *, allow_damage: bool = False) -> LoggedRun:
+    """Read a log and check that it is one of ours, with a clear error if not.
+    A damaged log is refused (:class:`DamagedLog`) unless ``allow_damage``; then
+    its damaged parts are left out and ``damage`` names them."""
+    run = read_log(path, allow_damage=allow_damage)
     if ENCODER not in run.topics or run.counts.get(ENCODER, 0) == 0:
         ours = set(TYPES)
         foreign = sorted(t for t in run.topics if t not in ours and t not in (
@@ -76,10 +78,13 @@ def logged_scenario(run: LoggedRun) -> Scenario:
 
 
 def cut_short(run: LoggedRun, expected_samples: int) -> list[str]:
-    """Why this log is not the whole run of its scenario (empty when it is): the
-    file ends early, its writer says the run did not end well, or the stage's
+    """Why this log is not the whole run of its scenario (empty when it is): parts
+    of it are damaged and left out, the file ends early, its writer says the run did not end well, or the stage's
     per-sample topics hold another count than the scenario's samples."""
     reasons = []
+    lost = sum(1 for d in run.damage if d.lost)
+    if lost:
+        reasons.append(f"{lost} part(s) of the file are damaged (see the warnings)")
     if not run.complete:
         reasons.append(f"{run.problem}; read by scanning, up to the last whole chunk")
     record = run.run_record
@@ -216,6 +221,8 @@ class Analysis:
     """Answered samples with a fault flagged (rejected, or held at the safe force)."""
     undecodable: dict[str, int]
     """Messages per topic that do not decode, left out of the figures."""
+    damage: list[str]
+    """Parts of the file that fail their checksum, left out of the figures."""
     # Arrays for plots and CSV.
     time_s: np.ndarray = field(repr=False)
     error_m: np.ndarray = field(repr=False)
@@ -240,6 +247,7 @@ class Analysis:
             "samples": self.samples, "expected_samples": self.expected_samples,
             "stage_samples": self.stage_samples,
             "complete": not self.cut_short, "cut_short": self.cut_short,
+            "damage": self.damage,
             "settling_time_s": self.settling_time_s,
             "true_error_samples": self.true_error_samples,
             "measured_error_samples": self.measured_error_samples,
@@ -472,19 +480,24 @@ def analyze_run(run: LoggedRun, *,
         faulted_mask=faulted,
         undecodable={topic: len(series.undecodable) for topic, series in run.series.items()
                      if series.undecodable},
+        damage=[d.describe() for d in run.damage],
         time_s=t, error_m=e, true_error_m=true_e, force_n=u,
         estimate_history=estimate_history, frequency_hz=freq, amplitude_um=amplitude,
         cas_um=cas, phase_centres=centres, phase_error_um=phase_error)
 
 
-def analyze(path: str | Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
-    return analyze_run(open_run(path), settling_time_s=settling_time_s)
+def analyze(path: str | Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+            allow_damage: bool = False) -> Analysis:
+    return analyze_run(open_run(path, allow_damage=allow_damage),
+                       settling_time_s=settling_time_s)
 
 
 def format_analysis(a: Analysis) -> str:
     where = f"nodes in {a.namespace}, " if a.namespace else ""
     out = [f"{a.path} ({where}{a.mode}, {a.samples} samples, settled from "
            f"{a.settling_time_s:g} s)"]
+    for damage in a.damage:
+        out.append(f"  warning: damaged: {damage}")
     for reason in a.cut_short:
         out.append(f"  note: the run was cut short: {reason}")
     for topic, count in sorted(a.undecodable.items()):
@@ -701,6 +714,8 @@ def format_compare(analyses: Sequence[Analysis]) -> str:
                    f"{a.peak_error_um:8.3f} {a.true_rms_error_um:8.3f} {a.max_force_n:8.3f} "
                    f"{100 * a.saturation_duty:6.2f}" + ("  cut short" if a.cut_short else ""))
     for a in analyses:
+        for damage in a.damage:
+            out.append(f"warning: {a.path.name} is damaged: {damage}")
         for reason in a.cut_short:
             out.append(f"note: {a.path.name} was cut short: {reason}")
         if a.missed_samples or a.faulted_samples:

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 import numpy as np
 
 from .config import Scenario, load_scenario
-from .errors import OutputError, PipelineError, PrecisionStageError
+from .errors import DamagedLog, OutputError, PipelineError, PrecisionStageError
 from .files import open_output
 from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
                       format_metrics_line, tracking_metrics)
@@ -308,7 +308,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     )
 
     check_plot_destination(args.plot)
-    result = analyze(args.log, settling_time_s=given_settling_time(args))
+    result = analyze(args.log, settling_time_s=given_settling_time(args),
+                     allow_damage=args.skip_damaged)
+    warn_damage(result.path, result.damage)
     check_log_settling(args, result)
     if args.csv:
         write_analysis_csv(Path(args.csv), result)
@@ -319,6 +321,19 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.plot:
         plot_or_say_why(lambda: plot_analysis(Path(args.plot), result))
     return EXIT_OK
+
+
+def add_skip_damaged(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--skip-damaged", action="store_true",
+                        help="read a log some part of which fails its checksum, leaving "
+                        "that part out (named on stderr and in the report); without it "
+                        "such a log is refused")
+
+
+def warn_damage(path: Path, damage: Sequence[str]) -> None:
+    """On stderr, whatever the output format: the damaged parts of a log."""
+    for text in damage:
+        print(f"warning: log {str(path)!r} is damaged: {text}", file=sys.stderr)
 
 
 def plot_or_say_why(draw: Callable[[], None]) -> None:
@@ -347,8 +362,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import analyze, format_compare, plot_compare
 
     check_plot_destination(args.plot)
-    results = [analyze(path, settling_time_s=given_settling_time(args)) for path in args.logs]
+    results = [analyze(path, settling_time_s=given_settling_time(args),
+                       allow_damage=args.skip_damaged) for path in args.logs]
     for result in results:
+        warn_damage(result.path, result.damage)
         check_log_settling(args, result)
     if args.json:
         print_json([r.as_dict() for r in results])
@@ -369,10 +386,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
         what_if,
     )
 
-    run = open_run(args.log)
+    run = open_run(args.log, allow_damage=args.skip_damaged)
+    damage = [d.describe() for d in run.damage]
+    warn_damage(run.path, damage)
     short = cut_short(run, logged_scenario(run).stage.samples)
     replay = replay_controller(run)
     out: dict[str, object] = {
+        "damage": damage,
         "cut_short": short,
         "samples": replay.samples,
         "max_command_difference_n": replay.max_command_difference_n,
@@ -487,6 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ana = sub.add_parser("analyze", help="metrics, spectra and estimates from an MCAP log")
     ana.add_argument("log", metavar="LOG.mcap")
+    add_skip_damaged(ana)
     add_settling_time(ana, "RMS/peak/spectrum")
     ana.add_argument("--json", action="store_true")
     ana.add_argument("--csv", metavar="F", help="write the per-sample series to a CSV file")
@@ -495,6 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     cmp_ = sub.add_parser("compare", help="several logs side by side")
     cmp_.add_argument("logs", metavar="LOG.mcap", nargs="+")
+    add_skip_damaged(cmp_)
     add_settling_time(cmp_, "RMS/peak")
     cmp_.add_argument("--json", action="store_true")
     cmp_.add_argument("--plot", metavar="F.png", help="overlay plot (needs matplotlib)")
@@ -502,6 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("replay", help="re-run the controller on a log; what-if re-runs")
     rep.add_argument("log", metavar="LOG.mcap")
+    add_skip_damaged(rep)
     rep.add_argument("--set", action="append", default=[], metavar="NODE.NAME=VALUE",
                      help="re-run the closed loop from the logged scenario with this change "
                      "(repeatable), e.g. --set controller.ks_n_s_per_m=70.0")
@@ -538,6 +561,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
+    except DamagedLog as exc:
+        hint = ("; --skip-damaged reads the rest, leaving the damaged part out"
+                if getattr(args, "skip_damaged", True) is False else "")
+        print(f"error: {exc}{hint}", file=sys.stderr)
+        return EXIT_USAGE
     except PrecisionStageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE

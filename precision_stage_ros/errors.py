@@ -7,6 +7,8 @@ value, so the CLI can print them on one line without a traceback.
 
 from __future__ import annotations
 
+from typing import Protocol, Sequence
+
 
 class PrecisionStageError(Exception):
     """Base class of every error this package raises on purpose."""
@@ -18,6 +20,20 @@ class ConfigError(PrecisionStageError):
 
 class LogError(PrecisionStageError):
     """An MCAP log cannot be written or read as this package expects."""
+
+
+class _Described(Protocol):
+    def describe(self) -> str: ...
+
+
+class DamagedLog(LogError):
+    """A log part of which fails its checksum: named, never read as another run."""
+
+    def __init__(self, path: object, damage: Sequence[_Described]):
+        self.path = path
+        self.damage = tuple(damage)
+        more = f" (and {len(damage) - 1} more damaged part(s))" if len(damage) > 1 else ""
+        super().__init__(f"log {str(path)!r} is damaged: {damage[0].describe()}{more}")
 
 
 class PipelineError(PrecisionStageError):

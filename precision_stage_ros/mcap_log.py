@@ -24,7 +24,8 @@ from .cdr import (
     decode_parameter_event,
     joint_state_layout,
 )
-from .errors import LogError
+from .errors import DamagedLog, LogError
+from .mcap_reader import Damage, McapReader
 from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition
 from .topics import PARAMETERS_TOPIC, namespace_of
@@ -264,6 +265,10 @@ class LoggedRun:
     complete: bool = True
     """False when the file ended early (no summary): it was read up to its last whole chunk."""
     problem: str = ""
+    damage: list[Damage] = field(default_factory=list)
+    """Parts of the file that are damaged: those ``lost`` (read with ``allow_damage``)
+    are left out of ``series`` and ``counts``; the others (an index, the summary)
+    lost nothing."""
 
     @property
     def run_record(self) -> RunRecord | None:
@@ -350,85 +355,73 @@ def _joint_states(datas: list[bytes]) -> JointStateSeries:
         effort=_stack([r.effort for r in records]), undecodable=tuple(undecodable))
 
 
-def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> LoggedRun:
-    """Read a log by scanning it front to back.
+def _relative(topic: str) -> tuple[str, str | None]:
+    """(topic keyed without the namespace of our nodes, that namespace or None)."""
+    ns = namespace_of(topic)
+    return (topic[len(ns):] if ns else topic), ns
 
-    A scan needs no summary, so a file whose writer was killed reads up to its
-    last whole chunk (``complete`` is then False and ``problem`` says why).
+
+def read_log(path: str | Path, *, topics: Iterable[str] | None = None,
+             allow_damage: bool = False) -> LoggedRun:
+    """Read a log, every checksum checked (:mod:`precision_stage_ros.mcap_reader`).
+
+    A file whose writer was killed has no summary; it is scanned and reads up to
+    its last whole chunk (``complete`` is then False and ``problem`` says why).
+    A part whose checksum disagrees raises :class:`DamagedLog`, naming it, unless
+    ``allow_damage``: then its messages are left out and ``damage`` lists it.
     """
-    from mcap.exceptions import InvalidMagic, McapError
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-
     path = Path(path)
     wanted = None if topics is None else set(topics)
     run = LoggedRun(path=path, complete=False)
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    data: dict[int, list[bytes]] = {}
-    parameters_channel = -1
-    metadata: dict[str, dict[str, str]] = {}
+    kept: dict[int, list[bytes]] = {}  # channel id → messages, of the JointStates wanted
+    counted: dict[int, int] = {}  # channel id → messages, of the other channels
+    events: list[bytes] = []
+    with McapReader(path) as reader:
+        for channel, _, payload in reader.messages():
+            bucket = kept.get(channel.id)
+            if bucket is None and channel.id not in counted:
+                schema = reader.schemas.get(channel.schema_id)
+                topic = _relative(channel.topic)[0]
+                if (schema is not None and schema.name == JOINT_STATE
+                        and (wanted is None or topic in wanted)):
+                    bucket = kept[channel.id] = []
+                else:
+                    counted[channel.id] = 0
+            if bucket is not None:
+                bucket.append(payload)
+            else:
+                counted[channel.id] += 1
+                if _relative(channel.topic)[0] == PARAMETERS_TOPIC:
+                    events.append(payload)
+        channels = dict(reader.channels)
+        schemas = {i: s.name for i, s in reader.schemas.items()}
+        metadata = dict(reader.metadata)
+        run.complete = reader.reached_data_end and not reader.problem
+        run.problem = reader.problem
+        run.damage = list(reader.damage)
+    if not channels and (run.problem or run.damage):
+        why = run.problem or run.damage[0].describe()
+        raise LogError(f"{str(path)!r} is not a readable MCAP file: {why}")
+    lost = [d for d in run.damage if d.lost]
+    if lost and not allow_damage:
+        raise DamagedLog(path, lost)
     namespace: str | None = None
-    try:
-        handle = path.open("rb")
-    except OSError as exc:
-        raise LogError(f"cannot read log {str(path)!r}: {exc.strerror}") from None
-    with handle:
-        reader = StreamReader(handle, skip_magic=False, emit_chunks=False)
+    for channel in channels.values():
+        topic, ns = _relative(channel.topic)
+        if ns is not None:  # one of our topics: keyed without the namespace
+            if namespace is None:
+                namespace = ns
+            elif ns != namespace:
+                raise LogError(f"log {str(path)!r} holds the topics of nodes in two "
+                               f"namespaces ({namespace or '/'} and {ns or '/'})")
+        run.topics.setdefault(topic, schemas.get(channel.schema_id, ""))
+        run.counts[topic] = (run.counts.get(topic, 0) + counted.get(channel.id, 0)
+                             + len(kept.get(channel.id, ())))
+    for payload in events:
         try:
-            for record in reader.records:
-                if isinstance(record, Message):
-                    bucket = data.get(record.channel_id)
-                    if bucket is not None:
-                        bucket.append(record.data)
-                    elif record.channel_id in channels:
-                        run.counts[channels[record.channel_id][0]] += 1
-                        if record.channel_id == parameters_channel:
-                            try:
-                                run.parameter_events.append(
-                                    decode_parameter_event(record.data))
-                            except LogError:  # recorded as it came; the rest still reads
-                                run.undecodable_parameter_events += 1
-                elif isinstance(record, Channel):
-                    if record.id in channels:
-                        continue  # repeated in the summary section
-                    type_name = schemas.get(record.schema_id, "")
-                    topic = record.topic
-                    ns = namespace_of(topic)
-                    if ns is not None:  # one of our namespaced topics: keyed without it
-                        if namespace is None:
-                            namespace = ns
-                        elif ns != namespace:
-                            raise LogError(f"log {str(path)!r} holds the topics of nodes in "
-                                           f"two namespaces ({namespace or '/'} and "
-                                           f"{ns or '/'})")
-                        topic = topic[len(ns):]
-                    channels[record.id] = (topic, type_name)
-                    run.topics[topic] = type_name
-                    run.counts.setdefault(topic, 0)
-                    if type_name == JOINT_STATE and (wanted is None or topic in wanted):
-                        data[record.id] = []
-                    elif topic == PARAMETERS_TOPIC:
-                        parameters_channel = record.id
-                elif isinstance(record, Schema):
-                    schemas[record.id] = record.name
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    run.complete = True
-        except LogError:
-            raise
-        except InvalidMagic:
-            raise LogError(f"{str(path)!r} is not an MCAP file") from None
-        except (McapError, EOFError, ValueError, struct.error, OSError) as exc:
-            if not channels:
-                raise LogError(f"{str(path)!r} is not a readable MCAP file: "
-                               f"{exc or type(exc).__name__}") from None
-            run.problem = f"the file ends early ({exc or type(exc).__name__})"
-        except Exception as exc:  # zstd/lz4 errors on a cut chunk have their own types
-            if not channels or "compress" not in type(exc).__module__ + str(exc).lower():
-                raise LogError(f"{str(path)!r} is not a readable MCAP file: {exc}") from None
-            run.problem = f"the file ends early ({exc})"
+            run.parameter_events.append(decode_parameter_event(payload))
+        except LogError:  # recorded as it came; the rest still reads
+            run.undecodable_parameter_events += 1
     if not run.complete and not run.problem:
         run.problem = "the file has no footer"
     # Parameter records are named after the node ("axis1/controller"): metadata
@@ -437,9 +430,8 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None) -> Logged
     prefix = run.namespace.lstrip("/") + "/" if run.namespace else ""
     for name, values in metadata.items():
         run.metadata[name[len(prefix):] if prefix and name.startswith(prefix) else name] = values
-    for channel_id, datas in data.items():
-        topic = channels[channel_id][0]
-        run.counts[topic] += len(datas)
+    for channel_id, datas in kept.items():
+        topic = _relative(channels[channel_id].topic)[0]
         if datas:
             run.series[topic] = _joint_states(datas)
     return run

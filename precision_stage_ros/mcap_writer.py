@@ -9,9 +9,10 @@ and keeps the per-channel message index in ``array``\\ s.
 It writes what the MCAP specification calls a chunked, indexed file: header;
 schema, channel and metadata records in the data section (outside chunks, so a
 file cut short keeps every channel definition); chunks, each followed by its
-message indexes; data end; a summary with the schemas, channels, statistics,
-chunk and metadata indexes and the summary offsets; the footer with its CRC.
-Schemas and channels are written once registered, before any message of theirs.
+message indexes; data end, with the CRC of every byte before it; a summary with
+the schemas, channels, statistics, chunk and metadata indexes and the summary
+offsets; the footer with its CRC. Schemas and channels are written once
+registered, before any message of theirs.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ class ChunkedMcapWriter:
         self._compression = compression
         self._compress = _compressor(compression)
         self._position = 0
+        self._crc = 0  # of every byte written so far: the data section's CRC at DataEnd
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
@@ -87,6 +89,7 @@ class ChunkedMcapWriter:
     def _write(self, data: bytes) -> None:
         self._out.write(data)
         self._position += len(data)
+        self._crc = zlib.crc32(data, self._crc)
 
     def start(self, profile: str, library: str) -> None:
         self._write(MAGIC + _record(HEADER, _string(profile) + _string(library)))
@@ -178,7 +181,7 @@ class ChunkedMcapWriter:
 
     def finish(self) -> None:
         self._finish_chunk()
-        self._write(_record(DATA_END, struct.pack("<I", 0)))  # no data-section CRC
+        self._write(_record(DATA_END, struct.pack("<I", self._crc)))
         summary_start = self._position
         summary = bytearray()
         offsets = bytearray()

@@ -35,11 +35,11 @@ _DONE_QOS = QosDescription(history="keep_last", depth=1, durability="transient_l
 
 
 def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace, *,
-                         overwrite: bool = False) -> None:
+                         overwrite: bool = False, chunk_size_bytes: int = 1 << 20) -> None:
     """``trace`` must have been recorded with ``record_estimates=True``. An existing
     file is refused unless ``overwrite``, as the logger node does."""
     assert trace.estimates is not None
-    writer = McapLogWriter(path, overwrite=overwrite)
+    writer = McapLogWriter(path, overwrite=overwrite, chunk_size_bytes=chunk_size_bytes)
     outcome = RunRecord(outcome="interrupted", expected_samples=None,
                         reason="the offline writer failed before the end")
     try:
