@@ -38,7 +38,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "precision-stage = precision_stage_ros.cli:main",
+            "precision-stage = precision_stage_ros.app.cli:main",
             "stage_node = precision_stage_ros.ros.stage_node:main",
             "controller_node = precision_stage_ros.ros.controller_node:main",
             "logger_node = precision_stage_ros.ros.logger_node:main",

@@ -45,9 +45,9 @@ def in_process_times(program: Path, repeat: int) -> tuple[float, float]:
     """Best simulation-only time of both modes: ours and the lesson's."""
     import importlib.util
 
-    from precision_stage_ros.config import load_scenario
-    from precision_stage_ros.modes import ControlMode
-    from precision_stage_ros.simulation import simulate
+    from precision_stage_ros.evaluate.simulation import simulate
+    from precision_stage_ros.params.config import load_scenario
+    from precision_stage_ros.params.modes import ControlMode
 
     spec = importlib.util.spec_from_file_location("lesson_reference", program)
     assert spec is not None and spec.loader is not None
@@ -79,7 +79,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         if not args.lesson.exists():
-            ours, _ = best_time([sys.executable, "-m", "precision_stage_ros.cli", "simulate",
+            ours, _ = best_time([sys.executable, "-m", "precision_stage_ros.app.cli", "simulate",
                                  "--mode", "both"], Path(tmp), args.repeat)
             print(f"precision-stage simulate --mode both: {ours:.3f} s (best of {args.repeat})")
             print(f"lesson not found at {args.lesson}; no speed-up computed")
@@ -89,7 +89,7 @@ def main() -> int:
         ours = ref = float("inf")
         ours_out = ref_out = ""
         for _ in range(args.repeat):
-            t, ours_out = best_time([sys.executable, "-m", "precision_stage_ros.cli",
+            t, ours_out = best_time([sys.executable, "-m", "precision_stage_ros.app.cli",
                                      "simulate", "--mode", "both"], Path(tmp), 1)
             ours = min(ours, t)
             t, ref_out = best_time([sys.executable, str(program)], Path(tmp), 1)

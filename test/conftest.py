@@ -39,6 +39,6 @@ def reference_data() -> dict:
 
 @pytest.fixture(scope="session")
 def benchmark_scenario():
-    from precision_stage_ros.config import load_scenario
+    from precision_stage_ros.params.config import load_scenario
 
     return load_scenario(BENCHMARK_YAML)

@@ -7,8 +7,8 @@ import os
 import subprocess
 from pathlib import Path
 
-from precision_stage_ros.config import default_params_file
-from precision_stage_ros.pipeline import loopback_env, node_command
+from precision_stage_ros.app.pipeline import loopback_env, node_command
+from precision_stage_ros.params.config import default_params_file
 
 SHM = Path("/dev/shm")
 

@@ -10,10 +10,9 @@ import sys
 import textwrap
 
 import pytest
-
-from precision_stage_ros.cli import main
-from precision_stage_ros.metrics import format_metrics_line
-from precision_stage_ros.modes import ControlMode
+from precision_stage_ros.app.cli import main
+from precision_stage_ros.model.metrics import format_metrics_line
+from precision_stage_ros.params.modes import ControlMode
 
 
 def run(capsys, *argv):
@@ -118,7 +117,7 @@ def test_malformed_file(capsys, tmp_path, text):
 
 def test_console_script_has_no_traceback(tmp_path):
     path = _params(tmp_path, "mass_kg: -1.0\n")
-    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.cli", "simulate",
+    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.app.cli", "simulate",
                            "--params-file", str(path)], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
@@ -127,7 +126,7 @@ def test_console_script_has_no_traceback(tmp_path):
 
 
 def test_format_matches_reference_program():
-    from precision_stage_ros.metrics import TrackingMetrics
+    from precision_stage_ros.model.metrics import TrackingMetrics
 
     m = TrackingMetrics(rms_error_um=6.55, peak_error_um=22.414, max_force_n=2.124,
                         saturated_samples=0, samples=1)
@@ -182,7 +181,7 @@ def test_a_run_shorter_than_the_default_settling_time_is_measured_as_nothing(cap
 ])
 def test_node_keys_as_rcl_reads_them(capsys, tmp_path, stage_key, controller_key):
     """A params file written for nodes in a namespace is the same scenario."""
-    from precision_stage_ros.config import load_scenario
+    from precision_stage_ros.params.config import load_scenario
 
     path = tmp_path / "ns.yaml"
     path.write_text(f"{stage_key}:\n  ros__parameters:\n    duration_s: 0.5\n"

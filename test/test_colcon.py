@@ -84,7 +84,7 @@ def test_launch_file_names_what_is_installed(workspace, monkeypatch):
     import runpy
     import types
 
-    from precision_stage_ros.schema import SCHEMAS, ROS_BUILTIN_PARAMETERS
+    from precision_stage_ros.params.schema import ROS_BUILTIN_PARAMETERS, SCHEMAS
 
     class Recorded:
         def __init__(self, *args, **kwargs):

@@ -6,9 +6,8 @@ import math
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from precision_stage_ros.controller import AdaptiveController
-from precision_stage_ros.params import controller_params_from_values
+from precision_stage_ros.model.controller import AdaptiveController
+from precision_stage_ros.params.values import controller_params_from_values
 
 positions = st.lists(st.floats(min_value=-1.0, max_value=1.0, allow_nan=False),
                      min_size=1, max_size=200)

@@ -7,14 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from precision_stage_ros.controller import AdaptiveController
-from precision_stage_ros.encoder import Encoder, quantize
-from precision_stage_ros.modes import ControlMode
-from precision_stage_ros.params import controller_params_from_values, estimate_names
-from precision_stage_ros.reference import MultisineReference
-from precision_stage_ros.regressor import Regressor
-from precision_stage_ros.velocity_filter import VelocityFilter
+from precision_stage_ros.model.controller import AdaptiveController
+from precision_stage_ros.model.encoder import Encoder, quantize
+from precision_stage_ros.model.reference import MultisineReference
+from precision_stage_ros.model.regressor import Regressor
+from precision_stage_ros.model.velocity_filter import VelocityFilter
+from precision_stage_ros.params.modes import ControlMode
+from precision_stage_ros.params.values import controller_params_from_values, estimate_names
 
 
 class TestQuantisation:

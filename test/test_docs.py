@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from precision_stage_ros.schema import SCHEMAS, markdown_table
+from precision_stage_ros.params.schema import SCHEMAS, markdown_table
 
 from .conftest import REPO
 

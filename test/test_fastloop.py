@@ -6,10 +6,9 @@ from array import array
 
 import numpy as np
 import pytest
-
-from precision_stage_ros import simulation
-from precision_stage_ros.config import load_scenario
-from precision_stage_ros.fastloop import NeedsSupervision, compile_closed_loop
+from precision_stage_ros.evaluate import simulation
+from precision_stage_ros.evaluate.loop import NeedsSupervision, compile_closed_loop
+from precision_stage_ros.params.config import load_scenario
 
 FIELDS = ("time_s", "reference_m", "measured_position_m", "true_position_m",
           "true_velocity_m_per_s", "error_m", "force_n", "unsaturated_force_n",

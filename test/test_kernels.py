@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from precision_stage_ros.kernels import make_dot_energy, make_multisine, make_update
+from precision_stage_ros.model.kernels import make_dot_energy, make_multisine, make_update
 
 
 @pytest.mark.parametrize("n", [4, 6, 8, 10])

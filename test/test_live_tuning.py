@@ -18,6 +18,22 @@ from dataclasses import replace
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from precision_stage_ros.app.pipeline import loopback_env, node_command  # noqa: E402
+from precision_stage_ros.io.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
+from precision_stage_ros.io.topics import (  # noqa: E402
+    PARAMETERS_TOPIC,
+    STATUS_FIELDS,
+    sample_time_ns,
+)
+from precision_stage_ros.model.safety import Fault, SupervisedController  # noqa: E402
+from precision_stage_ros.params.config import default_params_file, load_scenario  # noqa: E402
+from precision_stage_ros.params.schema import STAGE_SCHEMA  # noqa: E402
+from precision_stage_ros.ros.common import DATA_QOS  # noqa: E402
+from precision_stage_ros.ros.parameters import (  # noqa: E402
+    SNAPSHOT_QOS,
+    declare_schema,
+    publish_snapshot,
+)
 from rcl_interfaces.msg import ParameterEvent  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -25,23 +41,6 @@ from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-
-from precision_stage_ros.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
-from precision_stage_ros.config import default_params_file, load_scenario  # noqa: E402
-from precision_stage_ros.pipeline import loopback_env, node_command  # noqa: E402
-from precision_stage_ros.ros.common import DATA_QOS  # noqa: E402
-from precision_stage_ros.ros.parameters import (  # noqa: E402
-    SNAPSHOT_QOS,
-    declare_schema,
-    publish_snapshot,
-)
-from precision_stage_ros.schema import STAGE_SCHEMA  # noqa: E402
-from precision_stage_ros.safety import Fault, SupervisedController  # noqa: E402
-from precision_stage_ros.topics import (  # noqa: E402
-    PARAMETERS_TOPIC,
-    STATUS_FIELDS,
-    sample_time_ns,
-)
 
 from .ros_helpers import fastdds_shm_files  # noqa: E402
 
@@ -288,7 +287,7 @@ def test_reset_estimates(harness):
 def test_the_param_and_call_commands(harness, capsys):
     """`precision-stage param` / `call`: ros2 param and ros2 service call for machines
     without the ros2 CLI, through the same services."""
-    from precision_stage_ros.cli import main
+    from precision_stage_ros.app.cli import main
 
     # Each command is a new DDS participant, which takes a moment to discover: the
     # encoder watchdog must not fire meanwhile.
@@ -366,8 +365,8 @@ def test_the_log_of_all_the_above_replays_exactly(harness):
     """Whatever this module did before (live changes, resets, injected NaN, jump,
     duplicate, out-of-order and unreadable samples, the watchdog), the logger
     recorded it, and replay re-runs it to the last bit."""
-    from precision_stage_ros.analysis import analyze, replay_controller
-    from precision_stage_ros.mcap_log import read_log
+    from precision_stage_ros.analysis.core import analyze, replay_controller
+    from precision_stage_ros.io.mcap_log import read_log
 
     harness.good(5)
     assert harness.stop_logger() == 0, harness.logger.stderr.read().decode()[-3000:]

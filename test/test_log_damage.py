@@ -12,14 +12,13 @@ import random
 import struct
 
 import pytest
-
-from precision_stage_ros.cli import main
-from precision_stage_ros.config import load_scenario
-from precision_stage_ros.mcap_log import read_log
-from precision_stage_ros.mcap_writer import CHUNK, MESSAGE_INDEX, METADATA
-from precision_stage_ros.modes import ControlMode
-from precision_stage_ros.offline_log import write_simulation_log
-from precision_stage_ros.simulation import simulate
+from precision_stage_ros.app.cli import main
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.io.mcap_log import read_log
+from precision_stage_ros.io.mcap_writer import CHUNK, MESSAGE_INDEX, METADATA
+from precision_stage_ros.io.offline_log import write_simulation_log
+from precision_stage_ros.params.config import load_scenario
+from precision_stage_ros.params.modes import ControlMode
 
 SETTLING = ["--settling-time", "0.05"]
 FIGURES = ("samples", "stage_samples", "rms_error_um", "peak_error_um", "true_rms_error_um",

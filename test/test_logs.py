@@ -6,10 +6,9 @@ import json
 
 import pytest
 import yaml
-
-from precision_stage_ros.cli import main
-from precision_stage_ros.mcap_log import McapLogWriter, read_log
-from precision_stage_ros.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATUS
+from precision_stage_ros.app.cli import main
+from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
+from precision_stage_ros.io.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATUS
 
 
 @pytest.fixture(scope="module")
@@ -176,8 +175,7 @@ def test_a_node_killed_between_two_publishes(capsys, sim_logs, tmp_path):
     """The command of one sample is logged but not its estimates and status (the
     controller died in between): the topics are paired by stamp, never by position."""
     import numpy as np
-
-    from precision_stage_ros.analysis import analyze, replay_controller
+    from precision_stage_ros.analysis.core import analyze, replay_controller
 
     lost_ns = 1_000_000_000
     torn = tmp_path / "torn.mcap"
@@ -289,7 +287,7 @@ def test_plots(capsys, sim_logs, tmp_path):
 
 
 def test_without_matplotlib_the_rest_is_still_printed(capsys, sim_logs, tmp_path, monkeypatch):
-    from precision_stage_ros import analysis
+    from precision_stage_ros.analysis import core as analysis
 
     def missing():
         raise analysis.MissingPlotting()

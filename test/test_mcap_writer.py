@@ -6,9 +6,8 @@ from __future__ import annotations
 import zlib
 
 import pytest
-
-from precision_stage_ros.mcap_log import McapLogWriter, read_log
-from precision_stage_ros.cdr import JointStateEncoder
+from precision_stage_ros.io.cdr import JointStateEncoder
+from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
 
 
 def _write(path, compression, chunk_size=2048):

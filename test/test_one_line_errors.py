@@ -10,9 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from precision_stage_ros.cli import main
-from precision_stage_ros.schema import MAX_ARRAY_ELEMENTS, MAX_SAMPLES
+from precision_stage_ros.app.cli import main
+from precision_stage_ros.params.schema import MAX_ARRAY_ELEMENTS, MAX_SAMPLES
 
 
 def run(capsys, *argv):

@@ -7,10 +7,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.config import default_params_file, load_scenario  # noqa: E402
-from precision_stage_ros.mcap_log import read_log  # noqa: E402
-from precision_stage_ros.modes import ControlMode  # noqa: E402
-from precision_stage_ros.pipeline import (  # noqa: E402
+from precision_stage_ros.app.pipeline import (  # noqa: E402
     COMMAND,
     ENCODER,
     ESTIMATES,
@@ -19,7 +16,10 @@ from precision_stage_ros.pipeline import (  # noqa: E402
     logged_result,
     run_pipeline,
 )
-from precision_stage_ros.simulation import simulate  # noqa: E402
+from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
+from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.params.config import default_params_file, load_scenario  # noqa: E402
+from precision_stage_ros.params.modes import ControlMode  # noqa: E402
 
 from .ros_helpers import fastdds_shm_files, my_children  # noqa: E402
 
@@ -90,7 +90,7 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
     assert result.stage_summary["realtime_factor"] > 0  # reported, not judged here
 
     # analyze reads the same figures from the ROS log, and replay finds no difference.
-    from precision_stage_ros.analysis import analyze, open_run, replay_controller
+    from precision_stage_ros.analysis.core import analyze, open_run, replay_controller
 
     analysed = analyze(result.mcap)
     assert (round(analysed.rms_error_um, 3), round(analysed.peak_error_um, 3),
@@ -128,7 +128,7 @@ def test_a_node_failing_at_start_stops_the_run_at_once(tmp_path, no_leftovers):
 def test_nodes_in_a_namespace(tmp_path, no_leftovers):
     """`-r __ns:=/axis1` with a params file keyed for that namespace: the nodes get
     its values, and analyze and replay read the namespaced log as any other."""
-    from precision_stage_ros.analysis import analyze, replay_controller
+    from precision_stage_ros.analysis.core import analyze, replay_controller
 
     from .ros_helpers import Nodes
 
@@ -164,7 +164,7 @@ def test_nodes_in_a_namespace(tmp_path, no_leftovers):
 def test_the_logger_never_replaces_a_recording(tmp_path, no_leftovers):
     import subprocess
 
-    from precision_stage_ros.pipeline import loopback_env, node_command
+    from precision_stage_ros.app.pipeline import loopback_env, node_command
 
     log = tmp_path / "run.mcap"
     log.write_bytes(b"yesterday's run")

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
-from precision_stage_ros.modes import ControlMode
-from precision_stage_ros.simulation import simulate
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.params.modes import ControlMode
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +35,7 @@ def test_fixed_mode_keeps_nominal_estimates(traces, benchmark_scenario):
 
 
 def test_bundled_file_equals_schema_defaults(benchmark_scenario):
-    from precision_stage_ros.params import (
+    from precision_stage_ros.params.values import (
         controller_params_from_values,
         stage_params_from_values,
     )

@@ -17,16 +17,15 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from precision_stage_ros.analysis.core import analyze, replay_controller  # noqa: E402
+from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
+from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.params.config import load_scenario  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-
-from precision_stage_ros.analysis import analyze, replay_controller  # noqa: E402
-from precision_stage_ros.config import load_scenario  # noqa: E402
-from precision_stage_ros.mcap_log import read_log  # noqa: E402
-from precision_stage_ros.simulation import simulate  # noqa: E402
 
 from .ros_helpers import Nodes  # noqa: E402
 
@@ -110,7 +109,7 @@ def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes, ca
     assert np.abs(logged[changed_at:] - core_force[changed_at:]).max() > 1e-3
 
     # analyze lists them, and marks them on the figure's time plots.
-    from precision_stage_ros.cli import main
+    from precision_stage_ros.app.cli import main
 
     figure = tmp_path / "tuned.png"
     assert main(["analyze", str(log), "--plot", str(figure)]) == 0

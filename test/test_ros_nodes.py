@@ -7,14 +7,13 @@ import math
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-
 from precision_stage_ros.errors import ConfigError  # noqa: E402
-from precision_stage_ros.modes import ControlMode  # noqa: E402
+from precision_stage_ros.params.modes import ControlMode  # noqa: E402
+from precision_stage_ros.params.schema import CONTROLLER_SCHEMA, STAGE_SCHEMA  # noqa: E402
 from precision_stage_ros.ros.controller_node import ControllerNode  # noqa: E402
 from precision_stage_ros.ros.stage_node import StageNode  # noqa: E402
-from precision_stage_ros.schema import CONTROLLER_SCHEMA, STAGE_SCHEMA  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
 
 from .ros_helpers import Nodes  # noqa: E402
 
@@ -45,7 +45,7 @@ def test_signal_mid_run_shuts_down_cleanly(tmp_path, nodes, sig):
 
 
 def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, nodes, capsys):
-    from precision_stage_ros.cli import main
+    from precision_stage_ros.app.cli import main
 
     log = tmp_path / "killed.mcap"
     nodes.start("logger", "logger", {"output_path": str(log), "chunk_size_bytes": 32768})
@@ -105,7 +105,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     # analyze pairs each answered sample with the stage's state of the same
     # stamp: true and measured error then differ only by the encoder's
     # quantisation and noise (10 nm counts, 6 nm noise), gap or no gap.
-    from precision_stage_ros.analysis import analyze
+    from precision_stage_ros.analysis.core import analyze
 
     result = analyze(log)
     assert np.isfinite(result.true_error_m).all()
@@ -115,7 +115,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
 
     # Replay starts a fresh law where the restarted controller answered first,
     # with that process's own start parameters: both processes replay exactly.
-    from precision_stage_ros.analysis import replay_controller
+    from precision_stage_ros.analysis.core import replay_controller
 
     replay = replay_controller(run)
     assert replay.controller_starts == 2 and restart_k > 0
@@ -140,8 +140,8 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     is a hold, not an encoder stall, so the run goes on exactly as the core's."""
     import time
 
-    from precision_stage_ros.config import load_scenario
-    from precision_stage_ros.simulation import simulate
+    from precision_stage_ros.evaluate.simulation import simulate
+    from precision_stage_ros.params.config import load_scenario
 
     log = tmp_path / "held.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})

@@ -20,9 +20,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.analysis import analyze, format_analysis  # noqa: E402
-from precision_stage_ros.cli import main  # noqa: E402
-from precision_stage_ros.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.analysis.core import analyze, format_analysis  # noqa: E402
+from precision_stage_ros.app.cli import main  # noqa: E402
+from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
 
 from .ros_helpers import Nodes, children_of  # noqa: E402
 
@@ -38,7 +38,7 @@ def nodes():
 
 def _cli(*argv: str, **popen) -> subprocess.Popen:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    return subprocess.Popen([sys.executable, "-m", "precision_stage_ros.cli", *argv],
+    return subprocess.Popen([sys.executable, "-m", "precision_stage_ros.app.cli", *argv],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, **popen)
 

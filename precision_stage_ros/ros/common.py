@@ -21,16 +21,16 @@ import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.service import Service
+from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.subscription import Subscription
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
-from ..config import read_params_document
 from ..errors import ConfigError, LogError, PrecisionStageError
-from ..params import disagreements
-from ..topics import DATA_DEPTH, PARAMETERS_TOPIC
+from ..io.topics import DATA_DEPTH, PARAMETERS_TOPIC
+from ..params.config import read_params_document
+from ..params.values import disagreements
 
 RCLError = _rclpy.RCLError
 

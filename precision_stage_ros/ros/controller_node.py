@@ -20,12 +20,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
-from ..cdr import JointStateEncoder, decode_joint_state
 from ..errors import LogError, PipelineError
-from ..params import controller_params_from_values
-from ..safety import Fault, SupervisedController
-from ..schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
-from ..topics import (
+from ..io.cdr import JointStateEncoder, decode_joint_state
+from ..io.topics import (
     COMMAND_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
@@ -37,6 +34,9 @@ from ..topics import (
     sample_index,
     status_vector,
 )
+from ..model.safety import Fault, SupervisedController
+from ..params.schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
+from ..params.values import controller_params_from_values
 from .common import (
     DATA_QOS,
     DONE_QOS,

@@ -25,21 +25,21 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
 
-from ..cdr import decode_uint64, stamp_ns
 from ..errors import LogError, PipelineError
-from ..mcap_log import McapLogWriter, QosDescription, RunRecord
-from ..schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
-from ..topics import (
-    LOGGER_PROGRESS_TOPIC,
-    PARAMETERS_TOPIC,
+from ..io.cdr import decode_uint64, stamp_ns
+from ..io.mcap_log import McapLogWriter, QosDescription, RunRecord
+from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
+    LOGGER_PROGRESS_TOPIC,
+    PARAMETERS_TOPIC,
     STATE_TOPIC,
     STATUS_TOPIC,
 )
+from ..params.schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from .common import (
     DATA_QOS,
     DONE_QOS,
@@ -47,8 +47,8 @@ from .common import (
     PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
-    take,
     run_node,
+    take,
 )
 from .parameters import (
     SNAPSHOT_QOS,

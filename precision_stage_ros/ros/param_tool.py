@@ -23,7 +23,7 @@ from rclpy.utilities import try_shutdown
 from std_srvs.srv import Trigger
 
 from ..errors import ConfigError, PipelineError
-from ..schema import SCHEMAS, ParamValue
+from ..params.schema import SCHEMAS, ParamValue
 
 TRIGGER_SERVICES = ("reset_estimates", "reset_fault")
 

@@ -24,10 +24,10 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..cdr import decode_parameter_event
 from ..errors import ConfigError, PrecisionStageError
-from ..schema import ROS_BUILTIN_PARAMETERS, ParamSpec, ParamType, ParamValue
-from ..topics import PARAMETERS_TOPIC
+from ..io.cdr import decode_parameter_event
+from ..io.topics import PARAMETERS_TOPIC
+from ..params.schema import ROS_BUILTIN_PARAMETERS, ParamSpec, ParamType, ParamValue
 
 _ROS_TYPES = {
     ParamType.BOOL: ParameterType.PARAMETER_BOOL,

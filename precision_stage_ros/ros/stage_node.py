@@ -31,13 +31,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, UInt64
 
-from ..cdr import JointStateEncoder, decode_joint_state, encode_time_only
 from ..errors import PipelineError
-from ..params import StageParams, stage_params_from_values
-from ..plant import Plant
-from ..schema import STAGE_SCHEMA, as_bool, as_float, as_int
-from ..simulation import make_encoder
-from ..topics import (
+from ..evaluate.simulation import make_encoder
+from ..io.cdr import JointStateEncoder, decode_joint_state, encode_time_only
+from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     DONE_TOPIC,
@@ -48,13 +45,16 @@ from ..topics import (
     STATE_TOPIC,
     sample_time_ns,
 )
+from ..model.plant import Plant
+from ..params.schema import STAGE_SCHEMA, as_bool, as_float, as_int
+from ..params.values import StageParams, stage_params_from_values
 from .common import (
     DATA_QOS,
     DONE_QOS,
     LATEST_QOS,
+    SERVICE_POLL_SAMPLES,
     PeerWatch,
     RCLError,
-    SERVICE_POLL_SAMPLES,
     SampleWaitSet,
     check_shared_parameters,
     drive_clock_from_samples,

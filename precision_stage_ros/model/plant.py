@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .params import StageParams
+from ..params.values import StageParams
 
 
 class PlantState(NamedTuple):

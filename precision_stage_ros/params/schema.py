@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Mapping, Sequence, Union
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 ParamValue = Union[bool, int, float, str, tuple[float, ...], tuple[str, ...]]
 

@@ -22,18 +22,18 @@ from typing import Any, Mapping
 
 import yaml
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .modes import ControlMode
-from .params import (
+from .schema import LOGGER_SCHEMA, check_values, without_builtins
+from .values import (
     ControllerParams,
     StageParams,
     check_consistent,
     controller_params_from_values,
     stage_params_from_values,
 )
-from .schema import LOGGER_SCHEMA, check_values, without_builtins
 
-BUNDLED_BENCHMARK = Path(__file__).resolve().parent / "data" / "benchmark.yaml"
+BUNDLED_BENCHMARK = Path(__file__).resolve().parents[1] / "data" / "benchmark.yaml"
 KNOWN_NODES = ("stage", "controller", "logger")
 
 

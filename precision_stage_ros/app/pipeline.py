@@ -22,18 +22,18 @@ from typing import IO, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConfigError, LogError, OutputError, PipelineError
-from .mcap_log import LoggedRun, read_log
-from .analysis import status_metrics
-from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics
-from .modes import ControlMode
+from ..analysis.core import status_metrics
+from ..errors import ConfigError, LogError, OutputError, PipelineError
+from ..io.mcap_log import LoggedRun, read_log
+from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics
+from ..params.modes import ControlMode
 
 NODE_MODULES = {
     "stage": "precision_stage_ros.ros.stage_node",
     "controller": "precision_stage_ros.ros.controller_node",
     "logger": "precision_stage_ros.ros.logger_node",
 }
-from .topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS  # noqa: E402
+from ..io.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS  # noqa: E402
 
 Progress = Callable[[int, int], None]
 

@@ -14,22 +14,22 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .config import Scenario
-from .safety import SupervisedController
-from .errors import ConfigError, LogError, OutputError
-from .files import open_output
-from .mcap_log import JointStateSeries, LoggedRun, read_log
-from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
-from .modes import ControlMode
-from .params import (
+from ..errors import ConfigError, LogError, OutputError
+from ..io.files import open_output
+from ..io.mcap_log import JointStateSeries, LoggedRun, read_log
+from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES, sample_index
+from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
+from ..model.safety import SupervisedController
+from ..params.config import Scenario
+from ..params.modes import ControlMode
+from ..params.schema import CONTROLLER_SCHEMA, STAGE_SCHEMA, ParamSpec, spec_by_name
+from ..params.values import (
     ControllerParams,
     StageParams,
     check_consistent,
     controller_params_from_values,
     stage_params_from_values,
 )
-from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA, ParamSpec, spec_by_name
-from .topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES, sample_index
 
 PHASE_BINS = 36
 
@@ -111,7 +111,7 @@ def _parameters_at(run: LoggedRun, base: ControllerParams,
     took effect on top of its start values ``base``."""
     if not changes:
         return base
-    from .params import as_values
+    from ..params.values import as_values
 
     values: dict[str, object] = dict(as_values(base))
     for change in changes:
@@ -134,7 +134,7 @@ def true_error(run: LoggedRun, scenario: Scenario, state: JointStateSeries,
     ks = np.rint(state.stamp_ns * scenario.controller.sample_rate_hz / 1e9).astype(np.int64)
     reference = np.full(len(state), math.nan)
     reference[answered] = status.column("reference_m")[answer[answered]]
-    from .reference import MultisineReference
+    from ..model.reference import MultisineReference
 
     changes = events.change_list
     change_samples = [c.sample for c in changes]
@@ -882,7 +882,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
     """``controller.ks_n_s_per_m=70`` → {"controller": {"ks_n_s_per_m": 70.0}}."""
     import yaml
 
-    from .config import _RosYamlLoader
+    from ..params.config import _RosYamlLoader
 
     out: dict[str, dict[str, object]] = {}
     for item in items:
@@ -902,7 +902,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
 def what_if(run: LoggedRun, overrides: Mapping[str, Mapping[str, object]]) -> Scenario:
     """The logged scenario with overrides, checked like a params file."""
     base = logged_scenario(run)
-    from .params import as_values
+    from ..params.values import as_values
 
     stage_values = {**as_values(base.stage), **overrides.get("stage", {})}
     controller_values = {**as_values(base.controller), **overrides.get("controller", {})}

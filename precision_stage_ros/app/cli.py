@@ -20,18 +20,23 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from .config import Scenario, load_scenario
-from .errors import DamagedLog, OutputError, PipelineError, PrecisionStageError
-from .files import open_output
-from .metrics import (DEFAULT_SETTLING_TIME_S, TrackingMetrics, check_settling_time,
-                      format_metrics_line, tracking_metrics)
-from .modes import ControlMode
-from .schema import SCHEMAS, markdown_table
-from .simulation import SimulationTrace, simulate
-from .topics import STATUS
+from ..errors import DamagedLog, OutputError, PipelineError, PrecisionStageError
+from ..evaluate.simulation import SimulationTrace, simulate
+from ..io.files import open_output
+from ..io.topics import STATUS
+from ..model.metrics import (
+    DEFAULT_SETTLING_TIME_S,
+    TrackingMetrics,
+    check_settling_time,
+    format_metrics_line,
+    tracking_metrics,
+)
+from ..params.config import Scenario, load_scenario
+from ..params.modes import ControlMode
+from ..params.schema import SCHEMAS, markdown_table
 
 if TYPE_CHECKING:
-    from .analysis import Analysis
+    from ..analysis.core import Analysis
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -167,7 +172,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                          record_estimates=args.csv is not None or args.mcap is not None)
         traces.append((mode, trace))
         if args.mcap is not None:
-            from .offline_log import write_simulation_log
+            from ..io.offline_log import write_simulation_log
 
             write_simulation_log(mcap_target(mode), scenario.with_mode(mode), trace,
                                  overwrite=args.overwrite)
@@ -213,7 +218,7 @@ def _importable(module: str) -> bool:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from .config import default_params_file
+    from ..params.config import default_params_file
     from .pipeline import DomainLease
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
@@ -300,7 +305,7 @@ def check_log_settling(args: argparse.Namespace, result: "Analysis") -> None:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from .analysis import (
+    from ..analysis.core import (
         analyze,
         format_analysis,
         plot_analysis,
@@ -338,7 +343,7 @@ def warn_damage(path: Path, damage: Sequence[str]) -> None:
 
 def plot_or_say_why(draw: Callable[[], None]) -> None:
     """Draw; without matplotlib (an optional extra), say so: the rest is printed."""
-    from .analysis import MissingPlotting
+    from ..analysis.core import MissingPlotting
 
     try:
         draw()
@@ -349,7 +354,7 @@ def plot_or_say_why(draw: Callable[[], None]) -> None:
 
 def check_plot_destination(target: str | None) -> None:
     """A bad --plot name is refused before the work, not after it."""
-    from .analysis import MissingPlotting, plot_format
+    from ..analysis.core import MissingPlotting, plot_format
 
     if target:
         try:
@@ -359,7 +364,7 @@ def check_plot_destination(target: str | None) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .analysis import analyze, format_compare, plot_compare
+    from ..analysis.core import analyze, format_compare, plot_compare
 
     check_plot_destination(args.plot)
     results = [analyze(path, settling_time_s=given_settling_time(args),
@@ -377,7 +382,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .analysis import (
+    from ..analysis.core import (
         cut_short,
         logged_scenario,
         open_run,
@@ -453,7 +458,7 @@ def _ros_tool() -> Any:
     if not _importable("rclpy"):
         raise PipelineError("this command talks to running ROS 2 nodes, and rclpy is not "
                             "installed here: pip install -r requirements/ros-wheels.txt")
-    from .ros import param_tool
+    from ..ros import param_tool
 
     return param_tool
 

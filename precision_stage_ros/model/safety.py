@@ -17,8 +17,8 @@ import math
 from enum import IntEnum
 from typing import NamedTuple
 
+from ..params.values import ControllerParams
 from .controller import AdaptiveController, ControlOutput
-from .params import ControllerParams
 
 
 class Fault(IntEnum):

@@ -31,12 +31,12 @@ from __future__ import annotations
 import mmap
 import struct
 import zlib
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
-from array import array
 from typing import Generator, Iterator
 
-from .errors import LogError
+from ..errors import LogError
 from .mcap_writer import (
     CHANNEL,
     CHUNK,

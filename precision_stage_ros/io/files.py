@@ -6,7 +6,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Iterator
 
-from .errors import OutputError
+from ..errors import OutputError
 
 
 @contextmanager

@@ -9,11 +9,11 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+from ..evaluate.simulation import SimulationTrace
+from ..params.config import Scenario
+from ..params.values import as_values
 from .cdr import JointStateEncoder, encode_time_only
-from .config import Scenario
 from .mcap_log import McapLogWriter, QosDescription, RunRecord
-from .params import as_values
-from .simulation import SimulationTrace
 from .topics import (
     CLOCK_TOPIC,
     COMMAND,

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 from typing import Any, Callable
 
-from .modes import ControlMode
-from .params import ControllerParams, StageParams
-from .velocity_filter import smoothing_factor
+from ..model.velocity_filter import smoothing_factor
+from ..params.modes import ControlMode
+from ..params.values import ControllerParams, StageParams
 
 
 class NeedsSupervision(Exception):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import struct
 from typing import Any, NamedTuple
 
-from .errors import LogError
+from ..errors import LogError
 
 _HEADER = 4
 

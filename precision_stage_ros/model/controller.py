@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from ..params.modes import ControlMode
+from ..params.values import ControllerParams
 from .kernels import make_dot_energy, make_update
-from .modes import ControlMode
-from .params import ControllerParams
 from .reference import MultisineReference
 from .regressor import Regressor
 from .velocity_filter import VelocityFilter, smoothing_factor

@@ -13,12 +13,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .fastloop import NeedsSupervision, compile_closed_loop
-from .safety import SupervisedController
-from .encoder import Encoder
-from .metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
-from .params import ControllerParams, StageParams, check_consistent
-from .plant import Plant
+from ..model.encoder import Encoder
+from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
+from ..model.plant import Plant
+from ..model.safety import SupervisedController
+from ..params.values import ControllerParams, StageParams, check_consistent
+from .loop import NeedsSupervision, compile_closed_loop
 
 
 def make_encoder(stage: StageParams) -> Encoder:

@@ -17,6 +17,7 @@ from typing import IO, Any, Iterable, Mapping
 
 import numpy as np
 
+from ..errors import DamagedLog, LogError
 from .cdr import (
     JointStateRecord,
     ParameterEventRecord,
@@ -24,7 +25,6 @@ from .cdr import (
     decode_parameter_event,
     joint_state_layout,
 )
-from .errors import DamagedLog, LogError
 from .mcap_reader import Damage, McapReader
 from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition

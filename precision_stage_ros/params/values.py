@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Mapping
 
-from .errors import ConfigError
+from ..errors import ConfigError
 from .modes import ControlMode
 from .schema import (
     CONTROLLER_SCHEMA,

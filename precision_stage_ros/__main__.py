@@ -1,0 +1,7 @@
+"""``python -m precision_stage_ros``: the precision-stage command."""
+
+import sys
+
+from .app.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Analysis of logs: log to scenario, signals, reports, replay, plots. Imports io and below."""

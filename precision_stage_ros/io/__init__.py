@@ -1,0 +1,1 @@
+"""I/O: topics and message shapes, CDR, message definitions, MCAP writing and reading, offline logs. Imports evaluate, model, params."""

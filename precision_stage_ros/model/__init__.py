@@ -1,0 +1,1 @@
+"""The model, ROS-free: plant, encoder, reference, control law, safety, metrics. Imports params."""

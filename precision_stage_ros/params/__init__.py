@@ -1,0 +1,1 @@
+"""Parameters and scenarios: the schema, value types, params files. Imports only errors."""
