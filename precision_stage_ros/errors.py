@@ -7,7 +7,8 @@ value, so the CLI can print them on one line without a traceback.
 
 from __future__ import annotations
 
-from typing import Protocol, Sequence
+from collections.abc import Sequence
+from typing import Protocol
 
 
 class PrecisionStageError(Exception):

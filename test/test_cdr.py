@@ -5,9 +5,10 @@ from __future__ import annotations
 import pytest
 
 rclpy_serialization = pytest.importorskip("rclpy.serialization")
+from sensor_msgs.msg import JointState  # noqa: E402
+
 from precision_stage_ros.errors import LogError  # noqa: E402
 from precision_stage_ros.io.cdr import decode_joint_state, stamp_ns  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
 
 
 @pytest.mark.parametrize(("names", "position", "velocity", "effort", "frame"), [
@@ -63,9 +64,10 @@ def test_encoder_output_is_what_rclpy_reads(names, p, v, e, frame):
 
 
 def test_clock_and_uint64():
-    from precision_stage_ros.io.cdr import decode_uint64, encode_time_only
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import UInt64
+
+    from precision_stage_ros.io.cdr import decode_uint64, encode_time_only
 
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = 3, 100_000
@@ -82,9 +84,10 @@ def _parameter(name, **value):
 
 
 def test_parameter_event_round_trip():
-    from precision_stage_ros.io.cdr import decode_parameter_event
     from rcl_interfaces.msg import ParameterEvent
     from rcl_interfaces.msg import ParameterType as T
+
+    from precision_stage_ros.io.cdr import decode_parameter_event
 
     event = ParameterEvent(node="/ns/controller")
     event.stamp.sec, event.stamp.nanosec = 3, 100_000

@@ -10,6 +10,7 @@ import sys
 import textwrap
 
 import pytest
+
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.model.metrics import format_metrics_line
 from precision_stage_ros.params.modes import ControlMode

@@ -6,6 +6,7 @@ import math
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from precision_stage_ros.model.controller import AdaptiveController
 from precision_stage_ros.params.values import controller_params_from_values
 

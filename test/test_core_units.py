@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from precision_stage_ros.model.controller import AdaptiveController
 from precision_stage_ros.model.encoder import Encoder, quantize
 from precision_stage_ros.model.reference import MultisineReference

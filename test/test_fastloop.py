@@ -6,6 +6,7 @@ from array import array
 
 import numpy as np
 import pytest
+
 from precision_stage_ros.evaluate import simulation
 from precision_stage_ros.evaluate.loop import NeedsSupervision, compile_closed_loop
 from precision_stage_ros.params.config import load_scenario

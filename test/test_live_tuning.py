@@ -18,6 +18,14 @@ from dataclasses import replace
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from rcl_interfaces.msg import ParameterEvent  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
 from precision_stage_ros.app.pipeline import loopback_env, node_command  # noqa: E402
 from precision_stage_ros.io.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
 from precision_stage_ros.io.topics import (  # noqa: E402
@@ -34,13 +42,6 @@ from precision_stage_ros.ros.parameters import (  # noqa: E402
     declare_schema,
     publish_snapshot,
 )
-from rcl_interfaces.msg import ParameterEvent  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 
 from .ros_helpers import fastdds_shm_files  # noqa: E402
 

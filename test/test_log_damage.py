@@ -12,6 +12,7 @@ import random
 import struct
 
 import pytest
+
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.io.mcap_log import read_log

@@ -6,6 +6,7 @@ import json
 
 import pytest
 import yaml
+
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
 from precision_stage_ros.io.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATUS
@@ -175,6 +176,7 @@ def test_a_node_killed_between_two_publishes(capsys, sim_logs, tmp_path):
     """The command of one sample is logged but not its estimates and status (the
     controller died in between): the topics are paired by stamp, never by position."""
     import numpy as np
+
     from precision_stage_ros.analysis.core import analyze, replay_controller
 
     lost_ns = 1_000_000_000

@@ -6,6 +6,7 @@ from __future__ import annotations
 import zlib
 
 import pytest
+
 from precision_stage_ros.io.cdr import JointStateEncoder
 from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
 

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.params.schema import MAX_ARRAY_ELEMENTS, MAX_SAMPLES
 

@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.app.pipeline import (  # noqa: E402
+from precision_stage_ros.app.pipeline import (
     COMMAND,
     ENCODER,
     ESTIMATES,
@@ -16,12 +16,12 @@ from precision_stage_ros.app.pipeline import (  # noqa: E402
     logged_result,
     run_pipeline,
 )
-from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
-from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
-from precision_stage_ros.params.config import default_params_file, load_scenario  # noqa: E402
-from precision_stage_ros.params.modes import ControlMode  # noqa: E402
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.io.mcap_log import read_log
+from precision_stage_ros.params.config import default_params_file, load_scenario
+from precision_stage_ros.params.modes import ControlMode
 
-from .ros_helpers import fastdds_shm_files, my_children  # noqa: E402
+from .ros_helpers import fastdds_shm_files, my_children
 
 SHORT_S = 0.05
 PER_SAMPLE_TOPICS = ("/clock", ENCODER, STATE, COMMAND, ESTIMATES, STATUS)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.params.modes import ControlMode
 

@@ -17,15 +17,16 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from precision_stage_ros.analysis.core import analyze, replay_controller  # noqa: E402
-from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
-from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
-from precision_stage_ros.params.config import load_scenario  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+
+from precision_stage_ros.analysis.core import analyze, replay_controller  # noqa: E402
+from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
+from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.params.config import load_scenario  # noqa: E402
 
 from .ros_helpers import Nodes  # noqa: E402
 

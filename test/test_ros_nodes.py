@@ -7,13 +7,14 @@ import math
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+
 from precision_stage_ros.errors import ConfigError  # noqa: E402
 from precision_stage_ros.params.modes import ControlMode  # noqa: E402
 from precision_stage_ros.params.schema import CONTROLLER_SCHEMA, STAGE_SCHEMA  # noqa: E402
 from precision_stage_ros.ros.controller_node import ControllerNode  # noqa: E402
 from precision_stage_ros.ros.stage_node import StageNode  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 
 @pytest.fixture
@@ -48,7 +49,7 @@ def test_every_schema_parameter_is_declared_with_its_descriptor(controller, make
         assert spec.description.split()[0] in descriptor.description
     stage = StageNode(context=make_context())
     try:
-        assert {s.name for s in STAGE_SCHEMA} <= set(stage.node._parameters)  # noqa: SLF001
+        assert {s.name for s in STAGE_SCHEMA} <= set(stage.node._parameters)
         assert stage.node.describe_parameter("mass_kg").floating_point_range[0].from_value == 0.0
     finally:
         stage.close()

@@ -7,6 +7,7 @@ import math
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
+
 from precision_stage_ros.model.safety import Fault, SupervisedController
 from precision_stage_ros.params.values import controller_params_from_values
 

@@ -11,9 +11,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.io.mcap_log import read_log
 
-from .ros_helpers import Nodes  # noqa: E402
+from .ros_helpers import Nodes
 
 
 @pytest.fixture

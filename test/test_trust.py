@@ -20,11 +20,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.analysis.core import analyze, format_analysis  # noqa: E402
-from precision_stage_ros.app.cli import main  # noqa: E402
-from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
+from precision_stage_ros.analysis.core import analyze, format_analysis
+from precision_stage_ros.app.cli import main
+from precision_stage_ros.io.mcap_log import read_log
 
-from .ros_helpers import Nodes, children_of  # noqa: E402
+from .ros_helpers import Nodes, children_of
 
 QUICK = {"peer_timeout_s": 1.0, "finish_timeout_s": 3.0}
 

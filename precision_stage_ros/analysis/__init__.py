@@ -1,1 +1,4 @@
-"""Analysis of logs: log to scenario, signals, reports, replay, plots. Imports io and below."""
+"""Analysis of logs: log to scenario, signals, reports, replay, plots.
+
+Imports io and the layers below it.
+"""

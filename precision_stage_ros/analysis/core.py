@@ -8,9 +8,10 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,8 @@ def logged_scenario(run: LoggedRun) -> Scenario:
 
 def cut_short(run: LoggedRun, expected_samples: int) -> list[str]:
     """Why this log is not the whole run of its scenario (empty when it is): parts
-    of it are damaged and left out, the file ends early, its writer says the run did not end well, or the stage's
+    of it are damaged and left out, the file ends early, its writer says the run
+    did not end well, or the stage's
     per-sample topics hold another count than the scenario's samples."""
     reasons = []
     lost = sum(1 for d in run.damage if d.lost)
@@ -892,7 +894,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
             raise ConfigError(f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or "
                               "controller")
         try:
-            value = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader)
+            value = yaml.load(text, Loader=_RosYamlLoader)
         except yaml.YAMLError:
             raise ConfigError(f"--set: value {text!r} of {key} is not valid YAML") from None
         out.setdefault(node, {})[name] = value

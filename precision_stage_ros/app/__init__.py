@@ -1,1 +1,4 @@
-"""The applications: the precision-stage CLI and the process pipeline. Imports everything below; rclpy only through ros, lazily."""
+"""The applications: the precision-stage CLI and the process pipeline.
+
+They may import every layer; the ROS adapters only lazily (inside a function).
+"""

@@ -7,6 +7,7 @@ prints one ``error: ...`` line and exits 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import importlib.util
 import json
@@ -14,9 +15,10 @@ import math
 import os
 import signal
 import sys
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -113,7 +115,7 @@ def resolve_settling_time(args: argparse.Namespace, *, last_sample_s: float,
     the last sample is a mistake; the default may leave nothing settled (a short or
     cut-off run), and then the user is told so."""
     if args.settling_time is None:
-        if DEFAULT_SETTLING_TIME_S > last_sample_s:
+        if last_sample_s < DEFAULT_SETTLING_TIME_S:
             print(f"note: {source} ends at {last_sample_s:g} s, before the default settling "
                   f"time {DEFAULT_SETTLING_TIME_S:g} s, so RMS and peak error are not measured "
                   "(set --settling-time)", file=sys.stderr)
@@ -299,7 +301,7 @@ def _benchmark(args: argparse.Namespace, params_file: Path, scenario: Scenario,
     return EXIT_OK
 
 
-def check_log_settling(args: argparse.Namespace, result: "Analysis") -> None:
+def check_log_settling(args: argparse.Namespace, result: Analysis) -> None:
     resolve_settling_time(args, last_sample_s=float(result.time_s[-1]),
                           source=f"log {str(result.path)!r}")
 
@@ -357,10 +359,8 @@ def check_plot_destination(target: str | None) -> None:
     from ..analysis.core import MissingPlotting, plot_format
 
     if target:
-        try:
+        with contextlib.suppress(MissingPlotting):  # said when the plot would be drawn
             plot_format(Path(target))
-        except MissingPlotting:
-            pass  # said when the plot would be drawn
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

@@ -16,9 +16,10 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Callable, Mapping, Sequence
+from typing import IO, Any
 
 import numpy as np
 
@@ -159,7 +160,7 @@ class _Processes:
 
     def start(self, name: str, argv: list[str], env: dict[str, str],
               stdout: int | None = None) -> subprocess.Popen[bytes]:
-        err = tempfile.TemporaryFile()
+        err = tempfile.TemporaryFile()  # noqa: SIM115 (kept open until the node is reaped)
         self.stderr[name] = err
         proc = subprocess.Popen(argv, env=env, stdout=stdout if stdout is not None
                                 else subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL,

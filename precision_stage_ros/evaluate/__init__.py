@@ -1,1 +1,4 @@
-"""Running the model: the closed loop, from the objects or written out as one function. Imports model, params."""
+"""Running the model: the closed loop, over the objects or written out as one function.
+
+Imports model and params.
+"""

@@ -8,8 +8,9 @@ The ROS pipeline runs the very same objects, split across processes.
 from __future__ import annotations
 
 from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

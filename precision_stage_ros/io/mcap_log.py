@@ -7,13 +7,15 @@ out with ``raw=True``, and the reader decodes this package's JointStates with
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import struct
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Iterable, Mapping
+from typing import IO, Any
 
 import numpy as np
 
@@ -213,10 +215,8 @@ class McapLogWriter:
             self._guard(self._file.flush)
             self._guard(os.fsync, self._file.fileno())
         finally:
-            try:
+            with contextlib.suppress(OSError):  # already reported by the guarded calls above
                 self._file.close()
-            except OSError:
-                pass  # already reported by the guarded calls above
 
 
 # --------------------------------------------------------------------------- reading

@@ -32,9 +32,9 @@ import mmap
 import struct
 import zlib
 from array import array
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Generator, Iterator
 
 from ..errors import LogError
 from .mcap_writer import (

@@ -20,7 +20,8 @@ from __future__ import annotations
 import struct
 import zlib
 from array import array
-from typing import IO, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import IO
 
 MAGIC = b"\x89MCAP0\r\n"
 

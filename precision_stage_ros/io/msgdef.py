@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import re
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from ..errors import LogError
@@ -42,7 +42,7 @@ def normalise_type(type_name: str) -> tuple[str, str]:
     raise LogError(f"not a message type name: {type_name!r}")
 
 
-@lru_cache(maxsize=None)
+@cache
 def msg_text(package: str, name: str) -> str:
     for share in _share_dirs():
         path = share / package / "msg" / f"{name}.msg"
@@ -78,7 +78,7 @@ def field_dependencies(package: str, text: str) -> list[tuple[str, str]]:
     return deps
 
 
-@lru_cache(maxsize=None)
+@cache
 def concatenated_definition(type_name: str) -> str:
     """The full ros2msg text for ``type_name``, dependencies included."""
     package, name = normalise_type(type_name)

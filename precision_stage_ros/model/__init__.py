@@ -1,1 +1,4 @@
-"""The model, ROS-free: plant, encoder, reference, control law, safety, metrics. Imports params."""
+"""The model, ROS-free: plant, encoder, reference, control law, safety, metrics.
+
+Imports params.
+"""

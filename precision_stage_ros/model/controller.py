@@ -12,14 +12,59 @@ always takes effect at a sample boundary.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams
-from .kernels import make_dot_energy, make_update
-from .reference import MultisineReference
-from .regressor import Regressor
-from .velocity_filter import VelocityFilter, smoothing_factor
+from . import codegen
+from .equations import (
+    ERRORS,
+    LAW,
+    MATH,
+    REFERENCE,
+    REGRESSOR,
+    UPDATE,
+    controller_constants,
+    reference_constants,
+)
+from .velocity_filter import VelocityFilter
+
+
+def controller_sizes(params: ControllerParams) -> dict[str, int]:
+    return {"reference": len(params.reference_amplitudes_m),
+            "harmonics": params.ripple_harmonics, "estimates": params.estimate_count}
+
+
+def law_constants(params: ControllerParams) -> dict[str, object]:
+    """Every symbol of the controller's blocks, from its parameters."""
+    return {**MATH, **reference_constants(params.reference_amplitudes_m,
+                                          params.reference_frequencies_hz),
+            **controller_constants(
+                dt_s=params.dt_s, lambda_per_s=params.lambda_per_s,
+                ks_n_s_per_m=params.ks_n_s_per_m, force_limit_n=params.force_limit_n,
+                slew_rate_limit_n_per_s=params.slew_rate_limit_n_per_s,
+                adaptive=params.mode is ControlMode.ADAPTIVE,
+                velocity_filter_cutoff_hz=params.velocity_filter_cutoff_hz,
+                friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s,
+                ripple_pitch_m=params.ripple_pitch_m, ripple_harmonics=params.ripple_harmonics,
+                adaptation_gains=params.adaptation_gains,
+                initial_estimates=params.initial_estimates, lower_bounds=params.lower_bounds,
+                upper_bounds=params.upper_bounds, leakage_sigma_per_s=params.leakage_sigma_per_s)}
+
+
+def control_function(params: ControllerParams) -> Callable[..., Any]:
+    """``control(tc, qm, vhat, theta, last_u, scale)`` → (u, u_raw, e, s, q_d, saturated,
+    adapted, θ̂ after the sample): one sample of the law, from its blocks."""
+    sizes = controller_sizes(params)
+    lines = ["def control(tc, qm, vhat, theta, last_u, scale):",
+             "    " + codegen.expand("List⟨i in estimates: th_{i}⟩, = theta", sizes)]
+    lines += codegen.indent(codegen.statements([REFERENCE, ERRORS, REGRESSOR, LAW], sizes), 1)
+    lines.append("    if adapt:")
+    lines += codegen.indent(codegen.statements([UPDATE], sizes), 2)
+    lines.append("    return u, ur, e, s, qd, saturated, adapt, "
+                 + codegen.expand("[List⟨i in estimates: th_{i}⟩]", sizes))
+    return codegen.compile_function("control", lines, law_constants(params))
 
 
 class ControlOutput(NamedTuple):
@@ -41,9 +86,7 @@ class ControlOutput(NamedTuple):
 
 
 class AdaptiveController:
-    __slots__ = ("params", "estimates", "last_force_n", "_reference", "_filter", "_regressor",
-                 "_adaptive", "_dot_energy", "_update", "_dt", "_lambda", "_ks", "_limit",
-                 "_max_step")
+    __slots__ = ("params", "estimates", "last_force_n", "_filter", "_control", "_dt")
 
     def __init__(self, params: ControllerParams):
         self.params = params
@@ -58,25 +101,10 @@ class AdaptiveController:
         if params.estimate_count != len(self.estimates):
             raise ValueError("the number of estimates cannot change at run time")
         self.params = params
-        self._reference = MultisineReference(amplitudes_m=params.reference_amplitudes_m,
-                                             frequencies_hz=params.reference_frequencies_hz)
-        self._regressor = Regressor(
-            ripple_harmonics=params.ripple_harmonics, ripple_pitch_m=params.ripple_pitch_m,
-            friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s)
-        self._filter.alpha = smoothing_factor(params.velocity_filter_cutoff_hz, params.dt_s)
-        self._filter.dt_s = params.dt_s
-        self._adaptive = params.mode is ControlMode.ADAPTIVE
-        self._dot_energy = make_dot_energy(params.estimate_count)
-        self._update = make_update(
-            neg_gains=[-g for g in params.adaptation_gains], nominal=params.initial_estimates,
-            lower=params.lower_bounds, upper=params.upper_bounds, dt_s=params.dt_s,
-            sigma_per_s=params.leakage_sigma_per_s)
+        self._filter.retune(cutoff_hz=params.velocity_filter_cutoff_hz, dt_s=params.dt_s)
+        self._control = control_function(params)
         self._dt = params.dt_s
-        self._lambda = params.lambda_per_s
-        self._ks = params.ks_n_s_per_m
-        self._limit = params.force_limit_n
-        self._max_step = params.slew_rate_limit_n_per_s * params.dt_s
-        if not self._adaptive:
+        if params.mode is not ControlMode.ADAPTIVE:
             self.estimates = list(params.initial_estimates)
         else:
             # Projection holds at all times, also right after the bounds change.
@@ -100,31 +128,10 @@ class AdaptiveController:
              force_scale: float = 1.0) -> ControlOutput:
         """One sample. ``force_scale`` < 1 ramps the applied force in (a soft start);
         the law's force is then not applied, so adaptation freezes."""
-        dt = self._dt
-        qd, vd, ad = self._reference.evaluate(k * dt)
         v_hat = self._filter.update(measured_position_m)
-        lam = self._lambda
-        e = measured_position_m - qd
-        e_dot = v_hat - vd
-        s = e_dot + lam * e
-        y = self._regressor.evaluate(ad - lam * e_dot, vd - lam * e, measured_position_m,
-                                     v_hat)
-        model, energy = self._dot_energy(self.estimates, y)
-        u_raw = model - self._ks * s
-        limit = self._limit
-        u = -limit if u_raw < -limit else (limit if u_raw > limit else u_raw)
-        saturated = not abs(u_raw) <= limit
-        if force_scale != 1.0:
-            u *= force_scale
-            saturated = True
-        # The slew limit binds on top of the amplitude limit; either way the
-        # applied force is not the law's, so adaptation freezes.
-        low, high = self.last_force_n - self._max_step, self.last_force_n + self._max_step
-        if u < low or u > high:
-            u = low if u < low else high
-            saturated = True
+        u, u_raw, e, s, qd, saturated, adapt, estimates = self._control(
+            k * self._dt, measured_position_m, v_hat, self.estimates, self.last_force_n,
+            force_scale)
         self.last_force_n = u
-        adapt = self._adaptive and not saturated
-        if adapt:
-            self.estimates = self._update(self.estimates, y, s, 1.0 + energy)
+        self.estimates = estimates
         return ControlOutput(u, u_raw, e, s, qd, v_hat, saturated, adapt)

@@ -1,9 +1,12 @@
-"""The encoder: deterministic nanometre noise, then quantisation."""
+"""The encoder: deterministic nanometre noise, then quantisation
+(:data:`.equations.ENCODER_NOISE`, :data:`.equations.ENCODER`)."""
 
 from __future__ import annotations
 
-import math
-from typing import Sequence
+from collections.abc import Sequence
+
+from . import codegen
+from .equations import ENCODER, ENCODER_NOISE, MATH, encoder_constants
 
 
 def quantize(position_m: float, resolution_m: float) -> float:
@@ -14,7 +17,7 @@ def quantize(position_m: float, resolution_m: float) -> float:
 class Encoder:
     """Measured position = quantize(true position + noise(t))."""
 
-    __slots__ = ("resolution_m", "_sin_terms", "_cos_terms")
+    __slots__ = ("resolution_m", "noise_m", "measure")
 
     def __init__(self, *, resolution_m: float,
                  noise_sin_amplitudes_m: Sequence[float] = (),
@@ -22,20 +25,16 @@ class Encoder:
                  noise_cos_amplitudes_m: Sequence[float] = (),
                  noise_cos_frequencies_hz: Sequence[float] = ()):
         self.resolution_m = resolution_m
-        self._sin_terms = tuple((a, 2.0 * math.pi * f) for a, f in
-                                zip(noise_sin_amplitudes_m, noise_sin_frequencies_hz))
-        self._cos_terms = tuple((a, 2.0 * math.pi * f) for a, f in
-                                zip(noise_cos_amplitudes_m, noise_cos_frequencies_hz))
-
-    def noise_m(self, t_s: float) -> float:
-        sin, cos = math.sin, math.cos
-        noise = 0.0
-        for amplitude, w in self._sin_terms:
-            noise += amplitude * sin(w * t_s)
-        for amplitude, w in self._cos_terms:
-            noise += amplitude * cos(w * t_s)
-        return noise
-
-    def measure(self, true_position_m: float, t_s: float) -> float:
-        resolution = self.resolution_m
-        return round((true_position_m + self.noise_m(t_s)) / resolution) * resolution
+        constants = {**MATH, **encoder_constants(
+            resolution_m=resolution_m, noise_sin_amplitudes_m=noise_sin_amplitudes_m,
+            noise_sin_frequencies_hz=noise_sin_frequencies_hz,
+            noise_cos_amplitudes_m=noise_cos_amplitudes_m,
+            noise_cos_frequencies_hz=noise_cos_frequencies_hz)}
+        sizes = {"noise_sin": min(len(noise_sin_amplitudes_m), len(noise_sin_frequencies_hz)),
+                 "noise_cos": min(len(noise_cos_amplitudes_m), len(noise_cos_frequencies_hz))}
+        self.noise_m = codegen.function("noise", ("t",), [ENCODER_NOISE], "noise",
+                                        constants=constants, sizes=sizes)
+        """t_s ↦ the noise added to the true position."""
+        self.measure = codegen.function("measure", ("x", "t"), [ENCODER_NOISE, ENCODER], "qm",
+                                        constants=constants, sizes=sizes)
+        """(true position, t_s) ↦ the measured position."""

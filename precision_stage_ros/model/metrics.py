@@ -7,8 +7,8 @@ settling time; max |u| is over the whole run.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

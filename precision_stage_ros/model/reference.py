@@ -1,10 +1,13 @@
-"""The multisine position reference q_d(t) = Σ a_i sin(2π f_i t)."""
+"""The multisine position reference q_d(t) = Σ a_i sin(2π f_i t)
+(:data:`.equations.REFERENCE`)."""
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
-from .kernels import Multisine, make_multisine
+from . import codegen
+from .equations import MATH, REFERENCE, reference_constants
 
 
 class ReferenceSample(NamedTuple):
@@ -13,13 +16,22 @@ class ReferenceSample(NamedTuple):
     acceleration_m_per_s2: float
 
 
+def reference_function(amplitudes_m: Sequence[float],
+                       frequencies_hz: Sequence[float]) -> Callable[..., Any]:
+    """t_s ↦ (q_d, q̇_d, q̈_d)."""
+    if len(amplitudes_m) != len(frequencies_hz):
+        raise ValueError("amplitudes_m and frequencies_hz differ in length")
+    return codegen.function("reference", ("tc",), [REFERENCE], "qd, vd, ad",
+                            constants={**MATH, **reference_constants(amplitudes_m,
+                                                                     frequencies_hz)},
+                            sizes={"reference": len(amplitudes_m)})
+
+
 class MultisineReference:
     """Any number of sine components, with exact first and second derivatives."""
 
     __slots__ = ("evaluate",)
 
     def __init__(self, *, amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]):
-        if len(amplitudes_m) != len(frequencies_hz):
-            raise ValueError("amplitudes_m and frequencies_hz differ in length")
-        self.evaluate: Multisine = make_multisine(amplitudes_m, frequencies_hz)
+        self.evaluate = reference_function(amplitudes_m, frequencies_hz)
         """t_s ↦ (q_d, q̇_d, q̈_d); see :class:`ReferenceSample` for the names."""

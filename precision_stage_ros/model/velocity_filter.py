@@ -1,5 +1,5 @@
 """Quantisation-aware velocity estimate: a first-order low-pass on the
-differentiated encoder.
+differentiated encoder (:data:`.equations.VELOCITY_FILTER`).
 
 Raw one-sample differencing turns a single 10 nm count into 0.1 mm/s of
 velocity noise at 10 kHz; the low-pass keeps the reference band and drops it.
@@ -7,22 +7,27 @@ velocity noise at 10 kHz; the low-pass keeps the reference band and drops it.
 
 from __future__ import annotations
 
-import math
+from . import codegen
+from .equations import VELOCITY_FILTER, smoothing_factor
 
-
-def smoothing_factor(cutoff_hz: float, dt_s: float) -> float:
-    """α = exp(-2π f_c dt) of v̂ ← α v̂ + (1-α) Δq/dt."""
-    return math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+__all__ = ["VelocityFilter", "smoothing_factor"]
 
 
 class VelocityFilter:
-    __slots__ = ("alpha", "dt_s", "estimate_m_per_s", "previous_position_m")
+    __slots__ = ("alpha", "dt_s", "estimate_m_per_s", "previous_position_m", "_step")
 
     def __init__(self, *, cutoff_hz: float, dt_s: float):
-        self.alpha = smoothing_factor(cutoff_hz, dt_s)
-        self.dt_s = dt_s
         self.estimate_m_per_s = 0.0
         self.previous_position_m: float | None = None
+        self.retune(cutoff_hz=cutoff_hz, dt_s=dt_s)
+
+    def retune(self, *, cutoff_hz: float, dt_s: float) -> None:
+        """New cut-off or period; the state carries over."""
+        self.alpha = smoothing_factor(cutoff_hz, dt_s)
+        self.dt_s = dt_s
+        self._step = codegen.function(
+            "velocity_filter", ("vhat", "previous_qm", "qm"), [VELOCITY_FILTER], "vhat",
+            constants={"alpha": self.alpha, "cdt": dt_s}, sizes={})
 
     def reprime(self) -> None:
         """Forget the past: the next sample starts from zero velocity.
@@ -36,10 +41,9 @@ class VelocityFilter:
         self.previous_position_m = None
 
     def update(self, measured_position_m: float) -> float:
-        if self.previous_position_m is None:
-            self.previous_position_m = measured_position_m
-        raw = (measured_position_m - self.previous_position_m) / self.dt_s
-        alpha = self.alpha
-        self.estimate_m_per_s = alpha * self.estimate_m_per_s + (1.0 - alpha) * raw
+        previous = self.previous_position_m
+        if previous is None:
+            previous = measured_position_m
+        self.estimate_m_per_s = self._step(self.estimate_m_per_s, previous, measured_position_m)
         self.previous_position_m = measured_position_m
         return self.estimate_m_per_s

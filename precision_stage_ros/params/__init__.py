@@ -1,1 +1,4 @@
-"""Parameters and scenarios: the schema, value types, params files. Imports only errors."""
+"""Parameters and scenarios: the schema, value types and params files.
+
+Imports only errors.
+"""

@@ -16,9 +16,10 @@ node, as in ROS, and node-specific keys win over it.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -56,7 +57,7 @@ class Scenario:
     controller: ControllerParams
     source: str
 
-    def with_mode(self, mode: ControlMode) -> "Scenario":
+    def with_mode(self, mode: ControlMode) -> Scenario:
         return replace(self, controller=replace(self.controller, mode=mode))
 
 
@@ -80,12 +81,13 @@ def read_params_document(path: str | Path) -> dict[Any, Any]:
     except OSError as exc:
         raise ConfigError(f"params file {str(path)!r} cannot be read: {exc.strerror}") from None
     try:
-        document = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader)
+        document = yaml.load(text, Loader=_RosYamlLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"params file {str(path)!r} is not valid YAML{where}: {problem}") from None
+        raise ConfigError(
+            f"params file {str(path)!r} is not valid YAML{where}: {problem}") from None
     if document is None:
         document = {}
     if not isinstance(document, dict):

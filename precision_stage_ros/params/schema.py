@@ -15,13 +15,13 @@ This module is ROS-free.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Mapping, Sequence, Union
 
 from ..errors import ConfigError
 
-ParamValue = Union[bool, int, float, str, tuple[float, ...], tuple[str, ...]]
+ParamValue = bool | int | float | str | tuple[float, ...] | tuple[str, ...]
 
 # Sizes are refused up front, with the limit named, rather than found by the
 # interpreter (MemoryError, RecursionError in the generated loop). Arrays hold
@@ -84,8 +84,8 @@ class ParamSpec:
             assert isinstance(item, (int, float))
             if not math.isfinite(item):
                 raise ConfigError(f"{self.name}: value {value!r} is not finite")
-            if self.minimum is not None:
-                if item < self.minimum or (self.min_exclusive and item == self.minimum):
+            if self.minimum is not None and (
+                    item < self.minimum or (self.min_exclusive and item == self.minimum)):
                     relation = ">" if self.min_exclusive else ">="
                     raise ConfigError(
                         f"{self.name}: value {_show(value)} must be {relation} {self.minimum:g}"
@@ -127,9 +127,9 @@ def _coerce(spec: ParamSpec, value: object) -> ParamValue:
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
         ):
             return tuple(float(v) for v in value)
-    elif kind is ParamType.STRING_ARRAY:
-        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
-            return tuple(value)
+    elif kind is ParamType.STRING_ARRAY and isinstance(value, (list, tuple)) and all(
+            isinstance(v, str) for v in value):
+        return tuple(value)
     raise ConfigError(
         f"{spec.name}: value {_show(value)} has the wrong type, expected {kind.value}"
     )

@@ -9,8 +9,8 @@ becomes a value with :func:`stage_params_from_values` /
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Mapping
 
 from ..errors import ConfigError
 from .modes import ControlMode

@@ -15,7 +15,8 @@ import argparse
 import signal
 import sys
 import time
-from typing import Any, Callable, Mapping, Protocol, Sequence, TypeVar
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, TypeVar
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -67,7 +68,7 @@ def drive_clock_from_samples(node: Node) -> None:
     subscription is dropped (the clock stays in ROS-time mode) and the loop
     calls :func:`follow_sim_time` with the stamp of each sample instead.
     """
-    node._time_source.detach_node()  # noqa: SLF001
+    node._time_source.detach_node()
 
 
 def follow_sim_time(node: Node, t_ns: int) -> None:

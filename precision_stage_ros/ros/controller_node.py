@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -196,9 +197,11 @@ class ControllerNode:
                 need_tel = as_int(self.values, "telemetry_subscribers")
                 timeout = as_float(self.values, "subscriber_timeout_s")
                 deadline = time.monotonic() + timeout
-                ready = (lambda: self.command_pub.get_subscription_count() >= need_cmd
-                         and self.estimates_pub.get_subscription_count() >= need_tel
-                         and self.status_pub.get_subscription_count() >= need_tel)
+                def ready() -> bool:
+                    return (self.command_pub.get_subscription_count() >= need_cmd
+                            and self.estimates_pub.get_subscription_count() >= need_tel
+                            and self.status_pub.get_subscription_count() >= need_tel)
+
                 encoder = self.node.resolve_topic_name(ENCODER_TOPIC)
                 # The stage first, to agree on the shared parameters before we go on
                 # (a stage that disagrees refuses before it subscribes).

@@ -7,10 +7,12 @@ one, the latest stamp seen), so a log replays in simulated time.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
-from typing import Any, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 from rcl_interfaces.msg import Log, ParameterEvent
 from rclpy.node import Node
@@ -303,12 +305,10 @@ class LoggerNode:
 
 
 def _make(allow_unknown: bool) -> LoggerNode:
-    try:
-        # The loop's two nodes set the pace; the logger only has to keep up
-        # on average, so on a contended machine it should yield the CPU first.
+    # The loop's two nodes set the pace; the logger only has to keep up
+    # on average, so on a contended machine it should yield the CPU first.
+    with contextlib.suppress(OSError):
         os.nice(LOGGER_NICENESS)
-    except OSError:
-        pass
     return LoggerNode(allow_unknown=allow_unknown)
 
 

@@ -9,7 +9,8 @@ declares it, refuses unknown names from a params file, and builds the
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -81,7 +82,7 @@ def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
     ``allow_unknown``.
     """
     specs = {spec.name: spec for spec in schema}
-    overrides: dict[str, Parameter] = node._parameter_overrides  # noqa: SLF001
+    overrides: dict[str, Parameter] = node._parameter_overrides
     unknown = sorted(set(overrides) - set(specs) - ROS_BUILTIN_PARAMETERS)
     if unknown:
         shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})"
@@ -154,7 +155,7 @@ def publish_snapshot(node: Node) -> Publisher:
     publisher = node.create_publisher(ParameterEvent, PARAMETERS_TOPIC, SNAPSHOT_QOS)
     event = ParameterEvent()
     event.node = node.get_fully_qualified_name()
-    names = sorted(node._parameters)  # noqa: SLF001
+    names = sorted(node._parameters)
     event.new_parameters = [p.to_parameter_msg() for p in node.get_parameters(names)]
     publisher.publish(event)
     return publisher

@@ -24,7 +24,8 @@ import math
 import sys
 import time
 from array import array
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock

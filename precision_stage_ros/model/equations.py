@@ -1,0 +1,212 @@
+"""The model's equations, each written once: the stage, the encoder, the
+reference, the velocity filter, the control law and the adaptation update.
+
+Read each block as the equation it states (the lesson's, and
+``benchmark.md``'s order within a sample). The statements are plain Python
+over named symbols; ``for j in ripple: …`` repeats statements per harmonic and
+``Σ⟨i in reference: …⟩`` is a sum written out left to right (see
+:mod:`.codegen`). The objects the ROS nodes run (``Plant``, ``Encoder``,
+``AdaptiveController``…) call functions written from these blocks, and the
+offline closed loop (:mod:`precision_stage_ros.fast.loop`) is the same blocks in
+one function, so both evaluate the same expressions in the same order and agree
+bit for bit. A change to an equation is a change here only.
+
+The symbols' values come from the parameters through the ``*_constants``
+functions below, written next to the blocks that use them; the sizes (how many
+harmonics, reference terms, noise terms, estimates) through :func:`sizes`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from .codegen import Block
+
+TWO_PI = 2.0 * math.pi
+
+# -- the stage ----------------------------------------------------------------
+
+PLANT = Block(
+    "plant",
+    "m q̈ + b q̇ + k q + f_c tanh(q̇/v_s) + Σ_j [a_s,j sin(2πjq/p) + a_c,j cos(2πjq/p)] "
+    "= u + A sin(2π f_d t), semi-implicit Euler (v first, then x with the new v)",
+    (
+        "friction = coulomb * tanh(v / plant_velocity_scale)",
+        "for j in ripple: plant_phase_{j} = two_pi_j_{j} * x / plant_pitch; "
+        "friction += ripple_sin_{j} * sin(plant_phase_{j}); "
+        "friction += ripple_cos_{j} * cos(plant_phase_{j})",
+        "acceleration = (u - damping * v - stiffness * x - friction "
+        "+ disturbance_amplitude * sin(disturbance_w * t)) / mass",
+        "v = v + dt * acceleration",
+        "x = x + dt * v",
+    ),
+)
+
+
+def plant_constants(*, mass_kg: float, damping_n_s_per_m: float, stiffness_n_per_m: float,
+                    coulomb_friction_n: float, friction_velocity_scale_m_per_s: float,
+                    ripple_pitch_m: float, ripple_sin_n: Sequence[float],
+                    ripple_cos_n: Sequence[float], disturbance_amplitude_n: float,
+                    disturbance_frequency_hz: float) -> dict[str, object]:
+    c: dict[str, object] = {
+        "mass": mass_kg, "damping": damping_n_s_per_m, "stiffness": stiffness_n_per_m,
+        "coulomb": coulomb_friction_n, "plant_velocity_scale": friction_velocity_scale_m_per_s,
+        "plant_pitch": ripple_pitch_m, "disturbance_amplitude": disturbance_amplitude_n,
+        "disturbance_w": TWO_PI * disturbance_frequency_hz,
+    }
+    for j, (a_s, a_c) in enumerate(zip(ripple_sin_n, ripple_cos_n), start=1):
+        c.update({f"two_pi_j_{j}": TWO_PI * j, f"ripple_sin_{j}": a_s, f"ripple_cos_{j}": a_c})
+    return c
+
+
+# -- the encoder --------------------------------------------------------------
+
+ENCODER_NOISE = Block(
+    "encoder noise",
+    "n(t) = Σ_i a_i sin(2π f_i t) + Σ_i b_i cos(2π g_i t)",
+    ("noise = 0.0 + Σ⟨i in noise_sin: noise_sin_a_{i} * sin(noise_sin_w_{i} * t)⟩"
+     " + Σ⟨i in noise_cos: noise_cos_a_{i} * cos(noise_cos_w_{i} * t)⟩",),
+)
+
+ENCODER = Block(
+    "encoder",
+    "q_m = resolution · round((q + n(t)) / resolution), ties to even",
+    ("qm = round((x + noise) / resolution) * resolution",),
+)
+
+
+def encoder_constants(*, resolution_m: float, noise_sin_amplitudes_m: Sequence[float],
+                      noise_sin_frequencies_hz: Sequence[float],
+                      noise_cos_amplitudes_m: Sequence[float],
+                      noise_cos_frequencies_hz: Sequence[float]) -> dict[str, object]:
+    c: dict[str, object] = {"resolution": resolution_m}
+    for i, (a, f) in enumerate(zip(noise_sin_amplitudes_m, noise_sin_frequencies_hz)):
+        c.update({f"noise_sin_a_{i}": a, f"noise_sin_w_{i}": TWO_PI * f})
+    for i, (a, f) in enumerate(zip(noise_cos_amplitudes_m, noise_cos_frequencies_hz)):
+        c.update({f"noise_cos_a_{i}": a, f"noise_cos_w_{i}": TWO_PI * f})
+    return c
+
+
+# -- the controller -----------------------------------------------------------
+
+REFERENCE = Block(
+    "reference",
+    "q_d = Σ_i A_i sin(ω_i t), q̇_d = Σ_i A_i ω_i cos(ω_i t), q̈_d = Σ_i −A_i ω_i² sin(ω_i t)",
+    (
+        "for i in reference: ref_sin_{i} = sin(ref_w_{i} * tc); "
+        "ref_cos_{i} = cos(ref_w_{i} * tc)",
+        "qd = Σ⟨i in reference: ref_a_{i} * ref_sin_{i}⟩",
+        "vd = Σ⟨i in reference: ref_aw_{i} * ref_cos_{i}⟩",
+        "ad = Σ⟨i in reference: ref_naw2_{i} * ref_sin_{i}⟩",
+    ),
+)
+
+
+def reference_constants(amplitudes_m: Sequence[float],
+                        frequencies_hz: Sequence[float]) -> dict[str, object]:
+    c: dict[str, object] = {}
+    for i, (a, f) in enumerate(zip(amplitudes_m, frequencies_hz)):
+        w = TWO_PI * f
+        # The products keep the reference program's order: a·w·cos and −a·w²·sin.
+        c.update({f"ref_w_{i}": w, f"ref_a_{i}": a, f"ref_aw_{i}": a * w,
+                  f"ref_naw2_{i}": -a * w**2})
+    return c
+
+
+VELOCITY_FILTER = Block(
+    "velocity filter",
+    "v̂ ← α v̂ + (1 − α) (q_m − q_m,prev) / dt, α = exp(−2π f_c dt)",
+    ("vhat = alpha * vhat + (1.0 - alpha) * ((qm - previous_qm) / cdt)",),
+)
+
+
+def smoothing_factor(cutoff_hz: float, dt_s: float) -> float:
+    """α = exp(−2π f_c dt) of the velocity filter."""
+    return math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+
+
+ERRORS = Block(
+    "errors",
+    "e = q_m − q_d, ė = v̂ − q̇_d, s = ė + λ e, q̇_r = q̇_d − λ e, q̈_r = q̈_d − λ ė",
+    (
+        "e = qm - qd",
+        "ed = vhat - vd",
+        "s = ed + lam * e",
+        "qr_dd = ad - lam * ed",
+        "qr_d = vd - lam * e",
+    ),
+)
+
+REGRESSOR = Block(
+    "regressor",
+    "Y = [q̈_r, q̇_r, q_m, tanh(v̂/v_s), sin(2πq_m/p), cos(2πq_m/p), …, "
+    "sin(2πN_h q_m/p), cos(2πN_h q_m/p)]",
+    (
+        "y_0 = qr_dd",
+        "y_1 = qr_d",
+        "y_2 = qm",
+        "y_3 = tanh(vhat / model_velocity_scale)",
+        "for j in harmonics: phase_{j} = two_pi_j_{j} * qm / model_pitch; "
+        "y_{2*j+2} = sin(phase_{j}); y_{2*j+3} = cos(phase_{j})",
+    ),
+)
+
+LAW = Block(
+    "control law",
+    "u_raw = θ̂ᵀY − k_s s; u = clip(u_raw, ±u_max), then the slew limit; "
+    "adaptation only while neither binds",
+    (
+        "model = Σ⟨i in estimates: th_{i} * y_{i}⟩",
+        "energy = Σ⟨i in estimates: y_{i} * y_{i}⟩",
+        "ur = model - ks * s",
+        "u = -limit if ur < -limit else (limit if ur > limit else ur)",
+        "saturated = not abs(ur) <= limit",
+        # A soft start scales the law's force: it is then not the law's, so no update.
+        "if scale != 1.0:\n    u *= scale\n    saturated = True",
+        "low = last_u - max_step",
+        "high = last_u + max_step",
+        "if u < low or u > high:\n    u = low if u < low else high\n    saturated = True",
+        "adapt = adaptive and not saturated",
+    ),
+)
+
+UPDATE = Block(
+    "adaptation update",
+    "θ̂ ← clip(θ̂ + dt (−Γ Y s / (1 + YᵀY) − σ (θ̂ − θ₀)), lower, upper)",
+    (
+        "norm = 1.0 + energy",
+        "for i in estimates: "
+        "th_new_{i} = th_{i} + cdt * (neg_gain_{i} * y_{i} * s / norm"
+        " - sigma * (th_{i} - th0_{i})); "
+        "th_{i} = hi_{i} if th_new_{i} > hi_{i}"
+        " else (lo_{i} if th_new_{i} < lo_{i} else th_new_{i})",
+    ),
+)
+
+
+def controller_constants(*, dt_s: float, lambda_per_s: float, ks_n_s_per_m: float,
+                         force_limit_n: float, slew_rate_limit_n_per_s: float,
+                         adaptive: bool, velocity_filter_cutoff_hz: float,
+                         friction_velocity_scale_m_per_s: float, ripple_pitch_m: float,
+                         ripple_harmonics: int, adaptation_gains: Sequence[float],
+                         initial_estimates: Sequence[float], lower_bounds: Sequence[float],
+                         upper_bounds: Sequence[float],
+                         leakage_sigma_per_s: float) -> dict[str, object]:
+    c: dict[str, object] = {
+        "cdt": dt_s, "lam": lambda_per_s, "ks": ks_n_s_per_m, "limit": force_limit_n,
+        "max_step": slew_rate_limit_n_per_s * dt_s, "adaptive": adaptive,
+        "alpha": smoothing_factor(velocity_filter_cutoff_hz, dt_s),
+        "model_velocity_scale": friction_velocity_scale_m_per_s,
+        "model_pitch": ripple_pitch_m, "sigma": leakage_sigma_per_s,
+    }
+    for j in range(1, ripple_harmonics + 1):
+        c[f"two_pi_j_{j}"] = TWO_PI * j
+    for i, (g, th0, lo, hi) in enumerate(zip(adaptation_gains, initial_estimates,
+                                             lower_bounds, upper_bounds)):
+        c.update({f"neg_gain_{i}": -g, f"th0_{i}": th0, f"lo_{i}": lo, f"hi_{i}": hi})
+    return c
+
+
+MATH = {"sin": math.sin, "cos": math.cos, "tanh": math.tanh}
+"""The functions the blocks call (``round`` is the builtin: ties to even)."""
