@@ -25,6 +25,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m mypy
 	$(BIN)/python -m ruff check precision_stage_ros test benchmarks
+	$(BIN)/python -m ruff format --check precision_stage_ros test benchmarks
 	PRECISION_STAGE_REQUIRE_ROS=1 $(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -29,12 +29,34 @@ def main() -> int:
             log = Path(sys.argv[1])
         else:
             log = Path(tmp) / "adaptive.mcap"
-            subprocess.run([sys.executable, "-m", "precision_stage_ros.app.cli", "simulate",
-                            "--mode", "adaptive", "--mcap", str(log)], check=True,
-                           capture_output=True)
-        whole = best(lambda: subprocess.run(
-            [sys.executable, "-m", "precision_stage_ros.app.cli", "analyze", str(log), "--json"],
-            check=True, capture_output=True))
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "precision_stage_ros.app.cli",
+                    "simulate",
+                    "--mode",
+                    "adaptive",
+                    "--mcap",
+                    str(log),
+                ],
+                check=True,
+                capture_output=True,
+            )
+        whole = best(
+            lambda: subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "precision_stage_ros.app.cli",
+                    "analyze",
+                    str(log),
+                    "--json",
+                ],
+                check=True,
+                capture_output=True,
+            )
+        )
         print(f"precision-stage analyze (whole process): {whole:.3f} s")
 
         from precision_stage_ros.analysis.core import analyze

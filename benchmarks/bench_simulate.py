@@ -79,8 +79,11 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         if not args.lesson.exists():
-            ours, _ = best_time([sys.executable, "-m", "precision_stage_ros.app.cli", "simulate",
-                                 "--mode", "both"], Path(tmp), args.repeat)
+            ours, _ = best_time(
+                [sys.executable, "-m", "precision_stage_ros.app.cli", "simulate", "--mode", "both"],
+                Path(tmp),
+                args.repeat,
+            )
             print(f"precision-stage simulate --mode both: {ours:.3f} s (best of {args.repeat})")
             print(f"lesson not found at {args.lesson}; no speed-up computed")
             return 0
@@ -89,8 +92,11 @@ def main() -> int:
         ours = ref = float("inf")
         ours_out = ref_out = ""
         for _ in range(args.repeat):
-            t, ours_out = best_time([sys.executable, "-m", "precision_stage_ros.app.cli",
-                                     "simulate", "--mode", "both"], Path(tmp), 1)
+            t, ours_out = best_time(
+                [sys.executable, "-m", "precision_stage_ros.app.cli", "simulate", "--mode", "both"],
+                Path(tmp),
+                1,
+            )
             ours = min(ours, t)
             t, ref_out = best_time([sys.executable, str(program)], Path(tmp), 1)
             ref = min(ref, t)
@@ -100,8 +106,10 @@ def main() -> int:
         print(f"identical table: {'yes' if same else 'NO'}")
         print(f"speed-up, whole process (start-up and imports included): {ref / ours:.1f}x")
         sim_ours, sim_ref = in_process_times(program, args.repeat)
-        print(f"simulation only, both modes: ours {sim_ours:.3f} s, lesson {sim_ref:.3f} s, "
-              f"speed-up {sim_ref / sim_ours:.1f}x")
+        print(
+            f"simulation only, both modes: ours {sim_ours:.3f} s, lesson {sim_ref:.3f} s, "
+            f"speed-up {sim_ref / sim_ours:.1f}x"
+        )
         return 0 if same else 1
 
 

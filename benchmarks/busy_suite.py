@@ -26,24 +26,35 @@ while time.monotonic() < deadline:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hog-seconds", type=float, default=1800.0,
-                        help="each hog ends by itself after this long (default 1800 s)")
+    parser.add_argument(
+        "--hog-seconds",
+        type=float,
+        default=1800.0,
+        help="each hog ends by itself after this long (default 1800 s)",
+    )
     parser.add_argument("--hogs", type=int, default=os.cpu_count() or 2)
     args, pytest_args = parser.parse_known_args()
-    hogs = [subprocess.Popen([sys.executable, "-c", HOG.format(seconds=args.hog_seconds)])
-            for _ in range(args.hogs)]
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", HOG.format(seconds=args.hog_seconds)])
+        for _ in range(args.hogs)
+    ]
     started = time.monotonic()
     try:
-        env = {**os.environ, "PRECISION_STAGE_REQUIRE_ROS": "1",
-               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        env = {
+            **os.environ,
+            "PRECISION_STAGE_REQUIRE_ROS": "1",
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        }
         code = subprocess.call([sys.executable, "-m", "pytest", *pytest_args], env=env)
     finally:
         for hog in hogs:  # ours, by PID
             hog.kill()
             hog.wait()
     wall = time.monotonic() - started
-    print(f"busy_suite: pytest exit {code} after {wall:.0f} s with {len(hogs)} busy-loop "
-          f"hogs on {os.cpu_count()} cores")
+    print(
+        f"busy_suite: pytest exit {code} after {wall:.0f} s with {len(hogs)} busy-loop "
+        f"hogs on {os.cpu_count()} cores"
+    )
     return code
 
 

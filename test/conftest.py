@@ -12,8 +12,9 @@ import pytest
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # One domain per test run, whatever the shell's ROS_DOMAIN_ID (it may be the one a
 # real robot uses); 1..100 keeps Fast DDS's port arithmetic valid.
-os.environ["ROS_DOMAIN_ID"] = os.environ.get("PRECISION_STAGE_TEST_DOMAIN_ID",
-                                             str(1 + os.getpid() % 100))
+os.environ["ROS_DOMAIN_ID"] = os.environ.get(
+    "PRECISION_STAGE_TEST_DOMAIN_ID", str(1 + os.getpid() % 100)
+)
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -25,7 +26,9 @@ def pytest_configure(config: pytest.Config) -> None:
             import rclpy  # noqa: F401
         except ImportError as exc:
             raise pytest.UsageError(
-                f"PRECISION_STAGE_REQUIRE_ROS=1 but rclpy does not import: {exc}") from None
+                f"PRECISION_STAGE_REQUIRE_ROS=1 but rclpy does not import: {exc}"
+            ) from None
+
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"

@@ -17,9 +17,13 @@ def fastdds_shm_files() -> set[str]:
     """Fast DDS shared-memory files (segments, locks, semaphores) now present."""
     if not SHM.is_dir():
         return set()
-    return {p.name for p in SHM.iterdir()
-            if p.name.startswith(("fastrtps_", "sem.fastrtps_", "fast_datasharing", "fastdds_",
-                                  "sem.fastdds_"))}
+    return {
+        p.name
+        for p in SHM.iterdir()
+        if p.name.startswith(
+            ("fastrtps_", "sem.fastrtps_", "fast_datasharing", "fastdds_", "sem.fastdds_")
+        )
+    }
 
 
 def _per_process(name: str):
@@ -39,7 +43,7 @@ def mapped_shm_files() -> set[str]:
         for line in maps.splitlines():
             at = line.find("/dev/shm/")
             if at >= 0:
-                out.add(line[at + len("/dev/shm/"):].split(" (deleted)")[0])
+                out.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0])
     return out
 
 
@@ -48,8 +52,9 @@ def ours(name: str, domain_id: int) -> bool:
     (7400 + 250 · domain + offset) are; so are segments (named at random) and the
     ports below 7400 that every participant on loopback opens (7000 + its index,
     whatever its domain): those are judged by who maps them."""
-    digits = "".join(ch for ch in name.split("port", 1)[1] if ch.isdigit()) \
-        if "port" in name else ""
+    digits = (
+        "".join(ch for ch in name.split("port", 1)[1] if ch.isdigit()) if "port" in name else ""
+    )
     if not digits or int(digits) < 7400:
         return True
     first = 7400 + 250 * domain_id
@@ -59,8 +64,11 @@ def ours(name: str, domain_id: int) -> bool:
 def children_of(pid: int) -> list[int]:
     """PIDs whose parent is ``pid`` (from /proc; no process-name matching)."""
     # Field 4 of stat (after the parenthesised command) is the parent PID.
-    return [child for child, stat in _per_process("stat")
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid]
+    return [
+        child
+        for child, stat in _per_process("stat")
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid
+    ]
 
 
 def my_children() -> list[int]:
@@ -76,8 +84,16 @@ class Nodes:
         self.procs: dict[str, subprocess.Popen] = {}
         self.killed = False
 
-    def start(self, name: str, node: str, overrides: dict | None = None, *,
-              params_file=None, ros_args: tuple[str, ...] = (), **popen) -> subprocess.Popen:
+    def start(
+        self,
+        name: str,
+        node: str,
+        overrides: dict | None = None,
+        *,
+        params_file=None,
+        ros_args: tuple[str, ...] = (),
+        **popen,
+    ) -> subprocess.Popen:
         argv = node_command(node, params_file or default_params_file(), overrides or {})
         proc = subprocess.Popen(argv + list(ros_args), env=self.env, **popen)
         self.procs[name] = proc
@@ -104,8 +120,11 @@ class Nodes:
         # (another user's ROS process, this test process's own context) is not
         # one, nor a port file of another domain.
         domain_id = int(self.env["ROS_DOMAIN_ID"])
-        leftovers = {name for name in fastdds_shm_files() - self.before - mapped_shm_files()
-                     if ours(name, domain_id)}
+        leftovers = {
+            name
+            for name in fastdds_shm_files() - self.before - mapped_shm_files()
+            if ours(name, domain_id)
+        }
         if self.killed or still_running:
             # SIGKILLed processes cannot remove their files: teardown does, so that
             # a failed test does not leave them behind for every later run.

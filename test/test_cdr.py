@@ -11,13 +11,16 @@ from precision_stage_ros.errors import LogError  # noqa: E402
 from precision_stage_ros.io.cdr import decode_joint_state, stamp_ns  # noqa: E402
 
 
-@pytest.mark.parametrize(("names", "position", "velocity", "effort", "frame"), [
-    (["stage_x"], [1.25e-6], [], [], ""),
-    (["stage_x"], [1e-3], [2e-3], [0.5], "base"),
-    (["a", "bb", "ccc"], [1.0, 2.0, 3.0], [], [4.0, 5.0, 6.0], "odd"),
-    ([], [], [], [-2.5], "x" * 7),
-    (["mass_kg", "damping_n_s_per_m"], [0.45, 10.0], [], [], ""),
-])
+@pytest.mark.parametrize(
+    ("names", "position", "velocity", "effort", "frame"),
+    [
+        (["stage_x"], [1.25e-6], [], [], ""),
+        (["stage_x"], [1e-3], [2e-3], [0.5], "base"),
+        (["a", "bb", "ccc"], [1.0, 2.0, 3.0], [], [4.0, 5.0, 6.0], "odd"),
+        ([], [], [], [-2.5], "x" * 7),
+        (["mass_kg", "damping_n_s_per_m"], [0.45, 10.0], [], [], ""),
+    ],
+)
 def test_round_trip(names, position, velocity, effort, frame):
     msg = JointState()
     msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 999_900_000
@@ -37,26 +40,45 @@ def test_truncated_message_is_a_log_error():
     msg.name, msg.position = ["stage_x"], [1.0, 2.0]
     data = rclpy_serialization.serialize_message(msg)
     with pytest.raises(LogError, match="truncated"):
-        decode_joint_state(data[:len(data) - 14])
+        decode_joint_state(data[: len(data) - 14])
 
 
-@pytest.mark.parametrize(("names", "p", "v", "e", "frame"), [
-    (["stage_x"], 1, 0, 0, ""),
-    (["stage_x"], 1, 1, 1, ""),
-    (["stage_x"], 0, 0, 1, ""),
-    (["mass_kg", "damping_n_s_per_m", "stiffness_n_per_m", "coulomb_friction_n",
-      "ripple_sin_1_n", "ripple_cos_1_n"], 6, 0, 0, ""),
-    (["a", "bb", "ccc", "dddd", "eeeee"], 5, 2, 3, "frame"),
-])
+@pytest.mark.parametrize(
+    ("names", "p", "v", "e", "frame"),
+    [
+        (["stage_x"], 1, 0, 0, ""),
+        (["stage_x"], 1, 1, 1, ""),
+        (["stage_x"], 0, 0, 1, ""),
+        (
+            [
+                "mass_kg",
+                "damping_n_s_per_m",
+                "stiffness_n_per_m",
+                "coulomb_friction_n",
+                "ripple_sin_1_n",
+                "ripple_cos_1_n",
+            ],
+            6,
+            0,
+            0,
+            "",
+        ),
+        (["a", "bb", "ccc", "dddd", "eeeee"], 5, 2, 3, "frame"),
+    ],
+)
 def test_encoder_output_is_what_rclpy_reads(names, p, v, e, frame):
     from precision_stage_ros.io.cdr import JointStateEncoder
 
     enc = JointStateEncoder(name=names, positions=p, velocities=v, efforts=e, frame_id=frame)
-    pos, vel, eff = [0.1 * i for i in range(p)], [-1.5 * i for i in range(v)], \
-        [2.5e-3 * i for i in range(e)]
+    pos, vel, eff = (
+        [0.1 * i for i in range(p)],
+        [-1.5 * i for i in range(v)],
+        [2.5e-3 * i for i in range(e)],
+    )
     # rclpy leaves its padding bytes uninitialised, so compare what it reads back.
-    msg = rclpy_serialization.deserialize_message(enc.encode(12_345_600_000, pos, vel, eff),
-                                                  JointState)
+    msg = rclpy_serialization.deserialize_message(
+        enc.encode(12_345_600_000, pos, vel, eff), JointState
+    )
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 345_600_000)
     assert msg.header.frame_id == frame
     assert list(msg.name) == names
@@ -103,17 +125,26 @@ def test_parameter_event_round_trip():
         _parameter("bounds", type=T.PARAMETER_DOUBLE_ARRAY, double_array_value=[0.25, 1e-9]),
         _parameter("names", type=T.PARAMETER_STRING_ARRAY, string_array_value=["a", "bc"]),
     ]
-    event.changed_parameters = [_parameter("ks_n_s_per_m", type=T.PARAMETER_DOUBLE,
-                                           double_value=70.0)]
+    event.changed_parameters = [
+        _parameter("ks_n_s_per_m", type=T.PARAMETER_DOUBLE, double_value=70.0)
+    ]
     event.deleted_parameters = [_parameter("old")]
     data = rclpy_serialization.serialize_message(event)
     rec = decode_parameter_event(data)
     assert rec.stamp_ns == 3_000_100_000 == stamp_ns(data)
     assert rec.node == "/ns/controller"
     assert rec.new_parameters == {
-        "not_set": None, "flag": True, "count": -7, "gain": 1.5, "mode": "adaptïve",
-        "raw": b"\x01\xff", "flags": [True, False], "counts": [1, -2, 3],
-        "bounds": [0.25, 1e-9], "names": ["a", "bc"]}
+        "not_set": None,
+        "flag": True,
+        "count": -7,
+        "gain": 1.5,
+        "mode": "adaptïve",
+        "raw": b"\x01\xff",
+        "flags": [True, False],
+        "counts": [1, -2, 3],
+        "bounds": [0.25, 1e-9],
+        "names": ["a", "bc"],
+    }
     assert rec.changed_parameters == {"ks_n_s_per_m": 70.0}
     assert rec.deleted_parameters == ("old",)
     with pytest.raises(LogError, match="ParameterEvent"):

@@ -28,9 +28,11 @@ def test_default_prints_the_reference_table(capsys, reference_data):
     lines = out.splitlines()
     for line, mode in zip(lines, ("fixed", "adaptive")):
         ref = reference_data[mode]
-        assert line == (f"{mode.capitalize():>8s}: RMS error = {ref['rms_error_um']:8.3f} um, "
-                        f"peak error = {ref['peak_error_um']:8.3f} um, "
-                        f"max |u| = {ref['max_force_n']:6.3f} N")
+        assert line == (
+            f"{mode.capitalize():>8s}: RMS error = {ref['rms_error_um']:8.3f} um, "
+            f"peak error = {ref['peak_error_um']:8.3f} um, "
+            f"max |u| = {ref['max_force_n']:6.3f} N"
+        )
     assert lines[2].startswith("Final adaptive parameter estimate: [ 4.39719987e-01")
 
 
@@ -40,13 +42,20 @@ def test_json_shape_and_values(capsys, reference_data):
     doc = json.loads(out)
     assert set(doc) == {"fixed", "adaptive"}
     for mode, part in doc.items():
-        assert set(part) == {"rms_error_um", "peak_error_um", "max_force_n",
-                             "saturated_samples", "samples", "final_estimates"}
+        assert set(part) == {
+            "rms_error_um",
+            "peak_error_um",
+            "max_force_n",
+            "saturated_samples",
+            "samples",
+            "final_estimates",
+        }
         for key in ("rms_error_um", "peak_error_um", "max_force_n"):
             assert part[key] == pytest.approx(reference_data[mode][key], abs=5e-4)
         assert part["samples"] == 20_000
     assert list(doc["adaptive"]["final_estimates"].values()) == pytest.approx(
-        reference_data["final_adaptive_estimates"], rel=1e-6)
+        reference_data["final_adaptive_estimates"], rel=1e-6
+    )
 
 
 def test_single_mode_and_csv(capsys, tmp_path):
@@ -72,23 +81,36 @@ def _params(tmp_path, stage="", controller=""):
 
 
 def test_partial_params_file_overrides_defaults(capsys, tmp_path):
-    code, out, _ = run(capsys, "simulate", "--json", "--mode", "adaptive",
-                       "--params-file", str(_params(tmp_path)))
+    code, out, _ = run(
+        capsys, "simulate", "--json", "--mode", "adaptive", "--params-file", str(_params(tmp_path))
+    )
     assert code == 0
     assert json.loads(out)["adaptive"]["samples"] == 100
 
 
-@pytest.mark.parametrize(("stage", "controller", "needles"), [
-    ("mass_kg: -0.65\n", "", ["mass_kg", "-0.65"]),
-    ("mas_kg: 0.65\n", "", ["unknown parameter", "mas_kg"]),
-    ("", "initial_estimates: [0.45, 10.0, 180.0]\n", ["initial_estimates", "3 elements"]),
-    ("", "lower_bounds: [0.2, 0.0, 50.0, 0.0, -1.0, 2.0]\n", ["lower_bounds", "2.0"]),
-    ("", "mode: turbo\n", ["mode", "turbo"]),
-    ("", "force_limit_n: 0.0\n", ["force_limit_n", "0.0"]),
-    ("", "lambda_per_s: .nan\n", ["lambda_per_s", "nan"]),
-    ("", "ks_n_s_per_m: fast\n", ["ks_n_s_per_m", "fast"]),
-], ids=["negative-mass", "unknown-name", "array-length", "lower-above-upper", "bad-mode",
-        "zero-force-limit", "non-finite", "wrong-type"])
+@pytest.mark.parametrize(
+    ("stage", "controller", "needles"),
+    [
+        ("mass_kg: -0.65\n", "", ["mass_kg", "-0.65"]),
+        ("mas_kg: 0.65\n", "", ["unknown parameter", "mas_kg"]),
+        ("", "initial_estimates: [0.45, 10.0, 180.0]\n", ["initial_estimates", "3 elements"]),
+        ("", "lower_bounds: [0.2, 0.0, 50.0, 0.0, -1.0, 2.0]\n", ["lower_bounds", "2.0"]),
+        ("", "mode: turbo\n", ["mode", "turbo"]),
+        ("", "force_limit_n: 0.0\n", ["force_limit_n", "0.0"]),
+        ("", "lambda_per_s: .nan\n", ["lambda_per_s", "nan"]),
+        ("", "ks_n_s_per_m: fast\n", ["ks_n_s_per_m", "fast"]),
+    ],
+    ids=[
+        "negative-mass",
+        "unknown-name",
+        "array-length",
+        "lower-above-upper",
+        "bad-mode",
+        "zero-force-limit",
+        "non-finite",
+        "wrong-type",
+    ],
+)
 def test_bad_values_are_one_line_errors(capsys, tmp_path, stage, controller, needles):
     path = _params(tmp_path, stage, controller)
     code, out, err = run(capsys, "simulate", "--params-file", str(path))
@@ -103,11 +125,17 @@ def test_missing_file(capsys, tmp_path):
     assert code == 2 and "does not exist" in err and "nope.yaml" in err
 
 
-@pytest.mark.parametrize("text", ["stage: [unclosed\n", "stage:\n  ros__parameters: {a: 1\n",
-                                  "- just a list\n", "stage:\n  parameters: {}\n",
-                                  "stagee:\n  ros__parameters: {}\n"],
-                         ids=["yaml", "yaml-flow", "not-a-mapping", "no-ros-parameters",
-                              "unknown-node"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "stage: [unclosed\n",
+        "stage:\n  ros__parameters: {a: 1\n",
+        "- just a list\n",
+        "stage:\n  parameters: {}\n",
+        "stagee:\n  ros__parameters: {}\n",
+    ],
+    ids=["yaml", "yaml-flow", "not-a-mapping", "no-ros-parameters", "unknown-node"],
+)
 def test_malformed_file(capsys, tmp_path, text):
     path = tmp_path / "bad.yaml"
     path.write_text(text)
@@ -118,9 +146,19 @@ def test_malformed_file(capsys, tmp_path, text):
 
 def test_console_script_has_no_traceback(tmp_path):
     path = _params(tmp_path, "mass_kg: -1.0\n")
-    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.app.cli", "simulate",
-                           "--params-file", str(path)], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "precision_stage_ros.app.cli",
+            "simulate",
+            "--params-file",
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().startswith("error: mass_kg")
@@ -129,15 +167,19 @@ def test_console_script_has_no_traceback(tmp_path):
 def test_format_matches_reference_program():
     from precision_stage_ros.model.metrics import TrackingMetrics
 
-    m = TrackingMetrics(rms_error_um=6.55, peak_error_um=22.414, max_force_n=2.124,
-                        saturated_samples=0, samples=1)
-    assert format_metrics_line(ControlMode.ADAPTIVE.value.capitalize(), m) == \
-        "Adaptive: RMS error =    6.550 um, peak error =   22.414 um, max |u| =  2.124 N"
+    m = TrackingMetrics(
+        rms_error_um=6.55, peak_error_um=22.414, max_force_n=2.124, saturated_samples=0, samples=1
+    )
+    assert (
+        format_metrics_line(ControlMode.ADAPTIVE.value.capitalize(), m)
+        == "Adaptive: RMS error =    6.550 um, peak error =   22.414 um, max |u| =  2.124 N"
+    )
 
 
 def test_unwritable_csv_is_a_one_line_error(capsys, tmp_path):
-    code, _, err = run(capsys, "simulate", "--mode", "fixed", "--csv",
-                       str(tmp_path / "missing" / "run.csv"))
+    code, _, err = run(
+        capsys, "simulate", "--mode", "fixed", "--csv", str(tmp_path / "missing" / "run.csv")
+    )
     assert code == 2 and err.startswith("error: cannot write CSV") and err.count("\n") == 1
 
 
@@ -154,47 +196,65 @@ def test_settling_time_must_be_a_time(capsys, command, value):
 @pytest.mark.parametrize("command", ["simulate", "benchmark"])
 def test_settling_time_after_the_run_is_refused_before_it_starts(capsys, tmp_path, command):
     # benchmark would start three ROS processes per mode; it must refuse first.
-    code, out, err = run(capsys, command, "--settling-time", "2.5",
-                         *(["--output-dir", str(tmp_path / "logs")] if command == "benchmark"
-                           else []))
+    code, out, err = run(
+        capsys,
+        command,
+        "--settling-time",
+        "2.5",
+        *(["--output-dir", str(tmp_path / "logs")] if command == "benchmark" else []),
+    )
     assert code == 2 and out == ""
-    assert err == ("error: settling time: value 2.5 s is after the last sample of the "
-                   "scenario (2 s) (1.9999 s), so no sample is settled\n")
+    assert err == (
+        "error: settling time: value 2.5 s is after the last sample of the "
+        "scenario (2 s) (1.9999 s), so no sample is settled\n"
+    )
 
 
 def test_a_run_shorter_than_the_default_settling_time_is_measured_as_nothing(capsys, tmp_path):
-    code, out, err = run(capsys, "simulate", "--json", "--mode", "adaptive",
-                         "--params-file", str(_params(tmp_path)))
+    code, out, err = run(
+        capsys, "simulate", "--json", "--mode", "adaptive", "--params-file", str(_params(tmp_path))
+    )
     assert code == 0
     # Not measured is null: standard JSON, which has no NaN.
     doc = json.loads(out, parse_constant=lambda token: pytest.fail(f"{token} in JSON"))
     assert doc["adaptive"]["rms_error_um"] is None
     assert doc["adaptive"]["peak_error_um"] is None
     assert math.isfinite(doc["adaptive"]["max_force_n"])
-    assert err.startswith("note: the scenario (0.01 s) ends at 0.0099 s, before the default "
-                          "settling time 0.2 s")
+    assert err.startswith(
+        "note: the scenario (0.01 s) ends at 0.0099 s, before the default settling time 0.2 s"
+    )
     assert not (tmp_path / "logs").exists()
 
 
-@pytest.mark.parametrize(("stage_key", "controller_key"), [
-    ("stage", "controller"), ("/stage", "/controller"), ("/axis1/stage", "/axis1/controller"),
-    ("axis1/stage", "/**/controller"), ("/**/stage", "/*/controller"),
-])
+@pytest.mark.parametrize(
+    ("stage_key", "controller_key"),
+    [
+        ("stage", "controller"),
+        ("/stage", "/controller"),
+        ("/axis1/stage", "/axis1/controller"),
+        ("axis1/stage", "/**/controller"),
+        ("/**/stage", "/*/controller"),
+    ],
+)
 def test_node_keys_as_rcl_reads_them(capsys, tmp_path, stage_key, controller_key):
     """A params file written for nodes in a namespace is the same scenario."""
     from precision_stage_ros.params.config import load_scenario
 
     path = tmp_path / "ns.yaml"
-    path.write_text(f"{stage_key}:\n  ros__parameters:\n    duration_s: 0.5\n"
-                    f"{controller_key}:\n  ros__parameters:\n    ks_n_s_per_m: 60.0\n")
+    path.write_text(
+        f"{stage_key}:\n  ros__parameters:\n    duration_s: 0.5\n"
+        f"{controller_key}:\n  ros__parameters:\n    ks_n_s_per_m: 60.0\n"
+    )
     scenario = load_scenario(path)
     assert scenario.stage.duration_s == 0.5 and scenario.controller.ks_n_s_per_m == 60.0
 
 
 def test_nodes_in_two_namespaces_are_refused(capsys, tmp_path):
     path = tmp_path / "two.yaml"
-    path.write_text("/a/stage:\n  ros__parameters: {duration_s: 0.5}\n"
-                    "/b/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n")
+    path.write_text(
+        "/a/stage:\n  ros__parameters: {duration_s: 0.5}\n"
+        "/b/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n"
+    )
     code, out, err = run(capsys, "simulate", "--params-file", str(path))
     assert code == 2 and out == ""
     assert "several namespaces ('/a/stage', '/b/controller')" in err

@@ -15,9 +15,20 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "precision_stage_ros"
-IGNORED = shutil.ignore_patterns(".git", ".venv", "build", "install", "log", "__pycache__",
-                                 "*.egg-info", ".mypy_cache", ".pytest_cache", ".hypothesis",
-                                 "benchmark-logs", "*.mcap")
+IGNORED = shutil.ignore_patterns(
+    ".git",
+    ".venv",
+    "build",
+    "install",
+    "log",
+    "__pycache__",
+    "*.egg-info",
+    ".mypy_cache",
+    ".pytest_cache",
+    ".hypothesis",
+    "benchmark-logs",
+    "*.mcap",
+)
 
 
 def _colcon() -> str:
@@ -34,8 +45,14 @@ def workspace(tmp_path_factory):
     env = dict(os.environ)
     env.pop("AMENT_PREFIX_PATH", None)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
-    proc = subprocess.run([_colcon(), "build", "--base-paths", "src"], cwd=ws, env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [_colcon(), "build", "--base-paths", "src"],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return ws
 
@@ -44,8 +61,14 @@ def _sourced(ws: Path, command: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ)
     env.pop("AMENT_PREFIX_PATH", None)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return subprocess.run(["bash", "-c", f". install/setup.sh && {command}"], cwd=ws, env=env,
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        ["bash", "-c", f". install/setup.sh && {command}"],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_install_layout(workspace):
@@ -59,8 +82,11 @@ def test_install_layout(workspace):
 
 
 def test_ament_index_resolves_and_an_executable_runs(workspace):
-    found = _sourced(workspace, f"{sys.executable} -c \"from ament_index_python.packages "
-                     f"import get_package_prefix; print(get_package_prefix('{PACKAGE}'))\"")
+    found = _sourced(
+        workspace,
+        f'{sys.executable} -c "from ament_index_python.packages '
+        f"import get_package_prefix; print(get_package_prefix('{PACKAGE}'))\"",
+    )
     assert found.returncode == 0, found.stderr
     prefix = Path(found.stdout.strip())
     assert prefix == workspace / "install" / PACKAGE
@@ -68,9 +94,12 @@ def test_ament_index_resolves_and_an_executable_runs(workspace):
     # run with nobody listening, so every sample times out and counts as missed.
     exe = prefix / "lib" / PACKAGE / "stage_node"
     params = prefix / "share" / PACKAGE / "config" / "benchmark.yaml"
-    run = _sourced(workspace, f"{exe} --ros-args --params-file {params} "
-                   "-p duration_s:=0.001 -p wait_for_subscribers:=false "
-                   "-p command_timeout_s:=0.001")
+    run = _sourced(
+        workspace,
+        f"{exe} --ros-args --params-file {params} "
+        "-p duration_s:=0.001 -p wait_for_subscribers:=false "
+        "-p command_timeout_s:=0.001",
+    )
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout.strip().splitlines()[-1])["summary"]
     assert summary["samples"] == 10 and summary["missed_samples"] == 10
@@ -92,11 +121,15 @@ def test_launch_file_names_what_is_installed(workspace, monkeypatch):
 
     fakes = {
         "launch": {"LaunchDescription": Recorded},
-        "launch.actions": {"DeclareLaunchArgument": Recorded, "RegisterEventHandler": Recorded,
-                           "Shutdown": Recorded},
+        "launch.actions": {
+            "DeclareLaunchArgument": Recorded,
+            "RegisterEventHandler": Recorded,
+            "Shutdown": Recorded,
+        },
         "launch.event_handlers": {"OnProcessExit": Recorded},
         "launch.substitutions": {"LaunchConfiguration": Recorded},
-        "launch_ros": {}, "launch_ros.actions": {"Node": Recorded},
+        "launch_ros": {},
+        "launch_ros.actions": {"Node": Recorded},
     }
     for name, attrs in fakes.items():
         module = types.ModuleType(name)

@@ -10,19 +10,23 @@ from hypothesis import strategies as st
 from precision_stage_ros.model.controller import AdaptiveController
 from precision_stage_ros.params.values import controller_params_from_values
 
-positions = st.lists(st.floats(min_value=-1.0, max_value=1.0, allow_nan=False),
-                     min_size=1, max_size=200)
+positions = st.lists(
+    st.floats(min_value=-1.0, max_value=1.0, allow_nan=False), min_size=1, max_size=200
+)
 gains = st.lists(st.floats(min_value=0.0, max_value=1e9), min_size=6, max_size=6)
 
 
 @settings(max_examples=150, deadline=None)
-@given(samples=positions, adaptation_gains=gains,
-       force_limit=st.floats(min_value=1e-3, max_value=1e3),
-       mode=st.sampled_from(["fixed", "adaptive"]))
-def test_estimates_stay_in_bounds_and_force_is_finite(samples, adaptation_gains,
-                                                      force_limit, mode):
-    params = controller_params_from_values({"adaptation_gains": adaptation_gains,
-                                            "force_limit_n": force_limit, "mode": mode})
+@given(
+    samples=positions,
+    adaptation_gains=gains,
+    force_limit=st.floats(min_value=1e-3, max_value=1e3),
+    mode=st.sampled_from(["fixed", "adaptive"]),
+)
+def test_estimates_stay_in_bounds_and_force_is_finite(samples, adaptation_gains, force_limit, mode):
+    params = controller_params_from_values(
+        {"adaptation_gains": adaptation_gains, "force_limit_n": force_limit, "mode": mode}
+    )
     ctrl = AdaptiveController(params)
     for k, q in enumerate(samples):
         out = ctrl.step(k, q)

@@ -34,9 +34,13 @@ class TestQuantisation:
         assert np.array_equal(ours, np.round(xs / 1e-8) * 1e-8)
 
     def test_encoder_adds_deterministic_noise_before_quantising(self):
-        enc = Encoder(resolution_m=1e-8, noise_sin_amplitudes_m=[4e-9],
-                      noise_sin_frequencies_hz=[997.0], noise_cos_amplitudes_m=[2e-9],
-                      noise_cos_frequencies_hz=[619.0])
+        enc = Encoder(
+            resolution_m=1e-8,
+            noise_sin_amplitudes_m=[4e-9],
+            noise_sin_frequencies_hz=[997.0],
+            noise_cos_amplitudes_m=[2e-9],
+            noise_cos_frequencies_hz=[619.0],
+        )
         t = 3.3e-4
         noise = 4e-9 * math.sin(2 * math.pi * 997 * t) + 2e-9 * math.cos(2 * math.pi * 619 * t)
         assert enc.noise_m(t) == pytest.approx(noise, rel=1e-15)
@@ -62,7 +66,6 @@ class TestVelocityFilter:
         second = filt.update(1e-8)
         assert second == pytest.approx(alpha * first)
 
-
     def test_first_sample_is_not_differenced_against_zero(self):
         # A controller started with the stage at 1 mm must not see 10 m/s.
         filt = VelocityFilter(cutoff_hz=400.0, dt_s=1e-4)
@@ -73,31 +76,50 @@ class TestVelocityFilter:
 
 class TestRegressor:
     def test_two_harmonics_have_eight_terms_in_order(self):
-        reg = Regressor(ripple_harmonics=2, ripple_pitch_m=5e-3,
-                        friction_velocity_scale_m_per_s=2e-4)
+        reg = Regressor(
+            ripple_harmonics=2, ripple_pitch_m=5e-3, friction_velocity_scale_m_per_s=2e-4
+        )
         q, v = 1.1e-3, 3e-4
         y = reg.evaluate(0.7, -0.2, q, v)
         phase = 2 * math.pi * q / 5e-3
-        assert y == pytest.approx([0.7, -0.2, q, math.tanh(v / 2e-4), math.sin(phase),
-                                   math.cos(phase), math.sin(2 * phase),
-                                   math.cos(2 * phase)], rel=1e-12)
+        assert y == pytest.approx(
+            [
+                0.7,
+                -0.2,
+                q,
+                math.tanh(v / 2e-4),
+                math.sin(phase),
+                math.cos(phase),
+                math.sin(2 * phase),
+                math.cos(2 * phase),
+            ],
+            rel=1e-12,
+        )
 
     def test_names_match_regressor_order(self):
-        assert estimate_names(2) == ("mass_kg", "damping_n_s_per_m", "stiffness_n_per_m",
-                                     "coulomb_friction_n", "ripple_sin_1_n",
-                                     "ripple_cos_1_n", "ripple_sin_2_n", "ripple_cos_2_n")
+        assert estimate_names(2) == (
+            "mass_kg",
+            "damping_n_s_per_m",
+            "stiffness_n_per_m",
+            "coulomb_friction_n",
+            "ripple_sin_1_n",
+            "ripple_cos_1_n",
+            "ripple_sin_2_n",
+            "ripple_cos_2_n",
+        )
 
 
 class TestReference:
     def test_derivatives_are_consistent(self):
-        ref = MultisineReference(amplitudes_m=[4e-4, 1.5e-4, 2e-5],
-                                 frequencies_hz=[2.0, 5.0, 11.0])
+        ref = MultisineReference(amplitudes_m=[4e-4, 1.5e-4, 2e-5], frequencies_hz=[2.0, 5.0, 11.0])
         t, h = 0.123, 1e-6
         q0, v0, a0 = ref.evaluate(t)
-        assert (ref.evaluate(t + h)[0] - ref.evaluate(t - h)[0]) / (2 * h) == \
-            pytest.approx(v0, rel=1e-6)
-        assert (ref.evaluate(t + h)[1] - ref.evaluate(t - h)[1]) / (2 * h) == \
-            pytest.approx(a0, rel=1e-6)
+        assert (ref.evaluate(t + h)[0] - ref.evaluate(t - h)[0]) / (2 * h) == pytest.approx(
+            v0, rel=1e-6
+        )
+        assert (ref.evaluate(t + h)[1] - ref.evaluate(t - h)[1]) / (2 * h) == pytest.approx(
+            a0, rel=1e-6
+        )
 
 
 def _controller(**overrides):
@@ -136,8 +158,7 @@ class TestAdaptation:
     def test_projection_keeps_every_estimate_within_bounds(self):
         lower = [0.40, 9.0, 170.0, 0.15, -0.01, -0.01]
         upper = [0.50, 11.0, 190.0, 0.25, 0.01, 0.01]
-        ctrl = _controller(lower_bounds=lower, upper_bounds=upper,
-                           adaptation_gains=[1e7] * 6)
+        ctrl = _controller(lower_bounds=lower, upper_bounds=upper, adaptation_gains=[1e7] * 6)
         hit_lower = hit_upper = False
         for k in range(2000):
             q = 5e-4 * math.sin(0.003 * k) * (1 + (k % 13))
@@ -159,8 +180,9 @@ class TestAdaptation:
 
     def test_leakage_pulls_toward_nominal(self):
         params = controller_params_from_values({})
-        ctrl = AdaptiveController(replace(params, adaptation_gains=(0.0,) * 6,
-                                          reference_amplitudes_m=(0.0, 0.0)))
+        ctrl = AdaptiveController(
+            replace(params, adaptation_gains=(0.0,) * 6, reference_amplitudes_m=(0.0, 0.0))
+        )
         th0 = np.array(params.initial_estimates)
         ctrl.estimates = list(th0 + np.array([0.1, 1.0, 10.0, 0.1, 0.1, 0.1]))
         distance = [np.linalg.norm(np.array(ctrl.estimates) - th0)]

@@ -29,15 +29,33 @@ def test_dot_energy_and_update_equal_loops(n):
     nominal, lower, upper = rng.uniform(-1, 1, n), -np.ones(n), np.ones(n)
     unpack = ["List⟨i in estimates: th_{i}⟩, = theta", "List⟨i in estimates: y_{i}⟩, = y"]
     dot_energy = codegen.function(
-        "dot_energy", ("theta", "y"), [Block("dot", "θᵀY, YᵀY", LAW.statements[:2])],
-        "model, energy", constants={}, sizes=vectors(n), prologue=unpack)
+        "dot_energy",
+        ("theta", "y"),
+        [Block("dot", "θᵀY, YᵀY", LAW.statements[:2])],
+        "model, energy",
+        constants={},
+        sizes=vectors(n),
+        prologue=unpack,
+    )
     constants = {"cdt": 1e-4, "sigma": 0.05}
     for i in range(n):
-        constants.update({f"neg_gain_{i}": -gains[i], f"th0_{i}": nominal[i],
-                          f"lo_{i}": lower[i], f"hi_{i}": upper[i]})
-    update = codegen.function("update", ("theta", "y", "s", "energy"), [UPDATE],
-                              "[List⟨i in estimates: th_{i}⟩]", constants=constants,
-                              sizes=vectors(n), prologue=unpack)
+        constants.update(
+            {
+                f"neg_gain_{i}": -gains[i],
+                f"th0_{i}": nominal[i],
+                f"lo_{i}": lower[i],
+                f"hi_{i}": upper[i],
+            }
+        )
+    update = codegen.function(
+        "update",
+        ("theta", "y", "s", "energy"),
+        [UPDATE],
+        "[List⟨i in estimates: th_{i}⟩]",
+        constants=constants,
+        sizes=vectors(n),
+        prologue=unpack,
+    )
     for _ in range(200):
         theta = list(rng.uniform(-1, 1, n))
         y = list(rng.standard_normal(n) * 10.0 ** rng.integers(-6, 3, n))
@@ -48,8 +66,10 @@ def test_dot_energy_and_update_equal_loops(n):
             energy += y_i * y_i
         assert dot_energy(theta, y) == (dot, energy)
         norm = 1.0 + energy
-        expected = [min(max(t + 1e-4 * (-g * y_i * s / norm - 0.05 * (t - c)), lo), hi)
-                    for t, y_i, g, c, lo, hi in zip(theta, y, gains, nominal, lower, upper)]
+        expected = [
+            min(max(t + 1e-4 * (-g * y_i * s / norm - 0.05 * (t - c)), lo), hi)
+            for t, y_i, g, c, lo, hi in zip(theta, y, gains, nominal, lower, upper)
+        ]
         assert update(theta, y, s, energy) == expected
 
 
@@ -58,9 +78,11 @@ def test_the_reference_is_the_lesson_multisine():
     w1, w2 = 2.0 * math.pi * 2.0, 2.0 * math.pi * 5.0
     for k in range(0, 20_000, 37):
         t = k * 1e-4
-        expected = (4e-4 * math.sin(w1 * t) + 1.5e-4 * math.sin(w2 * t),
-                    4e-4 * w1 * math.cos(w1 * t) + 1.5e-4 * w2 * math.cos(w2 * t),
-                    -4e-4 * w1**2 * math.sin(w1 * t) - 1.5e-4 * w2**2 * math.sin(w2 * t))
+        expected = (
+            4e-4 * math.sin(w1 * t) + 1.5e-4 * math.sin(w2 * t),
+            4e-4 * w1 * math.cos(w1 * t) + 1.5e-4 * w2 * math.cos(w2 * t),
+            -4e-4 * w1**2 * math.sin(w1 * t) - 1.5e-4 * w2**2 * math.sin(w2 * t),
+        )
         assert ref(t) == expected
 
 
@@ -69,15 +91,28 @@ def test_an_empty_reference_is_zero():
 
 
 def test_the_notation_unrolls_as_documented():
-    block = Block("demo", "", (
-        "a = 0.0 + Σ⟨i in terms: c_{i} * x⟩ + Σ⟨i in none: d_{i}⟩",
-        "for j in ripple: p_{j} = {2*j} * x; y_{2*j+2} = p_{j}",
-        "b = Σ⟨i in none: d_{i}⟩",
-        "if a > b:\n    a = b",
-    ))
+    block = Block(
+        "demo",
+        "",
+        (
+            "a = 0.0 + Σ⟨i in terms: c_{i} * x⟩ + Σ⟨i in none: d_{i}⟩",
+            "for j in ripple: p_{j} = {2*j} * x; y_{2*j+2} = p_{j}",
+            "b = Σ⟨i in none: d_{i}⟩",
+            "if a > b:\n    a = b",
+        ),
+    )
     lines = codegen.statements([block], {"terms": 2, "none": 0, "ripple": 2})
-    assert lines == ["# demo: ", "a = 0.0 + c_0 * x + c_1 * x", "p_1 = 2 * x", "y_4 = p_1",
-                     "p_2 = 4 * x", "y_6 = p_2", "b = 0.0", "if a > b:", "    a = b"]
+    assert lines == [
+        "# demo: ",
+        "a = 0.0 + c_0 * x + c_1 * x",
+        "p_1 = 2 * x",
+        "y_4 = p_1",
+        "p_2 = 4 * x",
+        "y_6 = p_2",
+        "b = 0.0",
+        "if a > b:",
+        "    a = b",
+    ]
     assert codegen.expand("[List⟨i in terms: y_{i}⟩]", {"terms": 3}) == "[y_0, y_1, y_2]"
 
 

@@ -11,25 +11,46 @@ from precision_stage_ros.evaluate import simulation
 from precision_stage_ros.evaluate.loop import NeedsSupervision, compile_closed_loop
 from precision_stage_ros.params.config import load_scenario
 
-FIELDS = ("time_s", "reference_m", "measured_position_m", "true_position_m",
-          "true_velocity_m_per_s", "error_m", "force_n", "unsaturated_force_n",
-          "sliding_error_m_per_s", "velocity_estimate_m_per_s", "saturated",
-          "adaptation_active", "estimates")
+FIELDS = (
+    "time_s",
+    "reference_m",
+    "measured_position_m",
+    "true_position_m",
+    "true_velocity_m_per_s",
+    "error_m",
+    "force_n",
+    "unsaturated_force_n",
+    "sliding_error_m_per_s",
+    "velocity_estimate_m_per_s",
+    "saturated",
+    "adaptation_active",
+    "estimates",
+)
 
 SCENARIOS = {
     "benchmark-adaptive": ({"duration_s": 0.5}, {}),
     "benchmark-fixed": ({"duration_s": 0.5}, {"mode": "fixed"}),
     "two-harmonics": (
-        {"duration_s": 0.3, "ripple_sin_n": [0.32, 0.05], "ripple_cos_n": [-0.2, 0.02],
-         "noise_sin_amplitudes_m": [4e-9, 1e-9], "noise_sin_frequencies_hz": [997.0, 331.0],
-         "noise_cos_amplitudes_m": [], "noise_cos_frequencies_hz": [],
-         "initial_position_m": 1.0e-5},
-        {"ripple_harmonics": 2, "adaptation_gains": [2e2, 5e3, 5e2, 2e3, 4e2, 4e2, 1e2, 1e2],
-         "initial_estimates": [0.45, 10.0, 180.0, 0.2, 0.0, 0.0, 0.0, 0.0],
-         "lower_bounds": [0.2, 0.0, 50.0, 0.0, -1.0, -1.0, -1.0, -1.0],
-         "upper_bounds": [1.2, 50.0, 500.0, 1.5, 1.0, 1.0, 1.0, 1.0],
-         "reference_amplitudes_m": [4e-4, 1.5e-4, 2e-5],
-         "reference_frequencies_hz": [2.0, 5.0, 17.0]}),
+        {
+            "duration_s": 0.3,
+            "ripple_sin_n": [0.32, 0.05],
+            "ripple_cos_n": [-0.2, 0.02],
+            "noise_sin_amplitudes_m": [4e-9, 1e-9],
+            "noise_sin_frequencies_hz": [997.0, 331.0],
+            "noise_cos_amplitudes_m": [],
+            "noise_cos_frequencies_hz": [],
+            "initial_position_m": 1.0e-5,
+        },
+        {
+            "ripple_harmonics": 2,
+            "adaptation_gains": [2e2, 5e3, 5e2, 2e3, 4e2, 4e2, 1e2, 1e2],
+            "initial_estimates": [0.45, 10.0, 180.0, 0.2, 0.0, 0.0, 0.0, 0.0],
+            "lower_bounds": [0.2, 0.0, 50.0, 0.0, -1.0, -1.0, -1.0, -1.0],
+            "upper_bounds": [1.2, 50.0, 500.0, 1.5, 1.0, 1.0, 1.0, 1.0],
+            "reference_amplitudes_m": [4e-4, 1.5e-4, 2e-5],
+            "reference_frequencies_hz": [2.0, 5.0, 17.0],
+        },
+    ),
     "saturating": ({"duration_s": 0.2}, {"force_limit_n": 0.5}),
     "slew-limited": ({"duration_s": 0.2}, {"slew_rate_limit_n_per_s": 200.0}),
 }
@@ -56,8 +77,9 @@ def test_fast_loop_equals_the_objects(name, monkeypatch):
 
 
 def test_a_rejected_sample_sends_the_run_to_the_supervised_objects():
-    sc = load_scenario(overrides={"stage": {"duration_s": 0.1},
-                                  "controller": {"max_position_jump_m": 1e-9}})
+    sc = load_scenario(
+        overrides={"stage": {"duration_s": 0.1}, "controller": {"max_position_jump_m": 1e-9}}
+    )
     n = sc.stage.samples
     cols = [array("d", bytes(8 * n)) for _ in range(10)]
     with pytest.raises(NeedsSupervision):

@@ -19,7 +19,8 @@ PACKAGE = Path(precision_stage_ros.__file__).parent
 LAYERS = ("errors", "params", "model", "evaluate", "io", "analysis", "ros", "app")
 
 CORE_MODULES = sorted(
-    m.name for m in pkgutil.walk_packages(precision_stage_ros.__path__, "precision_stage_ros.")
+    m.name
+    for m in pkgutil.walk_packages(precision_stage_ros.__path__, "precision_stage_ros.")
     if not m.name.startswith("precision_stage_ros.ros") and m.name != "precision_stage_ros.__main__"
 )
 
@@ -40,7 +41,7 @@ def imports(path: Path, module: str) -> list[tuple[str, bool]]:
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
-                base = base[:len(base) - node.level + 1]
+                base = base[: len(base) - node.level + 1]
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
@@ -70,8 +71,18 @@ def violations(found: list[tuple[str, str, bool]]) -> list[str]:
         own = layer_of(module)
         if own in ("", "__main__") or own not in LAYERS:
             continue
-        if target.split(".")[0] in ("rclpy", "rosidl_runtime_py", "sensor_msgs", "std_msgs",
-                                    "rosgraph_msgs", "rcl_interfaces") and own != "ros":
+        if (
+            target.split(".")[0]
+            in (
+                "rclpy",
+                "rosidl_runtime_py",
+                "sensor_msgs",
+                "std_msgs",
+                "rosgraph_msgs",
+                "rcl_interfaces",
+            )
+            and own != "ros"
+        ):
             bad.append(f"{module} imports {target}: only the ros layer may")
         if not target.startswith("precision_stage_ros."):
             continue
@@ -84,18 +95,22 @@ def violations(found: list[tuple[str, str, bool]]) -> list[str]:
 
 
 def test_every_layer_imports_only_those_below_it():
-    found = [(module, target, top) for module, path in modules()
-             for target, top in imports(path, module)]
+    found = [
+        (module, target, top) for module, path in modules() for target, top in imports(path, module)
+    ]
     assert len(found) > 100
     assert violations(found) == []
 
 
-@pytest.mark.parametrize("module, target", [
-    ("precision_stage_ros.model.plant", "precision_stage_ros.io.topics"),
-    ("precision_stage_ros.io.mcap_log", "precision_stage_ros.analysis.core"),
-    ("precision_stage_ros.params.values", "precision_stage_ros.model.plant"),
-    ("precision_stage_ros.analysis.core", "rclpy.node"),
-])
+@pytest.mark.parametrize(
+    "module, target",
+    [
+        ("precision_stage_ros.model.plant", "precision_stage_ros.io.topics"),
+        ("precision_stage_ros.io.mcap_log", "precision_stage_ros.analysis.core"),
+        ("precision_stage_ros.params.values", "precision_stage_ros.model.plant"),
+        ("precision_stage_ros.analysis.core", "rclpy.node"),
+    ],
+)
 def test_a_forbidden_import_is_caught(module, target):
     assert violations([(module, target, True)]) != []
 
@@ -103,6 +118,7 @@ def test_a_forbidden_import_is_caught(module, target):
 def test_every_module_is_in_a_layer():
     for module, _ in modules():
         assert layer_of(module) in (*LAYERS, "", "__main__"), module
+
 
 PROBE = """
 import sys
@@ -125,18 +141,24 @@ def test_core_module_list_is_not_empty():
 
 
 def test_core_imports_without_rclpy():
-    proc = subprocess.run([sys.executable, "-c", PROBE, *CORE_MODULES],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE, *CORE_MODULES], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("   Fixed: RMS error =   21.877 um")
 
 
 def test_benchmark_without_rclpy_says_what_to_install(tmp_path):
-    probe = PROBE.replace("sys.exit(main(['simulate', '--mode', 'fixed']))",
-                          f"sys.exit(main(['benchmark', '--output-dir', {str(tmp_path)!r}]))")
-    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                          timeout=120)
+    probe = PROBE.replace(
+        "sys.exit(main(['simulate', '--mode', 'fixed']))",
+        f"sys.exit(main(['benchmark', '--output-dir', {str(tmp_path)!r}]))",
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr.endswith("error: benchmark runs the ROS 2 nodes, and rclpy is not "
-                                "installed here: use a ROS 2 Jazzy environment, or pip install "
-                                "-r requirements/ros-wheels.txt (make demo does both)\n")
+    assert proc.stderr.endswith(
+        "error: benchmark runs the ROS 2 nodes, and rclpy is not "
+        "installed here: use a ROS 2 Jazzy environment, or pip install "
+        "-r requirements/ros-wheels.txt (make demo does both)\n"
+    )

@@ -61,16 +61,35 @@ class Harness:
         # needs (a real stage sends one at least every command_timeout_s): the
         # controller and the logger must not take a pause for a lost stage.
         patient = {"peer_timeout_s": 600.0}
-        self.logger = subprocess.Popen(node_command("logger", default_params_file(), {
-            "output_path": str(log_path), **patient}), env=env, stderr=subprocess.PIPE)
-        self.proc = subprocess.Popen(node_command("controller", default_params_file(), {
-            # This process and the logger: the controller subscribes to the encoder
-            # only when both get its answers, so the log holds every one.
-            "command_subscribers": 2, "telemetry_subscribers": 2,
-            "fault_latch_count": LATCH, **patient}), env=env, stderr=subprocess.PIPE)
+        self.logger = subprocess.Popen(
+            node_command(
+                "logger", default_params_file(), {"output_path": str(log_path), **patient}
+            ),
+            env=env,
+            stderr=subprocess.PIPE,
+        )
+        self.proc = subprocess.Popen(
+            node_command(
+                "controller",
+                default_params_file(),
+                {
+                    # This process and the logger: the controller subscribes to the encoder
+                    # only when both get its answers, so the log holds every one.
+                    "command_subscribers": 2,
+                    "telemetry_subscribers": 2,
+                    "fault_latch_count": LATCH,
+                    **patient,
+                },
+            ),
+            env=env,
+            stderr=subprocess.PIPE,
+        )
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]),
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            context=self.context,
+            domain_id=int(os.environ["ROS_DOMAIN_ID"]),
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         self.node = rclpy.create_node("test_driver", context=self.context)
         # This process is the stage: its parameters go into the log, as the real one's.
         self.stage = rclpy.create_node("stage", context=self.context)
@@ -81,26 +100,32 @@ class Harness:
         self.commands: dict[int, float] = {}
         self.status: dict[int, tuple[float, ...]] = {}
         self.estimates: dict[int, tuple[float, ...]] = {}
-        self.node.create_subscription(JointState, "controller/command", self._on_command,
-                                      DATA_QOS, raw=True)
-        self.node.create_subscription(JointState, "controller/status", self._on_status,
-                                      DATA_QOS, raw=True)
-        self.node.create_subscription(JointState, "controller/estimates", self._on_estimates,
-                                      DATA_QOS, raw=True)
+        self.node.create_subscription(
+            JointState, "controller/command", self._on_command, DATA_QOS, raw=True
+        )
+        self.node.create_subscription(
+            JointState, "controller/status", self._on_status, DATA_QOS, raw=True
+        )
+        self.node.create_subscription(
+            JointState, "controller/estimates", self._on_estimates, DATA_QOS, raw=True
+        )
         self.parameter_events: list = []
-        self.node.create_subscription(ParameterEvent, "/parameter_events",
-                                      self.parameter_events.append, 100)
+        self.node.create_subscription(
+            ParameterEvent, "/parameter_events", self.parameter_events.append, 100
+        )
         self.applied: list = []
-        self.node.create_subscription(ParameterEvent, PARAMETERS_TOPIC, self.applied.append,
-                                      SNAPSHOT_QOS)
+        self.node.create_subscription(
+            ParameterEvent, PARAMETERS_TOPIC, self.applied.append, SNAPSHOT_QOS
+        )
         self.encoder_pub = self.node.create_publisher(JointState, "stage/encoder", DATA_QOS)
         self.encode = JointStateEncoder(name=["stage_x"], positions=1).encode
         self.params = AsyncParameterClient(self.node, "controller")
         self.reset_fault = self.node.create_client(Trigger, "controller/reset_fault")
         self.reset_estimates = self.node.create_client(Trigger, "controller/reset_estimates")
         self.scenario = load_scenario()
-        self.mirror = SupervisedController(replace(self.scenario.controller,
-                                                   fault_latch_count=LATCH))
+        self.mirror = SupervisedController(
+            replace(self.scenario.controller, fault_latch_count=LATCH)
+        )
         self.k = 0
         # What the tests did, for the replay test at the end.
         self.changes_made = self.fault_resets_made = self.unreadable_sent = 0
@@ -130,8 +155,9 @@ class Harness:
         """One encoder sample; returns (command, status) and the mirror's answer."""
         t_ns = sample_time_ns(k, 10_000.0)
         self.encoder_pub.publish(self.encode(t_ns, (q,)))
-        self.spin_until(lambda: t_ns in self.commands and t_ns in self.status
-                        and t_ns in self.estimates)
+        self.spin_until(
+            lambda: t_ns in self.commands and t_ns in self.status and t_ns in self.estimates
+        )
         expected = self.mirror.step(k, q)
         estimates = self.estimates.pop(t_ns)
         # θ̂ after every sample is the core's, bit for bit.
@@ -195,16 +221,23 @@ def test_commands_equal_the_core(harness):
     assert started == [float(first_k == 0)] + [0.0] * 29
 
 
-@pytest.mark.parametrize(("name", "type_", "value", "needle"), [
-    ("ks_n_s_per_m", Parameter.Type.DOUBLE, -5.0, "-5.0"),
-    ("lambda_per_s", Parameter.Type.DOUBLE, math.nan, "nan"),
-    ("force_limit_n", Parameter.Type.DOUBLE, -1.0, "-1.0"),
-    ("mode", Parameter.Type.STRING, "turbo", "turbo"),
-    ("adaptation_gains", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0, 3.0], "3 elements"),
-    ("lower_bounds", Parameter.Type.DOUBLE_ARRAY, [0.2, 0.0, 50.0, 2.0, -1.0, -1.0], "2.0"),
-    ("initial_estimates", Parameter.Type.DOUBLE_ARRAY, [0.1, 10.0, 180.0, 0.2, 0.0, 0.0],
-     "0.1"),
-])
+@pytest.mark.parametrize(
+    ("name", "type_", "value", "needle"),
+    [
+        ("ks_n_s_per_m", Parameter.Type.DOUBLE, -5.0, "-5.0"),
+        ("lambda_per_s", Parameter.Type.DOUBLE, math.nan, "nan"),
+        ("force_limit_n", Parameter.Type.DOUBLE, -1.0, "-1.0"),
+        ("mode", Parameter.Type.STRING, "turbo", "turbo"),
+        ("adaptation_gains", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0, 3.0], "3 elements"),
+        ("lower_bounds", Parameter.Type.DOUBLE_ARRAY, [0.2, 0.0, 50.0, 2.0, -1.0, -1.0], "2.0"),
+        (
+            "initial_estimates",
+            Parameter.Type.DOUBLE_ARRAY,
+            [0.1, 10.0, 180.0, 0.2, 0.0, 0.0],
+            "0.1",
+        ),
+    ],
+)
 def test_rejections_name_the_value(harness, name, type_, value, needle):
     (result,) = harness.set(Parameter(name, type_, value))
     assert not result.successful
@@ -222,24 +255,39 @@ def test_accepted_change_takes_effect_at_the_next_sample(harness):
     assert command == expected.output.force_n
     assert status[FIELD["last_change_sample"]] == k
     # The controller records the value with the sample it took effect at...
-    harness.spin_until(lambda: any(
-        e.node == "/controller" and not e.new_parameters
-        and e.stamp.sec * 10**9 + e.stamp.nanosec == sample_time_ns(k, 10_000.0)
-        and [(p.name, p.value.double_value) for p in e.changed_parameters]
-        == [("ks_n_s_per_m", 80.0)] for e in harness.applied))
+    harness.spin_until(
+        lambda: any(
+            e.node == "/controller"
+            and not e.new_parameters
+            and e.stamp.sec * 10**9 + e.stamp.nanosec == sample_time_ns(k, 10_000.0)
+            and [(p.name, p.value.double_value) for p in e.changed_parameters]
+            == [("ks_n_s_per_m", 80.0)]
+            for e in harness.applied
+        )
+    )
     # ...and it is on /parameter_events, which the logger records too.
-    harness.spin_until(lambda: any(
-        e.node == "/controller" and any(p.name == "ks_n_s_per_m" and p.value.double_value == 80.0
-                                        for p in e.changed_parameters)
-        for e in harness.parameter_events))
+    harness.spin_until(
+        lambda: any(
+            e.node == "/controller"
+            and any(
+                p.name == "ks_n_s_per_m" and p.value.double_value == 80.0
+                for p in e.changed_parameters
+            )
+            for e in harness.parameter_events
+        )
+    )
 
 
-@pytest.mark.parametrize(("make", "fault"), [
-    (lambda k: (k, math.nan), Fault.NON_FINITE_POSITION),
-    (lambda k: (k, 0.25), Fault.POSITION_JUMP),
-    (lambda k: (k - 1, 1e-7 * (k - 1)), Fault.DUPLICATE_SAMPLE),
-    (lambda k: (k - 3, 1e-7 * (k - 3)), Fault.OUT_OF_ORDER_SAMPLE),
-], ids=["nan", "jump", "duplicate", "out-of-order"])
+@pytest.mark.parametrize(
+    ("make", "fault"),
+    [
+        (lambda k: (k, math.nan), Fault.NON_FINITE_POSITION),
+        (lambda k: (k, 0.25), Fault.POSITION_JUMP),
+        (lambda k: (k - 1, 1e-7 * (k - 1)), Fault.DUPLICATE_SAMPLE),
+        (lambda k: (k - 3, 1e-7 * (k - 3)), Fault.OUT_OF_ORDER_SAMPLE),
+    ],
+    ids=["nan", "jump", "duplicate", "out-of-order"],
+)
 def test_injected_bad_samples(harness, make, fault):
     before = harness.mirror.fault_count
     command, status, _est, expected = harness.send(*make(harness.k))
@@ -272,8 +320,9 @@ def test_latch_and_reset(harness):
 
 def test_reset_estimates(harness):
     harness.good(20)
-    assert harness.mirror.controller.estimates != list(harness.scenario.controller
-                                                       .initial_estimates)
+    assert harness.mirror.controller.estimates != list(
+        harness.scenario.controller.initial_estimates
+    )
     assert harness.call(harness.reset_estimates).success
     harness.mirror.controller.reset_estimates()
     k = harness.k
@@ -296,8 +345,7 @@ def test_the_param_and_call_commands(harness, capsys):
     assert result.successful
     harness.good()
     assert main(["param", "set", "controller", "ks_n_s_per_m", "75", *PATIENT]) == 0
-    assert capsys.readouterr().out == ("/controller: ks_n_s_per_m = 75.0, "
-                                       "from its next sample\n")
+    assert capsys.readouterr().out == ("/controller: ks_n_s_per_m = 75.0, from its next sample\n")
     harness.mirror.configure(replace(harness.mirror.params, ks_n_s_per_m=75.0))
     command, _status, _est, expected = harness.good()
     assert command == expected.output.force_n
@@ -322,11 +370,13 @@ def test_the_param_and_call_commands(harness, capsys):
     assert list(estimates) == harness.mirror.controller.estimates
     assert command == expected.output.force_n
 
-    for argv, needle in ((["param", "get", "controller", "ks_n_s_per_m", "70"], "too many"),
-                         (["param", "list", "controller", "ks_n_s_per_m"], "too many"),
-                         (["param", "set", "controller", "ks_n_s_per_m"], "a value is needed"),
-                         (["param", "set", "controller", "ks_n_s_per_m", "[1, "], "not valid YAML"),
-                         (["param", "set", "controller", "ks_n_s_per_m", "fast"], "wrong type")):
+    for argv, needle in (
+        (["param", "get", "controller", "ks_n_s_per_m", "70"], "too many"),
+        (["param", "list", "controller", "ks_n_s_per_m"], "too many"),
+        (["param", "set", "controller", "ks_n_s_per_m"], "a value is needed"),
+        (["param", "set", "controller", "ks_n_s_per_m", "[1, "], "not valid YAML"),
+        (["param", "set", "controller", "ks_n_s_per_m", "fast"], "wrong type"),
+    ):
         assert main(argv) == 2
         assert needle in capsys.readouterr().err, argv
 

@@ -22,9 +22,19 @@ from precision_stage_ros.params.config import load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
 SETTLING = ["--settling-time", "0.05"]
-FIGURES = ("samples", "stage_samples", "rms_error_um", "peak_error_um", "true_rms_error_um",
-           "true_peak_error_um", "max_force_n", "saturated_samples", "final_estimates",
-           "parameter_changes", "cut_short")
+FIGURES = (
+    "samples",
+    "stage_samples",
+    "rms_error_um",
+    "peak_error_um",
+    "true_rms_error_um",
+    "true_peak_error_um",
+    "max_force_n",
+    "saturated_samples",
+    "final_estimates",
+    "parameter_changes",
+    "cut_short",
+)
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +42,8 @@ def small_log(tmp_path_factory):
     """0.3 s of the adaptive benchmark in 8 KiB chunks: many chunks, quick to read."""
     out = tmp_path_factory.mktemp("damage")
     scenario = load_scenario(overrides={"stage": {"duration_s": 0.3}}).with_mode(
-        ControlMode.ADAPTIVE)
+        ControlMode.ADAPTIVE
+    )
     trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
     path = out / "small.mcap"
     write_simulation_log(path, scenario, trace, chunk_size_bytes=8192)
@@ -86,16 +97,22 @@ def test_a_damaged_chunk_is_named_by_every_command(capsys, small_log, original, 
     data[at + 9 + length - 100] ^= 0x01  # inside its compressed records
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    for argv in (["analyze", str(bad), *SETTLING], ["compare", str(bad), *SETTLING],
-                 ["replay", str(bad)]):
+    for argv in (
+        ["analyze", str(bad), *SETTLING],
+        ["compare", str(bad), *SETTLING],
+        ["replay", str(bad)],
+    ):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("error: ")
         assert f"chunk {len(chunks) // 2 + 1} of {len(chunks)}" in err
         assert "log time" in err and "/stage/encoder" in err and "--skip-damaged" in err
     # Asked to read the rest, each command says what it left out.
-    for argv in (["analyze", str(bad), *SETTLING], ["compare", str(bad), *SETTLING],
-                 ["replay", str(bad)]):
+    for argv in (
+        ["analyze", str(bad), *SETTLING],
+        ["compare", str(bad), *SETTLING],
+        ["replay", str(bad)],
+    ):
         assert main([*argv, "--skip-damaged"]) == 0
         out, err = capsys.readouterr()
         assert "warning:" in err and f"chunk {len(chunks) // 2 + 1}" in err
@@ -111,7 +128,7 @@ def test_a_damaged_parameter_record_is_refused(capsys, small_log, tmp_path):
     metadata = [r for r in records(bytes(data)) if r[1] == METADATA]
     at, _, length = metadata[0]
     # A digit inside a recorded value: the parameter would silently be another.
-    text = bytes(data[at:at + 9 + length])
+    text = bytes(data[at : at + 9 + length])
     data[at + text.index(b"0.", 20)] ^= 0x01
     bad = tmp_path / "params.mcap"
     bad.write_bytes(bytes(data))
@@ -148,8 +165,7 @@ def test_a_damaged_record_length_hides_nothing(capsys, small_log, tmp_path):
     bad = tmp_path / "length.mcap"
     bad.write_bytes(bytes(data))
     run = read_log(bad, allow_damage=True)
-    assert [d.place.split(" (")[0] for d in run.damage if d.lost] == [
-        f"chunk 3 of {len(chunks)}"]
+    assert [d.place.split(" (")[0] for d in run.damage if d.lost] == [f"chunk 3 of {len(chunks)}"]
     # Every other chunk is still read.
     lost = 3000 - run.counts["/stage/encoder"]
     assert 0 < lost <= 3000 // (len(chunks) - 1) + 1

@@ -39,15 +39,20 @@ def test_analyze_equals_simulate_to_three_decimals(capsys, sim_logs):
         assert analysed["true_values"]["mass_kg"] == 0.65
         # Parseval: the cumulative amplitude spectrum ends at the RMS.
         assert analysed["cumulative_amplitude_um"] == pytest.approx(
-            analysed["rms_error_um"], rel=1e-9)
+            analysed["rms_error_um"], rel=1e-9
+        )
         labels = {line["label"]: line["frequency_hz"] for line in analysed["spectral_lines"]}
         assert labels == {"disturbance": 73.0, "reference 1": 2.0, "reference 2": 5.0}
 
 
 def test_adaptation_shrinks_the_2_hz_line(capsys, sim_logs):
-    lines = {mode: {ln["label"]: ln["amplitude_um"] for ln in run_json(
-        capsys, "analyze", str(path), "--json")["spectral_lines"]}
-        for mode, path in sim_logs.items()}
+    lines = {
+        mode: {
+            ln["label"]: ln["amplitude_um"]
+            for ln in run_json(capsys, "analyze", str(path), "--json")["spectral_lines"]
+        }
+        for mode, path in sim_logs.items()
+    }
     assert lines["adaptive"]["reference 1"] < lines["fixed"]["reference 1"]
 
 
@@ -59,8 +64,9 @@ def test_replay_reproduces_the_log_exactly(capsys, sim_logs):
 
 
 def test_replay_what_if(capsys, sim_logs):
-    out = run_json(capsys, "replay", str(sim_logs["fixed"]), "--json",
-                   "--set", "controller.mode=adaptive")
+    out = run_json(
+        capsys, "replay", str(sim_logs["fixed"]), "--json", "--set", "controller.mode=adaptive"
+    )
     assert out["what_if"]["rms_error_um"] == pytest.approx(6.550, abs=5e-4)
     assert out["logged"]["rms_error_um"] == pytest.approx(21.877, abs=5e-4)
     code = main(["replay", str(sim_logs["fixed"]), "--set", "controller.ks=1.0"])
@@ -146,9 +152,14 @@ def test_analysis_pairs_the_encoder_with_answered_samples_by_stamp(capsys, sim_l
     missed_ns, encoder_end_ns = 1_000_000_000, 1_500_000_000
     answered = (COMMAND, ESTIMATES, STATUS)
     shifted = tmp_path / "shifted.mcap"
-    _rewrite(sim_logs["adaptive"], shifted,
-             lambda topic, t: not (topic in answered and t == missed_ns)
-             and not (topic == ENCODER and t >= encoder_end_ns))
+    _rewrite(
+        sim_logs["adaptive"],
+        shifted,
+        lambda topic, t: (
+            not (topic in answered and t == missed_ns)
+            and not (topic == ENCODER and t >= encoder_end_ns)
+        ),
+    )
     run = read_log(shifted)
     assert run.counts[ENCODER] < run.counts[STATUS] < 20_000
     got = run_json(capsys, "analyze", "--json", str(shifted))
@@ -157,8 +168,11 @@ def test_analysis_pairs_the_encoder_with_answered_samples_by_stamp(capsys, sim_l
     # of its own stamp, so the phase analysis equals that of the same log cut at the
     # encoder's end.
     cut = tmp_path / "cut.mcap"
-    _rewrite(sim_logs["adaptive"], cut,
-             lambda topic, t: t < encoder_end_ns and not (topic in answered and t == missed_ns))
+    _rewrite(
+        sim_logs["adaptive"],
+        cut,
+        lambda topic, t: t < encoder_end_ns and not (topic in answered and t == missed_ns),
+    )
     expected = run_json(capsys, "analyze", "--json", str(cut))
     assert got["error_vs_phase"] == expected["error_vs_phase"]
     assert got["pitch_coverage"] == expected["pitch_coverage"]
@@ -181,8 +195,11 @@ def test_a_node_killed_between_two_publishes(capsys, sim_logs, tmp_path):
 
     lost_ns = 1_000_000_000
     torn = tmp_path / "torn.mcap"
-    _rewrite(sim_logs["adaptive"], torn,
-             lambda topic, t: not (topic in (ESTIMATES, STATUS) and t == lost_ns))
+    _rewrite(
+        sim_logs["adaptive"],
+        torn,
+        lambda topic, t: not (topic in (ESTIMATES, STATUS) and t == lost_ns),
+    )
     run = read_log(torn)
     assert run.counts[COMMAND] == 20_000 and run.counts[ESTIMATES] == 19_999
     replay = replay_controller(run)
@@ -212,8 +229,9 @@ def test_settling_time_against_the_log_length(capsys, sim_logs, tmp_path):
     code = main(["analyze", "--json", str(short)])
     out, err = capsys.readouterr()
     assert code == 0
-    assert err.startswith(f"note: log {str(short)!r} ends at 0.0999 s, before the default "
-                          "settling time 0.2 s")
+    assert err.startswith(
+        f"note: log {str(short)!r} ends at 0.0999 s, before the default settling time 0.2 s"
+    )
     doc = json.loads(out)
     assert doc["samples"] == 1000 and doc["rms_error_um"] is None
     assert doc["max_force_n"] > 0
@@ -221,16 +239,21 @@ def test_settling_time_against_the_log_length(capsys, sim_logs, tmp_path):
     for argv in (["analyze", str(short)], ["compare", str(sim_logs["fixed"]), str(short)]):
         assert main(argv + ["--settling-time", "0.5"]) == 2
         out, err = capsys.readouterr()
-        assert out == "" and err == (f"error: settling time: value 0.5 s is after the last "
-                                     f"sample of log {str(short)!r} (0.0999 s), so no "
-                                     "sample is settled\n")
+        assert out == "" and err == (
+            f"error: settling time: value 0.5 s is after the last "
+            f"sample of log {str(short)!r} (0.0999 s), so no "
+            "sample is settled\n"
+        )
     assert main(["analyze", str(short), "--settling-time", "0.05"]) == 0
 
 
-@pytest.mark.parametrize(("content", "needle"), [
-    (b"this is not an mcap file at all", "is not an MCAP file"),
-    (b"\x89MCAP0\r\n" + b"\x00" * 3, "not a readable MCAP file"),
-])
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        (b"this is not an mcap file at all", "is not an MCAP file"),
+        (b"\x89MCAP0\r\n" + b"\x00" * 3, "not a readable MCAP file"),
+    ],
+)
 def test_corrupt_files_are_one_line_errors(capsys, tmp_path, content, needle):
     path = tmp_path / "bad.mcap"
     path.write_bytes(content)
@@ -283,8 +306,10 @@ def test_plots(capsys, sim_logs, tmp_path):
     assert main(["analyze", str(sim_logs["adaptive"]), "--plot", str(figure)]) == 0
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     overlay = tmp_path / "compare.png"
-    assert main(["compare", str(sim_logs["fixed"]), str(sim_logs["adaptive"]),
-                 "--plot", str(overlay)]) == 0
+    assert (
+        main(["compare", str(sim_logs["fixed"]), str(sim_logs["adaptive"]), "--plot", str(overlay)])
+        == 0
+    )
     assert overlay.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

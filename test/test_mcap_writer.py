@@ -45,22 +45,28 @@ def test_indexed_and_streamed_readers_agree(tmp_path, compression):
         assert summary.statistics.message_end_time == 499 * 100_000
         assert len(summary.chunk_indexes) == summary.statistics.chunk_count > 1
         assert {c.compression for c in summary.chunk_indexes} == {
-            "" if compression == "none" else compression}
-        assert [c.topic for c in summary.channels.values()] == ["/stage/encoder",
-                                                                "/controller/command"]
-        got = [(m.channel_id, m.log_time, m.data)
-               for _, _, m in reader.iter_messages(log_time_order=True)]
+            "" if compression == "none" else compression
+        }
+        assert [c.topic for c in summary.channels.values()] == [
+            "/stage/encoder",
+            "/controller/command",
+        ]
+        got = [
+            (m.channel_id, m.log_time, m.data)
+            for _, _, m in reader.iter_messages(log_time_order=True)
+        ]
         assert sorted(got, key=lambda r: (r[1], r[0])) == got
         assert sorted(got) == sorted(sent)
         # The message indexes locate every message of a time window.
-        window = list(reader.iter_messages(starting_at=100 * 100_000,
-                                           ending_before=110 * 100_000))
+        window = list(reader.iter_messages(starting_at=100 * 100_000, ending_before=110 * 100_000))
         assert len(window) == 2 * 10
         names = [m.name for m in reader.iter_metadata()]
         assert names == ["stage", "mid-run", "rosbag2"]
     with open(path, "rb") as f:
-        streamed = [(m.channel_id, m.log_time, m.data) for _, _, m in
-                    NonSeekingReader(f, validate_crcs=True).iter_messages()]
+        streamed = [
+            (m.channel_id, m.log_time, m.data)
+            for _, _, m in NonSeekingReader(f, validate_crcs=True).iter_messages()
+        ]
     assert streamed == sent
 
 
@@ -68,11 +74,11 @@ def test_footer_crc_covers_the_summary(tmp_path):
     path = tmp_path / "crc.mcap"
     _write(path, "zstd")
     data = path.read_bytes()
-    footer = data[-8 - 29:-8]
+    footer = data[-8 - 29 : -8]
     assert footer[0] == 0x02
     summary_start = int.from_bytes(footer[9:17], "little")
     crc = int.from_bytes(footer[25:29], "little")
-    assert crc == zlib.crc32(data[summary_start:-8 - 4])
+    assert crc == zlib.crc32(data[summary_start : -8 - 4])
 
 
 def test_a_cut_file_keeps_its_channels_and_whole_chunks(tmp_path):
@@ -101,12 +107,14 @@ def test_message_indexes_point_at_their_messages(tmp_path):
         for record in StreamReader(f, emit_chunks=True).records:
             if isinstance(record, Chunk):
                 records = zstandard.ZstdDecompressor().decompress(
-                    record.data, max_output_size=record.uncompressed_size)
+                    record.data, max_output_size=record.uncompressed_size
+                )
                 assert zlib.crc32(records) == record.uncompressed_crc
             elif isinstance(record, MessageIndex):
                 for log_time, offset in record.records:
                     opcode, _length, channel, _seq, logged = struct.unpack_from(
-                        "<BQHIQ", records, offset)
+                        "<BQHIQ", records, offset
+                    )
                     assert (opcode, channel, logged) == (0x05, record.channel_id, log_time)
                     checked += 1
     assert checked == len(sent)

@@ -36,14 +36,21 @@ def test_a_params_file_that_is_not_utf8(capsys, tmp_path):
     assert "is not UTF-8 text (byte 0xe4" in one_error_line(err)
 
 
-@pytest.mark.parametrize("text, needle", [
-    ("stage:\n  ros__parameters: {duration_s: 1.0e9}\n",
-     f"at most {MAX_SAMPLES} samples"),
-    ("controller:\n  ros__parameters: {ripple_harmonics: 3000}\n", "ripple_harmonics"),
-    ("stage:\n  ros__parameters:\n    noise_sin_amplitudes_m: [" + ", ".join(["1.0e-9"] * 100)
-     + "]\n    noise_sin_frequencies_hz: [" + ", ".join(["10.0"] * 100) + "]\n",
-     f"at most {MAX_ARRAY_ELEMENTS} are allowed"),
-])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("stage:\n  ros__parameters: {duration_s: 1.0e9}\n", f"at most {MAX_SAMPLES} samples"),
+        ("controller:\n  ros__parameters: {ripple_harmonics: 3000}\n", "ripple_harmonics"),
+        (
+            "stage:\n  ros__parameters:\n    noise_sin_amplitudes_m: ["
+            + ", ".join(["1.0e-9"] * 100)
+            + "]\n    noise_sin_frequencies_hz: ["
+            + ", ".join(["10.0"] * 100)
+            + "]\n",
+            f"at most {MAX_ARRAY_ELEMENTS} are allowed",
+        ),
+    ],
+)
 def test_sizes_are_refused_up_front_with_the_limit(capsys, tmp_path, text, needle):
     params = tmp_path / "big.yaml"
     params.write_text(text)
@@ -65,17 +72,21 @@ def short_log(tmp_path_factory):
     log = tmp_path_factory.mktemp("plots") / "short.mcap"
     params = log.with_suffix(".yaml")
     params.write_text("stage:\n  ros__parameters: {duration_s: 0.3}\n")
-    assert main(["simulate", "--params-file", str(params), "--mode", "adaptive",
-                 "--mcap", str(log)]) == 0
+    assert (
+        main(["simulate", "--params-file", str(params), "--mode", "adaptive", "--mcap", str(log)])
+        == 0
+    )
     return log
 
 
-@pytest.mark.parametrize("name, needle", [
-    ("figure", "has no extension to name its format"),
-    ("figure.xyz", "format 'xyz' is not supported"),
-])
-def test_a_plot_name_that_names_no_format_is_refused(capsys, short_log, tmp_path, name,
-                                                     needle):
+@pytest.mark.parametrize(
+    "name, needle",
+    [
+        ("figure", "has no extension to name its format"),
+        ("figure.xyz", "format 'xyz' is not supported"),
+    ],
+)
+def test_a_plot_name_that_names_no_format_is_refused(capsys, short_log, tmp_path, name, needle):
     pytest.importorskip("matplotlib")
     target = tmp_path / name
     code, out, err = run(capsys, "analyze", str(short_log), "--plot", str(target))
@@ -100,28 +111,33 @@ def test_simulate_mcap_refuses_an_existing_file(capsys, short_log, tmp_path):
     assert code == 2
     assert "already exists" in one_error_line(err) and "--overwrite" in err
     assert target.read_bytes() == b"keep me"
-    code, _, err = run(capsys, "simulate", "--mode", "fixed", "--mcap", str(target),
-                       "--overwrite")
+    code, _, err = run(capsys, "simulate", "--mode", "fixed", "--mcap", str(target), "--overwrite")
     assert code == 0 and target.read_bytes()[:8] == b"\x89MCAP0\r\n"
 
 
-@pytest.mark.parametrize("ros_args, needle", [
-    (["--params-file", "/nonexistent/params.yaml"], "does not exist"),
-    (["-r"], "Couldn't parse trailing -r flag"),
-    (["-p", "ripple_sin_n:=[]"], "ripple_sin_n: the value given has no type ROS can read"),
-    (["-p", "duration_s:=1.0e9"], f"at most {MAX_SAMPLES} samples"),
-    (["--params-file", "LATIN1"], "is not UTF-8 text"),
-])
+@pytest.mark.parametrize(
+    "ros_args, needle",
+    [
+        (["--params-file", "/nonexistent/params.yaml"], "does not exist"),
+        (["-r"], "Couldn't parse trailing -r flag"),
+        (["-p", "ripple_sin_n:=[]"], "ripple_sin_n: the value given has no type ROS can read"),
+        (["-p", "duration_s:=1.0e9"], f"at most {MAX_SAMPLES} samples"),
+        (["--params-file", "LATIN1"], "is not UTF-8 text"),
+    ],
+)
 def test_node_start_up_errors_are_one_line(tmp_path, ros_args, needle):
     pytest.importorskip("rclpy")
     latin1 = tmp_path / "latin1.yaml"
-    latin1.write_bytes("stage:\n  ros__parameters: {mass_kg: 0.5} # m\xe4ss\n"
-                       .encode("latin-1"))
+    latin1.write_bytes("stage:\n  ros__parameters: {mass_kg: 0.5} # m\xe4ss\n".encode("latin-1"))
     ros_args = [str(latin1) if a == "LATIN1" else a for a in ros_args]
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.ros.stage_node",
-                           "--ros-args", *ros_args], env=env, capture_output=True,
-                          text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "precision_stage_ros.ros.stage_node", "--ros-args", *ros_args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     assert needle in one_error_line(proc.stderr)
 

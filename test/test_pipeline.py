@@ -44,12 +44,15 @@ def _domain() -> int:
 
 @pytest.mark.parametrize("mode", list(ControlMode), ids=str)
 def test_short_run_matches_the_core_sample_for_sample(tmp_path, mode, no_leftovers):
-    result = run_pipeline(params_file=default_params_file(), mode=mode,
-                          mcap_path=tmp_path / "run.mcap", domain_id=_domain(),
-                          overrides={"stage": {"duration_s": SHORT_S}})
+    result = run_pipeline(
+        params_file=default_params_file(),
+        mode=mode,
+        mcap_path=tmp_path / "run.mcap",
+        domain_id=_domain(),
+        overrides={"stage": {"duration_s": SHORT_S}},
+    )
     scenario = load_scenario(overrides={"stage": {"duration_s": SHORT_S}})
-    trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
-                     record_estimates=True)
+    trace = simulate(scenario.stage, scenario.with_mode(mode).controller, record_estimates=True)
     n = scenario.stage.samples
     assert result.stage_summary["samples"] == n
     assert result.stage_summary["missed_samples"] == 0
@@ -67,8 +70,9 @@ def test_short_run_matches_the_core_sample_for_sample(tmp_path, mode, no_leftove
     for series in (command, encoder, state, estimates):
         assert np.array_equal(series.stamp_ns, expected_stamps)
     np.testing.assert_allclose(command.effort[:, 0], trace.force_n, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(encoder.position[:, 0], trace.measured_position_m, rtol=0,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        encoder.position[:, 0], trace.measured_position_m, rtol=0, atol=1e-12
+    )
     np.testing.assert_allclose(state.position[:, 0], trace.true_position_m, rtol=0, atol=1e-12)
     np.testing.assert_allclose(state.effort[:, 0], trace.force_n, rtol=0, atol=1e-12)
     np.testing.assert_allclose(estimates.position, trace.estimates, rtol=0, atol=1e-12)
@@ -76,36 +80,51 @@ def test_short_run_matches_the_core_sample_for_sample(tmp_path, mode, no_leftove
 
 
 def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, no_leftovers):
-    result = run_pipeline(params_file=default_params_file(), mode=ControlMode.ADAPTIVE,
-                          mcap_path=tmp_path / "adaptive.mcap", domain_id=_domain())
+    result = run_pipeline(
+        params_file=default_params_file(),
+        mode=ControlMode.ADAPTIVE,
+        mcap_path=tmp_path / "adaptive.mcap",
+        domain_id=_domain(),
+    )
     log = read_log(result.mcap)
     for topic in PER_SAMPLE_TOPICS:
         assert log.counts[topic] == 20_000, topic
     logged = logged_result(log)
     for key in ("rms_error_um", "peak_error_um", "max_force_n"):
         assert round(getattr(logged.metrics, key), 3) == pytest.approx(
-            reference_data["adaptive"][key], abs=1e-9)
-    assert logged.final_estimates == pytest.approx(reference_data["final_adaptive_estimates"],
-                                                   rel=1e-6)
+            reference_data["adaptive"][key], abs=1e-9
+        )
+    assert logged.final_estimates == pytest.approx(
+        reference_data["final_adaptive_estimates"], rel=1e-6
+    )
     assert result.stage_summary["realtime_factor"] > 0  # reported, not judged here
 
     # analyze reads the same figures from the ROS log, and replay finds no difference.
     from precision_stage_ros.analysis.core import analyze, open_run, replay_controller
 
     analysed = analyze(result.mcap)
-    assert (round(analysed.rms_error_um, 3), round(analysed.peak_error_um, 3),
-            round(analysed.max_force_n, 3)) == (
-        reference_data["adaptive"]["rms_error_um"], reference_data["adaptive"]["peak_error_um"],
-        reference_data["adaptive"]["max_force_n"])
+    assert (
+        round(analysed.rms_error_um, 3),
+        round(analysed.peak_error_um, 3),
+        round(analysed.max_force_n, 3),
+    ) == (
+        reference_data["adaptive"]["rms_error_um"],
+        reference_data["adaptive"]["peak_error_um"],
+        reference_data["adaptive"]["max_force_n"],
+    )
     replay = replay_controller(open_run(result.mcap))
     assert replay.max_command_difference_n == 0.0 and replay.max_estimate_difference == 0.0
 
 
 def test_rosbags_reads_every_topic(tmp_path, no_leftovers):
     rosbags = pytest.importorskip("rosbags.highlevel")
-    result = run_pipeline(params_file=default_params_file(), mode=ControlMode.FIXED,
-                          mcap_path=tmp_path / "run.mcap", domain_id=_domain(),
-                          overrides={"stage": {"duration_s": 0.01}})
+    result = run_pipeline(
+        params_file=default_params_file(),
+        mode=ControlMode.FIXED,
+        mcap_path=tmp_path / "run.mcap",
+        domain_id=_domain(),
+        overrides={"stage": {"duration_s": 0.01}},
+    )
     with rosbags.AnyReader([result.mcap]) as reader:
         counts: dict[str, int] = {}
         for connection, _t, raw in reader.messages():
@@ -121,8 +140,13 @@ def test_a_node_failing_at_start_stops_the_run_at_once(tmp_path, no_leftovers):
     target = tmp_path / "run.mcap"
     target.mkdir()  # the logger cannot create its file
     with pytest.raises(ConfigError, match="logger exited with code 2: cannot write log"):
-        run_pipeline(params_file=default_params_file(), mode=ControlMode.FIXED,
-                     mcap_path=target, domain_id=_domain(), timeout_s=60.0)
+        run_pipeline(
+            params_file=default_params_file(),
+            mode=ControlMode.FIXED,
+            mcap_path=target,
+            domain_id=_domain(),
+            timeout_s=60.0,
+        )
 
 
 def test_nodes_in_a_namespace(tmp_path, no_leftovers):
@@ -134,9 +158,11 @@ def test_nodes_in_a_namespace(tmp_path, no_leftovers):
 
     log = tmp_path / "axis1.mcap"
     params = tmp_path / "axis1.yaml"
-    params.write_text("/axis1/stage:\n  ros__parameters: {duration_s: 0.3}\n"
-                      "/axis1/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n"
-                      f"/axis1/logger:\n  ros__parameters: {{output_path: '{log}'}}\n")
+    params.write_text(
+        "/axis1/stage:\n  ros__parameters: {duration_s: 0.3}\n"
+        "/axis1/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n"
+        f"/axis1/logger:\n  ros__parameters: {{output_path: '{log}'}}\n"
+    )
     nodes = Nodes()
     try:
         for node in ("logger", "controller", "stage"):
@@ -168,12 +194,17 @@ def test_the_logger_never_replaces_a_recording(tmp_path, no_leftovers):
 
     log = tmp_path / "run.mcap"
     log.write_bytes(b"yesterday's run")
-    done = subprocess.run(node_command("logger", default_params_file(),
-                                       {"output_path": str(log)}),
-                          env=loopback_env(_domain()), capture_output=True, text=True,
-                          timeout=60)
+    done = subprocess.run(
+        node_command("logger", default_params_file(), {"output_path": str(log)}),
+        env=loopback_env(_domain()),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2
-    assert f"error: log {str(log)!r} already exists; choose another output_path, or set " \
-           "overwrite to replace it" in done.stderr
+    assert (
+        f"error: log {str(log)!r} already exists; choose another output_path, or set "
+        "overwrite to replace it" in done.stderr
+    )
     assert "Traceback" not in done.stderr
     assert log.read_bytes() == b"yesterday's run"

@@ -10,9 +10,10 @@ from precision_stage_ros.params.modes import ControlMode
 
 @pytest.fixture(scope="module")
 def traces(benchmark_scenario):
-    return {mode: simulate(benchmark_scenario.stage,
-                           benchmark_scenario.with_mode(mode).controller)
-            for mode in ControlMode}
+    return {
+        mode: simulate(benchmark_scenario.stage, benchmark_scenario.with_mode(mode).controller)
+        for mode in ControlMode
+    }
 
 
 @pytest.mark.parametrize("mode", list(ControlMode), ids=str)
@@ -31,8 +32,9 @@ def test_final_adaptive_estimate_to_1e_6_relative(traces, reference_data):
 
 
 def test_fixed_mode_keeps_nominal_estimates(traces, benchmark_scenario):
-    assert traces[ControlMode.FIXED].final_estimates == \
-        benchmark_scenario.controller.initial_estimates
+    assert (
+        traces[ControlMode.FIXED].final_estimates == benchmark_scenario.controller.initial_estimates
+    )
 
 
 def test_bundled_file_equals_schema_defaults(benchmark_scenario):

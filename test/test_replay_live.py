@@ -38,8 +38,11 @@ class Tuner:
 
     def __init__(self) -> None:
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]),
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            context=self.context,
+            domain_id=int(os.environ["ROS_DOMAIN_ID"]),
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         self.node = rclpy.create_node("tuner", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -75,8 +78,11 @@ def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes, ca
         assert tuner.reset.wait_for_service(timeout_sec=30.0)
         stage = nodes.start("stage", "stage", {"duration_s": 3.0}, stdout=subprocess.PIPE)
         nodes.progress()
-        results = tuner.wait(tuner.parameters.set_parameters(
-            [Parameter("ks_n_s_per_m", Parameter.Type.DOUBLE, TUNED_KS)]))
+        results = tuner.wait(
+            tuner.parameters.set_parameters(
+                [Parameter("ks_n_s_per_m", Parameter.Type.DOUBLE, TUNED_KS)]
+            )
+        )
         assert all(r.successful for r in results.results)
         assert tuner.wait(tuner.reset.call_async(Trigger.Request())).success
     finally:

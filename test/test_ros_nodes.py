@@ -23,8 +23,11 @@ def make_context():
 
     def make(*ros_args: str):
         ctx = rclpy.context.Context()
-        rclpy.init(args=["test", "--ros-args", *ros_args] if ros_args else [], context=ctx,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=["test", "--ros-args", *ros_args] if ros_args else [],
+            context=ctx,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         contexts.append(ctx)
         return ctx
 
@@ -84,21 +87,32 @@ def test_node_executable_help_needs_no_ros(tmp_path):
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-m", "precision_stage_ros.ros.stage_node", "--help"],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "precision_stage_ros.ros.stage_node", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 0 and "--allow-unknown-parameters" in proc.stdout
 
 
-@pytest.mark.parametrize(("name", "type_", "value", "needle"), [
-    ("ks_n_s_per_m", Parameter.Type.DOUBLE, -1.0, "-1.0"),
-    ("lambda_per_s", Parameter.Type.DOUBLE, math.inf, "inf"),
-    ("force_limit_n", Parameter.Type.DOUBLE, 0.0, "0.0"),
-    ("mode", Parameter.Type.STRING, "turbo", "turbo"),
-    ("adaptation_gains", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0], "2 elements"),
-    ("lower_bounds", Parameter.Type.DOUBLE_ARRAY, [0.2, 0.0, 50.0, 0.0, -1.0, 5.0], "5.0"),
-    ("initial_estimates", Parameter.Type.DOUBLE_ARRAY, [9.0, 10.0, 180.0, 0.2, 0.0, 0.0],
-     "9.0"),
-])
+@pytest.mark.parametrize(
+    ("name", "type_", "value", "needle"),
+    [
+        ("ks_n_s_per_m", Parameter.Type.DOUBLE, -1.0, "-1.0"),
+        ("lambda_per_s", Parameter.Type.DOUBLE, math.inf, "inf"),
+        ("force_limit_n", Parameter.Type.DOUBLE, 0.0, "0.0"),
+        ("mode", Parameter.Type.STRING, "turbo", "turbo"),
+        ("adaptation_gains", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0], "2 elements"),
+        ("lower_bounds", Parameter.Type.DOUBLE_ARRAY, [0.2, 0.0, 50.0, 0.0, -1.0, 5.0], "5.0"),
+        (
+            "initial_estimates",
+            Parameter.Type.DOUBLE_ARRAY,
+            [9.0, 10.0, 180.0, 0.2, 0.0, 0.0],
+            "9.0",
+        ),
+    ],
+)
 def test_bad_changes_are_rejected_with_the_value(controller, name, type_, value, needle):
     before = controller.node.get_parameter(name).value
     result = controller.node.set_parameters([Parameter(name, type_, value)])[0]
@@ -110,14 +124,18 @@ def test_bad_changes_are_rejected_with_the_value(controller, name, type_, value,
 
 def test_read_only_parameters_cannot_change(controller):
     result = controller.node.set_parameters(
-        [Parameter("sample_rate_hz", Parameter.Type.DOUBLE, 5000.0)])[0]
+        [Parameter("sample_rate_hz", Parameter.Type.DOUBLE, 5000.0)]
+    )[0]
     assert not result.successful
 
 
 def test_accepted_change_waits_for_the_sample_boundary(controller):
     result = controller.node.set_parameters(
-        [Parameter("ks_n_s_per_m", Parameter.Type.DOUBLE, 80.0),
-         Parameter("mode", Parameter.Type.STRING, "fixed")])
+        [
+            Parameter("ks_n_s_per_m", Parameter.Type.DOUBLE, 80.0),
+            Parameter("mode", Parameter.Type.STRING, "fixed"),
+        ]
+    )
     assert all(r.successful for r in result)
     assert controller.params.ks_n_s_per_m == 55.0  # not yet: no sample boundary so far
     controller.apply_pending(k=17)

@@ -22,13 +22,17 @@ def warm(ctrl, samples=20):
     return samples
 
 
-@pytest.mark.parametrize(("make_bad", "fault"), [
-    (lambda k: (k, math.nan), Fault.NON_FINITE_POSITION),
-    (lambda k: (k, math.inf), Fault.NON_FINITE_POSITION),
-    (lambda k: (k, 0.5), Fault.POSITION_JUMP),
-    (lambda k: (k - 1, 1e-7 * (k - 1)), Fault.DUPLICATE_SAMPLE),
-    (lambda k: (k - 5, 1e-7 * (k - 5)), Fault.OUT_OF_ORDER_SAMPLE),
-], ids=["nan", "inf", "jump", "duplicate", "out-of-order"])
+@pytest.mark.parametrize(
+    ("make_bad", "fault"),
+    [
+        (lambda k: (k, math.nan), Fault.NON_FINITE_POSITION),
+        (lambda k: (k, math.inf), Fault.NON_FINITE_POSITION),
+        (lambda k: (k, 0.5), Fault.POSITION_JUMP),
+        (lambda k: (k - 1, 1e-7 * (k - 1)), Fault.DUPLICATE_SAMPLE),
+        (lambda k: (k - 5, 1e-7 * (k - 5)), Fault.OUT_OF_ORDER_SAMPLE),
+    ],
+    ids=["nan", "inf", "jump", "duplicate", "out-of-order"],
+)
 def test_bad_sample_holds_safe_force_and_counts(make_bad, fault):
     ctrl = supervised(safe_force_n=0.25)
     k = warm(ctrl)
@@ -91,25 +95,35 @@ def test_restart_mid_run_has_no_velocity_spike():
 
 
 samples = st.lists(
-    st.tuples(st.integers(min_value=0, max_value=60),
-              st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                        st.floats(min_value=-1e-2, max_value=1e-2))),
-    min_size=1, max_size=120)
+    st.tuples(
+        st.integers(min_value=0, max_value=60),
+        st.one_of(
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.floats(min_value=-1e-2, max_value=1e-2),
+        ),
+    ),
+    min_size=1,
+    max_size=120,
+)
 
 
 @settings(max_examples=200, deadline=None)
 # Found by this test: a finite but absurd position overflowed math.sin's phase.
 @example(sequence=[(0, 1.430558742878514e305)], limit=1.0, mode="fixed")
-@given(sequence=samples, limit=st.floats(min_value=1e-3, max_value=100.0),
-       mode=st.sampled_from(["fixed", "adaptive"]))
+@given(
+    sequence=samples,
+    limit=st.floats(min_value=1e-3, max_value=100.0),
+    mode=st.sampled_from(["fixed", "adaptive"]),
+)
 def test_no_encoder_sequence_gives_a_non_finite_or_excessive_force(sequence, limit, mode):
     ctrl = supervised(force_limit_n=limit, mode=mode)
     for k, q in sequence:
         out = ctrl.step(k, q).output
         assert math.isfinite(out.force_n)
         assert abs(out.force_n) <= limit
-        for th, lo, hi in zip(ctrl.controller.estimates, ctrl.params.lower_bounds,
-                              ctrl.params.upper_bounds):
+        for th, lo, hi in zip(
+            ctrl.controller.estimates, ctrl.params.lower_bounds, ctrl.params.upper_bounds
+        ):
             assert lo <= th <= hi
 
 

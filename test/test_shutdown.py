@@ -30,14 +30,16 @@ def test_signal_mid_run_shuts_down_cleanly(tmp_path, nodes, sig):
     log = tmp_path / "run.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)}, stderr=subprocess.PIPE)
     nodes.start("controller", "controller", stderr=subprocess.PIPE)
-    nodes.start("stage", "stage", {"duration_s": 5.0}, stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE)
+    nodes.start(
+        "stage", "stage", {"duration_s": 5.0}, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     assert nodes.progress()["progress"] > 0  # the run is under way
     for proc in nodes.procs.values():
         proc.send_signal(sig)
     codes = {name: proc.wait(timeout=30) for name, proc in nodes.procs.items()}
     assert codes == {"logger": 0, "controller": 0, "stage": 0}, {
-        name: proc.stderr.read().decode()[-500:] for name, proc in nodes.procs.items()}
+        name: proc.stderr.read().decode()[-500:] for name, proc in nodes.procs.items()
+    }
     with log.open("rb") as handle:
         summary = make_reader(handle).get_summary()  # present only in a finished file
         assert summary is not None and summary.statistics is not None
@@ -71,8 +73,12 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     quick = {"finish_timeout_s": 3.0}
     nodes.start("logger", "logger", {"output_path": str(log), "drain_timeout_s": 1.0})
     nodes.start("controller", "controller", quick)
-    stage = nodes.start("stage", "stage", {"duration_s": 2.0, "command_timeout_s": 0.02,
-                                           **quick}, stdout=subprocess.PIPE)
+    stage = nodes.start(
+        "stage",
+        "stage",
+        {"duration_s": 2.0, "command_timeout_s": 0.02, **quick},
+        stdout=subprocess.PIPE,
+    )
     nodes.progress()
     nodes.kill("controller")
     restarted = nodes.start("restarted", "controller", quick)
@@ -98,7 +104,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     assert (applied == 0.0).sum() >= summary["missed_samples"]
     status = run.joint_states("/controller/status")
     restart = int(np.flatnonzero(np.diff(status.column("sample_index")) > 1)[0]) + 1
-    after = status.column("force_n")[restart:restart + 300]
+    after = status.column("force_n")[restart : restart + 300]
     assert abs(after[0]) <= 0.5
     assert np.abs(np.diff(np.concatenate([[0.0], after]))).max() <= 1.0
 
@@ -110,8 +116,10 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     result = analyze(log)
     assert np.isfinite(result.true_error_m).all()
     assert np.nanmax(np.abs(result.true_error_m - result.error_m)) < 2e-8
-    assert sorted(result.interventions.started_at) == [0, restart_k := int(
-        status.column("sample_index")[restart])]
+    assert sorted(result.interventions.started_at) == [
+        0,
+        restart_k := int(status.column("sample_index")[restart]),
+    ]
 
     # Replay starts a fresh law where the restarted controller answered first,
     # with that process's own start parameters: both processes replay exactly.
@@ -146,8 +154,9 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     log = tmp_path / "held.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     nodes.start("controller", "controller", {"encoder_timeout_s": 0.3})
-    stage = nodes.start("stage", "stage", {"duration_s": 1.0, "max_logger_lag_samples": 500},
-                        stdout=subprocess.PIPE)
+    stage = nodes.start(
+        "stage", "stage", {"duration_s": 1.0, "max_logger_lag_samples": 500}, stdout=subprocess.PIPE
+    )
     nodes.progress()
     logger = nodes.procs["logger"]
     logger.send_signal(signal.SIGSTOP)
@@ -161,13 +170,20 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     assert summary["missed_samples"] == 0
     assert summary["logger_holds"] >= 1 and summary["logger_hold_s"] > 0.5
     run = read_log(log)
-    for topic in ("/clock", "/stage/encoder", "/stage/state", "/controller/command",
-                  "/controller/estimates", "/controller/status"):
+    for topic in (
+        "/clock",
+        "/stage/encoder",
+        "/stage/state",
+        "/controller/command",
+        "/controller/estimates",
+        "/controller/status",
+    ):
         assert run.counts[topic] == 10_000, topic
     status = run.joint_states("/controller/status")
     assert status.column("fault_count").max() == 0
     assert status.column("watchdog_expired").max() == 0
     scenario = load_scenario(overrides={"stage": {"duration_s": 1.0}})
     core = simulate(scenario.stage, scenario.controller)
-    np.testing.assert_allclose(run.joint_states("/controller/command").effort[:, 0],
-                               core.force_n, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        run.joint_states("/controller/command").effort[:, 0], core.force_n, rtol=0, atol=1e-12
+    )

@@ -38,9 +38,14 @@ def nodes():
 
 def _cli(*argv: str, **popen) -> subprocess.Popen:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    return subprocess.Popen([sys.executable, "-m", "precision_stage_ros.app.cli", *argv],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, **popen)
+    return subprocess.Popen(
+        [sys.executable, "-m", "precision_stage_ros.app.cli", *argv],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
 
 
 # ---------------------------------------------------------------- 1. isolated runs
@@ -49,12 +54,37 @@ def _cli(*argv: str, **popen) -> subprocess.Popen:
 def test_two_benchmarks_at_once_both_give_the_simulate_figures(tmp_path, capsys):
     params = tmp_path / "short.yaml"
     params.write_text("stage:\n  ros__parameters: {duration_s: 0.3}\n")
-    assert main(["simulate", "--params-file", str(params), "--mode", "fixed",
-                 "--settling-time", "0.1", "--json"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--params-file",
+                str(params),
+                "--mode",
+                "fixed",
+                "--settling-time",
+                "0.1",
+                "--json",
+            ]
+        )
+        == 0
+    )
     expected = json.loads(capsys.readouterr().out)["fixed"]
-    runs = [_cli("benchmark", "--params-file", str(params), "--mode", "fixed", "--json",
-                 "--settling-time", "0.1", "--output-dir", str(tmp_path / name))
-            for name in ("a", "b")]
+    runs = [
+        _cli(
+            "benchmark",
+            "--params-file",
+            str(params),
+            "--mode",
+            "fixed",
+            "--json",
+            "--settling-time",
+            "0.1",
+            "--output-dir",
+            str(tmp_path / name),
+        )
+        for name in ("a", "b")
+    ]
     results = [run.communicate(timeout=300) for run in runs]
     for run, (out, err) in zip(runs, results):
         assert run.returncode == 0, err
@@ -71,13 +101,24 @@ def test_a_second_stage_on_the_loop_never_passes_for_one_run(tmp_path, nodes):
     whole run."""
     log = tmp_path / "two.mcap"
     nodes.start("logger", "logger", {"output_path": str(log), "peer_timeout_s": 1.0})
-    controller = nodes.start("controller", "controller", {"peer_timeout_s": 1.0},
-                             stderr=subprocess.PIPE)
-    first = nodes.start("stage", "stage", {"duration_s": 10.0, "peer_timeout_s": 1.0},
-                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    controller = nodes.start(
+        "controller", "controller", {"peer_timeout_s": 1.0}, stderr=subprocess.PIPE
+    )
+    first = nodes.start(
+        "stage",
+        "stage",
+        {"duration_s": 10.0, "peer_timeout_s": 1.0},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     nodes.progress()
-    second = nodes.start("second", "stage", {"duration_s": 10.0, "peer_timeout_s": 1.0},
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    second = nodes.start(
+        "second",
+        "stage",
+        {"duration_s": 10.0, "peer_timeout_s": 1.0},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     code = second.wait(timeout=90)
     err = second.stderr.read().decode()
     if code == 2:  # refused at start
@@ -101,9 +142,13 @@ def test_a_killed_controller_ends_the_run_and_analyze_counts_it(tmp_path, nodes)
     log = tmp_path / "no-controller.mcap"
     logger = nodes.start("logger", "logger", {"output_path": str(log)})
     nodes.start("controller", "controller")
-    stage = nodes.start("stage", "stage", {"duration_s": 5.0, "command_timeout_s": 0.05,
-                                           "peer_timeout_s": 1.0},
-                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    stage = nodes.start(
+        "stage",
+        "stage",
+        {"duration_s": 5.0, "command_timeout_s": 0.05, "peer_timeout_s": 1.0},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     nodes.progress()
     nodes.kill("controller")
     assert stage.wait(timeout=60) == 1
@@ -116,7 +161,8 @@ def test_a_killed_controller_ends_the_run_and_analyze_counts_it(tmp_path, nodes)
     assert any("of the scenario's 50000 samples" in r for r in result.cut_short), text
     assert result.missed_samples >= 1 and result.unanswered_samples >= 1
     assert result.stage_samples == result.true_error_samples + int(
-        np.count_nonzero(result.stage_time_s < result.settling_time_s))
+        np.count_nonzero(result.stage_time_s < result.settling_time_s)
+    )
     assert "not answered by the controller" in text
 
 
@@ -124,8 +170,9 @@ def test_a_second_controller_ends_the_run_by_name(tmp_path, nodes):
     log = tmp_path / "two-controllers.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     nodes.start("controller", "controller")
-    stage = nodes.start("stage", "stage", {"duration_s": 10.0}, stdout=subprocess.PIPE,
-                        stderr=subprocess.PIPE)
+    stage = nodes.start(
+        "stage", "stage", {"duration_s": 10.0}, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     nodes.progress()
     nodes.start("second", "controller")
     assert stage.wait(timeout=90) == 1
@@ -142,10 +189,10 @@ def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
     nodes.start("logger", "logger", {"output_path": str(log)})
     # Whichever gives up waiting for a peer does so well within the test's wait.
     patience = {"subscriber_timeout_s": 15.0}
-    controller = nodes.start("controller", "controller", {"sample_rate_hz": 5000.0,
-                                                          **patience}, stderr=subprocess.PIPE)
-    stage = nodes.start("stage", "stage", patience, stdout=subprocess.PIPE,
-                        stderr=subprocess.PIPE)
+    controller = nodes.start(
+        "controller", "controller", {"sample_rate_hz": 5000.0, **patience}, stderr=subprocess.PIPE
+    )
+    stage = nodes.start("stage", "stage", patience, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     needle = "sample_rate_hz: the controller has 5000.0, the stage 10000.0"
     codes, errors = {}, {}
     for name, proc in (("stage", stage), ("controller", controller)):
@@ -165,11 +212,11 @@ def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
 # ------------------------------------------------------- 2. a lost peer is noticed
 
 
-def test_a_killed_stage_ends_the_run_and_analyze_says_it_was_cut_short(tmp_path, nodes,
-                                                                       capsys):
+def test_a_killed_stage_ends_the_run_and_analyze_says_it_was_cut_short(tmp_path, nodes, capsys):
     log = tmp_path / "lost.mcap"
-    logger = nodes.start("logger", "logger", {"output_path": str(log), "peer_timeout_s": 1.0},
-                         stderr=subprocess.PIPE)
+    logger = nodes.start(
+        "logger", "logger", {"output_path": str(log), "peer_timeout_s": 1.0}, stderr=subprocess.PIPE
+    )
     controller = nodes.start("controller", "controller", QUICK, stderr=subprocess.PIPE)
     nodes.start("stage", "stage", {"duration_s": 5.0}, stdout=subprocess.PIPE)
     nodes.progress()
@@ -195,11 +242,19 @@ def test_benchmark_reports_a_failing_stage_at_once(tmp_path):
     params = tmp_path / "bad.yaml"
     # The CLI's own check passes (no harmonics); rcl cannot type an empty list, so
     # the stage node exits 2 at start: benchmark must say so at once, in its words.
-    params.write_text("stage:\n  ros__parameters: {duration_s: 0.3, ripple_sin_n: [], "
-                      "ripple_cos_n: []}\n")
+    params.write_text(
+        "stage:\n  ros__parameters: {duration_s: 0.3, ripple_sin_n: [], ripple_cos_n: []}\n"
+    )
     started = time.monotonic()
-    run = _cli("benchmark", "--params-file", str(params), "--mode", "fixed",
-               "--output-dir", str(tmp_path / "out"))
+    run = _cli(
+        "benchmark",
+        "--params-file",
+        str(params),
+        "--mode",
+        "fixed",
+        "--output-dir",
+        str(tmp_path / "out"),
+    )
     out, err = run.communicate(timeout=120)
     assert run.returncode == 2, err
     assert "stage exited with code 2" in err and "ripple_sin_n" in err, err
@@ -209,8 +264,15 @@ def test_benchmark_reports_a_failing_stage_at_once(tmp_path):
 def test_sigterm_to_benchmark_stops_every_node(tmp_path):
     params = tmp_path / "long.yaml"
     params.write_text("stage:\n  ros__parameters: {duration_s: 20.0}\n")
-    run = _cli("benchmark", "--params-file", str(params), "--mode", "fixed",
-               "--output-dir", str(tmp_path / "out"))
+    run = _cli(
+        "benchmark",
+        "--params-file",
+        str(params),
+        "--mode",
+        "fixed",
+        "--output-dir",
+        str(tmp_path / "out"),
+    )
     deadline = time.monotonic() + 120
     while len(children := children_of(run.pid)) < 3 and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -222,23 +284,28 @@ def test_sigterm_to_benchmark_stops_every_node(tmp_path):
     assert "stopped by SIGTERM" in err
     assert "killed" not in err, err  # each node left on SIGINT, cleanly
     for pid in children:  # stopped by the benchmark, not orphaned
-        assert not Path(f"/proc/{pid}").exists() or \
-            Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z", pid
+        assert (
+            not Path(f"/proc/{pid}").exists()
+            or Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+        ), pid
 
 
 # ------------------------------------------- 3. figures over what happened, all of it
 
 
-def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
-        tmp_path, nodes):
+def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(tmp_path, nodes):
     log = tmp_path / "stalled.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
     # After a 3 s SIGSTOP the answers came back up to ~5 s later here (the DDS
     # transport recovering what was queued), so the stage's default 5 s peer
     # timeout could end the run; this test is of a stall that the run survives.
-    stage = nodes.start("stage", "stage", {"duration_s": 2.0, "command_timeout_s": 0.2,
-                                           "peer_timeout_s": 30.0}, stdout=subprocess.PIPE)
+    stage = nodes.start(
+        "stage",
+        "stage",
+        {"duration_s": 2.0, "command_timeout_s": 0.2, "peer_timeout_s": 30.0},
+        stdout=subprocess.PIPE,
+    )
     nodes.progress()
     nodes.progress()
     controller.send_signal(signal.SIGSTOP)
@@ -259,8 +326,10 @@ def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
     # the run, and it is large; the measured figures say what they leave out.
     assert result.faulted_samples > 0
     assert result.true_rms_error_um > 100.0
-    assert result.measured_error_samples + result.rejected_samples \
-        + result.unanswered_samples == settled
+    assert (
+        result.measured_error_samples + result.rejected_samples + result.unanswered_samples
+        == settled
+    )
     text = format_analysis(result)
     assert "rejected by the supervisor" in text
     assert "samples the controller did not steer" in text

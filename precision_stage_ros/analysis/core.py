@@ -42,19 +42,24 @@ def open_run(path: str | Path, *, allow_damage: bool = False) -> LoggedRun:
     run = read_log(path, allow_damage=allow_damage)
     if ENCODER not in run.topics or run.counts.get(ENCODER, 0) == 0:
         ours = set(TYPES)
-        foreign = sorted(t for t in run.topics if t not in ours and t not in (
-            "/parameter_events", "/rosout"))
+        foreign = sorted(
+            t for t in run.topics if t not in ours and t not in ("/parameter_events", "/rosout")
+        )
         if foreign:
             shown = ", ".join(foreign[:5]) + (" …" if len(foreign) > 5 else "")
-            raise LogError(f"{str(path)!r} has no {ENCODER} messages and unknown topics "
-                           f"({shown}): it was not written by precision_stage_ros")
+            raise LogError(
+                f"{str(path)!r} has no {ENCODER} messages and unknown topics "
+                f"({shown}): it was not written by precision_stage_ros"
+            )
         raise LogError(f"{str(path)!r} has no {ENCODER} messages")
     for topic in (ENCODER, STATUS, COMMAND, ESTIMATES):
         if run.counts.get(topic, 0) == 0:
             raise LogError(f"{str(path)!r} has no {topic} messages")
         if topic in run.series and not len(run.series[topic]):
-            raise LogError(f"{str(path)!r}: none of the {run.counts[topic]} messages on "
-                           f"{topic} decodes as a JointState")
+            raise LogError(
+                f"{str(path)!r}: none of the {run.counts[topic]} messages on "
+                f"{topic} decodes as a JointState"
+            )
     return run
 
 
@@ -91,24 +96,28 @@ def cut_short(run: LoggedRun, expected_samples: int) -> list[str]:
         reasons.append(f"{run.problem}; read by scanning, up to the last whole chunk")
     record = run.run_record
     if record is not None and not record.complete:
-        reasons.append(f"the logger says: {record.outcome.replace('_', ' ')}"
-                       + (f" ({record.reason})" if record.reason else ""))
+        reasons.append(
+            f"the logger says: {record.outcome.replace('_', ' ')}"
+            + (f" ({record.reason})" if record.reason else "")
+        )
     for topic in (ENCODER, STATE):
         count = run.counts.get(topic, 0)
         if topic == STATE and count == 0:
             continue  # a log of a controller driven without a stage
         if count < expected_samples:
-            reasons.append(f"{topic} holds {count} of the scenario's {expected_samples} "
-                           "samples")
+            reasons.append(f"{topic} holds {count} of the scenario's {expected_samples} samples")
         elif count > expected_samples:
-            reasons.append(f"{topic} holds {count} messages, more than the scenario's "
-                           f"{expected_samples} samples: messages of another run, or a "
-                           "log of two")
+            reasons.append(
+                f"{topic} holds {count} messages, more than the scenario's "
+                f"{expected_samples} samples: messages of another run, or a "
+                "log of two"
+            )
     return reasons
 
 
-def _parameters_at(run: LoggedRun, base: ControllerParams,
-                   changes: Sequence[ParameterChange]) -> ControllerParams:
+def _parameters_at(
+    run: LoggedRun, base: ControllerParams, changes: Sequence[ParameterChange]
+) -> ControllerParams:
     """The controller's parameters after ``changes`` (live changes, in sample order)
     took effect on top of its start values ``base``."""
     if not changes:
@@ -121,9 +130,15 @@ def _parameters_at(run: LoggedRun, base: ControllerParams,
     return _controller_params(run, values)
 
 
-def true_error(run: LoggedRun, scenario: Scenario, state: JointStateSeries,
-               status: JointStateSeries, answer: np.ndarray, answered: np.ndarray,
-               events: Interventions) -> tuple[np.ndarray, np.ndarray]:
+def true_error(
+    run: LoggedRun,
+    scenario: Scenario,
+    state: JointStateSeries,
+    status: JointStateSeries,
+    answer: np.ndarray,
+    answered: np.ndarray,
+    events: Interventions,
+) -> tuple[np.ndarray, np.ndarray]:
     """(t_k, x_k − q_d(t_k)) for every stage sample of ``state``.
 
     ``answer``/``answered``: for each stage sample, its controller/status message
@@ -151,7 +166,8 @@ def true_error(run: LoggedRun, scenario: Scenario, state: JointStateSeries,
             params = _parameters_at(run, scenario.controller, changes[:in_effect])
             evaluate = evaluators[in_effect] = MultisineReference(
                 amplitudes_m=params.reference_amplitudes_m,
-                frequencies_hz=params.reference_frequencies_hz).evaluate
+                frequencies_hz=params.reference_frequencies_hz,
+            ).evaluate
         reference[i] = evaluate(k * dt_s)[0]
     return ks * dt_s, state.position[:, 0] - reference
 
@@ -245,39 +261,57 @@ class Analysis:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "log": str(self.path), "namespace": self.namespace, "mode": self.mode,
-            "samples": self.samples, "expected_samples": self.expected_samples,
+            "log": str(self.path),
+            "namespace": self.namespace,
+            "mode": self.mode,
+            "samples": self.samples,
+            "expected_samples": self.expected_samples,
             "stage_samples": self.stage_samples,
-            "complete": not self.cut_short, "cut_short": self.cut_short,
+            "complete": not self.cut_short,
+            "cut_short": self.cut_short,
             "damage": self.damage,
             "settling_time_s": self.settling_time_s,
             "true_error_samples": self.true_error_samples,
             "measured_error_samples": self.measured_error_samples,
             "unanswered_samples": self.unanswered_samples,
             "rejected_samples": self.rejected_samples,
-            "missed_samples": self.missed_samples, "faulted_samples": self.faulted_samples,
-            "rms_error_um": self.rms_error_um, "peak_error_um": self.peak_error_um,
+            "missed_samples": self.missed_samples,
+            "faulted_samples": self.faulted_samples,
+            "rms_error_um": self.rms_error_um,
+            "peak_error_um": self.peak_error_um,
             "true_rms_error_um": self.true_rms_error_um,
             "true_peak_error_um": self.true_peak_error_um,
-            "max_force_n": self.max_force_n, "saturated_samples": self.saturated_samples,
-            "saturation_duty": self.saturation_duty, "frozen_samples": self.frozen_samples,
-            "final_estimates": self.estimates, "true_values": self.true_values,
-            "spectral_lines": [{"label": ln.label, "frequency_hz": ln.frequency_hz,
-                                "amplitude_um": ln.amplitude_um} for ln in self.lines],
+            "max_force_n": self.max_force_n,
+            "saturated_samples": self.saturated_samples,
+            "saturation_duty": self.saturation_duty,
+            "frozen_samples": self.frozen_samples,
+            "final_estimates": self.estimates,
+            "true_values": self.true_values,
+            "spectral_lines": [
+                {
+                    "label": ln.label,
+                    "frequency_hz": ln.frequency_hz,
+                    "amplitude_um": ln.amplitude_um,
+                }
+                for ln in self.lines
+            ],
             "cumulative_amplitude_um": self.cas_total_um,
             "cumulative_50_percent_hz": self.cas_50_hz,
             "cumulative_90_percent_hz": self.cas_90_hz,
             "ripple_residual_um": self.ripple_residual_um,
-            "parameter_changes": [{"sample": c.sample, "values": c.values}
-                                  for c in self.interventions.change_list],
+            "parameter_changes": [
+                {"sample": c.sample, "values": c.values} for c in self.interventions.change_list
+            ],
             "controller_starts": sorted(self.interventions.started_at),
             "estimate_resets": sorted(self.interventions.estimates_reset_at),
             "fault_resets": sorted(self.interventions.fault_reset_at),
             "watchdog_latches": sorted(self.interventions.watchdog_at),
             "undecodable_messages": self.undecodable,
             "pitch_coverage": self.pitch_coverage,
-            "error_vs_phase": {"phase": self.phase_centres.tolist(),
-                               "mean_error_um": self.phase_error_um.tolist()},
+            "error_vs_phase": {
+                "phase": self.phase_centres.tolist(),
+                "mean_error_um": self.phase_error_um.tolist(),
+            },
         }
 
 
@@ -291,15 +325,13 @@ def _line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
     return float(math.hypot(coef[0], coef[1]))
 
 
-def _at_stamp(series: JointStateSeries,
-              stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _at_stamp(series: JointStateSeries, stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each stamp, the index of the first message of ``series`` with that stamp,
     and whether there is one: a lookup (stage/state: the true state at t_k, however
     often t_k was answered; controller/status: the answer to t_k, if any). One-to-
     one pairing of messages is :func:`pair_by_stamp`."""
     if not len(series):
-        return (np.zeros(stamps_ns.size, dtype=np.intp),
-                np.zeros(stamps_ns.size, dtype=bool))
+        return (np.zeros(stamps_ns.size, dtype=np.intp), np.zeros(stamps_ns.size, dtype=bool))
     keys = series.stamp_ns
     if keys.size > 1 and not (np.diff(keys) > 0).all():
         # Stamps repeat or go back (a duplicated, out-of-order or re-answered sample).
@@ -339,21 +371,23 @@ def pair_by_stamp(a_ns: np.ndarray, b_ns: np.ndarray) -> tuple[np.ndarray, np.nd
     return np.asarray(ia, dtype=np.intp), np.asarray(ib, dtype=np.intp)
 
 
-def status_metrics(status: JointStateSeries, *, dt_s: float,
-                   settling_time_s: float) -> TrackingMetrics:
+def status_metrics(
+    status: JointStateSeries, *, dt_s: float, settling_time_s: float
+) -> TrackingMetrics:
     """simulate's metrics from controller/status alone (it carries the force too).
 
     t_k = k·dt exactly as the controller computed it: from the logged sample index.
     """
-    return tracking_metrics(time_s=status.column("sample_index") * dt_s,
-                            error_m=status.column("error_m"),
-                            force_n=status.column("force_n"),
-                            saturated=status.column("saturated") > 0.5,
-                            settling_time_s=settling_time_s)
+    return tracking_metrics(
+        time_s=status.column("sample_index") * dt_s,
+        error_m=status.column("error_m"),
+        force_n=status.column("force_n"),
+        saturated=status.column("saturated") > 0.5,
+        settling_time_s=settling_time_s,
+    )
 
 
-def analyze_run(run: LoggedRun, *,
-                settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
+def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
     scenario = logged_scenario(run)
     ctrl, stage = scenario.controller, scenario.stage
     # controller/status is the record of every answered sample; the other topics
@@ -386,9 +420,13 @@ def analyze_run(run: LoggedRun, *,
         answer, answered = _at_stamp(status, state.stamp_ns)
         stage_t, stage_e = true_error(run, scenario, state, status, answer, answered, events)
         applied = state.effort[:, 0]
-        true = tracking_metrics(time_s=stage_t, error_m=stage_e, force_n=applied,
-                                saturated=np.zeros(stage_t.size, dtype=bool),
-                                settling_time_s=settling_time_s)
+        true = tracking_metrics(
+            time_s=stage_t,
+            error_m=stage_e,
+            force_n=applied,
+            saturated=np.zeros(stage_t.size, dtype=bool),
+            settling_time_s=settling_time_s,
+        )
         command = run.joint_states(COMMAND)
         commanded, has_command = _at_stamp(command, state.stamp_ns)
         missed = ~has_command | (command.effort[commanded, 0] != applied)
@@ -397,8 +435,13 @@ def analyze_run(run: LoggedRun, *,
         true_samples = int(np.count_nonzero(settled_stage & np.isfinite(stage_e)))
     else:  # no stage in the log (a controller driven by hand): the answered samples
         stage_t = stage_e = np.zeros(0)
-        true = tracking_metrics(time_s=t, error_m=true_e, force_n=u, saturated=saturated,
-                                settling_time_s=settling_time_s)
+        true = tracking_metrics(
+            time_s=t,
+            error_m=true_e,
+            force_n=u,
+            saturated=saturated,
+            settling_time_s=settling_time_s,
+        )
         missed = np.zeros(0, dtype=bool)
         unanswered = 0
         true_samples = int(np.count_nonzero(settled_status & np.isfinite(true_e)))
@@ -412,8 +455,8 @@ def analyze_run(run: LoggedRun, *,
     m = settled.size
     if m >= 2:
         spectrum = np.fft.rfft(settled)
-        power = np.abs(spectrum) ** 2 / m ** 2
-        power[1:(m + 1) // 2] *= 2.0
+        power = np.abs(spectrum) ** 2 / m**2
+        power[1 : (m + 1) // 2] *= 2.0
         freq = np.fft.rfftfreq(m, d=ctrl.dt_s)
         amplitude = 1e6 * np.sqrt(power)  # one-sided RMS amplitude of each bin
         cumulative = np.cumsum(power)
@@ -424,12 +467,21 @@ def analyze_run(run: LoggedRun, *,
     else:
         freq = amplitude = cas = np.zeros(0)
         total, cas_50, cas_90 = math.nan, math.nan, math.nan
-    lines = [Line(label="disturbance", frequency_hz=stage.disturbance_frequency_hz,
-                  amplitude_um=1e6 * _line_amplitude(t[mask], settled,
-                                                     stage.disturbance_frequency_hz))]
+    lines = [
+        Line(
+            label="disturbance",
+            frequency_hz=stage.disturbance_frequency_hz,
+            amplitude_um=1e6 * _line_amplitude(t[mask], settled, stage.disturbance_frequency_hz),
+        )
+    ]
     for i, f in enumerate(ctrl.reference_frequencies_hz, start=1):
-        lines.append(Line(label=f"reference {i}", frequency_hz=f,
-                          amplitude_um=1e6 * _line_amplitude(t[mask], settled, f)))
+        lines.append(
+            Line(
+                label=f"reference {i}",
+                frequency_hz=f,
+                amplitude_um=1e6 * _line_amplitude(t[mask], settled, f),
+            )
+        )
 
     # Error against the encoder's spatial phase over the ripple pitch.
     # Paired by stamp: a log cut short can hold fewer encoder samples than
@@ -458,53 +510,81 @@ def analyze_run(run: LoggedRun, *,
     names = estimates.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
     return Analysis(
-        path=run.path, namespace=run.namespace, mode=ctrl.mode.value,
-        sample_rate_hz=ctrl.sample_rate_hz, samples=n,
-        complete=run.complete, problem=run.problem, settling_time_s=settling_time_s,
-        rms_error_um=metrics.rms_error_um, peak_error_um=metrics.peak_error_um,
-        true_rms_error_um=true.rms_error_um, true_peak_error_um=true.peak_error_um,
-        max_force_n=metrics.max_force_n, saturated_samples=metrics.saturated_samples,
+        path=run.path,
+        namespace=run.namespace,
+        mode=ctrl.mode.value,
+        sample_rate_hz=ctrl.sample_rate_hz,
+        samples=n,
+        complete=run.complete,
+        problem=run.problem,
+        settling_time_s=settling_time_s,
+        rms_error_um=metrics.rms_error_um,
+        peak_error_um=metrics.peak_error_um,
+        true_rms_error_um=true.rms_error_um,
+        true_peak_error_um=true.peak_error_um,
+        max_force_n=metrics.max_force_n,
+        saturated_samples=metrics.saturated_samples,
         saturation_duty=metrics.saturated_samples / n if n else math.nan,
         frozen_samples=frozen,
         estimates={name: float(v) for name, v in zip(names, estimates.position[-1])},
         true_values={name: float(true_values.get(name, math.nan)) for name in names},
-        lines=lines, cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
-        cas_50_hz=cas_50, cas_90_hz=cas_90, ripple_residual_um=ripple,
+        lines=lines,
+        cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
+        cas_50_hz=cas_50,
+        cas_90_hz=cas_90,
+        ripple_residual_um=ripple,
         pitch_coverage=coverage,
         interventions=events,
-        expected_samples=stage.samples, cut_short=cut_short(run, stage.samples),
-        stage_samples=int(stage_t.size), true_error_samples=true_samples,
+        expected_samples=stage.samples,
+        cut_short=cut_short(run, stage.samples),
+        stage_samples=int(stage_t.size),
+        true_error_samples=true_samples,
         measured_error_samples=int(np.count_nonzero(settled_status & np.isfinite(e))),
-        unanswered_samples=unanswered, rejected_samples=rejected,
+        unanswered_samples=unanswered,
+        rejected_samples=rejected,
         missed_samples=int(np.count_nonzero(missed)),
         faulted_samples=int(np.count_nonzero(faulted)),
-        stage_time_s=stage_t, stage_true_error_m=stage_e, missed_mask=missed,
+        stage_time_s=stage_t,
+        stage_true_error_m=stage_e,
+        missed_mask=missed,
         faulted_mask=faulted,
-        undecodable={topic: len(series.undecodable) for topic, series in run.series.items()
-                     if series.undecodable},
+        undecodable={
+            topic: len(series.undecodable)
+            for topic, series in run.series.items()
+            if series.undecodable
+        },
         damage=[d.describe() for d in run.damage],
-        time_s=t, error_m=e, true_error_m=true_e, force_n=u,
-        estimate_history=estimate_history, frequency_hz=freq, amplitude_um=amplitude,
-        cas_um=cas, phase_centres=centres, phase_error_um=phase_error)
+        time_s=t,
+        error_m=e,
+        true_error_m=true_e,
+        force_n=u,
+        estimate_history=estimate_history,
+        frequency_hz=freq,
+        amplitude_um=amplitude,
+        cas_um=cas,
+        phase_centres=centres,
+        phase_error_um=phase_error,
+    )
 
 
-def analyze(path: str | Path, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S,
-            allow_damage: bool = False) -> Analysis:
-    return analyze_run(open_run(path, allow_damage=allow_damage),
-                       settling_time_s=settling_time_s)
+def analyze(
+    path: str | Path,
+    *,
+    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+    allow_damage: bool = False,
+) -> Analysis:
+    return analyze_run(open_run(path, allow_damage=allow_damage), settling_time_s=settling_time_s)
 
 
 def format_analysis(a: Analysis) -> str:
     where = f"nodes in {a.namespace}, " if a.namespace else ""
-    out = [f"{a.path} ({where}{a.mode}, {a.samples} samples, settled from "
-           f"{a.settling_time_s:g} s)"]
+    out = [f"{a.path} ({where}{a.mode}, {a.samples} samples, settled from {a.settling_time_s:g} s)"]
     for damage in a.damage:
         out.append(f"  warning: damaged: {damage}")
     for reason in a.cut_short:
         out.append(f"  note: the run was cut short: {reason}")
     for topic, count in sorted(a.undecodable.items()):
-        out.append(f"  note: {count} message(s) on {topic} do not decode as a JointState; "
-                   "left out")
+        out.append(f"  note: {count} message(s) on {topic} do not decode as a JointState; left out")
     out += [
         f"  measured error: RMS {a.rms_error_um:8.3f} um, peak {a.peak_error_um:8.3f} um"
         + _coverage(a),
@@ -515,24 +595,32 @@ def format_analysis(a: Analysis) -> str:
         f"({100 * a.saturation_duty:.2f} %), frozen by the gate {a.frozen_samples}",
     ]
     if a.missed_samples or a.faulted_samples:
-        out.append(f"  samples the controller did not steer: {a.missed_samples} missed (the "
-                   f"stage applied 0 N, not the command: none came in time), "
-                   f"{a.faulted_samples} faulted (rejected, or held at the safe force)")
+        out.append(
+            f"  samples the controller did not steer: {a.missed_samples} missed (the "
+            f"stage applied 0 N, not the command: none came in time), "
+            f"{a.faulted_samples} faulted (rejected, or held at the safe force)"
+        )
     out.append("  estimate                 final          true")
     for name, value in a.estimates.items():
         out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
     out.append("  spectral lines of the measured error:")
     for ln in a.lines:
         out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")
-    out.append(f"  cumulative amplitude: {a.cas_total_um:.3f} um in all; 50 % below "
-               f"{a.cas_50_hz:.2f} Hz, 90 % below {a.cas_90_hz:.2f} Hz")
+    out.append(
+        f"  cumulative amplitude: {a.cas_total_um:.3f} um in all; 50 % below "
+        f"{a.cas_50_hz:.2f} Hz, 90 % below {a.cas_90_hz:.2f} Hz"
+    )
     if math.isnan(a.ripple_residual_um):
-        out.append(f"  residual ripple: not identifiable, the run sweeps "
-                   f"{100 * a.pitch_coverage:.1f} % of one ripple pitch (error against "
-                   f"encoder phase is in --json)")
+        out.append(
+            f"  residual ripple: not identifiable, the run sweeps "
+            f"{100 * a.pitch_coverage:.1f} % of one ripple pitch (error against "
+            f"encoder phase is in --json)"
+        )
     else:
-        out.append(f"  residual ripple (1st spatial harmonic of error vs encoder phase): "
-                   f"{a.ripple_residual_um:.3f} um over {a.pitch_coverage:.1f} pitches")
+        out.append(
+            f"  residual ripple (1st spatial harmonic of error vs encoder phase): "
+            f"{a.ripple_residual_um:.3f} um over {a.pitch_coverage:.1f} pitches"
+        )
     out += _format_interventions(a.interventions)
     return "\n".join(out)
 
@@ -547,16 +635,19 @@ def _coverage(a: Analysis) -> str:
         parts.append(f"{a.unanswered_samples} not answered by the controller")
     if a.rejected_samples:
         parts.append(f"{a.rejected_samples} rejected by the supervisor")
-    return (f" (over {a.measured_error_samples} of "
-            f"{a.measured_error_samples + lacking} settled samples; "
-            f"{', '.join(parts)})")
+    return (
+        f" (over {a.measured_error_samples} of "
+        f"{a.measured_error_samples + lacking} settled samples; "
+        f"{', '.join(parts)})"
+    )
 
 
 def _intervention_lines(ev: Interventions) -> list[tuple[int, str]]:
     """(sample, what happened just before it), in sample order."""
     lines: list[tuple[int, str]] = [
         (c.sample, ", ".join(f"{name} = {value}" for name, value in sorted(c.values.items())))
-        for c in ev.change_list]
+        for c in ev.change_list
+    ]
     if len(ev.started_at) > 1:
         lines += [(k, "controller (re)started") for k in sorted(ev.started_at)[1:]]
     lines += [(k, "estimates reset to the initial estimates") for k in ev.estimates_reset_at]
@@ -578,10 +669,16 @@ def write_analysis_csv(path: Path, a: Analysis) -> None:
     names = list(a.estimates)
     with open_output(path, "CSV") as handle:
         w = csv.writer(handle)
-        w.writerow(["time_s", "error_m", "true_error_m", "force_n",
-                    *(f"estimate_{n}" for n in names)])
-        for row in zip(a.time_s.tolist(), a.error_m.tolist(), a.true_error_m.tolist(),
-                       a.force_n.tolist(), a.estimate_history.tolist()):
+        w.writerow(
+            ["time_s", "error_m", "true_error_m", "force_n", *(f"estimate_{n}" for n in names)]
+        )
+        for row in zip(
+            a.time_s.tolist(),
+            a.error_m.tolist(),
+            a.true_error_m.tolist(),
+            a.force_n.tolist(),
+            a.estimate_history.tolist(),
+        ):
             w.writerow([repr(v) for v in row[:4]] + [repr(v) for v in row[4]])
 
 
@@ -595,13 +692,21 @@ def plot_analysis(path: Path, a: Analysis) -> None:
     else:
         ax.plot(a.time_s, 1e6 * a.true_error_m, lw=0.7, label="true")
     # Where the controller did not steer: shaded, so a figure never hides it.
-    shaded = [(spans(a.stage_time_s, a.missed_mask), "tab:red", "missed (0 N applied)"),
-              (spans(a.time_s, a.faulted_mask), "tab:orange", "faulted (safe force)")]
+    shaded = [
+        (spans(a.stage_time_s, a.missed_mask), "tab:red", "missed (0 N applied)"),
+        (spans(a.time_s, a.faulted_mask), "tab:orange", "faulted (safe force)"),
+    ]
     for runs, colour, label in shaded:
         for i, (t0, t1) in enumerate(runs):
             for axis in (axes[0][0], axes[0][1]):
-                axis.axvspan(t0, t1 + 1.0 / a.sample_rate_hz, color=colour, alpha=0.25,
-                             lw=0, label=label if i == 0 and axis is ax else None)
+                axis.axvspan(
+                    t0,
+                    t1 + 1.0 / a.sample_rate_hz,
+                    color=colour,
+                    alpha=0.25,
+                    lw=0,
+                    label=label if i == 0 and axis is ax else None,
+                )
     ax.set(xlabel="time (s)", ylabel="tracking error (um)", title="Tracking error")
     ax.legend(loc="upper right")
     ax = axes[0][1]
@@ -612,19 +717,32 @@ def plot_analysis(path: Path, a: Analysis) -> None:
     for i, name in enumerate(names):
         true = a.true_values[name]
         scale = abs(true) if true else 1.0
-        line, = ax.plot(a.time_s, a.estimate_history[:, i] / scale, lw=0.8, label=name)
+        (line,) = ax.plot(a.time_s, a.estimate_history[:, i] / scale, lw=0.8, label=name)
         ax.axhline(true / scale, color=line.get_color(), ls="--", lw=0.6)
-    ax.set(xlabel="time (s)", ylabel="estimate / |true| (dashed: true)",
-           title="Estimates against true values")
+    ax.set(
+        xlabel="time (s)",
+        ylabel="estimate / |true| (dashed: true)",
+        title="Estimates against true values",
+    )
     ax.legend(fontsize=7, loc="upper right")
     ax = axes[1][1]
     ax.semilogx(a.frequency_hz[1:], a.cas_um[1:])
     for ln in a.lines:
         ax.axvline(ln.frequency_hz, ls=":", lw=0.8)
-        ax.text(ln.frequency_hz, 0.03, f" {ln.label}", rotation=90, fontsize=7, va="bottom",
-                transform=ax.get_xaxis_transform())
-    ax.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)",
-           title="Cumulative amplitude spectrum")
+        ax.text(
+            ln.frequency_hz,
+            0.03,
+            f" {ln.label}",
+            rotation=90,
+            fontsize=7,
+            va="bottom",
+            transform=ax.get_xaxis_transform(),
+        )
+    ax.set(
+        xlabel="frequency (Hz)",
+        ylabel="cumulative amplitude (um)",
+        title="Cumulative amplitude spectrum",
+    )
     # Live changes, resets and restarts, where they took effect: numbered marks
     # (staggered, as they often come close together) and a list of what they were.
     events = _intervention_lines(a.interventions)
@@ -632,13 +750,25 @@ def plot_analysis(path: Path, a: Analysis) -> None:
         t = k / a.sample_rate_hz
         for ax in (axes[0][0], axes[0][1], axes[1][0]):
             ax.axvline(t, color="0.4", ls=":", lw=0.8)
-        axes[0][0].text(t, 0.97 - 0.06 * ((i - 1) % 4), f" {i}", fontsize=7, va="top",
-                        transform=axes[0][0].get_xaxis_transform())
+        axes[0][0].text(
+            t,
+            0.97 - 0.06 * ((i - 1) % 4),
+            f" {i}",
+            fontsize=7,
+            va="top",
+            transform=axes[0][0].get_xaxis_transform(),
+        )
     if events:
-        axes[0][0].text(0.99, 0.03, "\n".join(f"{i}: sample {k}: {text}" for i, (k, text)
-                                               in enumerate(events, start=1)),
-                        fontsize=7, ha="right", va="bottom", transform=axes[0][0].transAxes,
-                        bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8})
+        axes[0][0].text(
+            0.99,
+            0.03,
+            "\n".join(f"{i}: sample {k}: {text}" for i, (k, text) in enumerate(events, start=1)),
+            fontsize=7,
+            ha="right",
+            va="bottom",
+            transform=axes[0][0].transAxes,
+            bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8},
+        )
     title = f"{a.path.name}: {a.mode}"
     if a.cut_short:
         title += " (cut short: " + "; ".join(a.cut_short)[:120] + ")"
@@ -681,11 +811,14 @@ def plot_format(path: Path) -> str:
     supported = FigureCanvasBase.get_supported_filetypes()
     fmt = path.suffix.lstrip(".").lower()
     if not fmt:
-        raise OutputError(f"plot {str(path)!r} has no extension to name its format "
-                          f"(e.g. .png, .pdf, .svg)")
+        raise OutputError(
+            f"plot {str(path)!r} has no extension to name its format (e.g. .png, .pdf, .svg)"
+        )
     if fmt not in supported:
-        raise OutputError(f"plot {str(path)!r}: format {fmt!r} is not supported (one of "
-                          f"{', '.join(sorted(supported))})")
+        raise OutputError(
+            f"plot {str(path)!r}: format {fmt!r} is not supported (one of "
+            f"{', '.join(sorted(supported))})"
+        )
     return fmt
 
 
@@ -709,20 +842,26 @@ class MissingPlotting(ImportError):
 
 def format_compare(analyses: Sequence[Analysis]) -> str:
     width = max(8, *(len(a.path.name) for a in analyses))
-    out = [f"{'log':<{width}s}  {'mode':<8s} {'RMS um':>8s} {'peak um':>8s} "
-           f"{'true RMS':>8s} {'max|u| N':>8s} {'sat %':>6s}"]
+    out = [
+        f"{'log':<{width}s}  {'mode':<8s} {'RMS um':>8s} {'peak um':>8s} "
+        f"{'true RMS':>8s} {'max|u| N':>8s} {'sat %':>6s}"
+    ]
     for a in analyses:
-        out.append(f"{a.path.name:<{width}s}  {a.mode:<8s} {a.rms_error_um:8.3f} "
-                   f"{a.peak_error_um:8.3f} {a.true_rms_error_um:8.3f} {a.max_force_n:8.3f} "
-                   f"{100 * a.saturation_duty:6.2f}" + ("  cut short" if a.cut_short else ""))
+        out.append(
+            f"{a.path.name:<{width}s}  {a.mode:<8s} {a.rms_error_um:8.3f} "
+            f"{a.peak_error_um:8.3f} {a.true_rms_error_um:8.3f} {a.max_force_n:8.3f} "
+            f"{100 * a.saturation_duty:6.2f}" + ("  cut short" if a.cut_short else "")
+        )
     for a in analyses:
         for damage in a.damage:
             out.append(f"warning: {a.path.name} is damaged: {damage}")
         for reason in a.cut_short:
             out.append(f"note: {a.path.name} was cut short: {reason}")
         if a.missed_samples or a.faulted_samples:
-            out.append(f"note: {a.path.name}: {a.missed_samples} samples missed, "
-                       f"{a.faulted_samples} faulted")
+            out.append(
+                f"note: {a.path.name}: {a.missed_samples} samples missed, "
+                f"{a.faulted_samples} faulted"
+            )
     return "\n".join(out)
 
 
@@ -764,8 +903,9 @@ def _flagged(status: JointStateSeries, name: str) -> frozenset[int]:
     return frozenset(int(k) for k in np.rint(ks).astype(np.int64).tolist())
 
 
-def logged_interventions(run: LoggedRun, *, sample_rate_hz: float,
-                         node: str = "controller") -> Interventions:
+def logged_interventions(
+    run: LoggedRun, *, sample_rate_hz: float, node: str = "controller"
+) -> Interventions:
     """Parameter changes (with the sample they took effect at), resets, restarts."""
     starts: list[dict[str, object]] = []
     changes: dict[int, dict[str, object]] = {}
@@ -785,10 +925,13 @@ def logged_interventions(run: LoggedRun, *, sample_rate_hz: float,
         # is taken to have seen every logged encoder sample.
         started = frozenset([sample_index(int(encoder.stamp_ns[0]), sample_rate_hz)])
     return Interventions(
-        starts=starts or [run.parameters(node)], changes=changes, started_at=started,
+        starts=starts or [run.parameters(node)],
+        changes=changes,
+        started_at=started,
         estimates_reset_at=_flagged(status, "estimates_reset"),
         fault_reset_at=_flagged(status, "fault_reset"),
-        watchdog_at=_flagged(status, "watchdog_expired"))
+        watchdog_at=_flagged(status, "watchdog_expired"),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -865,19 +1008,23 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     du = np.abs(forces[replayed] - command.effort[logged, 0])
     replayed_e, logged_e = pair_by_stamp(asked, estimates.stamp_ns)
     dth = np.abs(thetas[replayed_e] - estimates.position[logged_e])
-    return ReplayResult(samples=int(replayed.size),
-                        max_command_difference_n=float(du.max()) if du.size else 0.0,
-                        max_estimate_difference=float(dth.max()) if dth.size else 0.0,
-                        controller_starts=len(begun), parameter_changes=changes,
-                        resets=resets)
+    return ReplayResult(
+        samples=int(replayed.size),
+        max_command_difference_n=float(du.max()) if du.size else 0.0,
+        max_estimate_difference=float(dth.max()) if dth.size else 0.0,
+        controller_starts=len(begun),
+        parameter_changes=changes,
+        resets=resets,
+    )
 
 
 def _controller_params(run: LoggedRun, values: Mapping[str, object]) -> ControllerParams:
     try:
         return controller_params_from_values(_known(CONTROLLER_SCHEMA, values))
     except ConfigError as exc:
-        raise LogError(f"log {str(run.path)!r}: recorded controller parameters are "
-                       f"invalid: {exc}") from None
+        raise LogError(
+            f"log {str(run.path)!r}: recorded controller parameters are invalid: {exc}"
+        ) from None
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
@@ -891,8 +1038,9 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
         key, sep, text = item.partition("=")
         node, dot, name = key.partition(".")
         if not sep or not dot or node not in ("stage", "controller") or not name:
-            raise ConfigError(f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or "
-                              "controller")
+            raise ConfigError(
+                f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or controller"
+            )
         try:
             value = yaml.load(text, Loader=_RosYamlLoader)
         except yaml.YAMLError:

@@ -57,16 +57,18 @@ def mode_label(mode: ControlMode) -> str:
     return mode.value.capitalize()
 
 
-def result_dict(metrics: TrackingMetrics, names: Sequence[str],
-                final_estimates: Sequence[float]) -> dict[str, object]:
+def result_dict(
+    metrics: TrackingMetrics, names: Sequence[str], final_estimates: Sequence[float]
+) -> dict[str, object]:
     """One mode's part of ``--json``; ``benchmark`` and ``analyze`` extend it."""
     out: dict[str, object] = dict(metrics.as_dict())
     out["final_estimates"] = {name: float(v) for name, v in zip(names, final_estimates)}
     return out
 
 
-def print_table(rows: Sequence[tuple[ControlMode, TrackingMetrics]],
-                final_adaptive: Sequence[float] | None) -> None:
+def print_table(
+    rows: Sequence[tuple[ControlMode, TrackingMetrics]], final_adaptive: Sequence[float] | None
+) -> None:
     for mode, metrics in rows:
         print(format_metrics_line(mode_label(mode), metrics))
     if final_adaptive is not None:
@@ -78,19 +80,50 @@ def write_trace_csv(path: Path, traces: Sequence[tuple[ControlMode, SimulationTr
     names = traces[0][1].estimate_names
     with open_output(path, "CSV") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["mode", "sample", "time_s", "reference_m", "measured_position_m",
-                         "true_position_m", "true_velocity_m_per_s", "error_m", "force_n",
-                         "unsaturated_force_n", "sliding_error_m_per_s", "saturated",
-                         "adaptation_active", *(f"estimate_{n}" for n in names)])
+        writer.writerow(
+            [
+                "mode",
+                "sample",
+                "time_s",
+                "reference_m",
+                "measured_position_m",
+                "true_position_m",
+                "true_velocity_m_per_s",
+                "error_m",
+                "force_n",
+                "unsaturated_force_n",
+                "sliding_error_m_per_s",
+                "saturated",
+                "adaptation_active",
+                *(f"estimate_{n}" for n in names),
+            ]
+        )
         for mode, tr in traces:
             assert tr.estimates is not None
-            cols = zip(tr.time_s, tr.reference_m, tr.measured_position_m, tr.true_position_m,
-                       tr.true_velocity_m_per_s, tr.error_m, tr.force_n,
-                       tr.unsaturated_force_n, tr.sliding_error_m_per_s)
+            cols = zip(
+                tr.time_s,
+                tr.reference_m,
+                tr.measured_position_m,
+                tr.true_position_m,
+                tr.true_velocity_m_per_s,
+                tr.error_m,
+                tr.force_n,
+                tr.unsaturated_force_n,
+                tr.sliding_error_m_per_s,
+            )
             for k, (row, sat, act, est) in enumerate(
-                    zip(cols, tr.saturated, tr.adaptation_active, tr.estimates)):
-                writer.writerow([mode.value, k, *(repr(float(v)) for v in row), int(sat),
-                                 int(act), *(repr(float(v)) for v in est)])
+                zip(cols, tr.saturated, tr.adaptation_active, tr.estimates)
+            ):
+                writer.writerow(
+                    [
+                        mode.value,
+                        k,
+                        *(repr(float(v)) for v in row),
+                        int(sat),
+                        int(act),
+                        *(repr(float(v)) for v in est),
+                    ]
+                )
 
 
 def _json_safe(value: object) -> object:
@@ -109,16 +142,18 @@ def print_json(document: object) -> None:
     print(json.dumps(_json_safe(document), indent=2, allow_nan=False))
 
 
-def resolve_settling_time(args: argparse.Namespace, *, last_sample_s: float,
-                          source: str) -> float:
+def resolve_settling_time(args: argparse.Namespace, *, last_sample_s: float, source: str) -> float:
     """--settling-time, checked against the run it measures. An explicit value after
     the last sample is a mistake; the default may leave nothing settled (a short or
     cut-off run), and then the user is told so."""
     if args.settling_time is None:
         if last_sample_s < DEFAULT_SETTLING_TIME_S:
-            print(f"note: {source} ends at {last_sample_s:g} s, before the default settling "
-                  f"time {DEFAULT_SETTLING_TIME_S:g} s, so RMS and peak error are not measured "
-                  "(set --settling-time)", file=sys.stderr)
+            print(
+                f"note: {source} ends at {last_sample_s:g} s, before the default settling "
+                f"time {DEFAULT_SETTLING_TIME_S:g} s, so RMS and peak error are not measured "
+                "(set --settling-time)",
+                file=sys.stderr,
+            )
         return DEFAULT_SETTLING_TIME_S
     value = float(args.settling_time)
     check_settling_time(value, last_sample_s=last_sample_s, source=source)
@@ -127,8 +162,11 @@ def resolve_settling_time(args: argparse.Namespace, *, last_sample_s: float,
 
 def scenario_settling_time(args: argparse.Namespace, scenario: Scenario) -> float:
     stage = scenario.stage
-    return resolve_settling_time(args, last_sample_s=(stage.samples - 1) * stage.dt_s,
-                                 source=f"the scenario ({stage.duration_s:g} s)")
+    return resolve_settling_time(
+        args,
+        last_sample_s=(stage.samples - 1) * stage.dt_s,
+        source=f"the scenario ({stage.duration_s:g} s)",
+    )
 
 
 def given_settling_time(args: argparse.Namespace) -> float:
@@ -143,14 +181,19 @@ def settling_time_arg(text: str) -> float:
         check_settling_time(value)
     except (ValueError, PrecisionStageError):
         raise argparse.ArgumentTypeError(
-            f"value {text!r} is not a finite number of seconds >= 0") from None
+            f"value {text!r} is not a finite number of seconds >= 0"
+        ) from None
     return value
 
 
 def add_settling_time(parser: argparse.ArgumentParser, window: str) -> None:
-    parser.add_argument("--settling-time", type=settling_time_arg, default=None, metavar="S",
-                        help=f"start of the {window} window "
-                        f"(default {DEFAULT_SETTLING_TIME_S:g} s)")
+    parser.add_argument(
+        "--settling-time",
+        type=settling_time_arg,
+        default=None,
+        metavar="S",
+        help=f"start of the {window} window (default {DEFAULT_SETTLING_TIME_S:g} s)",
+    )
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -166,27 +209,36 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.mcap is not None and not args.overwrite:
         for mode in modes_for(args.mode):  # refused before the work, not after it
             if mcap_target(mode).exists():
-                raise OutputError(f"log {str(mcap_target(mode))!r} already exists; choose "
-                                  "another name, or pass --overwrite to replace it")
+                raise OutputError(
+                    f"log {str(mcap_target(mode))!r} already exists; choose "
+                    "another name, or pass --overwrite to replace it"
+                )
     traces = []
     for mode in modes_for(args.mode):
-        trace = simulate(scenario.stage, scenario.with_mode(mode).controller,
-                         record_estimates=args.csv is not None or args.mcap is not None)
+        trace = simulate(
+            scenario.stage,
+            scenario.with_mode(mode).controller,
+            record_estimates=args.csv is not None or args.mcap is not None,
+        )
         traces.append((mode, trace))
         if args.mcap is not None:
             from ..io.offline_log import write_simulation_log
 
-            write_simulation_log(mcap_target(mode), scenario.with_mode(mode), trace,
-                                 overwrite=args.overwrite)
+            write_simulation_log(
+                mcap_target(mode), scenario.with_mode(mode), trace, overwrite=args.overwrite
+            )
     if args.csv is not None:
         write_trace_csv(Path(args.csv), traces)
     rows = [(mode, tr.metrics(settling_time_s)) for mode, tr in traces]
     if args.json:
-        print_json({mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
-                    for (mode, m), (_, tr) in zip(rows, traces)})
+        print_json(
+            {
+                mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
+                for (mode, m), (_, tr) in zip(rows, traces)
+            }
+        )
         return EXIT_OK
-    final = next((tr.final_estimates for mode, tr in traces
-                  if mode is ControlMode.ADAPTIVE), None)
+    final = next((tr.final_estimates for mode, tr in traces if mode is ControlMode.ADAPTIVE), None)
     print_table(rows, final)
     return EXIT_OK
 
@@ -205,8 +257,12 @@ class ProgressLine:
         if self.tty:
             bar = "#" * int(30 * fraction)
             end = "\n" if done >= total else ""
-            print(f"\r{self.label:>8s} [{bar:<30s}] {done}/{total} samples", end=end,
-                  file=sys.stderr, flush=True)
+            print(
+                f"\r{self.label:>8s} [{bar:<30s}] {done}/{total} samples",
+                end=end,
+                file=sys.stderr,
+                flush=True,
+            )
         elif int(fraction * 4) > self.last_quarter:
             self.last_quarter = int(fraction * 4)
             print(f"{self.label:>8s}: {done}/{total} samples", file=sys.stderr, flush=True)
@@ -226,14 +282,15 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
     if not _importable("rclpy"):
-        raise PipelineError("benchmark runs the ROS 2 nodes, and rclpy is not installed "
-                            "here: use a ROS 2 Jazzy environment, or pip install -r "
-                            "requirements/ros-wheels.txt (make demo does both)")
+        raise PipelineError(
+            "benchmark runs the ROS 2 nodes, and rclpy is not installed "
+            "here: use a ROS 2 Jazzy environment, or pip install -r "
+            "requirements/ros-wheels.txt (make demo does both)"
+        )
     settling_time_s = scenario_settling_time(args, scenario)
     output_dir = Path(args.output_dir)
     with DomainLease(args.domain_id) as lease, _signals_end_the_run():
-        return _benchmark(args, params_file, scenario, settling_time_s, output_dir,
-                          lease.domain_id)
+        return _benchmark(args, params_file, scenario, settling_time_s, output_dir, lease.domain_id)
 
 
 class Terminated(Exception):
@@ -248,11 +305,13 @@ class Terminated(Exception):
 def _signals_end_the_run() -> Iterator[None]:
     """Turn SIGTERM/SIGHUP into an exception, so that every ``finally`` runs and the
     node processes are stopped (Python's default would exit at once, orphaning them)."""
+
     def raise_terminated(signum: int, _frame: object) -> None:
         raise Terminated(signum)
 
-    previous = {sig: signal.signal(sig, raise_terminated)
-                for sig in (signal.SIGTERM, signal.SIGHUP)}
+    previous = {
+        sig: signal.signal(sig, raise_terminated) for sig in (signal.SIGTERM, signal.SIGHUP)
+    }
     try:
         yield
     finally:
@@ -260,29 +319,46 @@ def _signals_end_the_run() -> Iterator[None]:
             signal.signal(sig, handler)
 
 
-def _benchmark(args: argparse.Namespace, params_file: Path, scenario: Scenario,
-               settling_time_s: float, output_dir: Path, domain_id: int) -> int:
+def _benchmark(
+    args: argparse.Namespace,
+    params_file: Path,
+    scenario: Scenario,
+    settling_time_s: float,
+    output_dir: Path,
+    domain_id: int,
+) -> int:
     from .pipeline import read_result, run_pipeline
 
     if not args.json:
-        print(f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
-              f"each, ROS_DOMAIN_ID={domain_id}, logs in {output_dir}/", file=sys.stderr)
+        print(
+            f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
+            f"each, ROS_DOMAIN_ID={domain_id}, logs in {output_dir}/",
+            file=sys.stderr,
+        )
     parts: dict[str, dict[str, object]] = {}
     rows = []
     runs = []
     final = None
     for mode in modes_for(args.mode):
-        run = run_pipeline(params_file=params_file, mode=mode,
-                           mcap_path=output_dir / f"{mode.value}.mcap", domain_id=domain_id,
-                           progress=None if args.json else ProgressLine(mode_label(mode)))
-        _, result = read_result(run.mcap, settling_time_s=settling_time_s,
-                                expected_samples=scenario.stage.samples)
+        run = run_pipeline(
+            params_file=params_file,
+            mode=mode,
+            mcap_path=output_dir / f"{mode.value}.mcap",
+            domain_id=domain_id,
+            progress=None if args.json else ProgressLine(mode_label(mode)),
+        )
+        _, result = read_result(
+            run.mcap, settling_time_s=settling_time_s, expected_samples=scenario.stage.samples
+        )
         summary = run.stage_summary
         part = result_dict(result.metrics, result.estimate_names, result.final_estimates)
-        part.update(realtime_factor=summary["realtime_factor"], mcap=str(run.mcap),
-                    missed_samples=summary["missed_samples"],
-                    latency_median_us=summary["latency_median_us"],
-                    latency_p99_us=summary["latency_p99_us"])
+        part.update(
+            realtime_factor=summary["realtime_factor"],
+            mcap=str(run.mcap),
+            missed_samples=summary["missed_samples"],
+            latency_median_us=summary["latency_median_us"],
+            latency_p99_us=summary["latency_p99_us"],
+        )
         parts[mode.value] = part
         rows.append((mode, result.metrics))
         runs.append((mode, run))
@@ -294,16 +370,19 @@ def _benchmark(args: argparse.Namespace, params_file: Path, scenario: Scenario,
     print_table(rows, final)
     for mode, run in runs:
         s = run.stage_summary
-        print(f"{mode_label(mode):>8s}: real-time factor {s['realtime_factor']:.3f}, "
-              f"round trip median {s['latency_median_us']:.0f} us, "
-              f"p99 {s['latency_p99_us']:.0f} us, missed samples {s['missed_samples']}, "
-              f"log {run.mcap}")
+        print(
+            f"{mode_label(mode):>8s}: real-time factor {s['realtime_factor']:.3f}, "
+            f"round trip median {s['latency_median_us']:.0f} us, "
+            f"p99 {s['latency_p99_us']:.0f} us, missed samples {s['missed_samples']}, "
+            f"log {run.mcap}"
+        )
     return EXIT_OK
 
 
 def check_log_settling(args: argparse.Namespace, result: Analysis) -> None:
-    resolve_settling_time(args, last_sample_s=float(result.time_s[-1]),
-                          source=f"log {str(result.path)!r}")
+    resolve_settling_time(
+        args, last_sample_s=float(result.time_s[-1]), source=f"log {str(result.path)!r}"
+    )
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -315,8 +394,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     )
 
     check_plot_destination(args.plot)
-    result = analyze(args.log, settling_time_s=given_settling_time(args),
-                     allow_damage=args.skip_damaged)
+    result = analyze(
+        args.log, settling_time_s=given_settling_time(args), allow_damage=args.skip_damaged
+    )
     warn_damage(result.path, result.damage)
     check_log_settling(args, result)
     if args.csv:
@@ -331,10 +411,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def add_skip_damaged(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--skip-damaged", action="store_true",
-                        help="read a log some part of which fails its checksum, leaving "
-                        "that part out (named on stderr and in the report); without it "
-                        "such a log is refused")
+    parser.add_argument(
+        "--skip-damaged",
+        action="store_true",
+        help="read a log some part of which fails its checksum, leaving "
+        "that part out (named on stderr and in the report); without it "
+        "such a log is refused",
+    )
 
 
 def warn_damage(path: Path, damage: Sequence[str]) -> None:
@@ -350,8 +433,11 @@ def plot_or_say_why(draw: Callable[[], None]) -> None:
     try:
         draw()
     except MissingPlotting:
-        print("note: matplotlib is not installed (pip install "
-              "'precision_stage_ros[plot]'); no plot written", file=sys.stderr)
+        print(
+            "note: matplotlib is not installed (pip install "
+            "'precision_stage_ros[plot]'); no plot written",
+            file=sys.stderr,
+        )
 
 
 def check_plot_destination(target: str | None) -> None:
@@ -367,8 +453,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..analysis.core import analyze, format_compare, plot_compare
 
     check_plot_destination(args.plot)
-    results = [analyze(path, settling_time_s=given_settling_time(args),
-                       allow_damage=args.skip_damaged) for path in args.logs]
+    results = [
+        analyze(path, settling_time_s=given_settling_time(args), allow_damage=args.skip_damaged)
+        for path in args.logs
+    ]
     for result in results:
         warn_damage(result.path, result.damage)
         check_log_settling(args, result)
@@ -419,13 +507,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
         last_k = int(run.joint_states(STATUS).column("sample_index").max())
         window = slice(0, last_k + 1)
         what_if_metrics = tracking_metrics(
-            time_s=trace.time_s[window], error_m=trace.error_m[window],
-            force_n=trace.force_n[window], saturated=trace.saturated[window],
-            settling_time_s=settling_time_s)
-        out["logged"] = result_dict(logged.metrics, logged.estimate_names,
-                                    logged.final_estimates)
-        out["what_if"] = result_dict(what_if_metrics, trace.estimate_names,
-                                     trace.final_estimates)
+            time_s=trace.time_s[window],
+            error_m=trace.error_m[window],
+            force_n=trace.force_n[window],
+            saturated=trace.saturated[window],
+            settling_time_s=settling_time_s,
+        )
+        out["logged"] = result_dict(logged.metrics, logged.estimate_names, logged.final_estimates)
+        out["what_if"] = result_dict(what_if_metrics, trace.estimate_names, trace.final_estimates)
         rows = [("logged", logged.metrics), ("what-if", what_if_metrics)]
     if args.json:
         print_json(out)
@@ -439,10 +528,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
         applied.append(f"{replay.controller_starts - 1} controller restart(s)")
     for reason in short:
         print(f"note: the run was cut short: {reason}")
-    print(f"replayed {replay.samples} samples with the logged controller parameters"
-          f"{' and ' + ', '.join(applied) if applied else ''}: "
-          f"max |du| = {replay.max_command_difference_n:.3g} N, "
-          f"max |d theta| = {replay.max_estimate_difference:.3g}")
+    print(
+        f"replayed {replay.samples} samples with the logged controller parameters"
+        f"{' and ' + ', '.join(applied) if applied else ''}: "
+        f"max |du| = {replay.max_command_difference_n:.3g} N, "
+        f"max |d theta| = {replay.max_estimate_difference:.3g}"
+    )
     for label, metrics in rows:
         print(format_metrics_line(label, metrics))
     return EXIT_OK
@@ -456,16 +547,19 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def _ros_tool() -> Any:
     if not _importable("rclpy"):
-        raise PipelineError("this command talks to running ROS 2 nodes, and rclpy is not "
-                            "installed here: pip install -r requirements/ros-wheels.txt")
+        raise PipelineError(
+            "this command talks to running ROS 2 nodes, and rclpy is not "
+            "installed here: pip install -r requirements/ros-wheels.txt"
+        )
     from ..ros import param_tool
 
     return param_tool
 
 
 def cmd_param(args: argparse.Namespace) -> int:
-    for line in _ros_tool().param_command(args.action, args.node, args.name, args.value,
-                                          timeout_s=args.timeout):
+    for line in _ros_tool().param_command(
+        args.action, args.node, args.name, args.value, timeout_s=args.timeout
+    ):
         print(line)
     return EXIT_OK
 
@@ -478,35 +572,55 @@ def cmd_call(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="precision-stage",
-        description="Adaptive control of a high-precision motion stage.")
+        prog="precision-stage", description="Adaptive control of a high-precision motion stage."
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("simulate", help="ROS-free closed-loop run of a scenario")
-    sim.add_argument("--params-file", metavar="F",
-                     help="ROS 2 params file (default: the bundled benchmark)")
+    sim.add_argument(
+        "--params-file", metavar="F", help="ROS 2 params file (default: the bundled benchmark)"
+    )
     sim.add_argument("--mode", choices=MODE_CHOICES, default="both")
     sim.add_argument("--json", action="store_true", help="print the metrics as JSON")
     sim.add_argument("--csv", metavar="F", help="write every sample to a CSV file")
-    sim.add_argument("--mcap", metavar="F",
-                     help="write the run as an MCAP log, like the ROS logger's (one mode only; "
-                     "with --mode both, F gets the mode inserted: F-fixed.mcap, …)")
-    sim.add_argument("--overwrite", action="store_true",
-                     help="replace an existing --mcap file (by default it is refused)")
+    sim.add_argument(
+        "--mcap",
+        metavar="F",
+        help="write the run as an MCAP log, like the ROS logger's (one mode only; "
+        "with --mode both, F gets the mode inserted: F-fixed.mcap, …)",
+    )
+    sim.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing --mcap file (by default it is refused)",
+    )
     add_settling_time(sim, "RMS/peak")
     sim.set_defaults(func=cmd_simulate)
 
-    bench = sub.add_parser("benchmark", help="the closed loop over ROS 2, three processes "
-                           "per mode; metrics read back from the MCAP logs")
-    bench.add_argument("--params-file", metavar="F",
-                       help="ROS 2 params file (default: the bundled benchmark)")
-    bench.add_argument("--output-dir", metavar="DIR", default="benchmark-logs",
-                       help="where fixed.mcap and adaptive.mcap go (default: benchmark-logs)")
+    bench = sub.add_parser(
+        "benchmark",
+        help="the closed loop over ROS 2, three processes "
+        "per mode; metrics read back from the MCAP logs",
+    )
+    bench.add_argument(
+        "--params-file", metavar="F", help="ROS 2 params file (default: the bundled benchmark)"
+    )
+    bench.add_argument(
+        "--output-dir",
+        metavar="DIR",
+        default="benchmark-logs",
+        help="where fixed.mcap and adaptive.mcap go (default: benchmark-logs)",
+    )
     bench.add_argument("--mode", choices=MODE_CHOICES, default="both")
     bench.add_argument("--json", action="store_true", help="print the results as JSON")
-    bench.add_argument("--domain-id", type=int, metavar="N", default=None,
-                       help="the ROS_DOMAIN_ID of the run's nodes (default: a free one of "
-                       "140..232, held for the run, so that runs never hear each other)")
+    bench.add_argument(
+        "--domain-id",
+        type=int,
+        metavar="N",
+        default=None,
+        help="the ROS_DOMAIN_ID of the run's nodes (default: a free one of "
+        "140..232, held for the run, so that runs never hear each other)",
+    )
     add_settling_time(bench, "RMS/peak")
     bench.set_defaults(func=cmd_benchmark)
 
@@ -530,9 +644,14 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("replay", help="re-run the controller on a log; what-if re-runs")
     rep.add_argument("log", metavar="LOG.mcap")
     add_skip_damaged(rep)
-    rep.add_argument("--set", action="append", default=[], metavar="NODE.NAME=VALUE",
-                     help="re-run the closed loop from the logged scenario with this change "
-                     "(repeatable), e.g. --set controller.ks_n_s_per_m=70.0")
+    rep.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.NAME=VALUE",
+        help="re-run the closed loop from the logged scenario with this change "
+        "(repeatable), e.g. --set controller.ks_n_s_per_m=70.0",
+    )
     add_settling_time(rep, "RMS/peak")
     rep.add_argument("--json", action="store_true")
     rep.set_defaults(func=cmd_replay)
@@ -541,19 +660,30 @@ def build_parser() -> argparse.ArgumentParser:
     par.add_argument("node", nargs="?", choices=sorted(SCHEMAS))
     par.set_defaults(func=cmd_params)
 
-    live = sub.add_parser("param", help="list, get or set a running node's parameters "
-                          "(what `ros2 param` does)")
+    live = sub.add_parser(
+        "param", help="list, get or set a running node's parameters (what `ros2 param` does)"
+    )
     live.add_argument("action", choices=("list", "get", "set"))
     live.add_argument("node", metavar="NODE", help="e.g. controller or /axis1/controller")
     live.add_argument("name", metavar="NAME", nargs="?")
-    live.add_argument("value", metavar="VALUE", nargs="?",
-                      help="YAML, as for ros2 param set: 70, [0.5, 10.0, ...], fixed")
-    live.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                      help="how long to wait for the node (default 5 s)")
+    live.add_argument(
+        "value",
+        metavar="VALUE",
+        nargs="?",
+        help="YAML, as for ros2 param set: 70, [0.5, 10.0, ...], fixed",
+    )
+    live.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="how long to wait for the node (default 5 s)",
+    )
     live.set_defaults(func=cmd_param)
 
-    call = sub.add_parser("call", help="call a running controller's reset service "
-                          "(what `ros2 service call` does)")
+    call = sub.add_parser(
+        "call", help="call a running controller's reset service (what `ros2 service call` does)"
+    )
     call.add_argument("node", metavar="NODE", help="e.g. controller or /axis1/controller")
     call.add_argument("service", choices=("reset_estimates", "reset_fault"))
     call.add_argument("--timeout", type=float, default=5.0, metavar="S")
@@ -567,8 +697,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except DamagedLog as exc:
-        hint = ("; --skip-damaged reads the rest, leaving the damaged part out"
-                if getattr(args, "skip_damaged", True) is False else "")
+        hint = (
+            "; --skip-damaged reads the rest, leaving the damaged part out"
+            if getattr(args, "skip_damaged", True) is False
+            else ""
+        )
         print(f"error: {exc}{hint}", file=sys.stderr)
         return EXIT_USAGE
     except PrecisionStageError as exc:

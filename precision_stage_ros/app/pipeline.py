@@ -66,16 +66,21 @@ class DomainLease:
         try:
             DOMAIN_LOCKS.mkdir(mode=0o1777, parents=True, exist_ok=True)
         except OSError as exc:
-            raise PipelineError(f"cannot create {str(DOMAIN_LOCKS)!r} for the domain "
-                                f"locks: {exc.strerror}") from None
+            raise PipelineError(
+                f"cannot create {str(DOMAIN_LOCKS)!r} for the domain locks: {exc.strerror}"
+            ) from None
         self._handle: IO[bytes] | None = None
         if domain_id is not None:
             if not 0 <= domain_id <= BENCHMARK_DOMAINS.stop - 1:
-                raise ConfigError(f"--domain-id: value {domain_id} is not a ROS domain "
-                                  f"(0..{BENCHMARK_DOMAINS.stop - 1})")
+                raise ConfigError(
+                    f"--domain-id: value {domain_id} is not a ROS domain "
+                    f"(0..{BENCHMARK_DOMAINS.stop - 1})"
+                )
             if not self._take(domain_id):
-                raise PipelineError(f"ROS domain {domain_id} is in use by another "
-                                    "precision-stage benchmark on this machine")
+                raise PipelineError(
+                    f"ROS domain {domain_id} is in use by another "
+                    "precision-stage benchmark on this machine"
+                )
             self.domain_id = domain_id
             return
         first = os.getpid() % len(BENCHMARK_DOMAINS)  # spread the first tries
@@ -84,8 +89,10 @@ class DomainLease:
             if self._take(candidate):
                 self.domain_id = candidate
                 return
-        raise PipelineError(f"every benchmark domain ({BENCHMARK_DOMAINS.start}.."
-                            f"{BENCHMARK_DOMAINS.stop - 1}) is in use by another benchmark")
+        raise PipelineError(
+            f"every benchmark domain ({BENCHMARK_DOMAINS.start}.."
+            f"{BENCHMARK_DOMAINS.stop - 1}) is in use by another benchmark"
+        )
 
     def _take(self, domain_id: int) -> bool:
         import fcntl
@@ -111,11 +118,20 @@ class DomainLease:
         self.release()
 
 
-def node_command(node: str, params_file: Path,
-                 overrides: Mapping[str, object] | None = None) -> list[str]:
+def node_command(
+    node: str, params_file: Path, overrides: Mapping[str, object] | None = None
+) -> list[str]:
     """argv for one node, as ``ros2 run precision_stage_ros <node>_node`` would get it."""
-    argv = [sys.executable, "-m", NODE_MODULES[node], "--ros-args",
-            "--params-file", str(params_file), "-p", "use_sim_time:=true"]
+    argv = [
+        sys.executable,
+        "-m",
+        NODE_MODULES[node],
+        "--ros-args",
+        "--params-file",
+        str(params_file),
+        "-p",
+        "use_sim_time:=true",
+    ]
     for name, value in (overrides or {}).items():
         argv += ["-p", f"{name}:={_ros_arg(value)}"]
     return argv
@@ -158,13 +174,19 @@ class _Processes:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.stderr: dict[str, IO[bytes]] = {}
 
-    def start(self, name: str, argv: list[str], env: dict[str, str],
-              stdout: int | None = None) -> subprocess.Popen[bytes]:
+    def start(
+        self, name: str, argv: list[str], env: dict[str, str], stdout: int | None = None
+    ) -> subprocess.Popen[bytes]:
         err = tempfile.TemporaryFile()  # noqa: SIM115 (kept open until the node is reaped)
         self.stderr[name] = err
-        proc = subprocess.Popen(argv, env=env, stdout=stdout if stdout is not None
-                                else subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL,
-                                preexec_fn=_die_with_parent)
+        proc = subprocess.Popen(
+            argv,
+            env=env,
+            stdout=stdout if stdout is not None else subprocess.DEVNULL,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent,
+        )
         self.procs[name] = proc
         return proc
 
@@ -195,17 +217,27 @@ class _Processes:
                 proc.kill()
                 proc.wait()
                 # Said, not hidden: a SIGKILLed node leaves Fast DDS files in /dev/shm.
-                print(f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     def close(self) -> None:
         for err in self.stderr.values():
             err.close()
 
 
-def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domain_id: int,
-                 overrides: Mapping[str, Mapping[str, object]] | None = None,
-                 progress: Progress | None = None, timeout_s: float = 600.0) -> PipelineRun:
+def run_pipeline(
+    *,
+    params_file: Path,
+    mode: ControlMode,
+    mcap_path: Path,
+    domain_id: int,
+    overrides: Mapping[str, Mapping[str, object]] | None = None,
+    progress: Progress | None = None,
+    timeout_s: float = 600.0,
+) -> PipelineRun:
     """One closed-loop run over DDS: logger, controller and stage, each a process."""
     overrides = overrides or {}
     env = loopback_env(domain_id)
@@ -217,15 +249,33 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
     started = time.monotonic()
     summary: dict[str, Any] | None = None
     try:
-        procs.start("logger", node_command("logger", params_file, {
-            # benchmark's own output directory: each run replaces the last one's logs.
-            "output_path": str(mcap_path), "overwrite": True,
-            **overrides.get("logger", {})}), env)
-        procs.start("controller", node_command("controller", params_file, {
-            "mode": mode.value, **overrides.get("controller", {})}), env)
-        stage = procs.start("stage", node_command("stage", params_file,
-                                                  overrides.get("stage", {})), env,
-                            stdout=subprocess.PIPE)
+        procs.start(
+            "logger",
+            node_command(
+                "logger",
+                params_file,
+                {
+                    # benchmark's own output directory: each run replaces the last one's logs.
+                    "output_path": str(mcap_path),
+                    "overwrite": True,
+                    **overrides.get("logger", {}),
+                },
+            ),
+            env,
+        )
+        procs.start(
+            "controller",
+            node_command(
+                "controller", params_file, {"mode": mode.value, **overrides.get("controller", {})}
+            ),
+            env,
+        )
+        stage = procs.start(
+            "stage",
+            node_command("stage", params_file, overrides.get("stage", {})),
+            env,
+            stdout=subprocess.PIPE,
+        )
         assert stage.stdout is not None
         lines: queue.Queue[bytes | None] = queue.Queue()
 
@@ -245,8 +295,10 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
                 break
             if time.monotonic() - started > timeout_s:
                 waiting = [n for n, p in procs.procs.items() if p.poll() is None]
-                raise PipelineError(f"the run did not finish within {timeout_s:g} s "
-                                    f"(still running: {', '.join(waiting)})")
+                raise PipelineError(
+                    f"the run did not finish within {timeout_s:g} s "
+                    f"(still running: {', '.join(waiting)})"
+                )
             if stage_done:
                 time.sleep(0.05)
                 continue
@@ -270,8 +322,9 @@ def run_pipeline(*, params_file: Path, mode: ControlMode, mcap_path: Path, domai
     finally:
         procs.stop_all()
         procs.close()
-    return PipelineRun(mode=mode, mcap=mcap_path, stage_summary=summary,
-                       wall_s=time.monotonic() - started)
+    return PipelineRun(
+        mode=mode, mcap=mcap_path, stage_summary=summary, wall_s=time.monotonic() - started
+    )
 
 
 def _raise_if_failed(procs: _Processes, names: Sequence[str]) -> None:
@@ -295,8 +348,9 @@ class LoggedResult:
     samples: int
 
 
-def logged_result(run: LoggedRun, *,
-                  settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> LoggedResult:
+def logged_result(
+    run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S
+) -> LoggedResult:
     """The simulate-style metrics, computed from what the log holds."""
     status = run.joint_states(STATUS)
     estimates = run.joint_states(ESTIMATES)
@@ -308,25 +362,31 @@ def logged_result(run: LoggedRun, *,
         dt_ns = np.diff(status.stamp_ns)
         rate_hz = 1e9 / float(np.median(dt_ns)) if dt_ns.size else 1.0
     metrics = status_metrics(status, dt_s=1.0 / rate_hz, settling_time_s=settling_time_s)
-    return LoggedResult(metrics=metrics, estimate_names=estimates.names,
-                        final_estimates=tuple(float(v) for v in estimates.position[-1]),
-                        samples=len(status))
+    return LoggedResult(
+        metrics=metrics,
+        estimate_names=estimates.names,
+        final_estimates=tuple(float(v) for v in estimates.position[-1]),
+        samples=len(status),
+    )
 
 
-def read_result(path: Path, *, expected_samples: int,
-                settling_time_s: float = DEFAULT_SETTLING_TIME_S
-                ) -> tuple[LoggedRun, LoggedResult]:
+def read_result(
+    path: Path, *, expected_samples: int, settling_time_s: float = DEFAULT_SETTLING_TIME_S
+) -> tuple[LoggedRun, LoggedResult]:
     """The benchmark's figures from its log, which must be whole: every per-sample
     topic holds exactly the scenario's sample count (not merely as many as the
     others: two runs in one domain once made 11 933 of a 3 000-sample scenario)."""
     run = read_log(path, topics=(STATUS, COMMAND, ESTIMATES, ENCODER, STATE))
     counts = {topic: run.counts.get(topic, 0) for topic in PER_SAMPLE_TOPICS}
     if any(count != expected_samples for count in counts.values()):
-        raise LogError(f"log {str(path)!r} does not hold the run's {expected_samples} samples "
-                       f"on every topic: {counts}")
+        raise LogError(
+            f"log {str(path)!r} does not hold the run's {expected_samples} samples "
+            f"on every topic: {counts}"
+        )
     record = run.run_record
     if not run.complete or record is None or not record.complete:
-        why = run.problem or (record.reason if record is not None else
-                              "it has no record of how the run ended")
+        why = run.problem or (
+            record.reason if record is not None else "it has no record of how the run ended"
+        )
         raise LogError(f"log {str(path)!r} is not a complete run: {why}")
     return run, logged_result(run, settling_time_s=settling_time_s)

@@ -46,58 +46,72 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
     fills the per-sample columns (and ``est``, a list, when not None) and returns the
     final θ̂. The blocks of :mod:`..model.equations`, in the lock-step order; only
     the lines between them (state, recording, the supervisor's bail-outs) are here."""
-    sizes = {**plant_sizes(stage), **controller_sizes(ctrl),
-             "noise_sin": min(len(stage.noise_sin_amplitudes_m),
-                              len(stage.noise_sin_frequencies_hz)),
-             "noise_cos": min(len(stage.noise_cos_amplitudes_m),
-                              len(stage.noise_cos_frequencies_hz))}
+    sizes = {
+        **plant_sizes(stage),
+        **controller_sizes(ctrl),
+        "noise_sin": min(len(stage.noise_sin_amplitudes_m), len(stage.noise_sin_frequencies_hz)),
+        "noise_cos": min(len(stage.noise_cos_amplitudes_m), len(stage.noise_cos_frequencies_hz)),
+    }
     constants: dict[str, object] = {
-        **law_constants(ctrl), **stage_plant_constants(stage),
+        **law_constants(ctrl),
+        **stage_plant_constants(stage),
         **encoder_constants(
             resolution_m=stage.encoder_resolution_m,
             noise_sin_amplitudes_m=stage.noise_sin_amplitudes_m,
             noise_sin_frequencies_hz=stage.noise_sin_frequencies_hz,
             noise_cos_amplitudes_m=stage.noise_cos_amplitudes_m,
-            noise_cos_frequencies_hz=stage.noise_cos_frequencies_hz),
-        "isfinite": math.isfinite, "NeedsSupervision": NeedsSupervision,
-        "samples": stage.samples, "dt": stage.dt_s, "max_jump": ctrl.max_position_jump_m,
-        "x0": stage.initial_position_m, "v0": stage.initial_velocity_m_per_s,
+            noise_cos_frequencies_hz=stage.noise_cos_frequencies_hz,
+        ),
+        "isfinite": math.isfinite,
+        "NeedsSupervision": NeedsSupervision,
+        "samples": stage.samples,
+        "dt": stage.dt_s,
+        "max_jump": ctrl.max_position_jump_m,
+        "x0": stage.initial_position_m,
+        "v0": stage.initial_velocity_m_per_s,
     }
     for i, value in enumerate(ctrl.initial_estimates):
         constants[f"th0_{i}"] = value
     each = codegen.statements
     theta = "List⟨i in estimates: th_{i}⟩"
-    lines = ["def run(time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, "
-             "sat, act, est):",
-             f"    {theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
-             "    x = x0; v = v0; vhat = 0.0; previous_qm = None; last_u = 0.0; scale = 1.0",
-             "    for k in range(samples):",
-             "        t = k * dt"]
+    lines = [
+        "def run(time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est):",
+        f"    {theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
+        "    x = x0; v = v0; vhat = 0.0; previous_qm = None; last_u = 0.0; scale = 1.0",
+        "    for k in range(samples):",
+        "        t = k * dt",
+    ]
     lines += codegen.indent(each([ENCODER_NOISE, ENCODER], sizes), 2)
     lines += [  # the supervisor's checks: only plausible samples stay on this path
         "        if not isfinite(qm) or (previous_qm is not None"
         " and not abs(qm - previous_qm) <= max_jump):",
         "            raise NeedsSupervision(k)",
-        "        tc = k * cdt"]
+        "        tc = k * cdt",
+    ]
     lines += codegen.indent(each([REFERENCE], sizes), 2)
-    lines += ["        if previous_qm is None:",  # the filter is primed by its first sample
-              "            previous_qm = qm"]
+    lines += [
+        "        if previous_qm is None:",  # the filter is primed by its first sample
+        "            previous_qm = qm",
+    ]
     lines += codegen.indent(each([VELOCITY_FILTER], sizes), 2)
     lines.append("        previous_qm = qm")
     lines += codegen.indent(each([ERRORS, REGRESSOR, LAW], sizes), 2)
-    lines += ["        if not isfinite(u):",
-              "            raise NeedsSupervision(k)",
-              "        last_u = u",
-              "        if adapt:"]
+    lines += [
+        "        if not isfinite(u):",
+        "            raise NeedsSupervision(k)",
+        "        last_u = u",
+        "        if adapt:",
+    ]
     lines += codegen.indent(each([UPDATE], sizes), 3)
     lines += [  # sample k, as simulate records it
         "        time_c[k] = t; x_c[k] = x; v_c[k] = v; meas_c[k] = qm; ref_c[k] = qd",
         "        e_c[k] = e; u_c[k] = u; uraw_c[k] = ur; s_c[k] = s; vhat_c[k] = vhat",
         "        sat[k] = saturated; act[k] = adapt",
         "        if est is not None:",
-        f"            est.append([{theta}])"]
+        f"            est.append([{theta}])",
+    ]
     lines += codegen.indent(each([PLANT], sizes), 2)
     lines.append(f"    return [{theta}]")
-    return codegen.compile_function("run", [codegen.expand(line, sizes) for line in lines],
-                                    constants)
-
+    return codegen.compile_function(
+        "run", [codegen.expand(line, sizes) for line in lines], constants
+    )

@@ -55,13 +55,22 @@ class SimulationTrace:
     final_estimates: tuple[float, ...]
 
     def metrics(self, settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> TrackingMetrics:
-        return tracking_metrics(time_s=self.time_s, error_m=self.error_m,
-                                force_n=self.force_n, saturated=self.saturated,
-                                settling_time_s=settling_time_s)
+        return tracking_metrics(
+            time_s=self.time_s,
+            error_m=self.error_m,
+            force_n=self.force_n,
+            saturated=self.saturated,
+            settling_time_s=settling_time_s,
+        )
 
 
-def simulate(stage: StageParams, controller_params: ControllerParams, *,
-             record_estimates: bool = False, fast: bool = True) -> SimulationTrace:
+def simulate(
+    stage: StageParams,
+    controller_params: ControllerParams,
+    *,
+    record_estimates: bool = False,
+    fast: bool = True,
+) -> SimulationTrace:
     """Run the closed loop for ``stage.samples`` samples.
 
     By default the loop runs as one generated function (:mod:`fastloop`),
@@ -85,37 +94,58 @@ class _Columns:
 
     def __init__(self, n: int, record_estimates: bool):
         self.n = n
-        self.cols = {name: array("d", bytes(8 * n)) for name in (
-            "time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat")}
+        self.cols = {
+            name: array("d", bytes(8 * n))
+            for name in ("time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat")
+        }
         self.sat = bytearray(n)
         self.act = bytearray(n)
         self.est: list[list[float]] | None = [] if record_estimates else None
 
     def arrays(self) -> tuple[Any, ...]:
         c = self.cols
-        return (c["time"], c["ref"], c["meas"], c["x"], c["v"], c["e"], c["u"], c["uraw"],
-                c["s"], c["vhat"], self.sat, self.act, self.est)
+        return (
+            c["time"],
+            c["ref"],
+            c["meas"],
+            c["x"],
+            c["v"],
+            c["e"],
+            c["u"],
+            c["uraw"],
+            c["s"],
+            c["vhat"],
+            self.sat,
+            self.act,
+            self.est,
+        )
 
     def trace(self, params: ControllerParams, final: Sequence[float]) -> SimulationTrace:
         c = self.cols
         return SimulationTrace(
-            time_s=np.frombuffer(c["time"]), reference_m=np.frombuffer(c["ref"]),
-            measured_position_m=np.frombuffer(c["meas"]), true_position_m=np.frombuffer(c["x"]),
-            true_velocity_m_per_s=np.frombuffer(c["v"]), error_m=np.frombuffer(c["e"]),
-            force_n=np.frombuffer(c["u"]), unsaturated_force_n=np.frombuffer(c["uraw"]),
+            time_s=np.frombuffer(c["time"]),
+            reference_m=np.frombuffer(c["ref"]),
+            measured_position_m=np.frombuffer(c["meas"]),
+            true_position_m=np.frombuffer(c["x"]),
+            true_velocity_m_per_s=np.frombuffer(c["v"]),
+            error_m=np.frombuffer(c["e"]),
+            force_n=np.frombuffer(c["u"]),
+            unsaturated_force_n=np.frombuffer(c["uraw"]),
             sliding_error_m_per_s=np.frombuffer(c["s"]),
             velocity_estimate_m_per_s=np.frombuffer(c["vhat"]),
             saturated=np.frombuffer(bytes(self.sat), dtype=np.uint8).astype(bool),
             adaptation_active=np.frombuffer(bytes(self.act), dtype=np.uint8).astype(bool),
-            estimates=None if self.est is None
+            estimates=None
+            if self.est is None
             else np.array(self.est, dtype=float).reshape(self.n, -1),
             estimate_names=params.estimate_names,
             final_estimates=tuple(final),
         )
 
 
-def _simulate_objects(stage: StageParams, controller_params: ControllerParams,
-                      record_estimates: bool) -> SimulationTrace:
+def _simulate_objects(
+    stage: StageParams, controller_params: ControllerParams, record_estimates: bool
+) -> SimulationTrace:
     """The loop over the objects the nodes run: the reference for :mod:`fastloop`."""
     plant = Plant(stage)
     encoder = make_encoder(stage)
@@ -125,8 +155,7 @@ def _simulate_objects(stage: StageParams, controller_params: ControllerParams,
     controller = supervised.controller
     dt = stage.dt_s
     cols = _Columns(stage.samples, record_estimates)
-    (time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act,
-     est) = cols.arrays()
+    (time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est) = cols.arrays()
     measure, step_controller, step_plant = encoder.measure, supervised.step, plant.step
     for k in range(stage.samples):
         t = k * dt

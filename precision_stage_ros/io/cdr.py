@@ -62,7 +62,7 @@ def decode_joint_state(buf: bytes, *, with_names: bool = True) -> JointStateReco
             (length,) = struct.unpack_from(e + "I", buf, offset)
             offset += 4
             if with_names:
-                names.append(buf[offset:offset + length - 1].decode("utf-8"))
+                names.append(buf[offset : offset + length - 1].decode("utf-8"))
             offset += length
         arrays = []
         for _ in range(3):
@@ -113,8 +113,15 @@ class JointStateEncoder:
 
     __slots__ = ("_struct", "_prefix", "name", "lengths")
 
-    def __init__(self, *, name: tuple[str, ...] | list[str], positions: int,
-                 velocities: int = 0, efforts: int = 0, frame_id: str = ""):
+    def __init__(
+        self,
+        *,
+        name: tuple[str, ...] | list[str],
+        positions: int,
+        velocities: int = 0,
+        efforts: int = 0,
+        frame_id: str = "",
+    ):
         self.name = tuple(name)
         self.lengths = (positions, velocities, efforts)
         fmt = ["<4siI"]  # encapsulation, stamp.sec, stamp.nanosec
@@ -153,15 +160,29 @@ class JointStateEncoder:
             prefix += [len(raw), raw]
         self._prefix = tuple(prefix)
 
-    def encode(self, stamp_ns: int, position: tuple[float, ...] | list[float] = (),
-               velocity: tuple[float, ...] | list[float] = (),
-               effort: tuple[float, ...] | list[float] = ()) -> bytes:
+    def encode(
+        self,
+        stamp_ns: int,
+        position: tuple[float, ...] | list[float] = (),
+        velocity: tuple[float, ...] | list[float] = (),
+        effort: tuple[float, ...] | list[float] = (),
+    ) -> bytes:
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         p, v, e = self.lengths
         if len(position) != p or len(velocity) != v or len(effort) != e:
             raise ValueError("JointState shape differs from the encoder's")
-        args: list[object] = [b"\x00\x01\x00\x00", sec, nanosec, *self._prefix, p, *position,
-                              v, *velocity, e, *effort]
+        args: list[object] = [
+            b"\x00\x01\x00\x00",
+            sec,
+            nanosec,
+            *self._prefix,
+            p,
+            *position,
+            v,
+            *velocity,
+            e,
+            *effort,
+        ]
         return self._struct.pack(*args)
 
 
@@ -217,7 +238,7 @@ class _Reader:
         end = self.offset + length
         if length == 0 or end > len(self.buf) or self.buf[end - 1] != 0:
             raise LogError(f"CDR string of length {length} at byte {self.offset} is malformed")
-        text = self.buf[self.offset:end - 1].decode("utf-8")
+        text = self.buf[self.offset : end - 1].decode("utf-8")
         self.offset = end
         return text
 
@@ -240,8 +261,18 @@ def _parameter_value(r: _Reader) -> ParameterPlain | None:
     integer_array = r.sequence("q", 8)
     double_array = r.sequence("d", 8)
     string_array = [r.string() for _ in range(r.u32())]
-    values = (None, boolean, integer, double, string, byte_array, bool_array, integer_array,
-              double_array, string_array)
+    values = (
+        None,
+        boolean,
+        integer,
+        double,
+        string,
+        byte_array,
+        bool_array,
+        integer_array,
+        double_array,
+        string_array,
+    )
     if not isinstance(kind, int) or kind >= len(values):
         raise LogError(f"parameter value of unknown type {kind!r}")
     value: ParameterPlain | None = values[kind]
@@ -268,5 +299,8 @@ def decode_parameter_event(buf: bytes) -> ParameterEventRecord:
         raise LogError(f"malformed rcl_interfaces/ParameterEvent: {exc}") from None
     return ParameterEventRecord(
         stamp_ns=int(sec) * 1_000_000_000 + int(nanosec),
-        node=node, new_parameters=new, changed_parameters=changed,
-        deleted_parameters=deleted)
+        node=node,
+        new_parameters=new,
+        changed_parameters=changed,
+        deleted_parameters=deleted,
+    )

@@ -23,5 +23,4 @@ def open_output(path: Path, what: str) -> Iterator[IO[str]]:
         with handle:
             yield handle
     except OSError as exc:
-        raise OutputError(f"writing {what} {str(path)!r} failed: "
-                          f"{exc.strerror or exc}") from None
+        raise OutputError(f"writing {what} {str(path)!r} failed: {exc.strerror or exc}") from None

@@ -60,16 +60,19 @@ class RunRecord:
         return self.outcome == "complete"
 
     def as_metadata(self) -> dict[str, str]:
-        return {"outcome": self.outcome, "reason": self.reason,
-                "expected_samples": "" if self.expected_samples is None
-                else str(self.expected_samples)}
+        return {
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "expected_samples": "" if self.expected_samples is None else str(self.expected_samples),
+        }
 
     @classmethod
     def from_metadata(cls, values: Mapping[str, str]) -> RunRecord:
         outcome = values.get("outcome", "")
         if outcome not in cls.OUTCOMES:
-            raise LogError(f"run record: outcome {outcome!r} is not one of "
-                           f"{', '.join(cls.OUTCOMES)}")
+            raise LogError(
+                f"run record: outcome {outcome!r} is not one of {', '.join(cls.OUTCOMES)}"
+            )
         text = values.get("expected_samples", "")
         try:
             expected = int(text) if text else None
@@ -109,22 +112,32 @@ class QosDescription:
 class McapLogWriter:
     """A ros2-profile MCAP file of raw CDR messages."""
 
-    def __init__(self, path: str | Path, *, compression: str = "zstd",
-                 chunk_size_bytes: int = 1 << 20, library: str = "precision_stage_ros",
-                 overwrite: bool = True):
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        compression: str = "zstd",
+        chunk_size_bytes: int = 1 << 20,
+        library: str = "precision_stage_ros",
+        overwrite: bool = True,
+    ):
         self.path = Path(path)
         if compression not in _COMPRESSION:
-            raise LogError(f"compression: value {compression!r} is not one of "
-                           f"{', '.join(_COMPRESSION)}")
+            raise LogError(
+                f"compression: value {compression!r} is not one of {', '.join(_COMPRESSION)}"
+            )
         try:
             self._file: IO[bytes] = self.path.open("wb" if overwrite else "xb")
         except FileExistsError:
-            raise LogError(f"log {str(self.path)!r} already exists; choose another "
-                           "output_path, or set overwrite to replace it") from None
+            raise LogError(
+                f"log {str(self.path)!r} already exists; choose another "
+                "output_path, or set overwrite to replace it"
+            ) from None
         except OSError as exc:
             raise LogError(f"cannot write log {str(self.path)!r}: {exc.strerror}") from None
-        self._writer = ChunkedMcapWriter(self._file, chunk_size=chunk_size_bytes,
-                                         compression=_COMPRESSION[compression])
+        self._writer = ChunkedMcapWriter(
+            self._file, chunk_size=chunk_size_bytes, compression=_COMPRESSION[compression]
+        )
         self._guard(self._writer.start, "ros2", library)
         self._schemas: dict[str, int] = {}
         self.message_counts: dict[str, int] = {}
@@ -143,30 +156,39 @@ class McapLogWriter:
         # A full disk or a vanished directory: say so at once, never lose silently.
         return LogError(f"writing log {str(self.path)!r} failed: {exc.strerror or exc}")
 
-    def add_topic(self, topic: str, type_name: str, *,
-                  qos: QosDescription | None = None) -> int:
+    def add_topic(self, topic: str, type_name: str, *, qos: QosDescription | None = None) -> int:
         schema_id = self._schemas.get(type_name)
         if schema_id is None:
-            schema_id = self._guard(self._writer.register_schema, type_name, "ros2msg",
-                                    concatenated_definition(type_name).encode())
+            schema_id = self._guard(
+                self._writer.register_schema,
+                type_name,
+                "ros2msg",
+                concatenated_definition(type_name).encode(),
+            )
             self._schemas[type_name] = schema_id
         metadata = {"offered_qos_profiles": (qos or QosDescription()).offered_qos_profiles_yaml()}
-        channel_id: int = self._guard(self._writer.register_channel, topic, "cdr", schema_id,
-                                      metadata)
+        channel_id: int = self._guard(
+            self._writer.register_channel, topic, "cdr", schema_id, metadata
+        )
         self._topic_of[channel_id] = topic
         self._types[topic] = type_name
         self._qos[topic] = metadata["offered_qos_profiles"]
         self.message_counts[topic] = 0
         return channel_id
 
-    def write(self, channel_id: int, log_time_ns: int, data: bytes,
-              publish_time_ns: int | None = None) -> None:
+    def write(
+        self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int | None = None
+    ) -> None:
         topic = self._topic_of[channel_id]
         seq = self.message_counts[topic]  # the channel's sequence number
         try:  # inline, not _guard: this is the logger's per-message path
-            self._writer.add_message(channel_id, log_time_ns, data,
-                                     log_time_ns if publish_time_ns is None else publish_time_ns,
-                                     seq)
+            self._writer.add_message(
+                channel_id,
+                log_time_ns,
+                data,
+                log_time_ns if publish_time_ns is None else publish_time_ns,
+                seq,
+            )
         except OSError as exc:
             raise self._write_failed(exc) from None
         self.message_counts[topic] = seq + 1
@@ -183,21 +205,42 @@ class McapLogWriter:
         start, end = self._writer.message_time_range() or (0, 0)
         duration = end - start
         total = sum(self.message_counts.values())
-        lines = ["version: 9", "storage_identifier: mcap", "duration:",
-                 f"  nanoseconds: {duration}", "starting_time:",
-                 f"  nanoseconds_since_epoch: {start}", f"message_count: {total}",
-                 "topics_with_message_count:"]
+        lines = [
+            "version: 9",
+            "storage_identifier: mcap",
+            "duration:",
+            f"  nanoseconds: {duration}",
+            "starting_time:",
+            f"  nanoseconds_since_epoch: {start}",
+            f"message_count: {total}",
+            "topics_with_message_count:",
+        ]
         for topic, count in self.message_counts.items():
             qos = json.dumps(self._qos[topic])  # a YAML double-quoted scalar
-            lines += ["  - topic_metadata:", f"      name: {topic}",
-                      f"      type: {self._types[topic]}", "      serialization_format: cdr",
-                      f"      offered_qos_profiles: {qos}", '      type_description_hash: ""',
-                      f"    message_count: {count}"]
-        lines += ['compression_format: ""', 'compression_mode: ""', "relative_file_paths:",
-                  f"  - {self.path.name}", "files:", f"  - path: {self.path.name}",
-                  "    starting_time:", f"      nanoseconds_since_epoch: {start}",
-                  "    duration:", f"      nanoseconds: {duration}",
-                  f"    message_count: {total}", "custom_data: ~", "ros_distro: jazzy"]
+            lines += [
+                "  - topic_metadata:",
+                f"      name: {topic}",
+                f"      type: {self._types[topic]}",
+                "      serialization_format: cdr",
+                f"      offered_qos_profiles: {qos}",
+                '      type_description_hash: ""',
+                f"    message_count: {count}",
+            ]
+        lines += [
+            'compression_format: ""',
+            'compression_mode: ""',
+            "relative_file_paths:",
+            f"  - {self.path.name}",
+            "files:",
+            f"  - path: {self.path.name}",
+            "    starting_time:",
+            f"      nanoseconds_since_epoch: {start}",
+            "    duration:",
+            f"      nanoseconds: {duration}",
+            f"    message_count: {total}",
+            "custom_data: ~",
+            "ros_distro: jazzy",
+        ]
         return "\n".join(lines) + "\n"
 
     def close(self, run: RunRecord | None = None) -> None:
@@ -209,8 +252,11 @@ class McapLogWriter:
         try:
             if run is not None:
                 self._guard(self._writer.add_metadata, RUN_RECORD, run.as_metadata())
-            self._guard(self._writer.add_metadata, "rosbag2",
-                        {"serialized_metadata": self.rosbag2_metadata_yaml()})
+            self._guard(
+                self._writer.add_metadata,
+                "rosbag2",
+                {"serialized_metadata": self.rosbag2_metadata_yaml()},
+            )
             self._guard(self._writer.finish)
             self._guard(self._file.flush)
             self._guard(os.fsync, self._file.fileno())
@@ -294,15 +340,18 @@ class LoggedRun:
         try:
             return {name: json.loads(text) for name, text in record.items()}
         except ValueError as exc:
-            raise LogError(f"log {str(self.path)!r}: parameters of {node!r} are not "
-                           f"JSON: {exc}") from None
+            raise LogError(
+                f"log {str(self.path)!r}: parameters of {node!r} are not JSON: {exc}"
+            ) from None
 
     def joint_states(self, topic: str) -> JointStateSeries:
         try:
             return self.series[topic]
         except KeyError:
-            raise LogError(f"log {str(self.path)!r} has no {topic} messages "
-                           f"(topics: {', '.join(sorted(self.topics)) or 'none'})") from None
+            raise LogError(
+                f"log {str(self.path)!r} has no {topic} messages "
+                f"(topics: {', '.join(sorted(self.topics)) or 'none'})"
+            ) from None
 
 
 def _stack(rows: list[tuple[float, ...]]) -> np.ndarray:
@@ -313,7 +362,7 @@ def _stack(rows: list[tuple[float, ...]]) -> np.ndarray:
         return np.array(rows, dtype=float).reshape(len(rows), width)
     out = np.full((len(rows), width), math.nan)
     for i, r in enumerate(rows):
-        out[i, :len(r)] = r
+        out[i, : len(r)] = r
     return out
 
 
@@ -332,10 +381,19 @@ def _joint_states(datas: list[bytes]) -> JointStateSeries:
         if (blob[:, 12:prefix_end] == blob[0, 12:prefix_end]).all():
             sec = blob[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
             nsec = blob[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
-            arrays = [blob[:, off:off + 8 * count].copy().view("<f8") if count
-                      else np.zeros((len(datas), 0)) for off, count in layout]
-            return JointStateSeries(stamp_ns=sec * 1_000_000_000 + nsec, names=first.name,
-                                    position=arrays[0], velocity=arrays[1], effort=arrays[2])
+            arrays = [
+                blob[:, off : off + 8 * count].copy().view("<f8")
+                if count
+                else np.zeros((len(datas), 0))
+                for off, count in layout
+            ]
+            return JointStateSeries(
+                stamp_ns=sec * 1_000_000_000 + nsec,
+                names=first.name,
+                position=arrays[0],
+                velocity=arrays[1],
+                effort=arrays[2],
+            )
     records: list[JointStateRecord] = []
     undecodable: list[int] = []
     names: tuple[str, ...] | None = None
@@ -349,20 +407,24 @@ def _joint_states(datas: list[bytes]) -> JointStateSeries:
             names = record.name
         records.append(record)
     return JointStateSeries(
-        stamp_ns=np.array([r.stamp_ns for r in records], dtype=np.int64), names=names or (),
+        stamp_ns=np.array([r.stamp_ns for r in records], dtype=np.int64),
+        names=names or (),
         position=_stack([r.position for r in records]),
         velocity=_stack([r.velocity for r in records]),
-        effort=_stack([r.effort for r in records]), undecodable=tuple(undecodable))
+        effort=_stack([r.effort for r in records]),
+        undecodable=tuple(undecodable),
+    )
 
 
 def _relative(topic: str) -> tuple[str, str | None]:
     """(topic keyed without the namespace of our nodes, that namespace or None)."""
     ns = namespace_of(topic)
-    return (topic[len(ns):] if ns else topic), ns
+    return (topic[len(ns) :] if ns else topic), ns
 
 
-def read_log(path: str | Path, *, topics: Iterable[str] | None = None,
-             allow_damage: bool = False) -> LoggedRun:
+def read_log(
+    path: str | Path, *, topics: Iterable[str] | None = None, allow_damage: bool = False
+) -> LoggedRun:
     """Read a log, every checksum checked (:mod:`precision_stage_ros.mcap_reader`).
 
     A file whose writer was killed has no summary; it is scanned and reads up to
@@ -382,8 +444,11 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None,
             if bucket is None and channel.id not in counted:
                 schema = reader.schemas.get(channel.schema_id)
                 topic = _relative(channel.topic)[0]
-                if (schema is not None and schema.name == JOINT_STATE
-                        and (wanted is None or topic in wanted)):
+                if (
+                    schema is not None
+                    and schema.name == JOINT_STATE
+                    and (wanted is None or topic in wanted)
+                ):
                     bucket = kept[channel.id] = []
                 else:
                     counted[channel.id] = 0
@@ -412,11 +477,14 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None,
             if namespace is None:
                 namespace = ns
             elif ns != namespace:
-                raise LogError(f"log {str(path)!r} holds the topics of nodes in two "
-                               f"namespaces ({namespace or '/'} and {ns or '/'})")
+                raise LogError(
+                    f"log {str(path)!r} holds the topics of nodes in two "
+                    f"namespaces ({namespace or '/'} and {ns or '/'})"
+                )
         run.topics.setdefault(topic, schemas.get(channel.schema_id, ""))
-        run.counts[topic] = (run.counts.get(topic, 0) + counted.get(channel.id, 0)
-                             + len(kept.get(channel.id, ())))
+        run.counts[topic] = (
+            run.counts.get(topic, 0) + counted.get(channel.id, 0) + len(kept.get(channel.id, ()))
+        )
     for payload in events:
         try:
             run.parameter_events.append(decode_parameter_event(payload))
@@ -429,7 +497,7 @@ def read_log(path: str | Path, *, topics: Iterable[str] | None = None,
     run.namespace = namespace or ""
     prefix = run.namespace.lstrip("/") + "/" if run.namespace else ""
     for name, values in metadata.items():
-        run.metadata[name[len(prefix):] if prefix and name.startswith(prefix) else name] = values
+        run.metadata[name[len(prefix) :] if prefix and name.startswith(prefix) else name] = values
     for channel_id, datas in kept.items():
         topic = _relative(channels[channel_id].topic)[0]
         if datas:

@@ -73,7 +73,7 @@ class _Cursor:
     def take(self, size: int) -> memoryview:
         if size < 0 or self.at + size > self.end:
             raise _Malformed(f"a field of {size} bytes runs past its record")
-        view = memoryview(self.data)[self.at:self.at + size]
+        view = memoryview(self.data)[self.at : self.at + size]
         self.at += size
         return view
 
@@ -170,7 +170,8 @@ class Damage:
         if self.messages is not None:
             parts.append(f"{self.messages} messages")
         return f"{'; '.join(parts)}: {self.reason}" + (
-            "" if self.lost else " (nothing is lost: the data's own checksums match)")
+            "" if self.lost else " (nothing is lost: the data's own checksums match)"
+        )
 
 
 def _parse_schema(body: _Cursor) -> Schema:
@@ -178,8 +179,13 @@ def _parse_schema(body: _Cursor) -> Schema:
 
 
 def _parse_channel(body: _Cursor) -> Channel:
-    return Channel(id=body.u16(), schema_id=body.u16(), topic=body.string(),
-                   message_encoding=body.string(), metadata=body.string_map())
+    return Channel(
+        id=body.u16(),
+        schema_id=body.u16(),
+        topic=body.string(),
+        message_encoding=body.string(),
+        metadata=body.string_map(),
+    )
 
 
 def _parse_chunk_index(body: _Cursor) -> ChunkIndex:
@@ -193,8 +199,13 @@ def _parse_chunk_index(body: _Cursor) -> ChunkIndex:
         channel_id = offsets.u16()
         index_offsets[channel_id] = offsets.u64()
     body.at = offsets.end
-    return ChunkIndex(offset=offset, length=length, start_ns=start_ns, end_ns=end_ns,
-                      message_index_offsets=index_offsets)
+    return ChunkIndex(
+        offset=offset,
+        length=length,
+        start_ns=start_ns,
+        end_ns=end_ns,
+        message_index_offsets=index_offsets,
+    )
 
 
 _CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")
@@ -238,12 +249,13 @@ class McapReader:
             with path.open("rb") as handle:
                 size = path.stat().st_size
                 self._data: bytes | mmap.mmap = (
-                    mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) if size else b"")
+                    mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+                )
         except OSError as exc:
             raise LogError(f"cannot read log {str(path)!r}: {exc.strerror}") from None
         except ValueError as exc:  # not a regular file (a directory, a pipe)
             raise LogError(f"cannot read log {str(path)!r}: {exc}") from None
-        if bytes(self._data[:len(MAGIC)]) != MAGIC:
+        if bytes(self._data[: len(MAGIC)]) != MAGIC:
             raise LogError(f"{str(path)!r} is not an MCAP file")
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
@@ -276,8 +288,7 @@ class McapReader:
 
     def _has_footer(self) -> bool:
         data = self._data
-        return len(data) >= len(MAGIC) + _FOOTER.size and (
-            bytes(data[-len(MAGIC):]) == MAGIC)
+        return len(data) >= len(MAGIC) + _FOOTER.size and (bytes(data[-len(MAGIC) :]) == MAGIC)
 
     def _read_summary(self) -> None:
         """Take the summary when its CRC is present and matches; else leave a scan."""
@@ -292,15 +303,19 @@ class McapReader:
         if summary_start == 0:
             return  # a file written without a summary
         if crc == 0 or not len(MAGIC) < summary_start <= footer_at:
-            self._summary_problem = "its summary has no CRC" if crc == 0 else (
-                "its footer is damaged")
+            self._summary_problem = (
+                "its summary has no CRC" if crc == 0 else ("its footer is damaged")
+            )
             return
-        if zlib.crc32(memoryview(data)[summary_start:len(data) - len(MAGIC) - 4]) != crc:
+        if zlib.crc32(memoryview(data)[summary_start : len(data) - len(MAGIC) - 4]) != crc:
             self._summary_problem = "its summary's CRC does not match"
-            self.damage.append(Damage(
-                place=f"the summary (bytes {summary_start}..{len(data)})",
-                reason="its CRC does not match; the file was read by scanning instead",
-                lost=False))
+            self.damage.append(
+                Damage(
+                    place=f"the summary (bytes {summary_start}..{len(data)})",
+                    reason="its CRC does not match; the file was read by scanning instead",
+                    lost=False,
+                )
+            )
             return
         data_end = summary_start - _DATA_END_SIZE
         if data_end < len(MAGIC) or _RECORD_HEAD.unpack_from(data, data_end) != (DATA_END, 4):
@@ -324,11 +339,11 @@ class McapReader:
             if opcode == SCHEMA:
                 schema = _parse_schema(body)
                 self.schemas[schema.id] = schema
-                self._summary_records[SCHEMA, schema.id] = bytes(data[at:body.end])
+                self._summary_records[SCHEMA, schema.id] = bytes(data[at : body.end])
             elif opcode == CHANNEL:
                 channel = _parse_channel(body)
                 self.channels[channel.id] = channel
-                self._summary_records[CHANNEL, channel.id] = bytes(data[at:body.end])
+                self._summary_records[CHANNEL, channel.id] = bytes(data[at : body.end])
             elif opcode == CHUNK_INDEX:
                 self._chunks.append(_parse_chunk_index(body))
             elif opcode == METADATA_INDEX:
@@ -342,8 +357,9 @@ class McapReader:
             raise _Malformed(f"a record head at byte {at} runs past the end")
         opcode, length = _RECORD_HEAD.unpack_from(self._data, at)
         if at + _RECORD_HEAD.size + length > end:
-            raise _Malformed(f"the record at byte {at} (opcode {opcode:#04x}, {length} bytes) "
-                             "runs past the end")
+            raise _Malformed(
+                f"the record at byte {at} (opcode {opcode:#04x}, {length} bytes) runs past the end"
+            )
         return opcode, length
 
     # -- messages ----------------------------------------------------------
@@ -369,12 +385,17 @@ class McapReader:
             counts = {}
             for channel_id, offset in chunk.message_index_offsets.items():
                 counts[channel_id] = self._index_entries(offset)
-            chunk = ChunkIndex(offset=chunk.offset, length=chunk.length,
-                               start_ns=chunk.start_ns, end_ns=chunk.end_ns,
-                               message_counts={c: n for c, n in counts.items() if n is not None},
-                               message_index_offsets=chunk.message_index_offsets)
-            place = (f"chunk {number} of {total} (bytes {chunk.offset}.."
-                     f"{chunk.offset + chunk.length})")
+            chunk = ChunkIndex(
+                offset=chunk.offset,
+                length=chunk.length,
+                start_ns=chunk.start_ns,
+                end_ns=chunk.end_ns,
+                message_counts={c: n for c, n in counts.items() if n is not None},
+                message_index_offsets=chunk.message_index_offsets,
+            )
+            place = (
+                f"chunk {number} of {total} (bytes {chunk.offset}..{chunk.offset + chunk.length})"
+            )
             try:
                 opcode, length = self._head(chunk.offset, self._data_end)
                 if opcode != CHUNK or _RECORD_HEAD.size + length != chunk.length:
@@ -386,8 +407,11 @@ class McapReader:
             indexes = yield from self._records(records, place, chunk)
             for channel_id, offset in chunk.message_index_offsets.items():
                 if channel_id in indexes:
-                    self._compare(offset, indexes[channel_id], f"the message index of "
-                                  f"{self._topic(channel_id)} after chunk {number}")
+                    self._compare(
+                        offset,
+                        indexes[channel_id],
+                        f"the message index of {self._topic(channel_id)} after chunk {number}",
+                    )
         for offset, size, name in self._metadata_at:
             try:
                 opcode, length = self._head(offset, self._data_end)
@@ -399,8 +423,9 @@ class McapReader:
                     raise _Malformed(f"it is named {found!r}, its index says {name!r}")
                 self.metadata.append((found, body.string_map()))
             except _Malformed as exc:
-                self.damage.append(Damage(place=f"metadata record {name!r} (byte {offset})",
-                                          reason=str(exc)))
+                self.damage.append(
+                    Damage(place=f"metadata record {name!r} (byte {offset})", reason=str(exc))
+                )
         self.reached_data_end = True
         if not crc_ok:
             self._compare_channel_copies()
@@ -412,8 +437,9 @@ class McapReader:
             opcode, length = self._head(offset, self._data_end)
             if opcode != MESSAGE_INDEX:
                 return None
-            body = _Cursor(self._data, offset + _RECORD_HEAD.size,
-                           offset + _RECORD_HEAD.size + length)
+            body = _Cursor(
+                self._data, offset + _RECORD_HEAD.size, offset + _RECORD_HEAD.size + length
+            )
             body.u16()
             return body.u32() // 16
         except _Malformed:
@@ -438,14 +464,27 @@ class McapReader:
         if chunk is None:
             self.damage.append(Damage(place=place, reason=reason))
             return
-        topics = tuple(sorted({self.channels[c].topic for c in chunk.message_counts
-                               if c in self.channels}))
+        topics = tuple(
+            sorted({self.channels[c].topic for c in chunk.message_counts if c in self.channels})
+        )
         messages = sum(chunk.message_counts.values()) if chunk.message_counts else None
-        self.damage.append(Damage(place=place, reason=reason, start_ns=chunk.start_ns,
-                                  end_ns=chunk.end_ns, topics=topics, messages=messages))
+        self.damage.append(
+            Damage(
+                place=place,
+                reason=reason,
+                start_ns=chunk.start_ns,
+                end_ns=chunk.end_ns,
+                topics=topics,
+                messages=messages,
+            )
+        )
 
-    def _records(self, records: bytes, place: str, chunk: ChunkIndex,
-                 ) -> Generator[tuple[Channel, int, bytes], None, dict[int, bytes]]:
+    def _records(
+        self,
+        records: bytes,
+        place: str,
+        chunk: ChunkIndex,
+    ) -> Generator[tuple[Channel, int, bytes], None, dict[int, bytes]]:
         """The messages of one checked chunk (all parsed before the first is given).
         Returns, when the indexes are being checked, the MessageIndex record each
         channel's messages in it call for, as the writer writes it."""
@@ -465,9 +504,10 @@ class McapReader:
                     channel_id, _, log_ns, _ = _MESSAGE_HEAD.unpack_from(records, body_at)
                     channel = self.channels.get(channel_id)
                     if channel is None:
-                        raise _Malformed(f"a message names channel {channel_id}, which the "
-                                         "file does not define")
-                    out.append((channel, log_ns, records[body_at + _MESSAGE_HEAD.size:at]))
+                        raise _Malformed(
+                            f"a message names channel {channel_id}, which the file does not define"
+                        )
+                    out.append((channel, log_ns, records[body_at + _MESSAGE_HEAD.size : at]))
                     if self._check_indexes:
                         index = pairs.get(channel_id)
                         if index is None:
@@ -484,9 +524,12 @@ class McapReader:
             self._damaged(place, f"its records do not parse ({exc})", chunk)
             return {}
         yield from out
-        return {channel_id: _RECORD_HEAD.pack(MESSAGE_INDEX, 6 + 8 * len(index))
-                + struct.pack("<HI", channel_id, 8 * len(index)) + index.tobytes()
-                for channel_id, index in pairs.items()}
+        return {
+            channel_id: _RECORD_HEAD.pack(MESSAGE_INDEX, 6 + 8 * len(index))
+            + struct.pack("<HI", channel_id, 8 * len(index))
+            + index.tobytes()
+            for channel_id, index in pairs.items()
+        }
 
     def _topic(self, channel_id: int) -> str:
         channel = self.channels.get(channel_id)
@@ -494,7 +537,7 @@ class McapReader:
 
     def _compare(self, offset: int, record: bytes, what: str) -> None:
         """Note a record that differs from what it must be (rebuilt as ``record``)."""
-        if bytes(self._data[offset:offset + len(record)]) != record:
+        if bytes(self._data[offset : offset + len(record)]) != record:
             self._rebuilt.append((offset, record, what))
 
     def _compare_channel_copies(self) -> None:
@@ -528,15 +571,23 @@ class McapReader:
         crc = zlib.crc32(view[at:data_end], crc)
         lost_elsewhere = any(d.lost for d in self.damage)
         # Damaged records that are rebuilt from what they index lose nothing.
-        self.damage.extend(Damage(place=f"{what} (byte {offset})", lost=False,
-                                  reason="it does not match what it describes")
-                           for offset, record, what in self._rebuilt)
+        self.damage.extend(
+            Damage(
+                place=f"{what} (byte {offset})",
+                lost=False,
+                reason="it does not match what it describes",
+            )
+            for offset, record, what in self._rebuilt
+        )
         if crc != stored and not lost_elsewhere:
-            self.damage.append(Damage(
-                place=f"the data section (bytes 0..{data_end})",
-                reason="its CRC does not match, though every chunk's does: a record "
-                       "outside the chunks that nothing else can check (a parameter or run "
-                       "record, the header) is damaged"))
+            self.damage.append(
+                Damage(
+                    place=f"the data section (bytes 0..{data_end})",
+                    reason="its CRC does not match, though every chunk's does: a record "
+                    "outside the chunks that nothing else can check (a parameter or run "
+                    "record, the header) is damaged",
+                )
+            )
 
     def _scanned(self) -> Iterator[tuple[Channel, int, bytes]]:
         """Front to back through the data section, for a file without a usable summary."""
@@ -551,10 +602,14 @@ class McapReader:
                 opcode, length = self._head(at, end)
             except _Malformed as exc:
                 if full:
-                    self.damage.append(Damage(
-                        place=f"the data section from byte {at}",
-                        start_ns=last_end_ns, end_ns=None,
-                        reason=f"{exc}: nothing after it can be read"))
+                    self.damage.append(
+                        Damage(
+                            place=f"the data section from byte {at}",
+                            start_ns=last_end_ns,
+                            end_ns=None,
+                            reason=f"{exc}: nothing after it can be read",
+                        )
+                    )
                 else:
                     self.problem = "the file ends early (a record is cut off)"
                 return
@@ -565,10 +620,18 @@ class McapReader:
                 if opcode == CHUNK:
                     number += 1
                     counts, after = self._following_indexes(next_at, end)
-                    start_ns, end_ns = _CHUNK_HEAD.unpack_from(data, body_at)[:2] if (
-                        length >= _CHUNK_HEAD.size) else (None, None)
-                    chunk = ChunkIndex(offset=at, length=next_at - at, start_ns=start_ns or 0,
-                                       end_ns=end_ns or 0, message_counts=counts)
+                    start_ns, end_ns = (
+                        _CHUNK_HEAD.unpack_from(data, body_at)[:2]
+                        if (length >= _CHUNK_HEAD.size)
+                        else (None, None)
+                    )
+                    chunk = ChunkIndex(
+                        offset=at,
+                        length=next_at - at,
+                        start_ns=start_ns or 0,
+                        end_ns=end_ns or 0,
+                        message_counts=counts,
+                    )
                     place = f"chunk {number} (bytes {at}..{next_at})"
                     try:
                         records = self._chunk_records(at, length, chunk)
@@ -583,9 +646,10 @@ class McapReader:
                     channel_id, _, log_ns, _ = body.unpack(_MESSAGE_HEAD)
                     channel = self.channels.get(channel_id)
                     if channel is None:
-                        raise _Malformed(f"a message names channel {channel_id}, which the "
-                                         "file does not define")
-                    yield channel, log_ns, bytes(data[body.at:next_at])
+                        raise _Malformed(
+                            f"a message names channel {channel_id}, which the file does not define"
+                        )
+                    yield channel, log_ns, bytes(data[body.at : next_at])
                 elif opcode == SCHEMA:
                     schema = _parse_schema(body)
                     self.schemas.setdefault(schema.id, schema)
@@ -603,13 +667,15 @@ class McapReader:
                 elif opcode == FOOTER:
                     break
             except _Malformed as exc:
-                self.damage.append(Damage(place=f"the record at byte {at} (opcode "
-                                                f"{opcode:#04x})", reason=str(exc)))
+                self.damage.append(
+                    Damage(place=f"the record at byte {at} (opcode {opcode:#04x})", reason=str(exc))
+                )
             at = next_at
         if not self.reached_data_end:
             if full:
-                self.damage.append(Damage(place="the data section",
-                                          reason="it has no DataEnd record"))
+                self.damage.append(
+                    Damage(place="the data section", reason="it has no DataEnd record")
+                )
             elif not self.problem:
                 self.problem = "the file has no footer"
 

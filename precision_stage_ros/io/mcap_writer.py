@@ -66,8 +66,7 @@ def _compressor(compression: str) -> Callable[[bytes], bytes]:
 class ChunkedMcapWriter:
     """Write an MCAP file to ``stream`` (binary, positioned at its start)."""
 
-    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1 << 20,
-                 compression: str = "zstd"):
+    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1 << 20, compression: str = "zstd"):
         self._out = stream
         self._chunk_size = chunk_size
         self._compression = compression
@@ -97,24 +96,37 @@ class ChunkedMcapWriter:
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema_id = len(self._schemas) + 1
-        record = _record(SCHEMA, struct.pack("<H", schema_id) + _string(name)
-                         + _string(encoding) + struct.pack("<I", len(data)) + data)
+        record = _record(
+            SCHEMA,
+            struct.pack("<H", schema_id)
+            + _string(name)
+            + _string(encoding)
+            + struct.pack("<I", len(data))
+            + data,
+        )
         self._schemas.append(record)
         self._write(record)
         return schema_id
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: Mapping[str, str]) -> int:
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]
+    ) -> int:
         channel_id = len(self._channels) + 1
-        record = _record(CHANNEL, struct.pack("<HH", channel_id, schema_id) + _string(topic)
-                         + _string(message_encoding) + _string_map(metadata))
+        record = _record(
+            CHANNEL,
+            struct.pack("<HH", channel_id, schema_id)
+            + _string(topic)
+            + _string(message_encoding)
+            + _string_map(metadata),
+        )
         self._channels.append(record)
         self._channel_counts[channel_id] = 0
         self._write(record)
         return channel_id
 
-    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
-                    sequence: int = 0) -> None:
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
         chunk = self._chunk
         if not chunk:
             self._chunk_start = self._chunk_end = log_time
@@ -127,8 +139,9 @@ class ChunkedMcapWriter:
             index = self._index[channel_id] = array("Q")
         index.append(log_time)
         index.append(len(chunk))
-        chunk += _MESSAGE_HEAD.pack(MESSAGE, _MESSAGE_BODY + len(data), channel_id, sequence,
-                                    log_time, publish_time)
+        chunk += _MESSAGE_HEAD.pack(
+            MESSAGE, _MESSAGE_BODY + len(data), channel_id, sequence, log_time, publish_time
+        )
         chunk += data
         self._channel_counts[channel_id] += 1
         if len(chunk) >= self._chunk_size:
@@ -148,23 +161,37 @@ class ChunkedMcapWriter:
         records = bytes(self._chunk)
         compressed = self._compress(records)
         chunk_offset = self._position
-        chunk = _record(CHUNK, struct.pack("<QQQI", self._chunk_start, self._chunk_end,
-                                           len(records), zlib.crc32(records))
-                        + _string(self._compression)
-                        + struct.pack("<Q", len(compressed)) + compressed)
+        chunk = _record(
+            CHUNK,
+            struct.pack(
+                "<QQQI", self._chunk_start, self._chunk_end, len(records), zlib.crc32(records)
+            )
+            + _string(self._compression)
+            + struct.pack("<Q", len(compressed))
+            + compressed,
+        )
         self._write(chunk)
         index_offsets = bytearray()
         index_start = self._position
         for channel_id in sorted(self._index):
             pairs = self._index[channel_id]
             index_offsets += struct.pack("<HQ", channel_id, self._position)
-            self._write(_record(MESSAGE_INDEX, struct.pack("<HI", channel_id, 8 * len(pairs))
-                                + pairs.tobytes()))
-        self._chunk_indexes.append(_record(CHUNK_INDEX, struct.pack(
-            "<QQQQ", self._chunk_start, self._chunk_end, chunk_offset, len(chunk))
-            + struct.pack("<I", len(index_offsets)) + bytes(index_offsets)
-            + struct.pack("<Q", self._position - index_start) + _string(self._compression)
-            + struct.pack("<QQ", len(compressed), len(records))))
+            self._write(
+                _record(
+                    MESSAGE_INDEX, struct.pack("<HI", channel_id, 8 * len(pairs)) + pairs.tobytes()
+                )
+            )
+        self._chunk_indexes.append(
+            _record(
+                CHUNK_INDEX,
+                struct.pack("<QQQQ", self._chunk_start, self._chunk_end, chunk_offset, len(chunk))
+                + struct.pack("<I", len(index_offsets))
+                + bytes(index_offsets)
+                + struct.pack("<Q", self._position - index_start)
+                + _string(self._compression)
+                + struct.pack("<QQ", len(compressed), len(records)),
+            )
+        )
         count = sum(len(pairs) for pairs in self._index.values()) // 2
         self._message_count += count
         if self._start_time is None or self._chunk_start < self._start_time:
@@ -177,8 +204,9 @@ class ChunkedMcapWriter:
         offset = self._position
         record = _record(METADATA, _string(name) + _string_map(values))
         self._write(record)
-        self._metadata_indexes.append(_record(
-            METADATA_INDEX, struct.pack("<QQ", offset, len(record)) + _string(name)))
+        self._metadata_indexes.append(
+            _record(METADATA_INDEX, struct.pack("<QQ", offset, len(record)) + _string(name))
+        )
 
     def finish(self) -> None:
         self._finish_chunk()
@@ -189,17 +217,37 @@ class ChunkedMcapWriter:
 
         def group(opcode: int, records: list[bytes]) -> None:
             if records:
-                offsets.extend(_record(SUMMARY_OFFSET, struct.pack(
-                    "<BQQ", opcode, summary_start + len(summary),
-                    sum(len(r) for r in records))))
+                offsets.extend(
+                    _record(
+                        SUMMARY_OFFSET,
+                        struct.pack(
+                            "<BQQ",
+                            opcode,
+                            summary_start + len(summary),
+                            sum(len(r) for r in records),
+                        ),
+                    )
+                )
                 for r in records:
                     summary.extend(r)
 
         counts = b"".join(struct.pack("<HQ", c, n) for c, n in self._channel_counts.items())
-        statistics = _record(STATISTICS, struct.pack(
-            "<QHIIIIQQ", self._message_count, len(self._schemas), len(self._channels), 0,
-            len(self._metadata_indexes), len(self._chunk_indexes), self._start_time or 0,
-            self._end_time) + struct.pack("<I", len(counts)) + counts)
+        statistics = _record(
+            STATISTICS,
+            struct.pack(
+                "<QHIIIIQQ",
+                self._message_count,
+                len(self._schemas),
+                len(self._channels),
+                0,
+                len(self._metadata_indexes),
+                len(self._chunk_indexes),
+                self._start_time or 0,
+                self._end_time,
+            )
+            + struct.pack("<I", len(counts))
+            + counts,
+        )
         group(SCHEMA, self._schemas)
         group(CHANNEL, self._channels)
         group(STATISTICS, [statistics])

@@ -19,10 +19,25 @@ from pathlib import Path
 
 from ..errors import LogError
 
-PRIMITIVES = frozenset({
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
-    "int32", "uint32", "int64", "uint64", "string", "wstring",
-})
+PRIMITIVES = frozenset(
+    {
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+        "wstring",
+    }
+)
 SEPARATOR = "=" * 80
 
 
@@ -48,8 +63,10 @@ def msg_text(package: str, name: str) -> str:
         path = share / package / "msg" / f"{name}.msg"
         if path.is_file():
             return path.read_text(encoding="utf-8")
-    raise LogError(f"message definition {package}/msg/{name}.msg not found under "
-                   f"{', '.join(str(s) for s in _share_dirs())}")
+    raise LogError(
+        f"message definition {package}/msg/{name}.msg not found under "
+        f"{', '.join(str(s) for s in _share_dirs())}"
+    )
 
 
 _ARRAY = re.compile(r"\[[^\]]*\]$")
@@ -93,6 +110,8 @@ def concatenated_definition(type_name: str) -> str:
         stack.extend(reversed(field_dependencies(dep[0], msg_text(*dep))))
     parts = [top.rstrip("\n")]
     for dep_package, dep_name in ordered:
-        parts.append(f"{SEPARATOR}\nMSG: {dep_package}/{dep_name}\n"
-                     f"{msg_text(dep_package, dep_name).rstrip(chr(10))}")
+        parts.append(
+            f"{SEPARATOR}\nMSG: {dep_package}/{dep_name}\n"
+            f"{msg_text(dep_package, dep_name).rstrip(chr(10))}"
+        )
     return "\n".join(parts) + "\n"

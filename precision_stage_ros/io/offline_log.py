@@ -34,48 +34,74 @@ _DATA_QOS = QosDescription(history="keep_last", depth=DATA_DEPTH)
 _DONE_QOS = QosDescription(history="keep_last", depth=1, durability="transient_local")
 
 
-def write_simulation_log(path: Path, scenario: Scenario, trace: SimulationTrace, *,
-                         overwrite: bool = False, chunk_size_bytes: int = 1 << 20) -> None:
+def write_simulation_log(
+    path: Path,
+    scenario: Scenario,
+    trace: SimulationTrace,
+    *,
+    overwrite: bool = False,
+    chunk_size_bytes: int = 1 << 20,
+) -> None:
     """``trace`` must have been recorded with ``record_estimates=True``. An existing
     file is refused unless ``overwrite``, as the logger node does."""
     assert trace.estimates is not None
     writer = McapLogWriter(path, overwrite=overwrite, chunk_size_bytes=chunk_size_bytes)
-    outcome = RunRecord(outcome="interrupted", expected_samples=None,
-                        reason="the offline writer failed before the end")
+    outcome = RunRecord(
+        outcome="interrupted",
+        expected_samples=None,
+        reason="the offline writer failed before the end",
+    )
     try:
         writer.add_parameters("stage", as_values(scenario.stage))
         writer.add_parameters("controller", as_values(scenario.controller))
-        channels = {topic: writer.add_topic(topic, TYPES[topic],
-                                            qos=_DONE_QOS if topic == DONE else _DATA_QOS)
-                    for topic in (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS,
-                                  DONE)}
+        channels = {
+            topic: writer.add_topic(
+                topic, TYPES[topic], qos=_DONE_QOS if topic == DONE else _DATA_QOS
+            )
+            for topic in (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS, DONE)
+        }
         encoder = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
-        state = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1,
-                                  efforts=1).encode
+        state = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1, efforts=1).encode
         command = JointStateEncoder(name=[JOINT_NAME], positions=0, efforts=1).encode
-        estimates = JointStateEncoder(name=trace.estimate_names,
-                                      positions=len(trace.estimate_names)).encode
+        estimates = JointStateEncoder(
+            name=trace.estimate_names, positions=len(trace.estimate_names)
+        ).encode
         status = JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode
         write = writer.write
         rate = scenario.stage.sample_rate_hz
-        cols = zip(trace.measured_position_m.tolist(), trace.true_position_m.tolist(),
-                   trace.true_velocity_m_per_s.tolist(), trace.force_n.tolist(),
-                   trace.estimates.tolist(), trace.error_m.tolist(),
-                   trace.sliding_error_m_per_s.tolist(), trace.unsaturated_force_n.tolist(),
-                   trace.reference_m.tolist(), trace.velocity_estimate_m_per_s.tolist(),
-                   trace.saturated.tolist(), trace.adaptation_active.tolist())
+        cols = zip(
+            trace.measured_position_m.tolist(),
+            trace.true_position_m.tolist(),
+            trace.true_velocity_m_per_s.tolist(),
+            trace.force_n.tolist(),
+            trace.estimates.tolist(),
+            trace.error_m.tolist(),
+            trace.sliding_error_m_per_s.tolist(),
+            trace.unsaturated_force_n.tolist(),
+            trace.reference_m.tolist(),
+            trace.velocity_estimate_m_per_s.tolist(),
+            trace.saturated.tolist(),
+            trace.adaptation_active.tolist(),
+        )
         for k, (q_m, x, v, u, theta, e, s, u_raw, q_d, v_hat, sat, act) in enumerate(cols):
             t_ns = sample_time_ns(k, rate)
             write(channels[ENCODER], t_ns, encoder(t_ns, (q_m,)))
             write(channels[CLOCK_TOPIC], t_ns, encode_time_only(t_ns))
             write(channels[COMMAND], t_ns, command(t_ns, (), (), (u,)))
             write(channels[ESTIMATES], t_ns, estimates(t_ns, theta))
-            write(channels[STATUS], t_ns, status(t_ns, status_vector(
-                k, e, s, u_raw, u, q_d, v_hat, sat, act, controller_started=k == 0)))
+            write(
+                channels[STATUS],
+                t_ns,
+                status(
+                    t_ns,
+                    status_vector(
+                        k, e, s, u_raw, u, q_d, v_hat, sat, act, controller_started=k == 0
+                    ),
+                ),
+            )
             write(channels[STATE], t_ns, state(t_ns, (x,), (v,), (u,)))
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
-        write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00",
-                                                len(trace.time_s)))
+        write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00", len(trace.time_s)))
         outcome = RunRecord(outcome="complete", expected_samples=len(trace.time_s))
     finally:
         writer.close(outcome)

@@ -36,8 +36,9 @@ def namespace_of(topic: str) -> str | None:
         if topic == relative:
             return ""
         if topic.endswith(relative) and topic.startswith("/") and len(topic) > len(relative):
-            return topic[:-len(relative)]
+            return topic[: -len(relative)]
     return None
+
 
 TYPES = {
     CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
@@ -93,14 +94,26 @@ def sample_index(t_ns: int, sample_rate_hz: float) -> int:
     return int(round(t_ns * sample_rate_hz / NS_PER_S))
 
 
-def status_vector(k: int, error_m: float, sliding_error_m_per_s: float,
-                  unsaturated_force_n: float, force_n: float, reference_m: float,
-                  velocity_estimate_m_per_s: float, saturated: bool,
-                  adaptation_active: bool, fault: int = 0, fault_count: int = 0,
-                  fault_latched: bool = False,
-                  last_change_sample: int = -1, *, controller_started: bool = False,
-                  estimates_reset: bool = False, fault_reset: bool = False,
-                  watchdog_expired: bool = False) -> tuple[float, ...]:
+def status_vector(
+    k: int,
+    error_m: float,
+    sliding_error_m_per_s: float,
+    unsaturated_force_n: float,
+    force_n: float,
+    reference_m: float,
+    velocity_estimate_m_per_s: float,
+    saturated: bool,
+    adaptation_active: bool,
+    fault: int = 0,
+    fault_count: int = 0,
+    fault_latched: bool = False,
+    last_change_sample: int = -1,
+    *,
+    controller_started: bool = False,
+    estimates_reset: bool = False,
+    fault_reset: bool = False,
+    watchdog_expired: bool = False,
+) -> tuple[float, ...]:
     """controller/status ``position``, in STATUS_FIELDS order.
 
     ``fault`` is a :class:`precision_stage_ros.safety.Fault` code (0: none);
@@ -109,8 +122,22 @@ def status_vector(k: int, error_m: float, sliding_error_m_per_s: float,
     just before this sample: it is the first this controller process answers, θ̂
     was reset to θ₀, a latched fault was cleared, the encoder watchdog latched.
     """
-    return (float(k), error_m, sliding_error_m_per_s, unsaturated_force_n, force_n,
-            reference_m, velocity_estimate_m_per_s, float(saturated),
-            float(adaptation_active), float(fault), float(fault_count),
-            float(fault_latched), float(last_change_sample), float(controller_started),
-            float(estimates_reset), float(fault_reset), float(watchdog_expired))
+    return (
+        float(k),
+        error_m,
+        sliding_error_m_per_s,
+        unsaturated_force_n,
+        force_n,
+        reference_m,
+        velocity_estimate_m_per_s,
+        float(saturated),
+        float(adaptation_active),
+        float(fault),
+        float(fault_count),
+        float(fault_latched),
+        float(last_change_sample),
+        float(controller_started),
+        float(estimates_reset),
+        float(fault_reset),
+        float(watchdog_expired),
+    )

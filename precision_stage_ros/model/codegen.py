@@ -91,9 +91,16 @@ def expand(text: str, sizes: Mapping[str, int]) -> str:
     return _expand_sums(text, sizes)
 
 
-def function(name: str, args: Sequence[str], blocks: Sequence[Block], returns: str, *,
-             constants: Mapping[str, object], sizes: Mapping[str, int],
-             prologue: Sequence[str] = ()) -> Callable[..., Any]:
+def function(
+    name: str,
+    args: Sequence[str],
+    blocks: Sequence[Block],
+    returns: str,
+    *,
+    constants: Mapping[str, object],
+    sizes: Mapping[str, int],
+    prologue: Sequence[str] = (),
+) -> Callable[..., Any]:
     """``def name(*args)``: the prologue, the blocks' statements, ``return returns``."""
     lines = [f"def {name}({', '.join(args)}):"]
     lines += indent([expand(line, sizes) for line in prologue], 1)
@@ -107,8 +114,9 @@ def indent(lines: Sequence[str], depth: int) -> list[str]:
     return [pad + line if line else line for line in lines]
 
 
-def compile_function(name: str, source_lines: Sequence[str],
-                     constants: Mapping[str, object]) -> Callable[..., Any]:
+def compile_function(
+    name: str, source_lines: Sequence[str], constants: Mapping[str, object]
+) -> Callable[..., Any]:
     """Compile ``source_lines`` (a whole ``def name(...)``) with ``constants`` as
     its globals; its text is kept in :mod:`linecache` under a name of its own."""
     source = "\n".join(source_lines) + "\n"

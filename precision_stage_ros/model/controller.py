@@ -32,38 +32,53 @@ from .velocity_filter import VelocityFilter
 
 
 def controller_sizes(params: ControllerParams) -> dict[str, int]:
-    return {"reference": len(params.reference_amplitudes_m),
-            "harmonics": params.ripple_harmonics, "estimates": params.estimate_count}
+    return {
+        "reference": len(params.reference_amplitudes_m),
+        "harmonics": params.ripple_harmonics,
+        "estimates": params.estimate_count,
+    }
 
 
 def law_constants(params: ControllerParams) -> dict[str, object]:
     """Every symbol of the controller's blocks, from its parameters."""
-    return {**MATH, **reference_constants(params.reference_amplitudes_m,
-                                          params.reference_frequencies_hz),
-            **controller_constants(
-                dt_s=params.dt_s, lambda_per_s=params.lambda_per_s,
-                ks_n_s_per_m=params.ks_n_s_per_m, force_limit_n=params.force_limit_n,
-                slew_rate_limit_n_per_s=params.slew_rate_limit_n_per_s,
-                adaptive=params.mode is ControlMode.ADAPTIVE,
-                velocity_filter_cutoff_hz=params.velocity_filter_cutoff_hz,
-                friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s,
-                ripple_pitch_m=params.ripple_pitch_m, ripple_harmonics=params.ripple_harmonics,
-                adaptation_gains=params.adaptation_gains,
-                initial_estimates=params.initial_estimates, lower_bounds=params.lower_bounds,
-                upper_bounds=params.upper_bounds, leakage_sigma_per_s=params.leakage_sigma_per_s)}
+    return {
+        **MATH,
+        **reference_constants(params.reference_amplitudes_m, params.reference_frequencies_hz),
+        **controller_constants(
+            dt_s=params.dt_s,
+            lambda_per_s=params.lambda_per_s,
+            ks_n_s_per_m=params.ks_n_s_per_m,
+            force_limit_n=params.force_limit_n,
+            slew_rate_limit_n_per_s=params.slew_rate_limit_n_per_s,
+            adaptive=params.mode is ControlMode.ADAPTIVE,
+            velocity_filter_cutoff_hz=params.velocity_filter_cutoff_hz,
+            friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s,
+            ripple_pitch_m=params.ripple_pitch_m,
+            ripple_harmonics=params.ripple_harmonics,
+            adaptation_gains=params.adaptation_gains,
+            initial_estimates=params.initial_estimates,
+            lower_bounds=params.lower_bounds,
+            upper_bounds=params.upper_bounds,
+            leakage_sigma_per_s=params.leakage_sigma_per_s,
+        ),
+    }
 
 
 def control_function(params: ControllerParams) -> Callable[..., Any]:
     """``control(tc, qm, vhat, theta, last_u, scale)`` → (u, u_raw, e, s, q_d, saturated,
     adapted, θ̂ after the sample): one sample of the law, from its blocks."""
     sizes = controller_sizes(params)
-    lines = ["def control(tc, qm, vhat, theta, last_u, scale):",
-             "    " + codegen.expand("List⟨i in estimates: th_{i}⟩, = theta", sizes)]
+    lines = [
+        "def control(tc, qm, vhat, theta, last_u, scale):",
+        "    " + codegen.expand("List⟨i in estimates: th_{i}⟩, = theta", sizes),
+    ]
     lines += codegen.indent(codegen.statements([REFERENCE, ERRORS, REGRESSOR, LAW], sizes), 1)
     lines.append("    if adapt:")
     lines += codegen.indent(codegen.statements([UPDATE], sizes), 2)
-    lines.append("    return u, ur, e, s, qd, saturated, adapt, "
-                 + codegen.expand("[List⟨i in estimates: th_{i}⟩]", sizes))
+    lines.append(
+        "    return u, ur, e, s, qd, saturated, adapt, "
+        + codegen.expand("[List⟨i in estimates: th_{i}⟩]", sizes)
+    )
     return codegen.compile_function("control", lines, law_constants(params))
 
 
@@ -92,8 +107,7 @@ class AdaptiveController:
         self.params = params
         self.estimates: list[float] = list(params.initial_estimates)
         self.last_force_n = 0.0
-        self._filter = VelocityFilter(cutoff_hz=params.velocity_filter_cutoff_hz,
-                                      dt_s=params.dt_s)
+        self._filter = VelocityFilter(cutoff_hz=params.velocity_filter_cutoff_hz, dt_s=params.dt_s)
         self.configure(params)
 
     def configure(self, params: ControllerParams) -> None:
@@ -108,8 +122,10 @@ class AdaptiveController:
             self.estimates = list(params.initial_estimates)
         else:
             # Projection holds at all times, also right after the bounds change.
-            self.estimates = [min(max(th, lo), hi) for th, lo, hi in
-                              zip(self.estimates, params.lower_bounds, params.upper_bounds)]
+            self.estimates = [
+                min(max(th, lo), hi)
+                for th, lo, hi in zip(self.estimates, params.lower_bounds, params.upper_bounds)
+            ]
 
     def reset_estimates(self) -> None:
         """θ̂ ← θ₀."""
@@ -124,14 +140,13 @@ class AdaptiveController:
         self.last_force_n = force_n
         self._filter.reprime()
 
-    def step(self, k: int, measured_position_m: float,
-             force_scale: float = 1.0) -> ControlOutput:
+    def step(self, k: int, measured_position_m: float, force_scale: float = 1.0) -> ControlOutput:
         """One sample. ``force_scale`` < 1 ramps the applied force in (a soft start);
         the law's force is then not applied, so adaptation freezes."""
         v_hat = self._filter.update(measured_position_m)
         u, u_raw, e, s, qd, saturated, adapt, estimates = self._control(
-            k * self._dt, measured_position_m, v_hat, self.estimates, self.last_force_n,
-            force_scale)
+            k * self._dt, measured_position_m, v_hat, self.estimates, self.last_force_n, force_scale
+        )
         self.last_force_n = u
         self.estimates = estimates
         return ControlOutput(u, u_raw, e, s, qd, v_hat, saturated, adapt)

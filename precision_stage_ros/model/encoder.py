@@ -19,22 +19,35 @@ class Encoder:
 
     __slots__ = ("resolution_m", "noise_m", "measure")
 
-    def __init__(self, *, resolution_m: float,
-                 noise_sin_amplitudes_m: Sequence[float] = (),
-                 noise_sin_frequencies_hz: Sequence[float] = (),
-                 noise_cos_amplitudes_m: Sequence[float] = (),
-                 noise_cos_frequencies_hz: Sequence[float] = ()):
+    def __init__(
+        self,
+        *,
+        resolution_m: float,
+        noise_sin_amplitudes_m: Sequence[float] = (),
+        noise_sin_frequencies_hz: Sequence[float] = (),
+        noise_cos_amplitudes_m: Sequence[float] = (),
+        noise_cos_frequencies_hz: Sequence[float] = (),
+    ):
         self.resolution_m = resolution_m
-        constants = {**MATH, **encoder_constants(
-            resolution_m=resolution_m, noise_sin_amplitudes_m=noise_sin_amplitudes_m,
-            noise_sin_frequencies_hz=noise_sin_frequencies_hz,
-            noise_cos_amplitudes_m=noise_cos_amplitudes_m,
-            noise_cos_frequencies_hz=noise_cos_frequencies_hz)}
-        sizes = {"noise_sin": min(len(noise_sin_amplitudes_m), len(noise_sin_frequencies_hz)),
-                 "noise_cos": min(len(noise_cos_amplitudes_m), len(noise_cos_frequencies_hz))}
-        self.noise_m = codegen.function("noise", ("t",), [ENCODER_NOISE], "noise",
-                                        constants=constants, sizes=sizes)
+        constants = {
+            **MATH,
+            **encoder_constants(
+                resolution_m=resolution_m,
+                noise_sin_amplitudes_m=noise_sin_amplitudes_m,
+                noise_sin_frequencies_hz=noise_sin_frequencies_hz,
+                noise_cos_amplitudes_m=noise_cos_amplitudes_m,
+                noise_cos_frequencies_hz=noise_cos_frequencies_hz,
+            ),
+        }
+        sizes = {
+            "noise_sin": min(len(noise_sin_amplitudes_m), len(noise_sin_frequencies_hz)),
+            "noise_cos": min(len(noise_cos_amplitudes_m), len(noise_cos_frequencies_hz)),
+        }
+        self.noise_m = codegen.function(
+            "noise", ("t",), [ENCODER_NOISE], "noise", constants=constants, sizes=sizes
+        )
         """t_s ↦ the noise added to the true position."""
-        self.measure = codegen.function("measure", ("x", "t"), [ENCODER_NOISE, ENCODER], "qm",
-                                        constants=constants, sizes=sizes)
+        self.measure = codegen.function(
+            "measure", ("x", "t"), [ENCODER_NOISE, ENCODER], "qm", constants=constants, sizes=sizes
+        )
         """(true position, t_s) ↦ the measured position."""

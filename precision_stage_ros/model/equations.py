@@ -44,15 +44,27 @@ PLANT = Block(
 )
 
 
-def plant_constants(*, mass_kg: float, damping_n_s_per_m: float, stiffness_n_per_m: float,
-                    coulomb_friction_n: float, friction_velocity_scale_m_per_s: float,
-                    ripple_pitch_m: float, ripple_sin_n: Sequence[float],
-                    ripple_cos_n: Sequence[float], disturbance_amplitude_n: float,
-                    disturbance_frequency_hz: float) -> dict[str, object]:
+def plant_constants(
+    *,
+    mass_kg: float,
+    damping_n_s_per_m: float,
+    stiffness_n_per_m: float,
+    coulomb_friction_n: float,
+    friction_velocity_scale_m_per_s: float,
+    ripple_pitch_m: float,
+    ripple_sin_n: Sequence[float],
+    ripple_cos_n: Sequence[float],
+    disturbance_amplitude_n: float,
+    disturbance_frequency_hz: float,
+) -> dict[str, object]:
     c: dict[str, object] = {
-        "mass": mass_kg, "damping": damping_n_s_per_m, "stiffness": stiffness_n_per_m,
-        "coulomb": coulomb_friction_n, "plant_velocity_scale": friction_velocity_scale_m_per_s,
-        "plant_pitch": ripple_pitch_m, "disturbance_amplitude": disturbance_amplitude_n,
+        "mass": mass_kg,
+        "damping": damping_n_s_per_m,
+        "stiffness": stiffness_n_per_m,
+        "coulomb": coulomb_friction_n,
+        "plant_velocity_scale": friction_velocity_scale_m_per_s,
+        "plant_pitch": ripple_pitch_m,
+        "disturbance_amplitude": disturbance_amplitude_n,
         "disturbance_w": TWO_PI * disturbance_frequency_hz,
     }
     for j, (a_s, a_c) in enumerate(zip(ripple_sin_n, ripple_cos_n), start=1):
@@ -65,8 +77,10 @@ def plant_constants(*, mass_kg: float, damping_n_s_per_m: float, stiffness_n_per
 ENCODER_NOISE = Block(
     "encoder noise",
     "n(t) = Σ_i a_i sin(2π f_i t) + Σ_i b_i cos(2π g_i t)",
-    ("noise = 0.0 + Σ⟨i in noise_sin: noise_sin_a_{i} * sin(noise_sin_w_{i} * t)⟩"
-     " + Σ⟨i in noise_cos: noise_cos_a_{i} * cos(noise_cos_w_{i} * t)⟩",),
+    (
+        "noise = 0.0 + Σ⟨i in noise_sin: noise_sin_a_{i} * sin(noise_sin_w_{i} * t)⟩"
+        " + Σ⟨i in noise_cos: noise_cos_a_{i} * cos(noise_cos_w_{i} * t)⟩",
+    ),
 )
 
 ENCODER = Block(
@@ -76,10 +90,14 @@ ENCODER = Block(
 )
 
 
-def encoder_constants(*, resolution_m: float, noise_sin_amplitudes_m: Sequence[float],
-                      noise_sin_frequencies_hz: Sequence[float],
-                      noise_cos_amplitudes_m: Sequence[float],
-                      noise_cos_frequencies_hz: Sequence[float]) -> dict[str, object]:
+def encoder_constants(
+    *,
+    resolution_m: float,
+    noise_sin_amplitudes_m: Sequence[float],
+    noise_sin_frequencies_hz: Sequence[float],
+    noise_cos_amplitudes_m: Sequence[float],
+    noise_cos_frequencies_hz: Sequence[float],
+) -> dict[str, object]:
     c: dict[str, object] = {"resolution": resolution_m}
     for i, (a, f) in enumerate(zip(noise_sin_amplitudes_m, noise_sin_frequencies_hz)):
         c.update({f"noise_sin_a_{i}": a, f"noise_sin_w_{i}": TWO_PI * f})
@@ -94,8 +112,7 @@ REFERENCE = Block(
     "reference",
     "q_d = Σ_i A_i sin(ω_i t), q̇_d = Σ_i A_i ω_i cos(ω_i t), q̈_d = Σ_i −A_i ω_i² sin(ω_i t)",
     (
-        "for i in reference: ref_sin_{i} = sin(ref_w_{i} * tc); "
-        "ref_cos_{i} = cos(ref_w_{i} * tc)",
+        "for i in reference: ref_sin_{i} = sin(ref_w_{i} * tc); ref_cos_{i} = cos(ref_w_{i} * tc)",
         "qd = Σ⟨i in reference: ref_a_{i} * ref_sin_{i}⟩",
         "vd = Σ⟨i in reference: ref_aw_{i} * ref_cos_{i}⟩",
         "ad = Σ⟨i in reference: ref_naw2_{i} * ref_sin_{i}⟩",
@@ -103,14 +120,16 @@ REFERENCE = Block(
 )
 
 
-def reference_constants(amplitudes_m: Sequence[float],
-                        frequencies_hz: Sequence[float]) -> dict[str, object]:
+def reference_constants(
+    amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]
+) -> dict[str, object]:
     c: dict[str, object] = {}
     for i, (a, f) in enumerate(zip(amplitudes_m, frequencies_hz)):
         w = TWO_PI * f
         # The products keep the reference program's order: a·w·cos and −a·w²·sin.
-        c.update({f"ref_w_{i}": w, f"ref_a_{i}": a, f"ref_aw_{i}": a * w,
-                  f"ref_naw2_{i}": -a * w**2})
+        c.update(
+            {f"ref_w_{i}": w, f"ref_a_{i}": a, f"ref_aw_{i}": a * w, f"ref_naw2_{i}": -a * w**2}
+        )
     return c
 
 
@@ -185,25 +204,41 @@ UPDATE = Block(
 )
 
 
-def controller_constants(*, dt_s: float, lambda_per_s: float, ks_n_s_per_m: float,
-                         force_limit_n: float, slew_rate_limit_n_per_s: float,
-                         adaptive: bool, velocity_filter_cutoff_hz: float,
-                         friction_velocity_scale_m_per_s: float, ripple_pitch_m: float,
-                         ripple_harmonics: int, adaptation_gains: Sequence[float],
-                         initial_estimates: Sequence[float], lower_bounds: Sequence[float],
-                         upper_bounds: Sequence[float],
-                         leakage_sigma_per_s: float) -> dict[str, object]:
+def controller_constants(
+    *,
+    dt_s: float,
+    lambda_per_s: float,
+    ks_n_s_per_m: float,
+    force_limit_n: float,
+    slew_rate_limit_n_per_s: float,
+    adaptive: bool,
+    velocity_filter_cutoff_hz: float,
+    friction_velocity_scale_m_per_s: float,
+    ripple_pitch_m: float,
+    ripple_harmonics: int,
+    adaptation_gains: Sequence[float],
+    initial_estimates: Sequence[float],
+    lower_bounds: Sequence[float],
+    upper_bounds: Sequence[float],
+    leakage_sigma_per_s: float,
+) -> dict[str, object]:
     c: dict[str, object] = {
-        "cdt": dt_s, "lam": lambda_per_s, "ks": ks_n_s_per_m, "limit": force_limit_n,
-        "max_step": slew_rate_limit_n_per_s * dt_s, "adaptive": adaptive,
+        "cdt": dt_s,
+        "lam": lambda_per_s,
+        "ks": ks_n_s_per_m,
+        "limit": force_limit_n,
+        "max_step": slew_rate_limit_n_per_s * dt_s,
+        "adaptive": adaptive,
         "alpha": smoothing_factor(velocity_filter_cutoff_hz, dt_s),
         "model_velocity_scale": friction_velocity_scale_m_per_s,
-        "model_pitch": ripple_pitch_m, "sigma": leakage_sigma_per_s,
+        "model_pitch": ripple_pitch_m,
+        "sigma": leakage_sigma_per_s,
     }
     for j in range(1, ripple_harmonics + 1):
         c[f"two_pi_j_{j}"] = TWO_PI * j
-    for i, (g, th0, lo, hi) in enumerate(zip(adaptation_gains, initial_estimates,
-                                             lower_bounds, upper_bounds)):
+    for i, (g, th0, lo, hi) in enumerate(
+        zip(adaptation_gains, initial_estimates, lower_bounds, upper_bounds)
+    ):
         c.update({f"neg_gain_{i}": -g, f"th0_{i}": th0, f"lo_{i}": lo, f"hi_{i}": hi})
     return c
 

@@ -17,17 +17,21 @@ from ..errors import ConfigError
 DEFAULT_SETTLING_TIME_S = 0.2
 
 
-def check_settling_time(settling_time_s: float, *, last_sample_s: float | None = None,
-                        source: str = "the run") -> None:
+def check_settling_time(
+    settling_time_s: float, *, last_sample_s: float | None = None, source: str = "the run"
+) -> None:
     """A settling time that leaves samples to measure: finite, >= 0 and, when
     ``last_sample_s`` is given, not after the last sample of ``source``."""
     if not math.isfinite(settling_time_s) or settling_time_s < 0.0:
-        raise ConfigError(f"settling time: value {settling_time_s!r} must be a finite "
-                          "number of seconds >= 0")
+        raise ConfigError(
+            f"settling time: value {settling_time_s!r} must be a finite number of seconds >= 0"
+        )
     if last_sample_s is not None and settling_time_s > last_sample_s:
-        raise ConfigError(f"settling time: value {settling_time_s:g} s is after the last "
-                          f"sample of {source} ({last_sample_s:g} s), so no sample is "
-                          "settled")
+        raise ConfigError(
+            f"settling time: value {settling_time_s:g} s is after the last "
+            f"sample of {source} ({last_sample_s:g} s), so no sample is "
+            "settled"
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,11 +52,14 @@ class TrackingMetrics:
         }
 
 
-def tracking_metrics(*, time_s: Sequence[float] | np.ndarray,
-                     error_m: Sequence[float] | np.ndarray,
-                     force_n: Sequence[float] | np.ndarray,
-                     saturated: Sequence[bool] | np.ndarray,
-                     settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> TrackingMetrics:
+def tracking_metrics(
+    *,
+    time_s: Sequence[float] | np.ndarray,
+    error_m: Sequence[float] | np.ndarray,
+    force_n: Sequence[float] | np.ndarray,
+    saturated: Sequence[bool] | np.ndarray,
+    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+) -> TrackingMetrics:
     t = np.asarray(time_s, dtype=float)
     e = np.asarray(error_m, dtype=float)
     u = np.asarray(force_n, dtype=float)
@@ -64,7 +71,7 @@ def tracking_metrics(*, time_s: Sequence[float] | np.ndarray,
     else:
         # Same expressions as the reference program, so numpy's pairwise
         # summation gives the same last digit.
-        rms = float(1.0e6 * np.sqrt(np.mean(settled ** 2)))
+        rms = float(1.0e6 * np.sqrt(np.mean(settled**2)))
         peak = float(1.0e6 * np.max(np.abs(settled)))
     return TrackingMetrics(
         rms_error_um=rms,

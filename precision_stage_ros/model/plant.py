@@ -21,14 +21,17 @@ def plant_sizes(params: StageParams) -> dict[str, int]:
 
 def stage_plant_constants(params: StageParams) -> dict[str, object]:
     return plant_constants(
-        mass_kg=params.mass_kg, damping_n_s_per_m=params.damping_n_s_per_m,
+        mass_kg=params.mass_kg,
+        damping_n_s_per_m=params.damping_n_s_per_m,
         stiffness_n_per_m=params.stiffness_n_per_m,
         coulomb_friction_n=params.coulomb_friction_n,
         friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s,
-        ripple_pitch_m=params.ripple_pitch_m, ripple_sin_n=params.ripple_sin_n,
+        ripple_pitch_m=params.ripple_pitch_m,
+        ripple_sin_n=params.ripple_sin_n,
         ripple_cos_n=params.ripple_cos_n,
         disturbance_amplitude_n=params.disturbance_amplitude_n,
-        disturbance_frequency_hz=params.disturbance_frequency_hz)
+        disturbance_frequency_hz=params.disturbance_frequency_hz,
+    )
 
 
 class Plant:
@@ -39,8 +42,13 @@ class Plant:
         self.position_m = params.initial_position_m
         self.velocity_m_per_s = params.initial_velocity_m_per_s
         self._step = codegen.function(
-            "plant_step", ("x", "v", "u", "t", "dt"), [PLANT], "x, v",
-            constants={**MATH, **stage_plant_constants(params)}, sizes=plant_sizes(params))
+            "plant_step",
+            ("x", "v", "u", "t", "dt"),
+            [PLANT],
+            "x, v",
+            constants={**MATH, **stage_plant_constants(params)},
+            sizes=plant_sizes(params),
+        )
 
     @property
     def state(self) -> PlantState:
@@ -49,4 +57,5 @@ class Plant:
     def step(self, force_n: float, t_s: float, dt_s: float) -> None:
         """Apply ``force_n`` over [t, t + dt)."""
         self.position_m, self.velocity_m_per_s = self._step(
-            self.position_m, self.velocity_m_per_s, force_n, t_s, dt_s)
+            self.position_m, self.velocity_m_per_s, force_n, t_s, dt_s
+        )

@@ -16,15 +16,20 @@ class ReferenceSample(NamedTuple):
     acceleration_m_per_s2: float
 
 
-def reference_function(amplitudes_m: Sequence[float],
-                       frequencies_hz: Sequence[float]) -> Callable[..., Any]:
+def reference_function(
+    amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]
+) -> Callable[..., Any]:
     """t_s ↦ (q_d, q̇_d, q̈_d)."""
     if len(amplitudes_m) != len(frequencies_hz):
         raise ValueError("amplitudes_m and frequencies_hz differ in length")
-    return codegen.function("reference", ("tc",), [REFERENCE], "qd, vd, ad",
-                            constants={**MATH, **reference_constants(amplitudes_m,
-                                                                     frequencies_hz)},
-                            sizes={"reference": len(amplitudes_m)})
+    return codegen.function(
+        "reference",
+        ("tc",),
+        [REFERENCE],
+        "qd, vd, ad",
+        constants={**MATH, **reference_constants(amplitudes_m, frequencies_hz)},
+        sizes={"reference": len(amplitudes_m)},
+    )
 
 
 class MultisineReference:

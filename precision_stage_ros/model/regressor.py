@@ -15,15 +15,26 @@ def regressor_size(ripple_harmonics: int) -> int:
 class Regressor:
     __slots__ = ("evaluate",)
 
-    def __init__(self, *, ripple_harmonics: int, ripple_pitch_m: float,
-                 friction_velocity_scale_m_per_s: float):
+    def __init__(
+        self,
+        *,
+        ripple_harmonics: int,
+        ripple_pitch_m: float,
+        friction_velocity_scale_m_per_s: float,
+    ):
         constants: dict[str, object] = {
-            **MATH, "model_pitch": ripple_pitch_m,
+            **MATH,
+            "model_pitch": ripple_pitch_m,
             "model_velocity_scale": friction_velocity_scale_m_per_s,
-            **{f"two_pi_j_{j}": TWO_PI * j for j in range(1, ripple_harmonics + 1)}}
-        sizes = {"harmonics": ripple_harmonics,
-                 "estimates": regressor_size(ripple_harmonics)}
+            **{f"two_pi_j_{j}": TWO_PI * j for j in range(1, ripple_harmonics + 1)},
+        }
+        sizes = {"harmonics": ripple_harmonics, "estimates": regressor_size(ripple_harmonics)}
         self.evaluate = codegen.function(
-            "regressor", ("qr_dd", "qr_d", "qm", "vhat"), [REGRESSOR],
-            "[List⟨i in estimates: y_{i}⟩]", constants=constants, sizes=sizes)
+            "regressor",
+            ("qr_dd", "qr_d", "qm", "vhat"),
+            [REGRESSOR],
+            "[List⟨i in estimates: y_{i}⟩]",
+            constants=constants,
+            sizes=sizes,
+        )
         """(q̈_r, q̇_r, q_m, v̂) ↦ Y as a list."""

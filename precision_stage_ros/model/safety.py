@@ -45,8 +45,17 @@ class SupervisedOutput(NamedTuple):
 
 
 class SupervisedController:
-    __slots__ = ("controller", "fault_count", "consecutive_faults", "latched",
-                 "latch_reason", "_last_k", "_last_position", "_ramp_from_k", "_ramp_pending")
+    __slots__ = (
+        "controller",
+        "fault_count",
+        "consecutive_faults",
+        "latched",
+        "latch_reason",
+        "_last_k",
+        "_last_position",
+        "_ramp_from_k",
+        "_ramp_pending",
+    )
 
     def __init__(self, params: ControllerParams):
         self.controller = AdaptiveController(params)
@@ -106,8 +115,10 @@ class SupervisedController:
                 return Fault.DUPLICATE_SAMPLE
             if k < self._last_k:
                 return Fault.OUT_OF_ORDER_SAMPLE
-        if self._last_position is not None and \
-                abs(q - self._last_position) > self.params.max_position_jump_m:
+        if (
+            self._last_position is not None
+            and abs(q - self._last_position) > self.params.max_position_jump_m
+        ):
             return Fault.POSITION_JUMP
         return Fault.NONE
 

@@ -26,8 +26,13 @@ class VelocityFilter:
         self.alpha = smoothing_factor(cutoff_hz, dt_s)
         self.dt_s = dt_s
         self._step = codegen.function(
-            "velocity_filter", ("vhat", "previous_qm", "qm"), [VELOCITY_FILTER], "vhat",
-            constants={"alpha": self.alpha, "cdt": dt_s}, sizes={})
+            "velocity_filter",
+            ("vhat", "previous_qm", "qm"),
+            [VELOCITY_FILTER],
+            "vhat",
+            constants={"alpha": self.alpha, "cdt": dt_s},
+            sizes={},
+        )
 
     def reprime(self) -> None:
         """Forget the past: the next sample starts from zero velocity.

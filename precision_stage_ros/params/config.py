@@ -76,8 +76,10 @@ def read_params_document(path: str | Path) -> dict[Any, Any]:
     except FileNotFoundError:
         raise ConfigError(f"params file {str(path)!r} does not exist") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"params file {str(path)!r} is not UTF-8 text (byte "
-                          f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
+        raise ConfigError(
+            f"params file {str(path)!r} is not UTF-8 text (byte "
+            f"0x{exc.object[exc.start]:02x} at offset {exc.start})"
+        ) from None
     except OSError as exc:
         raise ConfigError(f"params file {str(path)!r} cannot be read: {exc.strerror}") from None
     try:
@@ -87,12 +89,15 @@ def read_params_document(path: str | Path) -> dict[Any, Any]:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(
-            f"params file {str(path)!r} is not valid YAML{where}: {problem}") from None
+            f"params file {str(path)!r} is not valid YAML{where}: {problem}"
+        ) from None
     if document is None:
         document = {}
     if not isinstance(document, dict):
-        raise ConfigError(f"params file {str(path)!r}: expected a mapping of node names, "
-                          f"got {type(document).__name__}")
+        raise ConfigError(
+            f"params file {str(path)!r}: expected a mapping of node names, "
+            f"got {type(document).__name__}"
+        )
     return document
 
 
@@ -110,17 +115,26 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
             if namespace not in ("/**", "/*"):
                 namespaces.setdefault(namespace or "/", str(key))
         if node != "/**" and node not in KNOWN_NODES:
-            raise ConfigError(f"params file {str(path)!r}: unknown node {key!r} "
-                              f"(expected one of {', '.join(KNOWN_NODES)}, in any namespace, "
-                              "or /**)")
+            raise ConfigError(
+                f"params file {str(path)!r}: unknown node {key!r} "
+                f"(expected one of {', '.join(KNOWN_NODES)}, in any namespace, "
+                "or /**)"
+            )
         if len(namespaces) > 1:
-            raise ConfigError(f"params file {str(path)!r}: nodes in several namespaces "
-                              f"({', '.join(repr(k) for k in namespaces.values())}); "
-                              "one scenario has one stage")
-        if not isinstance(section, dict) or set(section) != {"ros__parameters"} or \
-                not isinstance(section["ros__parameters"], dict):
-            raise ConfigError(f"params file {str(path)!r}: node {key!r} must hold exactly "
-                              "one 'ros__parameters' mapping")
+            raise ConfigError(
+                f"params file {str(path)!r}: nodes in several namespaces "
+                f"({', '.join(repr(k) for k in namespaces.values())}); "
+                "one scenario has one stage"
+            )
+        if (
+            not isinstance(section, dict)
+            or set(section) != {"ros__parameters"}
+            or not isinstance(section["ros__parameters"], dict)
+        ):
+            raise ConfigError(
+                f"params file {str(path)!r}: node {key!r} must hold exactly "
+                "one 'ros__parameters' mapping"
+            )
         target = wildcard if node == "/**" else per_node[node]
         target.update(section["ros__parameters"])
     for node in KNOWN_NODES:
@@ -128,8 +142,9 @@ def read_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
     return per_node
 
 
-def load_scenario(path: str | Path | None = None, *,
-                  overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Scenario:
+def load_scenario(
+    path: str | Path | None = None, *, overrides: Mapping[str, Mapping[str, Any]] | None = None
+) -> Scenario:
     """The scenario in ``path`` (default: the bundled benchmark), plus overrides."""
     source = Path(path) if path is not None else default_params_file()
     per_node = read_params_file(source)

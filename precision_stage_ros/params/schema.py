@@ -70,10 +70,10 @@ class ParamSpec:
         """Return ``value`` coerced to this parameter's type, or raise ConfigError."""
         coerced = _coerce(self, value)
         values: Sequence[object]
-        if self.type in (ParamType.DOUBLE_ARRAY, ParamType.STRING_ARRAY) and \
-                len(coerced) > MAX_ARRAY_ELEMENTS:  # type: ignore[arg-type]
-            raise ConfigError(f"{self.name}: {len(coerced)} elements; "  # type: ignore[arg-type]
-                              f"at most {MAX_ARRAY_ELEMENTS} are allowed")
+        if isinstance(coerced, tuple) and len(coerced) > MAX_ARRAY_ELEMENTS:
+            raise ConfigError(
+                f"{self.name}: {len(coerced)} elements; at most {MAX_ARRAY_ELEMENTS} are allowed"
+            )
         if self.type is ParamType.DOUBLE_ARRAY:
             values = coerced  # type: ignore[assignment]
         elif self.type in (ParamType.DOUBLE, ParamType.INTEGER):
@@ -85,15 +85,14 @@ class ParamSpec:
             if not math.isfinite(item):
                 raise ConfigError(f"{self.name}: value {value!r} is not finite")
             if self.minimum is not None and (
-                    item < self.minimum or (self.min_exclusive and item == self.minimum)):
-                    relation = ">" if self.min_exclusive else ">="
-                    raise ConfigError(
-                        f"{self.name}: value {_show(value)} must be {relation} {self.minimum:g}"
-                    )
-            if self.maximum is not None and item > self.maximum:
+                item < self.minimum or (self.min_exclusive and item == self.minimum)
+            ):
+                relation = ">" if self.min_exclusive else ">="
                 raise ConfigError(
-                    f"{self.name}: value {_show(value)} must be <= {self.maximum:g}"
+                    f"{self.name}: value {_show(value)} must be {relation} {self.minimum:g}"
                 )
+            if self.maximum is not None and item > self.maximum:
+                raise ConfigError(f"{self.name}: value {_show(value)} must be <= {self.maximum:g}")
         if self.choices and coerced not in self.choices:
             raise ConfigError(
                 f"{self.name}: value {value!r} is not one of {', '.join(self.choices)}"
@@ -127,8 +126,11 @@ def _coerce(spec: ParamSpec, value: object) -> ParamValue:
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
         ):
             return tuple(float(v) for v in value)
-    elif kind is ParamType.STRING_ARRAY and isinstance(value, (list, tuple)) and all(
-            isinstance(v, str) for v in value):
+    elif (
+        kind is ParamType.STRING_ARRAY
+        and isinstance(value, (list, tuple))
+        and all(isinstance(v, str) for v in value)
+    ):
         return tuple(value)
     raise ConfigError(
         f"{spec.name}: value {_show(value)} has the wrong type, expected {kind.value}"
@@ -137,188 +139,502 @@ def _coerce(spec: ParamSpec, value: object) -> ParamValue:
 
 def _d(name: str, default: float, unit: str, description: str, **kw: object) -> ParamSpec:
     return ParamSpec(
-        name=name, type=ParamType.DOUBLE, default=float(default), unit=unit,
-        description=description, **kw,  # type: ignore[arg-type]
+        name=name,
+        type=ParamType.DOUBLE,
+        default=float(default),
+        unit=unit,
+        description=description,
+        **kw,  # type: ignore[arg-type]
     )
 
 
-def _a(name: str, default: Sequence[float], unit: str, description: str,
-       **kw: object) -> ParamSpec:
+def _a(name: str, default: Sequence[float], unit: str, description: str, **kw: object) -> ParamSpec:
     return ParamSpec(
-        name=name, type=ParamType.DOUBLE_ARRAY, default=tuple(float(v) for v in default),
-        unit=unit, description=description, **kw,  # type: ignore[arg-type]
+        name=name,
+        type=ParamType.DOUBLE_ARRAY,
+        default=tuple(float(v) for v in default),
+        unit=unit,
+        description=description,
+        **kw,  # type: ignore[arg-type]
     )
 
 
 # The same in the stage and the controller: each waits for its readers at start.
-SUBSCRIBER_TIMEOUT = _d("subscriber_timeout_s", 60.0, "s", "How long to wait for subscribers "
-                        "before giving up (exit code 1).", read_only=True, minimum=0.0,
-                        core=False)
+SUBSCRIBER_TIMEOUT = _d(
+    "subscriber_timeout_s",
+    60.0,
+    "s",
+    "How long to wait for subscribers before giving up (exit code 1).",
+    read_only=True,
+    minimum=0.0,
+    core=False,
+)
 # The same in all three nodes: how long a peer may be gone mid-run.
-PEER_TIMEOUT = _d("peer_timeout_s", 5.0, "s (wall clock)", "Mid-run, how long a peer may be "
-                  "silent or gone before this node ends the run and leaves with exit code 1: "
-                  "the controller and the logger when no encoder sample has come, the stage "
-                  "when no command has come or the logger has left the graph; the logger "
-                  "then marks the log as cut short. Keep it above the stage's "
-                  "command_timeout_s.", read_only=True, minimum=0.0, min_exclusive=True,
-                  core=False)
+PEER_TIMEOUT = _d(
+    "peer_timeout_s",
+    5.0,
+    "s (wall clock)",
+    "Mid-run, how long a peer may be "
+    "silent or gone before this node ends the run and leaves with exit code 1: "
+    "the controller and the logger when no encoder sample has come, the stage "
+    "when no command has come or the logger has left the graph; the logger "
+    "then marks the log as cut short. Keep it above the stage's "
+    "command_timeout_s.",
+    read_only=True,
+    minimum=0.0,
+    min_exclusive=True,
+    core=False,
+)
 
 # --- the stage (plant, encoder, disturbance, run length) ---------------------
 
 STAGE_SCHEMA: tuple[ParamSpec, ...] = (
-    _d("sample_rate_hz", 10_000.0, "Hz", "Closed-loop sample rate (simulated time).",
-       read_only=True, minimum=0.0, min_exclusive=True),
-    _d("duration_s", 2.0, "s", "Length of the run in simulated time.",
-       read_only=True, minimum=0.0, min_exclusive=True),
-    _d("mass_kg", 0.65, "kg", "True moving mass m.", read_only=True,
-       minimum=0.0, min_exclusive=True),
-    _d("damping_n_s_per_m", 18.0, "N·s/m", "True viscous damping b.", read_only=True,
-       minimum=0.0),
+    _d(
+        "sample_rate_hz",
+        10_000.0,
+        "Hz",
+        "Closed-loop sample rate (simulated time).",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "duration_s",
+        2.0,
+        "s",
+        "Length of the run in simulated time.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "mass_kg",
+        0.65,
+        "kg",
+        "True moving mass m.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d("damping_n_s_per_m", 18.0, "N·s/m", "True viscous damping b.", read_only=True, minimum=0.0),
     _d("stiffness_n_per_m", 250.0, "N/m", "True stiffness k.", read_only=True),
-    _d("coulomb_friction_n", 0.55, "N", "True smooth Coulomb friction f_c.",
-       read_only=True, minimum=0.0),
-    _d("friction_velocity_scale_m_per_s", 2.0e-4, "m/s",
-       "Velocity scale v_s of the friction's tanh(v/v_s).", read_only=True,
-       minimum=0.0, min_exclusive=True),
-    _d("ripple_pitch_m", 5.0e-3, "m", "Spatial pitch p of the force ripple.",
-       read_only=True, minimum=0.0, min_exclusive=True),
-    _a("ripple_sin_n", (0.32,), "N",
-       "True ripple sine coefficients, one per harmonic j: a_s,j sin(2πjx/p).",
-       read_only=True),
-    _a("ripple_cos_n", (-0.20,), "N",
-       "True ripple cosine coefficients, one per harmonic j: a_c,j cos(2πjx/p).",
-       read_only=True),
-    _d("disturbance_amplitude_n", 0.04, "N", "Amplitude of the external disturbance d(t).",
-       read_only=True),
-    _d("disturbance_frequency_hz", 73.0, "Hz", "Frequency of the external disturbance.",
-       read_only=True, minimum=0.0),
-    _d("encoder_resolution_m", 1.0e-8, "m", "Encoder quantisation step.", read_only=True,
-       minimum=0.0, min_exclusive=True),
-    _a("noise_sin_amplitudes_m", (4.0e-9,), "m",
-       "Deterministic sensor noise: amplitudes of its sine terms.", read_only=True),
-    _a("noise_sin_frequencies_hz", (997.0,), "Hz",
-       "Deterministic sensor noise: frequencies of its sine terms.", read_only=True),
-    _a("noise_cos_amplitudes_m", (2.0e-9,), "m",
-       "Deterministic sensor noise: amplitudes of its cosine terms.", read_only=True),
-    _a("noise_cos_frequencies_hz", (619.0,), "Hz",
-       "Deterministic sensor noise: frequencies of its cosine terms.", read_only=True),
+    _d(
+        "coulomb_friction_n",
+        0.55,
+        "N",
+        "True smooth Coulomb friction f_c.",
+        read_only=True,
+        minimum=0.0,
+    ),
+    _d(
+        "friction_velocity_scale_m_per_s",
+        2.0e-4,
+        "m/s",
+        "Velocity scale v_s of the friction's tanh(v/v_s).",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "ripple_pitch_m",
+        5.0e-3,
+        "m",
+        "Spatial pitch p of the force ripple.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _a(
+        "ripple_sin_n",
+        (0.32,),
+        "N",
+        "True ripple sine coefficients, one per harmonic j: a_s,j sin(2πjx/p).",
+        read_only=True,
+    ),
+    _a(
+        "ripple_cos_n",
+        (-0.20,),
+        "N",
+        "True ripple cosine coefficients, one per harmonic j: a_c,j cos(2πjx/p).",
+        read_only=True,
+    ),
+    _d(
+        "disturbance_amplitude_n",
+        0.04,
+        "N",
+        "Amplitude of the external disturbance d(t).",
+        read_only=True,
+    ),
+    _d(
+        "disturbance_frequency_hz",
+        73.0,
+        "Hz",
+        "Frequency of the external disturbance.",
+        read_only=True,
+        minimum=0.0,
+    ),
+    _d(
+        "encoder_resolution_m",
+        1.0e-8,
+        "m",
+        "Encoder quantisation step.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _a(
+        "noise_sin_amplitudes_m",
+        (4.0e-9,),
+        "m",
+        "Deterministic sensor noise: amplitudes of its sine terms.",
+        read_only=True,
+    ),
+    _a(
+        "noise_sin_frequencies_hz",
+        (997.0,),
+        "Hz",
+        "Deterministic sensor noise: frequencies of its sine terms.",
+        read_only=True,
+    ),
+    _a(
+        "noise_cos_amplitudes_m",
+        (2.0e-9,),
+        "m",
+        "Deterministic sensor noise: amplitudes of its cosine terms.",
+        read_only=True,
+    ),
+    _a(
+        "noise_cos_frequencies_hz",
+        (619.0,),
+        "Hz",
+        "Deterministic sensor noise: frequencies of its cosine terms.",
+        read_only=True,
+    ),
     _d("initial_position_m", 0.0, "m", "True position at t = 0.", read_only=True),
     _d("initial_velocity_m_per_s", 0.0, "m/s", "True velocity at t = 0.", read_only=True),
     # Node plumbing (the lock-step protocol), not used by the ROS-free core.
-    ParamSpec(name="wait_for_subscribers", type=ParamType.BOOL, default=True, unit="",
-              description="Start only when the controller and logger are subscribed, so "
-              "that no sample is lost.", read_only=True, core=False),
-    ParamSpec(name="encoder_subscribers", type=ParamType.INTEGER, default=2, unit="",
-              description="Subscribers stage/encoder must have before the run starts "
-              "(controller + logger).", read_only=True, minimum=0, core=False),
-    ParamSpec(name="state_subscribers", type=ParamType.INTEGER, default=1, unit="",
-              description="Subscribers stage/state and /clock must have before the run "
-              "starts (logger).", read_only=True, minimum=0, core=False),
+    ParamSpec(
+        name="wait_for_subscribers",
+        type=ParamType.BOOL,
+        default=True,
+        unit="",
+        description="Start only when the controller and logger are subscribed, so "
+        "that no sample is lost.",
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="encoder_subscribers",
+        type=ParamType.INTEGER,
+        default=2,
+        unit="",
+        description="Subscribers stage/encoder must have before the run starts "
+        "(controller + logger).",
+        read_only=True,
+        minimum=0,
+        core=False,
+    ),
+    ParamSpec(
+        name="state_subscribers",
+        type=ParamType.INTEGER,
+        default=1,
+        unit="",
+        description="Subscribers stage/state and /clock must have before the run starts (logger).",
+        read_only=True,
+        minimum=0,
+        core=False,
+    ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
-    _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
-       "controller and logger to leave before leaving anyway.", read_only=True, minimum=0.0,
-       core=False),
-    _d("command_timeout_s", 1.0, "s (wall clock)", "Wait for the command of each sample; "
-       "past it the stage applies 0 N and counts a missed sample.", minimum=0.0,
-       min_exclusive=True, core=False),
-    ParamSpec(name="max_logger_lag_samples", type=ParamType.INTEGER, default=10_000,
-              unit="samples", description="Back-pressure: when the logger has recorded this "
-              "many samples fewer than were sent, the stage holds (announcing it on "
-              "stage/paused) until it is back within half of it; the data topics keep 20 000, "
-              "so nothing is lost. 0: never hold.", read_only=True, minimum=0, core=False),
+    _d(
+        "finish_timeout_s",
+        15.0,
+        "s (wall clock)",
+        "At the end, how long to wait for the "
+        "controller and logger to leave before leaving anyway.",
+        read_only=True,
+        minimum=0.0,
+        core=False,
+    ),
+    _d(
+        "command_timeout_s",
+        1.0,
+        "s (wall clock)",
+        "Wait for the command of each sample; "
+        "past it the stage applies 0 N and counts a missed sample.",
+        minimum=0.0,
+        min_exclusive=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="max_logger_lag_samples",
+        type=ParamType.INTEGER,
+        default=10_000,
+        unit="samples",
+        description="Back-pressure: when the logger has recorded this "
+        "many samples fewer than were sent, the stage holds (announcing it on "
+        "stage/paused) until it is back within half of it; the data topics keep 20 000, "
+        "so nothing is lost. 0: never hold.",
+        read_only=True,
+        minimum=0,
+        core=False,
+    ),
 )
 
 # --- the controller ------------------------------------------------------------
 
 CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
-    ParamSpec(name="mode", type=ParamType.STRING, default="adaptive", unit="",
-              description="`adaptive` (Slotine–Li update) or `fixed` (θ̂ = θ₀ always).",
-              choices=("adaptive", "fixed")),
-    _d("sample_rate_hz", 10_000.0, "Hz",
-       "Sample rate the controller assumes; must equal the stage's.",
-       read_only=True, minimum=0.0, min_exclusive=True),
-    ParamSpec(name="ripple_harmonics", type=ParamType.INTEGER, default=1, unit="",
-              description="Number N_h of ripple harmonics in the regressor (4 + 2·N_h terms).",
-              read_only=True, minimum=0, maximum=(MAX_ARRAY_ELEMENTS - 4) // 2),
-    _d("lambda_per_s", 300.0, "1/s", "Filtered-error bandwidth λ in s = ė + λe.",
-       minimum=0.0),
+    ParamSpec(
+        name="mode",
+        type=ParamType.STRING,
+        default="adaptive",
+        unit="",
+        description="`adaptive` (Slotine–Li update) or `fixed` (θ̂ = θ₀ always).",
+        choices=("adaptive", "fixed"),
+    ),
+    _d(
+        "sample_rate_hz",
+        10_000.0,
+        "Hz",
+        "Sample rate the controller assumes; must equal the stage's.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    ParamSpec(
+        name="ripple_harmonics",
+        type=ParamType.INTEGER,
+        default=1,
+        unit="",
+        description="Number N_h of ripple harmonics in the regressor (4 + 2·N_h terms).",
+        read_only=True,
+        minimum=0,
+        maximum=(MAX_ARRAY_ELEMENTS - 4) // 2,
+    ),
+    _d("lambda_per_s", 300.0, "1/s", "Filtered-error bandwidth λ in s = ė + λe.", minimum=0.0),
     _d("ks_n_s_per_m", 55.0, "N·s/m", "Damping feedback gain k_s on s.", minimum=0.0),
-    _a("adaptation_gains", (2.0e2, 5.0e3, 5.0e2, 2.0e3, 4.0e2, 4.0e2), "per estimate",
-       "Diagonal of Γ, one per estimate (4 + 2·N_h).", minimum=0.0),
+    _a(
+        "adaptation_gains",
+        (2.0e2, 5.0e3, 5.0e2, 2.0e3, 4.0e2, 4.0e2),
+        "per estimate",
+        "Diagonal of Γ, one per estimate (4 + 2·N_h).",
+        minimum=0.0,
+    ),
     _d("leakage_sigma_per_s", 0.05, "1/s", "σ-leakage pulling θ̂ toward θ₀.", minimum=0.0),
-    _d("force_limit_n", 25.0, "N", "Actuator force limit; adaptation freezes beyond it.",
-       minimum=0.0, min_exclusive=True),
-    _d("velocity_filter_cutoff_hz", 400.0, "Hz",
-       "Cut-off of the first-order low-pass on the differentiated encoder.",
-       read_only=True, minimum=0.0, min_exclusive=True),
-    _d("friction_velocity_scale_m_per_s", 2.0e-4, "m/s",
-       "Velocity scale v_s of the friction regressor tanh(v̂/v_s).", read_only=True,
-       minimum=0.0, min_exclusive=True),
-    _d("ripple_pitch_m", 5.0e-3, "m", "Ripple pitch p used by the regressor.",
-       read_only=True, minimum=0.0, min_exclusive=True),
-    _a("initial_estimates", (0.45, 10.0, 180.0, 0.20, 0.0, 0.0), "SI per estimate",
-       "θ₀: initial and nominal estimates [m, b, k, f_c, a_s,1, a_c,1, ...]."),
-    _a("lower_bounds", (0.20, 0.0, 50.0, 0.0, -1.0, -1.0), "SI per estimate",
-       "Projection lower bounds on θ̂."),
-    _a("upper_bounds", (1.20, 50.0, 500.0, 1.5, 1.0, 1.0), "SI per estimate",
-       "Projection upper bounds on θ̂."),
-    _d("slew_rate_limit_n_per_s", 1.0e6, "N/s", "Largest rate of change of u between "
-       "samples (on top of the force limit); adaptation freezes while it binds.",
-       minimum=0.0, min_exclusive=True),
-    _d("max_position_jump_m", 1.0e-3, "m", "Plausibility bound: an encoder sample further "
-       "than this from the previous one is rejected as a fault.", minimum=0.0,
-       min_exclusive=True),
-    _d("safe_force_n", 0.0, "N", "Force held while a sample is rejected or a fault is "
-       "latched; |safe_force_n| must not exceed force_limit_n."),
-    _d("resume_ramp_s", 0.01, "s", "Soft start: a controller that starts mid-run, or "
-       "resumes after a fault reset, ramps its force in over this time (adaptation frozen).",
-       minimum=0.0),
-    ParamSpec(name="fault_latch_count", type=ParamType.INTEGER, default=10, unit="samples",
-              description="Consecutive faults that latch the fault state (safe force until "
-              "controller/reset_fault).", minimum=1),
-    _a("reference_amplitudes_m", (4.0e-4, 1.5e-4), "m",
-       "Multisine reference: amplitude of each sine component."),
-    _a("reference_frequencies_hz", (2.0, 5.0), "Hz",
-       "Multisine reference: frequency of each sine component.", read_only=True,
-       minimum=0.0),
+    _d(
+        "force_limit_n",
+        25.0,
+        "N",
+        "Actuator force limit; adaptation freezes beyond it.",
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "velocity_filter_cutoff_hz",
+        400.0,
+        "Hz",
+        "Cut-off of the first-order low-pass on the differentiated encoder.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "friction_velocity_scale_m_per_s",
+        2.0e-4,
+        "m/s",
+        "Velocity scale v_s of the friction regressor tanh(v̂/v_s).",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "ripple_pitch_m",
+        5.0e-3,
+        "m",
+        "Ripple pitch p used by the regressor.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _a(
+        "initial_estimates",
+        (0.45, 10.0, 180.0, 0.20, 0.0, 0.0),
+        "SI per estimate",
+        "θ₀: initial and nominal estimates [m, b, k, f_c, a_s,1, a_c,1, ...].",
+    ),
+    _a(
+        "lower_bounds",
+        (0.20, 0.0, 50.0, 0.0, -1.0, -1.0),
+        "SI per estimate",
+        "Projection lower bounds on θ̂.",
+    ),
+    _a(
+        "upper_bounds",
+        (1.20, 50.0, 500.0, 1.5, 1.0, 1.0),
+        "SI per estimate",
+        "Projection upper bounds on θ̂.",
+    ),
+    _d(
+        "slew_rate_limit_n_per_s",
+        1.0e6,
+        "N/s",
+        "Largest rate of change of u between "
+        "samples (on top of the force limit); adaptation freezes while it binds.",
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "max_position_jump_m",
+        1.0e-3,
+        "m",
+        "Plausibility bound: an encoder sample further "
+        "than this from the previous one is rejected as a fault.",
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "safe_force_n",
+        0.0,
+        "N",
+        "Force held while a sample is rejected or a fault is "
+        "latched; |safe_force_n| must not exceed force_limit_n.",
+    ),
+    _d(
+        "resume_ramp_s",
+        0.01,
+        "s",
+        "Soft start: a controller that starts mid-run, or "
+        "resumes after a fault reset, ramps its force in over this time (adaptation frozen).",
+        minimum=0.0,
+    ),
+    ParamSpec(
+        name="fault_latch_count",
+        type=ParamType.INTEGER,
+        default=10,
+        unit="samples",
+        description="Consecutive faults that latch the fault state (safe force until "
+        "controller/reset_fault).",
+        minimum=1,
+    ),
+    _a(
+        "reference_amplitudes_m",
+        (4.0e-4, 1.5e-4),
+        "m",
+        "Multisine reference: amplitude of each sine component.",
+    ),
+    _a(
+        "reference_frequencies_hz",
+        (2.0, 5.0),
+        "Hz",
+        "Multisine reference: frequency of each sine component.",
+        read_only=True,
+        minimum=0.0,
+    ),
     # Node plumbing, not used by the ROS-free core.
-    ParamSpec(name="wait_for_subscribers", type=ParamType.BOOL, default=True, unit="",
-              description="Subscribe to the encoder only once the command and telemetry "
-              "topics have their subscribers, so that no answer is lost.", read_only=True,
-              core=False),
-    ParamSpec(name="command_subscribers", type=ParamType.INTEGER, default=2, unit="",
-              description="Subscribers controller/command must have first (stage + logger).",
-              read_only=True, minimum=0, core=False),
-    ParamSpec(name="telemetry_subscribers", type=ParamType.INTEGER, default=1, unit="",
-              description="Subscribers controller/estimates and controller/status must have "
-              "first (logger).", read_only=True, minimum=0, core=False),
+    ParamSpec(
+        name="wait_for_subscribers",
+        type=ParamType.BOOL,
+        default=True,
+        unit="",
+        description="Subscribe to the encoder only once the command and telemetry "
+        "topics have their subscribers, so that no answer is lost.",
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="command_subscribers",
+        type=ParamType.INTEGER,
+        default=2,
+        unit="",
+        description="Subscribers controller/command must have first (stage + logger).",
+        read_only=True,
+        minimum=0,
+        core=False,
+    ),
+    ParamSpec(
+        name="telemetry_subscribers",
+        type=ParamType.INTEGER,
+        default=1,
+        unit="",
+        description="Subscribers controller/estimates and controller/status must have "
+        "first (logger).",
+        read_only=True,
+        minimum=0,
+        core=False,
+    ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
-    _d("finish_timeout_s", 15.0, "s (wall clock)", "At the end, how long to wait for the "
-       "logger to leave before leaving anyway.", read_only=True, minimum=0.0, core=False),
-    _d("encoder_timeout_s", 1.0, "s (wall clock)", "Watchdog: once samples flow, a gap this "
-       "long latches a fault.", minimum=0.0, min_exclusive=True, core=False),
+    _d(
+        "finish_timeout_s",
+        15.0,
+        "s (wall clock)",
+        "At the end, how long to wait for the logger to leave before leaving anyway.",
+        read_only=True,
+        minimum=0.0,
+        core=False,
+    ),
+    _d(
+        "encoder_timeout_s",
+        1.0,
+        "s (wall clock)",
+        "Watchdog: once samples flow, a gap this long latches a fault.",
+        minimum=0.0,
+        min_exclusive=True,
+        core=False,
+    ),
 )
 
 # --- the logger ----------------------------------------------------------------
 
 LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
-    ParamSpec(name="output_path", type=ParamType.STRING, default="run.mcap", unit="",
-              description="The MCAP file to write; its directory must exist.", read_only=True,
-              core=False),
-    ParamSpec(name="overwrite", type=ParamType.BOOL, default=False, unit="",
-              description="Replace an existing file at output_path; otherwise the logger "
-              "refuses to start, so that a recording is never lost to the next one.",
-              read_only=True, core=False),
-    ParamSpec(name="compression", type=ParamType.STRING, default="zstd", unit="",
-              description="Chunk compression.", read_only=True,
-              choices=("zstd", "lz4", "none"), core=False),
-    ParamSpec(name="chunk_size_bytes", type=ParamType.INTEGER, default=1_048_576,
-              unit="bytes", description="Target size of an MCAP chunk.", read_only=True,
-              minimum=1024, core=False),
-    _d("drain_timeout_s", 10.0, "s", "After the stage's end-of-run marker, how long to wait "
-       "for the remaining messages.", read_only=True, minimum=0.0, core=False),
+    ParamSpec(
+        name="output_path",
+        type=ParamType.STRING,
+        default="run.mcap",
+        unit="",
+        description="The MCAP file to write; its directory must exist.",
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="overwrite",
+        type=ParamType.BOOL,
+        default=False,
+        unit="",
+        description="Replace an existing file at output_path; otherwise the logger "
+        "refuses to start, so that a recording is never lost to the next one.",
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="compression",
+        type=ParamType.STRING,
+        default="zstd",
+        unit="",
+        description="Chunk compression.",
+        read_only=True,
+        choices=("zstd", "lz4", "none"),
+        core=False,
+    ),
+    ParamSpec(
+        name="chunk_size_bytes",
+        type=ParamType.INTEGER,
+        default=1_048_576,
+        unit="bytes",
+        description="Target size of an MCAP chunk.",
+        read_only=True,
+        minimum=1024,
+        core=False,
+    ),
+    _d(
+        "drain_timeout_s",
+        10.0,
+        "s",
+        "After the stage's end-of-run marker, how long to wait for the remaining messages.",
+        read_only=True,
+        minimum=0.0,
+        core=False,
+    ),
     PEER_TIMEOUT,
 )
 
@@ -347,8 +663,9 @@ def defaults(schema: Sequence[ParamSpec]) -> dict[str, ParamValue]:
     return {spec.name: spec.default for spec in schema}
 
 
-def check_values(node: str, schema: Sequence[ParamSpec],
-                 overrides: Mapping[str, object]) -> dict[str, ParamValue]:
+def check_values(
+    node: str, schema: Sequence[ParamSpec], overrides: Mapping[str, object]
+) -> dict[str, ParamValue]:
     """Defaults overlaid with ``overrides``, each checked against its spec.
 
     An unknown name is an error: ROS would silently ignore a typo in a
@@ -375,8 +692,9 @@ def markdown_table(node: str, schema: Sequence[ParamSpec]) -> str:
     for spec in schema:
         default = spec.default
         if isinstance(default, tuple):
-            shown = "[" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v)
-                                    for v in default) + "]"
+            shown = (
+                "[" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in default) + "]"
+            )
         elif isinstance(default, float):
             shown = f"{default:g}"
         else:
@@ -384,8 +702,11 @@ def markdown_table(node: str, schema: Sequence[ParamSpec]) -> str:
         if spec.choices:
             rng = " \\| ".join(spec.choices)
         elif spec.minimum is not None or spec.maximum is not None:
-            lo = "" if spec.minimum is None else (
-                f"> {spec.minimum:g}" if spec.min_exclusive else f"≥ {spec.minimum:g}")
+            lo = (
+                ""
+                if spec.minimum is None
+                else (f"> {spec.minimum:g}" if spec.min_exclusive else f"≥ {spec.minimum:g}")
+            )
             hi = "" if spec.maximum is None else f"≤ {spec.maximum:g}"
             rng = ", ".join(p for p in (lo, hi) if p)
         else:

@@ -49,10 +49,18 @@ class StageParams:
 
     def __post_init__(self) -> None:
         _same_length("ripple_sin_n", self.ripple_sin_n, "ripple_cos_n", self.ripple_cos_n)
-        _same_length("noise_sin_amplitudes_m", self.noise_sin_amplitudes_m,
-                     "noise_sin_frequencies_hz", self.noise_sin_frequencies_hz)
-        _same_length("noise_cos_amplitudes_m", self.noise_cos_amplitudes_m,
-                     "noise_cos_frequencies_hz", self.noise_cos_frequencies_hz)
+        _same_length(
+            "noise_sin_amplitudes_m",
+            self.noise_sin_amplitudes_m,
+            "noise_sin_frequencies_hz",
+            self.noise_sin_frequencies_hz,
+        )
+        _same_length(
+            "noise_cos_amplitudes_m",
+            self.noise_cos_amplitudes_m,
+            "noise_cos_frequencies_hz",
+            self.noise_cos_frequencies_hz,
+        )
         samples = self.duration_s * self.sample_rate_hz
         if abs(samples - round(samples)) > 1e-6 * max(1.0, samples):
             raise ConfigError(
@@ -83,8 +91,13 @@ class StageParams:
         ripple: list[float] = []
         for sin_n, cos_n in zip(self.ripple_sin_n, self.ripple_cos_n):
             ripple += [sin_n, cos_n]
-        return (self.mass_kg, self.damping_n_s_per_m, self.stiffness_n_per_m,
-                self.coulomb_friction_n, *ripple)
+        return (
+            self.mass_kg,
+            self.damping_n_s_per_m,
+            self.stiffness_n_per_m,
+            self.coulomb_friction_n,
+            *ripple,
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,24 +144,28 @@ class ControllerParams:
         ):
             if lo > hi:
                 raise ConfigError(
-                    f"lower_bounds: value {lo!r} for {names[i]} is above "
-                    f"upper_bounds value {hi!r}"
+                    f"lower_bounds: value {lo!r} for {names[i]} is above upper_bounds value {hi!r}"
                 )
             if not lo <= th0 <= hi:
                 raise ConfigError(
-                    f"initial_estimates: value {th0!r} for {names[i]} is outside "
-                    f"[{lo!r}, {hi!r}]"
+                    f"initial_estimates: value {th0!r} for {names[i]} is outside [{lo!r}, {hi!r}]"
                 )
         if self.lower_bounds[0] <= 0.0:
             raise ConfigError(
                 f"lower_bounds: value {self.lower_bounds[0]!r} for mass_kg must be > 0 "
                 "(the projection must keep the mass estimate physical)"
             )
-        _same_length("reference_amplitudes_m", self.reference_amplitudes_m,
-                     "reference_frequencies_hz", self.reference_frequencies_hz)
+        _same_length(
+            "reference_amplitudes_m",
+            self.reference_amplitudes_m,
+            "reference_frequencies_hz",
+            self.reference_frequencies_hz,
+        )
         if abs(self.safe_force_n) > self.force_limit_n:
-            raise ConfigError(f"safe_force_n: value {self.safe_force_n!r} exceeds "
-                              f"force_limit_n {self.force_limit_n!r}")
+            raise ConfigError(
+                f"safe_force_n: value {self.safe_force_n!r} exceeds "
+                f"force_limit_n {self.force_limit_n!r}"
+            )
 
     @property
     def dt_s(self) -> float:
@@ -176,13 +193,11 @@ def parse_mode(value: object) -> ControlMode:
         return ControlMode(value)
     except ValueError:
         raise ConfigError(
-            f"mode: value {value!r} is not one of "
-            f"{', '.join(m.value for m in ControlMode)}"
+            f"mode: value {value!r} is not one of {', '.join(m.value for m in ControlMode)}"
         ) from None
 
 
-def _same_length(name_a: str, a: tuple[float, ...], name_b: str,
-                 b: tuple[float, ...]) -> None:
+def _same_length(name_a: str, a: tuple[float, ...], name_b: str, b: tuple[float, ...]) -> None:
     if len(a) != len(b):
         raise ConfigError(
             f"{name_b}: value {list(b)!r} has {len(b)} elements but {name_a} has {len(a)}"
@@ -223,9 +238,11 @@ SHARED_PARAMETERS = ("sample_rate_hz", "ripple_pitch_m", "friction_velocity_scal
 
 def disagreements(stage: Mapping[str, object], controller: Mapping[str, object]) -> list[str]:
     """One text per shared parameter whose values differ (empty when they agree)."""
-    return [f"{name}: the controller has {controller[name]!r}, the stage {stage[name]!r}"
-            for name in SHARED_PARAMETERS
-            if name in stage and name in controller and stage[name] != controller[name]]
+    return [
+        f"{name}: the controller has {controller[name]!r}, the stage {stage[name]!r}"
+        for name in SHARED_PARAMETERS
+        if name in stage and name in controller and stage[name] != controller[name]
+    ]
 
 
 def check_consistent(stage: StageParams, controller: ControllerParams) -> None:

@@ -40,18 +40,27 @@ RCLError = _rclpy.RCLError
 # cap the loop far below real time. The lock-step topics never have more than
 # one sample in flight; only the logger could fall behind, and it would have
 # to lag by DATA_DEPTH samples to lose one. It counts what it gets.
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+DATA_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=DATA_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 # The end-of-run marker is latched, so a late or busy reader still sees it.
-DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DONE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 # Flow control: only the latest value matters; latched, so a late reader has it.
-LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50
@@ -140,8 +149,10 @@ class SampleWaitSet:
             self._serve_ready(ws)
 
     def _check_interrupted(self, ws: Any) -> bool:
-        if self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition") or \
-                not self._node.context.ok():
+        if (
+            self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition")
+            or not self._node.context.ok()
+        ):
             self.interrupted = True
         return self.interrupted
 
@@ -189,9 +200,16 @@ class PeerWatch:
 DISCOVERY_GRACE_S = 2.0
 
 
-def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
-                            own_values: Mapping[str, object], peer: str, peer_topic: str,
-                            timeout_s: float) -> None:
+def check_shared_parameters(
+    node: Node,
+    waiter: SampleWaitSet,
+    *,
+    own: str,
+    own_values: Mapping[str, object],
+    peer: str,
+    peer_topic: str,
+    timeout_s: float,
+) -> None:
     """Refuse to run with a peer that disagrees on a shared fact (the sample rate,
     the ripple pitch, the friction velocity scale: ``params.SHARED_PARAMETERS``).
 
@@ -214,8 +232,7 @@ def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
                 peers = {name for name in seen if name.lstrip("/") in snapshots.by_node}
                 break
             snapshotting = peers & set(publishers_of(node, PARAMETERS_TOPIC))
-            missing = [name for name in snapshotting
-                       if name.lstrip("/") not in snapshots.by_node]
+            missing = [name for name in snapshotting if name.lstrip("/") not in snapshots.by_node]
             waited = time.monotonic() - started
             # A peer's snapshot publisher may be discovered a little after its data
             # topic; past DISCOVERY_GRACE_S a peer without one publishes none.
@@ -230,14 +247,17 @@ def check_shared_parameters(node: Node, waiter: SampleWaitSet, *, own: str,
             pair = (own_values, values) if own == "stage" else (values, own_values)
             differ = disagreements(*pair)
             if differ:
-                raise ConfigError(f"{own}: the {peer} {name} disagrees on a shared parameter: "
-                                  + "; ".join(differ))
+                raise ConfigError(
+                    f"{own}: the {peer} {name} disagrees on a shared parameter: "
+                    + "; ".join(differ)
+                )
     finally:
         snapshots.destroy(node)
 
 
-def refuse_other_publishers(node: Node, waiter: SampleWaitSet, *, own: str, topic: str,
-                            timeout_s: float) -> None:
+def refuse_other_publishers(
+    node: Node, waiter: SampleWaitSet, *, own: str, topic: str, timeout_s: float
+) -> None:
     """Refuse to run when another node publishes on our ``topic`` (a second stage or
     controller of another run or node set in this domain and namespace). Waits up
     to ``timeout_s`` first: a SIGKILLed node stays listed until its lease ends."""
@@ -252,15 +272,16 @@ def refuse_other_publishers(node: Node, waiter: SampleWaitSet, *, own: str, topi
         waiter.wait(20_000_000)
     while len(others := publishers_of(node, topic)) > 1:
         if time.monotonic() > deadline or waiter.interrupted:
-            raise ConfigError(f"{own}: {topic} has {len(others)} publishers "
-                              f"({', '.join(others)}): another {own} shares this topic; "
-                              "run each node set in a namespace (-r __ns:=/axis1) or a "
-                              "ROS_DOMAIN_ID of its own")
+            raise ConfigError(
+                f"{own}: {topic} has {len(others)} publishers "
+                f"({', '.join(others)}): another {own} shares this topic; "
+                "run each node set in a namespace (-r __ns:=/axis1) or a "
+                "ROS_DOMAIN_ID of its own"
+            )
         waiter.wait(50_000_000)
 
 
-def wait_until(predicate: Callable[[], bool], timeout_s: float,
-               waiter: SampleWaitSet) -> bool:
+def wait_until(predicate: Callable[[], bool], timeout_s: float, waiter: SampleWaitSet) -> bool:
     """Poll ``predicate`` (graph state) while serving services; False on timeout."""
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -303,11 +324,15 @@ def interrupted_by_shutdown(node: Node, exc: Exception) -> bool:
 def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argparse.Namespace:
     """rclpy.init with the ROS arguments; the node's own options from the rest."""
     args = list(sys.argv if argv is None else argv)
-    parser = argparse.ArgumentParser(description=description, usage="%(prog)s [options] "
-                                     "[--ros-args ...]")
-    parser.add_argument("--allow-unknown-parameters", action="store_true",
-                        help="warn about, instead of refusing, parameters the node does not "
-                        "declare (by default a typo in a params file stops the node)")
+    parser = argparse.ArgumentParser(
+        description=description, usage="%(prog)s [options] [--ros-args ...]"
+    )
+    parser.add_argument(
+        "--allow-unknown-parameters",
+        action="store_true",
+        help="warn about, instead of refusing, parameters the node does not "
+        "declare (by default a typo in a params file stops the node)",
+    )
     # rcl reads a params file that is not UTF-8, or not a mapping, as no parameters
     # at all (the node would run on its defaults) or fails with a parser message:
     # our loader reads each first, and says which byte or line is wrong.
@@ -361,8 +386,12 @@ class NodeApp(Protocol):
 App = TypeVar("App", bound=NodeApp)
 
 
-def run_node(argv: Sequence[str] | None, description: str, make: Callable[[bool], App],
-             body: Callable[[App], None]) -> int:
+def run_node(
+    argv: Sequence[str] | None,
+    description: str,
+    make: Callable[[bool], App],
+    body: Callable[[App], None],
+) -> int:
     """The shared ``main`` of the nodes: exit codes and a clean shutdown on every path.
 
     0: done, or stopped by SIGINT/SIGTERM; 2: a user mistake (bad parameter, unwritable
@@ -402,4 +431,3 @@ def shutdown(node: Node | None) -> None:
     if node is not None:
         node.destroy_node()
     try_shutdown()
-

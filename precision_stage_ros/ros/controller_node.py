@@ -79,13 +79,15 @@ NOTHING_HAPPENED = BoundaryEvents()
 
 
 class ControllerNode:
-    def __init__(self, *, context: Any = None, node_name: str = "controller",
-                 allow_unknown: bool = False):
+    def __init__(
+        self, *, context: Any = None, node_name: str = "controller", allow_unknown: bool = False
+    ):
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
         node = self.node
         self.values: dict[str, ParamValue] = declare_schema(
-            node, CONTROLLER_SCHEMA, allow_unknown=allow_unknown)
+            node, CONTROLLER_SCHEMA, allow_unknown=allow_unknown
+        )
         self.params = controller_params_from_values(self.values)
         self.supervisor = SupervisedController(self.params)
         self.core = self.supervisor.controller
@@ -93,10 +95,14 @@ class ControllerNode:
         self._reset_estimates = False
         self._reset_fault = False
         self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
-        node.add_on_set_parameters_callback(make_validator(
-            CONTROLLER_SCHEMA, lambda: {**self.values, **self._pending},
-            controller_params_from_values,
-            self._pending.update))
+        node.add_on_set_parameters_callback(
+            make_validator(
+                CONTROLLER_SCHEMA,
+                lambda: {**self.values, **self._pending},
+                controller_params_from_values,
+                self._pending.update,
+            )
+        )
         self.command_pub = node.create_publisher(JointState, COMMAND_TOPIC, DATA_QOS)
         self.estimates_pub = node.create_publisher(JointState, ESTIMATES_TOPIC, DATA_QOS)
         self.status_pub = node.create_publisher(JointState, STATUS_TOPIC, DATA_QOS)
@@ -104,8 +110,9 @@ class ControllerNode:
         node.create_service(Trigger, "controller/reset_fault", self._on_reset_fault)
         self.snapshot_pub = publish_snapshot(node)
         # Not in the per-sample wait: read only when the encoder watchdog is due.
-        self.paused_sub = node.create_subscription(Bool, STAGE_PAUSED_TOPIC, lambda _msg: None,
-                                                   LATEST_QOS)
+        self.paused_sub = node.create_subscription(
+            Bool, STAGE_PAUSED_TOPIC, lambda _msg: None, LATEST_QOS
+        )
         self.stage_paused = False
         self.encoder_sub: Any = None
         self.done_sub: Any = None
@@ -125,8 +132,9 @@ class ControllerNode:
     def _on_reset_fault(self, _request: Any, response: Any) -> Any:
         self._reset_fault = True
         response.success = True
-        response.message = ("fault cleared at the next sample" if self.supervisor.latched
-                            else "no fault is latched")
+        response.message = (
+            "fault cleared at the next sample" if self.supervisor.latched else "no fault is latched"
+        )
         return response
 
     def apply_pending(self, k: int) -> BoundaryEvents:
@@ -134,8 +142,13 @@ class ControllerNode:
 
         Returns what it did, for controller/status and the applied-change record.
         """
-        if not (self._pending or self._reset_fault or self._reset_estimates
-                or self._watchdog_expired or self.samples == 0):
+        if not (
+            self._pending
+            or self._reset_fault
+            or self._reset_estimates
+            or self._watchdog_expired
+            or self.samples == 0
+        ):
             return NOTHING_HAPPENED  # nearly every sample: no allocation
         fault_reset = estimates_reset = False
         if self._reset_fault:
@@ -157,9 +170,13 @@ class ControllerNode:
             self.supervisor.configure(self.params)
             self.encoder_timeout_s = as_float(self.values, "encoder_timeout_s")
             self.last_change_sample = k
-        events = BoundaryEvents(started=self.samples == 0, estimates_reset=estimates_reset,
-                                fault_reset=fault_reset, watchdog_expired=self._watchdog_expired,
-                                changed=changed)
+        events = BoundaryEvents(
+            started=self.samples == 0,
+            estimates_reset=estimates_reset,
+            fault_reset=fault_reset,
+            watchdog_expired=self._watchdog_expired,
+            changed=changed,
+        )
         self._watchdog_expired = False
         return events
 
@@ -170,7 +187,8 @@ class ControllerNode:
         self._watchdog_expired = True
         self.node.get_logger().error(
             f"watchdog ({self.encoder_timeout_s:g} s) after sample {self.samples}: {late}; "
-            "fault latched, safe force until controller/reset_fault")
+            "fault latched, safe force until controller/reset_fault"
+        )
 
     def _stage_holding(self) -> bool:
         """Whether the stage announced that it holds the run for the logger (back-
@@ -197,36 +215,48 @@ class ControllerNode:
                 need_tel = as_int(self.values, "telemetry_subscribers")
                 timeout = as_float(self.values, "subscriber_timeout_s")
                 deadline = time.monotonic() + timeout
+
                 def ready() -> bool:
-                    return (self.command_pub.get_subscription_count() >= need_cmd
-                            and self.estimates_pub.get_subscription_count() >= need_tel
-                            and self.status_pub.get_subscription_count() >= need_tel)
+                    return (
+                        self.command_pub.get_subscription_count() >= need_cmd
+                        and self.estimates_pub.get_subscription_count() >= need_tel
+                        and self.status_pub.get_subscription_count() >= need_tel
+                    )
 
                 encoder = self.node.resolve_topic_name(ENCODER_TOPIC)
                 # The stage first, to agree on the shared parameters before we go on
                 # (a stage that disagrees refuses before it subscribes).
-                if wait_until(lambda: ready() or self.node.count_publishers(encoder) >= 1,
-                              timeout, waiter):
+                if wait_until(
+                    lambda: ready() or self.node.count_publishers(encoder) >= 1, timeout, waiter
+                ):
                     check_shared_parameters(
-                        self.node, waiter, own="controller", own_values=self.values,
-                        peer="stage", peer_topic=ENCODER_TOPIC, timeout_s=timeout)
+                        self.node,
+                        waiter,
+                        own="controller",
+                        own_values=self.values,
+                        peer="stage",
+                        peer_topic=ENCODER_TOPIC,
+                        timeout_s=timeout,
+                    )
                 if not wait_until(ready, max(0.0, deadline - time.monotonic()), waiter):
                     if waiter.interrupted:
                         return False
                     raise PipelineError(
                         f"controller: subscribers did not appear within {timeout} s "
                         f"(controller/command has {self.command_pub.get_subscription_count()}"
-                        f" of {need_cmd})")
+                        f" of {need_cmd})"
+                    )
             if waiter.interrupted:
                 return False
         finally:
             waiter.destroy()
         # Raw, like the stage: CDR is read and written by cdr.py.
-        self.encoder_sub = self.node.create_subscription(JointState, ENCODER_TOPIC,
-                                                         lambda _msg: None, DATA_QOS,
-                                                         raw=True)
-        self.done_sub = self.node.create_subscription(UInt64, DONE_TOPIC, lambda _msg: None,
-                                                      DONE_QOS)
+        self.encoder_sub = self.node.create_subscription(
+            JointState, ENCODER_TOPIC, lambda _msg: None, DATA_QOS, raw=True
+        )
+        self.done_sub = self.node.create_subscription(
+            UInt64, DONE_TOPIC, lambda _msg: None, DONE_QOS
+        )
         self.waiter = SampleWaitSet(self.node, [self.encoder_sub, self.done_sub])
         return True
 
@@ -235,8 +265,9 @@ class ControllerNode:
         assert self.waiter is not None
         waiter, encoder_sub, node = self.waiter, self.encoder_sub, self.node
         command_cdr = JointStateEncoder(name=[JOINT_NAME], positions=0, efforts=1).encode
-        estimates_cdr = JointStateEncoder(name=self.params.estimate_names,
-                                          positions=self.params.estimate_count).encode
+        estimates_cdr = JointStateEncoder(
+            name=self.params.estimate_names, positions=self.params.estimate_count
+        ).encode
         status_cdr = JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode
         publish_command = self.command_pub.publish
         publish_estimates = self.estimates_pub.publish
@@ -265,16 +296,22 @@ class ControllerNode:
                 raise PipelineError(
                     f"controller: the stage stopped mid-run after {self.samples} samples "
                     f"without ending the run (no encoder sample for "
-                    f"{self.stage_watch.timeout_s:g} s); leaving")
-            if last_sample_at is not None and now - last_sample_at > self.encoder_timeout_s \
-                    and (data is None or own_gap_s > self.encoder_timeout_s):
+                    f"{self.stage_watch.timeout_s:g} s); leaving"
+                )
+            if (
+                last_sample_at is not None
+                and now - last_sample_at > self.encoder_timeout_s
+                and (data is None or own_gap_s > self.encoder_timeout_s)
+            ):
                 if self._stage_holding():
                     last_sample_at = now  # not a stall: see stage/paused
                     continue
                 self._latch_watchdog(
                     f"the controller itself did not run for {own_gap_s:.3g} s (stopped, or "
-                    f"starved of CPU)" if own_gap_s > self.encoder_timeout_s else
-                    f"no encoder sample for {now - last_sample_at:.3g} s")
+                    f"starved of CPU)"
+                    if own_gap_s > self.encoder_timeout_s
+                    else f"no encoder sample for {now - last_sample_at:.3g} s"
+                )
                 last_sample_at = None  # reported once per stall
             idle = True
             if take(self.done_sub) is not None:
@@ -285,8 +322,9 @@ class ControllerNode:
                 except LogError as exc:
                     # No stamp, so no answer: the stage's timeout applies 0 N.
                     self.supervisor.reject_unreadable()
-                    node.get_logger().warning(f"unreadable encoder message: {exc}",
-                                              throttle_duration_sec=1.0)
+                    node.get_logger().warning(
+                        f"unreadable encoder message: {exc}", throttle_duration_sec=1.0
+                    )
                     data = take(encoder_sub)
                     continue
                 t_ns = sample.stamp_ns
@@ -294,9 +332,11 @@ class ControllerNode:
                 now = time.monotonic()
                 if now - last_ran_at > self.encoder_timeout_s and self.samples:
                     # This sample waited in our queue while we did not run: our stall.
-                    self._latch_watchdog(f"the controller itself did not run for "
-                                         f"{now - last_ran_at:.3g} s (stopped, or starved "
-                                         f"of CPU)")
+                    self._latch_watchdog(
+                        f"the controller itself did not run for "
+                        f"{now - last_ran_at:.3g} s (stopped, or starved "
+                        f"of CPU)"
+                    )
                 last_ran_at = now
                 events = self.apply_pending(k)
                 position = sample.position[0] if sample.position else math.nan
@@ -304,13 +344,30 @@ class ControllerNode:
                 publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
                 follow_sim_time(node, t_ns)
                 publish_estimates(estimates_cdr(t_ns, self.core.estimates))
-                publish_status(status_cdr(t_ns, status_vector(
-                    k, out.error_m, out.sliding_error_m_per_s, out.unsaturated_force_n,
-                    out.force_n, out.reference_m, out.velocity_estimate_m_per_s,
-                    out.saturated, out.adaptation_active, fault, fault_count, latched,
-                    self.last_change_sample, controller_started=events.started,
-                    estimates_reset=events.estimates_reset, fault_reset=events.fault_reset,
-                    watchdog_expired=events.watchdog_expired)))
+                publish_status(
+                    status_cdr(
+                        t_ns,
+                        status_vector(
+                            k,
+                            out.error_m,
+                            out.sliding_error_m_per_s,
+                            out.unsaturated_force_n,
+                            out.force_n,
+                            out.reference_m,
+                            out.velocity_estimate_m_per_s,
+                            out.saturated,
+                            out.adaptation_active,
+                            fault,
+                            fault_count,
+                            latched,
+                            self.last_change_sample,
+                            controller_started=events.started,
+                            estimates_reset=events.estimates_reset,
+                            fault_reset=events.fault_reset,
+                            watchdog_expired=events.watchdog_expired,
+                        ),
+                    )
+                )
                 if events.changed:
                     self.record_applied_changes(t_ns, events.changed)
                 if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
@@ -319,11 +376,13 @@ class ControllerNode:
                         raise PipelineError(
                             f"controller: sample {k} came again or out of order, and "
                             f"stage/encoder has {len(stages)} publishers ({', '.join(stages)})"
-                            ": another stage shares this topic; leaving")
+                            ": another stage shares this topic; leaving"
+                        )
                 if fault is not Fault.NONE and fault is not Fault.LATCHED:
                     node.get_logger().warning(
-                        f"sample {k} rejected ({fault.name}), holding "
-                        f"{out.force_n:g} N", throttle_duration_sec=1.0)
+                        f"sample {k} rejected ({fault.name}), holding {out.force_n:g} N",
+                        throttle_duration_sec=1.0,
+                    )
                 self.samples += 1
                 self.stage_watch.lost(True)
                 last_sample_at = now
@@ -333,9 +392,14 @@ class ControllerNode:
                 data = take(encoder_sub)
         # The logger leaves once it has every message; our writers must live
         # until then, or the last samples could be lost in flight.
-        wait_until(lambda: self.status_pub.get_subscription_count() == 0
-                   and self.estimates_pub.get_subscription_count() == 0,
-                   as_float(self.values, "finish_timeout_s"), waiter)
+        wait_until(
+            lambda: (
+                self.status_pub.get_subscription_count() == 0
+                and self.estimates_pub.get_subscription_count() == 0
+            ),
+            as_float(self.values, "finish_timeout_s"),
+            waiter,
+        )
 
     def close(self) -> None:
         if self.waiter is not None:
@@ -348,8 +412,12 @@ def _run(ctrl: ControllerNode) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_node(argv, "controller node of precision_stage_ros",
-                    lambda allow: ControllerNode(allow_unknown=allow), _run)
+    return run_node(
+        argv,
+        "controller node of precision_stage_ros",
+        lambda allow: ControllerNode(allow_unknown=allow),
+        _run,
+    )
 
 
 if __name__ == "__main__":

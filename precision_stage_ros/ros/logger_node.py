@@ -62,9 +62,12 @@ from .parameters import (
 
 BATCH_PAUSE_S = 0.005
 LOGGER_NICENESS = 10
-ROSOUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ROSOUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 class Recorded(NamedTuple):
@@ -90,11 +93,23 @@ RECORDED: tuple[Recorded, ...] = (
     Recorded(ESTIMATES_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
     Recorded(STATUS_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
     Recorded(DONE_TOPIC, UInt64, "std_msgs/msg/UInt64", DONE_QOS, False, False),
-    Recorded("/parameter_events", ParameterEvent, "rcl_interfaces/msg/ParameterEvent",
-             qos_profile_parameter_events, True, False),
+    Recorded(
+        "/parameter_events",
+        ParameterEvent,
+        "rcl_interfaces/msg/ParameterEvent",
+        qos_profile_parameter_events,
+        True,
+        False,
+    ),
     Recorded("/rosout", Log, "rcl_interfaces/msg/Log", ROSOUT_QOS, True, False),
-    Recorded(PARAMETERS_TOPIC, ParameterEvent, "rcl_interfaces/msg/ParameterEvent",
-             SNAPSHOT_QOS, True, False),
+    Recorded(
+        PARAMETERS_TOPIC,
+        ParameterEvent,
+        "rcl_interfaces/msg/ParameterEvent",
+        SNAPSHOT_QOS,
+        True,
+        False,
+    ),
 )
 
 
@@ -102,29 +117,33 @@ def _describe(qos: QoSProfile) -> QosDescription:
     return QosDescription(
         history="keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
         depth=0 if qos.history == HistoryPolicy.KEEP_ALL else int(qos.depth),
-        reliability="reliable" if qos.reliability == ReliabilityPolicy.RELIABLE
-        else "best_effort",
-        durability="transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        else "volatile")
+        reliability="reliable" if qos.reliability == ReliabilityPolicy.RELIABLE else "best_effort",
+        durability="transient_local"
+        if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else "volatile",
+    )
 
 
 class LoggerNode:
-    def __init__(self, *, context: Any = None, node_name: str = "logger",
-                 allow_unknown: bool = False):
+    def __init__(
+        self, *, context: Any = None, node_name: str = "logger", allow_unknown: bool = False
+    ):
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
         self.values = declare_schema(self.node, LOGGER_SCHEMA, allow_unknown=allow_unknown)
         self.writer = McapLogWriter(
-            as_str(self.values, "output_path"), compression=as_str(self.values, "compression"),
+            as_str(self.values, "output_path"),
+            compression=as_str(self.values, "compression"),
             chunk_size_bytes=as_int(self.values, "chunk_size_bytes"),
-            overwrite=as_bool(self.values, "overwrite"))
+            overwrite=as_bool(self.values, "overwrite"),
+        )
         self.subs: list[Any] = []
         self.channels: dict[int, tuple[int, Recorded, Any]] = {}
         for rec in RECORDED:
-            sub = self.node.create_subscription(rec.msg_type, rec.topic, lambda _m: None,
-                                                rec.qos, raw=True)
-            channel = self.writer.add_topic(sub.topic_name, rec.type_name,
-                                            qos=_describe(rec.qos))
+            sub = self.node.create_subscription(
+                rec.msg_type, rec.topic, lambda _m: None, rec.qos, raw=True
+            )
+            channel = self.writer.add_topic(sub.topic_name, rec.type_name, qos=_describe(rec.qos))
             self.subs.append(sub)
             self.channels[sub.handle.pointer] = (channel, rec, sub)
         self.waiter = SampleWaitSet(self.node, self.subs)
@@ -134,18 +153,21 @@ class LoggerNode:
         self.recorded_nodes: set[str] = set()
         self.snapshot_pub = publish_snapshot(self.node)
         # Back-pressure: the stage holds when we fall too far behind (stage_node).
-        self.progress_pub = self.node.create_publisher(UInt64, LOGGER_PROGRESS_TOPIC,
-                                                       LATEST_QOS)
-        self.per_sample_topics = [sub.topic_name for _, rec, sub in self.channels.values()
-                                  if rec.per_sample]
+        self.progress_pub = self.node.create_publisher(UInt64, LOGGER_PROGRESS_TOPIC, LATEST_QOS)
+        self.per_sample_topics = [
+            sub.topic_name for _, rec, sub in self.channels.values() if rec.per_sample
+        ]
         self.reported = -1
         self.by_topic = {rec.topic: sub for _, rec, sub in self.channels.values()}
         self.peer_timeout_s = as_float(self.values, "peer_timeout_s")
         self.stage_watch = PeerWatch(self.peer_timeout_s)
         self.encoder_count_seen = 0
         # Until run() says otherwise: a signal or a failure before the end.
-        self.outcome = RunRecord(outcome="interrupted", expected_samples=None,
-                                 reason="the logger stopped before the stage ended the run")
+        self.outcome = RunRecord(
+            outcome="interrupted",
+            expected_samples=None,
+            reason="the logger stopped before the stage ended the run",
+        )
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
         write = self.writer.write
@@ -187,7 +209,8 @@ class LoggerNode:
     def _malformed(self, topic: str, size: int) -> None:
         self.node.get_logger().warning(
             f"a {size}-byte message on {topic} does not decode; recorded as it came",
-            throttle_duration_sec=1.0)
+            throttle_duration_sec=1.0,
+        )
 
     def _report_progress(self) -> None:
         counts = self.writer.message_counts
@@ -200,9 +223,14 @@ class LoggerNode:
         if self.expected_samples is None:
             return False
         counts = self.writer.message_counts
-        return all(counts[sub.topic_name] >= self.expected_samples
-                   for _, rec, sub in self.channels.values() if rec.per_sample) \
+        return (
+            all(
+                counts[sub.topic_name] >= self.expected_samples
+                for _, rec, sub in self.channels.values()
+                if rec.per_sample
+            )
             and not self.missing_snapshots()
+        )
 
     def missing_snapshots(self) -> list[str]:
         """Nodes of the loop (publishers on stage/encoder or controller/command) that
@@ -211,13 +239,17 @@ class LoggerNode:
         a 0.3 s run ended before the controller's arrived); a log without it could
         not say how to re-run its scenario."""
         graph = self.node
-        snapshotting = {qualified_name(info) for info in
-                        graph.get_publishers_info_by_topic(PARAMETERS_TOPIC)}
-        loop = {qualified_name(info) for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
-                for info in graph.get_publishers_info_by_topic(
-                    self.by_topic[topic].topic_name)}
-        return sorted(name for name in loop & snapshotting
-                      if name.lstrip("/") not in self.recorded_nodes)
+        snapshotting = {
+            qualified_name(info) for info in graph.get_publishers_info_by_topic(PARAMETERS_TOPIC)
+        }
+        loop = {
+            qualified_name(info)
+            for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
+            for info in graph.get_publishers_info_by_topic(self.by_topic[topic].topic_name)
+        }
+        return sorted(
+            name for name in loop & snapshotting if name.lstrip("/") not in self.recorded_nodes
+        )
 
     def _stage_lost(self) -> bool:
         """True once no encoder sample has come for peer_timeout_s mid-run (samples
@@ -270,11 +302,12 @@ class LoggerNode:
             return
         if lost:
             self.outcome = RunRecord(
-                outcome="stage_lost", expected_samples=None,
+                outcome="stage_lost",
+                expected_samples=None,
                 reason=f"the stage stopped mid-run without ending it (no encoder sample "
-                f"for {self.peer_timeout_s:g} s); recorded {counts}")
-            raise PipelineError(f"logger: {self.outcome.reason}; the log is marked as cut "
-                                "short")
+                f"for {self.peer_timeout_s:g} s); recorded {counts}",
+            )
+            raise PipelineError(f"logger: {self.outcome.reason}; the log is marked as cut short")
         if expected is None:
             return
         missing = self.missing_snapshots()
@@ -285,15 +318,17 @@ class LoggerNode:
             # counted them); the log holds every answer that was sent.
             answered = min(counts[topic] for topic in counts if topic not in stage_topics)
             self.outcome = RunRecord(
-                outcome="complete", expected_samples=expected,
-                reason=f"the log holds {answered} answers of the controller for {expected} "
-                "samples")
+                outcome="complete",
+                expected_samples=expected,
+                reason=f"the log holds {answered} answers of the controller for {expected} samples",
+            )
             return
         self.outcome = RunRecord(
-            outcome="incomplete", expected_samples=expected,
+            outcome="incomplete",
+            expected_samples=expected,
             reason=f"after the end of the run ({expected} samples) the logger had "
-            f"{counts}" + (f" and no parameter record of {', '.join(missing)}"
-                           if missing else ""))
+            f"{counts}" + (f" and no parameter record of {', '.join(missing)}" if missing else ""),
+        )
         raise PipelineError(f"logger: {self.outcome.reason}")
 
     def close(self) -> None:

@@ -42,8 +42,10 @@ def _typed(node: str, name: str, text: str) -> Any:
         return value  # not one of ours: the node decides
     spec = next((s for s in schema if s.name == name), None)
     if spec is None:
-        raise ConfigError(f"{node} has no parameter {name!r} (precision-stage params "
-                          f"{node.rsplit('/', 1)[-1]} lists them)")
+        raise ConfigError(
+            f"{node} has no parameter {name!r} (precision-stage params "
+            f"{node.rsplit('/', 1)[-1]} lists them)"
+        )
     coerced: ParamValue = spec.coerce(value)
     return list(coerced) if isinstance(coerced, tuple) else coerced
 
@@ -56,8 +58,7 @@ class _Session:
         self.timeout_s = timeout_s
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"precision_stage_cli_{os.getpid()}",
-                                      context=self.context)
+        self.node = rclpy.create_node(f"precision_stage_cli_{os.getpid()}", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -75,7 +76,8 @@ class _Session:
             raise PipelineError(
                 f"node {node} did not answer within {self.timeout_s:g} s: is it running, "
                 f"with ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} and "
-                f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}?")
+                f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}?"
+            )
         return client
 
     def close(self) -> None:
@@ -84,8 +86,9 @@ class _Session:
         try_shutdown(context=self.context)
 
 
-def param_command(action: str, node: str, name: str | None, value: str | None, *,
-                  timeout_s: float) -> list[str]:
+def param_command(
+    action: str, node: str, name: str | None, value: str | None, *, timeout_s: float
+) -> list[str]:
     """The lines to print for ``param list|get|set``."""
     node = _qualified(node)
     if (action == "list" and name) or (action == "get" and value is not None):
@@ -108,8 +111,9 @@ def param_command(action: str, node: str, name: str | None, value: str | None, *
             if not got or got[0].type == 0:  # PARAMETER_NOT_SET
                 raise ConfigError(f"{node} has no parameter {name!r}")
             return [f"{name}: {_shown(got[0])}"]
-        (result,) = session.wait(client.set_parameters([Parameter(name, value=typed)]),
-                                 f"{node} set").results
+        (result,) = session.wait(
+            client.set_parameters([Parameter(name, value=typed)]), f"{node} set"
+        ).results
         if not result.successful:
             raise ConfigError(f"{node} refused {name} = {value}: {result.reason}")
         return [f"{node}: {name} = {typed!r}, from its next sample"]
@@ -119,8 +123,7 @@ def param_command(action: str, node: str, name: str | None, value: str | None, *
 
 def call_trigger(node: str, service: str, *, timeout_s: float) -> list[str]:
     if service not in TRIGGER_SERVICES:
-        raise ConfigError(f"call: service {service!r} is not one of "
-                          f"{', '.join(TRIGGER_SERVICES)}")
+        raise ConfigError(f"call: service {service!r} is not one of {', '.join(TRIGGER_SERVICES)}")
     name = f"{_qualified(node)}/{service}"
     session = _Session(timeout_s)
     try:

@@ -52,17 +52,27 @@ def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
     unit = f" [{spec.unit}]" if spec.unit else ""
     choices = f" One of: {', '.join(spec.choices)}." if spec.choices else ""
     descriptor = ParameterDescriptor(
-        name=spec.name, type=_ROS_TYPES[spec.type],
-        description=f"{spec.description}{unit}{choices}", read_only=spec.read_only,
+        name=spec.name,
+        type=_ROS_TYPES[spec.type],
+        description=f"{spec.description}{unit}{choices}",
+        read_only=spec.read_only,
     )
     if spec.type is ParamType.DOUBLE and (spec.minimum is not None or spec.maximum is not None):
-        descriptor.floating_point_range = [FloatingPointRange(
-            from_value=-math.inf if spec.minimum is None else float(spec.minimum),
-            to_value=math.inf if spec.maximum is None else float(spec.maximum), step=0.0)]
+        descriptor.floating_point_range = [
+            FloatingPointRange(
+                from_value=-math.inf if spec.minimum is None else float(spec.minimum),
+                to_value=math.inf if spec.maximum is None else float(spec.maximum),
+                step=0.0,
+            )
+        ]
     elif spec.type is ParamType.INTEGER and spec.minimum is not None:
-        descriptor.integer_range = [IntegerRange(
-            from_value=int(spec.minimum),
-            to_value=2**63 - 1 if spec.maximum is None else int(spec.maximum), step=1)]
+        descriptor.integer_range = [
+            IntegerRange(
+                from_value=int(spec.minimum),
+                to_value=2**63 - 1 if spec.maximum is None else int(spec.maximum),
+                step=1,
+            )
+        ]
     return descriptor
 
 
@@ -73,8 +83,9 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
-                   allow_unknown: bool = False) -> dict[str, ParamValue]:
+def declare_schema(
+    node: Node, schema: Sequence[ParamSpec], *, allow_unknown: bool = False
+) -> dict[str, ParamValue]:
     """Declare every parameter of ``schema``; return the checked start values.
 
     A name in the params file or on the command line that the schema does not
@@ -85,8 +96,7 @@ def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
     overrides: dict[str, Parameter] = node._parameter_overrides
     unknown = sorted(set(overrides) - set(specs) - ROS_BUILTIN_PARAMETERS)
     if unknown:
-        shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})"
-                          for name in unknown)
+        shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})" for name in unknown)
         if not allow_unknown:
             raise ConfigError(f"{node.get_name()}: unknown parameter {shown}")
         node.get_logger().warning(f"ignoring unknown parameter {shown}")
@@ -95,9 +105,11 @@ def declare_schema(node: Node, schema: Sequence[ParamSpec], *,
         override = overrides.get(spec.name)
         if override is not None:
             if override.value is None:
-                raise ConfigError(f"{spec.name}: the value given has no type ROS can read "
-                                  f"(an empty list [] is untyped in ROS), expected "
-                                  f"{spec.type.value}")
+                raise ConfigError(
+                    f"{spec.name}: the value given has no type ROS can read "
+                    f"(an empty list [] is untyped in ROS), expected "
+                    f"{spec.type.value}"
+                )
             # ROS types `2` as an integer; where a double is due, accept it.
             checked = spec.check(_plain(override.value))
             overrides[spec.name] = Parameter(spec.name, _PARAMETER_TYPES[spec.type], checked)
@@ -145,9 +157,12 @@ def make_validator(
 # logger can store it in the log whatever the start order; the controller adds
 # each set of changes when it takes effect. The depth keeps the start snapshot
 # available to a late subscriber through many live changes.
-SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SNAPSHOT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 def publish_snapshot(node: Node) -> Publisher:
@@ -175,16 +190,19 @@ def snapshot_values(data: bytes) -> tuple[str, dict[str, object]]:
     """(node name without the leading slash, {name: value}) of a serialized start
     snapshot ({} for a record of applied changes). LogError if it does not decode."""
     event = decode_parameter_event(data)
-    return event.node.lstrip("/"), {name: list(value) if isinstance(value, bytes) else value
-                                    for name, value in event.new_parameters.items()}
+    return event.node.lstrip("/"), {
+        name: list(value) if isinstance(value, bytes) else value
+        for name, value in event.new_parameters.items()
+    }
 
 
 class PeerSnapshots:
     """The start snapshots other nodes publish on PARAMETERS_TOPIC, by node name."""
 
     def __init__(self, node: Node):
-        self._sub = node.create_subscription(ParameterEvent, PARAMETERS_TOPIC,
-                                             lambda _msg: None, SNAPSHOT_QOS, raw=True)
+        self._sub = node.create_subscription(
+            ParameterEvent, PARAMETERS_TOPIC, lambda _msg: None, SNAPSHOT_QOS, raw=True
+        )
         self.by_node: dict[str, dict[str, object]] = {}
 
     def take_all(self) -> None:
@@ -212,5 +230,7 @@ def qualified_name(info: Any) -> str:
 def publishers_of(node: Node, topic: str) -> list[str]:
     """The fully qualified names of the nodes publishing on ``topic`` (relative
     names are resolved in ``node``'s namespace)."""
-    return sorted(qualified_name(info) for info in
-                  node.get_publishers_info_by_topic(node.resolve_topic_name(topic)))
+    return sorted(
+        qualified_name(info)
+        for info in node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+    )

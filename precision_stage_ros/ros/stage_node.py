@@ -73,8 +73,9 @@ LAG_CHECK_SAMPLES = 256
 
 
 class StageNode:
-    def __init__(self, *, context: Any = None, node_name: str = "stage",
-                 allow_unknown: bool = False):
+    def __init__(
+        self, *, context: Any = None, node_name: str = "stage", allow_unknown: bool = False
+    ):
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
         values = declare_schema(self.node, STAGE_SCHEMA, allow_unknown=allow_unknown)
@@ -83,8 +84,11 @@ class StageNode:
         self.command_timeout_s = as_float(values, "command_timeout_s")
         # Only command_timeout_s is dynamic; a float store is atomic, and the
         # loop reads it once per sample, so a change applies at a sample boundary.
-        self.node.add_on_set_parameters_callback(make_validator(
-            STAGE_SCHEMA, lambda: self.values, stage_params_from_values, self._accept))
+        self.node.add_on_set_parameters_callback(
+            make_validator(
+                STAGE_SCHEMA, lambda: self.values, stage_params_from_values, self._accept
+            )
+        )
         node = self.node
         self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, DATA_QOS)
         self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
@@ -92,14 +96,16 @@ class StageNode:
         self.done_pub = node.create_publisher(UInt64, DONE_TOPIC, DONE_QOS)
         # Raw: the loop reads and writes CDR itself (cdr.py), which is several
         # times cheaper than rclpy's conversion to and from Python messages.
-        self.command_sub = node.create_subscription(JointState, COMMAND_TOPIC,
-                                                    lambda _msg: None, DATA_QOS, raw=True)
+        self.command_sub = node.create_subscription(
+            JointState, COMMAND_TOPIC, lambda _msg: None, DATA_QOS, raw=True
+        )
         self.snapshot_pub = publish_snapshot(node)
         self.waiter = SampleWaitSet(node, [self.command_sub])
         # Back-pressure from the logger (see _hold_for_logger).
         self.max_logger_lag = as_int(values, "max_logger_lag_samples")
-        self.progress_sub = node.create_subscription(UInt64, LOGGER_PROGRESS_TOPIC,
-                                                     lambda _msg: None, LATEST_QOS)
+        self.progress_sub = node.create_subscription(
+            UInt64, LOGGER_PROGRESS_TOPIC, lambda _msg: None, LATEST_QOS
+        )
         self.paused_pub = node.create_publisher(Bool, STAGE_PAUSED_TOPIC, LATEST_QOS)
         self.progress_waiter = SampleWaitSet(node, [self.progress_sub])
         self.logger_recorded = 0
@@ -138,18 +144,33 @@ class StageNode:
         deadline = time.monotonic() + timeout_s
         # The controller first, to agree on the shared parameters before it
         # subscribes (a controller that disagrees refuses before it does).
-        if wait_until(lambda: self.command_sub.get_publisher_count() >= 1, timeout_s,
-                      self.waiter):
-            check_shared_parameters(self.node, self.waiter, own="stage",
-                                    own_values=self.values, peer="controller",
-                                    peer_topic=COMMAND_TOPIC, timeout_s=timeout_s)
-        if wait_until(lambda: self.encoder_pub.get_subscription_count() >= need_encoder
-                      and self.state_pub.get_subscription_count() >= need_state
-                      and self.clock_pub.get_subscription_count() >= need_state
-                      and self.command_sub.get_publisher_count() >= 1,
-                      max(0.0, deadline - time.monotonic()), self.waiter):
-            refuse_other_publishers(self.node, self.waiter, own="stage", topic=ENCODER_TOPIC,
-                                    timeout_s=as_float(self.values, "peer_timeout_s"))
+        if wait_until(lambda: self.command_sub.get_publisher_count() >= 1, timeout_s, self.waiter):
+            check_shared_parameters(
+                self.node,
+                self.waiter,
+                own="stage",
+                own_values=self.values,
+                peer="controller",
+                peer_topic=COMMAND_TOPIC,
+                timeout_s=timeout_s,
+            )
+        if wait_until(
+            lambda: (
+                self.encoder_pub.get_subscription_count() >= need_encoder
+                and self.state_pub.get_subscription_count() >= need_state
+                and self.clock_pub.get_subscription_count() >= need_state
+                and self.command_sub.get_publisher_count() >= 1
+            ),
+            max(0.0, deadline - time.monotonic()),
+            self.waiter,
+        ):
+            refuse_other_publishers(
+                self.node,
+                self.waiter,
+                own="stage",
+                topic=ENCODER_TOPIC,
+                timeout_s=as_float(self.values, "peer_timeout_s"),
+            )
             return not self.waiter.interrupted
         if self.waiter.interrupted:
             return False
@@ -158,7 +179,8 @@ class StageNode:
             f"(stage/encoder has {self.encoder_pub.get_subscription_count()} of "
             f"{need_encoder}, stage/state {self.state_pub.get_subscription_count()} of "
             f"{need_state}, controller/command publishers "
-            f"{self.command_sub.get_publisher_count()} of 1)")
+            f"{self.command_sub.get_publisher_count()} of 1)"
+        )
 
     # -- the loop -----------------------------------------------------------------
 
@@ -168,9 +190,11 @@ class StageNode:
             self.logger_recorded = int(progress.data)
         present = self.progress_sub.get_publisher_count() > 0
         if self.needs_logger and self.logger_watch.lost(present):
-            self.peer_lost = (f"the logger left mid-run (no publisher on logger/progress for "
-                              f"{self.logger_watch.timeout_s:g} s); the run ended at sample "
-                              f"{sent} of {self.params.samples}, unrecorded from there")
+            self.peer_lost = (
+                f"the logger left mid-run (no publisher on logger/progress for "
+                f"{self.logger_watch.timeout_s:g} s); the run ended at sample "
+                f"{sent} of {self.params.samples}, unrecorded from there"
+            )
         if not present:
             return None
         return sent - self.logger_recorded
@@ -217,7 +241,8 @@ class StageNode:
                     self.peer_lost = (
                         f"sample {t_ns} ns was answered twice: controller/command has the "
                         f"publishers {', '.join(publishers_of(self.node, COMMAND_TOPIC))}; "
-                        "another controller shares this topic, so the run ended")
+                        "another controller shares this topic, so the run ended"
+                    )
                     return 0.0, False
                 if command.stamp_ns == t_ns:
                     self.last_answered_ns = t_ns
@@ -262,22 +287,33 @@ class StageNode:
         self.done_pub.publish(UInt64(data=self.samples_done))
         # Leave last: once the controller and the logger have gone, they have
         # everything; destroying our writers earlier could lose the tail.
-        wait_until(lambda: self.encoder_pub.get_subscription_count() == 0,
-                   as_float(self.values, "finish_timeout_s"), self.waiter)
+        wait_until(
+            lambda: self.encoder_pub.get_subscription_count() == 0,
+            as_float(self.values, "finish_timeout_s"),
+            self.waiter,
+        )
 
-    def _loop(self, n: int, dt: float, rate: float, plant: Plant, encoder: Any,
-              latency_ns: Any) -> bytes | None:
+    def _loop(
+        self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
+    ) -> bytes | None:
         """The samples; returns the last state message, not yet published."""
         encoder_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
-        state_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1,
-                                      efforts=1).encode
+        state_cdr = JointStateEncoder(
+            name=[JOINT_NAME], positions=1, velocities=1, efforts=1
+        ).encode
         progress_every = max(1, n // PROGRESS_STEPS)
         # Often enough that the lag cannot run far past the bound between two looks.
         # (Also where the stage looks whether the logger is still there.)
-        lag_every = max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4)) \
-            if self.max_logger_lag else LAG_CHECK_SAMPLES
-        clock_pub, encoder_pub, state_pub = (self.clock_pub.publish, self.encoder_pub.publish,
-                                             self.state_pub.publish)
+        lag_every = (
+            max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4))
+            if self.max_logger_lag
+            else LAG_CHECK_SAMPLES
+        )
+        clock_pub, encoder_pub, state_pub = (
+            self.clock_pub.publish,
+            self.encoder_pub.publish,
+            self.state_pub.publish,
+        )
         node = self.node
         previous_state: bytes | None = None
         for k in range(n):
@@ -308,7 +344,8 @@ class StageNode:
                 self.peer_lost = (
                     f"the controller stopped answering mid-run (no command for "
                     f"{self.controller_watch.timeout_s:g} s); the run ended at sample "
-                    f"{k + 1} of {n}")
+                    f"{k + 1} of {n}"
+                )
             previous_state = state_cdr(t_ns, (x,), (v,), (force,))
             plant.step(force, t, dt)
             self.samples_done = k + 1
@@ -359,8 +396,12 @@ def _run(stage: StageNode) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_node(argv, "stage node of precision_stage_ros",
-                    lambda allow: StageNode(allow_unknown=allow), _run)
+    return run_node(
+        argv,
+        "stage node of precision_stage_ros",
+        lambda allow: StageNode(allow_unknown=allow),
+        _run,
+    )
 
 
 if __name__ == "__main__":
