@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
+
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "precision_stage_ros"
 IGNORED = shutil.ignore_patterns(

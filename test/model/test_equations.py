@@ -15,7 +15,7 @@ from precision_stage_ros.model.equations import LAW, UPDATE, Block
 from precision_stage_ros.model.reference import reference_function
 from precision_stage_ros.params.config import load_scenario
 
-GOLDEN = Path(__file__).parent / "data" / "closed_loop_benchmark.py.txt"
+GOLDEN = Path(__file__).parents[1] / "data" / "closed_loop_benchmark.py.txt"
 
 
 def vectors(n):
@@ -131,7 +131,7 @@ def test_a_traceback_shows_the_generated_line():
 def test_the_offline_loop_is_written_as_before():
     """The benchmark's closed loop, as text. A change here is a change to the maths
     of every run: review the diff, then regenerate with
-    ``python -c 'from test.test_equations import regenerate; regenerate()'``."""
+    ``python -c 'from test.model.test_equations import regenerate; regenerate()'``."""
     assert benchmark_loop_source() == GOLDEN.read_text()
 
 

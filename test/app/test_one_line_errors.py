@@ -115,6 +115,7 @@ def test_simulate_mcap_refuses_an_existing_file(capsys, short_log, tmp_path):
     assert code == 0 and target.read_bytes()[:8] == b"\x89MCAP0\r\n"
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize(
     "ros_args, needle",
     [
@@ -142,6 +143,7 @@ def test_node_start_up_errors_are_one_line(tmp_path, ros_args, needle):
     assert needle in one_error_line(proc.stderr)
 
 
+@pytest.mark.ros
 def test_benchmark_refuses_a_domain_id_that_is_not_one(capsys):
     pytest.importorskip("rclpy")
     code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--domain-id", "400")

@@ -21,7 +21,9 @@ from precision_stage_ros.io.mcap_log import read_log
 from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
-from .ros_helpers import fastdds_shm_files, my_children
+from ..ros_helpers import fastdds_shm_files, my_children
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 SHORT_S = 0.05
 PER_SAMPLE_TOPICS = ("/clock", ENCODER, STATE, COMMAND, ESTIMATES, STATUS)
@@ -154,7 +156,7 @@ def test_nodes_in_a_namespace(tmp_path, no_leftovers):
     its values, and analyze and replay read the namespaced log as any other."""
     from precision_stage_ros.analysis.core import analyze, replay_controller
 
-    from .ros_helpers import Nodes
+    from ..ros_helpers import Nodes
 
     log = tmp_path / "axis1.mcap"
     params = tmp_path / "axis1.yaml"

@@ -28,7 +28,9 @@ from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
 from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
 from precision_stage_ros.params.config import load_scenario  # noqa: E402
 
-from .ros_helpers import Nodes  # noqa: E402
+from ..ros_helpers import Nodes  # noqa: E402
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 TUNED_KS = 70.0
 

@@ -16,6 +16,8 @@ from precision_stage_ros.params.schema import CONTROLLER_SCHEMA, STAGE_SCHEMA  #
 from precision_stage_ros.ros.controller_node import ControllerNode  # noqa: E402
 from precision_stage_ros.ros.stage_node import StageNode  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
+
 
 @pytest.fixture
 def make_context():

@@ -24,7 +24,9 @@ from precision_stage_ros.analysis.core import analyze, format_analysis
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.io.mcap_log import read_log
 
-from .ros_helpers import Nodes, children_of
+from ..ros_helpers import Nodes, children_of
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 QUICK = {"peer_timeout_s": 1.0, "finish_timeout_s": 3.0}
 

@@ -43,7 +43,9 @@ from precision_stage_ros.ros.parameters import (  # noqa: E402
     publish_snapshot,
 )
 
-from .ros_helpers import fastdds_shm_files  # noqa: E402
+from ..ros_helpers import fastdds_shm_files  # noqa: E402
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 LATCH = 3
 # A CLI command is a new DDS participant; on a loaded machine discovery is slow.

@@ -13,7 +13,9 @@ pytest.importorskip("rclpy")
 
 from precision_stage_ros.io.mcap_log import read_log
 
-from .ros_helpers import Nodes
+from ..ros_helpers import Nodes
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 
 @pytest.fixture
