@@ -59,7 +59,7 @@ def main() -> int:
         )
         print(f"precision-stage analyze (whole process): {whole:.3f} s")
 
-        from precision_stage_ros.analysis.core import analyze
+        from precision_stage_ros.analysis.report import analyze
 
         print(f"analyze, in process:                     {best(lambda: analyze(log)):.3f} s")
 

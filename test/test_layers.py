@@ -106,9 +106,9 @@ def test_every_layer_imports_only_those_below_it():
     "module, target",
     [
         ("precision_stage_ros.model.plant", "precision_stage_ros.io.topics"),
-        ("precision_stage_ros.io.mcap_log", "precision_stage_ros.analysis.core"),
+        ("precision_stage_ros.io.mcap_log", "precision_stage_ros.analysis.report"),
         ("precision_stage_ros.params.values", "precision_stage_ros.model.plant"),
-        ("precision_stage_ros.analysis.core", "rclpy.node"),
+        ("precision_stage_ros.analysis.report", "rclpy.node"),
     ],
 )
 def test_a_forbidden_import_is_caught(module, target):

@@ -38,7 +38,7 @@ from ..params.modes import ControlMode
 from ..params.schema import SCHEMAS, markdown_table
 
 if TYPE_CHECKING:
-    from ..analysis.core import Analysis
+    from ..analysis.report import Analysis
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -386,12 +386,8 @@ def check_log_settling(args: argparse.Namespace, result: Analysis) -> None:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from ..analysis.core import (
-        analyze,
-        format_analysis,
-        plot_analysis,
-        write_analysis_csv,
-    )
+    from ..analysis.render import plot_analysis
+    from ..analysis.report import analyze, format_analysis, write_analysis_csv
 
     check_plot_destination(args.plot)
     result = analyze(
@@ -428,7 +424,7 @@ def warn_damage(path: Path, damage: Sequence[str]) -> None:
 
 def plot_or_say_why(draw: Callable[[], None]) -> None:
     """Draw; without matplotlib (an optional extra), say so: the rest is printed."""
-    from ..analysis.core import MissingPlotting
+    from ..analysis.render import MissingPlotting
 
     try:
         draw()
@@ -442,7 +438,7 @@ def plot_or_say_why(draw: Callable[[], None]) -> None:
 
 def check_plot_destination(target: str | None) -> None:
     """A bad --plot name is refused before the work, not after it."""
-    from ..analysis.core import MissingPlotting, plot_format
+    from ..analysis.render import MissingPlotting, plot_format
 
     if target:
         with contextlib.suppress(MissingPlotting):  # said when the plot would be drawn
@@ -450,7 +446,8 @@ def check_plot_destination(target: str | None) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from ..analysis.core import analyze, format_compare, plot_compare
+    from ..analysis.render import plot_compare
+    from ..analysis.report import analyze, format_compare
 
     check_plot_destination(args.plot)
     results = [
@@ -470,14 +467,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from ..analysis.core import (
-        cut_short,
-        logged_scenario,
-        open_run,
-        parse_overrides,
-        replay_controller,
-        what_if,
-    )
+    from ..analysis.logs import cut_short, logged_scenario, open_run
+    from ..analysis.replay import parse_overrides, replay_controller, what_if
 
     run = open_run(args.log, allow_damage=args.skip_damaged)
     damage = [d.describe() for d in run.damage]
@@ -496,7 +487,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     }
     rows = []
     if args.set:
-        from .pipeline import logged_result
+        from ..analysis.signals import logged_result
 
         scenario = what_if(run, parse_overrides(args.set))
         settling_time_s = scenario_settling_time(args, scenario)

@@ -21,12 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
-
-from ..analysis.core import status_metrics
 from ..errors import ConfigError, LogError, OutputError, PipelineError
 from ..io.mcap_log import LoggedRun, read_log
-from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics
+from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.modes import ControlMode
 
 NODE_MODULES = {
@@ -34,6 +31,7 @@ NODE_MODULES = {
     "controller": "precision_stage_ros.ros.controller_node",
     "logger": "precision_stage_ros.ros.logger_node",
 }
+from ..analysis.signals import LoggedResult, logged_result  # noqa: E402
 from ..io.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS  # noqa: E402
 
 Progress = Callable[[int, int], None]
@@ -338,36 +336,6 @@ def _raise_if_failed(procs: _Processes, names: Sequence[str]) -> None:
 
 
 # ----------------------------------------------------------------- metrics from a log
-
-
-@dataclass(frozen=True, kw_only=True)
-class LoggedResult:
-    metrics: TrackingMetrics
-    estimate_names: tuple[str, ...]
-    final_estimates: tuple[float, ...]
-    samples: int
-
-
-def logged_result(
-    run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S
-) -> LoggedResult:
-    """The simulate-style metrics, computed from what the log holds."""
-    status = run.joint_states(STATUS)
-    estimates = run.joint_states(ESTIMATES)
-    if len(status) == 0:
-        raise LogError(f"log {str(run.path)!r} holds no {STATUS} messages")
-    if "controller" in run.metadata:
-        rate_hz = float(run.parameters("controller")["sample_rate_hz"])  # type: ignore[arg-type]
-    else:
-        dt_ns = np.diff(status.stamp_ns)
-        rate_hz = 1e9 / float(np.median(dt_ns)) if dt_ns.size else 1.0
-    metrics = status_metrics(status, dt_s=1.0 / rate_hz, settling_time_s=settling_time_s)
-    return LoggedResult(
-        metrics=metrics,
-        estimate_names=estimates.names,
-        final_estimates=tuple(float(v) for v in estimates.position[-1]),
-        samples=len(status),
-    )
 
 
 def read_result(

@@ -191,7 +191,8 @@ def test_a_node_killed_between_two_publishes(capsys, sim_logs, tmp_path):
     controller died in between): the topics are paired by stamp, never by position."""
     import numpy as np
 
-    from precision_stage_ros.analysis.core import analyze, replay_controller
+    from precision_stage_ros.analysis.replay import replay_controller
+    from precision_stage_ros.analysis.report import analyze
 
     lost_ns = 1_000_000_000
     torn = tmp_path / "torn.mcap"
@@ -314,7 +315,7 @@ def test_plots(capsys, sim_logs, tmp_path):
 
 
 def test_without_matplotlib_the_rest_is_still_printed(capsys, sim_logs, tmp_path, monkeypatch):
-    from precision_stage_ros.analysis import core as analysis
+    from precision_stage_ros.analysis import render as analysis
 
     def missing():
         raise analysis.MissingPlotting()

@@ -102,7 +102,9 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
     assert result.stage_summary["realtime_factor"] > 0  # reported, not judged here
 
     # analyze reads the same figures from the ROS log, and replay finds no difference.
-    from precision_stage_ros.analysis.core import analyze, open_run, replay_controller
+    from precision_stage_ros.analysis.logs import open_run
+    from precision_stage_ros.analysis.replay import replay_controller
+    from precision_stage_ros.analysis.report import analyze
 
     analysed = analyze(result.mcap)
     assert (
@@ -154,7 +156,8 @@ def test_a_node_failing_at_start_stops_the_run_at_once(tmp_path, no_leftovers):
 def test_nodes_in_a_namespace(tmp_path, no_leftovers):
     """`-r __ns:=/axis1` with a params file keyed for that namespace: the nodes get
     its values, and analyze and replay read the namespaced log as any other."""
-    from precision_stage_ros.analysis.core import analyze, replay_controller
+    from precision_stage_ros.analysis.replay import replay_controller
+    from precision_stage_ros.analysis.report import analyze
 
     from ..ros_helpers import Nodes
 

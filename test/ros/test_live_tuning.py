@@ -418,7 +418,8 @@ def test_the_log_of_all_the_above_replays_exactly(harness):
     """Whatever this module did before (live changes, resets, injected NaN, jump,
     duplicate, out-of-order and unreadable samples, the watchdog), the logger
     recorded it, and replay re-runs it to the last bit."""
-    from precision_stage_ros.analysis.core import analyze, replay_controller
+    from precision_stage_ros.analysis.replay import replay_controller
+    from precision_stage_ros.analysis.report import analyze
     from precision_stage_ros.io.mcap_log import read_log
 
     harness.good(5)

@@ -23,7 +23,8 @@ from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from precision_stage_ros.analysis.core import analyze, replay_controller  # noqa: E402
+from precision_stage_ros.analysis.replay import replay_controller  # noqa: E402
+from precision_stage_ros.analysis.report import analyze  # noqa: E402
 from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
 from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
 from precision_stage_ros.params.config import load_scenario  # noqa: E402

@@ -113,7 +113,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     # analyze pairs each answered sample with the stage's state of the same
     # stamp: true and measured error then differ only by the encoder's
     # quantisation and noise (10 nm counts, 6 nm noise), gap or no gap.
-    from precision_stage_ros.analysis.core import analyze
+    from precision_stage_ros.analysis.report import analyze
 
     result = analyze(log)
     assert np.isfinite(result.true_error_m).all()
@@ -125,7 +125,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
 
     # Replay starts a fresh law where the restarted controller answered first,
     # with that process's own start parameters: both processes replay exactly.
-    from precision_stage_ros.analysis.core import replay_controller
+    from precision_stage_ros.analysis.replay import replay_controller
 
     replay = replay_controller(run)
     assert replay.controller_starts == 2 and restart_k > 0

@@ -1,0 +1,169 @@
+"""Plots of an analysis (matplotlib, an optional extra)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..errors import OutputError
+from .report import Analysis, intervention_lines
+from .signals import spans
+
+
+def plot_analysis(path: Path, a: Analysis) -> None:
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    ax = axes[0][0]
+    ax.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label="measured")
+    if a.stage_time_s.size:
+        ax.plot(a.stage_time_s, 1e6 * a.stage_true_error_m, lw=0.7, label="true")
+    else:
+        ax.plot(a.time_s, 1e6 * a.true_error_m, lw=0.7, label="true")
+    # Where the controller did not steer: shaded, so a figure never hides it.
+    shaded = [
+        (spans(a.stage_time_s, a.missed_mask), "tab:red", "missed (0 N applied)"),
+        (spans(a.time_s, a.faulted_mask), "tab:orange", "faulted (safe force)"),
+    ]
+    for runs, colour, label in shaded:
+        for i, (t0, t1) in enumerate(runs):
+            for axis in (axes[0][0], axes[0][1]):
+                axis.axvspan(
+                    t0,
+                    t1 + 1.0 / a.sample_rate_hz,
+                    color=colour,
+                    alpha=0.25,
+                    lw=0,
+                    label=label if i == 0 and axis is ax else None,
+                )
+    ax.set(xlabel="time (s)", ylabel="tracking error (um)", title="Tracking error")
+    ax.legend(loc="upper right")
+    ax = axes[0][1]
+    ax.plot(a.time_s, a.force_n, lw=0.7)
+    ax.set(xlabel="time (s)", ylabel="force (N)", title="Force")
+    ax = axes[1][0]
+    names = list(a.estimates)
+    for i, name in enumerate(names):
+        true = a.true_values[name]
+        scale = abs(true) if true else 1.0
+        (line,) = ax.plot(a.time_s, a.estimate_history[:, i] / scale, lw=0.8, label=name)
+        ax.axhline(true / scale, color=line.get_color(), ls="--", lw=0.6)
+    ax.set(
+        xlabel="time (s)",
+        ylabel="estimate / |true| (dashed: true)",
+        title="Estimates against true values",
+    )
+    ax.legend(fontsize=7, loc="upper right")
+    ax = axes[1][1]
+    ax.semilogx(a.frequency_hz[1:], a.cas_um[1:])
+    for ln in a.lines:
+        ax.axvline(ln.frequency_hz, ls=":", lw=0.8)
+        ax.text(
+            ln.frequency_hz,
+            0.03,
+            f" {ln.label}",
+            rotation=90,
+            fontsize=7,
+            va="bottom",
+            transform=ax.get_xaxis_transform(),
+        )
+    ax.set(
+        xlabel="frequency (Hz)",
+        ylabel="cumulative amplitude (um)",
+        title="Cumulative amplitude spectrum",
+    )
+    # Live changes, resets and restarts, where they took effect: numbered marks
+    # (staggered, as they often come close together) and a list of what they were.
+    events = intervention_lines(a.interventions)
+    for i, (k, _text) in enumerate(events, start=1):
+        t = k / a.sample_rate_hz
+        for ax in (axes[0][0], axes[0][1], axes[1][0]):
+            ax.axvline(t, color="0.4", ls=":", lw=0.8)
+        axes[0][0].text(
+            t,
+            0.97 - 0.06 * ((i - 1) % 4),
+            f" {i}",
+            fontsize=7,
+            va="top",
+            transform=axes[0][0].get_xaxis_transform(),
+        )
+    if events:
+        axes[0][0].text(
+            0.99,
+            0.03,
+            "\n".join(f"{i}: sample {k}: {text}" for i, (k, text) in enumerate(events, start=1)),
+            fontsize=7,
+            ha="right",
+            va="bottom",
+            transform=axes[0][0].transAxes,
+            bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8},
+        )
+    title = f"{a.path.name}: {a.mode}"
+    if a.cut_short:
+        title += " (cut short: " + "; ".join(a.cut_short)[:120] + ")"
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_compare(path: Path, analyses: Sequence[Analysis]) -> None:
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 7))
+    for a in analyses:
+        top.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label=f"{a.path.name} ({a.mode})")
+        bottom.semilogx(a.frequency_hz[1:], a.cas_um[1:], label=a.path.name)
+    top.set(xlabel="time (s)", ylabel="measured error (um)")
+    bottom.set(xlabel="frequency (Hz)", ylabel="cumulative amplitude (um)")
+    top.legend(loc="upper right")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise MissingPlotting() from None
+    return plt
+
+
+def plot_format(path: Path) -> str:
+    """The image format ``path`` names by its extension, checked before any work:
+    matplotlib would otherwise append ".png" to a name without one (writing
+    somewhere else than asked) or fail late on an unknown one."""
+    _pyplot()
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    supported = FigureCanvasBase.get_supported_filetypes()
+    fmt = path.suffix.lstrip(".").lower()
+    if not fmt:
+        raise OutputError(
+            f"plot {str(path)!r} has no extension to name its format (e.g. .png, .pdf, .svg)"
+        )
+    if fmt not in supported:
+        raise OutputError(
+            f"plot {str(path)!r}: format {fmt!r} is not supported (one of "
+            f"{', '.join(sorted(supported))})"
+        )
+    return fmt
+
+
+def _save(fig: Any, path: Path) -> None:
+    """Render in memory, then write: a full disk or a vanished directory is an
+    OutputError naming the file, never an exit 0 with nothing written."""
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=120, format=plot_format(path))
+    try:
+        with path.open("wb") as handle:
+            handle.write(buffer.getvalue())
+    except OSError as exc:
+        raise OutputError(f"cannot write plot {str(path)!r}: {exc.strerror or exc}") from None
+
+
+class MissingPlotting(ImportError):
+    """matplotlib (the ``plot`` extra) is not installed."""
