@@ -630,7 +630,8 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         "drain_timeout_s",
         10.0,
         "s",
-        "After the stage's end-of-run marker, how long to wait for the remaining messages.",
+        "After the stage's end-of-run marker, how long to wait for the remaining messages "
+        "once none has come.",
         read_only=True,
         minimum=0.0,
         core=False,

@@ -262,6 +262,7 @@ class LoggerNode:
 
     def run(self) -> None:
         drain_deadline: float | None = None
+        recorded = -1
         lost = False
         while True:
             ready = self.waiter.wait(100_000_000)
@@ -279,9 +280,15 @@ class LoggerNode:
             if self.expected_samples is not None:
                 if self.complete():
                     break
-                if drain_deadline is None:
+                # The timeout counts from the last message, not from the marker: on a
+                # busy machine the logger can be ~1000 samples behind at the end (seen
+                # under two CPU hogs: 19 077 of 20 000 /clock messages 1 s after the
+                # marker), and a backlog that is still arriving is not lost data.
+                now = sum(self.writer.message_counts.values())
+                if now != recorded:
+                    recorded = now
                     drain_deadline = time.monotonic() + as_float(self.values, "drain_timeout_s")
-                elif time.monotonic() > drain_deadline:
+                elif drain_deadline is not None and time.monotonic() > drain_deadline:
                     break
             elif self._stage_lost():
                 lost = True
