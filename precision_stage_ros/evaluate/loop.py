@@ -20,7 +20,8 @@ from collections.abc import Callable
 from typing import Any
 
 from ..model import codegen
-from ..model.controller import controller_sizes, law_constants
+from ..model.controller import controller_sizes
+from ..model.encoder import encoder_arguments, encoder_sizes
 from ..model.equations import (
     ENCODER,
     ENCODER_NOISE,
@@ -31,9 +32,11 @@ from ..model.equations import (
     REGRESSOR,
     UPDATE,
     VELOCITY_FILTER,
+    controller_constants,
     encoder_constants,
+    plant_constants,
 )
-from ..model.plant import plant_sizes, stage_plant_constants
+from ..model.plant import plant_sizes
 from ..params.values import ControllerParams, StageParams
 
 
@@ -46,22 +49,12 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
     fills the per-sample columns (and ``est``, a list, when not None) and returns the
     final θ̂. The blocks of :mod:`..model.equations`, in the lock-step order; only
     the lines between them (state, recording, the supervisor's bail-outs) are here."""
-    sizes = {
-        **plant_sizes(stage),
-        **controller_sizes(ctrl),
-        "noise_sin": min(len(stage.noise_sin_amplitudes_m), len(stage.noise_sin_frequencies_hz)),
-        "noise_cos": min(len(stage.noise_cos_amplitudes_m), len(stage.noise_cos_frequencies_hz)),
-    }
+    encoder = encoder_arguments(stage)
+    sizes = {**plant_sizes(stage), **controller_sizes(ctrl), **encoder_sizes(encoder)}
     constants: dict[str, object] = {
-        **law_constants(ctrl),
-        **stage_plant_constants(stage),
-        **encoder_constants(
-            resolution_m=stage.encoder_resolution_m,
-            noise_sin_amplitudes_m=stage.noise_sin_amplitudes_m,
-            noise_sin_frequencies_hz=stage.noise_sin_frequencies_hz,
-            noise_cos_amplitudes_m=stage.noise_cos_amplitudes_m,
-            noise_cos_frequencies_hz=stage.noise_cos_frequencies_hz,
-        ),
+        **controller_constants(ctrl),
+        **plant_constants(stage),
+        **encoder_constants(**encoder),
         "isfinite": math.isfinite,
         "NeedsSupervision": NeedsSupervision,
         "samples": stage.samples,

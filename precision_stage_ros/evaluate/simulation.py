@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model.encoder import Encoder
+from ..model.encoder import Encoder, encoder_arguments
 from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
 from ..model.plant import Plant
 from ..model.safety import SupervisedController
@@ -23,13 +23,7 @@ from .loop import NeedsSupervision, compile_closed_loop
 
 
 def make_encoder(stage: StageParams) -> Encoder:
-    return Encoder(
-        resolution_m=stage.encoder_resolution_m,
-        noise_sin_amplitudes_m=stage.noise_sin_amplitudes_m,
-        noise_sin_frequencies_hz=stage.noise_sin_frequencies_hz,
-        noise_cos_amplitudes_m=stage.noise_cos_amplitudes_m,
-        noise_cos_frequencies_hz=stage.noise_cos_frequencies_hz,
-    )
+    return Encoder(**encoder_arguments(stage))
 
 
 @dataclass(frozen=True, kw_only=True)

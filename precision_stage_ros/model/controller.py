@@ -21,12 +21,10 @@ from . import codegen
 from .equations import (
     ERRORS,
     LAW,
-    MATH,
     REFERENCE,
     REGRESSOR,
     UPDATE,
     controller_constants,
-    reference_constants,
 )
 from .velocity_filter import VelocityFilter
 
@@ -36,31 +34,6 @@ def controller_sizes(params: ControllerParams) -> dict[str, int]:
         "reference": len(params.reference_amplitudes_m),
         "harmonics": params.ripple_harmonics,
         "estimates": params.estimate_count,
-    }
-
-
-def law_constants(params: ControllerParams) -> dict[str, object]:
-    """Every symbol of the controller's blocks, from its parameters."""
-    return {
-        **MATH,
-        **reference_constants(params.reference_amplitudes_m, params.reference_frequencies_hz),
-        **controller_constants(
-            dt_s=params.dt_s,
-            lambda_per_s=params.lambda_per_s,
-            ks_n_s_per_m=params.ks_n_s_per_m,
-            force_limit_n=params.force_limit_n,
-            slew_rate_limit_n_per_s=params.slew_rate_limit_n_per_s,
-            adaptive=params.mode is ControlMode.ADAPTIVE,
-            velocity_filter_cutoff_hz=params.velocity_filter_cutoff_hz,
-            friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s,
-            ripple_pitch_m=params.ripple_pitch_m,
-            ripple_harmonics=params.ripple_harmonics,
-            adaptation_gains=params.adaptation_gains,
-            initial_estimates=params.initial_estimates,
-            lower_bounds=params.lower_bounds,
-            upper_bounds=params.upper_bounds,
-            leakage_sigma_per_s=params.leakage_sigma_per_s,
-        ),
     }
 
 
@@ -79,7 +52,7 @@ def control_function(params: ControllerParams) -> Callable[..., Any]:
         "    return u, ur, e, s, qd, saturated, adapt, "
         + codegen.expand("[List⟨i in estimates: th_{i}⟩]", sizes)
     )
-    return codegen.compile_function("control", lines, law_constants(params))
+    return codegen.compile_function("control", lines, controller_constants(params))
 
 
 class ControlOutput(NamedTuple):

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
+from ..params.values import StageParams
 from . import codegen
 from .equations import ENCODER, ENCODER_NOISE, MATH, encoder_constants
 
@@ -12,6 +14,28 @@ from .equations import ENCODER, ENCODER_NOISE, MATH, encoder_constants
 def quantize(position_m: float, resolution_m: float) -> float:
     """Round to the nearest encoder count, ties to even (as numpy.round does)."""
     return round(position_m / resolution_m) * resolution_m
+
+
+def encoder_arguments(stage: StageParams) -> dict[str, Any]:
+    """The stage's encoder, as :class:`Encoder` (and ``encoder_constants``) take it."""
+    return {
+        "resolution_m": stage.encoder_resolution_m,
+        "noise_sin_amplitudes_m": stage.noise_sin_amplitudes_m,
+        "noise_sin_frequencies_hz": stage.noise_sin_frequencies_hz,
+        "noise_cos_amplitudes_m": stage.noise_cos_amplitudes_m,
+        "noise_cos_frequencies_hz": stage.noise_cos_frequencies_hz,
+    }
+
+
+def encoder_sizes(arguments: dict[str, Any]) -> dict[str, int]:
+    return {
+        "noise_sin": min(
+            len(arguments["noise_sin_amplitudes_m"]), len(arguments["noise_sin_frequencies_hz"])
+        ),
+        "noise_cos": min(
+            len(arguments["noise_cos_amplitudes_m"]), len(arguments["noise_cos_frequencies_hz"])
+        ),
+    }
 
 
 class Encoder:
@@ -29,20 +53,15 @@ class Encoder:
         noise_cos_frequencies_hz: Sequence[float] = (),
     ):
         self.resolution_m = resolution_m
-        constants = {
-            **MATH,
-            **encoder_constants(
-                resolution_m=resolution_m,
-                noise_sin_amplitudes_m=noise_sin_amplitudes_m,
-                noise_sin_frequencies_hz=noise_sin_frequencies_hz,
-                noise_cos_amplitudes_m=noise_cos_amplitudes_m,
-                noise_cos_frequencies_hz=noise_cos_frequencies_hz,
-            ),
+        arguments: dict[str, Any] = {
+            "resolution_m": resolution_m,
+            "noise_sin_amplitudes_m": noise_sin_amplitudes_m,
+            "noise_sin_frequencies_hz": noise_sin_frequencies_hz,
+            "noise_cos_amplitudes_m": noise_cos_amplitudes_m,
+            "noise_cos_frequencies_hz": noise_cos_frequencies_hz,
         }
-        sizes = {
-            "noise_sin": min(len(noise_sin_amplitudes_m), len(noise_sin_frequencies_hz)),
-            "noise_cos": min(len(noise_cos_amplitudes_m), len(noise_cos_frequencies_hz)),
-        }
+        constants = {**MATH, **encoder_constants(**arguments)}
+        sizes = encoder_sizes(arguments)
         self.noise_m = codegen.function(
             "noise", ("t",), [ENCODER_NOISE], "noise", constants=constants, sizes=sizes
         )

@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from ..params.modes import ControlMode
+from ..params.values import ControllerParams, StageParams
 from .codegen import Block
 
 TWO_PI = 2.0 * math.pi
@@ -44,30 +46,18 @@ PLANT = Block(
 )
 
 
-def plant_constants(
-    *,
-    mass_kg: float,
-    damping_n_s_per_m: float,
-    stiffness_n_per_m: float,
-    coulomb_friction_n: float,
-    friction_velocity_scale_m_per_s: float,
-    ripple_pitch_m: float,
-    ripple_sin_n: Sequence[float],
-    ripple_cos_n: Sequence[float],
-    disturbance_amplitude_n: float,
-    disturbance_frequency_hz: float,
-) -> dict[str, object]:
+def plant_constants(stage: StageParams) -> dict[str, object]:
     c: dict[str, object] = {
-        "mass": mass_kg,
-        "damping": damping_n_s_per_m,
-        "stiffness": stiffness_n_per_m,
-        "coulomb": coulomb_friction_n,
-        "plant_velocity_scale": friction_velocity_scale_m_per_s,
-        "plant_pitch": ripple_pitch_m,
-        "disturbance_amplitude": disturbance_amplitude_n,
-        "disturbance_w": TWO_PI * disturbance_frequency_hz,
+        "mass": stage.mass_kg,
+        "damping": stage.damping_n_s_per_m,
+        "stiffness": stage.stiffness_n_per_m,
+        "coulomb": stage.coulomb_friction_n,
+        "plant_velocity_scale": stage.friction_velocity_scale_m_per_s,
+        "plant_pitch": stage.ripple_pitch_m,
+        "disturbance_amplitude": stage.disturbance_amplitude_n,
+        "disturbance_w": TWO_PI * stage.disturbance_frequency_hz,
     }
-    for j, (a_s, a_c) in enumerate(zip(ripple_sin_n, ripple_cos_n), start=1):
+    for j, (a_s, a_c) in enumerate(zip(stage.ripple_sin_n, stage.ripple_cos_n), start=1):
         c.update({f"two_pi_j_{j}": TWO_PI * j, f"ripple_sin_{j}": a_s, f"ripple_cos_{j}": a_c})
     return c
 
@@ -204,40 +194,27 @@ UPDATE = Block(
 )
 
 
-def controller_constants(
-    *,
-    dt_s: float,
-    lambda_per_s: float,
-    ks_n_s_per_m: float,
-    force_limit_n: float,
-    slew_rate_limit_n_per_s: float,
-    adaptive: bool,
-    velocity_filter_cutoff_hz: float,
-    friction_velocity_scale_m_per_s: float,
-    ripple_pitch_m: float,
-    ripple_harmonics: int,
-    adaptation_gains: Sequence[float],
-    initial_estimates: Sequence[float],
-    lower_bounds: Sequence[float],
-    upper_bounds: Sequence[float],
-    leakage_sigma_per_s: float,
-) -> dict[str, object]:
+def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
+    """Every symbol of the controller's blocks (reference included)."""
+    dt_s = ctrl.dt_s
     c: dict[str, object] = {
+        **MATH,
+        **reference_constants(ctrl.reference_amplitudes_m, ctrl.reference_frequencies_hz),
         "cdt": dt_s,
-        "lam": lambda_per_s,
-        "ks": ks_n_s_per_m,
-        "limit": force_limit_n,
-        "max_step": slew_rate_limit_n_per_s * dt_s,
-        "adaptive": adaptive,
-        "alpha": smoothing_factor(velocity_filter_cutoff_hz, dt_s),
-        "model_velocity_scale": friction_velocity_scale_m_per_s,
-        "model_pitch": ripple_pitch_m,
-        "sigma": leakage_sigma_per_s,
+        "lam": ctrl.lambda_per_s,
+        "ks": ctrl.ks_n_s_per_m,
+        "limit": ctrl.force_limit_n,
+        "max_step": ctrl.slew_rate_limit_n_per_s * dt_s,
+        "adaptive": ctrl.mode is ControlMode.ADAPTIVE,
+        "alpha": smoothing_factor(ctrl.velocity_filter_cutoff_hz, dt_s),
+        "model_velocity_scale": ctrl.friction_velocity_scale_m_per_s,
+        "model_pitch": ctrl.ripple_pitch_m,
+        "sigma": ctrl.leakage_sigma_per_s,
     }
-    for j in range(1, ripple_harmonics + 1):
+    for j in range(1, ctrl.ripple_harmonics + 1):
         c[f"two_pi_j_{j}"] = TWO_PI * j
     for i, (g, th0, lo, hi) in enumerate(
-        zip(adaptation_gains, initial_estimates, lower_bounds, upper_bounds)
+        zip(ctrl.adaptation_gains, ctrl.initial_estimates, ctrl.lower_bounds, ctrl.upper_bounds)
     ):
         c.update({f"neg_gain_{i}": -g, f"th0_{i}": th0, f"lo_{i}": lo, f"hi_{i}": hi})
     return c

@@ -19,21 +19,6 @@ def plant_sizes(params: StageParams) -> dict[str, int]:
     return {"ripple": min(len(params.ripple_sin_n), len(params.ripple_cos_n))}
 
 
-def stage_plant_constants(params: StageParams) -> dict[str, object]:
-    return plant_constants(
-        mass_kg=params.mass_kg,
-        damping_n_s_per_m=params.damping_n_s_per_m,
-        stiffness_n_per_m=params.stiffness_n_per_m,
-        coulomb_friction_n=params.coulomb_friction_n,
-        friction_velocity_scale_m_per_s=params.friction_velocity_scale_m_per_s,
-        ripple_pitch_m=params.ripple_pitch_m,
-        ripple_sin_n=params.ripple_sin_n,
-        ripple_cos_n=params.ripple_cos_n,
-        disturbance_amplitude_n=params.disturbance_amplitude_n,
-        disturbance_frequency_hz=params.disturbance_frequency_hz,
-    )
-
-
 class Plant:
     __slots__ = ("params", "position_m", "velocity_m_per_s", "_step")
 
@@ -46,7 +31,7 @@ class Plant:
             ("x", "v", "u", "t", "dt"),
             [PLANT],
             "x, v",
-            constants={**MATH, **stage_plant_constants(params)},
+            constants={**MATH, **plant_constants(params)},
             sizes=plant_sizes(params),
         )
 
