@@ -350,8 +350,8 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "finish_timeout_s",
         15.0,
         "s (wall clock)",
-        "At the end, how long to wait for the "
-        "controller and logger to leave before leaving anyway.",
+        "At the end, how long to wait for the controller and logger to leave before "
+        "leaving anyway, counted from the logger's last progress report.",
         read_only=True,
         minimum=0.0,
         core=False,
@@ -568,7 +568,8 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "finish_timeout_s",
         15.0,
         "s (wall clock)",
-        "At the end, how long to wait for the logger to leave before leaving anyway.",
+        "At the end, how long to wait for every answer to be acknowledged, and then for "
+        "the logger to leave, before leaving anyway.",
         read_only=True,
         minimum=0.0,
         core=False,

@@ -16,6 +16,7 @@ import time
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, UInt64
@@ -390,14 +391,19 @@ class ControllerNode:
                 if k % SERVICE_POLL_SAMPLES == 0:
                     waiter.poll_services()
                 data = take(encoder_sub)
-        # The logger leaves once it has every message; our writers must live
-        # until then, or the last samples could be lost in flight.
+        # Every answer delivered (acknowledged by each reliable reader: the stage
+        # and the logger), then the logger gone: it leaves once it has every
+        # message, and our writers must live until then, or the last samples
+        # could be lost in flight.
+        finish_s = as_float(self.values, "finish_timeout_s")
+        for publisher in (self.command_pub, self.estimates_pub, self.status_pub):
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(finish_s * 1e9)))
         wait_until(
             lambda: (
                 self.status_pub.get_subscription_count() == 0
                 and self.estimates_pub.get_subscription_count() == 0
             ),
-            as_float(self.values, "finish_timeout_s"),
+            finish_s,
             waiter,
         )
 

@@ -286,12 +286,22 @@ class StageNode:
             self.state_pub.publish(last_state)
         self.done_pub.publish(UInt64(data=self.samples_done))
         # Leave last: once the controller and the logger have gone, they have
-        # everything; destroying our writers earlier could lose the tail.
-        wait_until(
-            lambda: self.encoder_pub.get_subscription_count() == 0,
-            as_float(self.values, "finish_timeout_s"),
-            self.waiter,
-        )
+        # everything; destroying our writers earlier could lose the tail. The
+        # timeout counts from the logger's last progress: on a busy machine it can
+        # still be recording seconds after the last sample (seen under two CPU
+        # hogs), and leaving then takes the messages it has not read with us.
+        timeout_s = as_float(self.values, "finish_timeout_s")
+        deadline = time.monotonic() + timeout_s
+        recorded = self.logger_recorded
+        while self.encoder_pub.get_subscription_count() > 0 and not self.waiter.interrupted:
+            while (progress := take(self.progress_sub)) is not None:
+                self.logger_recorded = int(progress.data)
+            if self.logger_recorded != recorded:
+                recorded = self.logger_recorded
+                deadline = time.monotonic() + timeout_s
+            elif time.monotonic() > deadline:
+                break
+            self.waiter.wait(5_000_000)
 
     def _loop(
         self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
