@@ -78,6 +78,10 @@ class Analysis:
     0 N too, the log cannot tell, and the sample is not counted)."""
     faulted_samples: int
     """Answered samples with a fault flagged (rejected, or held at the safe force)."""
+    unlogged_answers: int
+    """Stage samples whose applied force is not 0 N and has no command in the log: the
+    controller answered, and the log lost the answer (in transit to the logger, e.g.
+    from a controller that was killed while the logger was behind)."""
     undecodable: dict[str, int]
     """Messages per topic that do not decode, left out of the figures."""
     damage: list[str]
@@ -117,6 +121,7 @@ class Analysis:
             "unanswered_samples": self.unanswered_samples,
             "rejected_samples": self.rejected_samples,
             "missed_samples": self.missed_samples,
+            "unlogged_answers": self.unlogged_answers,
             "faulted_samples": self.faulted_samples,
             "rms_error_um": self.rms_error_um,
             "peak_error_um": self.peak_error_um,
@@ -198,9 +203,12 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
         )
         command = run.joint_states(COMMAND)
         commanded, has_command = at_stamp(command, state.stamp_ns)
-        missed = ~has_command | (command.effort[commanded, 0] != applied)
+        unlogged = ~has_command & (applied != 0.0)
+        missed = (~has_command & ~unlogged) | (
+            has_command & (command.effort[commanded, 0] != applied)
+        )
         settled_stage = stage_t >= settling_time_s
-        unanswered = int(np.count_nonzero(settled_stage & ~answered))
+        unanswered = int(np.count_nonzero(settled_stage & ~answered & ~unlogged))
         true_samples = int(np.count_nonzero(settled_stage & np.isfinite(stage_e)))
     else:  # no stage in the log (a controller driven by hand): the answered samples
         stage_t = stage_e = np.zeros(0)
@@ -211,7 +219,7 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
             saturated=saturated,
             settling_time_s=settling_time_s,
         )
-        missed = np.zeros(0, dtype=bool)
+        missed = unlogged = np.zeros(0, dtype=bool)
         unanswered = 0
         true_samples = int(np.count_nonzero(settled_status & np.isfinite(true_e)))
     # Samples the supervisor rejected carry no error; they are left out, as in the metrics.
@@ -305,13 +313,14 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
         pitch_coverage=coverage,
         interventions=events,
         expected_samples=stage.samples,
-        cut_short=cut_short(run, stage.samples),
+        cut_short=cut_short(run, stage.samples) + _unlogged(int(np.count_nonzero(unlogged))),
         stage_samples=int(stage_t.size),
         true_error_samples=true_samples,
         measured_error_samples=int(np.count_nonzero(settled_status & np.isfinite(e))),
         unanswered_samples=unanswered,
         rejected_samples=rejected,
         missed_samples=int(np.count_nonzero(missed)),
+        unlogged_answers=int(np.count_nonzero(unlogged)),
         faulted_samples=int(np.count_nonzero(faulted)),
         stage_time_s=stage_t,
         stage_true_error_m=stage_e,
@@ -334,6 +343,15 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
         phase_centres=centres,
         phase_error_um=phase_error,
     )
+
+
+def _unlogged(count: int) -> list[str]:
+    if not count:
+        return []
+    return [
+        f"{count} answers the stage applied are missing from the log (lost in transit to "
+        "the logger, e.g. from a controller killed while the logger was behind)"
+    ]
 
 
 def analyze(

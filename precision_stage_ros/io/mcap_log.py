@@ -30,9 +30,7 @@ from .cdr import (
 from .mcap_reader import Damage, McapReader
 from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition
-from .topics import PARAMETERS_TOPIC, namespace_of
-
-JOINT_STATE = "sensor_msgs/msg/JointState"
+from .topics import JOINT_STATE, PARAMETERS_TOPIC, namespace_of
 
 # The metadata record in which the writer says how the run ended.
 RUN_RECORD = "precision_stage_run"

@@ -12,8 +12,9 @@ from pathlib import Path
 from ..evaluate.simulation import SimulationTrace
 from ..params.config import Scenario
 from ..params.values import as_values
-from .cdr import JointStateEncoder, encode_time_only
+from .cdr import encode_time_only
 from .mcap_log import McapLogWriter, QosDescription, RunRecord
+from .messages import StatusRecord, message_shapes
 from .topics import (
     CLOCK_TOPIC,
     COMMAND,
@@ -21,13 +22,10 @@ from .topics import (
     DONE,
     ENCODER,
     ESTIMATES,
-    JOINT_NAME,
     STATE,
     STATUS,
-    STATUS_FIELDS,
     TYPES,
     sample_time_ns,
-    status_vector,
 )
 
 _DATA_QOS = QosDescription(history="keep_last", depth=DATA_DEPTH)
@@ -60,13 +58,9 @@ def write_simulation_log(
             )
             for topic in (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS, DONE)
         }
-        encoder = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
-        state = JointStateEncoder(name=[JOINT_NAME], positions=1, velocities=1, efforts=1).encode
-        command = JointStateEncoder(name=[JOINT_NAME], positions=0, efforts=1).encode
-        estimates = JointStateEncoder(
-            name=trace.estimate_names, positions=len(trace.estimate_names)
-        ).encode
-        status = JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode
+        shapes = message_shapes(trace.estimate_names)
+        encoder, state, command = shapes.encoder, shapes.state, shapes.command
+        estimates, status = shapes.estimates, shapes.status
         write = writer.write
         rate = scenario.stage.sample_rate_hz
         cols = zip(
@@ -94,9 +88,18 @@ def write_simulation_log(
                 t_ns,
                 status(
                     t_ns,
-                    status_vector(
-                        k, e, s, u_raw, u, q_d, v_hat, sat, act, controller_started=k == 0
-                    ),
+                    StatusRecord(
+                        sample_index=k,
+                        error_m=e,
+                        sliding_error_m_per_s=s,
+                        unsaturated_force_n=u_raw,
+                        force_n=u,
+                        reference_m=q_d,
+                        velocity_estimate_m_per_s=v_hat,
+                        saturated=sat,
+                        adaptation_active=act,
+                        controller_started=k == 0,
+                    ).vector(),
                 ),
             )
             write(channels[STATE], t_ns, state(t_ns, (x,), (v,), (u,)))

@@ -58,8 +58,6 @@ class ParamSpec:
     maximum: float | None = None
     min_exclusive: bool = False
     choices: tuple[str, ...] = ()
-    core: bool = True
-    """True when the ROS-free core uses it; False for node plumbing only."""
 
     def coerce(self, value: object) -> ParamValue:
         """``value`` in this parameter's type (2 → 2.0 for a double), without the range
@@ -167,7 +165,6 @@ SUBSCRIBER_TIMEOUT = _d(
     "How long to wait for subscribers before giving up (exit code 1).",
     read_only=True,
     minimum=0.0,
-    core=False,
 )
 # The same in all three nodes: how long a peer may be gone mid-run.
 PEER_TIMEOUT = _d(
@@ -183,7 +180,6 @@ PEER_TIMEOUT = _d(
     read_only=True,
     minimum=0.0,
     min_exclusive=True,
-    core=False,
 )
 
 # --- the stage (plant, encoder, disturbance, run length) ---------------------
@@ -321,7 +317,6 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         description="Start only when the controller and logger are subscribed, so "
         "that no sample is lost.",
         read_only=True,
-        core=False,
     ),
     ParamSpec(
         name="encoder_subscribers",
@@ -332,7 +327,6 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "(controller + logger).",
         read_only=True,
         minimum=0,
-        core=False,
     ),
     ParamSpec(
         name="state_subscribers",
@@ -342,7 +336,6 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         description="Subscribers stage/state and /clock must have before the run starts (logger).",
         read_only=True,
         minimum=0,
-        core=False,
     ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
@@ -354,7 +347,6 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "leaving anyway, counted from the logger's last progress report.",
         read_only=True,
         minimum=0.0,
-        core=False,
     ),
     _d(
         "command_timeout_s",
@@ -364,7 +356,6 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "past it the stage applies 0 N and counts a missed sample.",
         minimum=0.0,
         min_exclusive=True,
-        core=False,
     ),
     ParamSpec(
         name="max_logger_lag_samples",
@@ -377,7 +368,6 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "so nothing is lost. 0: never hold.",
         read_only=True,
         minimum=0,
-        core=False,
     ),
 )
 
@@ -539,7 +529,6 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Subscribe to the encoder only once the command and telemetry "
         "topics have their subscribers, so that no answer is lost.",
         read_only=True,
-        core=False,
     ),
     ParamSpec(
         name="command_subscribers",
@@ -549,7 +538,6 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Subscribers controller/command must have first (stage + logger).",
         read_only=True,
         minimum=0,
-        core=False,
     ),
     ParamSpec(
         name="telemetry_subscribers",
@@ -560,7 +548,6 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "first (logger).",
         read_only=True,
         minimum=0,
-        core=False,
     ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
@@ -572,7 +559,6 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "the logger to leave, before leaving anyway.",
         read_only=True,
         minimum=0.0,
-        core=False,
     ),
     _d(
         "encoder_timeout_s",
@@ -581,7 +567,6 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "Watchdog: once samples flow, a gap this long latches a fault.",
         minimum=0.0,
         min_exclusive=True,
-        core=False,
     ),
 )
 
@@ -595,7 +580,6 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         unit="",
         description="The MCAP file to write; its directory must exist.",
         read_only=True,
-        core=False,
     ),
     ParamSpec(
         name="overwrite",
@@ -605,7 +589,6 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Replace an existing file at output_path; otherwise the logger "
         "refuses to start, so that a recording is never lost to the next one.",
         read_only=True,
-        core=False,
     ),
     ParamSpec(
         name="compression",
@@ -615,7 +598,6 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Chunk compression.",
         read_only=True,
         choices=("zstd", "lz4", "none"),
-        core=False,
     ),
     ParamSpec(
         name="chunk_size_bytes",
@@ -625,7 +607,6 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Target size of an MCAP chunk.",
         read_only=True,
         minimum=1024,
-        core=False,
     ),
     _d(
         "drain_timeout_s",
@@ -635,7 +616,6 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         "once none has come.",
         read_only=True,
         minimum=0.0,
-        core=False,
     ),
     PEER_TIMEOUT,
 )

@@ -23,18 +23,16 @@ from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
 from ..errors import LogError, PipelineError
-from ..io.cdr import JointStateEncoder, decode_joint_state
+from ..io.cdr import decode_joint_state
+from ..io.messages import StatusRecord, message_shapes
 from ..io.topics import (
     COMMAND_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
-    JOINT_NAME,
     STAGE_PAUSED_TOPIC,
-    STATUS_FIELDS,
     STATUS_TOPIC,
     sample_index,
-    status_vector,
 )
 from ..model.safety import Fault, SupervisedController
 from ..params.schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
@@ -121,7 +119,7 @@ class ControllerNode:
         self.samples = 0
         self.stage_watch = PeerWatch(as_float(self.values, "peer_timeout_s"))
         self.last_change_sample = -1
-        # What happened between samples, reported with the next one (STATUS_FIELDS).
+        # What happened between samples, reported with the next one (StatusRecord).
         self._watchdog_expired = False
 
     def _on_reset_estimates(self, _request: Any, response: Any) -> Any:
@@ -265,11 +263,8 @@ class ControllerNode:
         """Answer encoder samples until the stage says the run is done."""
         assert self.waiter is not None
         waiter, encoder_sub, node = self.waiter, self.encoder_sub, self.node
-        command_cdr = JointStateEncoder(name=[JOINT_NAME], positions=0, efforts=1).encode
-        estimates_cdr = JointStateEncoder(
-            name=self.params.estimate_names, positions=self.params.estimate_count
-        ).encode
-        status_cdr = JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode
+        shapes = message_shapes(self.params.estimate_names)
+        command_cdr, estimates_cdr, status_cdr = shapes.command, shapes.estimates, shapes.status
         publish_command = self.command_pub.publish
         publish_estimates = self.estimates_pub.publish
         publish_status = self.status_pub.publish
@@ -348,25 +343,25 @@ class ControllerNode:
                 publish_status(
                     status_cdr(
                         t_ns,
-                        status_vector(
-                            k,
-                            out.error_m,
-                            out.sliding_error_m_per_s,
-                            out.unsaturated_force_n,
-                            out.force_n,
-                            out.reference_m,
-                            out.velocity_estimate_m_per_s,
-                            out.saturated,
-                            out.adaptation_active,
-                            fault,
-                            fault_count,
-                            latched,
-                            self.last_change_sample,
+                        StatusRecord(
+                            sample_index=k,
+                            error_m=out.error_m,
+                            sliding_error_m_per_s=out.sliding_error_m_per_s,
+                            unsaturated_force_n=out.unsaturated_force_n,
+                            force_n=out.force_n,
+                            reference_m=out.reference_m,
+                            velocity_estimate_m_per_s=out.velocity_estimate_m_per_s,
+                            saturated=out.saturated,
+                            adaptation_active=out.adaptation_active,
+                            fault=fault,
+                            fault_count=fault_count,
+                            fault_latched=latched,
+                            last_change_sample=self.last_change_sample,
                             controller_started=events.started,
                             estimates_reset=events.estimates_reset,
                             fault_reset=events.fault_reset,
                             watchdog_expired=events.watchdog_expired,
-                        ),
+                        ).vector(),
                     )
                 )
                 if events.changed:

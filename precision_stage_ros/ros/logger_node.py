@@ -31,15 +31,19 @@ from ..errors import LogError, PipelineError
 from ..io.cdr import decode_uint64, stamp_ns
 from ..io.mcap_log import McapLogWriter, QosDescription, RunRecord
 from ..io.topics import (
+    CLOCK,
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
+    JOINT_STATE,
     LOGGER_PROGRESS_TOPIC,
+    PARAMETER_EVENT,
     PARAMETERS_TOPIC,
     STATE_TOPIC,
     STATUS_TOPIC,
+    UINT64,
 )
 from ..params.schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from .common import (
@@ -86,17 +90,17 @@ class Recorded(NamedTuple):
 STAGE_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER_TOPIC, STATE_TOPIC)
 
 RECORDED: tuple[Recorded, ...] = (
-    Recorded(CLOCK_TOPIC, Clock, "rosgraph_msgs/msg/Clock", DATA_QOS, True, True),
-    Recorded(ENCODER_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
-    Recorded(STATE_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
-    Recorded(COMMAND_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
-    Recorded(ESTIMATES_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
-    Recorded(STATUS_TOPIC, JointState, "sensor_msgs/msg/JointState", DATA_QOS, True, True),
-    Recorded(DONE_TOPIC, UInt64, "std_msgs/msg/UInt64", DONE_QOS, False, False),
+    Recorded(CLOCK_TOPIC, Clock, CLOCK, DATA_QOS, True, True),
+    Recorded(ENCODER_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
+    Recorded(STATE_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
+    Recorded(COMMAND_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
+    Recorded(ESTIMATES_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
+    Recorded(STATUS_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
+    Recorded(DONE_TOPIC, UInt64, UINT64, DONE_QOS, False, False),
     Recorded(
         "/parameter_events",
         ParameterEvent,
-        "rcl_interfaces/msg/ParameterEvent",
+        PARAMETER_EVENT,
         qos_profile_parameter_events,
         True,
         False,
@@ -105,7 +109,7 @@ RECORDED: tuple[Recorded, ...] = (
     Recorded(
         PARAMETERS_TOPIC,
         ParameterEvent,
-        "rcl_interfaces/msg/ParameterEvent",
+        PARAMETER_EVENT,
         SNAPSHOT_QOS,
         True,
         False,

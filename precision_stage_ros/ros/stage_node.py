@@ -34,13 +34,13 @@ from std_msgs.msg import Bool, UInt64
 
 from ..errors import PipelineError
 from ..evaluate.simulation import make_encoder
-from ..io.cdr import JointStateEncoder, decode_joint_state, encode_time_only
+from ..io.cdr import decode_joint_state, encode_time_only
+from ..io.messages import message_shapes
 from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
-    JOINT_NAME,
     LOGGER_PROGRESS_TOPIC,
     STAGE_PAUSED_TOPIC,
     STATE_TOPIC,
@@ -307,10 +307,8 @@ class StageNode:
         self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
     ) -> bytes | None:
         """The samples; returns the last state message, not yet published."""
-        encoder_cdr = JointStateEncoder(name=[JOINT_NAME], positions=1).encode
-        state_cdr = JointStateEncoder(
-            name=[JOINT_NAME], positions=1, velocities=1, efforts=1
-        ).encode
+        shapes = message_shapes(())
+        encoder_cdr, state_cdr = shapes.encoder, shapes.state
         progress_every = max(1, n // PROGRESS_STEPS)
         # Often enough that the lag cannot run far past the bound between two looks.
         # (Also where the stage looks whether the logger is still there.)

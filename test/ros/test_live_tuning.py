@@ -28,11 +28,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from precision_stage_ros.app.pipeline import loopback_env, node_command  # noqa: E402
 from precision_stage_ros.io.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
-from precision_stage_ros.io.topics import (  # noqa: E402
-    PARAMETERS_TOPIC,
-    STATUS_FIELDS,
-    sample_time_ns,
-)
+from precision_stage_ros.io.messages import STATUS_FIELDS  # noqa: E402
+from precision_stage_ros.io.topics import PARAMETERS_TOPIC, sample_time_ns  # noqa: E402
 from precision_stage_ros.model.safety import Fault, SupervisedController  # noqa: E402
 from precision_stage_ros.params.config import default_params_file, load_scenario  # noqa: E402
 from precision_stage_ros.params.schema import STAGE_SCHEMA  # noqa: E402

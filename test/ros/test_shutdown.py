@@ -78,7 +78,9 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     stage = nodes.start(
         "stage",
         "stage",
-        {"duration_s": 2.0, "command_timeout_s": 0.02, **quick},
+        # The stage must wait out the restart, however long a busy machine makes it
+        # (seen over 5 s, the default peer_timeout_s, under two CPU hogs).
+        {"duration_s": 2.0, "command_timeout_s": 0.02, "peer_timeout_s": 120.0, **quick},
         stdout=subprocess.PIPE,
     )
     nodes.progress()
@@ -97,7 +99,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     for topic in ("/clock", "/stage/encoder", "/stage/state"):
         assert run.counts[topic] == 20_000, topic
     answered = run.counts["/controller/command"]
-    assert 20_000 - summary["missed_samples"] - 2 <= answered <= 20_000
+    assert answered <= 20_000
     applied = run.joint_states("/stage/state").effort[:, 0]
     assert np.isfinite(applied).all()
     assert np.abs(applied).max() <= 25.0
@@ -116,6 +118,13 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     from precision_stage_ros.analysis.report import analyze
 
     result = analyze(log)
+    # Every answer the stage applied is in the log, or analyze says which are not:
+    # a controller SIGKILLed while a busy logger is behind takes its answers in
+    # flight with it (seen under two CPU hogs: 515 of them).
+    assert answered + result.unlogged_answers >= 20_000 - summary["missed_samples"] - 2
+    assert bool(result.unlogged_answers) == any(
+        "missing from the log" in reason for reason in result.cut_short
+    )
     assert np.isfinite(result.true_error_m).all()
     assert np.nanmax(np.abs(result.true_error_m - result.error_m)) < 2e-8
     assert sorted(result.interventions.started_at) == [

@@ -1,0 +1,82 @@
+"""The shapes of the messages this package publishes, declared once (ROS-free).
+
+Every data topic is a ``sensor_msgs/JointState`` stamped t_k; which of its
+arrays each one fills, and with what, is said here and used by the stage node,
+the controller node and the offline log writer alike. The controller's status
+is a named vector (``name`` = :data:`STATUS_FIELDS`), built from a
+:class:`StatusRecord` with named fields.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .cdr import JointStateEncoder
+from .topics import JOINT_NAME
+
+Encode = Callable[..., bytes]
+
+
+class StatusRecord(NamedTuple):
+    """controller/status of one sample; the field order is the vector's layout."""
+
+    sample_index: int
+    error_m: float
+    sliding_error_m_per_s: float
+    unsaturated_force_n: float
+    force_n: float
+    reference_m: float
+    velocity_estimate_m_per_s: float
+    saturated: bool
+    adaptation_active: bool
+    fault: int = 0
+    """A :class:`precision_stage_ros.model.safety.Fault` code (0: none)."""
+    fault_count: int = 0
+    fault_latched: bool = False
+    last_change_sample: int = -1
+    """The sample at which the last accepted parameter change took effect (-1: none)."""
+    # What happened before this sample, between samples; 1 on the one sample that
+    # follows it. With the applied changes on PARAMETERS_TOPIC, they let replay
+    # re-run a live-tuned, reset or restarted run exactly.
+    controller_started: bool = False
+    estimates_reset: bool = False
+    fault_reset: bool = False
+    watchdog_expired: bool = False
+
+    def vector(self) -> tuple[float, ...]:
+        """The ``position`` array of the message, in STATUS_FIELDS order."""
+        return tuple(float(value) for value in self)
+
+
+STATUS_FIELDS: tuple[str, ...] = StatusRecord._fields
+
+
+@dataclass(frozen=True)
+class MessageShapes:
+    """One encoder per data topic: ``encode(t_ns, positions, velocities, efforts)``."""
+
+    encoder: Encode
+    """stage/encoder: position = (measured q,)."""
+    state: Encode
+    """stage/state: position = (true q,), velocity = (true q̇,), effort = (applied u,)."""
+    command: Encode
+    """controller/command: effort = (u,)."""
+    estimates: Encode
+    """controller/estimates: position = θ̂, named by the estimates."""
+    status: Encode
+    """controller/status: position = StatusRecord.vector(), named by STATUS_FIELDS."""
+
+
+def message_shapes(estimate_names: Sequence[str]) -> MessageShapes:
+    joint = [JOINT_NAME]
+    return MessageShapes(
+        encoder=JointStateEncoder(name=joint, positions=1).encode,
+        state=JointStateEncoder(name=joint, positions=1, velocities=1, efforts=1).encode,
+        command=JointStateEncoder(name=joint, positions=0, efforts=1).encode,
+        estimates=JointStateEncoder(
+            name=tuple(estimate_names), positions=len(estimate_names)
+        ).encode,
+        status=JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode,
+    )
