@@ -58,6 +58,12 @@ class ParamSpec:
     maximum: float | None = None
     min_exclusive: bool = False
     choices: tuple[str, ...] = ()
+    core: bool = True
+    """True when the ROS-free core uses it: a field of the node's value type
+    (StageParams, ControllerParams; see params/generate.py). False for node
+    plumbing only."""
+    value_type: str = ""
+    """The value type's field type, when not the one ``type`` implies (an enum)."""
 
     def coerce(self, value: object) -> ParamValue:
         """``value`` in this parameter's type (2 → 2.0 for a double), without the range
@@ -165,6 +171,7 @@ SUBSCRIBER_TIMEOUT = _d(
     "How long to wait for subscribers before giving up (exit code 1).",
     read_only=True,
     minimum=0.0,
+    core=False,
 )
 # The same in all three nodes: how long a peer may be gone mid-run.
 PEER_TIMEOUT = _d(
@@ -180,6 +187,7 @@ PEER_TIMEOUT = _d(
     read_only=True,
     minimum=0.0,
     min_exclusive=True,
+    core=False,
 )
 
 # --- the stage (plant, encoder, disturbance, run length) ---------------------
@@ -317,6 +325,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         description="Start only when the controller and logger are subscribed, so "
         "that no sample is lost.",
         read_only=True,
+        core=False,
     ),
     ParamSpec(
         name="encoder_subscribers",
@@ -327,6 +336,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "(controller + logger).",
         read_only=True,
         minimum=0,
+        core=False,
     ),
     ParamSpec(
         name="state_subscribers",
@@ -336,6 +346,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         description="Subscribers stage/state and /clock must have before the run starts (logger).",
         read_only=True,
         minimum=0,
+        core=False,
     ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
@@ -347,6 +358,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "leaving anyway, counted from the logger's last progress report.",
         read_only=True,
         minimum=0.0,
+        core=False,
     ),
     _d(
         "command_timeout_s",
@@ -356,6 +368,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "past it the stage applies 0 N and counts a missed sample.",
         minimum=0.0,
         min_exclusive=True,
+        core=False,
     ),
     ParamSpec(
         name="max_logger_lag_samples",
@@ -368,6 +381,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "so nothing is lost. 0: never hold.",
         read_only=True,
         minimum=0,
+        core=False,
     ),
 )
 
@@ -381,6 +395,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         unit="",
         description="`adaptive` (Slotine–Li update) or `fixed` (θ̂ = θ₀ always).",
         choices=("adaptive", "fixed"),
+        value_type="ControlMode",
     ),
     _d(
         "sample_rate_hz",
@@ -529,6 +544,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Subscribe to the encoder only once the command and telemetry "
         "topics have their subscribers, so that no answer is lost.",
         read_only=True,
+        core=False,
     ),
     ParamSpec(
         name="command_subscribers",
@@ -538,6 +554,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Subscribers controller/command must have first (stage + logger).",
         read_only=True,
         minimum=0,
+        core=False,
     ),
     ParamSpec(
         name="telemetry_subscribers",
@@ -548,6 +565,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "first (logger).",
         read_only=True,
         minimum=0,
+        core=False,
     ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
@@ -559,6 +577,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "the logger to leave, before leaving anyway.",
         read_only=True,
         minimum=0.0,
+        core=False,
     ),
     _d(
         "encoder_timeout_s",
@@ -567,6 +586,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "Watchdog: once samples flow, a gap this long latches a fault.",
         minimum=0.0,
         min_exclusive=True,
+        core=False,
     ),
 )
 
@@ -580,6 +600,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         unit="",
         description="The MCAP file to write; its directory must exist.",
         read_only=True,
+        core=False,
     ),
     ParamSpec(
         name="overwrite",
@@ -589,6 +610,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Replace an existing file at output_path; otherwise the logger "
         "refuses to start, so that a recording is never lost to the next one.",
         read_only=True,
+        core=False,
     ),
     ParamSpec(
         name="compression",
@@ -598,6 +620,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Chunk compression.",
         read_only=True,
         choices=("zstd", "lz4", "none"),
+        core=False,
     ),
     ParamSpec(
         name="chunk_size_bytes",
@@ -607,6 +630,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         description="Target size of an MCAP chunk.",
         read_only=True,
         minimum=1024,
+        core=False,
     ),
     _d(
         "drain_timeout_s",
@@ -616,6 +640,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         "once none has come.",
         read_only=True,
         minimum=0.0,
+        core=False,
     ),
     PEER_TIMEOUT,
 )

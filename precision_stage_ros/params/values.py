@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 
 from ..errors import ConfigError
+from .fields import ControllerFields, StageFields
 from .modes import ControlMode
 from .schema import (
     CONTROLLER_SCHEMA,
@@ -24,28 +25,9 @@ from .schema import (
 
 
 @dataclass(frozen=True, kw_only=True)
-class StageParams:
-    """The simulated stage: plant, encoder, disturbance and run length."""
-
-    sample_rate_hz: float
-    duration_s: float
-    mass_kg: float
-    damping_n_s_per_m: float
-    stiffness_n_per_m: float
-    coulomb_friction_n: float
-    friction_velocity_scale_m_per_s: float
-    ripple_pitch_m: float
-    ripple_sin_n: tuple[float, ...]
-    ripple_cos_n: tuple[float, ...]
-    disturbance_amplitude_n: float
-    disturbance_frequency_hz: float
-    encoder_resolution_m: float
-    noise_sin_amplitudes_m: tuple[float, ...]
-    noise_sin_frequencies_hz: tuple[float, ...]
-    noise_cos_amplitudes_m: tuple[float, ...]
-    noise_cos_frequencies_hz: tuple[float, ...]
-    initial_position_m: float
-    initial_velocity_m_per_s: float
+class StageParams(StageFields):
+    """The simulated stage: plant, encoder, disturbance and run length (the fields
+    are the schema's, in ``fields.py``)."""
 
     def __post_init__(self) -> None:
         _same_length("ripple_sin_n", self.ripple_sin_n, "ripple_cos_n", self.ripple_cos_n)
@@ -101,30 +83,9 @@ class StageParams:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ControllerParams:
-    """The adaptive controller's gains, bounds, model constants and reference."""
-
-    mode: ControlMode
-    sample_rate_hz: float
-    ripple_harmonics: int
-    lambda_per_s: float
-    ks_n_s_per_m: float
-    adaptation_gains: tuple[float, ...]
-    leakage_sigma_per_s: float
-    force_limit_n: float
-    velocity_filter_cutoff_hz: float
-    friction_velocity_scale_m_per_s: float
-    ripple_pitch_m: float
-    initial_estimates: tuple[float, ...]
-    lower_bounds: tuple[float, ...]
-    upper_bounds: tuple[float, ...]
-    slew_rate_limit_n_per_s: float
-    max_position_jump_m: float
-    safe_force_n: float
-    resume_ramp_s: float
-    fault_latch_count: int
-    reference_amplitudes_m: tuple[float, ...]
-    reference_frequencies_hz: tuple[float, ...]
+class ControllerParams(ControllerFields):
+    """The adaptive controller's gains, bounds, model constants and reference (the
+    fields are the schema's, in ``fields.py``)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlMode):

@@ -1,0 +1,110 @@
+"""The fields of the parameter value types, written from ``schema.py``: do not edit.
+
+``python -m precision_stage_ros.params.generate`` rewrites this file; a test fails
+when it is not current. The checks and properties are in ``values.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .modes import ControlMode
+
+__all__ = ["ControlMode", "ControllerFields", "StageFields"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StageFields:
+    """The stage node's model parameters."""
+
+    sample_rate_hz: float
+    """Closed-loop sample rate (simulated time). [Hz]"""
+    duration_s: float
+    """Length of the run in simulated time. [s]"""
+    mass_kg: float
+    """True moving mass m. [kg]"""
+    damping_n_s_per_m: float
+    """True viscous damping b. [N·s/m]"""
+    stiffness_n_per_m: float
+    """True stiffness k. [N/m]"""
+    coulomb_friction_n: float
+    """True smooth Coulomb friction f_c. [N]"""
+    friction_velocity_scale_m_per_s: float
+    """Velocity scale v_s of the friction's tanh(v/v_s). [m/s]"""
+    ripple_pitch_m: float
+    """Spatial pitch p of the force ripple. [m]"""
+    ripple_sin_n: tuple[float, ...]
+    """True ripple sine coefficients, one per harmonic j: a_s,j sin(2πjx/p). [N]"""
+    ripple_cos_n: tuple[float, ...]
+    """True ripple cosine coefficients, one per harmonic j: a_c,j cos(2πjx/p). [N]"""
+    disturbance_amplitude_n: float
+    """Amplitude of the external disturbance d(t). [N]"""
+    disturbance_frequency_hz: float
+    """Frequency of the external disturbance. [Hz]"""
+    encoder_resolution_m: float
+    """Encoder quantisation step. [m]"""
+    noise_sin_amplitudes_m: tuple[float, ...]
+    """Deterministic sensor noise: amplitudes of its sine terms. [m]"""
+    noise_sin_frequencies_hz: tuple[float, ...]
+    """Deterministic sensor noise: frequencies of its sine terms. [Hz]"""
+    noise_cos_amplitudes_m: tuple[float, ...]
+    """Deterministic sensor noise: amplitudes of its cosine terms. [m]"""
+    noise_cos_frequencies_hz: tuple[float, ...]
+    """Deterministic sensor noise: frequencies of its cosine terms. [Hz]"""
+    initial_position_m: float
+    """True position at t = 0. [m]"""
+    initial_velocity_m_per_s: float
+    """True velocity at t = 0. [m/s]"""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerFields:
+    """The controller node's model parameters."""
+
+    mode: ControlMode
+    """`adaptive` (Slotine–Li update) or `fixed` (θ̂ = θ₀ always)."""
+    sample_rate_hz: float
+    """Sample rate the controller assumes; must equal the stage's. [Hz]"""
+    ripple_harmonics: int
+    """Number N_h of ripple harmonics in the regressor (4 + 2·N_h terms)."""
+    lambda_per_s: float
+    """Filtered-error bandwidth λ in s = ė + λe. [1/s]"""
+    ks_n_s_per_m: float
+    """Damping feedback gain k_s on s. [N·s/m]"""
+    adaptation_gains: tuple[float, ...]
+    """Diagonal of Γ, one per estimate (4 + 2·N_h). [per estimate]"""
+    leakage_sigma_per_s: float
+    """σ-leakage pulling θ̂ toward θ₀. [1/s]"""
+    force_limit_n: float
+    """Actuator force limit; adaptation freezes beyond it. [N]"""
+    velocity_filter_cutoff_hz: float
+    """Cut-off of the first-order low-pass on the differentiated encoder. [Hz]"""
+    friction_velocity_scale_m_per_s: float
+    """Velocity scale v_s of the friction regressor tanh(v̂/v_s). [m/s]"""
+    ripple_pitch_m: float
+    """Ripple pitch p used by the regressor. [m]"""
+    initial_estimates: tuple[float, ...]
+    """θ₀: initial and nominal estimates [m, b, k, f_c, a_s,1, a_c,1, ...]. [SI per estimate]"""
+    lower_bounds: tuple[float, ...]
+    """Projection lower bounds on θ̂. [SI per estimate]"""
+    upper_bounds: tuple[float, ...]
+    """Projection upper bounds on θ̂. [SI per estimate]"""
+    slew_rate_limit_n_per_s: float
+    """Largest rate of change of u between samples (on top of the force limit); adaptation
+    freezes while it binds. [N/s]"""
+    max_position_jump_m: float
+    """Plausibility bound: an encoder sample further than this from the previous one is rejected
+    as a fault. [m]"""
+    safe_force_n: float
+    """Force held while a sample is rejected or a fault is latched; |safe_force_n| must not
+    exceed force_limit_n. [N]"""
+    resume_ramp_s: float
+    """Soft start: a controller that starts mid-run, or resumes after a fault reset, ramps its
+    force in over this time (adaptation frozen). [s]"""
+    fault_latch_count: int
+    """Consecutive faults that latch the fault state (safe force until controller/reset_fault).
+    [samples]"""
+    reference_amplitudes_m: tuple[float, ...]
+    """Multisine reference: amplitude of each sine component. [m]"""
+    reference_frequencies_hz: tuple[float, ...]
+    """Multisine reference: frequency of each sine component. [Hz]"""
