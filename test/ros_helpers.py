@@ -5,60 +5,17 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-from pathlib import Path
 
+from precision_stage_ros.app import shm
 from precision_stage_ros.app.pipeline import loopback_env, node_command
 from precision_stage_ros.params.config import default_params_file
 
-SHM = Path("/dev/shm")
+SHM = shm.SHM
 
 
-def fastdds_shm_files() -> set[str]:
-    """Fast DDS shared-memory files (segments, locks, semaphores) now present."""
-    if not SHM.is_dir():
-        return set()
-    return {
-        p.name
-        for p in SHM.iterdir()
-        if p.name.startswith(
-            ("fastrtps_", "sem.fastrtps_", "fast_datasharing", "fastdds_", "sem.fastdds_")
-        )
-    }
-
-
-def _per_process(name: str):
-    """(pid, text of /proc/PID/NAME) for every process whose file can be read now."""
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                yield int(entry.name), (entry / name).read_text()
-            except OSError:
-                continue
-
-
-def mapped_shm_files() -> set[str]:
-    """Shared-memory files some live process has mapped now (from /proc/*/maps)."""
-    out = set()
-    for _pid, maps in _per_process("maps"):
-        for line in maps.splitlines():
-            at = line.find("/dev/shm/")
-            if at >= 0:
-                out.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0])
-    return out
-
-
-def ours(name: str, domain_id: int) -> bool:
-    """Whether a Fast DDS file can be this test's. Port files of the domain's ports
-    (7400 + 250 · domain + offset) are; so are segments (named at random) and the
-    ports below 7400 that every participant on loopback opens (7000 + its index,
-    whatever its domain): those are judged by who maps them."""
-    digits = (
-        "".join(ch for ch in name.split("port", 1)[1] if ch.isdigit()) if "port" in name else ""
-    )
-    if not digits or int(digits) < 7400:
-        return True
-    first = 7400 + 250 * domain_id
-    return first <= int(digits) < first + 250
+fastdds_shm_files = shm.fastdds_files
+mapped_shm_files = shm.mapped_files
+_per_process = shm.per_process
 
 
 def children_of(pid: int) -> list[int]:
@@ -120,11 +77,7 @@ class Nodes:
         # (another user's ROS process, this test process's own context) is not
         # one, nor a port file of another domain.
         domain_id = int(self.env["ROS_DOMAIN_ID"])
-        leftovers = {
-            name
-            for name in fastdds_shm_files() - self.before - mapped_shm_files()
-            if ours(name, domain_id)
-        }
+        leftovers = shm.stale_files(self.before, domain_id)
         if self.killed or still_running:
             # SIGKILLed processes cannot remove their files: teardown does, so that
             # a failed test does not leave them behind for every later run.

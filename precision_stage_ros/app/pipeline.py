@@ -25,6 +25,7 @@ from ..errors import ConfigError, LogError, OutputError, PipelineError
 from ..io.mcap_log import LoggedRun, read_log
 from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.modes import ControlMode
+from . import shm
 
 NODE_MODULES = {
     "stage": "precision_stage_ros.ros.stage_node",
@@ -168,9 +169,11 @@ def _die_with_parent() -> None:
 class _Processes:
     """Processes this run started, stopped by PID only."""
 
-    def __init__(self) -> None:
+    def __init__(self, domain_id: int) -> None:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.stderr: dict[str, IO[bytes]] = {}
+        self.domain_id = domain_id
+        self.shm_before = shm.fastdds_files()
 
     def start(
         self, name: str, argv: list[str], env: dict[str, str], stdout: int | None = None
@@ -214,9 +217,18 @@ class _Processes:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-                # Said, not hidden: a SIGKILLed node leaves Fast DDS files in /dev/shm.
                 print(
                     f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        # A node that was killed, or crashed, could not remove its Fast DDS files.
+        if any(proc.returncode is not None and proc.returncode < 0 for proc in self.procs.values()):
+            removed = shm.remove_stale(self.shm_before, self.domain_id)
+            if removed:
+                print(
+                    f"note: removed {len(removed)} Fast DDS file(s) a stopped node left in "
+                    f"{shm.SHM}",
                     file=sys.stderr,
                     flush=True,
                 )
@@ -243,7 +255,7 @@ def run_pipeline(
         mcap_path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create {str(mcap_path.parent)!r}: {exc.strerror}") from None
-    procs = _Processes()
+    procs = _Processes(domain_id)
     started = time.monotonic()
     summary: dict[str, Any] | None = None
     try:

@@ -1,0 +1,75 @@
+"""Fast DDS's shared-memory files, and removing those a killed node left behind.
+
+A participant that exits cleanly removes its files in /dev/shm; one that is
+SIGKILLed or crashes cannot, and they stay until someone removes them. A file is
+only ever removed when it appeared after the run started, can belong to the run's
+domain, and no live process has it mapped (so not another run's, nor anyone
+else's): a live participant keeps its segments and its port files mapped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+SHM = Path("/dev/shm")
+_PREFIXES = ("fastrtps_", "sem.fastrtps_", "fast_datasharing", "fastdds_", "sem.fastdds_")
+
+
+def fastdds_files() -> set[str]:
+    """Fast DDS shared-memory files (segments, locks, semaphores) now present."""
+    if not SHM.is_dir():
+        return set()
+    return {p.name for p in SHM.iterdir() if p.name.startswith(_PREFIXES)}
+
+
+def per_process(name: str) -> Iterator[tuple[int, str]]:
+    """(pid, text of /proc/PID/NAME) for every process whose file can be read now."""
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                yield int(entry.name), (entry / name).read_text()
+            except OSError:
+                continue
+
+
+def mapped_files() -> set[str]:
+    """Shared-memory files some live process has mapped now (from /proc/*/maps)."""
+    out = set()
+    for _pid, maps in per_process("maps"):
+        for line in maps.splitlines():
+            at = line.find("/dev/shm/")
+            if at >= 0:
+                out.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0])
+    return out
+
+
+def may_be_in_domain(name: str, domain_id: int) -> bool:
+    """Whether a Fast DDS file can belong to a participant of ``domain_id``. Port
+    files of the domain's ports (7400 + 250 · domain + offset) can; so can segments
+    (named at random) and the ports below 7400 that every participant on loopback
+    opens (7000 + its index, whatever its domain): those are judged by who maps them."""
+    digits = (
+        "".join(ch for ch in name.split("port", 1)[1] if ch.isdigit()) if "port" in name else ""
+    )
+    if not digits or int(digits) < 7400:
+        return True
+    first = 7400 + 250 * domain_id
+    return first <= int(digits) < first + 250
+
+
+def stale_files(before: set[str], domain_id: int) -> set[str]:
+    """Files that appeared since ``before``, may be the domain's, and nobody maps."""
+    return {
+        name
+        for name in fastdds_files() - before - mapped_files()
+        if may_be_in_domain(name, domain_id)
+    }
+
+
+def remove_stale(before: set[str], domain_id: int) -> list[str]:
+    """Remove :func:`stale_files`; returns their names."""
+    removed = sorted(stale_files(before, domain_id))
+    for name in removed:
+        (SHM / name).unlink(missing_ok=True)
+    return removed

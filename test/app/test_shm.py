@@ -1,0 +1,46 @@
+"""Only stale Fast DDS files of the run's own domain are ever removed."""
+
+from __future__ import annotations
+
+import mmap
+import os
+
+import pytest
+
+from precision_stage_ros.app import shm
+
+pytestmark = pytest.mark.skipif(not shm.SHM.is_dir(), reason="no /dev/shm on this system")
+
+DOMAIN = 231  # ports 65150..65399
+
+
+def make(name: str) -> str:
+    path = shm.SHM / name
+    if path.exists():
+        pytest.skip(f"{path} exists: a participant of domain {DOMAIN} is running")
+    path.write_bytes(b"\0" * 4096)
+    return name
+
+
+def test_a_stale_file_of_the_domain_goes_and_nothing_else_does():
+    pid = os.getpid()
+    before_name = make(f"fastrtps_port{65150 + 3}")
+    before = shm.fastdds_files()
+    stale = make(f"sem.fastrtps_port{65150 + 7}_mutex")
+    segment = make(f"fastrtps_test{pid:x}segment")
+    other_domain = make(f"fastrtps_port{7400 + 250 * 3 + 7}")
+    mapped = make(f"fastrtps_port{65150 + 9}")
+    with open(shm.SHM / mapped, "r+b") as handle:
+        view = mmap.mmap(handle.fileno(), 0)
+        try:
+            removed = shm.remove_stale(before, DOMAIN)
+        finally:
+            view.close()
+    try:
+        assert stale in removed and segment in removed
+        assert not (shm.SHM / stale).exists() and not (shm.SHM / segment).exists()
+        for kept in (before_name, other_domain, mapped):
+            assert kept not in removed and (shm.SHM / kept).exists()
+    finally:
+        for name in (before_name, stale, segment, other_domain, mapped):
+            (shm.SHM / name).unlink(missing_ok=True)
