@@ -11,11 +11,6 @@ from . import codegen
 from .equations import ENCODER, ENCODER_NOISE, MATH, encoder_constants
 
 
-def quantize(position_m: float, resolution_m: float) -> float:
-    """Round to the nearest encoder count, ties to even (as numpy.round does)."""
-    return round(position_m / resolution_m) * resolution_m
-
-
 def encoder_arguments(stage: StageParams) -> dict[str, Any]:
     """The stage's encoder, as :class:`Encoder` (and ``encoder_constants``) take it."""
     return {
@@ -39,7 +34,8 @@ def encoder_sizes(arguments: dict[str, Any]) -> dict[str, int]:
 
 
 class Encoder:
-    """Measured position = quantize(true position + noise(t))."""
+    """Measured position = true position + noise(t), quantised (ties to even, as
+    numpy.round)."""
 
     __slots__ = ("resolution_m", "noise_m", "measure")
 

@@ -9,12 +9,17 @@ import numpy as np
 import pytest
 
 from precision_stage_ros.model.controller import AdaptiveController
-from precision_stage_ros.model.encoder import Encoder, quantize
+from precision_stage_ros.model.encoder import Encoder
 from precision_stage_ros.model.reference import MultisineReference
 from precision_stage_ros.model.regressor import Regressor
 from precision_stage_ros.model.velocity_filter import VelocityFilter
 from precision_stage_ros.params.modes import ControlMode
 from precision_stage_ros.params.values import controller_params_from_values, estimate_names
+
+
+def quantize(position_m, resolution_m):
+    """The encoder without noise, at t = 0."""
+    return Encoder(resolution_m=resolution_m).measure(position_m, 0.0)
 
 
 class TestQuantisation:
@@ -44,7 +49,8 @@ class TestQuantisation:
         t = 3.3e-4
         noise = 4e-9 * math.sin(2 * math.pi * 997 * t) + 2e-9 * math.cos(2 * math.pi * 619 * t)
         assert enc.noise_m(t) == pytest.approx(noise, rel=1e-15)
-        assert enc.measure(1.234567e-6, t) == quantize(1.234567e-6 + enc.noise_m(t), 1e-8)
+        expected = round((1.234567e-6 + enc.noise_m(t)) / 1e-8) * 1e-8
+        assert enc.measure(1.234567e-6, t) == expected
         assert enc.measure(0.0, 0.0) == enc.measure(0.0, 0.0)  # no hidden state
 
 
