@@ -26,6 +26,7 @@ from rclpy.service import Service
 from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.subscription import Subscription
 from rclpy.time import Time
+from rclpy.utilities import ok as rclpy_ok
 from rclpy.utilities import remove_ros_args, try_shutdown
 
 from ..errors import ConfigError, LogError, PrecisionStageError
@@ -416,8 +417,12 @@ def run_node(
     except KeyboardInterrupt:
         return 0
     except RCLError as exc:
-        # A signal shut the context down in the middle of a call: a clean stop.
-        if app is not None and interrupted_by_shutdown(app.node, exc):
+        # A signal shut the context down in the middle of a call: a clean stop. Also
+        # while the node is still being made (seen: SIGINT during a slow start on a
+        # busy machine, "failed to create service: rcl node's context is invalid").
+        if (app is not None and interrupted_by_shutdown(app.node, exc)) or (
+            app is None and not rclpy_ok()
+        ):
             return 0
         raise
     finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -198,3 +199,26 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     np.testing.assert_allclose(
         run.joint_states("/controller/command").effort[:, 0], core.force_n, rtol=0, atol=1e-12
     )
+
+
+@pytest.mark.parametrize("delay_s", [0.05, 0.3, 0.6, 1.0])
+def test_a_signal_during_start_up_is_a_clean_stop(tmp_path, nodes, delay_s):
+    """SIGINT while a node is still being made (its services, its publishers) ends it
+    with exit 0 and no traceback (seen: a busy machine's slow start raised
+    'rcl node's context is invalid' from the parameter service)."""
+    logger = nodes.start(
+        "logger", "logger", {"output_path": str(tmp_path / "early.mcap")}, stderr=subprocess.PIPE
+    )
+    controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
+    time.sleep(delay_s)
+    for proc in (logger, controller):
+        proc.send_signal(signal.SIGINT)
+    for proc in (logger, controller):
+        code = proc.wait(timeout=30)
+        err = proc.stderr.read().decode()
+        # Before rclpy is even imported, Python's own SIGINT ends the process (by the
+        # signal, as any Python program); from rclpy.init on, it is a clean exit 0.
+        assert code in (0, -signal.SIGINT), (code, err)
+        assert "RCLError" not in err and "error:" not in err, err
+        if code == 0:
+            assert "Traceback" not in err, err
