@@ -561,6 +561,46 @@ def cmd_call(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_play(args: argparse.Namespace) -> int:
+    from ..io.playback import check_rate, load_playback, parse_remaps
+
+    rate = None if args.as_fast_as_possible else check_rate(args.rate)
+    if args.wait_for_subscribers < 0:
+        raise PipelineError(f"--wait-for-subscribers: value {args.wait_for_subscribers!r} < 0")
+    playback = load_playback(
+        args.log,
+        topics=args.topics or (),
+        exclude=args.exclude or (),
+        remaps=parse_remaps(args.remap),
+        namespace=args.namespace or "",
+        start_offset_s=args.start_offset,
+        duration_s=args.duration,
+    )
+    for damage in playback.damage:
+        print(
+            f"warning: log {str(playback.path)!r} is damaged; not played: {damage.describe()}",
+            file=sys.stderr,
+        )
+    clock = args.clock if args.clock is not None else True
+    if not _importable("rclpy"):
+        raise PipelineError(
+            "play publishes on ROS 2 topics, and rclpy is not installed here: "
+            "pip install -r requirements/ros-wheels.txt"
+        )
+    from ..ros.player import play
+
+    summary = play(
+        playback,
+        rate=rate,
+        loop=args.loop,
+        clock=clock,
+        wait_for_subscribers_s=args.wait_for_subscribers,
+        progress=sys.stderr if sys.stderr.isatty() else None,
+    )
+    print(summary.line())
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="precision-stage", description="Adaptive control of a high-precision motion stage."
@@ -679,6 +719,45 @@ def build_parser() -> argparse.ArgumentParser:
     call.add_argument("service", choices=("reset_estimates", "reset_fault"))
     call.add_argument("--timeout", type=float, default=5.0, metavar="S")
     call.set_defaults(func=cmd_call)
+
+    pl = sub.add_parser(
+        "play",
+        help="publish a log's messages on their topics, paced by log time (ros2 bag play)",
+    )
+    pl.add_argument("log", metavar="LOG.mcap")
+    speed = pl.add_mutually_exclusive_group()
+    speed.add_argument(
+        "--rate", type=float, default=1.0, metavar="R", help="log time per wall time (0.1-100)"
+    )
+    speed.add_argument("--as-fast-as-possible", action="store_true", help="no pacing")
+    pl.add_argument(
+        "--clock",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="publish /clock from log time when the log has none (default: on; a log "
+        "with /clock plays its own)",
+    )
+    pl.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these recorded topics")
+    pl.add_argument("--exclude", nargs="+", metavar="TOPIC", help="all but these")
+    pl.add_argument("--start-offset", type=float, default=0.0, metavar="S")
+    pl.add_argument("--duration", type=float, default=None, metavar="S")
+    pl.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
+    pl.add_argument(
+        "--remap",
+        action="append",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish the recorded topic FROM on TO (absolute names)",
+    )
+    pl.add_argument("--namespace", metavar="NS", help="put every topic but /clock under NS")
+    pl.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="before the first message, wait up to S s until every topic has a subscriber",
+    )
+    pl.set_defaults(func=cmd_play)
     return parser
 
 

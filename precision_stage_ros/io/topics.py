@@ -60,6 +60,10 @@ TYPES = {
 # a reader would have to fall this many samples behind to lose one.
 DATA_DEPTH = 20_000
 
+# The node of `precision-stage play`: it publishes a log's topics, and the parameter
+# snapshots of the nodes that recorded it (under their names, not its own).
+PLAYER_NODE = "precision_stage_play"
+
 # The joint name in every JointState this package publishes.
 JOINT_NAME = "stage_x"
 

@@ -41,6 +41,7 @@ from ..io.topics import (
     LOGGER_PROGRESS_TOPIC,
     PARAMETER_EVENT,
     PARAMETERS_TOPIC,
+    PLAYER_NODE,
     STATE_TOPIC,
     STATUS_TOPIC,
     UINT64,
@@ -252,7 +253,11 @@ class LoggerNode:
             for info in graph.get_publishers_info_by_topic(self.by_topic[topic].topic_name)
         }
         return sorted(
-            name for name in loop & snapshotting if name.lstrip("/") not in self.recorded_nodes
+            name
+            for name in loop & snapshotting
+            if name.lstrip("/") not in self.recorded_nodes
+            # A log played back: its snapshots are those of the nodes that recorded it.
+            and not (name.rsplit("/", 1)[-1] == PLAYER_NODE and self.recorded_nodes)
         )
 
     def _stage_lost(self) -> bool:

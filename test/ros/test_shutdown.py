@@ -74,7 +74,11 @@ def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, node
 def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, nodes):
     log = tmp_path / "restart.mcap"
     quick = {"finish_timeout_s": 3.0}
-    nodes.start("logger", "logger", {"output_path": str(log), "drain_timeout_s": 1.0})
+    # The logger waits this long after the last message (the controller's topics are
+    # short here, so it always does): longer than Fast DDS's 3 s heartbeat, so that a
+    # sample dropped on a busy machine is resent before it gives up (seen with 1 s
+    # under two CPU hogs: 11 stage samples short).
+    nodes.start("logger", "logger", {"output_path": str(log), "drain_timeout_s": 4.0})
     nodes.start("controller", "controller", quick)
     stage = nodes.start(
         "stage",

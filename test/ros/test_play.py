@@ -1,0 +1,128 @@
+"""play puts a log back on the ROS graph: a logger recording it writes the same
+messages, byte for byte and in order, per topic."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from mcap.reader import make_reader
+
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.io.offline_log import write_simulation_log
+from precision_stage_ros.params.config import load_scenario
+from precision_stage_ros.params.modes import ControlMode
+
+from ..ros_helpers import Nodes
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
+
+
+@pytest.fixture
+def nodes():
+    n = Nodes()
+    yield n
+    n.cleanup()
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory):
+    scenario = load_scenario(overrides={"stage": {"duration_s": 0.05}}).with_mode(
+        ControlMode.ADAPTIVE
+    )
+    trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
+    path = tmp_path_factory.mktemp("play") / "recorded.mcap"
+    write_simulation_log(path, scenario, trace)
+    return path
+
+
+def messages(path, topics=None):
+    out: dict[str, list[bytes]] = {}
+    with open(path, "rb") as handle:
+        for _, channel, message in make_reader(handle).iter_messages(log_time_order=False):
+            if topics is None or channel.topic in topics:
+                out.setdefault(channel.topic, []).append(message.data)
+    return out
+
+
+def play(nodes, *argv):
+    return subprocess.run(
+        [sys.executable, "-m", "precision_stage_ros", "play", *argv],
+        env=nodes.env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def record(nodes, tmp_path, name, overrides=None):
+    return nodes.start(
+        "logger",
+        "logger",
+        {"output_path": str(tmp_path / name), "drain_timeout_s": 2.0, **(overrides or {})},
+        stderr=subprocess.PIPE,
+    )
+
+
+def test_a_played_log_records_as_it_was(tmp_path, nodes, short_log):
+    logger = record(nodes, tmp_path, "again.mcap")
+    done = play(nodes, str(short_log), "--as-fast-as-possible", "--wait-for-subscribers", "30")
+    assert done.returncode == 0, done.stderr
+    assert logger.wait(timeout=60) == 0, logger.stderr.read().decode()[-2000:]
+    original = messages(short_log)
+    again = messages(tmp_path / "again.mcap", topics=set(original))
+    assert again.keys() == original.keys()
+    for topic, datas in original.items():
+        assert again[topic] == datas, topic
+    assert "played 3001 messages" in done.stdout
+    assert "/stage/encoder 500" in done.stdout
+
+
+def test_topics_and_remap_do_what_they_say(tmp_path, nodes, short_log):
+    # The logger runs in /bench; only the encoder and the end marker are played,
+    # remapped into it.
+    logger = nodes.start(
+        "logger",
+        "logger",
+        {"output_path": str(tmp_path / "part.mcap"), "peer_timeout_s": 600.0},
+        ros_args=("-r", "__ns:=/bench"),
+        stderr=subprocess.PIPE,
+    )
+    done = play(
+        nodes,
+        str(short_log),
+        "--as-fast-as-possible",
+        "--topics",
+        "/stage/encoder",
+        "/stage/done",
+        "--remap",
+        "/stage/encoder:=/bench/stage/encoder",
+        "--remap",
+        "/stage/done:=/bench/stage/done",
+        "--wait-for-subscribers",
+        "30",
+    )
+    assert done.returncode == 0, done.stderr
+    assert "/bench/stage/encoder 500" in done.stdout and "/stage/state" not in done.stdout
+    logger.terminate()  # its other topics never come: stop it
+    logger.wait(timeout=60)
+    again = messages(tmp_path / "part.mcap")
+    assert again["/bench/stage/encoder"] == messages(short_log)["/stage/encoder"]
+    assert not again.get("/bench/stage/state") and not again.get("/stage/encoder")
+
+
+def test_bad_input_is_one_line(nodes, short_log):
+    for argv, needle in [
+        (["--topics", "/nope"], "--topics: '/nope' is not a topic"),
+        (["--rate", "0"], "--rate: value 0.0 must be between"),
+        (["--start-offset", "9"], "past the end of the log"),
+        (["--remap", "/stage/encoder"], "is not FROM:=TO"),
+    ]:
+        done = play(nodes, str(short_log), *argv)
+        assert done.returncode == 2, (argv, done.stderr)
+        assert done.stderr.startswith("error: ") and needle in done.stderr, done.stderr
+        assert done.stderr.count("\n") == 1
