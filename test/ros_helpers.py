@@ -7,7 +7,7 @@ import os
 import subprocess
 
 from precision_stage_ros.app import shm
-from precision_stage_ros.app.pipeline import loopback_env, node_command
+from precision_stage_ros.app.pipeline import DomainLease, loopback_env, node_command
 from precision_stage_ros.params.config import default_params_file
 
 SHM = shm.SHM
@@ -32,12 +32,23 @@ def my_children() -> list[int]:
     return children_of(os.getpid())
 
 
+# Domains for the tests' node processes (benchmark runs take 140..232).
+TEST_DOMAINS = range(1, 140)
+_next_domain = os.getpid() % len(TEST_DOMAINS)
+
+
 class Nodes:
     """Node processes of one test, stopped and cleaned up whatever happens."""
 
     def __init__(self) -> None:
         self.before = fastdds_shm_files()
-        self.env = loopback_env(int(os.environ["ROS_DOMAIN_ID"]))
+        # A domain of its own for each test, and never the last test's: a node that
+        # test killed stays in the graph for its DDS lease (~20 s), and a stale stage
+        # or controller would take part in this test's run.
+        global _next_domain
+        self.lease = DomainLease(domains=TEST_DOMAINS, first=_next_domain)
+        _next_domain = TEST_DOMAINS.index(self.lease.domain_id) + 1
+        self.env = loopback_env(self.lease.domain_id)
         self.procs: dict[str, subprocess.Popen] = {}
         self.killed = False
 
@@ -84,5 +95,6 @@ class Nodes:
             for name in leftovers:
                 (SHM / name).unlink(missing_ok=True)
         # A node still running at teardown did not leave when it should have.
+        self.lease.release()
         assert not still_running, f"still running at teardown, killed: {still_running}"
         assert self.killed or leftovers == set(), sorted(leftovers)

@@ -61,7 +61,15 @@ class DomainLease:
     domain. The kernel drops the lock when the holder exits, however it exits.
     """
 
-    def __init__(self, domain_id: int | None = None):
+    def __init__(
+        self,
+        domain_id: int | None = None,
+        *,
+        domains: range = BENCHMARK_DOMAINS,
+        first: int | None = None,
+    ):
+        """``domain_id``: that one or an error; else the first free one of ``domains``
+        from index ``first`` on (default: spread by PID), wrapping round."""
         try:
             DOMAIN_LOCKS.mkdir(mode=0o1777, parents=True, exist_ok=True)
         except OSError as exc:
@@ -82,15 +90,15 @@ class DomainLease:
                 )
             self.domain_id = domain_id
             return
-        first = os.getpid() % len(BENCHMARK_DOMAINS)  # spread the first tries
-        for i in range(len(BENCHMARK_DOMAINS)):
-            candidate = BENCHMARK_DOMAINS[(first + i) % len(BENCHMARK_DOMAINS)]
+        start = os.getpid() if first is None else first  # spread the first tries
+        for i in range(len(domains)):
+            candidate = domains[(start + i) % len(domains)]
             if self._take(candidate):
                 self.domain_id = candidate
                 return
         raise PipelineError(
-            f"every benchmark domain ({BENCHMARK_DOMAINS.start}.."
-            f"{BENCHMARK_DOMAINS.stop - 1}) is in use by another benchmark"
+            f"every domain of {domains.start}..{domains.stop - 1} is in use by another "
+            "precision-stage run"
         )
 
     def _take(self, domain_id: int) -> bool:

@@ -9,7 +9,6 @@ took effect at which sample, and replay must reproduce every command and estimat
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 from dataclasses import replace
 
@@ -39,11 +38,11 @@ TUNED_KS = 70.0
 class Tuner:
     """A node of this process's own, in a private context."""
 
-    def __init__(self) -> None:
+    def __init__(self, domain_id: int) -> None:
         self.context = rclpy.context.Context()
         rclpy.init(
             context=self.context,
-            domain_id=int(os.environ["ROS_DOMAIN_ID"]),
+            domain_id=domain_id,
             signal_handler_options=SignalHandlerOptions.NO,
         )
         self.node = rclpy.create_node("tuner", context=self.context)
@@ -74,7 +73,7 @@ def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes, ca
     log = tmp_path / "tuned.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     nodes.start("controller", "controller")
-    tuner = Tuner()
+    tuner = Tuner(nodes.lease.domain_id)
     try:
         # Discovery first, so that the change lands early in the run.
         assert tuner.parameters.wait_for_services(timeout_sec=30.0)
