@@ -564,6 +564,8 @@ def cmd_call(args: argparse.Namespace) -> int:
 def cmd_play(args: argparse.Namespace) -> int:
     from ..io.playback import check_rate, load_playback, parse_remaps
 
+    if args.drive:
+        return _drive(args)
     rate = None if args.as_fast_as_possible else check_rate(args.rate)
     if args.wait_for_subscribers < 0:
         raise PipelineError(f"--wait-for-subscribers: value {args.wait_for_subscribers!r} < 0")
@@ -598,6 +600,41 @@ def cmd_play(args: argparse.Namespace) -> int:
         progress=sys.stderr if sys.stderr.isatty() else None,
     )
     print(summary.line())
+    return EXIT_OK
+
+
+def _drive(args: argparse.Namespace) -> int:
+    """play --drive controller: the log's samples through a running controller."""
+    from ..analysis.bench import compare_answers, write_bench_csv
+    from ..analysis.logs import open_run
+    from ..io.playback import load_playback
+    from ..io.topics import ENCODER
+
+    run = open_run(args.log)
+    encoder_topic = run.namespace + ENCODER
+    playback = load_playback(args.log, topics=[encoder_topic])
+    encoder = [data for _, _, data in playback.messages]
+    if not _importable("rclpy"):
+        raise PipelineError(
+            "play publishes on ROS 2 topics, and rclpy is not installed here: "
+            "pip install -r requirements/ros-wheels.txt"
+        )
+    from ..ros.driver import drive_controller
+
+    answers = drive_controller(
+        run,
+        encoder,
+        namespace=args.namespace or "",
+        controller_timeout_s=args.wait_for_subscribers or 30.0,
+        sample_timeout_s=args.sample_timeout,
+    )
+    result = compare_answers(run, answers, settling_time_s=given_settling_time(args))
+    if args.csv:
+        write_bench_csv(Path(args.csv), result)
+    if args.json:
+        print_json(result.as_dict())
+    else:
+        print("\n".join(result.lines()))
     return EXIT_OK
 
 
@@ -757,6 +794,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="before the first message, wait up to S s until every topic has a subscriber",
     )
+    pl.add_argument(
+        "--drive",
+        choices=("controller",),
+        help="lock-step: feed the logged stage/encoder samples to a running controller_node "
+        "(one sample, its answer, the next) and compare its answers with the logged ones",
+    )
+    pl.add_argument(
+        "--sample-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="--drive: how long to wait for the answer to one sample",
+    )
+    pl.add_argument("--json", action="store_true", help="--drive: the comparison as JSON")
+    pl.add_argument("--csv", metavar="F", help="--drive: logged and new answers, per sample")
+    add_settling_time(pl, "--drive's RMS")
     pl.set_defaults(func=cmd_play)
     return parser
 

@@ -34,6 +34,8 @@ NODE_NAME = PLAYER_NODE
 # A publication later than this after its due time counts as late in the summary.
 LATE_S = 0.005
 PROGRESS_EVERY_S = 0.1
+# At the end, how long reliable subscribers get to acknowledge every message.
+ACK_TIMEOUT_S = 60.0
 
 
 def message_class(type_name: str) -> Any:
@@ -194,10 +196,22 @@ class Player:
         )
         out.flush()
 
-    def close(self, ack_timeout_s: float = 5.0) -> None:
-        """Let reliable subscribers acknowledge what was sent, then leave."""
-        for publisher in self.publishers.values():
-            publisher.wait_for_all_acked(Duration(nanoseconds=int(ack_timeout_s * 1e9)))
+    def close(self, ack_timeout_s: float = ACK_TIMEOUT_S) -> None:
+        """Let reliable subscribers acknowledge what was sent, then leave: a message
+        a starved reader dropped is resent only on the next DDS heartbeat (~3 s), and
+        leaving earlier loses it (seen under two CPU hogs: 393 of 500 samples)."""
+        deadline = time.monotonic() + ack_timeout_s
+        unacked = []
+        for recorded, publisher in self.publishers.items():
+            left = max(0.0, deadline - time.monotonic())
+            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                unacked.append(self.playback.outlets[recorded].topic)
+        if unacked:
+            print(
+                f"warning: after {ack_timeout_s:g} s, reliable subscribers of "
+                f"{', '.join(unacked)} had not acknowledged every message",
+                file=sys.stderr,
+            )
         self.node.destroy_node()
         with contextlib.suppress(Exception):
             self.context.try_shutdown()

@@ -3,6 +3,7 @@ messages, byte for byte and in order, per topic."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -63,7 +64,9 @@ def record(nodes, tmp_path, name, overrides=None):
     return nodes.start(
         "logger",
         "logger",
-        {"output_path": str(tmp_path / name), "drain_timeout_s": 2.0, **(overrides or {})},
+        # Longer than a DDS heartbeat (3 s), so that a sample a busy machine dropped
+        # is resent before the logger gives up on it.
+        {"output_path": str(tmp_path / name), "drain_timeout_s": 5.0, **(overrides or {})},
         stderr=subprocess.PIPE,
     )
 
@@ -126,3 +129,46 @@ def test_bad_input_is_one_line(nodes, short_log):
         assert done.returncode == 2, (argv, done.stderr)
         assert done.stderr.startswith("error: ") and needle in done.stderr, done.stderr
         assert done.stderr.count("\n") == 1
+
+
+def drive(nodes, log, *extra):
+    return play(
+        nodes, str(log), "--drive", "controller", "--json", "--settling-time", "0.01", *extra
+    )
+
+
+def test_driving_a_controller_with_the_logged_parameters_gives_the_logged_answers(nodes, short_log):
+    controller = nodes.start(
+        "controller", "controller", {"command_subscribers": 1}, stderr=subprocess.PIPE
+    )
+    done = drive(nodes, short_log)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    # The same law on the same samples: the same forces and estimates, to the bit.
+    assert result["samples"] == 500
+    assert result["max_command_difference_n"] == 0.0
+    assert result["max_estimate_difference"] == 0.0
+    assert result["new"] == result["logged"]
+    assert controller.wait(timeout=60) == 0, controller.stderr.read().decode()[-2000:]
+
+
+def test_driving_a_controller_with_other_gains_shows_the_difference(tmp_path, nodes, short_log):
+    controller = nodes.start(
+        "controller",
+        "controller",
+        {"command_subscribers": 1, "ks_n_s_per_m": 70.0},
+        stderr=subprocess.PIPE,
+    )
+    done = drive(nodes, short_log, "--csv", str(tmp_path / "bench.csv"))
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert result["samples"] == 500 and result["max_command_difference_n"] > 1e-3
+    rows = (tmp_path / "bench.csv").read_text().splitlines()
+    assert len(rows) == 501 and rows[0].startswith("time_s,logged_force_n,new_force_n")
+    assert controller.wait(timeout=60) == 0, controller.stderr.read().decode()[-2000:]
+
+
+def test_driving_without_a_controller_is_one_line(nodes, short_log):
+    done = drive(nodes, short_log, "--wait-for-subscribers", "2")
+    assert done.returncode == 1 or done.returncode == 2, done.stderr
+    assert done.stderr.startswith("error: no controller answered") and done.stderr.count("\n") == 1

@@ -1,0 +1,180 @@
+"""``precision-stage play LOG --drive controller``: a logged run as a running
+controller's bench, through ROS itself (the publishing side).
+
+The driver takes the stage's place: it publishes the logged ``stage/encoder``
+samples one at a time, byte for byte, waits for the controller's command (and
+estimates and status) of each, and only then sends the next, as the lock-step
+stage does. It also publishes the stage's shared parameters as a start snapshot,
+so a controller that disagrees on the sample rate refuses as it would with the
+stage, and ``stage/done`` at the end. The comparison is
+:func:`precision_stage_ros.analysis.bench.compare_answers`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64
+
+from ..analysis.bench import Answers
+from ..errors import PipelineError
+from ..io.cdr import decode_joint_state
+from ..io.mcap_log import LoggedRun
+from ..io.messages import STATUS_FIELDS
+from ..io.topics import (
+    COMMAND_TOPIC,
+    DONE_TOPIC,
+    ENCODER_TOPIC,
+    ESTIMATES_TOPIC,
+    PARAMETERS_TOPIC,
+    PLAYER_NODE,
+    STATUS_TOPIC,
+)
+from ..params.values import SHARED_PARAMETERS
+from .common import DATA_QOS, DONE_QOS
+from .parameters import SNAPSHOT_QOS
+
+
+def _take(sub: Any) -> bytes | None:
+    with sub.handle:
+        taken = sub.handle.take_message(sub.msg_type, True)
+    return None if taken is None else taken[0]
+
+
+class Driver:
+    def __init__(self, run: LoggedRun, encoder: list[bytes], *, namespace: str = ""):
+        self.run = run
+        self.encoder = encoder
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node(PLAYER_NODE, namespace=namespace or None, context=self.context)
+        node = self.node
+        self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
+        self.done_pub = node.create_publisher(UInt64, DONE_TOPIC, DONE_QOS)
+        self.snapshot_pub = node.create_publisher(ParameterEvent, PARAMETERS_TOPIC, SNAPSHOT_QOS)
+        self.subs = {
+            topic: node.create_subscription(JointState, topic, lambda _m: None, DATA_QOS, raw=True)
+            for topic in (COMMAND_TOPIC, ESTIMATES_TOPIC, STATUS_TOPIC)
+        }
+        self._publish_stage_snapshot()
+
+    def _publish_stage_snapshot(self) -> None:
+        """The logged stage's shared values, as the stage's start snapshot says them."""
+        values = self.run.parameters("stage")
+        event = ParameterEvent()
+        event.node = self.node.get_fully_qualified_name()
+        event.new_parameters = [
+            Parameter(name, value=float(values[name])).to_parameter_msg()  # type: ignore[arg-type]
+            for name in SHARED_PARAMETERS
+            if name in values
+        ]
+        self.snapshot_pub.publish(event)
+
+    def wait_for_controller(self, timeout_s: float) -> None:
+        """Until a controller subscribes to the encoder (it does last, once its own
+        readers are there) and publishes commands."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if (
+                self.encoder_pub.get_subscription_count() > 0
+                and self.subs[COMMAND_TOPIC].get_publisher_count() > 0
+            ):
+                return
+            time.sleep(0.02)
+        raise PipelineError(
+            f"no controller answered on {self.subs[COMMAND_TOPIC].topic_name} within "
+            f"{timeout_s:g} s (start controller_node with -p command_subscribers:=1, or "
+            "with a logger too)"
+        )
+
+    def drive(self, *, sample_timeout_s: float) -> Answers:
+        encoder = self.encoder
+        names = tuple(self.run.joint_states(ESTIMATES_ABS).names)
+        n = len(encoder)
+        stamps = np.zeros(n, dtype=np.int64)
+        force = np.zeros(n)
+        theta = np.zeros((n, len(names)))
+        error = np.zeros(n)
+        saturated = np.zeros(n, dtype=bool)
+        err_at, sat_at = STATUS_FIELDS.index("error_m"), STATUS_FIELDS.index("saturated")
+        for k, data in enumerate(encoder):
+            stamp = decode_joint_state(data).stamp_ns
+            self.encoder_pub.publish(data)
+            got = self._answers(stamp, sample_timeout_s, k)
+            stamps[k] = stamp
+            force[k] = got[COMMAND_TOPIC].effort[0]
+            theta[k] = got[ESTIMATES_TOPIC].position
+            error[k] = got[STATUS_TOPIC].position[err_at]
+            saturated[k] = got[STATUS_TOPIC].position[sat_at] > 0.5
+        self.done_pub.publish(UInt64(data=n))
+        return Answers(
+            stamp_ns=stamps,
+            force_n=force,
+            estimates=theta,
+            estimate_names=names,
+            error_m=error,
+            saturated=saturated,
+        )
+
+    def _answers(self, stamp: int, timeout_s: float, k: int) -> dict[str, Any]:
+        """The command, estimates and status the controller sent for ``stamp``."""
+        got: dict[str, Any] = {}
+        deadline = time.monotonic() + timeout_s
+        while len(got) < len(self.subs):
+            idle = True
+            for topic, sub in self.subs.items():
+                if topic in got:
+                    continue
+                data = _take(sub)
+                if data is None:
+                    continue
+                idle = False
+                record = decode_joint_state(data)
+                if record.stamp_ns == stamp:
+                    got[topic] = record
+            if idle:
+                if time.monotonic() > deadline:
+                    missing = ", ".join(sorted(set(self.subs) - set(got)))
+                    raise PipelineError(
+                        f"the controller did not answer logged sample {k} within "
+                        f"{timeout_s:g} s (no {missing})"
+                    )
+                time.sleep(0.0001)
+        return got
+
+    def close(self) -> None:
+        for sub in self.subs.values():
+            self.node.destroy_subscription(sub)
+        self.node.destroy_node()
+        with contextlib.suppress(Exception):
+            self.context.try_shutdown()
+
+
+ESTIMATES_ABS = "/" + ESTIMATES_TOPIC
+
+
+def drive_controller(
+    run: LoggedRun,
+    encoder: list[bytes],
+    *,
+    namespace: str,
+    controller_timeout_s: float,
+    sample_timeout_s: float,
+) -> Answers:
+    """``encoder``: the logged stage/encoder messages, in order, as recorded."""
+    driver = Driver(run, encoder, namespace=namespace)
+    try:
+        driver.wait_for_controller(controller_timeout_s)
+        return driver.drive(sample_timeout_s=sample_timeout_s)
+    finally:
+        driver.close()
