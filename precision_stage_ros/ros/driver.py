@@ -20,6 +20,7 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -117,6 +118,9 @@ class Driver:
             error[k] = got[STATUS_TOPIC].position[err_at]
             saturated[k] = got[STATUS_TOPIC].position[sat_at] > 0.5
         self.done_pub.publish(UInt64(data=n))
+        # The end marker must reach the controller before we leave (it is latched,
+        # but only while we are there to hold it).
+        self.done_pub.wait_for_all_acked(Duration(seconds=sample_timeout_s))
         return Answers(
             stamp_ns=stamps,
             force_n=force,
@@ -142,13 +146,13 @@ class Driver:
                 record = decode_joint_state(data)
                 if record.stamp_ns == stamp:
                     got[topic] = record
+            if time.monotonic() > deadline:
+                missing = ", ".join(sorted(set(self.subs) - set(got)))
+                raise PipelineError(
+                    f"the controller did not answer logged sample {k} within "
+                    f"{timeout_s:g} s (no {missing})"
+                )
             if idle:
-                if time.monotonic() > deadline:
-                    missing = ", ".join(sorted(set(self.subs) - set(got)))
-                    raise PipelineError(
-                        f"the controller did not answer logged sample {k} within "
-                        f"{timeout_s:g} s (no {missing})"
-                    )
                 time.sleep(0.0001)
         return got
 

@@ -4,6 +4,7 @@ messages, byte for byte and in order, per topic."""
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
 
@@ -172,3 +173,52 @@ def test_driving_without_a_controller_is_one_line(nodes, short_log):
     done = drive(nodes, short_log, "--wait-for-subscribers", "2")
     assert done.returncode == 1 or done.returncode == 2, done.stderr
     assert done.stderr.startswith("error: no controller answered") and done.stderr.count("\n") == 1
+
+
+def test_a_damaged_chunk_is_not_played_and_is_named(tmp_path, nodes):
+    scenario = load_scenario(overrides={"stage": {"duration_s": 0.05}}).with_mode(
+        ControlMode.ADAPTIVE
+    )
+    trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
+    path = tmp_path / "chunks.mcap"
+    write_simulation_log(path, scenario, trace, chunk_size_bytes=8192)
+    data = bytearray(path.read_bytes())
+    chunks, at = [], 8
+    while True:  # the top-level records: (offset, opcode, length)
+        opcode, length = struct.unpack_from("<BQ", data, at)
+        if opcode == 0x0F:  # DataEnd
+            break
+        if opcode == 0x06:  # Chunk
+            chunks.append((at, length))
+        at += 9 + length
+    at, length = chunks[len(chunks) // 2]
+    data[at + 9 + length - 50] ^= 0x01  # inside its compressed records
+    path.write_bytes(bytes(data))
+    done = play(nodes, str(path), "--as-fast-as-possible")
+    assert done.returncode == 0, done.stderr
+    played = int(done.stdout.split("played ")[1].split(" messages")[0])
+    assert f"not played: chunk {len(chunks) // 2 + 1} of {len(chunks)}" in done.stderr
+    assert "log time" in done.stderr and 0 < played < 3001
+
+
+def test_driving_a_controller_from_a_ros_log(tmp_path, nodes):
+    from precision_stage_ros.app.pipeline import run_pipeline
+    from precision_stage_ros.params.config import default_params_file
+
+    log = tmp_path / "ros.mcap"
+    run_pipeline(
+        params_file=default_params_file(),
+        mode=ControlMode.ADAPTIVE,
+        mcap_path=log,
+        domain_id=nodes.lease.domain_id,
+        overrides={"stage": {"duration_s": 0.05}},
+    )
+    controller = nodes.start(
+        "controller", "controller", {"command_subscribers": 1}, stderr=subprocess.PIPE
+    )
+    done = drive(nodes, log)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert result["samples"] == 500 and result["max_command_difference_n"] == 0.0
+    assert result["max_estimate_difference"] == 0.0
+    assert controller.wait(timeout=60) == 0, controller.stderr.read().decode()[-2000:]
