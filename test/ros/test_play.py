@@ -52,13 +52,18 @@ def messages(path, topics=None):
 
 
 def play(nodes, *argv):
-    return subprocess.run(
+    """Run play to its end; tracked by ``nodes``, so that teardown stops it (and
+    removes its DDS files) if it does not end."""
+    proc = subprocess.Popen(
         [sys.executable, "-m", "precision_stage_ros", "play", *argv],
         env=nodes.env,
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=120,
     )
+    nodes.procs[f"play {len(nodes.procs)}"] = proc
+    out, err = proc.communicate(timeout=120)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def record(nodes, tmp_path, name, overrides=None):
