@@ -75,45 +75,34 @@ def print_table(
         print("Final adaptive parameter estimate:", np.array(final_adaptive))
 
 
+# The CSV's columns: signals of the trace (as reprs), then its two flags (0/1).
+CSV_SIGNALS = (
+    "time_s",
+    "reference_m",
+    "measured_position_m",
+    "true_position_m",
+    "true_velocity_m_per_s",
+    "error_m",
+    "force_n",
+    "unsaturated_force_n",
+    "sliding_error_m_per_s",
+)
+CSV_FLAGS = ("saturated", "adaptation_active")
+
+
 def write_trace_csv(path: Path, traces: Sequence[tuple[ControlMode, SimulationTrace]]) -> None:
     """Long-format CSV: one row per mode and sample."""
     names = traces[0][1].estimate_names
     with open_output(path, "CSV") as handle:
         writer = csv.writer(handle)
         writer.writerow(
-            [
-                "mode",
-                "sample",
-                "time_s",
-                "reference_m",
-                "measured_position_m",
-                "true_position_m",
-                "true_velocity_m_per_s",
-                "error_m",
-                "force_n",
-                "unsaturated_force_n",
-                "sliding_error_m_per_s",
-                "saturated",
-                "adaptation_active",
-                *(f"estimate_{n}" for n in names),
-            ]
+            ["mode", "sample", *CSV_SIGNALS, *CSV_FLAGS] + [f"estimate_{n}" for n in names]
         )
         for mode, tr in traces:
             assert tr.estimates is not None
-            cols = zip(
-                tr.time_s,
-                tr.reference_m,
-                tr.measured_position_m,
-                tr.true_position_m,
-                tr.true_velocity_m_per_s,
-                tr.error_m,
-                tr.force_n,
-                tr.unsaturated_force_n,
-                tr.sliding_error_m_per_s,
-            )
-            for k, (row, sat, act, est) in enumerate(
-                zip(cols, tr.saturated, tr.adaptation_active, tr.estimates)
-            ):
+            cols = zip(*(getattr(tr, name) for name in CSV_SIGNALS))
+            flags = zip(*(getattr(tr, name) for name in CSV_FLAGS))
+            for k, (row, (sat, act), est) in enumerate(zip(cols, flags, tr.estimates)):
                 writer.writerow(
                     [
                         mode.value,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from array import array
 
 import numpy as np
@@ -11,20 +12,11 @@ from precision_stage_ros.evaluate import simulation
 from precision_stage_ros.evaluate.loop import NeedsSupervision, compile_closed_loop
 from precision_stage_ros.params.config import load_scenario
 
-FIELDS = (
-    "time_s",
-    "reference_m",
-    "measured_position_m",
-    "true_position_m",
-    "true_velocity_m_per_s",
-    "error_m",
-    "force_n",
-    "unsaturated_force_n",
-    "sliding_error_m_per_s",
-    "velocity_estimate_m_per_s",
-    "saturated",
-    "adaptation_active",
-    "estimates",
+# Every per-sample record of the trace.
+FIELDS = tuple(
+    f.name
+    for f in dataclasses.fields(simulation.SimulationTrace)
+    if f.name not in ("estimate_names", "final_estimates")
 )
 
 SCENARIOS = {

@@ -247,7 +247,6 @@ def test_benchmark_reports_a_failing_stage_at_once(tmp_path):
     params.write_text(
         "stage:\n  ros__parameters: {duration_s: 0.3, ripple_sin_n: [], ripple_cos_n: []}\n"
     )
-    started = time.monotonic()
     run = _cli(
         "benchmark",
         "--params-file",
@@ -260,7 +259,9 @@ def test_benchmark_reports_a_failing_stage_at_once(tmp_path):
     out, err = run.communicate(timeout=120)
     assert run.returncode == 2, err
     assert "stage exited with code 2" in err and "ripple_sin_n" in err, err
-    assert time.monotonic() - started < 100  # not the 600 s run timeout
+    # At once: the stage's own error, not the run timeout's (600 s; the wait above
+    # would have failed long before it).
+    assert "did not finish" not in err and "timed out" not in err, err
 
 
 def test_sigterm_to_benchmark_stops_every_node(tmp_path):
