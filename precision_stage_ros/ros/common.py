@@ -12,6 +12,7 @@ by calling their callbacks directly (:func:`serve_one`), between samples.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import signal
 import sys
 import time
@@ -398,6 +399,10 @@ def run_node(
     0: done, or stopped by SIGINT/SIGTERM; 2: a user mistake (bad parameter, unwritable
     log), printed as one ``error:`` line; 1: the run failed (e.g. peers never appeared).
     """
+    # A crash in native code (rcl, Fast DDS) names the Python line it came from.
+    # Seen once in ~10 busy-machine suites: a node exiting by SIGSEGV (-11) on SIGINT
+    # after its logger was SIGKILLed; not yet explained.
+    faulthandler.enable()
     try:
         options = init_and_parse_args(argv, description)
     except ConfigError as exc:

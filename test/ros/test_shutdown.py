@@ -220,9 +220,13 @@ def test_a_signal_during_start_up_is_a_clean_stop(tmp_path, nodes, delay_s):
     for proc in (logger, controller):
         code = proc.wait(timeout=30)
         err = proc.stderr.read().decode()
-        # Before rclpy is even imported, Python's own SIGINT ends the process (by the
-        # signal, as any Python program); from rclpy.init on, it is a clean exit 0.
-        assert code in (0, -signal.SIGINT), (code, err)
-        assert "RCLError" not in err and "error:" not in err, err
+        # Before rclpy is even imported, the interpreter's own start-up meets the signal
+        # (KeyboardInterrupt, or "Fatal Python error: init_import_site" when it lands in
+        # the site module: seen on a busy machine), as for any Python program. From
+        # rclpy.init on, it is a clean exit 0 with nothing on stderr but ROS's log.
+        assert "RCLError" not in err and "context is invalid" not in err, err
+        assert "error:" not in err, err
         if code == 0:
             assert "Traceback" not in err, err
+        else:
+            assert "KeyboardInterrupt" in err or code == -signal.SIGINT, (code, err)
