@@ -48,11 +48,17 @@ def main() -> int:
             if done.returncode != 0:
                 print(done.stderr, file=sys.stderr)
                 return done.returncode
-            ideal = f"{args.duration / float(rate):.3f} s" if rate else "-"
-            print(
-                f"{' '.join(flags):24s} process {wall:6.3f} s, ideal {ideal:>8s}: "
-                f"{done.stdout.strip()}"
-            )
+            played_s = float(done.stdout.split(" messages in ")[1].split(" s ")[0])
+            if rate:
+                ideal_s = args.duration / float(rate)
+                pace = (
+                    f"playing took {played_s:.3f} s against {ideal_s:.3f} s at {rate}x "
+                    f"({100 * (played_s / ideal_s - 1):+.1f} %)"
+                )
+            else:
+                pace = f"playing took {played_s:.3f} s"
+            print(f"{' '.join(flags):22s} {pace}; whole process {wall:.3f} s")
+            print(f"{'':22s} {done.stdout.strip()}")
     return 0
 
 

@@ -78,7 +78,7 @@ class PlaySummary:
         per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(self.counts.items()))
         how = "stopped by Ctrl-C after" if self.interrupted else "played"
         return (
-            f"{how} {sum(self.counts.values())} messages in {self.wall_s:.2f} s "
+            f"{how} {sum(self.counts.values())} messages in {self.wall_s:.3f} s "
             f"({self.log_s:.3f} s of log time: {rate:.2f}x): {per_topic}; "
             f"{self.late} published more than {LATE_S * 1000:g} ms late"
         )
