@@ -260,12 +260,15 @@ class LoggerNode:
             and not (name.rsplit("/", 1)[-1] == PLAYER_NODE and self.recorded_nodes)
         )
 
-    def _stage_lost(self) -> bool:
+    def _stage_lost(self, busy: bool) -> bool:
         """True once no encoder sample has come for peer_timeout_s mid-run (samples
         seen, no end-of-run marker). A stage holding for us is not silent to us: it
-        holds while we are behind, and we are busy catching up then."""
+        holds while we are behind, and we are busy catching up then. ``busy``: the
+        last wait found messages to take, so whatever we have not recorded yet may
+        still be in our own queues (seen with all three nodes on one core: a starved
+        logger spent over 5 s on one topic's backlog and called a live stage lost)."""
         count = self.writer.message_counts[self.by_topic[ENCODER_TOPIC].topic_name]
-        flowing = count > self.encoder_count_seen
+        flowing = count > self.encoder_count_seen or busy
         self.encoder_count_seen = count
         return self.stage_watch.lost(flowing)
 
@@ -299,7 +302,9 @@ class LoggerNode:
                     drain_deadline = time.monotonic() + as_float(self.values, "drain_timeout_s")
                 elif drain_deadline is not None and time.monotonic() > drain_deadline:
                     break
-            elif self._stage_lost():
+            elif self._stage_lost(
+                any(self.channels[p][1].per_sample for p in ready if p in self.channels)
+            ):
                 lost = True
                 break
         # Whatever already arrived goes into the file too.

@@ -339,3 +339,23 @@ def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
     as_json = result.as_dict()
     assert as_json["faulted_samples"] == result.faulted_samples
     assert as_json["true_error_samples"] == settled
+
+
+def test_a_starved_logger_does_not_call_a_live_stage_lost(tmp_path, nodes):
+    """All three nodes on one core, the logger niced below the loop: it falls far
+    behind, and spends long stretches on one topic's backlog. That is not the
+    stage's silence (it once was: "the stage stopped mid-run" with the stage alive)."""
+    one_core = {"preexec_fn": lambda: os.sched_setaffinity(0, {0})}
+    log = tmp_path / "starved.mcap"
+    # The default peer_timeout_s (5 s); the benchmark, run like this, once failed at
+    # sample 10 000 of 20 000.
+    nodes.start("logger", "logger", {"output_path": str(log)}, **one_core)
+    nodes.start("controller", "controller", **one_core)
+    stage = nodes.start("stage", "stage", {"duration_s": 2.0}, stdout=subprocess.PIPE, **one_core)
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=300) == 0, name
+    assert json.loads(stage.stdout.read().splitlines()[-1])["summary"]["samples"] == 20_000
+    run = read_log(log)
+    assert run.run_record is not None and run.run_record.complete
+    for topic in ("/stage/encoder", "/controller/command", "/controller/status"):
+        assert run.counts[topic] == 20_000, topic
