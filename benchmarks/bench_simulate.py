@@ -88,23 +88,39 @@ def main() -> int:
             print(f"lesson not found at {args.lesson}; no speed-up computed")
             return 0
         program = extract_reference_program(args.lesson, Path(tmp))
-        # Interleaved, so that a machine whose speed drifts treats both alike.
-        ours = ref = float("inf")
+        # Interleaved, so that a machine whose speed drifts treats all alike. The lesson's
+        # program draws and saves a figure when matplotlib imports; timed as someone
+        # timing the simulation would, matplotlib is blocked (it then prints a note and
+        # skips the figure), and both figures are printed.
+        blocked = [
+            sys.executable,
+            "-c",
+            "import runpy, sys; sys.modules['matplotlib'] = None; "
+            "runpy.run_path(sys.argv[1], run_name='__main__')",
+            str(program),
+        ]
+        ours = ref = ref_blocked = float("inf")
         ours_out = ref_out = ""
         for _ in range(args.repeat):
             t, ours_out = best_time(
-                [sys.executable, "-m", "precision_stage_ros.app.cli", "simulate", "--mode", "both"],
+                [sys.executable, "-m", "precision_stage_ros", "simulate", "--mode", "both"],
                 Path(tmp),
                 1,
             )
             ours = min(ours, t)
             t, ref_out = best_time([sys.executable, str(program)], Path(tmp), 1)
             ref = min(ref, t)
-        print(f"precision-stage simulate --mode both: {ours:.3f} s (best of {args.repeat})")
-        print(f"lesson's Python program:              {ref:.3f} s (best of {args.repeat})")
+            t, _ = best_time(blocked, Path(tmp), 1)
+            ref_blocked = min(ref_blocked, t)
+        print(f"precision-stage simulate --mode both:      {ours:.3f} s (best of {args.repeat})")
+        print(f"lesson's Python program, plotting:         {ref:.3f} s (best of {args.repeat})")
+        print(f"lesson's Python program, matplotlib blocked: {ref_blocked:.3f} s")
         same = table(ours_out) == table(ref_out)
         print(f"identical table: {'yes' if same else 'NO'}")
-        print(f"speed-up, whole process (start-up and imports included): {ref / ours:.1f}x")
+        print(
+            f"speed-up, whole process (start-up and imports included): {ref_blocked / ours:.1f}x "
+            f"against the lesson without plotting, {ref / ours:.1f}x with it"
+        )
         sim_ours, sim_ref = in_process_times(program, args.repeat)
         print(
             f"simulation only, both modes: ours {sim_ours:.3f} s, lesson {sim_ref:.3f} s, "

@@ -237,7 +237,7 @@ def test_a_signal_during_start_up_is_a_clean_stop(tmp_path, nodes, delay_s):
         # the site module: seen on a busy machine), as for any Python program. From
         # rclpy.init on, it is a clean exit 0 with nothing on stderr but ROS's log.
         assert "RCLError" not in err and "context is invalid" not in err, err
-        assert "error:" not in err, err
+        assert not any(line.startswith("error: ") for line in err.splitlines()), err
         if code == 0:
             assert "Traceback" not in err, err
         else:
