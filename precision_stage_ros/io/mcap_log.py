@@ -436,6 +436,8 @@ def read_log(
     kept: dict[int, list[bytes]] = {}  # channel id → messages, of the JointStates wanted
     counted: dict[int, int] = {}  # channel id → messages, of the other channels
     events: list[bytes] = []
+    # Decided once per channel: a topic's name is not parsed again per message.
+    event_channels: set[int] = set()
     with McapReader(path) as reader:
         for channel, _, payload in reader.messages():
             bucket = kept.get(channel.id)
@@ -450,11 +452,13 @@ def read_log(
                     bucket = kept[channel.id] = []
                 else:
                     counted[channel.id] = 0
+                    if topic == PARAMETERS_TOPIC:
+                        event_channels.add(channel.id)
             if bucket is not None:
                 bucket.append(payload)
             else:
                 counted[channel.id] += 1
-                if _relative(channel.topic)[0] == PARAMETERS_TOPIC:
+                if channel.id in event_channels:
                     events.append(payload)
         channels = dict(reader.channels)
         schemas = {i: s.name for i, s in reader.schemas.items()}

@@ -42,14 +42,8 @@ from ..io.topics import (
     STATUS_TOPIC,
 )
 from ..params.values import SHARED_PARAMETERS
-from .common import DATA_QOS, DONE_QOS
+from .common import DATA_QOS, DONE_QOS, take
 from .parameters import SNAPSHOT_QOS
-
-
-def _take(sub: Any) -> bytes | None:
-    with sub.handle:
-        taken = sub.handle.take_message(sub.msg_type, True)
-    return None if taken is None else taken[0]
 
 
 class Driver:
@@ -139,7 +133,7 @@ class Driver:
             for topic, sub in self.subs.items():
                 if topic in got:
                     continue
-                data = _take(sub)
+                data = take(sub)
                 if data is None:
                     continue
                 idle = False

@@ -184,10 +184,14 @@ class StageNode:
 
     # -- the loop -----------------------------------------------------------------
 
-    def _logger_lag(self, sent: int) -> int | None:
-        """Samples sent but not yet recorded on every topic; None without a logger."""
+    def _read_progress(self) -> None:
+        """The logger's latest count of samples recorded on every topic."""
         while (progress := take(self.progress_sub)) is not None:
             self.logger_recorded = int(progress.data)
+
+    def _logger_lag(self, sent: int) -> int | None:
+        """Samples sent but not yet recorded on every topic; None without a logger."""
+        self._read_progress()
         present = self.progress_sub.get_publisher_count() > 0
         if self.needs_logger and self.logger_watch.lost(present):
             self.peer_lost = (
@@ -294,8 +298,7 @@ class StageNode:
         deadline = time.monotonic() + timeout_s
         recorded = self.logger_recorded
         while self.encoder_pub.get_subscription_count() > 0 and not self.waiter.interrupted:
-            while (progress := take(self.progress_sub)) is not None:
-                self.logger_recorded = int(progress.data)
+            self._read_progress()
             if self.logger_recorded != recorded:
                 recorded = self.logger_recorded
                 deadline = time.monotonic() + timeout_s
