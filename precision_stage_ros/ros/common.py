@@ -3,8 +3,8 @@ loop and the shared `main` (topic names and layouts are in ``topics.py``).
 
 The lock-step loop runs at up to 10 kHz of simulated time, so the nodes do
 not use an executor per sample: each waits on an rclpy ``WaitSet`` holding
-exactly the subscriptions it needs, plus the SIGINT/SIGTERM guard condition,
-and takes messages straight from the subscription handles (the path
+exactly the subscriptions it needs, plus a stop guard condition (SIGINT/SIGTERM,
+see :class:`StopSignals`), and takes messages straight from the subscription handles (the path
 ``rclpy.wait_for_message`` uses). Services (parameters, resets) are answered
 by calling their callbacks directly (:func:`serve_one`), between samples.
 """
@@ -13,21 +13,24 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, TypeVar
 
 import rclpy
+from rclpy.context import Context
+from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
-from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.time import Time
-from rclpy.utilities import ok as rclpy_ok
 from rclpy.utilities import remove_ros_args, try_shutdown
 
 from ..errors import ConfigError, LogError, PrecisionStageError
@@ -87,6 +90,86 @@ def follow_sim_time(node: Node, t_ns: int) -> None:
     node.get_clock().set_ros_time_override(Time(nanoseconds=t_ns))  # type: ignore[attr-defined]
 
 
+class StopSignals:
+    """SIGINT and SIGTERM as a request to stop, taken by a thread of ours.
+
+    rclpy's own handler shuts the context down from its signal thread, at once,
+    whatever the main thread is doing. A node creating or destroying a publisher
+    at that moment crashed in native code (SIGSEGV, seen on fresh-clone CI: in
+    ``Publisher.destroy`` after the logger was SIGKILLed, and while a node was
+    still being made). So the nodes run without it. Python's own signal handler
+    writes each signal's number to a wake-up pipe, in whichever thread the kernel
+    chose (blocking the signals instead would not do: threads made at import,
+    OpenBLAS's among them, keep them unblocked). A thread of ours reads the pipe,
+    sets :attr:`requested` and triggers the wait sets' guard conditions; that is
+    all. The main thread stops at its next wait, destroys its entities while the
+    context is valid, and only then shuts the context down.
+
+    A third signal ends the process at once, for a node stuck where it never
+    waits (exit status 128 + the signal's number, as a shell reports it).
+    """
+
+    SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+    FORCE_AFTER = 3
+
+    def __init__(self) -> None:
+        self.requested = threading.Event()
+        self._lock = threading.Lock()
+        self._guards: list[GuardCondition] = []
+        self._thread: threading.Thread | None = None
+
+    def install(self) -> None:
+        """Take the signals from now on (call from the main thread)."""
+        if self._thread is not None:
+            return
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)
+        for signum in self.SIGNALS:
+            # The Python-level handler has nothing to do: the pipe carries the signal.
+            signal.signal(signum, _ignore_signal)
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        self._thread = threading.Thread(
+            target=self._take, args=(read_fd,), name="stop-signals", daemon=True
+        )
+        self._thread.start()
+
+    def _take(self, read_fd: int) -> None:
+        count = 0
+        while True:
+            for signum in os.read(read_fd, 64):
+                if signum not in self.SIGNALS:
+                    continue
+                count += 1
+                if count >= self.FORCE_AFTER:
+                    os._exit(128 + signum)
+                self.requested.set()
+                with self._lock:
+                    for guard in self._guards:
+                        guard.trigger()
+
+    def guard(self, context: Context) -> GuardCondition:
+        """A guard condition triggered by the next stop signal (or at once if one came)."""
+        guard = GuardCondition(None, None, context=context)
+        with self._lock:
+            self._guards.append(guard)
+            if self.requested.is_set():
+                guard.trigger()
+        return guard
+
+    def release(self, guard: GuardCondition) -> None:
+        """Destroy ``guard``; never while the signal thread triggers it."""
+        with self._lock:
+            self._guards.remove(guard)
+            guard.destroy()
+
+
+def _ignore_signal(_signum: int, _frame: object) -> None:
+    pass
+
+
+STOP = StopSignals()
+
+
 class SampleWaitSet:
     """A wait set over fixed subscriptions, the signal guard and the node's services.
 
@@ -99,7 +182,7 @@ class SampleWaitSet:
     def __init__(self, node: Node, subscriptions: Sequence[Subscription]):
         self._node = node
         self._subscriptions = list(subscriptions)
-        self._signal_guard = SignalHandlerGuardCondition(context=node.context)
+        self._signal_guard = STOP.guard(node.context)
         self._services: list[Service] = []
         self._data_only: Any = None
         self._with_services: Any = None
@@ -152,7 +235,8 @@ class SampleWaitSet:
 
     def _check_interrupted(self, ws: Any) -> bool:
         if (
-            self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition")
+            STOP.requested.is_set()
+            or self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition")
             or not self._node.context.ok()
         ):
             self.interrupted = True
@@ -166,7 +250,7 @@ class SampleWaitSet:
                     serve_one(srv)
 
     def destroy(self) -> None:
-        self._signal_guard.destroy()
+        STOP.release(self._signal_guard)
 
 
 class PeerWatch:
@@ -318,11 +402,6 @@ def take(sub: Subscription) -> Any | None:
     return None if taken is None else taken[0]
 
 
-def interrupted_by_shutdown(node: Node, exc: Exception) -> bool:
-    """True when ``exc`` only means a signal shut the context down mid-call."""
-    return isinstance(exc, RCLError) and not node.context.ok()
-
-
 def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argparse.Namespace:
     """rclpy.init with the ROS arguments; the node's own options from the rest."""
     args = list(sys.argv if argv is None else argv)
@@ -345,13 +424,9 @@ def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argpars
     except RCLError as exc:
         raise ConfigError(f"bad ROS arguments: {_rcl_reason(exc)}") from None
     options = parser.parse_args(own)
-    # rclpy's handler stops the loops (guard condition, context shutdown) and then
-    # calls the handler it found, which by default raises KeyboardInterrupt at some
-    # arbitrary later line: perhaps in the middle of finishing the log. So the
-    # handler it finds does nothing; the guard condition is the one way out.
-    signal.signal(signal.SIGINT, lambda _signum, _frame: None)
+    # StopSignals, installed before any DDS thread exists, takes SIGINT and SIGTERM.
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
         raise ConfigError(f"bad ROS arguments: {_rcl_reason(exc)}") from None
     return options
@@ -399,10 +474,11 @@ def run_node(
     0: done, or stopped by SIGINT/SIGTERM; 2: a user mistake (bad parameter, unwritable
     log), printed as one ``error:`` line; 1: the run failed (e.g. peers never appeared).
     """
-    # A crash in native code (rcl, Fast DDS) names the Python line it came from.
-    # Seen once in ~10 busy-machine suites: a node exiting by SIGSEGV (-11) on SIGINT
-    # after its logger was SIGKILLed; not yet explained.
+    # A crash in native code (rcl, Fast DDS) names the Python line it came from
+    # (that is how the SIGSEGV that StopSignals avoids was found).
     faulthandler.enable()
+    # From here a signal is a request to stop, never an exception at an arbitrary line.
+    STOP.install()
     try:
         options = init_and_parse_args(argv, description)
     except ConfigError as exc:
@@ -419,17 +495,11 @@ def run_node(
     except PrecisionStageError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return 1
-    except KeyboardInterrupt:
-        return 0
     except RCLError as exc:
-        # A signal shut the context down in the middle of a call: a clean stop. Also
-        # while the node is still being made (seen: SIGINT during a slow start on a
-        # busy machine, "failed to create service: rcl node's context is invalid").
-        if (app is not None and interrupted_by_shutdown(app.node, exc)) or (
-            app is None and not rclpy_ok()
-        ):
-            return 0
-        raise
+        # No signal shuts the context down under us (StopSignals), so this is the
+        # middleware failing: one line that says so, not a traceback.
+        print(f"error: ROS middleware: {_rcl_reason(exc)}", file=sys.stderr, flush=True)
+        return 1
     finally:
         if app is not None:
             app.close()
@@ -437,7 +507,7 @@ def run_node(
 
 
 def shutdown(node: Node | None) -> None:
-    """Destroy the node and shut the context down; safe after a signal."""
+    """Destroy the node, its entities first, and then shut the context down."""
     if node is not None:
         node.destroy_node()
     try_shutdown()

@@ -55,12 +55,10 @@ from .common import (
     LATEST_QOS,
     SERVICE_POLL_SAMPLES,
     PeerWatch,
-    RCLError,
     SampleWaitSet,
     check_shared_parameters,
     drive_clock_from_samples,
     follow_sim_time,
-    interrupted_by_shutdown,
     refuse_other_publishers,
     run_node,
     take,
@@ -271,18 +269,10 @@ class StageNode:
         n, dt, rate = p.samples, p.dt_s, p.sample_rate_hz
         latency_ns = array("q")
         wall_start = time.perf_counter()
-        wall_s = 0.0
-        try:
-            last_state = self._loop(n, dt, rate, plant, encoder, latency_ns)
-            wall_s = time.perf_counter() - wall_start
-            if not self.waiter.interrupted:
-                self._finish(last_state)
-        except RCLError as exc:
-            # A signal can shut the context down between our checks and a publish.
-            if not interrupted_by_shutdown(self.node, exc):
-                raise
-            self.waiter.interrupted = True
-        wall_s = wall_s or time.perf_counter() - wall_start
+        last_state = self._loop(n, dt, rate, plant, encoder, latency_ns)
+        wall_s = time.perf_counter() - wall_start
+        if not self.waiter.interrupted:
+            self._finish(last_state)
         return self.summary(wall_s, latency_ns)
 
     def _finish(self, last_state: bytes | None) -> None:
