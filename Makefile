@@ -17,6 +17,9 @@ $(STAMP): requirements/dev.txt requirements/ros-wheels.txt setup.py
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements/dev.txt
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	# Bytecode now, as pip does for a regular install: an editable install has none, and
+	# with PYTHONDONTWRITEBYTECODE set every command would compile the package again.
+	$(BIN)/python -m compileall -q precision_stage_ros
 	@touch $@
 
 demo: $(STAMP)

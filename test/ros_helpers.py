@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
+import time
 
 from precision_stage_ros.app import shm
 from precision_stage_ros.app.pipeline import DomainLease, loopback_env, node_command
@@ -35,6 +37,18 @@ def my_children() -> list[int]:
 # Domains for the tests' node processes (benchmark runs take 140..232).
 TEST_DOMAINS = range(1, 140)
 _next_domain = os.getpid() % len(TEST_DOMAINS)
+
+
+def where_it_is(proc: subprocess.Popen) -> str:
+    """The Python stacks of a node that did not leave (SIGUSR1: faulthandler, see
+    ``ros.common.run_node``), when the test reads its stderr; else a note."""
+    if proc.stderr is None:
+        return "(stderr not captured: start it with stderr=subprocess.PIPE to see its stack)"
+    proc.send_signal(signal.SIGUSR1)
+    time.sleep(1.0)
+    proc.kill()
+    proc.wait()
+    return proc.stderr.read().decode(errors="replace")[-4000:]
 
 
 class Nodes:
@@ -79,9 +93,11 @@ class Nodes:
 
     def cleanup(self) -> None:
         still_running = []
+        stacks = []
         for name, proc in self.procs.items():
             if proc.poll() is None:
                 still_running.append(name)
+                stacks.append(f"--- {name}:\n{where_it_is(proc)}")
                 proc.kill()
                 proc.wait()
         # Only this test's own leftovers: a file some live process still maps
@@ -96,5 +112,7 @@ class Nodes:
                 (SHM / name).unlink(missing_ok=True)
         # A node still running at teardown did not leave when it should have.
         self.lease.release()
-        assert not still_running, f"still running at teardown, killed: {still_running}"
+        assert not still_running, (
+            f"still running at teardown, killed: {still_running}\n" + "\n".join(stacks)
+        )
         assert self.killed or leftovers == set(), sorted(leftovers)

@@ -20,8 +20,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from ..errors import DamagedLog, OutputError, PipelineError, PrecisionStageError
 from ..evaluate.simulation import SimulationTrace, simulate
 from ..io.files import open_output
@@ -36,6 +34,8 @@ from ..model.metrics import (
 from ..params.config import Scenario, load_scenario
 from ..params.modes import ControlMode
 from ..params.schema import SCHEMAS, markdown_table
+from .arrayprint import array_str
+from .forked import map_forked
 
 if TYPE_CHECKING:
     from ..analysis.report import Analysis
@@ -72,7 +72,8 @@ def print_table(
     for mode, metrics in rows:
         print(format_metrics_line(mode_label(mode), metrics))
     if final_adaptive is not None:
-        print("Final adaptive parameter estimate:", np.array(final_adaptive))
+        # As the lesson prints it: numpy's array text (written without numpy).
+        print("Final adaptive parameter estimate:", array_str(final_adaptive))
 
 
 # The CSV's columns: signals of the trace (as reprs), then its two flags (0/1).
@@ -202,17 +203,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                     f"log {str(mcap_target(mode))!r} already exists; choose "
                     "another name, or pass --overwrite to replace it"
                 )
-    traces = []
-    for mode in modes_for(args.mode):
-        trace = simulate(
-            scenario.stage,
-            scenario.with_mode(mode).controller,
-            record_estimates=args.csv is not None or args.mcap is not None,
-        )
-        traces.append((mode, trace))
-        if args.mcap is not None:
-            from ..io.offline_log import write_simulation_log
+    record_estimates = args.csv is not None or args.mcap is not None
 
+    def run(mode: ControlMode) -> SimulationTrace:
+        controller = scenario.with_mode(mode).controller
+        return simulate(scenario.stage, controller, record_estimates=record_estimates)
+
+    modes = modes_for(args.mode)
+    # The modes are independent runs: one per core (see app.forked).
+    traces = list(zip(modes, map_forked(run, modes)))
+    if args.mcap is not None:
+        from ..io.offline_log import write_simulation_log
+
+        for mode, trace in traces:
             write_simulation_log(
                 mcap_target(mode), scenario.with_mode(mode), trace, overwrite=args.overwrite
             )

@@ -174,6 +174,25 @@ def _die_with_parent() -> None:
         pass
 
 
+# How long a node that did not stop gets to print its stacks (faulthandler writes at once).
+STACK_DUMP_S = 0.5
+
+
+def main_thread_line(stderr_lines: list[str]) -> str:
+    """The innermost frame of the main thread in a faulthandler dump ("File ..., line N
+    in f"), the thread whose outermost frame is the module; "" when there is none."""
+    blocks: list[list[str]] = []
+    for line in stderr_lines:
+        if "(most recent call first)" in line:
+            blocks.append([])
+        elif blocks and line.strip().startswith("File "):
+            blocks[-1].append(line.strip())
+    for frames in blocks:
+        if frames and frames[-1].endswith("in <module>"):
+            return frames[0]
+    return ""
+
+
 class _Processes:
     """Processes this run started, stopped by PID only."""
 
@@ -223,10 +242,15 @@ class _Processes:
             try:
                 proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                # Where it was: the nodes print every thread's stack on SIGUSR1.
+                proc.send_signal(signal.SIGUSR1)
+                time.sleep(STACK_DUMP_S)
                 proc.kill()
                 proc.wait()
+                where = main_thread_line(self._stderr_lines(name))
                 print(
-                    f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed",
+                    f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed"
+                    + (f" (it was at {where})" if where else ""),
                     file=sys.stderr,
                     flush=True,
                 )

@@ -9,10 +9,7 @@ from __future__ import annotations
 
 from array import array
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ..model.encoder import Encoder, encoder_arguments
 from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
@@ -21,41 +18,103 @@ from ..model.safety import SupervisedController
 from ..params.values import ControllerParams, StageParams, check_consistent
 from .loop import NeedsSupervision, compile_closed_loop
 
+if TYPE_CHECKING:
+    import numpy as np
+
 
 def make_encoder(stage: StageParams) -> Encoder:
     return Encoder(**encoder_arguments(stage))
 
 
-@dataclass(frozen=True, kw_only=True)
-class SimulationTrace:
-    """Per-sample signals of one run (arrays of length ``samples``)."""
+class _Signal:
+    """A per-sample signal of a :class:`SimulationTrace`, as a numpy array on first use."""
 
-    time_s: np.ndarray
-    reference_m: np.ndarray
-    measured_position_m: np.ndarray
-    true_position_m: np.ndarray
-    """True position at t_k, when the sample was measured."""
-    true_velocity_m_per_s: np.ndarray
-    error_m: np.ndarray
-    force_n: np.ndarray
-    unsaturated_force_n: np.ndarray
-    sliding_error_m_per_s: np.ndarray
-    velocity_estimate_m_per_s: np.ndarray
-    saturated: np.ndarray
-    adaptation_active: np.ndarray
-    estimates: np.ndarray | None
-    """θ̂ after each sample, shape (samples, n), when recorded."""
-    estimate_names: tuple[str, ...]
-    final_estimates: tuple[float, ...]
+    def __init__(self, column: str, doc: str = ""):
+        self.column = column
+        self.__doc__ = doc
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, trace: SimulationTrace, owner: type | None = None) -> np.ndarray:
+        return trace.as_numpy(self.column)
+
+
+class SimulationTrace:
+    """Per-sample signals of one run (each ``samples`` long).
+
+    Held as the loop wrote them (``array('d')`` columns and byte flags) and turned
+    into numpy arrays only when a signal is asked for: a ``simulate`` that only
+    prints its figures (``metrics`` and ``final_estimates``) never imports numpy,
+    which is about a quarter of that command's time.
+    """
+
+    time_s = _Signal("time")
+    reference_m = _Signal("ref")
+    measured_position_m = _Signal("meas")
+    true_position_m = _Signal("x", "True position at t_k, when the sample was measured.")
+    true_velocity_m_per_s = _Signal("v")
+    error_m = _Signal("e")
+    force_n = _Signal("u")
+    unsaturated_force_n = _Signal("uraw")
+    sliding_error_m_per_s = _Signal("s")
+    velocity_estimate_m_per_s = _Signal("vhat")
+    saturated = _Signal("sat")
+    adaptation_active = _Signal("act")
+    SIGNALS: tuple[str, ...] = ()
+    """The names of the per-sample signals above (estimates aside)."""
+
+    def __init__(
+        self,
+        columns: dict[str, Any],
+        estimates: list[list[float]] | None,
+        estimate_names: tuple[str, ...],
+        final_estimates: tuple[float, ...],
+    ):
+        self.columns = columns
+        """The loop's buffers: ``array('d')`` per signal, ``bytearray`` per flag."""
+        self._estimates = estimates
+        self.estimate_names = estimate_names
+        self.final_estimates = final_estimates
+        self._numpy: dict[str, np.ndarray] = {}
+
+    def as_numpy(self, column: str) -> np.ndarray:
+        if column not in self._numpy:
+            import numpy as np
+
+            raw = self.columns[column]
+            if isinstance(raw, bytearray):
+                self._numpy[column] = np.frombuffer(bytes(raw), dtype=np.uint8).astype(bool)
+            else:
+                self._numpy[column] = np.frombuffer(raw)
+        return self._numpy[column]
+
+    @property
+    def estimates(self) -> np.ndarray | None:
+        """θ̂ after each sample, shape (samples, n), when recorded."""
+        if self._estimates is None:
+            return None
+        if "estimates" not in self._numpy:
+            import numpy as np
+
+            n = len(self.columns["time"])
+            self._numpy["estimates"] = np.array(self._estimates, dtype=float).reshape(n, -1)
+        return self._numpy["estimates"]
 
     def metrics(self, settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> TrackingMetrics:
+        c = self.columns
         return tracking_metrics(
-            time_s=self.time_s,
-            error_m=self.error_m,
-            force_n=self.force_n,
-            saturated=self.saturated,
+            time_s=c["time"],
+            error_m=c["e"],
+            force_n=c["u"],
+            saturated=c["sat"],
             settling_time_s=settling_time_s,
         )
+
+
+SimulationTrace.SIGNALS = tuple(
+    name for name, value in vars(SimulationTrace).items() if isinstance(value, _Signal)
+)
 
 
 def simulate(
@@ -115,26 +174,8 @@ class _Columns:
         )
 
     def trace(self, params: ControllerParams, final: Sequence[float]) -> SimulationTrace:
-        c = self.cols
-        return SimulationTrace(
-            time_s=np.frombuffer(c["time"]),
-            reference_m=np.frombuffer(c["ref"]),
-            measured_position_m=np.frombuffer(c["meas"]),
-            true_position_m=np.frombuffer(c["x"]),
-            true_velocity_m_per_s=np.frombuffer(c["v"]),
-            error_m=np.frombuffer(c["e"]),
-            force_n=np.frombuffer(c["u"]),
-            unsaturated_force_n=np.frombuffer(c["uraw"]),
-            sliding_error_m_per_s=np.frombuffer(c["s"]),
-            velocity_estimate_m_per_s=np.frombuffer(c["vhat"]),
-            saturated=np.frombuffer(bytes(self.sat), dtype=np.uint8).astype(bool),
-            adaptation_active=np.frombuffer(bytes(self.act), dtype=np.uint8).astype(bool),
-            estimates=None
-            if self.est is None
-            else np.array(self.est, dtype=float).reshape(self.n, -1),
-            estimate_names=params.estimate_names,
-            final_estimates=tuple(final),
-        )
+        columns: dict[str, Any] = {**self.cols, "sat": self.sat, "act": self.act}
+        return SimulationTrace(columns, self.est, params.estimate_names, tuple(final))
 
 
 def _simulate_objects(

@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Protocol
 
 from ..errors import ConfigError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 DEFAULT_SETTLING_TIME_S = 0.2
 
@@ -60,26 +62,128 @@ def tracking_metrics(
     saturated: Sequence[bool] | np.ndarray,
     settling_time_s: float = DEFAULT_SETTLING_TIME_S,
 ) -> TrackingMetrics:
-    t = np.asarray(time_s, dtype=float)
-    e = np.asarray(error_m, dtype=float)
-    u = np.asarray(force_n, dtype=float)
+    """The benchmark's figures. Written once; the primitives it stands on come in
+    two forms with the same results to the last bit: numpy's, for the arrays of a
+    log, and plain Python's, for a simulated run (so ``simulate`` needs no numpy)."""
+    ops: _Primitives = _NUMPY if _is_numpy(error_m) else _PYTHON
     # Samples rejected by the safety checks carry no error (NaN); they are left out.
-    mask = (t >= settling_time_s) & np.isfinite(e)
-    settled = e[mask]
-    if settled.size == 0:
+    settled = ops.settled(time_s, error_m, settling_time_s)
+    count = ops.size(settled)
+    if count == 0:
         rms = peak = float("nan")
     else:
-        # Same expressions as the reference program, so numpy's pairwise
-        # summation gives the same last digit.
-        rms = float(1.0e6 * np.sqrt(np.mean(settled**2)))
-        peak = float(1.0e6 * np.max(np.abs(settled)))
+        # The reference program's expressions: RMS = sqrt(mean(e²)), with numpy's
+        # pairwise summation, so the last digit is the same.
+        rms = 1.0e6 * math.sqrt(ops.sum_of_squares(settled) / count)
+        peak = 1.0e6 * ops.max_abs(settled)
     return TrackingMetrics(
         rms_error_um=rms,
         peak_error_um=peak,
-        max_force_n=float(np.max(np.abs(u))) if u.size else float("nan"),
-        saturated_samples=int(np.count_nonzero(np.asarray(saturated, dtype=bool))),
-        samples=int(e.size),
+        max_force_n=ops.max_abs(force_n) if ops.size(force_n) else float("nan"),
+        saturated_samples=ops.count_true(saturated),
+        samples=ops.size(error_m),
     )
+
+
+class _Primitives(Protocol):
+    def settled(self, time_s: Any, error_m: Any, settling_time_s: float) -> Any: ...
+    def size(self, values: Any) -> int: ...
+    def sum_of_squares(self, values: Any) -> float: ...
+    def max_abs(self, values: Any) -> float: ...
+    def count_true(self, flags: Any) -> int: ...
+
+
+def _is_numpy(values: object) -> bool:
+    return type(values).__module__ == "numpy"
+
+
+class _NumpyPrimitives:
+    @staticmethod
+    def settled(time_s: Any, error_m: Any, settling_time_s: float) -> Any:
+        import numpy as np
+
+        t = np.asarray(time_s, dtype=float)
+        e = np.asarray(error_m, dtype=float)
+        return e[(t >= settling_time_s) & np.isfinite(e)]
+
+    @staticmethod
+    def size(values: Any) -> int:
+        return len(values)
+
+    @staticmethod
+    def sum_of_squares(values: Any) -> float:
+        import numpy as np
+
+        return float(np.add.reduce(np.asarray(values, dtype=float) ** 2))
+
+    @staticmethod
+    def max_abs(values: Any) -> float:
+        import numpy as np
+
+        return float(np.max(np.abs(np.asarray(values, dtype=float))))
+
+    @staticmethod
+    def count_true(flags: Any) -> int:
+        import numpy as np
+
+        return int(np.count_nonzero(np.asarray(flags, dtype=bool)))
+
+
+class _PythonPrimitives:
+    @staticmethod
+    def settled(time_s: Any, error_m: Any, settling_time_s: float) -> Any:
+        return [e for t, e in zip(time_s, error_m) if t >= settling_time_s and math.isfinite(e)]
+
+    @staticmethod
+    def size(values: Any) -> int:
+        return len(values)
+
+    @staticmethod
+    def sum_of_squares(values: Any) -> float:
+        return pairwise_sum([v * v for v in values])
+
+    @staticmethod
+    def max_abs(values: Any) -> float:
+        # np.max propagates NaN; Python's max would depend on where it stands.
+        magnitudes = [abs(v) for v in values]
+        return math.nan if any(map(math.isnan, magnitudes)) else max(magnitudes)
+
+    @staticmethod
+    def count_true(flags: Any) -> int:
+        return sum(1 for flag in flags if flag)
+
+
+_NUMPY = _NumpyPrimitives()
+_PYTHON = _PythonPrimitives()
+
+# numpy's pairwise summation (umath loops_utils: pairwise_sum): eight running sums in
+# blocks of at most 128 values, and halves (at multiples of 8) above that.
+_PAIRWISE_BLOCK = 128
+_UNROLL = 8
+
+
+def pairwise_sum(values: Sequence[float], start: int = 0, count: int | None = None) -> float:
+    """The sum of ``values[start:start + count]`` as numpy's ``np.add.reduce`` adds a
+    contiguous float64 array, to the last bit (checked against numpy in the tests)."""
+    n = len(values) - start if count is None else count
+    if n < _UNROLL:
+        total = 0.0
+        for i in range(start, start + n):
+            total += values[i]
+        return total
+    if n <= _PAIRWISE_BLOCK:
+        r = list(values[start : start + _UNROLL])
+        end = start + n - n % _UNROLL
+        for i in range(start + _UNROLL, end, _UNROLL):
+            for j in range(_UNROLL):
+                r[j] += values[i + j]
+        total = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for i in range(end, start + n):
+            total += values[i]
+        return total
+    half = n // 2
+    half -= half % _UNROLL
+    return pairwise_sum(values, start, half) + pairwise_sum(values, start + half, n - half)
 
 
 def format_metrics_line(label: str, metrics: TrackingMetrics) -> str:

@@ -477,6 +477,9 @@ def run_node(
     # A crash in native code (rcl, Fast DDS) names the Python line it came from
     # (that is how the SIGSEGV that StopSignals avoids was found).
     faulthandler.enable()
+    # SIGUSR1 prints where every thread is, for a node that seems stuck (the tests
+    # send it to a node that did not leave in time).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     # From here a signal is a request to stop, never an exception at an arbitrary line.
     STOP.install()
     try:

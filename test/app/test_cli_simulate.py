@@ -258,3 +258,52 @@ def test_nodes_in_two_namespaces_are_refused(capsys, tmp_path):
     code, out, err = run(capsys, "simulate", "--params-file", str(path))
     assert code == 2 and out == ""
     assert "several namespaces ('/a/stage', '/b/controller')" in err
+
+
+def test_the_command_alone_needs_no_numpy_and_prints_what_numpy_would(capsys, reference_data):
+    """The whole ``simulate --mode both`` process: the reference table, the final
+    estimates as the lesson prints them (numpy's array text), and numpy never imported
+    (a quarter of the command's start-up; the modes may run on two cores)."""
+    script = textwrap.dedent(
+        """
+        import sys
+        from precision_stage_ros.app.cli import main
+        code = main(["simulate", "--mode", "both"])
+        print("numpy imported:", "numpy" in sys.modules)
+        sys.exit(code)
+        """
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[-1] == "numpy imported: False"
+    code, out, _ = run(capsys, "simulate", "--json")
+    adaptive = json.loads(out)["adaptive"]
+    for line, mode in zip(lines, ("fixed", "adaptive")):
+        assert f"RMS error = {reference_data[mode]['rms_error_um']:8.3f} um" in line
+    import numpy as np
+
+    expected = np.array(list(adaptive["final_estimates"].values()))
+    assert "\n".join(lines[2:-1]) == f"Final adaptive parameter estimate: {expected}"
+
+
+def test_both_modes_record_the_same_files_on_one_core_or_two(capsys, tmp_path, monkeypatch):
+    from precision_stage_ros.app import forked
+
+    params = _params(tmp_path, stage="duration_s: 0.3\n")
+    monkeypatch.setattr(forked, "other_python_threads", lambda: 0)
+    for cpus in (1, 2):  # one after the other here, then the fixed mode in a child
+        monkeypatch.setattr(forked, "usable_cpus", lambda cpus=cpus: cpus)
+        out_dir = tmp_path / str(cpus)
+        out_dir.mkdir()
+        code, out, _ = run(
+            capsys,
+            *("simulate", "--mode", "both", "--params-file", str(params)),
+            *("--csv", str(out_dir / "run.csv"), "--mcap", str(out_dir / "run.mcap")),
+        )
+        assert code == 0
+        (out_dir / "table.txt").write_text(out)
+    for name in ("table.txt", "run.csv", "run-fixed.mcap", "run-adaptive.mcap"):
+        assert (tmp_path / "2" / name).read_bytes() == (tmp_path / "1" / name).read_bytes(), name

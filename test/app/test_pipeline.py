@@ -213,3 +213,40 @@ def test_the_logger_never_replaces_a_recording(tmp_path, no_leftovers):
     )
     assert "Traceback" not in done.stderr
     assert log.read_bytes() == b"yesterday's run"
+
+
+def test_where_a_stuck_process_was_is_read_from_its_stack_dump():
+    """What ``stop_all`` reports for a node it had to kill: the main thread's innermost
+    frame, from the dump faulthandler writes on SIGUSR1 (as the nodes register it)."""
+    import signal
+    import subprocess
+    import sys
+    import textwrap
+    import time
+
+    from precision_stage_ros.app.pipeline import main_thread_line
+
+    script = textwrap.dedent(
+        """
+        import faulthandler, signal, threading, time
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+        threading.Thread(target=time.sleep, args=(30,), daemon=True).start()
+        def napping():
+            print("ready", flush=True)
+            time.sleep(30)
+        napping()
+        """
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline() == "ready\n"
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(1.0)
+    finally:
+        proc.kill()
+    err = proc.communicate()[1]
+    line = main_thread_line(err.splitlines())
+    assert line.startswith('File "<string>"') and line.endswith("in napping"), err
+    assert main_thread_line(["no dump here"]) == ""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from array import array
 
 import numpy as np
@@ -13,11 +12,7 @@ from precision_stage_ros.evaluate.loop import NeedsSupervision, compile_closed_l
 from precision_stage_ros.params.config import load_scenario
 
 # Every per-sample record of the trace.
-FIELDS = tuple(
-    f.name
-    for f in dataclasses.fields(simulation.SimulationTrace)
-    if f.name not in ("estimate_names", "final_estimates")
-)
+FIELDS = (*simulation.SimulationTrace.SIGNALS, "estimates")
 
 SCENARIOS = {
     "benchmark-adaptive": ({"duration_s": 0.5}, {}),
