@@ -319,12 +319,14 @@ def _benchmark(
     output_dir: Path,
     domain_id: int,
 ) -> int:
-    from .pipeline import read_result, run_pipeline
+    from .pipeline import describe_placement, placement, read_result, run_pipeline
 
+    overrides = placement(args.cpus)
     if not args.json:
         print(
             f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
-            f"each, ROS_DOMAIN_ID={domain_id}, logs in {output_dir}/",
+            f"each ({describe_placement(overrides)}), ROS_DOMAIN_ID={domain_id}, logs in "
+            f"{output_dir}/",
             file=sys.stderr,
         )
     parts: dict[str, dict[str, object]] = {}
@@ -338,6 +340,7 @@ def _benchmark(
             mcap_path=output_dir / f"{mode.value}.mcap",
             domain_id=domain_id,
             progress=None if args.json else ProgressLine(mode_label(mode)),
+            overrides=overrides,
         )
         _, result = read_result(
             run.mcap, settling_time_s=settling_time_s, expected_samples=scenario.stage.samples
@@ -680,6 +683,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="the ROS_DOMAIN_ID of the run's nodes (default: a free one of "
         "140..232, held for the run, so that runs never hear each other)",
+    )
+    bench.add_argument(
+        "--cpus",
+        choices=("auto", "none"),
+        default="auto",
+        help="where the nodes run: auto (default) puts the stage on one core and the "
+        "controller and the logger on another, when there are two; none leaves them to "
+        "the scheduler (and to the params file's cpu_affinity)",
     )
     add_settling_time(bench, "RMS/peak")
     bench.set_defaults(func=cmd_benchmark)

@@ -125,6 +125,35 @@ class DomainLease:
         self.release()
 
 
+def placement(choice: str, cpus: set[int] | None = None) -> dict[str, dict[str, object]]:
+    """Per-node ``cpu_affinity`` overrides for ``benchmark --cpus``.
+
+    ``auto`` on two or more usable CPUs: the stage on the first, the controller and
+    the logger on the second. Measured here (2 cores, quiet, RTF at 10 kHz, see
+    docs/architecture.md): 0.38-0.44 against 0.37 unpinned and 0.29-0.31 with the
+    lock-step pair on one core; the transport floor orders them alike. ``none``, or
+    a single CPU: every node as it is started (the params file's cpu_affinity).
+    """
+    usable = sorted(os.sched_getaffinity(0) if cpus is None else cpus)
+    if choice == "none" or len(usable) < 2:
+        return {}
+    stage_cpu, other_cpu = usable[0], usable[1]
+    return {
+        "stage": {"cpu_affinity": [stage_cpu]},
+        "controller": {"cpu_affinity": [other_cpu]},
+        "logger": {"cpu_affinity": [other_cpu]},
+    }
+
+
+def describe_placement(overrides: Mapping[str, Mapping[str, object]]) -> str:
+    if not overrides:
+        return "CPUs as started"
+    return ", ".join(
+        f"{node} on CPU {','.join(map(str, values['cpu_affinity']))}"  # type: ignore[call-overload]
+        for node, values in overrides.items()
+    )
+
+
 def node_command(
     node: str, params_file: Path, overrides: Mapping[str, object] | None = None
 ) -> list[str]:

@@ -21,6 +21,7 @@ _PYTHON_TYPES = {
     ParamType.INTEGER: "int",
     ParamType.DOUBLE: "float",
     ParamType.STRING: "str",
+    ParamType.INTEGER_ARRAY: "tuple[int, ...]",
     ParamType.DOUBLE_ARRAY: "tuple[float, ...]",
     ParamType.STRING_ARRAY: "tuple[str, ...]",
 }

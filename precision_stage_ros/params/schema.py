@@ -15,13 +15,14 @@ This module is ROS-free.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 from ..errors import ConfigError
 
-ParamValue = bool | int | float | str | tuple[float, ...] | tuple[str, ...]
+ParamValue = bool | int | float | str | tuple[int, ...] | tuple[float, ...] | tuple[str, ...]
 
 # Sizes are refused up front, with the limit named, rather than found by the
 # interpreter (MemoryError, RecursionError in the generated loop). Arrays hold
@@ -40,6 +41,7 @@ class ParamType(str, Enum):
     INTEGER = "integer"
     DOUBLE = "double"
     STRING = "string"
+    INTEGER_ARRAY = "integer_array"
     DOUBLE_ARRAY = "double_array"
     STRING_ARRAY = "string_array"
 
@@ -78,7 +80,7 @@ class ParamSpec:
             raise ConfigError(
                 f"{self.name}: {len(coerced)} elements; at most {MAX_ARRAY_ELEMENTS} are allowed"
             )
-        if self.type is ParamType.DOUBLE_ARRAY:
+        if self.type in (ParamType.DOUBLE_ARRAY, ParamType.INTEGER_ARRAY):
             values = coerced  # type: ignore[assignment]
         elif self.type in (ParamType.DOUBLE, ParamType.INTEGER):
             values = (coerced,)
@@ -110,32 +112,41 @@ def _show(value: object) -> str:
     return repr(value)
 
 
+def _is_integer(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+# Per array type: what an element may be, and what it becomes (2 -> 2.0 for doubles).
+_ARRAY_ELEMENTS: dict[ParamType, tuple[Callable[[object], bool], Callable[[Any], object]]] = {
+    ParamType.INTEGER_ARRAY: (_is_integer, int),
+    ParamType.DOUBLE_ARRAY: (_is_number, float),
+    ParamType.STRING_ARRAY: (lambda v: isinstance(v, str), str),
+}
+
+
 def _coerce(spec: ParamSpec, value: object) -> ParamValue:
     kind = spec.type
     if kind is ParamType.BOOL:
         if isinstance(value, bool):
             return value
     elif kind is ParamType.INTEGER:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
+        if _is_integer(value):
+            return value  # type: ignore[return-value]
     elif kind is ParamType.DOUBLE:
         # ROS params files write 2 for 2.0; accept integers where a double is due.
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
+        if _is_number(value):
+            return float(value)  # type: ignore[arg-type]
     elif kind is ParamType.STRING:
         if isinstance(value, str):
             return value
-    elif kind is ParamType.DOUBLE_ARRAY:
-        if isinstance(value, (list, tuple)) and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-        ):
-            return tuple(float(v) for v in value)
-    elif (
-        kind is ParamType.STRING_ARRAY
-        and isinstance(value, (list, tuple))
-        and all(isinstance(v, str) for v in value)
-    ):
-        return tuple(value)
+    elif kind in _ARRAY_ELEMENTS:
+        is_element, convert = _ARRAY_ELEMENTS[kind]
+        if isinstance(value, (list, tuple)) and all(map(is_element, value)):
+            return tuple(convert(v) for v in value)  # type: ignore[return-value]
     raise ConfigError(
         f"{spec.name}: value {_show(value)} has the wrong type, expected {kind.value}"
     )
@@ -162,6 +173,23 @@ def _a(name: str, default: Sequence[float], unit: str, description: str, **kw: o
         **kw,  # type: ignore[arg-type]
     )
 
+
+# The same in all three nodes: where the node's threads run.
+CPU_AFFINITY = ParamSpec(
+    name="cpu_affinity",
+    type=ParamType.INTEGER_ARRAY,
+    # Not []: rclpy types an empty default as a byte array, so "as started" is [-1].
+    default=(-1,),
+    unit="CPU indices",
+    description="The CPUs every thread of this node may run on (the node's own and "
+    "Fast DDS's), set once its parameters are read; [-1] leaves them as the node was "
+    "started (e.g. by taskset). `benchmark` sets it unless told --cpus none: the stage "
+    "on one core, the controller and the logger on another (measured: docs/"
+    "architecture.md, Process topology).",
+    read_only=True,
+    minimum=-1,
+    core=False,
+)
 
 # The same in the stage and the controller: each waits for its readers at start.
 SUBSCRIBER_TIMEOUT = _d(
@@ -350,6 +378,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
+    CPU_AFFINITY,
     _d(
         "finish_timeout_s",
         15.0,
@@ -569,6 +598,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
     ),
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
+    CPU_AFFINITY,
     _d(
         "finish_timeout_s",
         15.0,
@@ -643,6 +673,7 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
         core=False,
     ),
     PEER_TIMEOUT,
+    CPU_AFFINITY,
 )
 
 SCHEMAS: Mapping[str, tuple[ParamSpec, ...]] = {

@@ -12,6 +12,7 @@ by calling their callbacks directly (:func:`serve_one`), between samples.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import faulthandler
 import os
 import signal
@@ -365,6 +366,29 @@ def refuse_other_publishers(
                 "ROS_DOMAIN_ID of its own"
             )
         waiter.wait(50_000_000)
+
+
+def place_threads(own: str, values: Mapping[str, object]) -> None:
+    """Put every thread of this process (ours and Fast DDS's, made by now) on the CPUs
+    of ``cpu_affinity``; threads made later inherit it. [-1] leaves them as they are."""
+    cpus = set(values.get("cpu_affinity") or (-1,))  # type: ignore[call-overload]
+    if cpus == {-1}:
+        return
+    if -1 in cpus:
+        raise ConfigError(
+            f"{own}: cpu_affinity: -1 (as started) cannot be combined with CPU indices "
+            f"(given {sorted(cpus)})"
+        )
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        raise ConfigError(
+            f"{own}: cpu_affinity: CPU {', '.join(map(str, sorted(cpus - allowed)))} is not "
+            f"available to this process (it may use {', '.join(map(str, sorted(allowed)))})"
+        )
+    for tid in os.listdir("/proc/self/task"):
+        # A thread that ended meanwhile has nothing to place.
+        with contextlib.suppress(ProcessLookupError):
+            os.sched_setaffinity(int(tid), cpus)
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, waiter: SampleWaitSet) -> bool:

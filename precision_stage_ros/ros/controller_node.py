@@ -47,6 +47,7 @@ from .common import (
     check_shared_parameters,
     drive_clock_from_samples,
     follow_sim_time,
+    place_threads,
     run_node,
     take,
     wait_until,
@@ -87,6 +88,7 @@ class ControllerNode:
         self.values: dict[str, ParamValue] = declare_schema(
             node, CONTROLLER_SCHEMA, allow_unknown=allow_unknown
         )
+        place_threads("controller", self.values)
         self.params = controller_params_from_values(self.values)
         self.supervisor = SupervisedController(self.params)
         self.core = self.supervisor.controller

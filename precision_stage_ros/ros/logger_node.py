@@ -54,6 +54,7 @@ from .common import (
     PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
+    place_threads,
     run_node,
     take,
 )
@@ -136,6 +137,7 @@ class LoggerNode:
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
         self.values = declare_schema(self.node, LOGGER_SCHEMA, allow_unknown=allow_unknown)
+        place_threads("logger", self.values)
         self.writer = McapLogWriter(
             as_str(self.values, "output_path"),
             compression=as_str(self.values, "compression"),

@@ -35,6 +35,7 @@ _ROS_TYPES = {
     ParamType.INTEGER: ParameterType.PARAMETER_INTEGER,
     ParamType.DOUBLE: ParameterType.PARAMETER_DOUBLE,
     ParamType.STRING: ParameterType.PARAMETER_STRING,
+    ParamType.INTEGER_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY,
     ParamType.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
     ParamType.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
 }
@@ -43,6 +44,7 @@ _PARAMETER_TYPES = {
     ParamType.INTEGER: Parameter.Type.INTEGER,
     ParamType.DOUBLE: Parameter.Type.DOUBLE,
     ParamType.STRING: Parameter.Type.STRING,
+    ParamType.INTEGER_ARRAY: Parameter.Type.INTEGER_ARRAY,
     ParamType.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
     ParamType.STRING_ARRAY: Parameter.Type.STRING_ARRAY,
 }

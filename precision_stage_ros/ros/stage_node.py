@@ -59,6 +59,7 @@ from .common import (
     check_shared_parameters,
     drive_clock_from_samples,
     follow_sim_time,
+    place_threads,
     refuse_other_publishers,
     run_node,
     take,
@@ -77,6 +78,7 @@ class StageNode:
         self.node = Node(node_name, context=context)
         drive_clock_from_samples(self.node)
         values = declare_schema(self.node, STAGE_SCHEMA, allow_unknown=allow_unknown)
+        place_threads("stage", values)
         self.values = values
         self.params: StageParams = stage_params_from_values(values)
         self.command_timeout_s = as_float(values, "command_timeout_s")

@@ -250,3 +250,15 @@ def test_where_a_stuck_process_was_is_read_from_its_stack_dump():
     line = main_thread_line(err.splitlines())
     assert line.startswith('File "<string>"') and line.endswith("in napping"), err
     assert main_thread_line(["no dump here"]) == ""
+
+
+def test_the_default_placement_keeps_the_stage_apart():
+    from precision_stage_ros.app.pipeline import placement
+
+    assert placement("auto", {3, 1, 7}) == {
+        "stage": {"cpu_affinity": [1]},
+        "controller": {"cpu_affinity": [3]},
+        "logger": {"cpu_affinity": [3]},
+    }
+    assert placement("auto", {0}) == {}  # one CPU: nothing to choose
+    assert placement("none", {0, 1}) == {}

@@ -10,9 +10,13 @@ it to, and the context stays valid until the node shuts it down itself.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import textwrap
+import time
+from pathlib import Path
 
 import pytest
 
@@ -94,3 +98,44 @@ def test_the_third_signal_ends_a_node_that_never_waits(nodes):
     # The probe loops forever after its clean stop: only the third SIGINT ends it,
     # with the status a shell gives a process ended by SIGINT.
     assert done.returncode == 128 + 2, (done.returncode, done.stderr)
+
+
+def allowed_cpus_of_every_thread(pid: int) -> dict[str, str]:
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        status = (task / "status").read_text()
+        comm = (task / "comm").read_text().strip()
+        line = next(x for x in status.splitlines() if x.startswith("Cpus_allowed_list:"))
+        out[f"{comm}/{task.name}"] = line.split(":", 1)[1].strip()
+    return out
+
+
+def test_cpu_affinity_places_every_thread_of_the_node(nodes):
+    """The node's own threads and Fast DDS's, on the one CPU asked for (here the last
+    CPU this test may use, so that it differs from the default where it can)."""
+    cpu = max(os.sched_getaffinity(0))
+    proc = nodes.start("controller", "controller", {"cpu_affinity": [cpu]}, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    placed: dict[str, str] = {}
+    # The controller waits for a stage; once it has placed its threads it stays so.
+    while time.monotonic() < deadline and proc.poll() is None:
+        placed = allowed_cpus_of_every_thread(proc.pid)
+        if any(name.startswith("dds.") for name in placed) and set(placed.values()) == {str(cpu)}:
+            break
+        time.sleep(0.2)
+    assert any(name.startswith("dds.") for name in placed), placed
+    assert set(placed.values()) == {str(cpu)}, placed
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0
+
+
+@pytest.mark.parametrize(
+    ("cpus", "needle"),
+    [([4096], "CPU 4096 is not available to this process"), ([-1, 0], "-1 (as started)")],
+)
+def test_a_cpu_affinity_that_cannot_be_is_one_error_line(nodes, cpus, needle):
+    proc = nodes.start("stage", "stage", {"cpu_affinity": cpus}, stderr=subprocess.PIPE)
+    assert proc.wait(timeout=60) == 2
+    err = proc.stderr.read().decode()
+    errors = [line for line in err.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and needle in errors[0], err

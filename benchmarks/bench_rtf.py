@@ -1,0 +1,158 @@
+"""The ROS loop's real-time factor beside its transport floor, same topology, same run.
+
+For each mode, RUNS runs of the three nodes as `benchmark` starts them (its default
+placement, or --cpus none), and RUNS runs of `../shared/tools/transport_floor.py`
+(the topic contract's deliveries, no computation) with the same CPUs per role,
+interleaved so that a machine whose speed drifts treats both alike. Prints the
+median RTF of each (from the long runs), their ratio, and each process's CPU per
+sample (user + system, from its rusage) with the overhead beyond the floor's role.
+Start-up (imports, discovery) is taken out by running each twice, SHORT and 3 x SHORT
+samples long: CPU per sample = (CPU(long) - CPU(short)) / (long - short).
+
+    .venv/bin/python benchmarks/bench_rtf.py [--runs 3] [--cpus auto|none] [--mode both]
+
+Every process keeps DDS on loopback; each run takes a domain of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from precision_stage_ros.app.pipeline import DomainLease, node_command, placement
+from precision_stage_ros.params.config import default_params_file, load_scenario
+from precision_stage_ros.params.modes import ControlMode
+
+REPO = Path(__file__).resolve().parents[1]
+FLOOR = REPO.parent / "shared" / "tools" / "transport_floor.py"
+ROLES = ("logger", "controller", "stage")  # start order: readers first
+RATE_HZ = 10_000.0  # the scenario's, read in main
+
+
+def cpu_s(proc: subprocess.Popen[bytes]) -> float:
+    _, _, usage = os.wait4(proc.pid, 0)
+    proc.returncode = 0
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_ours(mode: ControlMode, overrides: dict, samples: int) -> tuple[float, dict[str, float]]:
+    """(RTF, CPU seconds per process) of one run of ``samples`` samples."""
+    with DomainLease(None) as lease, tempfile.TemporaryDirectory() as tmp:
+        env = dict(
+            os.environ,
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            ROS_DOMAIN_ID=str(lease.domain_id),
+        )
+        procs = {}
+        for role in ROLES:
+            extra = dict(overrides.get(role, {}))
+            if role == "logger":
+                extra["output_path"] = f"{tmp}/run.mcap"
+            if role == "controller":
+                extra["mode"] = mode.value
+            if role == "stage":
+                extra["duration_s"] = samples / RATE_HZ
+            procs[role] = subprocess.Popen(
+                node_command(role, default_params_file(), extra),
+                env=env,
+                stdout=subprocess.PIPE if role == "stage" else subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        summary = None
+        assert procs["stage"].stdout is not None
+        for line in procs["stage"].stdout:
+            record = json.loads(line)
+            summary = record.get("summary", summary)
+        cpu = {role: cpu_s(proc) for role, proc in procs.items()}
+        assert summary is not None, "the stage printed no summary"
+        if summary["missed_samples"]:
+            print(f"  note: {summary['missed_samples']} missed samples", file=sys.stderr)
+        return float(summary["realtime_factor"]), cpu
+
+
+def run_floor(overrides: dict, samples: int) -> tuple[float, dict[str, float]]:
+    with DomainLease(None) as lease:
+        env = dict(
+            os.environ,
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            ROS_DOMAIN_ID=str(lease.domain_id),
+        )
+        for role in ROLES:
+            cpus = overrides.get(role, {}).get("cpu_affinity")
+            if cpus:
+                env[f"FLOOR_CPUS_{role.upper()}"] = ",".join(map(str, cpus))
+        procs = {
+            role: subprocess.Popen(
+                [sys.executable, str(FLOOR), str(samples)],
+                env=dict(env, FLOOR_ROLE=role),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+            )
+            for role in ROLES
+        }
+        assert procs["stage"].stdout is not None
+        rtf = float(procs["stage"].stdout.read().decode().strip().splitlines()[-1])
+        cpu = {role: cpu_s(proc) for role, proc in procs.items()}
+        return rtf, cpu
+
+
+def per_sample_us(run, short: int) -> tuple[float, dict[str, float]]:
+    """(RTF of the long run, CPU µs per sample with start-up taken out)."""
+    _, cpu_short = run(short)
+    rtf, cpu_long = run(3 * short)
+    return rtf, {r: (cpu_long[r] - cpu_short[r]) / (2 * short) * 1e6 for r in ROLES}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--cpus", choices=("auto", "none"), default="auto")
+    parser.add_argument("--mode", choices=("fixed", "adaptive", "both"), default="both")
+    args = parser.parse_args()
+    if not FLOOR.exists():
+        print(f"error: the transport floor tool is not at {FLOOR}", file=sys.stderr)
+        return 2
+    samples = load_scenario().stage.samples
+    global RATE_HZ
+    RATE_HZ = load_scenario().stage.sample_rate_hz
+    overrides = placement(args.cpus)
+    where = ", ".join(
+        f"{role} {overrides.get(role, {}).get('cpu_affinity', 'any')}" for role in ROLES
+    )
+    print(f"placement: {where}; {samples} and {3 * samples} samples per run; {args.runs} runs each")
+    modes = [ControlMode(args.mode)] if args.mode != "both" else list(ControlMode)
+    floor_rtf: list[float] = []
+    floor_cpu: list[dict[str, float]] = []
+    for mode in modes:
+        rtfs, cpus = [], []
+        for _ in range(args.runs):
+            rtf, cpu = per_sample_us(lambda n, m=mode: run_ours(m, overrides, n), samples)
+            rtfs.append(rtf)
+            cpus.append(cpu)
+            rtf, cpu = per_sample_us(lambda n: run_floor(overrides, n), samples)
+            floor_rtf.append(rtf)
+            floor_cpu.append(cpu)
+        ours, floor = statistics.median(rtfs), statistics.median(floor_rtf)
+        runs = ", ".join(f"{r:.3f}" for r in rtfs)
+        print(
+            f"{mode.value:>8s}: RTF median {ours:.3f} (runs {runs}); "
+            f"floor median {floor:.3f}; {ours / floor:.2f} of the floor"
+        )
+        for role in ROLES:
+            mine = statistics.median(c[role] for c in cpus)
+            base = statistics.median(c[role] for c in floor_cpu)
+            print(
+                f"          {role:>10s}: {mine:6.0f} us CPU per sample, floor {base:6.0f} us, "
+                f"overhead {mine - base:+6.0f} us"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
