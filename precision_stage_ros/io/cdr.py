@@ -113,6 +113,9 @@ class JointStateEncoder:
 
     __slots__ = ("_struct", "_prefix", "name", "lengths")
 
+    # The encapsulation header this encoder writes (CDR, little-endian).
+    HEADER = b"\x00\x01\x00\x00"
+
     def __init__(
         self,
         *,
@@ -172,7 +175,7 @@ class JointStateEncoder:
         if len(position) != p or len(velocity) != v or len(effort) != e:
             raise ValueError("JointState shape differs from the encoder's")
         args: list[object] = [
-            b"\x00\x01\x00\x00",
+            self.HEADER,
             sec,
             nanosec,
             *self._prefix,
@@ -184,6 +187,26 @@ class JointStateEncoder:
             *effort,
         ]
         return self._struct.pack(*args)
+
+    def read(self, buf: bytes) -> JointStateRecord:
+        """``decode_joint_state(buf, with_names=False)``, in one ``struct`` step when the
+        message has exactly this encoder's shape (little-endian, these names, these
+        array lengths), as every message of the loop does; any other goes the general
+        way, so the result never depends on which way was taken."""
+        if len(buf) == self._struct.size and buf[:4] == self.HEADER:
+            fields = self._struct.unpack(buf)
+            end = 3 + len(self._prefix)
+            if fields[3:end] == self._prefix:
+                arrays = []
+                for count in self.lengths:
+                    if fields[end] != count:
+                        break
+                    arrays.append(fields[end + 1 : end + 1 + count])
+                    end += 1 + count
+                else:
+                    stamp_ns = fields[1] * 1_000_000_000 + fields[2]
+                    return JointStateRecord(stamp_ns, (), *arrays)
+        return decode_joint_state(buf, with_names=False)
 
 
 def encode_time_only(stamp_ns: int) -> bytes:

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .cdr import JointStateEncoder
+from .cdr import JointStateEncoder, JointStateRecord
 from .topics import JOINT_NAME
 
 Encode = Callable[..., bytes]
@@ -47,7 +47,7 @@ class StatusRecord(NamedTuple):
 
     def vector(self) -> tuple[float, ...]:
         """The ``position`` array of the message, in STATUS_FIELDS order."""
-        return tuple(float(value) for value in self)
+        return tuple(map(float, self))
 
 
 STATUS_FIELDS: tuple[str, ...] = StatusRecord._fields
@@ -67,16 +67,24 @@ class MessageShapes:
     """controller/estimates: position = θ̂, named by the estimates."""
     status: Encode
     """controller/status: position = StatusRecord.vector(), named by STATUS_FIELDS."""
+    read_encoder: Callable[[bytes], JointStateRecord]
+    """A stage/encoder message back (names not read), fastest when it has our shape."""
+    read_command: Callable[[bytes], JointStateRecord]
+    """A controller/command message back (names not read), likewise."""
 
 
 def message_shapes(estimate_names: Sequence[str]) -> MessageShapes:
     joint = [JOINT_NAME]
+    encoder = JointStateEncoder(name=joint, positions=1)
+    command = JointStateEncoder(name=joint, positions=0, efforts=1)
     return MessageShapes(
-        encoder=JointStateEncoder(name=joint, positions=1).encode,
+        encoder=encoder.encode,
         state=JointStateEncoder(name=joint, positions=1, velocities=1, efforts=1).encode,
-        command=JointStateEncoder(name=joint, positions=0, efforts=1).encode,
+        command=command.encode,
         estimates=JointStateEncoder(
             name=tuple(estimate_names), positions=len(estimate_names)
         ).encode,
         status=JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode,
+        read_encoder=encoder.read,
+        read_command=command.read,
     )

@@ -23,6 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, TypeVar
 
 import rclpy
+from rclpy.clock_type import ClockType
 from rclpy.context import Context
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -31,7 +32,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.service import Service
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
-from rclpy.time import Time
 from rclpy.utilities import remove_ros_args, try_shutdown
 
 from ..errors import ConfigError, LogError, PrecisionStageError
@@ -81,14 +81,25 @@ def drive_clock_from_samples(node: Node) -> None:
     which on a 2-core machine costs more than the whole control law, and it
     would only be serviced by an executor the loop does not run. So the
     subscription is dropped (the clock stays in ROS-time mode) and the loop
-    calls :func:`follow_sim_time` with the stamp of each sample instead.
+    calls the function :func:`sim_time_follower` makes with the stamp of each sample.
     """
     node._time_source.detach_node()
 
 
-def follow_sim_time(node: Node, t_ns: int) -> None:
-    """Advance the node's ROS clock to t_k (see :func:`drive_clock_from_samples`)."""
-    node.get_clock().set_ros_time_override(Time(nanoseconds=t_ns))  # type: ignore[attr-defined]
+def sim_time_follower(node: Node) -> Callable[[int], None]:
+    """``follow(t_ns)``: advance the node's ROS clock to t_k (see
+    :func:`drive_clock_from_samples`). It sets the override on the clock's handle
+    directly, as ``Clock.set_ros_time_override(Time(nanoseconds=t_ns))`` does, without
+    building an rclpy ``Time`` each sample (measured: 2.7 µs a call that way)."""
+    set_override = node.get_clock().handle.set_ros_time_override
+    time_point = _rclpy.rcl_time_point_t
+    # rclpy.time.Time's default clock type, which that call passes.
+    clock_type = ClockType.SYSTEM_TIME
+
+    def follow(t_ns: int) -> None:
+        set_override(time_point(t_ns, clock_type))
+
+    return follow
 
 
 class StopSignals:

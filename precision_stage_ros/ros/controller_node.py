@@ -23,7 +23,6 @@ from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
 from ..errors import LogError, PipelineError
-from ..io.cdr import decode_joint_state
 from ..io.messages import StatusRecord, message_shapes
 from ..io.topics import (
     COMMAND_TOPIC,
@@ -46,9 +45,9 @@ from .common import (
     SampleWaitSet,
     check_shared_parameters,
     drive_clock_from_samples,
-    follow_sim_time,
     place_threads,
     run_node,
+    sim_time_follower,
     take,
     wait_until,
 )
@@ -265,8 +264,10 @@ class ControllerNode:
         """Answer encoder samples until the stage says the run is done."""
         assert self.waiter is not None
         waiter, encoder_sub, node = self.waiter, self.encoder_sub, self.node
+        follow_sim_time = sim_time_follower(node)
         shapes = message_shapes(self.params.estimate_names)
         command_cdr, estimates_cdr, status_cdr = shapes.command, shapes.estimates, shapes.status
+        read_encoder = shapes.read_encoder
         publish_command = self.command_pub.publish
         publish_estimates = self.estimates_pub.publish
         publish_status = self.status_pub.publish
@@ -316,7 +317,7 @@ class ControllerNode:
                 done = True  # answer whatever is still queued, then stop
             while data is not None:
                 try:
-                    sample = decode_joint_state(data, with_names=False)
+                    sample = read_encoder(data)
                 except LogError as exc:
                     # No stamp, so no answer: the stage's timeout applies 0 N.
                     self.supervisor.reject_unreadable()
@@ -340,7 +341,7 @@ class ControllerNode:
                 position = sample.position[0] if sample.position else math.nan
                 out, fault, fault_count, latched = self.supervisor.step(k, position)
                 publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
-                follow_sim_time(node, t_ns)
+                follow_sim_time(t_ns)
                 publish_estimates(estimates_cdr(t_ns, self.core.estimates))
                 publish_status(
                     status_cdr(

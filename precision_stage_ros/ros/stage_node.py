@@ -34,7 +34,7 @@ from std_msgs.msg import Bool, UInt64
 
 from ..errors import PipelineError
 from ..evaluate.simulation import make_encoder
-from ..io.cdr import decode_joint_state, encode_time_only
+from ..io.cdr import encode_time_only
 from ..io.messages import message_shapes
 from ..io.topics import (
     CLOCK_TOPIC,
@@ -58,10 +58,10 @@ from .common import (
     SampleWaitSet,
     check_shared_parameters,
     drive_clock_from_samples,
-    follow_sim_time,
     place_threads,
     refuse_other_publishers,
     run_node,
+    sim_time_follower,
     take,
     wait_until,
 )
@@ -80,6 +80,7 @@ class StageNode:
         values = declare_schema(self.node, STAGE_SCHEMA, allow_unknown=allow_unknown)
         place_threads("stage", values)
         self.values = values
+        self.read_command = message_shapes(()).read_command
         self.params: StageParams = stage_params_from_values(values)
         self.command_timeout_s = as_float(values, "command_timeout_s")
         # Only command_timeout_s is dynamic; a float store is atomic, and the
@@ -238,7 +239,7 @@ class StageNode:
         while True:
             data = take(sub)
             while data is not None:
-                command = decode_joint_state(data, with_names=False)
+                command = self.read_command(data)
                 if command.stamp_ns == self.last_answered_ns:
                     # A controller answers each sample once: a second answer to the
                     # last one is a second controller (another run, or node set).
@@ -317,7 +318,7 @@ class StageNode:
             self.encoder_pub.publish,
             self.state_pub.publish,
         )
-        node = self.node
+        follow_sim_time = sim_time_follower(self.node)
         previous_state: bytes | None = None
         for k in range(n):
             if k % lag_every == 0:
@@ -334,7 +335,7 @@ class StageNode:
             if previous_state is not None:
                 state_pub(previous_state)
             clock_pub(encode_time_only(t_ns))
-            follow_sim_time(node, t_ns)
+            follow_sim_time(t_ns)
             force, answered = self._await_command(t_ns)
             if self.waiter.interrupted or self.peer_lost:
                 break

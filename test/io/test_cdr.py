@@ -149,3 +149,60 @@ def test_parameter_event_round_trip():
     assert rec.deleted_parameters == ("old",)
     with pytest.raises(LogError, match="ParameterEvent"):
         decode_parameter_event(data[:60])
+
+
+SHAPES = [  # (names, positions, velocities, efforts): the loop's, and others near them
+    (["stage_x"], 1, 0, 0),
+    (["stage_x"], 0, 0, 1),
+    (["stage_x"], 1, 1, 1),
+    (["stage_y"], 1, 0, 0),
+    (["stage_x"], 0, 1, 0),
+    (["a", "bb"], 2, 0, 0),
+]
+
+
+def _message(names, p, v, e, stamp, values, frame=""):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+    msg.header.frame_id = frame
+    msg.name = list(names)
+    msg.position, msg.velocity, msg.effort = (
+        values[:p],
+        values[p : p + v],
+        values[p + v : p + v + e],
+    )
+    return rclpy_serialization.serialize_message(msg)
+
+
+def test_a_shaped_read_is_the_general_read_of_any_message():
+    """``JointStateEncoder.read`` takes its one-step path only for its own shape, and
+    gives what ``decode_joint_state`` gives for every message, of its shape or not
+    (another name, other lengths, a frame id, rclpy's own serialisation)."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from precision_stage_ros.io.cdr import JointStateEncoder
+
+    readers = [
+        JointStateEncoder(name=n, positions=p, velocities=v, efforts=e) for n, p, v, e in SHAPES
+    ]
+    floats = st.floats(allow_nan=False)
+
+    @settings(max_examples=400, deadline=None)
+    @given(
+        st.sampled_from(SHAPES),
+        st.integers(0, 2**40),
+        st.lists(floats, min_size=6, max_size=6),
+        st.sampled_from(["", "f"]),
+    )
+    def check(shape, stamp, values, frame):
+        data = _message(*shape, stamp, values, frame)
+        expected = decode_joint_state(data, with_names=False)
+        for reader in readers:
+            assert reader.read(data) == expected
+
+    check()
+    # and the encoder's own bytes, which the loop sends
+    for reader, (_names, p, v, e) in zip(readers, SHAPES):
+        data = reader.encode(7_000_123, [0.5] * p, [-1.0] * v, [2.0] * e)
+        assert reader.read(data) == decode_joint_state(data, with_names=False)
