@@ -168,7 +168,7 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     from precision_stage_ros.params.config import load_scenario
 
     log = tmp_path / "held.mcap"
-    nodes.start("logger", "logger", {"output_path": str(log)})
+    nodes.start("logger", "logger", {"output_path": str(log)}, stderr=subprocess.PIPE)
     controller = nodes.start(
         "controller", "controller", {"encoder_timeout_s": 0.3}, stderr=subprocess.PIPE
     )
@@ -182,7 +182,8 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     logger.send_signal(signal.SIGCONT)
     lines = [json.loads(line) for line in stage.stdout]
     for name, proc in nodes.procs.items():
-        assert proc.wait(timeout=60) == 0, name
+        code = proc.wait(timeout=60)
+        assert code == 0, (name, proc.stderr.read().decode()[-2000:] if proc.stderr else "")
     errors = controller.stderr.read().decode()
 
     summary = lines[-1]["summary"]
