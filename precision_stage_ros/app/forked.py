@@ -39,8 +39,9 @@ def other_python_threads() -> int:
 
 
 def map_forked(job: Callable[[Item], Result], items: Sequence[Item]) -> list[Result]:
-    """``[job(item) for item in items]``, the items but the last in forked children
-    (at most one per further usable CPU). An exception a job raises is raised here."""
+    """``[job(item) for item in items]``, each item but the last in a forked child of
+    its own, all at once (meant for a few jobs: ``simulate``'s two modes). An
+    exception a job raises is raised here."""
     if len(items) < 2 or not hasattr(os, "fork") or usable_cpus() < 2 or other_python_threads() > 0:
         return [job(item) for item in items]
     children = [_start(job, item) for item in items[:-1]]

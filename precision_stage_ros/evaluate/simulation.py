@@ -33,9 +33,6 @@ class _Signal:
         self.column = column
         self.__doc__ = doc
 
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
     def __get__(self, trace: SimulationTrace, owner: type | None = None) -> np.ndarray:
         return trace.as_numpy(self.column)
 

@@ -14,6 +14,8 @@ from typing import Any, NamedTuple
 from ..errors import LogError
 
 _HEADER = 4
+# The encapsulation header every message this package writes starts with (CDR, little-endian).
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
 
 
 class JointStateRecord(NamedTuple):
@@ -113,9 +115,6 @@ class JointStateEncoder:
 
     __slots__ = ("_struct", "_prefix", "name", "lengths")
 
-    # The encapsulation header this encoder writes (CDR, little-endian).
-    HEADER = b"\x00\x01\x00\x00"
-
     def __init__(
         self,
         *,
@@ -175,7 +174,7 @@ class JointStateEncoder:
         if len(position) != p or len(velocity) != v or len(effort) != e:
             raise ValueError("JointState shape differs from the encoder's")
         args: list[object] = [
-            self.HEADER,
+            CDR_LE_HEADER,
             sec,
             nanosec,
             *self._prefix,
@@ -193,7 +192,7 @@ class JointStateEncoder:
         message has exactly this encoder's shape (little-endian, these names, these
         array lengths), as every message of the loop does; any other goes the general
         way, so the result never depends on which way was taken."""
-        if len(buf) == self._struct.size and buf[:4] == self.HEADER:
+        if len(buf) == self._struct.size and buf[:4] == CDR_LE_HEADER:
             fields = self._struct.unpack(buf)
             end = 3 + len(self._prefix)
             if fields[3:end] == self._prefix:
@@ -212,7 +211,12 @@ class JointStateEncoder:
 def encode_time_only(stamp_ns: int) -> bytes:
     """A message that is just a builtin_interfaces/Time, e.g. rosgraph_msgs/Clock."""
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-    return struct.pack("<4siI", b"\x00\x01\x00\x00", sec, nanosec)
+    return struct.pack("<4siI", CDR_LE_HEADER, sec, nanosec)
+
+
+def encode_uint64(value: int) -> bytes:
+    """std_msgs/UInt64 (e.g. the stage's end-of-run marker)."""
+    return struct.pack("<4sQ", CDR_LE_HEADER, value)
 
 
 def decode_uint64(buf: bytes) -> int:

@@ -6,13 +6,12 @@ writes, so ``analyze``, ``compare`` and ``replay`` treat both alike.
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 from ..evaluate.simulation import SimulationTrace
 from ..params.config import Scenario
 from ..params.values import as_values
-from .cdr import encode_time_only
+from .cdr import encode_time_only, encode_uint64
 from .mcap_log import McapLogWriter, QosDescription, RunRecord
 from .messages import StatusRecord, message_shapes
 from .topics import (
@@ -104,7 +103,7 @@ def write_simulation_log(
             )
             write(channels[STATE], t_ns, state(t_ns, (x,), (v,), (u,)))
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
-        write(channels[DONE], last, struct.pack("<4sQ", b"\x00\x01\x00\x00", len(trace.time_s)))
+        write(channels[DONE], last, encode_uint64(len(trace.time_s)))
         outcome = RunRecord(outcome="complete", expected_samples=len(trace.time_s))
     finally:
         writer.close(outcome)

@@ -246,11 +246,9 @@ class SampleWaitSet:
             self._serve_ready(ws)
 
     def _check_interrupted(self, ws: Any) -> bool:
-        if (
-            STOP.requested.is_set()
-            or self._signal_guard.handle.pointer in ws.get_ready_entities("guard_condition")
-            or not self._node.context.ok()
-        ):
+        # The guard only wakes the wait: StopSignals sets `requested` before it
+        # triggers any guard, so that flag alone says whether we were stopped.
+        if STOP.requested.is_set() or not self._node.context.ok():
             self.interrupted = True
         return self.interrupted
 

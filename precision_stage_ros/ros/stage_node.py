@@ -80,7 +80,7 @@ class StageNode:
         values = declare_schema(self.node, STAGE_SCHEMA, allow_unknown=allow_unknown)
         place_threads("stage", values)
         self.values = values
-        self.read_command = message_shapes(()).read_command
+        self.shapes = message_shapes(())
         self.params: StageParams = stage_params_from_values(values)
         self.command_timeout_s = as_float(values, "command_timeout_s")
         # Only command_timeout_s is dynamic; a float store is atomic, and the
@@ -239,7 +239,7 @@ class StageNode:
         while True:
             data = take(sub)
             while data is not None:
-                command = self.read_command(data)
+                command = self.shapes.read_command(data)
                 if command.stamp_ns == self.last_answered_ns:
                     # A controller answers each sample once: a second answer to the
                     # last one is a second controller (another run, or node set).
@@ -303,8 +303,7 @@ class StageNode:
         self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
     ) -> bytes | None:
         """The samples; returns the last state message, not yet published."""
-        shapes = message_shapes(())
-        encoder_cdr, state_cdr = shapes.encoder, shapes.state
+        encoder_cdr, state_cdr = self.shapes.encoder, self.shapes.state
         progress_every = max(1, n // PROGRESS_STEPS)
         # Often enough that the lag cannot run far past the bound between two looks.
         # (Also where the stage looks whether the logger is still there.)

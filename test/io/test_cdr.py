@@ -89,7 +89,7 @@ def test_clock_and_uint64():
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import UInt64
 
-    from precision_stage_ros.io.cdr import decode_uint64, encode_time_only
+    from precision_stage_ros.io.cdr import decode_uint64, encode_time_only, encode_uint64
 
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = 3, 100_000
@@ -97,6 +97,7 @@ def test_clock_and_uint64():
     back = rclpy_serialization.deserialize_message(encode_time_only(3_000_100_000), Clock)
     assert (back.clock.sec, back.clock.nanosec) == (3, 100_000)
     assert decode_uint64(rclpy_serialization.serialize_message(UInt64(data=20_000))) == 20_000
+    assert rclpy_serialization.deserialize_message(encode_uint64(20_000), UInt64).data == 20_000
 
 
 def _parameter(name, **value):

@@ -47,6 +47,25 @@ def test_signal_mid_run_shuts_down_cleanly(tmp_path, nodes, sig):
         summary = make_reader(handle).get_summary()  # present only in a finished file
         assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count > 0
+    # And analyze tells the truth of it: a finished file of a run that was stopped,
+    # every sample the stage ran counted, the gap to the scenario's 50 000 named.
+    from precision_stage_ros.analysis.report import analyze, format_analysis
+
+    result = analyze(log)
+    text = format_analysis(result)
+    run = read_log(log)
+    assert result.complete, text  # the file itself is whole
+    assert result.expected_samples == 50_000
+    # stage_samples: the samples whose state (and applied force) the stage published;
+    # the one it had measured when the signal came was never applied.
+    assert result.stage_samples == run.counts["/stage/state"] < 50_000, text
+    assert run.counts["/stage/encoder"] - run.counts["/stage/state"] in (0, 1), text
+    assert any("interrupted" in reason for reason in result.cut_short), text
+    assert any(
+        f"/stage/encoder holds {run.counts['/stage/encoder']} of the scenario's 50000 samples"
+        in reason
+        for reason in result.cut_short
+    ), text
 
 
 def test_sigkilled_logger_leaves_a_log_readable_to_its_last_chunk(tmp_path, nodes, capsys):
