@@ -32,7 +32,6 @@ from precision_stage_ros.params.modes import ControlMode
 REPO = Path(__file__).resolve().parents[1]
 FLOOR = REPO.parent / "shared" / "tools" / "transport_floor.py"
 ROLES = ("logger", "controller", "stage")  # start order: readers first
-RATE_HZ = 10_000.0  # the scenario's, read in main
 
 
 def cpu_s(proc: subprocess.Popen[bytes]) -> float:
@@ -41,7 +40,9 @@ def cpu_s(proc: subprocess.Popen[bytes]) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_ours(mode: ControlMode, overrides: dict, samples: int) -> tuple[float, dict[str, float]]:
+def run_ours(
+    mode: ControlMode, overrides: dict, samples: int, rate_hz: float
+) -> tuple[float, dict[str, float]]:
     """(RTF, CPU seconds per process) of one run of ``samples`` samples."""
     with DomainLease(None) as lease, tempfile.TemporaryDirectory() as tmp:
         env = dict(
@@ -57,7 +58,7 @@ def run_ours(mode: ControlMode, overrides: dict, samples: int) -> tuple[float, d
             if role == "controller":
                 extra["mode"] = mode.value
             if role == "stage":
-                extra["duration_s"] = samples / RATE_HZ
+                extra["duration_s"] = samples / rate_hz
             procs[role] = subprocess.Popen(
                 node_command(role, default_params_file(), extra),
                 env=env,
@@ -118,9 +119,8 @@ def main() -> int:
     if not FLOOR.exists():
         print(f"error: the transport floor tool is not at {FLOOR}", file=sys.stderr)
         return 2
-    samples = load_scenario().stage.samples
-    global RATE_HZ
-    RATE_HZ = load_scenario().stage.sample_rate_hz
+    stage = load_scenario().stage
+    samples, rate_hz = stage.samples, stage.sample_rate_hz
     overrides = placement(args.cpus)
     where = ", ".join(
         f"{role} {overrides.get(role, {}).get('cpu_affinity', 'any')}" for role in ROLES
@@ -132,7 +132,7 @@ def main() -> int:
     for mode in modes:
         rtfs, cpus = [], []
         for _ in range(args.runs):
-            rtf, cpu = per_sample_us(lambda n, m=mode: run_ours(m, overrides, n), samples)
+            rtf, cpu = per_sample_us(lambda n, m=mode: run_ours(m, overrides, n, rate_hz), samples)
             rtfs.append(rtf)
             cpus.append(cpu)
             rtf, cpu = per_sample_us(lambda n: run_floor(overrides, n), samples)
