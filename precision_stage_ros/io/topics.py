@@ -11,6 +11,10 @@ DONE_TOPIC = "stage/done"
 COMMAND_TOPIC = "controller/command"
 ESTIMATES_TOPIC = "controller/estimates"
 STATUS_TOPIC = "controller/status"
+# Batched telemetry (telemetry_batch_samples > 1, see io/batch.py): the logger-only
+# messages of many samples in one; the logger writes them to their own topics.
+STAGE_TELEMETRY_TOPIC = "stage/telemetry"
+CONTROLLER_TELEMETRY_TOPIC = "controller/telemetry"
 PARAMETERS_TOPIC = "/precision_stage/parameters"
 # Flow control, not recorded: how many samples the logger holds on every per-sample
 # topic, and whether the stage is holding for it (back-pressure).
@@ -43,6 +47,7 @@ def namespace_of(topic: str) -> str | None:
 JOINT_STATE = "sensor_msgs/msg/JointState"
 CLOCK = "rosgraph_msgs/msg/Clock"
 UINT64 = "std_msgs/msg/UInt64"
+UINT8_MULTI_ARRAY = "std_msgs/msg/UInt8MultiArray"
 PARAMETER_EVENT = "rcl_interfaces/msg/ParameterEvent"
 
 TYPES = {
