@@ -10,6 +10,10 @@ Start-up (imports, discovery) is taken out by running each twice, SHORT and 3 x 
 samples long: CPU per sample = (CPU(long) - CPU(short)) / (long - short).
 
     .venv/bin/python benchmarks/bench_rtf.py [--runs 3] [--cpus auto|none] [--mode both]
+                                             [--telemetry-batch N]
+
+The floor's processes block on every wait; with --cpus auto our stage looks for each
+command for a while first (command_spin_us), which the floor does not do.
 
 Every process keeps DDS on loopback; each run takes a domain of its own.
 """
@@ -25,7 +29,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-from precision_stage_ros.app.pipeline import DomainLease, node_command, placement
+from precision_stage_ros.app.pipeline import (
+    DomainLease,
+    describe_placement,
+    node_command,
+    placement,
+    with_telemetry_batch,
+)
 from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
@@ -43,7 +53,8 @@ def cpu_s(proc: subprocess.Popen[bytes]) -> float:
 def run_ours(
     mode: ControlMode, overrides: dict, samples: int, rate_hz: float
 ) -> tuple[float, dict[str, float]]:
-    """(RTF, CPU seconds per process) of one run of ``samples`` samples."""
+    """(RTF, CPU seconds per process) of one run of ``samples`` samples; the stage's
+    time looking for commands (command_spin_us) is counted apart, as ``looking``."""
     with DomainLease(None) as lease, tempfile.TemporaryDirectory() as tmp:
         env = dict(
             os.environ,
@@ -72,6 +83,7 @@ def run_ours(
             summary = record.get("summary", summary)
         cpu = {role: cpu_s(proc) for role, proc in procs.items()}
         assert summary is not None, "the stage printed no summary"
+        cpu["looking"] = float(summary.get("command_spin_s", 0.0))
         if summary["missed_samples"]:
             print(f"  note: {summary['missed_samples']} missed samples", file=sys.stderr)
         return float(summary["realtime_factor"]), cpu
@@ -107,7 +119,10 @@ def per_sample_us(run, short: int) -> tuple[float, dict[str, float]]:
     """(RTF of the long run, CPU µs per sample with start-up taken out)."""
     _, cpu_short = run(short)
     rtf, cpu_long = run(3 * short)
-    return rtf, {r: (cpu_long[r] - cpu_short[r]) / (2 * short) * 1e6 for r in ROLES}
+    return rtf, {
+        r: (cpu_long.get(r, 0.0) - cpu_short.get(r, 0.0)) / (2 * short) * 1e6
+        for r in (*ROLES, "looking")
+    }
 
 
 def main() -> int:
@@ -115,17 +130,25 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--cpus", choices=("auto", "none"), default="auto")
     parser.add_argument("--mode", choices=("fixed", "adaptive", "both"), default="both")
+    parser.add_argument(
+        "--telemetry-batch",
+        type=int,
+        default=1,
+        metavar="N",
+        help="our nodes with telemetry_batch_samples N (the lean profile); the floor "
+        "keeps the per-sample contract",
+    )
     args = parser.parse_args()
     if not FLOOR.exists():
         print(f"error: the transport floor tool is not at {FLOOR}", file=sys.stderr)
         return 2
     stage = load_scenario().stage
     samples, rate_hz = stage.samples, stage.sample_rate_hz
-    overrides = placement(args.cpus)
-    where = ", ".join(
-        f"{role} {overrides.get(role, {}).get('cpu_affinity', 'any')}" for role in ROLES
+    overrides = with_telemetry_batch(placement(args.cpus), args.telemetry_batch)
+    print(
+        f"placement: {describe_placement(overrides)}; {samples} and {3 * samples} samples "
+        f"per run; {args.runs} runs each"
     )
-    print(f"placement: {where}; {samples} and {3 * samples} samples per run; {args.runs} runs each")
     modes = [ControlMode(args.mode)] if args.mode != "both" else list(ControlMode)
     floor_rtf: list[float] = []
     floor_cpu: list[dict[str, float]] = []
@@ -147,9 +170,17 @@ def main() -> int:
         for role in ROLES:
             mine = statistics.median(c[role] for c in cpus)
             base = statistics.median(c[role] for c in floor_cpu)
+            looking = statistics.median(c["looking"] for c in cpus) if role == "stage" else 0
             print(
                 f"          {role:>10s}: {mine:6.0f} us CPU per sample, floor {base:6.0f} us, "
                 f"overhead {mine - base:+6.0f} us"
+                + (
+                    # Wall time: while it looks it yields, and Fast DDS's threads of
+                    # the same process run then, so it is not all the stage's own CPU.
+                    f" (looking for commands {looking:.0f} us per sample, wall time)"
+                    if looking
+                    else ""
+                )
             )
     return 0
 

@@ -33,7 +33,7 @@ from ..model.metrics import (
 )
 from ..params.config import Scenario, load_scenario
 from ..params.modes import ControlMode
-from ..params.schema import SCHEMAS, markdown_table
+from ..params.schema import SCHEMAS, TELEMETRY_BATCH, markdown_table
 from .arrayprint import array_str
 from .forked import map_forked
 
@@ -273,6 +273,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
+    TELEMETRY_BATCH.check(args.telemetry_batch)  # ConfigError names the bounds
     if not _importable("rclpy"):
         raise PipelineError(
             "benchmark runs the ROS 2 nodes, and rclpy is not installed "
@@ -319,9 +320,15 @@ def _benchmark(
     output_dir: Path,
     domain_id: int,
 ) -> int:
-    from .pipeline import describe_placement, placement, read_result, run_pipeline
+    from .pipeline import (
+        describe_placement,
+        placement,
+        read_result,
+        run_pipeline,
+        with_telemetry_batch,
+    )
 
-    overrides = placement(args.cpus)
+    overrides = with_telemetry_batch(placement(args.cpus), args.telemetry_batch)
     if not args.json:
         print(
             f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
@@ -691,6 +698,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the nodes run: auto (default) puts the stage on one core and the "
         "controller and the logger on another, when there are two; none leaves them to "
         "the scheduler (and to the params file's cpu_affinity)",
+    )
+    bench.add_argument(
+        "--telemetry-batch",
+        type=int,
+        default=1,
+        metavar="N",
+        help="the lean profile: the stage's and the controller's logger-only messages "
+        "go N samples at a time (telemetry_batch_samples; the log is the same). "
+        "Default 1: every topic per sample",
     )
     add_settling_time(bench, "RMS/peak")
     bench.set_defaults(func=cmd_benchmark)

@@ -125,33 +125,61 @@ class DomainLease:
         self.release()
 
 
-def placement(choice: str, cpus: set[int] | None = None) -> dict[str, dict[str, object]]:
-    """Per-node ``cpu_affinity`` overrides for ``benchmark --cpus``.
+# With a CPU of its own, the stage looks for each command this long before it
+# blocks (its command_spin_us): see placement().
+STAGE_SPIN_US = 1000.0
 
-    ``auto`` on two or more usable CPUs: the stage on the first, the controller and
-    the logger on the second. Measured here (2 cores, quiet, RTF at 10 kHz, see
-    docs/architecture.md): 0.38-0.44 against 0.37 unpinned and 0.29-0.31 with the
-    lock-step pair on one core; the transport floor orders them alike. ``none``, or
-    a single CPU: every node as it is started (the params file's cpu_affinity).
+
+def placement(choice: str, cpus: set[int] | None = None) -> dict[str, dict[str, object]]:
+    """Per-node overrides for ``benchmark --cpus``: ``cpu_affinity``, and the
+    stage's ``command_spin_us`` once it has a CPU of its own.
+
+    ``auto`` on two or more usable CPUs: the stage on the first, looking for each
+    command for up to STAGE_SPIN_US before it blocks; the controller and the
+    logger on the second. Measured here (see docs/architecture.md, Process
+    topology): the placement alone takes the RTF at 10 kHz from 0.37 unpinned to
+    0.36-0.46, and the stage's looking to medians of 0.44-0.51 (0.94-0.98 of the
+    transport floor), against 0.29-0.31 with the lock-step pair on one core.
+    ``none``, or a single CPU: every node as it is started (the params file's
+    cpu_affinity and command_spin_us).
     """
     usable = sorted(os.sched_getaffinity(0) if cpus is None else cpus)
     if choice == "none" or len(usable) < 2:
         return {}
     stage_cpu, other_cpu = usable[0], usable[1]
     return {
-        "stage": {"cpu_affinity": [stage_cpu]},
+        "stage": {"cpu_affinity": [stage_cpu], "command_spin_us": STAGE_SPIN_US},
         "controller": {"cpu_affinity": [other_cpu]},
         "logger": {"cpu_affinity": [other_cpu]},
     }
 
 
+def with_telemetry_batch(
+    overrides: Mapping[str, Mapping[str, object]], samples: int
+) -> dict[str, dict[str, object]]:
+    """``overrides`` with the stage's and the controller's telemetry_batch_samples
+    (``benchmark --telemetry-batch``; 1, the per-sample contract, adds nothing)."""
+    out = {node: dict(values) for node, values in overrides.items()}
+    if samples != 1:
+        for node in ("stage", "controller"):
+            out.setdefault(node, {})["telemetry_batch_samples"] = samples
+    return out
+
+
 def describe_placement(overrides: Mapping[str, Mapping[str, object]]) -> str:
-    if not overrides:
-        return "CPUs as started"
-    return ", ".join(
-        f"{node} on CPU {','.join(map(str, values['cpu_affinity']))}"  # type: ignore[call-overload]
-        for node, values in overrides.items()
-    )
+    """What ``placement`` and ``with_telemetry_batch`` chose, in one line."""
+    parts = []
+    batch = 1
+    for node, values in overrides.items():
+        if "cpu_affinity" in values:
+            cpus = ",".join(map(str, values["cpu_affinity"]))  # type: ignore[call-overload]
+            spin = values.get("command_spin_us")
+            parts.append(
+                f"{node} on CPU {cpus}" + (f" (looks for commands {spin:g} us)" if spin else "")
+            )
+        batch = int(values.get("telemetry_batch_samples", batch))  # type: ignore[call-overload]
+    text = ", ".join(parts) or "CPUs as started"
+    return text + (f"; telemetry in batches of {batch} samples" if batch != 1 else "")
 
 
 def node_command(

@@ -191,6 +191,24 @@ CPU_AFFINITY = ParamSpec(
     core=False,
 )
 
+# The same in the stage and the controller: how their logger-only messages travel.
+TELEMETRY_BATCH = ParamSpec(
+    name="telemetry_batch_samples",
+    type=ParamType.INTEGER,
+    default=1,
+    unit="samples",
+    description="1 (default): every topic per sample. N > 1, the lean profile: the "
+    "messages only the logger reads (/clock and stage/state from the stage, "
+    "controller/estimates and controller/status from the controller) go N samples at "
+    "a time on stage/telemetry and controller/telemetry, and the logger writes each to "
+    "its own topic, so the log is the same. Live, only stage/encoder and "
+    "controller/command are then per sample (README, Topics).",
+    read_only=True,
+    minimum=1,
+    maximum=1000,
+    core=False,
+)
+
 # The same in the stage and the controller: each waits for its readers at start.
 SUBSCRIBER_TIMEOUT = _d(
     "subscriber_timeout_s",
@@ -379,6 +397,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
     CPU_AFFINITY,
+    TELEMETRY_BATCH,
     _d(
         "finish_timeout_s",
         15.0,
@@ -397,6 +416,21 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "past it the stage applies 0 N and counts a missed sample.",
         minimum=0.0,
         min_exclusive=True,
+        core=False,
+    ),
+    _d(
+        "command_spin_us",
+        0.0,
+        "µs (wall clock)",
+        "After sending a sample, look for its command this long, yielding the CPU "
+        "between looks, before blocking on it. A blocked thread that is woken on a "
+        "halted CPU costs tens of µs (more on a virtual machine); looking keeps the "
+        "stage's CPU awake for the answer. Only for a stage with a CPU of its own: "
+        "`benchmark` sets 1000 when it places the stage so (measured: docs/"
+        "architecture.md, Process topology). 0: block at once.",
+        read_only=True,
+        minimum=0.0,
+        maximum=1_000_000.0,
         core=False,
     ),
     ParamSpec(
@@ -599,6 +633,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
     SUBSCRIBER_TIMEOUT,
     PEER_TIMEOUT,
     CPU_AFFINITY,
+    TELEMETRY_BATCH,
     _d(
         "finish_timeout_s",
         15.0,

@@ -25,6 +25,7 @@ from typing import Any, Protocol, TypeVar
 import rclpy
 from rclpy.clock_type import ClockType
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -33,8 +34,10 @@ from rclpy.service import Service
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args, try_shutdown
+from std_msgs.msg import UInt8MultiArray
 
 from ..errors import ConfigError, LogError, PrecisionStageError
+from ..io.batch import Batcher
 from ..io.topics import DATA_DEPTH, PARAMETERS_TOPIC
 from ..params.config import read_params_document
 from ..params.values import disagreements
@@ -68,8 +71,61 @@ LATEST_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+# On a stop, how long a node waits for its last batch of telemetry to be delivered
+# (the stage's and the controller's), and how long the logger stays to record it.
+STOP_FLUSH_S = 1.0
+
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50
+
+
+class Telemetry:
+    """A node's logger-only topics: published per sample, or batched (io/batch.py).
+
+    ``send[topic]`` takes the place of that topic's ``publish`` in the loop, so the
+    loop is the same either way. With ``batch_samples`` = 1 it is the publisher's
+    own; otherwise the message joins the batch that goes out on ``batch_topic``.
+    """
+
+    def __init__(
+        self, node: Node, topics: Mapping[str, Any], *, batch_samples: int, batch_topic: str
+    ):
+        self.batch_samples = batch_samples
+        self.batcher: Batcher | None = None
+        self.send: dict[str, Callable[[bytes], None]]
+        if batch_samples == 1:
+            self.publishers = [
+                node.create_publisher(msg_type, topic, DATA_QOS)
+                for topic, msg_type in topics.items()
+            ]
+            self.send = {
+                topic: pub.publish for topic, pub in zip(topics, self.publishers, strict=True)
+            }
+        else:
+            batch_pub = node.create_publisher(UInt8MultiArray, batch_topic, DATA_QOS)
+            self.publishers = [batch_pub]
+            self.batcher = Batcher(batch_samples, tuple(topics), batch_pub.publish)
+            self.send = {topic: self.batcher.sender(topic) for topic in topics}
+
+    def readers(self) -> int:
+        """The fewest subscribers any of our topics has."""
+        return min(pub.get_subscription_count() for pub in self.publishers)
+
+    def flush(self, *, acked_within_s: float = 0.0) -> None:
+        """Publish what a batch holds (nothing to do per sample). On a stop, with
+        ``acked_within_s``, wait that long for the readers to have it: the node
+        leaves next, and a writer destroyed with a message in flight loses it."""
+        if self.batcher is None:
+            return
+        before = self.batcher.batches
+        self.batcher.flush()
+        if acked_within_s > 0 and self.batcher.batches != before:
+            for pub in self.publishers:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(acked_within_s * 1e9)))
+
+    def slack_samples(self) -> int:
+        """Samples that may be sent yet unpublished here: a batch not yet full."""
+        return self.batch_samples - 1
 
 
 def drive_clock_from_samples(node: Node) -> None:
@@ -226,11 +282,15 @@ class SampleWaitSet:
                 ws.add_service(srv.handle)
         ws.add_guard_condition(self._signal_guard.handle)
         ws.wait(timeout_ns)
-        if self._check_interrupted(ws):
+        ready: list[int] = ws.get_ready_entities("subscription")
+        # A stop is a wake-up with the flag set; a context shut down from outside
+        # (not by a signal: see StopSignals) is looked for only when nothing came,
+        # since Context.ok() takes its lock on every call (~1.5 µs a sample).
+        if self._check_interrupted(ws, look_at_context=not ready):
             return []
         if ws is self._with_services:
             self._serve_ready(ws)
-        return ws.get_ready_entities("subscription")
+        return ready
 
     def poll_services(self) -> None:
         """Serve every request already waiting; do not block."""
@@ -245,10 +305,17 @@ class SampleWaitSet:
         if not self._check_interrupted(ws):
             self._serve_ready(ws)
 
-    def _check_interrupted(self, ws: Any) -> bool:
+    def stop_requested(self) -> bool:
+        """Whether a stop signal came, looked at without waiting: a loop that finds
+        its data without blocking (the stage looking for commands) must notice one too."""
+        if STOP.requested.is_set():
+            self.interrupted = True
+        return self.interrupted
+
+    def _check_interrupted(self, ws: Any, *, look_at_context: bool = True) -> bool:
         # The guard only wakes the wait: StopSignals sets `requested` before it
         # triggers any guard, so that flag alone says whether we were stopped.
-        if STOP.requested.is_set() or not self._node.context.ok():
+        if STOP.requested.is_set() or (look_at_context and not self._node.context.ok()):
             self.interrupted = True
         return self.interrupted
 

@@ -26,6 +26,7 @@ from ..errors import LogError, PipelineError
 from ..io.messages import StatusRecord, message_shapes
 from ..io.topics import (
     COMMAND_TOPIC,
+    CONTROLLER_TELEMETRY_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
@@ -41,8 +42,10 @@ from .common import (
     DONE_QOS,
     LATEST_QOS,
     SERVICE_POLL_SAMPLES,
+    STOP_FLUSH_S,
     PeerWatch,
     SampleWaitSet,
+    Telemetry,
     check_shared_parameters,
     drive_clock_from_samples,
     place_threads,
@@ -104,8 +107,13 @@ class ControllerNode:
             )
         )
         self.command_pub = node.create_publisher(JointState, COMMAND_TOPIC, DATA_QOS)
-        self.estimates_pub = node.create_publisher(JointState, ESTIMATES_TOPIC, DATA_QOS)
-        self.status_pub = node.create_publisher(JointState, STATUS_TOPIC, DATA_QOS)
+        # Estimates and status: only the logger reads them (per sample, or batched).
+        self.telemetry = Telemetry(
+            node,
+            {ESTIMATES_TOPIC: JointState, STATUS_TOPIC: JointState},
+            batch_samples=as_int(self.values, "telemetry_batch_samples"),
+            batch_topic=CONTROLLER_TELEMETRY_TOPIC,
+        )
         node.create_service(Trigger, "controller/reset_estimates", self._on_reset_estimates)
         node.create_service(Trigger, "controller/reset_fault", self._on_reset_fault)
         self.snapshot_pub = publish_snapshot(node)
@@ -219,8 +227,7 @@ class ControllerNode:
                 def ready() -> bool:
                     return (
                         self.command_pub.get_subscription_count() >= need_cmd
-                        and self.estimates_pub.get_subscription_count() >= need_tel
-                        and self.status_pub.get_subscription_count() >= need_tel
+                        and self.telemetry.readers() >= need_tel
                     )
 
                 encoder = self.node.resolve_topic_name(ENCODER_TOPIC)
@@ -261,7 +268,21 @@ class ControllerNode:
         return True
 
     def run(self) -> None:
-        """Answer encoder samples until the stage says the run is done."""
+        """Answer encoder samples until the stage says the run is done; then wait
+        until every answer is delivered."""
+        answered = False
+        try:
+            answered = self._answer_samples()
+        finally:
+            # A batch not yet full goes out however the run ends: what was sent is
+            # logged, as per sample (after a middleware error there is no one to send to).
+            if self.node.context.ok():
+                self.telemetry.flush(acked_within_s=0.0 if answered else STOP_FLUSH_S)
+        if answered:
+            self._finish()
+
+    def _answer_samples(self) -> bool:
+        """The loop; False when a stop signal ended it."""
         assert self.waiter is not None
         waiter, encoder_sub, node = self.waiter, self.encoder_sub, self.node
         follow_sim_time = sim_time_follower(node)
@@ -269,22 +290,26 @@ class ControllerNode:
         command_cdr, estimates_cdr, status_cdr = shapes.command, shapes.estimates, shapes.status
         read_encoder = shapes.read_encoder
         publish_command = self.command_pub.publish
-        publish_estimates = self.estimates_pub.publish
-        publish_status = self.status_pub.publish
+        publish_estimates = self.telemetry.send[ESTIMATES_TOPIC]
+        publish_status = self.telemetry.send[STATUS_TOPIC]
         rate = self.params.sample_rate_hz
         done = False
         idle = True
         last_sample_at: float | None = None
         last_ran_at = time.monotonic()
+        encoder_ready, done_ready = encoder_sub.handle.pointer, self.done_sub.handle.pointer
         while not done:
             # Mid-run, samples arrive every few hundred µs and services are
             # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
-            data = take(encoder_sub)
-            if data is None:
-                waiter.wait(IDLE_WAIT_NS, with_services=idle)
-                if waiter.interrupted:
-                    return
-                data = take(encoder_sub)
+            # In lock-step one sample is queued at a time, so the loop waits, then
+            # takes what the wait says is there: no take that finds nothing
+            # (~3 µs each) on the way from the encoder sample to the command.
+            ready = waiter.wait(IDLE_WAIT_NS, with_services=idle)
+            if waiter.interrupted:
+                return False
+            if done_ready in ready and take(self.done_sub) is not None:
+                done = True  # answer whatever is still queued, then stop
+            data = take(encoder_sub) if done or encoder_ready in ready else None
             now = time.monotonic()
             # How long this loop itself did not run (SIGSTOP, a starved CPU): a gap
             # that is ours, not the encoder's, and the watchdog says so.
@@ -313,8 +338,6 @@ class ControllerNode:
                 )
                 last_sample_at = None  # reported once per stall
             idle = True
-            if take(self.done_sub) is not None:
-                done = True  # answer whatever is still queued, then stop
             while data is not None:
                 try:
                     sample = read_encoder(data)
@@ -324,7 +347,7 @@ class ControllerNode:
                     node.get_logger().warning(
                         f"unreadable encoder message: {exc}", throttle_duration_sec=1.0
                     )
-                    data = take(encoder_sub)
+                    data = take(encoder_sub) if done else None
                     continue
                 t_ns = sample.stamp_ns
                 k = sample_index(t_ns, rate)
@@ -388,22 +411,20 @@ class ControllerNode:
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:
                     waiter.poll_services()
-                data = take(encoder_sub)
+                # A backlog (after a stall) or the end: the wait would say so too.
+                data = take(encoder_sub) if done else None
+        return True
+
+    def _finish(self) -> None:
+        assert self.waiter is not None
         # Every answer delivered (acknowledged by each reliable reader: the stage
         # and the logger), then the logger gone: it leaves once it has every
         # message, and our writers must live until then, or the last samples
         # could be lost in flight.
         finish_s = as_float(self.values, "finish_timeout_s")
-        for publisher in (self.command_pub, self.estimates_pub, self.status_pub):
+        for publisher in (self.command_pub, *self.telemetry.publishers):
             publisher.wait_for_all_acked(Duration(nanoseconds=int(finish_s * 1e9)))
-        wait_until(
-            lambda: (
-                self.status_pub.get_subscription_count() == 0
-                and self.estimates_pub.get_subscription_count() == 0
-            ),
-            finish_s,
-            waiter,
-        )
+        wait_until(lambda: self.telemetry.readers() == 0, finish_s, self.waiter)
 
     def close(self) -> None:
         if self.waiter is not None:

@@ -34,6 +34,7 @@ from ..io.mcap_log import LoggedRun
 from ..io.messages import STATUS_FIELDS
 from ..io.topics import (
     COMMAND_TOPIC,
+    CONTROLLER_TELEMETRY_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
@@ -79,7 +80,14 @@ class Driver:
         """Until a controller subscribes to the encoder (it does last, once its own
         readers are there) and publishes commands."""
         deadline = time.monotonic() + timeout_s
+        batches = self.node.resolve_topic_name(CONTROLLER_TELEMETRY_TOPIC)
         while time.monotonic() < deadline:
+            if self.node.count_publishers(batches) > 0:
+                raise PipelineError(
+                    f"the controller publishes {batches}: it batches its estimates and "
+                    "status (telemetry_batch_samples > 1), and --drive compares them "
+                    "sample by sample; start it with -p telemetry_batch_samples:=1"
+                )
             if (
                 self.encoder_pub.get_subscription_count() > 0
                 and self.subs[COMMAND_TOPIC].get_publisher_count() > 0

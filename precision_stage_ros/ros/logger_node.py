@@ -25,15 +25,17 @@ from rclpy.qos import (
 )
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
+from std_msgs.msg import UInt8MultiArray, UInt64
 
 from ..errors import LogError, PipelineError
+from ..io.batch import BATCH_TOPICS, decode_batch
 from ..io.cdr import decode_uint64, stamp_ns
 from ..io.mcap_log import McapLogWriter, QosDescription, RunRecord
 from ..io.topics import (
     CLOCK,
     CLOCK_TOPIC,
     COMMAND_TOPIC,
+    CONTROLLER_TELEMETRY_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
@@ -42,8 +44,10 @@ from ..io.topics import (
     PARAMETER_EVENT,
     PARAMETERS_TOPIC,
     PLAYER_NODE,
+    STAGE_TELEMETRY_TOPIC,
     STATE_TOPIC,
     STATUS_TOPIC,
+    UINT8_MULTI_ARRAY,
     UINT64,
 )
 from ..params.schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
@@ -51,6 +55,7 @@ from .common import (
     DATA_QOS,
     DONE_QOS,
     LATEST_QOS,
+    STOP_FLUSH_S,
     PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
@@ -153,7 +158,17 @@ class LoggerNode:
             channel = self.writer.add_topic(sub.topic_name, rec.type_name, qos=_describe(rec.qos))
             self.subs.append(sub)
             self.channels[sub.handle.pointer] = (channel, rec, sub)
-        self.waiter = SampleWaitSet(self.node, self.subs)
+        by_relative = {rec.topic: (channel, rec) for channel, rec, _ in self.channels.values()}
+        # Batched telemetry: taken here, written to the topics its entries name.
+        self.batch_subs = [
+            self.node.create_subscription(
+                UInt8MultiArray, topic, lambda _m: None, DATA_QOS, raw=True
+            )
+            for topic in (STAGE_TELEMETRY_TOPIC, CONTROLLER_TELEMETRY_TOPIC)
+        ]
+        self.batch_targets = {topic: by_relative[topic] for topic in BATCH_TOPICS}
+        self.undecoded: dict[str, int] = {}
+        self.waiter = SampleWaitSet(self.node, self.subs + self.batch_subs)
         self.latest_ns = 0
         self.last_log_ns: dict[int, int] = {}
         self.expected_samples: int | None = None
@@ -177,41 +192,70 @@ class LoggerNode:
         )
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
-        write = self.writer.write
         while True:
             data = take(sub)  # raw: the serialized bytes
             if data is None:
                 return
-            if rec.stamped:
-                try:
-                    t_ns = stamp_ns(data)
-                except LogError:  # recorded all the same: the log keeps what was sent
-                    self._malformed(rec.topic, len(data))
-                    t_ns = self.latest_ns
-                if t_ns > self.latest_ns:
-                    self.latest_ns = t_ns
-                # log_time never goes back within a channel: a node started mid-run
-                # stamps its first events with its clock before any sample (0).
-                last = self.last_log_ns.get(channel, 0)
-                if t_ns < last:
-                    t_ns = last
-                else:
-                    self.last_log_ns[channel] = t_ns
-            else:
-                t_ns = self.latest_ns
-            write(channel, t_ns, data)
+            self._record(channel, rec, data)
+
+    def _drain_batches(self, sub: Any) -> None:
+        """Batched telemetry (io/batch.py): each entry to its own topic, as if it had
+        come on its own. A batch that does not decode is kept as it came, on its
+        own topic, rather than lost."""
+        while True:
+            data = take(sub)
+            if data is None:
+                return
             try:
-                if rec.topic == DONE_TOPIC:
-                    self.expected_samples = decode_uint64(data)
-                elif rec.topic == PARAMETERS_TOPIC:
-                    # Written at once, not at close: a log cut short by SIGKILL must
-                    # still say how to re-run its scenario.
-                    node, values = snapshot_values(data)
-                    if values and node not in self.recorded_nodes:  # a start snapshot
-                        self.recorded_nodes.add(node)
-                        self.writer.add_parameters(node, values)
-            except LogError:
+                entries = decode_batch(data)
+            except LogError as exc:
+                self.node.get_logger().warning(
+                    f"a telemetry message on {sub.topic_name} is not a batch ({exc}); "
+                    "recorded as it came",
+                    throttle_duration_sec=1.0,
+                )
+                if sub.topic_name not in self.undecoded:
+                    self.undecoded[sub.topic_name] = self.writer.add_topic(
+                        sub.topic_name, UINT8_MULTI_ARRAY, qos=_describe(DATA_QOS)
+                    )
+                self.writer.write(self.undecoded[sub.topic_name], self.latest_ns, data)
+                continue
+            for topic, message in entries:
+                channel, rec = self.batch_targets[topic]
+                self._record(channel, rec, message)
+
+    def _record(self, channel: int, rec: Recorded, data: bytes) -> None:
+        """Write one message, at log_time = its stamp (see the module docstring)."""
+        if rec.stamped:
+            try:
+                t_ns = stamp_ns(data)
+            except LogError:  # recorded all the same: the log keeps what was sent
                 self._malformed(rec.topic, len(data))
+                t_ns = self.latest_ns
+            if t_ns > self.latest_ns:
+                self.latest_ns = t_ns
+            # log_time never goes back within a channel: a node started mid-run
+            # stamps its first events with its clock before any sample (0).
+            last = self.last_log_ns.get(channel, 0)
+            if t_ns < last:
+                t_ns = last
+            else:
+                self.last_log_ns[channel] = t_ns
+        else:
+            t_ns = self.latest_ns
+        self.writer.write(channel, t_ns, data)
+        try:
+            if rec.topic == DONE_TOPIC:
+                self.expected_samples = decode_uint64(data)
+            elif rec.topic == PARAMETERS_TOPIC:
+                # Written at once, not at close: a log cut short by SIGKILL must
+                # still say how to re-run its scenario.
+                node, values = snapshot_values(data)
+                if values and node not in self.recorded_nodes:  # a start snapshot
+                    self.recorded_nodes.add(node)
+                    self.writer.add_parameters(node, values)
+        except LogError:
+            self._malformed(rec.topic, len(data))
 
     def _malformed(self, topic: str, size: int) -> None:
         self.node.get_logger().warning(
@@ -288,8 +332,7 @@ class LoggerNode:
                 # machine's two cores with us. So let messages accumulate
                 # (the topics' history is DATA_DEPTH deep) and take them in batches.
                 time.sleep(BATCH_PAUSE_S)
-                for channel, rec, sub in self.channels.values():
-                    self._drain(sub, channel, rec)
+                self._drain_all()
                 self._report_progress()
             if self.expected_samples is not None:
                 if self.complete():
@@ -305,14 +348,33 @@ class LoggerNode:
                 elif drain_deadline is not None and time.monotonic() > drain_deadline:
                     break
             elif self._stage_lost(
-                any(self.channels[p][1].per_sample for p in ready if p in self.channels)
+                any(p not in self.channels or self.channels[p][1].per_sample for p in ready)
             ):
                 lost = True
                 break
         # Whatever already arrived goes into the file too.
+        self._drain_all()
+        if self.waiter.interrupted:
+            self._collect_last_batches()
+        self._conclude(lost)
+
+    def _collect_last_batches(self) -> None:
+        """On a stop, the stage and the controller send the batches they have not
+        filled (io/batch.py), and wait up to STOP_FLUSH_S for us to have them: stay
+        while they are on the graph, that long and no longer, to record them."""
+        deadline = time.monotonic() + STOP_FLUSH_S
+        while time.monotonic() < deadline and any(
+            self.node.count_publishers(sub.topic_name) for sub in self.batch_subs
+        ):
+            time.sleep(BATCH_PAUSE_S)
+            self._drain_all()
+        self._drain_all()
+
+    def _drain_all(self) -> None:
         for channel, rec, sub in self.channels.values():
             self._drain(sub, channel, rec)
-        self._conclude(lost)
+        for sub in self.batch_subs:
+            self._drain_batches(sub)
 
     def _conclude(self, lost: bool) -> None:
         """Say in the log how the run ended; a run that did not end well is an error."""

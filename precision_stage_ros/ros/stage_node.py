@@ -3,7 +3,8 @@
 Per sample k, with t_k = k / sample_rate_hz:
 
 1. publish stage/encoder (the quantised position, stamped t_k), then, while the
-   controller works, stage/state of sample k-1 and /clock = t_k;
+   controller works, stage/state of sample k-1 and /clock = t_k (or add them to
+   the batch on stage/telemetry, with telemetry_batch_samples > 1);
 2. wait for controller/command stamped t_k (wall-clock ``command_timeout_s``;
    past it, apply 0 N and count a missed sample);
 3. integrate the plant to k+1 with that force.
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from array import array
@@ -43,6 +45,7 @@ from ..io.topics import (
     ENCODER_TOPIC,
     LOGGER_PROGRESS_TOPIC,
     STAGE_PAUSED_TOPIC,
+    STAGE_TELEMETRY_TOPIC,
     STATE_TOPIC,
     sample_time_ns,
 )
@@ -54,8 +57,10 @@ from .common import (
     DONE_QOS,
     LATEST_QOS,
     SERVICE_POLL_SAMPLES,
+    STOP_FLUSH_S,
     PeerWatch,
     SampleWaitSet,
+    Telemetry,
     check_shared_parameters,
     drive_clock_from_samples,
     place_threads,
@@ -83,6 +88,8 @@ class StageNode:
         self.shapes = message_shapes(())
         self.params: StageParams = stage_params_from_values(values)
         self.command_timeout_s = as_float(values, "command_timeout_s")
+        self.command_spin_ns = int(as_float(values, "command_spin_us") * 1000)
+        self.spin_ns = 0
         # Only command_timeout_s is dynamic; a float store is atomic, and the
         # loop reads it once per sample, so a change applies at a sample boundary.
         self.node.add_on_set_parameters_callback(
@@ -91,9 +98,14 @@ class StageNode:
             )
         )
         node = self.node
-        self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, DATA_QOS)
         self.encoder_pub = node.create_publisher(JointState, ENCODER_TOPIC, DATA_QOS)
-        self.state_pub = node.create_publisher(JointState, STATE_TOPIC, DATA_QOS)
+        # /clock and stage/state: only the logger reads them (per sample, or batched).
+        self.telemetry = Telemetry(
+            node,
+            {CLOCK_TOPIC: Clock, STATE_TOPIC: JointState},
+            batch_samples=as_int(values, "telemetry_batch_samples"),
+            batch_topic=STAGE_TELEMETRY_TOPIC,
+        )
         self.done_pub = node.create_publisher(UInt64, DONE_TOPIC, DONE_QOS)
         # Raw: the loop reads and writes CDR itself (cdr.py), which is several
         # times cheaper than rclpy's conversion to and from Python messages.
@@ -158,8 +170,7 @@ class StageNode:
         if wait_until(
             lambda: (
                 self.encoder_pub.get_subscription_count() >= need_encoder
-                and self.state_pub.get_subscription_count() >= need_state
-                and self.clock_pub.get_subscription_count() >= need_state
+                and self.telemetry.readers() >= need_state
                 and self.command_sub.get_publisher_count() >= 1
             ),
             max(0.0, deadline - time.monotonic()),
@@ -178,7 +189,7 @@ class StageNode:
         raise PipelineError(
             f"stage: subscribers did not appear within {self.values['subscriber_timeout_s']} s "
             f"(stage/encoder has {self.encoder_pub.get_subscription_count()} of "
-            f"{need_encoder}, stage/state {self.state_pub.get_subscription_count()} of "
+            f"{need_encoder}, stage/state {self.telemetry.readers()} of "
             f"{need_state}, controller/command publishers "
             f"{self.command_sub.get_publisher_count()} of 1)"
         )
@@ -202,7 +213,9 @@ class StageNode:
             )
         if not present:
             return None
-        return sent - self.logger_recorded
+        # Batched telemetry: up to a batch of ours and one of the controller's may be
+        # sent yet unpublished, which the logger cannot have.
+        return max(0, sent - self.logger_recorded - 2 * self.telemetry.slack_samples())
 
     def _hold_for_logger(self, sent: int) -> None:
         """Back-pressure, at a sample boundary: hold while the logger is more than
@@ -217,6 +230,7 @@ class StageNode:
         if lag is None or not self.max_logger_lag or lag <= self.max_logger_lag:
             return
         started = time.perf_counter()
+        self.telemetry.flush()
         self.paused_pub.publish(Bool(data=True))
         try:
             while lag is not None and lag > self.max_logger_lag // 2:
@@ -232,8 +246,17 @@ class StageNode:
 
     def _await_command(self, t_ns: int) -> tuple[float, bool]:
         """(force, answered) for sample t_ns."""
-        timeout_ns = int(self.command_timeout_s * 1e9)
-        deadline = time.perf_counter_ns() + timeout_ns
+        started = time.perf_counter_ns()
+        answer = self._take_command(t_ns, started)
+        if self.command_spin_ns:
+            # The CPU time spent looking (the summary's command_spin_s).
+            self.spin_ns += min(time.perf_counter_ns() - started, self.command_spin_ns)
+        return answer
+
+    def _take_command(self, t_ns: int, started: int) -> tuple[float, bool]:
+        deadline = started + int(self.command_timeout_s * 1e9)
+        # Look first (command_spin_us), then block: see the parameter's description.
+        spin_until = started + self.command_spin_ns
         sub = self.command_sub
         waiter = self.waiter
         while True:
@@ -258,10 +281,15 @@ class StageNode:
                     return float(force), True
                 self.stale_commands += 1
                 data = take(sub)
-            remaining = deadline - time.perf_counter_ns()
-            if remaining <= 0:
+            now = time.perf_counter_ns()
+            if now >= deadline:
                 return 0.0, False
-            waiter.wait(remaining, with_services=False)
+            if now < spin_until:
+                if waiter.stop_requested():
+                    return 0.0, False
+                os.sched_yield()
+                continue
+            waiter.wait(deadline - now, with_services=False)
             if waiter.interrupted:
                 return 0.0, False
 
@@ -276,11 +304,14 @@ class StageNode:
         wall_s = time.perf_counter() - wall_start
         if not self.waiter.interrupted:
             self._finish(last_state)
+        else:  # what was sent is logged, as per sample
+            self.telemetry.flush(acked_within_s=STOP_FLUSH_S)
         return self.summary(wall_s, latency_ns)
 
     def _finish(self, last_state: bytes | None) -> None:
         if last_state is not None:
-            self.state_pub.publish(last_state)
+            self.telemetry.send[STATE_TOPIC](last_state)
+        self.telemetry.flush()
         self.done_pub.publish(UInt64(data=self.samples_done))
         # Leave last: once the controller and the logger have gone, they have
         # everything; destroying our writers earlier could lose the tail. The
@@ -312,11 +343,8 @@ class StageNode:
             if self.max_logger_lag
             else LAG_CHECK_SAMPLES
         )
-        clock_pub, encoder_pub, state_pub = (
-            self.clock_pub.publish,
-            self.encoder_pub.publish,
-            self.state_pub.publish,
-        )
+        encoder_pub = self.encoder_pub.publish
+        clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
         follow_sim_time = sim_time_follower(self.node)
         previous_state: bytes | None = None
         for k in range(n):
@@ -336,7 +364,7 @@ class StageNode:
             clock_pub(encode_time_only(t_ns))
             follow_sim_time(t_ns)
             force, answered = self._await_command(t_ns)
-            if self.waiter.interrupted or self.peer_lost:
+            if self.waiter.stop_requested() or self.peer_lost:
                 break
             latency_ns.append(time.perf_counter_ns() - sent)
             if not answered:
@@ -382,6 +410,7 @@ class StageNode:
             "latency_p99_us": pct(0.99),
             "logger_holds": self.logger_holds,
             "logger_hold_s": self.logger_hold_s,
+            "command_spin_s": self.spin_ns / 1e9,
             "interrupted": self.waiter.interrupted,
             "peer_lost": self.peer_lost,
         }

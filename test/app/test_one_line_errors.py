@@ -149,3 +149,10 @@ def test_benchmark_refuses_a_domain_id_that_is_not_one(capsys):
     code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--domain-id", "400")
     assert code == 2
     assert "--domain-id: value 400 is not a ROS domain (0..232)" in one_error_line(err)
+
+
+@pytest.mark.parametrize("batch", ["0", "1001"])
+def test_benchmark_refuses_a_telemetry_batch_out_of_bounds(capsys, batch):
+    code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--telemetry-batch", batch)
+    assert code == 2
+    assert f"telemetry_batch_samples: value {batch} must be" in one_error_line(err)

@@ -253,12 +253,40 @@ def test_where_a_stuck_process_was_is_read_from_its_stack_dump():
 
 
 def test_the_default_placement_keeps_the_stage_apart():
-    from precision_stage_ros.app.pipeline import placement
+    from precision_stage_ros.app.pipeline import STAGE_SPIN_US, describe_placement, placement
 
-    assert placement("auto", {3, 1, 7}) == {
-        "stage": {"cpu_affinity": [1]},
+    auto = placement("auto", {3, 1, 7})
+    assert auto == {
+        # A CPU of its own, so the stage may look for its commands before it blocks.
+        "stage": {"cpu_affinity": [1], "command_spin_us": STAGE_SPIN_US},
         "controller": {"cpu_affinity": [3]},
         "logger": {"cpu_affinity": [3]},
     }
+    assert describe_placement(auto) == (
+        "stage on CPU 1 (looks for commands 1000 us), controller on CPU 3, logger on CPU 3"
+    )
     assert placement("auto", {0}) == {}  # one CPU: nothing to choose
     assert placement("none", {0, 1}) == {}
+    assert describe_placement({}) == "CPUs as started"
+
+
+def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
+    from precision_stage_ros.app.pipeline import (
+        describe_placement,
+        placement,
+        with_telemetry_batch,
+    )
+
+    assert with_telemetry_batch({}, 1) == {}
+    lean = with_telemetry_batch(placement("none"), 25)
+    assert lean == {
+        "stage": {"telemetry_batch_samples": 25},
+        "controller": {"telemetry_batch_samples": 25},
+    }
+    assert describe_placement(lean) == "CPUs as started; telemetry in batches of 25 samples"
+    both = with_telemetry_batch(placement("auto", {0, 1}), 25)
+    assert both["stage"] == {
+        "cpu_affinity": [0],
+        "command_spin_us": 1000.0,
+        "telemetry_batch_samples": 25,
+    }

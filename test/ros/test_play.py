@@ -4,6 +4,7 @@ messages, byte for byte and in order, per topic."""
 from __future__ import annotations
 
 import json
+import signal
 import struct
 import subprocess
 import sys
@@ -178,6 +179,24 @@ def test_driving_without_a_controller_is_one_line(nodes, short_log):
     done = drive(nodes, short_log, "--wait-for-subscribers", "2")
     assert done.returncode == 1 or done.returncode == 2, done.stderr
     assert done.stderr.startswith("error: no controller answered") and done.stderr.count("\n") == 1
+
+
+def test_driving_a_controller_that_batches_its_telemetry_is_one_line(nodes, short_log):
+    # Its estimates and status come N samples at a time (the lean profile), and
+    # --drive compares them sample by sample: it says so, rather than time out.
+    controller = nodes.start(
+        "controller",
+        "controller",
+        {"command_subscribers": 1, "telemetry_batch_samples": 10},
+        stderr=subprocess.PIPE,
+    )
+    done = drive(nodes, short_log)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1, done.stderr
+    assert "telemetry_batch_samples > 1" in done.stderr
+    assert "start it with -p telemetry_batch_samples:=1" in done.stderr
+    controller.send_signal(signal.SIGINT)  # still waiting for its readers
+    assert controller.wait(timeout=30) == 0, controller.stderr.read().decode()[-2000:]
 
 
 def test_a_damaged_chunk_is_not_played_and_is_named(tmp_path, nodes):
