@@ -27,16 +27,17 @@ from ..model.equations import (
     ENCODER_NOISE,
     ERRORS,
     LAW,
-    PLANT,
+    PLANT_STATE,
     REFERENCE,
     REGRESSOR,
     UPDATE,
     VELOCITY_FILTER,
     controller_constants,
     encoder_constants,
+    plant_blocks,
     plant_constants,
 )
-from ..model.plant import plant_sizes
+from ..model.plant import plant_sizes, sensed_body
 from ..params.values import ControllerParams, StageParams
 
 
@@ -71,10 +72,15 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         "def run(time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est):",
         f"    {theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
         "    x = x0; v = v0; vhat = 0.0; previous_qm = None; last_u = 0.0; scale = 1.0",
+    ]
+    lines += codegen.indent(each([PLANT_STATE], sizes), 1)
+    lines += [
         "    for k in range(samples):",
         "        t = k * dt",
     ]
-    lines += codegen.indent(each([ENCODER_NOISE, ENCODER], sizes), 2)
+    # The encoder sees the body the scenario says (and the recorded state is its).
+    sensed = sensed_body(stage)
+    lines += codegen.indent(codegen.renamed(each([ENCODER_NOISE, ENCODER], sizes), sensed), 2)
     lines += [  # the supervisor's checks: only plausible samples stay on this path
         "        if not isfinite(qm) or (previous_qm is not None"
         " and not abs(qm - previous_qm) <= max_jump):",
@@ -96,14 +102,16 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         "        if adapt:",
     ]
     lines += codegen.indent(each([UPDATE], sizes), 3)
-    lines += [  # sample k, as simulate records it
-        "        time_c[k] = t; x_c[k] = x; v_c[k] = v; meas_c[k] = qm; ref_c[k] = qd",
+    lines += codegen.renamed(  # sample k, as simulate records it
+        ["        time_c[k] = t; x_c[k] = x; v_c[k] = v; meas_c[k] = qm; ref_c[k] = qd"], sensed
+    )
+    lines += [
         "        e_c[k] = e; u_c[k] = u; uraw_c[k] = ur; s_c[k] = s; vhat_c[k] = vhat",
         "        sat[k] = saturated; act[k] = adapt",
         "        if est is not None:",
         f"            est.append([{theta}])",
     ]
-    lines += codegen.indent(each([PLANT], sizes), 2)
+    lines += codegen.indent(each(plant_blocks(stage), sizes), 2)
     lines.append(f"    return [{theta}]")
     return codegen.compile_function(
         "run", [codegen.expand(line, sizes) for line in lines], constants

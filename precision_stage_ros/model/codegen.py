@@ -72,18 +72,34 @@ def statements(blocks: Sequence[Block], sizes: Mapping[str, int]) -> list[str]:
     statements keep their own indented lines)."""
     out: list[str] = []
     for block in blocks:
-        out.append(f"# {block.name}: {block.equation}")
+        lines: list[str] = []
         for statement in block.statements:
             head, _, body = statement.partition(": ")
             match = re.fullmatch(r"for (\w+) in (\w+)", head)
             if match is None:
-                out.extend(_expand_sums(statement, sizes).split("\n"))
+                lines.extend(_expand_sums(statement, sizes).split("\n"))
                 continue
             index, size_name = match.groups()
             for i in _indices(size_name, sizes):
                 for part in body.split("; "):
-                    out.append(_expand_sums(_fill(part, index, i), sizes))
+                    lines.append(_expand_sums(_fill(part, index, i), sizes))
+        # A block whose statements all repeat zero times (a feature that is off)
+        # leaves nothing behind, not even its heading.
+        if lines:
+            out.append(f"# {block.name}: {block.equation}")
+            out.extend(lines)
     return out
+
+
+def renamed(lines: Sequence[str], names: Mapping[str, str]) -> list[str]:
+    """``lines`` with each whole symbol in ``names`` replaced (``x`` but not ``x0``)."""
+    if not names:
+        return list(lines)
+    pattern = re.compile(r"\b(" + "|".join(map(re.escape, names)) + r")\b")
+    return [
+        line if line.lstrip().startswith("#") else pattern.sub(lambda m: names[m.group(1)], line)
+        for line in lines
+    ]
 
 
 def expand(text: str, sizes: Mapping[str, int]) -> str:

@@ -24,26 +24,94 @@ from collections.abc import Sequence
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams, StageParams
 from .codegen import Block
+from .linear import zero_order_hold
 
 TWO_PI = 2.0 * math.pi
 
 # -- the stage ----------------------------------------------------------------
 
+ACTUATOR = Block(
+    "actuator",
+    "the force at the plant: u ← u_(k−n) (delay line of n samples), then "
+    "u ← f_k = β f_(k−1) + (1 − β) u (current loop, β = exp(−2π f_cl dt))",
+    (
+        "for i in delayed: delay_line = delay_line + (u,); u = delay_line[0]; "
+        "delay_line = delay_line[1:]",
+        "for i in lagged: lag_force = lag_beta * lag_force + lag_gain * u; u = lag_force",
+    ),
+)
+
 PLANT = Block(
     "plant",
     "m q̈ + b q̇ + k q + f_c tanh(q̇/v_s) + Σ_j [a_s,j sin(2πjq/p) + a_c,j cos(2πjq/p)] "
-    "= u + A sin(2π f_d t), semi-implicit Euler (v first, then x with the new v)",
+    "= u + A sin(2π f_d t)",
     (
         "friction = coulomb * tanh(v / plant_velocity_scale)",
         "for j in ripple: plant_phase_{j} = two_pi_j_{j} * x / plant_pitch; "
         "friction += ripple_sin_{j} * sin(plant_phase_{j}); "
         "friction += ripple_cos_{j} * cos(plant_phase_{j})",
+    ),
+)
+
+RIGID_MOTION = Block(
+    "rigid body",
+    "semi-implicit Euler (v first, then x with the new v), as the reference",
+    (
         "acceleration = (u - damping * v - stiffness * x - friction "
         "+ disturbance_amplitude * sin(disturbance_w * t)) / mass",
         "v = v + dt * acceleration",
         "x = x + dt * v",
     ),
 )
+
+FLEXIBLE_MOTION = Block(
+    "flexible mode",
+    "motor (x, v) and load (x_l, v_l) bodies, k_s (x − x_l) + c_s (v − v_l) between them; "
+    "the linear part exact over the sample, [x v x_l v_l]⁺ = Φ [x v x_l v_l] + Γ w, "
+    "w = u − friction + A sin(2π f_d t) held over it",
+    (
+        "w = u - friction + disturbance_amplitude * sin(disturbance_w * t)",
+        "x, v, x_load, v_load = (List⟨i in body_states: phi_{i}_0 * x + phi_{i}_1 * v "
+        "+ phi_{i}_2 * x_load + phi_{i}_3 * v_load + gamma_{i} * w⟩)",
+    ),
+)
+
+PLANT_STATE = Block(
+    "plant state",
+    "at t = 0: no command in the delay line, no force in the current loop, the load at rest "
+    "where the motor is",
+    (
+        "for i in delayed: delay_line = delay_zeros",
+        "for i in lagged: lag_force = 0.0",
+        "for i in flexible: x_load = x0; v_load = v0",
+    ),
+)
+
+
+def plant_blocks(stage: StageParams) -> list[Block]:
+    """The plant's blocks in the order of one sample: the actuator, then the forces,
+    then the motion of the rigid body or of the two bodies."""
+    motion = FLEXIBLE_MOTION if stage.flexible_mode_frequency_hz > 0 else RIGID_MOTION
+    return [ACTUATOR, PLANT, motion]
+
+
+def flexible_matrices(stage: StageParams) -> tuple[list[list[float]], list[float]]:
+    """(Φ, Γ) of the two bodies over one sample (:func:`.linear.zero_order_hold`)."""
+    total = stage.mass_kg
+    m_load = stage.flexible_mode_mass_ratio * total
+    m_motor = total - m_load
+    mu = m_motor * m_load / total
+    w_r = TWO_PI * stage.flexible_mode_frequency_hz
+    k_s = mu * w_r**2
+    c_s = 2.0 * stage.flexible_mode_damping_ratio * mu * w_r
+    b, k = stage.damping_n_s_per_m, stage.stiffness_n_per_m
+    a = [
+        [0.0, 1.0, 0.0, 0.0],
+        [-(k + k_s) / m_motor, -(b + c_s) / m_motor, k_s / m_motor, c_s / m_motor],
+        [0.0, 0.0, 0.0, 1.0],
+        [k_s / m_load, c_s / m_load, -k_s / m_load, -c_s / m_load],
+    ]
+    return zero_order_hold(a, [0.0, 1.0 / m_motor, 0.0, 0.0], stage.dt_s)
 
 
 def plant_constants(stage: StageParams) -> dict[str, object]:
@@ -59,6 +127,16 @@ def plant_constants(stage: StageParams) -> dict[str, object]:
     }
     for j, (a_s, a_c) in enumerate(zip(stage.ripple_sin_n, stage.ripple_cos_n), start=1):
         c.update({f"two_pi_j_{j}": TWO_PI * j, f"ripple_sin_{j}": a_s, f"ripple_cos_{j}": a_c})
+    if stage.actuator_delay_samples:
+        c["delay_zeros"] = (0.0,) * stage.actuator_delay_samples
+    if stage.current_loop_bandwidth_hz > 0:
+        beta = math.exp(-TWO_PI * stage.current_loop_bandwidth_hz * stage.dt_s)
+        c.update({"lag_beta": beta, "lag_gain": 1.0 - beta})
+    if stage.flexible_mode_frequency_hz > 0:
+        phi, gamma = flexible_matrices(stage)
+        for i in range(4):
+            c[f"gamma_{i}"] = gamma[i]
+            c.update({f"phi_{i}_{j}": phi[i][j] for j in range(4)})
     return c
 
 

@@ -1,5 +1,5 @@
-"""The simulated single-axis stage: :data:`.equations.PLANT`, integrated with
-semi-implicit Euler (v first, then x with the new v)."""
+"""The simulated single-axis stage: :func:`.equations.plant_blocks` (the actuator,
+the forces, and the rigid body or the two bodies of a flexible mode)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import NamedTuple
 
 from ..params.values import StageParams
 from . import codegen
-from .equations import MATH, PLANT, plant_constants
+from .equations import MATH, PLANT_STATE, plant_blocks, plant_constants
 
 
 class PlantState(NamedTuple):
@@ -16,31 +16,113 @@ class PlantState(NamedTuple):
 
 
 def plant_sizes(params: StageParams) -> dict[str, int]:
-    return {"ripple": min(len(params.ripple_sin_n), len(params.ripple_cos_n))}
+    """How often each repeated statement of the plant's blocks is written: a
+    feature that is off (0) writes nothing, so the default plant is the reference's."""
+    flexible = params.flexible_mode_frequency_hz > 0
+    return {
+        "ripple": min(len(params.ripple_sin_n), len(params.ripple_cos_n)),
+        "delayed": 1 if params.actuator_delay_samples else 0,
+        "lagged": 1 if params.current_loop_bandwidth_hz > 0 else 0,
+        "flexible": 1 if flexible else 0,
+        "body_states": 4 if flexible else 0,
+    }
+
+
+def plant_state_names(params: StageParams) -> tuple[str, ...]:
+    """The plant's state beyond the motor body's x and v (the features that are on)."""
+    sizes = plant_sizes(params)
+    return (
+        ("delay_line",) * sizes["delayed"]
+        + ("lag_force",) * sizes["lagged"]
+        + ("x_load", "v_load") * sizes["flexible"]
+    )
+
+
+def sensed_body(params: StageParams) -> dict[str, str]:
+    """The renaming that makes the encoder (and the recorded true state) see the load
+    body instead of the motor's: empty for a rigid stage or a collocated encoder."""
+    if params.flexible_mode_frequency_hz > 0 and params.encoder_location == "load":
+        return {"x": "x_load", "v": "v_load"}
+    return {}
 
 
 class Plant:
-    __slots__ = ("params", "position_m", "velocity_m_per_s", "_step")
+    """``position_m`` and ``velocity_m_per_s`` are those of the body the encoder sees;
+    ``applied_force_n`` the force the last step applied (after the actuator)."""
+
+    __slots__ = (
+        "params",
+        "position_m",
+        "velocity_m_per_s",
+        "applied_force_n",
+        "_step",
+        "_motor",
+        "_extra",
+        "_sensed",
+    )
 
     def __init__(self, params: StageParams):
         self.params = params
         self.position_m = params.initial_position_m
         self.velocity_m_per_s = params.initial_velocity_m_per_s
+        self.applied_force_n = 0.0
+        extra = plant_state_names(params)
+        sizes = plant_sizes(params)
+        constants = {
+            **MATH,
+            **plant_constants(params),
+            "x0": params.initial_position_m,
+            "v0": params.initial_velocity_m_per_s,
+        }
         self._step = codegen.function(
             "plant_step",
-            ("x", "v", "u", "t", "dt"),
-            [PLANT],
-            "x, v",
-            constants={**MATH, **plant_constants(params)},
-            sizes=plant_sizes(params),
+            ("x", "v", "u", "t", "dt", *extra),
+            plant_blocks(params),
+            ", ".join(("x", "v", *(("u", *extra) if extra else ()))),
+            constants=constants,
+            sizes=sizes,
         )
+        self._motor = (self.position_m, self.velocity_m_per_s)
+        self._extra: tuple[object, ...] = ()
+        if extra:
+            initial = codegen.function(
+                "plant_initial",
+                (),
+                [PLANT_STATE],
+                ", ".join(extra) + ",",
+                constants=constants,
+                sizes=sizes,
+            )
+            self._extra = tuple(initial())
+        self._sensed = extra.index("x_load") if sensed_body(params) else -1
 
     @property
     def state(self) -> PlantState:
         return PlantState(self.position_m, self.velocity_m_per_s)
 
     def step(self, force_n: float, t_s: float, dt_s: float) -> None:
-        """Apply ``force_n`` over [t, t + dt)."""
-        self.position_m, self.velocity_m_per_s = self._step(
-            self.position_m, self.velocity_m_per_s, force_n, t_s, dt_s
-        )
+        """Apply ``force_n`` (the command) over [t, t + dt)."""
+        if not self._extra:  # the reference's stage: nothing but x and v
+            self.position_m, self.velocity_m_per_s = self._step(
+                self.position_m, self.velocity_m_per_s, force_n, t_s, dt_s
+            )
+            self.applied_force_n = force_n
+            return
+        if dt_s != self.params.dt_s:
+            raise ValueError(f"this plant is discretised for dt {self.params.dt_s}, not {dt_s}")
+        x, v, applied, *extra = self._step(*self._motor, force_n, t_s, dt_s, *self._extra)
+        self._motor, self._extra, self.applied_force_n = (x, v), tuple(extra), applied
+        if self._sensed < 0:
+            self.position_m, self.velocity_m_per_s = x, v
+        else:
+            self.position_m, self.velocity_m_per_s = extra[self._sensed], extra[self._sensed + 1]
+
+    @property
+    def bodies(self) -> tuple[float, ...]:
+        """(x, v) of the motor body, then of the load body (the motor's again when rigid)."""
+        names = plant_state_names(self.params)
+        motor = self._motor if self._extra else (self.position_m, self.velocity_m_per_s)
+        if "x_load" not in names:
+            return (*motor, *motor)
+        i = names.index("x_load")
+        return (*motor, *self._extra[i : i + 2])  # type: ignore[arg-type]

@@ -55,6 +55,26 @@ class StageFields:
     """True position at t = 0. [m]"""
     initial_velocity_m_per_s: float
     """True velocity at t = 0. [m/s]"""
+    actuator_delay_samples: int
+    """Computation and transport delay: the plant receives the command of sample k − n at sample
+    k (0 N before the first n). 0: none. [samples]"""
+    current_loop_bandwidth_hz: float
+    """The current loop as a first-order lag of this −3 dB bandwidth between the (delayed)
+    command and the force: f_k = β f_(k−1) + (1 − β) u_k, β = exp(−2π f_cl dt). 0: an ideal
+    actuator. Below the Nyquist frequency. [Hz]"""
+    flexible_mode_frequency_hz: float
+    """One unmodelled flexible mode: a load body coupled to the motor body by a spring and a
+    damper. The value is the coupled (free-free) resonance of the two bodies, f_r =
+    √(k_s/μ)/2π with μ = m_motor·m_load/mass_kg. 0: a rigid stage. Below the Nyquist
+    frequency. [Hz]"""
+    flexible_mode_damping_ratio: float
+    """ζ of the flexible mode: c_s = 2ζμ(2πf_r)."""
+    flexible_mode_mass_ratio: float
+    """The load's share of mass_kg, m_load/mass_kg, in (0, 1); the motor body has the rest, the
+    force, friction, ripple, damping and stiffness."""
+    encoder_location: str
+    """Which body the encoder (and stage/state) sees with a flexible mode: `motor` (collocated)
+    or `load` (non-collocated)."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -362,6 +362,70 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     ),
     _d("initial_position_m", 0.0, "m", "True position at t = 0.", read_only=True),
     _d("initial_velocity_m_per_s", 0.0, "m/s", "True velocity at t = 0.", read_only=True),
+    # What a real stage adds to the rigid body with an ideal actuator (all off by
+    # default: the benchmark is the reference's rigid stage). docs/architecture.md,
+    # "The plant beyond the rigid body".
+    ParamSpec(
+        name="actuator_delay_samples",
+        type=ParamType.INTEGER,
+        default=0,
+        unit="samples",
+        description="Computation and transport delay: the plant receives the command "
+        "of sample k − n at sample k (0 N before the first n). 0: none.",
+        read_only=True,
+        minimum=0,
+        maximum=1000,
+    ),
+    _d(
+        "current_loop_bandwidth_hz",
+        0.0,
+        "Hz",
+        "The current loop as a first-order lag of this −3 dB bandwidth between the "
+        "(delayed) command and the force: f_k = β f_(k−1) + (1 − β) u_k, "
+        "β = exp(−2π f_cl dt). 0: an ideal actuator. Below the Nyquist frequency.",
+        read_only=True,
+        minimum=0.0,
+    ),
+    _d(
+        "flexible_mode_frequency_hz",
+        0.0,
+        "Hz",
+        "One unmodelled flexible mode: a load body coupled to the motor body by a "
+        "spring and a damper. The value is the coupled (free-free) resonance of the two "
+        "bodies, f_r = √(k_s/μ)/2π with μ = m_motor·m_load/mass_kg. 0: a rigid stage. "
+        "Below the Nyquist frequency.",
+        read_only=True,
+        minimum=0.0,
+    ),
+    _d(
+        "flexible_mode_damping_ratio",
+        0.02,
+        "",
+        "ζ of the flexible mode: c_s = 2ζμ(2πf_r).",
+        read_only=True,
+        minimum=0.0,
+    ),
+    _d(
+        "flexible_mode_mass_ratio",
+        0.2,
+        "",
+        "The load's share of mass_kg, m_load/mass_kg, in (0, 1); the motor body has "
+        "the rest, the force, friction, ripple, damping and stiffness.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+        maximum=1.0,
+    ),
+    ParamSpec(
+        name="encoder_location",
+        type=ParamType.STRING,
+        default="motor",
+        unit="",
+        description="Which body the encoder (and stage/state) sees with a flexible "
+        "mode: `motor` (collocated) or `load` (non-collocated).",
+        choices=("motor", "load"),
+        read_only=True,
+    ),
     # Node plumbing (the lock-step protocol), not used by the ROS-free core.
     ParamSpec(
         name="wait_for_subscribers",

@@ -49,6 +49,18 @@ class StageParams(StageFields):
                 f"duration_s: value {self.duration_s!r} is not a whole number of samples "
                 f"at sample_rate_hz {self.sample_rate_hz!r}"
             )
+        nyquist_hz = self.sample_rate_hz / 2.0
+        for name in ("flexible_mode_frequency_hz", "current_loop_bandwidth_hz"):
+            if getattr(self, name) >= nyquist_hz:
+                raise ConfigError(
+                    f"{name}: value {getattr(self, name)!r} is not below the Nyquist "
+                    f"frequency ({nyquist_hz:g} Hz at sample_rate_hz {self.sample_rate_hz!r})"
+                )
+        if self.flexible_mode_mass_ratio >= 1.0:
+            raise ConfigError(
+                f"flexible_mode_mass_ratio: value {self.flexible_mode_mass_ratio!r} must "
+                "be < 1 (the motor body keeps the rest of mass_kg)"
+            )
         if samples > MAX_SAMPLES:
             raise ConfigError(
                 f"duration_s: value {self.duration_s!r} is {samples:.4g} samples at "

@@ -38,6 +38,28 @@ SCENARIOS = {
             "reference_frequencies_hz": [2.0, 5.0, 17.0],
         },
     ),
+    # Every plant feature of issue 9 on: the delay line, the current loop and the
+    # two bodies (exactly discretised), with the encoder on either body.
+    "actuator-flexible-motor": (
+        {
+            "duration_s": 0.2,
+            "actuator_delay_samples": 2,
+            "current_loop_bandwidth_hz": 1500.0,
+            "flexible_mode_frequency_hz": 400.0,
+            "flexible_mode_damping_ratio": 0.05,
+            "flexible_mode_mass_ratio": 0.3,
+        },
+        {},
+    ),
+    "flexible-load-encoder": (
+        {
+            "duration_s": 0.2,
+            "flexible_mode_frequency_hz": 600.0,
+            "flexible_mode_damping_ratio": 0.1,
+            "encoder_location": "load",
+        },
+        {},
+    ),
     "saturating": ({"duration_s": 0.2}, {"force_limit_n": 0.5}),
     "slew-limited": ({"duration_s": 0.2}, {"slew_rate_limit_n_per_s": 200.0}),
 }
