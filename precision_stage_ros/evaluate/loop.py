@@ -26,6 +26,7 @@ from ..model.equations import (
     ENCODER,
     ENCODER_NOISE,
     ERRORS,
+    EXCITATION,
     LAW,
     PLANT_STATE,
     REFERENCE,
@@ -68,8 +69,11 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         constants[f"th0_{i}"] = value
     each = codegen.statements
     theta = "List⟨i in estimates: th_{i}⟩"
+    excited = sizes["excited"]
+    # With an excitation, run() also takes d's column (d_c).
+    signature = "time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est"
     lines = [
-        "def run(time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est):",
+        f"def run({signature}{', d_c' if excited else ''}):",
         f"    {theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
         "    x = x0; v = v0; vhat = 0.0; previous_qm = None; last_u = 0.0; scale = 1.0",
     ]
@@ -102,6 +106,9 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         "        if adapt:",
     ]
     lines += codegen.indent(each([UPDATE], sizes), 3)
+    lines += codegen.indent(each([EXCITATION], sizes), 2)
+    if excited:
+        lines.append("        d_c[k] = d")
     lines += codegen.renamed(  # sample k, as simulate records it
         ["        time_c[k] = t; x_c[k] = x; v_c[k] = v; meas_c[k] = qm; ref_c[k] = qd"], sensed
     )

@@ -58,6 +58,7 @@ class SimulationTrace:
     velocity_estimate_m_per_s = _Signal("vhat")
     saturated = _Signal("sat")
     adaptation_active = _Signal("act")
+    excitation_n = _Signal("d", "d, included in force_n (0 without an excitation).")
     SIGNALS: tuple[str, ...] = ()
     """The names of the per-sample signals above (estimates aside)."""
 
@@ -131,7 +132,9 @@ def simulate(
     if fast:
         cols = _Columns(stage.samples, record_estimates)
         try:
-            final = compile_closed_loop(stage, controller_params)(*cols.arrays())
+            excited = controller_params.excitation != "none"
+            extra = (cols.cols["d"],) if excited else ()
+            final = compile_closed_loop(stage, controller_params)(*cols.arrays(), *extra)
         except (NeedsSupervision, ValueError, OverflowError):
             pass
         else:
@@ -146,7 +149,7 @@ class _Columns:
         self.n = n
         self.cols = {
             name: array("d", bytes(8 * n))
-            for name in ("time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat")
+            for name in ("time", "ref", "meas", "x", "v", "e", "u", "uraw", "s", "vhat", "d")
         }
         self.sat = bytearray(n)
         self.act = bytearray(n)
@@ -188,12 +191,13 @@ def _simulate_objects(
     dt = stage.dt_s
     cols = _Columns(stage.samples, record_estimates)
     (time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est) = cols.arrays()
+    d_c = cols.cols["d"]
     measure, step_controller, step_plant = encoder.measure, supervised.step, plant.step
     for k in range(stage.samples):
         t = k * dt
         x = plant.position_m
         q_m = measure(x, t)
-        u, u_raw, e, s, q_d, v_hat, saturated, adapted = step_controller(k, q_m).output
+        u, u_raw, e, s, q_d, v_hat, saturated, adapted, d = step_controller(k, q_m).output
         time_c[k] = t
         x_c[k] = x
         v_c[k] = plant.velocity_m_per_s
@@ -206,6 +210,7 @@ def _simulate_objects(
         vhat_c[k] = v_hat
         sat[k] = saturated
         act[k] = adapted
+        d_c[k] = d
         if est is not None:
             est.append(controller.estimates)
         step_plant(u, t, dt)

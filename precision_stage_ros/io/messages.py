@@ -44,6 +44,8 @@ class StatusRecord(NamedTuple):
     estimates_reset: bool = False
     fault_reset: bool = False
     watchdog_expired: bool = False
+    excitation_n: float = 0.0
+    """d, the excitation in force_n (force_n = u_c + d; 0 without one)."""
 
     def vector(self) -> tuple[float, ...]:
         """The ``position`` array of the message, in STATUS_FIELDS order."""

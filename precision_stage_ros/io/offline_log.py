@@ -75,8 +75,9 @@ def write_simulation_log(
             trace.velocity_estimate_m_per_s.tolist(),
             trace.saturated.tolist(),
             trace.adaptation_active.tolist(),
+            trace.excitation_n.tolist(),
         )
-        for k, (q_m, x, v, u, theta, e, s, u_raw, q_d, v_hat, sat, act) in enumerate(cols):
+        for k, (q_m, x, v, u, theta, e, s, u_raw, q_d, v_hat, sat, act, d) in enumerate(cols):
             t_ns = sample_time_ns(k, rate)
             write(channels[ENCODER], t_ns, encoder(t_ns, (q_m,)))
             write(channels[CLOCK_TOPIC], t_ns, encode_time_only(t_ns))
@@ -98,6 +99,7 @@ def write_simulation_log(
                         saturated=sat,
                         adaptation_active=act,
                         controller_started=k == 0,
+                        excitation_n=d,
                     ).vector(),
                 ),
             )

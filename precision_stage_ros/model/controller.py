@@ -20,6 +20,7 @@ from ..params.values import ControllerParams
 from . import codegen
 from .equations import (
     ERRORS,
+    EXCITATION,
     LAW,
     REFERENCE,
     REGRESSOR,
@@ -34,7 +35,24 @@ def controller_sizes(params: ControllerParams) -> dict[str, int]:
         "reference": len(params.reference_amplitudes_m),
         "harmonics": params.ripple_harmonics,
         "estimates": params.estimate_count,
+        "excited": 0 if params.excitation == "none" else 1,
     }
+
+
+def excitation_function(params: ControllerParams) -> Callable[..., Any] | None:
+    """``excite(k, u)`` → (u + d_k, d_k) from :data:`.equations.EXCITATION`; None
+    without an excitation."""
+    sizes = controller_sizes(params)
+    if not sizes["excited"]:
+        return None
+    return codegen.function(
+        "excite",
+        ("k", "u"),
+        [EXCITATION],
+        "u, d",
+        constants=controller_constants(params),
+        sizes=sizes,
+    )
 
 
 def control_function(params: ControllerParams) -> Callable[..., Any]:
@@ -71,10 +89,12 @@ class ControlOutput(NamedTuple):
     saturated: bool
     adaptation_active: bool
     """True when θ̂ was updated in this sample."""
+    excitation_n: float = 0.0
+    """d, added to the law's force: ``force_n`` = u_c + d (0 without an excitation)."""
 
 
 class AdaptiveController:
-    __slots__ = ("params", "estimates", "last_force_n", "_filter", "_control", "_dt")
+    __slots__ = ("params", "estimates", "last_force_n", "_filter", "_control", "_dt", "_excite")
 
     def __init__(self, params: ControllerParams):
         self.params = params
@@ -90,6 +110,7 @@ class AdaptiveController:
         self.params = params
         self._filter.retune(cutoff_hz=params.velocity_filter_cutoff_hz, dt_s=params.dt_s)
         self._control = control_function(params)
+        self._excite = excitation_function(params)
         self._dt = params.dt_s
         if params.mode is not ControlMode.ADAPTIVE:
             self.estimates = list(params.initial_estimates)
@@ -122,4 +143,7 @@ class AdaptiveController:
         )
         self.last_force_n = u
         self.estimates = estimates
-        return ControlOutput(u, u_raw, e, s, qd, v_hat, saturated, adapt)
+        if self._excite is None:
+            return ControlOutput(u, u_raw, e, s, qd, v_hat, saturated, adapt)
+        u, d = self._excite(k, u)
+        return ControlOutput(u, u_raw, e, s, qd, v_hat, saturated, adapt, d)

@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams, StageParams
 from .codegen import Block
+from .excitation import excitation_table
 from .linear import zero_order_hold
 
 TWO_PI = 2.0 * math.pi
@@ -272,6 +273,14 @@ UPDATE = Block(
 )
 
 
+EXCITATION = Block(
+    "excitation",
+    "u = u_c + d_k at the plant input, d_k = d_(k mod N) from one period of the "
+    "multisine (after the law: the slew limit and the update see u_c)",
+    ("for i in excited: d = excitation_table[k % excitation_period]; u = u + d",),
+)
+
+
 def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
     """Every symbol of the controller's blocks (reference included)."""
     dt_s = ctrl.dt_s
@@ -289,6 +298,9 @@ def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
         "model_pitch": ctrl.ripple_pitch_m,
         "sigma": ctrl.leakage_sigma_per_s,
     }
+    if ctrl.excitation != "none":
+        c["excitation_table"] = excitation_table(ctrl)
+        c["excitation_period"] = ctrl.excitation_period_samples
     for j in range(1, ctrl.ripple_harmonics + 1):
         c[f"two_pi_j_{j}"] = TWO_PI * j
     for i, (g, th0, lo, hi) in enumerate(

@@ -124,6 +124,30 @@ class ControllerFields:
     fault_latch_count: int
     """Consecutive faults that latch the fault state (safe force until controller/reset_fault).
     [samples]"""
+    excitation: str
+    """A force d added at the plant input, u = u_c + d, after the law (the slew limit and θ̂'s
+    update see u_c): `none`, or `multisine`, a periodic sum of sines on log-spaced lines of
+    the period's FFT grid. Recorded per sample (controller/status `excitation_n`)."""
+    excitation_amplitude_n: float
+    """The multisine's peak |d| over a period. [N]"""
+    excitation_min_hz: float
+    """The lowest line, in (0, Nyquist); at least the grid's spacing sample_rate_hz /
+    excitation_period_samples. [Hz]"""
+    excitation_max_hz: float
+    """The highest line, above excitation_min_hz and below Nyquist. [Hz]"""
+    excitation_lines: int
+    """Log-spaced lines over the band, each moved to the nearest bin of the period's FFT grid
+    (lines that fall on one bin count once)."""
+    excitation_period_samples: int
+    """One period of the multisine (its grid: sample_rate_hz / this); a run with an excitation
+    must last a whole number of periods. [samples]"""
+    excitation_crest_optimised: bool
+    """Lower the multisine's crest factor (peak/RMS), and so give each line more power for the
+    same peak force: from the random phases, 100 rounds of clipping the period at 1.4 times
+    its RMS and keeping only the lines' phases (measured: 2.9-4.0 down to 2.3-2.6 for 25 log-
+    spaced lines). false: the random phases as drawn."""
+    excitation_seed: int
+    """The seed of the lines' random phases (uniform in [0, 2π))."""
     reference_amplitudes_m: tuple[float, ...]
     """Multisine reference: amplitude of each sine component. [m]"""
     reference_frequencies_hz: tuple[float, ...]

@@ -648,6 +648,90 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "controller/reset_fault).",
         minimum=1,
     ),
+    # The excitation for frequency-response measurement (issue 9): off by default.
+    ParamSpec(
+        name="excitation",
+        type=ParamType.STRING,
+        default="none",
+        unit="",
+        description="A force d added at the plant input, u = u_c + d, after the law (the "
+        "slew limit and θ̂'s update see u_c): `none`, or `multisine`, a periodic sum of "
+        "sines on log-spaced lines of the period's FFT grid. Recorded per sample "
+        "(controller/status `excitation_n`).",
+        choices=("none", "multisine"),
+        read_only=True,
+    ),
+    _d(
+        "excitation_amplitude_n",
+        0.1,
+        "N",
+        "The multisine's peak |d| over a period.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "excitation_min_hz",
+        10.0,
+        "Hz",
+        "The lowest line, in (0, Nyquist); at least the grid's spacing "
+        "sample_rate_hz / excitation_period_samples.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    _d(
+        "excitation_max_hz",
+        1000.0,
+        "Hz",
+        "The highest line, above excitation_min_hz and below Nyquist.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+    ),
+    ParamSpec(
+        name="excitation_lines",
+        type=ParamType.INTEGER,
+        default=30,
+        unit="",
+        description="Log-spaced lines over the band, each moved to the nearest bin of the "
+        "period's FFT grid (lines that fall on one bin count once).",
+        read_only=True,
+        minimum=1,
+        maximum=10_000,
+    ),
+    ParamSpec(
+        name="excitation_period_samples",
+        type=ParamType.INTEGER,
+        default=10_000,
+        unit="samples",
+        description="One period of the multisine (its grid: sample_rate_hz / this); a run "
+        "with an excitation must last a whole number of periods.",
+        read_only=True,
+        minimum=4,
+        maximum=10_000_000,
+    ),
+    ParamSpec(
+        name="excitation_crest_optimised",
+        type=ParamType.BOOL,
+        default=True,
+        unit="",
+        description="Lower the multisine's crest factor (peak/RMS), and so give each line "
+        "more power for the same peak force: from the random phases, 100 rounds of "
+        "clipping the period at 1.4 times its RMS and keeping only the lines' phases "
+        "(measured: 2.9-4.0 down to 2.3-2.6 for 25 log-spaced lines). "
+        "false: the random phases as drawn.",
+        read_only=True,
+    ),
+    ParamSpec(
+        name="excitation_seed",
+        type=ParamType.INTEGER,
+        default=1,
+        unit="",
+        description="The seed of the lines' random phases (uniform in [0, 2π)).",
+        read_only=True,
+        minimum=0,
+    ),
     _a(
         "reference_amplitudes_m",
         (4.0e-4, 1.5e-4),

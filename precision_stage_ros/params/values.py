@@ -134,6 +134,20 @@ class ControllerParams(ControllerFields):
             "reference_frequencies_hz",
             self.reference_frequencies_hz,
         )
+        if self.excitation != "none":
+            nyquist_hz, grid_hz = self.sample_rate_hz / 2.0, self.excitation_grid_hz
+            if not self.excitation_min_hz < self.excitation_max_hz < nyquist_hz:
+                raise ConfigError(
+                    f"excitation_max_hz: value {self.excitation_max_hz!r} must be above "
+                    f"excitation_min_hz {self.excitation_min_hz!r} and below the Nyquist "
+                    f"frequency {nyquist_hz:g} Hz"
+                )
+            if self.excitation_min_hz < grid_hz:
+                raise ConfigError(
+                    f"excitation_min_hz: value {self.excitation_min_hz!r} is below the grid "
+                    f"of a period of {self.excitation_period_samples} samples ({grid_hz:g} Hz):"
+                    " lengthen excitation_period_samples"
+                )
         if abs(self.safe_force_n) > self.force_limit_n:
             raise ConfigError(
                 f"safe_force_n: value {self.safe_force_n!r} exceeds "
@@ -147,6 +161,11 @@ class ControllerParams(ControllerFields):
     @property
     def estimate_count(self) -> int:
         return 4 + 2 * self.ripple_harmonics
+
+    @property
+    def excitation_grid_hz(self) -> float:
+        """The spacing of the excitation period's FFT grid."""
+        return self.sample_rate_hz / self.excitation_period_samples
 
     @property
     def estimate_names(self) -> tuple[str, ...]:
@@ -223,3 +242,10 @@ def check_consistent(stage: StageParams, controller: ControllerParams) -> None:
     differ = disagreements(as_values(stage), as_values(controller))
     if differ:
         raise ConfigError("stage and controller disagree: " + "; ".join(differ))
+    period = controller.excitation_period_samples
+    if controller.excitation != "none" and stage.samples % period:
+        raise ConfigError(
+            f"excitation_period_samples: value {period} does not divide the run's "
+            f"{stage.samples} samples ({stage.samples / period:g} periods): a frequency "
+            "response is measured over whole periods"
+        )

@@ -387,6 +387,7 @@ class ControllerNode:
                             estimates_reset=events.estimates_reset,
                             fault_reset=events.fault_reset,
                             watchdog_expired=events.watchdog_expired,
+                            excitation_n=out.excitation_n,
                         ).vector(),
                     )
                 )

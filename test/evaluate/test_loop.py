@@ -60,6 +60,16 @@ SCENARIOS = {
         },
         {},
     ),
+    "excited": (
+        {"duration_s": 0.2, "flexible_mode_frequency_hz": 300.0},
+        {
+            "excitation": "multisine",
+            "excitation_amplitude_n": 0.2,
+            "excitation_min_hz": 20.0,
+            "excitation_max_hz": 2000.0,
+            "excitation_period_samples": 1000,
+        },
+    ),
     "saturating": ({"duration_s": 0.2}, {"force_limit_n": 0.5}),
     "slew-limited": ({"duration_s": 0.2}, {"slew_rate_limit_n_per_s": 200.0}),
 }

@@ -1,0 +1,82 @@
+"""The excitation for frequency-response measurement: one period of a multisine.
+
+d_k = a · Σ_l sin(2π n_l k / N + φ_l), k = 0 … N−1, repeated every N samples: the
+lines n_l are bins of the period's FFT grid (f = n · f_s / N), so every whole
+period holds a whole number of cycles of each and its DFT has d's power at those
+bins only. ``a`` scales the sum to the peak the parameters ask for. The table is
+computed once, with numpy's FFT (only when an excitation is on).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import random
+
+from ..params.values import ControllerParams
+
+
+def excitation_bins(params: ControllerParams) -> tuple[int, ...]:
+    """The excited bins of the period's grid, ascending, each once."""
+    n = params.excitation_period_samples
+    lo, hi, count = params.excitation_min_hz, params.excitation_max_hz, params.excitation_lines
+    grid = params.excitation_grid_hz
+    if count == 1:
+        wanted = [lo]
+    else:
+        ratio = (hi / lo) ** (1.0 / (count - 1))
+        wanted = [lo * ratio**i for i in range(count)]
+    bins = sorted({min(max(1, round(f / grid)), (n - 1) // 2) for f in wanted})
+    return tuple(bins)
+
+
+def excitation_lines_hz(params: ControllerParams) -> tuple[float, ...]:
+    """The excited frequencies (on the grid)."""
+    return tuple(b * params.excitation_grid_hz for b in excitation_bins(params))
+
+
+def excitation_phases(params: ControllerParams, lines: int) -> tuple[float, ...]:
+    """Random phases, uniform in [0, 2π), from ``excitation_seed``."""
+    rng = random.Random(params.excitation_seed)
+    return tuple(rng.uniform(0.0, 2.0 * math.pi) for _ in range(lines))
+
+
+def excitation_table(params: ControllerParams) -> tuple[float, ...]:
+    """d over one period (N samples), its peak |d| = excitation_amplitude_n."""
+    bins = excitation_bins(params)
+    phases = excitation_phases(params, len(bins))
+    # Cached: a controller rebuilds its constants on every parameter change.
+    return _table(
+        params.excitation_period_samples,
+        bins,
+        phases,
+        params.excitation_amplitude_n,
+        params.excitation_crest_optimised,
+    )
+
+
+CREST_ROUNDS = 100
+CLIP_RMS = 1.4
+
+
+@functools.lru_cache(maxsize=8)
+def _table(
+    n: int, bins: tuple[int, ...], phases: tuple[float, ...], amplitude_n: float, optimise: bool
+) -> tuple[float, ...]:
+    import numpy as np  # only with an excitation: simulate's start-up stays numpy-free
+
+    index = np.array(bins)
+    spectrum = np.zeros(n // 2 + 1, dtype=complex)
+    # A line of unit amplitude sin(2π b k / N + φ) is −j e^(jφ) N/2 in the rfft.
+    spectrum[index] = -0.5j * n * np.exp(1j * np.array(phases))
+    signal = np.fft.irfft(spectrum, n)
+    if optimise:
+        # Clip at 1.4 RMS, keep the lines' phases, restore their amplitudes (Van der
+        # Ouderaa's iteration). Measured for 25 log-spaced lines: the crest factor
+        # falls from 2.9-4.0 to 2.3-2.6.
+        for _ in range(CREST_ROUNDS):
+            limit = CLIP_RMS * np.sqrt(np.mean(signal**2))
+            clipped = np.fft.rfft(np.clip(signal, -limit, limit))
+            spectrum[index] = 0.5 * n * clipped[index] / np.abs(clipped[index])
+            signal = np.fft.irfft(spectrum, n)
+    return tuple((amplitude_n / np.max(np.abs(signal)) * signal).tolist())

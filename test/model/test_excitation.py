@@ -1,0 +1,102 @@
+"""The multisine excitation: its lines are on the period's grid and carry all of its
+power, its peak is the one asked for, and the loop adds it at the plant input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from precision_stage_ros.errors import ConfigError
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.model.excitation import (
+    excitation_bins,
+    excitation_lines_hz,
+    excitation_table,
+)
+from precision_stage_ros.params.config import load_scenario
+
+MULTISINE = {
+    "excitation": "multisine",
+    "excitation_amplitude_n": 0.3,
+    "excitation_min_hz": 20.0,
+    "excitation_max_hz": 2000.0,
+    "excitation_lines": 25,
+    "excitation_period_samples": 2000,
+}
+
+
+def controller(**overrides):
+    return load_scenario(overrides={"controller": {**MULTISINE, **overrides}}).controller
+
+
+@pytest.mark.parametrize("optimised", [True, False])
+def test_every_line_is_on_the_grid_and_holds_all_the_power(optimised):
+    params = controller(excitation_crest_optimised=optimised)
+    bins = excitation_bins(params)
+    assert list(bins) == sorted(set(bins)) and bins[0] >= 1 and bins[-1] < 1000
+    lines = excitation_lines_hz(params)
+    assert lines[0] >= 20.0 and lines[-1] <= 2000.0
+    # Log-spaced: the ratio between neighbours is about (2000/20)^(1/24) ≈ 1.21.
+    ratios = np.diff(np.log(lines))
+    assert np.median(ratios) == pytest.approx(math.log(100.0) / 24, rel=0.2)
+    table = np.array(excitation_table(params))
+    assert len(table) == 2000
+    assert np.max(np.abs(table)) == pytest.approx(0.3, rel=1e-12)  # the peak asked for
+    spectrum = np.abs(np.fft.rfft(table))
+    excited = np.zeros(len(spectrum), dtype=bool)
+    excited[list(bins)] = True
+    # A whole period: the power is at the excited bins and nowhere else ...
+    assert np.max(spectrum[~excited]) < 1e-9 * np.max(spectrum[excited])
+    # ... and every line has the same amplitude (a flat spectrum).
+    np.testing.assert_allclose(spectrum[excited], spectrum[excited][0], rtol=1e-9)
+
+
+def crest_factor(table) -> float:
+    values = np.array(table)
+    return float(np.max(np.abs(values)) / np.sqrt(np.mean(values**2)))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_optimised_phases_lower_the_crest_factor(seed):
+    drawn = crest_factor(
+        excitation_table(controller(excitation_seed=seed, excitation_crest_optimised=False))
+    )
+    optimised = crest_factor(excitation_table(controller(excitation_seed=seed)))
+    # A single sine has √2 ≈ 1.41; random phases give this multisine about 3-4.
+    assert optimised < 0.9 * drawn and optimised < 2.7, (optimised, drawn)
+
+
+def test_the_loop_adds_the_excitation_at_the_plant_input():
+    scenario = load_scenario(overrides={"stage": {"duration_s": 0.4}, "controller": MULTISINE})
+    trace = simulate(scenario.stage, scenario.controller)
+    table = excitation_table(scenario.controller)
+    assert list(trace.excitation_n) == [table[k % 2000] for k in range(4000)]
+    # force_n is u_c + d: what is left is the law's own force, which stays within
+    # its limit and is smooth where d is not (the slew limit sees u_c, not d).
+    law = trace.force_n - trace.excitation_n
+    assert np.max(np.abs(law)) <= scenario.controller.force_limit_n
+    plain = load_scenario(overrides={"stage": {"duration_s": 0.4}})
+    without = simulate(plain.stage, plain.controller)
+    assert not np.array_equal(without.true_position_m, trace.true_position_m)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "needle"),
+    [
+        ({"excitation_max_hz": 6000.0}, "below the Nyquist frequency 5000 Hz"),
+        ({"excitation_min_hz": 3000.0}, "must be above excitation_min_hz 3000.0"),
+        ({"excitation_min_hz": 2.0}, "below the grid of a period of 2000 samples (5 Hz)"),
+        ({"excitation_amplitude_n": 0.0}, "excitation_amplitude_n: value 0.0 must be > 0"),
+    ],
+)
+def test_an_excitation_that_cannot_be_is_refused_with_the_value(overrides, needle):
+    with pytest.raises(ConfigError) as info:
+        controller(**overrides)
+    assert needle in str(info.value)
+
+
+def test_a_run_of_a_fraction_of_a_period_is_refused():
+    with pytest.raises(ConfigError, match="does not divide the run's 2500 samples"):
+        load_scenario(overrides={"stage": {"duration_s": 0.25}, "controller": MULTISINE})
