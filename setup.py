@@ -29,6 +29,7 @@ setup(
         "core": ["numpy>=1.24", "PyYAML>=6"],
         "mcap": ["mcap>=1.1", "mcap-ros2-support>=0.5"],
         "plot": ["matplotlib>=3.6"],
+        "frf": ["control>=0.10"],
         "test": ["pytest>=7", "hypothesis>=6", "rosbags>=0.10", "mypy>=1.5"],
     },
     zip_safe=True,

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OutputError
+from .frf import FrequencyResponse
 from .report import Analysis, intervention_lines
 from .signals import spans
 
@@ -167,3 +168,38 @@ def _save(fig: Any, path: Path) -> None:
 
 class MissingPlotting(ImportError):
     """matplotlib (the ``plot`` extra) is not installed."""
+
+
+def plot_frf(path: Path, r: FrequencyResponse) -> None:
+    """Bode of P, C and L, Nyquist of L with the unit circle, and |S|."""
+    import numpy as np
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(12, 8))
+    gain, phase = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 3)
+    nyquist, sens = fig.add_subplot(2, 2, 2), fig.add_subplot(2, 2, 4)
+    f = r.frequencies_hz
+    for name, label in (("P", "P (m/N)"), ("C", "C (N/m)"), ("L", "L")):
+        h = r.responses[name]
+        gain.semilogx(f, 20 * np.log10(np.abs(h)), ".-", label=label)
+        phase.semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".-", label=label)
+    gain.set(ylabel="gain (dB)", title="Bode")
+    gain.legend()
+    phase.set(xlabel="frequency (Hz)", ylabel="phase (deg)")
+    loop = r.responses["L"]
+    nyquist.plot(loop.real, loop.imag, ".-", label="L")
+    circle = np.linspace(0, 2 * np.pi, 200)
+    nyquist.plot(np.cos(circle), np.sin(circle), "k:", lw=0.8, label="unit circle")
+    nyquist.plot([-1], [0], "r+", ms=12)
+    nyquist.set(xlim=(-3, 3), ylim=(-3, 3), aspect="equal", title="Nyquist of L")
+    nyquist.legend(loc="upper right")
+    sens.semilogx(f, 20 * np.log10(np.abs(r.responses["S"])), ".-", label="|S|")
+    sens.axhline(r.margins.sensitivity_peak_db, color="r", ls=":", lw=0.8)
+    sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)")
+    m = r.margins
+    fig.suptitle(
+        f"{r.path.name}: GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg at "
+        f"{m.crossover_hz:.1f} Hz, |S|max {m.sensitivity_peak_db:.2f} dB"
+    )
+    fig.tight_layout()
+    _save(fig, path)

@@ -408,6 +408,28 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_frf(args: argparse.Namespace) -> int:
+    from ..analysis.frf import format_frf, measure_frf, write_frf_csv
+    from ..analysis.render import plot_frf
+
+    check_plot_destination(args.plot)
+    if not _importable("control"):
+        raise PipelineError(
+            "frf computes the margins with python-control, which is not installed "
+            "here: pip install control (or the package's frf extra)"
+        )
+    result = measure_frf(args.log, transient_periods=args.transient_periods)
+    if args.csv:
+        write_frf_csv(Path(args.csv), result)
+    if args.json:
+        print_json(result.as_dict())
+    else:
+        print(format_frf(result))
+    if args.plot:
+        plot_or_say_why(lambda: plot_frf(Path(args.plot), result))
+    return EXIT_OK
+
+
 def add_skip_damaged(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--skip-damaged",
@@ -719,6 +741,24 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--csv", metavar="F", help="write the per-sample series to a CSV file")
     ana.add_argument("--plot", metavar="F.png", help="draw the summary figure (needs matplotlib)")
     ana.set_defaults(func=cmd_analyze)
+
+    frf = sub.add_parser(
+        "frf",
+        help="closed-loop frequency response (S, PS, P, C, L), margins and coherence "
+        "from a log with an excitation",
+    )
+    frf.add_argument("log", metavar="LOG.mcap")
+    frf.add_argument(
+        "--transient-periods",
+        type=int,
+        default=1,
+        metavar="P",
+        help="excitation periods dropped at the start (default 1)",
+    )
+    frf.add_argument("--json", action="store_true")
+    frf.add_argument("--csv", metavar="F", help="every line's responses, spreads and coherence")
+    frf.add_argument("--plot", metavar="F.png", help="Bode, Nyquist and |S| (needs matplotlib)")
+    frf.set_defaults(func=cmd_frf)
 
     cmp_ = sub.add_parser("compare", help="several logs side by side")
     cmp_.add_argument("logs", metavar="LOG.mcap", nargs="+")

@@ -1,0 +1,255 @@
+"""Closed-loop frequency response from a log with a multisine excitation.
+
+With d added at the plant input (u = u_c + d, ``model/excitation.py``) and the loop
+periodic in d's period N, each steady period p gives, at every excited line, the
+DFTs D_p, U_p, U_c,p and Y_p (y: the measured position). From their means over the
+periods:
+
+    S = U / D          the input sensitivity 1/(1 + L)
+    PS = Y / D         the plant times S
+    P = Y / U          the plant (= PS / S)
+    C = −U_c / Y       the controller, as the loop sees it (u_c = −C y)
+    L = −U_c / U       the loop gain at the plant input (= C P)
+
+The spread is the standard deviation of the per-period estimates over √periods
+(the uncertainty of the mean); the coherence of y with d, |Σ Y_p D_p*|² /
+(Σ |Y_p|² Σ |D_p|²), is 1 for a loop that is linear, time-invariant and quiet, and
+falls with noise, nonlinearity and a time-varying (adapting) loop. The margins are
+python-control's (``control.frd``, ``stability_margins``) on the measured L.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError, LogError
+from ..io.mcap_log import LoggedRun
+from ..io.topics import COMMAND, ENCODER, STATUS, sample_index
+from ..model.excitation import excitation_bins
+from .logs import logged_scenario, open_run
+
+RESPONSES = ("S", "PS", "P", "C", "L")
+
+
+@dataclass
+class Margins:
+    gain_margin_db: float
+    """inf when the phase never crosses −180° over the lines."""
+    gain_crossover_hz: float
+    """Where the phase crosses −180° (the gain margin's frequency)."""
+    phase_margin_deg: float
+    crossover_hz: float
+    """Where |L| = 1 (the phase margin's frequency)."""
+    sensitivity_peak_db: float
+    """max |S| over the lines (its inverse is the modulus margin)."""
+    sensitivity_peak_hz: float
+    modulus_margin: float
+    bandwidth_hz: float
+    """The first line above which |T| = |1 − S| stays below −3 dB (nan: never)."""
+
+
+@dataclass
+class FrequencyResponse:
+    path: Path
+    frequencies_hz: np.ndarray
+    responses: dict[str, np.ndarray]
+    """S, PS, P, C and L (complex) at each line."""
+    spread: dict[str, np.ndarray]
+    """The uncertainty of each, as an absolute value per line."""
+    coherence: np.ndarray
+    """Of y with d, per line."""
+    periods: int
+    transient_periods: int
+    margins: Margins
+
+    def as_dict(self) -> dict[str, Any]:
+        def finite(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        return {
+            "log": str(self.path),
+            "periods": self.periods,
+            "transient_periods": self.transient_periods,
+            "margins": {k: finite(v) for k, v in vars(self.margins).items()},
+            "lines": [
+                {
+                    "frequency_hz": float(f),
+                    "coherence": float(self.coherence[i]),
+                    **{
+                        f"{name}_{part}": value
+                        for name in RESPONSES
+                        for part, value in (
+                            ("db", float(20 * np.log10(abs(self.responses[name][i])))),
+                            ("deg", float(np.degrees(np.angle(self.responses[name][i])))),
+                            ("spread", float(self.spread[name][i])),
+                        )
+                    },
+                }
+                for i, f in enumerate(self.frequencies_hz)
+            ],
+        }
+
+
+def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyResponse:
+    """The loop's frequency response from the steady periods of an excited log."""
+    run = open_run(path)
+    scenario = logged_scenario(run)
+    ctrl = scenario.controller
+    if ctrl.excitation == "none":
+        raise LogError(
+            f"{str(path)!r} has no excitation (the controller ran with excitation: none); "
+            "record one with -p excitation:=multisine"
+        )
+    if transient_periods < 0:
+        raise ConfigError(f"--transient-periods: value {transient_periods} must be >= 0")
+    n = ctrl.excitation_period_samples
+    d, u, y = _signals(run, ctrl.sample_rate_hz)
+    periods = len(d) // n - transient_periods
+    if periods < 2:
+        raise LogError(
+            f"{str(path)!r} holds {len(d) // n} whole periods of {n} samples; with "
+            f"{transient_periods} transient period(s) dropped that leaves {max(periods, 0)}, "
+            "and a spread needs at least 2 steady periods"
+        )
+    bins = np.array(excitation_bins(ctrl))
+    steady = slice(transient_periods * n, (transient_periods + periods) * n)
+
+    def lines(signal: np.ndarray) -> np.ndarray:
+        return np.fft.rfft(signal[steady].reshape(periods, n), axis=1)[:, bins]
+
+    D, U, Y = lines(d), lines(u), lines(y)
+    Uc = U - D
+    per_period = {"S": U / D, "PS": Y / D, "P": Y / U, "C": -Uc / Y, "L": -Uc / U}
+    mean_d, mean_u, mean_y, mean_uc = D.mean(0), U.mean(0), Y.mean(0), Uc.mean(0)
+    responses = {
+        "S": mean_u / mean_d,
+        "PS": mean_y / mean_d,
+        "P": mean_y / mean_u,
+        "C": -mean_uc / mean_y,
+        "L": -mean_uc / mean_u,
+    }
+    spread = {
+        name: np.abs(values - values.mean(0)).std(0, ddof=1) / math.sqrt(periods)
+        if periods > 1
+        else np.full(len(bins), np.nan)
+        for name, values in per_period.items()
+    }
+    cross = np.abs((Y * D.conj()).sum(0)) ** 2
+    coherence = cross / ((np.abs(Y) ** 2).sum(0) * (np.abs(D) ** 2).sum(0))
+    frequencies = bins * ctrl.excitation_grid_hz
+    return FrequencyResponse(
+        path=Path(path),
+        frequencies_hz=frequencies,
+        responses=responses,
+        spread=spread,
+        coherence=coherence,
+        periods=periods,
+        transient_periods=transient_periods,
+        margins=margins(frequencies, responses["L"], responses["S"]),
+    )
+
+
+def _signals(run: LoggedRun, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """d, u and y per sample, from sample 0 on, for the samples the log holds in order."""
+    status = run.joint_states(STATUS)
+    encoder = run.joint_states(ENCODER)
+    command = run.joint_states(COMMAND)
+    k = np.array([sample_index(int(t), rate_hz) for t in status.stamp_ns])
+    count = len(k)
+    if not (
+        np.array_equal(k, np.arange(count))
+        and len(encoder) >= count
+        and len(command) >= count
+        and np.array_equal(command.stamp_ns[:count], status.stamp_ns)
+        and np.array_equal(encoder.stamp_ns[:count], status.stamp_ns)
+    ):
+        raise LogError(
+            f"{str(run.path)!r}: the controller did not answer every sample from the first "
+            "in order (missed or rejected samples), so its periods are not whole"
+        )
+    try:
+        d = status.column("excitation_n")
+    except LogError:
+        raise LogError(f"{str(run.path)!r} has no excitation_n in controller/status") from None
+    return d, command.effort[:count, 0], encoder.position[:count, 0]
+
+
+def margins(frequencies_hz: np.ndarray, loop: np.ndarray, sensitivity: np.ndarray) -> Margins:
+    import control
+
+    w = 2.0 * np.pi * frequencies_hz
+    gm, pm, _sm, w_pc, w_gc, _w_sm = control.stability_margins(control.frd(loop, w))
+    magnitude_s = np.abs(sensitivity)
+    peak = int(np.argmax(magnitude_s))
+    t = np.abs(1.0 - sensitivity)
+    below = t < math.sqrt(0.5)
+    # The first line from which |T| stays below −3 dB to the top of the band.
+    above = np.nonzero(~below)[0]
+    first = int(above[-1]) + 1 if above.size else 0
+    bandwidth = float(frequencies_hz[first]) if first < len(frequencies_hz) else math.nan
+
+    def hz(w_rad: float) -> float:
+        return float(w_rad) / (2.0 * math.pi) if math.isfinite(w_rad) else math.nan
+
+    return Margins(
+        gain_margin_db=20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else math.inf,
+        gain_crossover_hz=hz(w_pc),
+        phase_margin_deg=float(pm),
+        crossover_hz=hz(w_gc),
+        sensitivity_peak_db=float(20.0 * np.log10(magnitude_s[peak])),
+        sensitivity_peak_hz=float(frequencies_hz[peak]),
+        modulus_margin=float(1.0 / magnitude_s[peak]),
+        bandwidth_hz=bandwidth,
+    )
+
+
+def format_frf(result: FrequencyResponse) -> str:
+    m = result.margins
+
+    def num(value: float, unit: str, fmt: str = ".1f") -> str:
+        return f"{value:{fmt}} {unit}" if math.isfinite(value) else "none over the lines"
+
+    lines = [
+        f"{result.path} ({len(result.frequencies_hz)} lines, {result.periods} steady periods, "
+        f"{result.transient_periods} dropped)",
+        f"  gain margin   {num(m.gain_margin_db, 'dB')}"
+        + (f" at {m.gain_crossover_hz:.1f} Hz" if math.isfinite(m.gain_crossover_hz) else ""),
+        f"  phase margin  {num(m.phase_margin_deg, 'deg')}"
+        + (f" at {m.crossover_hz:.1f} Hz (crossover)" if math.isfinite(m.crossover_hz) else ""),
+        f"  |S| peak      {m.sensitivity_peak_db:.2f} dB at {m.sensitivity_peak_hz:.1f} Hz "
+        f"(modulus margin {m.modulus_margin:.3f})",
+        f"  bandwidth     {num(m.bandwidth_hz, 'Hz')} (|T| below -3 dB from there on)",
+        f"  {'line Hz':>9s} {'|P| dB':>8s} {'∠P deg':>7s} {'|L| dB':>7s} {'∠L deg':>7s} "
+        f"{'|S| dB':>7s} {'coherence':>9s}",
+    ]
+    for i, f in enumerate(result.frequencies_hz):
+        p, loop, s = (result.responses[name][i] for name in ("P", "L", "S"))
+        lines.append(
+            f"  {f:9.1f} {20 * math.log10(abs(p)):8.2f} {math.degrees(np.angle(p)):7.1f} "
+            f"{20 * math.log10(abs(loop)):7.2f} {math.degrees(np.angle(loop)):7.1f} "
+            f"{20 * math.log10(abs(s)):7.2f} {result.coherence[i]:9.5f}"
+        )
+    if np.min(result.coherence) < 0.9:
+        low = result.frequencies_hz[result.coherence < 0.9]
+        lines.append(
+            f"  note: coherence below 0.9 at {len(low)} lines ({low[0]:g}-{low[-1]:g} Hz): "
+            "noise, quantisation, nonlinearity or adaptation; read those lines with care"
+        )
+    return "\n".join(lines)
+
+
+def write_frf_csv(path: Path, result: FrequencyResponse) -> None:
+    import csv
+
+    from ..io.files import open_output
+
+    rows = result.as_dict()["lines"]
+    with open_output(path, "CSV") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)

@@ -1,0 +1,186 @@
+"""The frequency response measured in the closed loop agrees with the plant's own
+sampled model, written here from the physics (python-control), not by running the
+simulation again: within 0.5 dB and 3° at every line where the coherence is > 0.99."""
+
+from __future__ import annotations
+
+import math
+
+import control  # a test requirement (requirements/dev.txt), and frf's extra
+import numpy as np
+import pytest
+
+from precision_stage_ros.analysis.frf import measure_frf
+from precision_stage_ros.errors import LogError
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.io.offline_log import write_simulation_log
+from precision_stage_ros.params.config import load_scenario
+from precision_stage_ros.params.modes import ControlMode
+
+DT_S = 1e-4
+MASS_KG, DAMPING, STIFFNESS = 0.65, 18.0, 250.0
+# A linear loop: no friction, ripple, disturbance or sensor noise, the reference held
+# at 0, a fine encoder; the fixed controller with θ₀ = the true m, b, k.
+LINEAR_STAGE = {
+    "duration_s": 2.0,
+    "coulomb_friction_n": 0.0,
+    "ripple_sin_n": [0.0],
+    "ripple_cos_n": [0.0],
+    "disturbance_amplitude_n": 0.0,
+    "noise_sin_amplitudes_m": [0.0],
+    "noise_cos_amplitudes_m": [0.0],
+    "encoder_resolution_m": 1e-12,
+}
+CONTROLLER = {
+    "excitation": "multisine",
+    "excitation_amplitude_n": 0.5,
+    "excitation_min_hz": 5.0,
+    "excitation_max_hz": 3000.0,
+    "excitation_lines": 40,
+    "excitation_period_samples": 2000,
+    "reference_amplitudes_m": [0.0, 0.0],
+    "initial_estimates": [MASS_KG, DAMPING, STIFFNESS, 0.0, 0.0, 0.0],
+    "lower_bounds": [0.2, 0.0, 0.0, 0.0, -1.0, -1.0],
+}
+
+
+def measured(tmp_path, stage: dict):
+    scenario = load_scenario(
+        overrides={"stage": {**LINEAR_STAGE, **stage}, "controller": CONTROLLER}
+    ).with_mode(ControlMode.FIXED)
+    trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
+    path = tmp_path / "excited.mcap"
+    write_simulation_log(path, scenario, trace)
+    return measure_frf(path)
+
+
+def at(system, frequencies_hz: np.ndarray) -> np.ndarray:
+    return np.array([complex(system(np.exp(2j * math.pi * f * DT_S))) for f in frequencies_hz])
+
+
+def rigid_model():
+    """The rigid stage as the reference integrates it: semi-implicit Euler, v first,
+    v' = v + dt (u − b v − k x)/m, then x' = x + dt v'; y_k = x_k (measured before
+    u_k is applied)."""
+    a_v = 1.0 - DT_S * DAMPING / MASS_KG
+    a = [
+        [1.0 - DT_S**2 * STIFFNESS / MASS_KG, DT_S * a_v],
+        [-DT_S * STIFFNESS / MASS_KG, a_v],
+    ]
+    return control.ss(a, [[DT_S**2 / MASS_KG], [DT_S / MASS_KG]], [[1.0, 0.0]], [[0.0]], DT_S)
+
+
+def flexible_model(frequency_hz: float, zeta: float, ratio: float, sensed: str):
+    """Motor and load bodies joined by k_s, c_s (f_r the coupled resonance), the
+    linear part held over each sample (a zero-order hold), y = the sensed body."""
+    m_load = ratio * MASS_KG
+    m_motor = MASS_KG - m_load
+    mu = m_motor * m_load / MASS_KG
+    w = 2.0 * math.pi * frequency_hz
+    k_s, c_s = mu * w**2, 2.0 * zeta * mu * w
+    a = [
+        [0, 1, 0, 0],
+        [-(STIFFNESS + k_s) / m_motor, -(DAMPING + c_s) / m_motor, k_s / m_motor, c_s / m_motor],
+        [0, 0, 0, 1],
+        [k_s / m_load, c_s / m_load, -k_s / m_load, -c_s / m_load],
+    ]
+    c = [[1, 0, 0, 0]] if sensed == "motor" else [[0, 0, 1, 0]]
+    continuous = control.ss(a, [[0], [1 / m_motor], [0], [0]], c, [[0]])
+    return control.c2d(continuous, DT_S, method="zoh")
+
+
+def assert_agrees(result, model):
+    good = result.coherence > 0.99
+    assert good.sum() >= 20, result.coherence  # most lines are measured cleanly
+    f = result.frequencies_hz[good]
+    ratio = result.responses["P"][good] / at(model, f)
+    gain_db, phase_deg = 20 * np.log10(np.abs(ratio)), np.degrees(np.angle(ratio))
+    worst = int(np.argmax(np.abs(gain_db)))
+    assert np.max(np.abs(gain_db)) < 0.5, (f[worst], gain_db[worst])
+    worst = int(np.argmax(np.abs(phase_deg)))
+    assert np.max(np.abs(phase_deg)) < 3.0, (f[worst], phase_deg[worst])
+
+
+def test_the_measured_rigid_plant_is_the_model(tmp_path):
+    assert_agrees(measured(tmp_path, {}), rigid_model())
+
+
+@pytest.mark.parametrize("sensed", ["motor", "load"])
+def test_the_measured_flexible_plant_is_the_model(tmp_path, sensed):
+    stage = {
+        "flexible_mode_frequency_hz": 400.0,
+        "flexible_mode_damping_ratio": 0.05,
+        "flexible_mode_mass_ratio": 0.3,
+        "encoder_location": sensed,
+    }
+    result = measured(tmp_path, stage)
+    assert_agrees(result, flexible_model(400.0, 0.05, 0.3, sensed))
+    # The resonance is in the measurement where the physics puts it: collocated,
+    # the motor's response dips at the anti-resonance f_r √(1 − r) and peaks at f_r.
+    if sensed == "motor":
+        f = result.frequencies_hz
+        gain = np.abs(result.responses["P"]) * (2 * math.pi * f) ** 2  # flat for a mass
+        band = (f > 150) & (f < 800)
+        # (to the nearest line: 40 lines over 5-3000 Hz are 18 % apart)
+        assert f[band][np.argmin(gain[band])] == pytest.approx(400 * math.sqrt(0.7), rel=0.2)
+        assert f[band][np.argmax(gain[band])] == pytest.approx(400, rel=0.2)
+
+
+def test_the_margins_are_those_of_the_measured_loop(tmp_path):
+    result = measured(tmp_path, {})
+    m = result.margins
+    # The phase margin is read where |L| crosses 1, and there it is 180° + ∠L.
+    loop_at_crossover = np.interp(
+        m.crossover_hz, result.frequencies_hz, np.abs(result.responses["L"])
+    )
+    assert loop_at_crossover == pytest.approx(1.0, rel=0.05)
+    assert 0 < m.phase_margin_deg < 90 and m.gain_margin_db > 6
+    assert m.modulus_margin == pytest.approx(1 / np.max(np.abs(result.responses["S"])))
+
+
+def test_a_log_without_an_excitation_is_refused(tmp_path):
+    scenario = load_scenario(overrides={"stage": {"duration_s": 0.1}})
+    path = tmp_path / "plain.mcap"
+    write_simulation_log(
+        path, scenario, simulate(scenario.stage, scenario.controller, record_estimates=True)
+    )
+    with pytest.raises(LogError, match="has no excitation"):
+        measure_frf(path)
+
+
+def test_too_few_steady_periods_are_refused(tmp_path):
+    scenario = load_scenario(
+        overrides={"stage": {"duration_s": 0.4}, "controller": CONTROLLER}
+    )  # two periods: one is the transient
+    path = tmp_path / "short.mcap"
+    write_simulation_log(
+        path, scenario, simulate(scenario.stage, scenario.controller, record_estimates=True)
+    )
+    with pytest.raises(LogError, match="leaves 1, and a spread needs at least 2"):
+        measure_frf(path)
+
+
+def test_the_command_prints_the_margins_and_refuses_a_plain_log(tmp_path, capsys):
+    import json
+
+    from precision_stage_ros.app.cli import main
+
+    scenario = load_scenario(
+        overrides={"stage": {**LINEAR_STAGE, "duration_s": 0.6}, "controller": CONTROLLER}
+    ).with_mode(ControlMode.FIXED)
+    path = tmp_path / "excited.mcap"
+    trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
+    write_simulation_log(path, scenario, trace)
+    assert main(["frf", str(path), "--json", "--csv", str(tmp_path / "lines.csv")]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["periods"] == 2 and result["margins"]["phase_margin_deg"] > 0
+    assert len(result["lines"]) == len((tmp_path / "lines.csv").read_text().splitlines()) - 1
+    plain = load_scenario(overrides={"stage": {"duration_s": 0.1}})
+    write_simulation_log(
+        tmp_path / "plain.mcap",
+        plain,
+        simulate(plain.stage, plain.controller, record_estimates=True),
+    )
+    assert main(["frf", str(tmp_path / "plain.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "has no excitation" in err
