@@ -126,6 +126,56 @@ def test_the_measured_flexible_plant_is_the_model(tmp_path, sensed):
         assert f[band][np.argmax(gain[band])] == pytest.approx(400, rel=0.2)
 
 
+def controller_model():
+    """The fixed law on a linear loop, from its equations: with q_d = 0 and θ₀ =
+    (m, b, k, 0, …), e = y, ė = v̂, s = v̂ + λy, q̇_r = −λy, q̈_r = −λv̂, so
+    u_c = m(−λv̂) + b(−λy) + k y − k_s(v̂ + λy) = −[(mλ + k_s) V(z) − (k − bλ − k_sλ)] y,
+    with the velocity filter V(z) = (1 − α)(1 − z⁻¹)/dt / (1 − α z⁻¹)."""
+    params = load_scenario(overrides={"controller": CONTROLLER}).controller
+    lam, ks = params.lambda_per_s, params.ks_n_s_per_m
+    alpha = math.exp(-2 * math.pi * params.velocity_filter_cutoff_hz * DT_S)
+    z = control.tf([1, 0], [1], DT_S)
+    velocity = (1 - alpha) * (1 - z**-1) / DT_S / (1 - alpha * z**-1)
+    return (MASS_KG * lam + ks) * velocity - (STIFFNESS - DAMPING * lam - ks * lam)
+
+
+def actuator_model(delay: int, bandwidth_hz: float):
+    """The delay line z⁻ⁿ, then the current loop f_k = β f_(k−1) + (1 − β) u_k."""
+    z = control.tf([1, 0], [1], DT_S)
+    beta = math.exp(-2 * math.pi * bandwidth_hz * DT_S)
+    return z**-delay * (1 - beta) / (1 - beta * z**-1)
+
+
+@pytest.mark.parametrize("case", ["rigid", "flexible", "flexible+actuator"])
+def test_the_measured_loop_and_its_margins_are_the_models(tmp_path, case):
+    flexible = case != "rigid"
+    stage = {"flexible_mode_frequency_hz": 400.0, "flexible_mode_damping_ratio": 0.05}
+    if case == "flexible+actuator":
+        stage.update(actuator_delay_samples=1, current_loop_bandwidth_hz=1500.0)
+    result = measured(tmp_path, stage if flexible else {})
+    plant = control.tf(flexible_model(400.0, 0.05, 0.2, "motor") if flexible else rigid_model())
+    if case == "flexible+actuator":
+        plant = plant * actuator_model(1, 1500.0)
+    loop = controller_model() * plant
+    good = result.coherence > 0.99
+    ratio = result.responses["L"][good] / at(loop, result.frequencies_hz[good])
+    assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) < 0.5
+    assert np.max(np.abs(np.degrees(np.angle(ratio)))) < 3.0
+    # The model's margins, exactly (on a dense grid up to Nyquist), against those
+    # read from the measured lines: within 5 %.
+    w = 2 * math.pi * np.logspace(0, math.log10(4999.0), 4000)
+    gm, pm, sm, w_pc, w_gc, _ = control.stability_margins(control.frd(loop, w))
+    m = result.margins
+    assert m.phase_margin_deg == pytest.approx(pm, rel=0.05)
+    assert m.crossover_hz == pytest.approx(w_gc / (2 * math.pi), rel=0.05)
+    assert m.modulus_margin == pytest.approx(sm, rel=0.05)
+    if flexible:  # the mode brings the phase through −180°: a finite gain margin
+        assert m.gain_margin_db == pytest.approx(20 * math.log10(gm), rel=0.05)
+        assert m.gain_crossover_hz == pytest.approx(w_pc / (2 * math.pi), rel=0.05)
+    else:
+        assert math.isinf(m.gain_margin_db) and math.isinf(gm)
+
+
 def test_the_margins_are_those_of_the_measured_loop(tmp_path):
     result = measured(tmp_path, {})
     m = result.margins
