@@ -31,6 +31,7 @@ from ..errors import ConfigError, LogError
 from ..io.mcap_log import LoggedRun
 from ..io.topics import COMMAND, ENCODER, STATUS, sample_index
 from ..model.excitation import excitation_bins
+from ..params.values import ControllerParams
 from .logs import logged_scenario, open_run
 
 RESPONSES = ("S", "PS", "P", "C", "L")
@@ -98,21 +99,33 @@ class FrequencyResponse:
 def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyResponse:
     """The loop's frequency response from the steady periods of an excited log."""
     run = open_run(path)
-    scenario = logged_scenario(run)
-    ctrl = scenario.controller
+    ctrl = logged_scenario(run).controller
     if ctrl.excitation == "none":
         raise LogError(
             f"{str(path)!r} has no excitation (the controller ran with excitation: none); "
             "record one with -p excitation:=multisine"
         )
+    d, u, y = _signals(run, ctrl.sample_rate_hz)
+    return estimate_frf(d, u, y, ctrl, transient_periods=transient_periods, source=Path(path))
+
+
+def estimate_frf(
+    d: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    ctrl: ControllerParams,
+    *,
+    transient_periods: int = 1,
+    source: Path = Path("-"),
+) -> FrequencyResponse:
+    """The frequency response from d, u (= u_c + d) and y per sample, from sample 0."""
     if transient_periods < 0:
         raise ConfigError(f"--transient-periods: value {transient_periods} must be >= 0")
     n = ctrl.excitation_period_samples
-    d, u, y = _signals(run, ctrl.sample_rate_hz)
     periods = len(d) // n - transient_periods
     if periods < 2:
         raise LogError(
-            f"{str(path)!r} holds {len(d) // n} whole periods of {n} samples; with "
+            f"{str(source)!r} holds {len(d) // n} whole periods of {n} samples; with "
             f"{transient_periods} transient period(s) dropped that leaves {max(periods, 0)}, "
             "and a spread needs at least 2 steady periods"
         )
@@ -120,7 +133,7 @@ def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyRes
     steady = slice(transient_periods * n, (transient_periods + periods) * n)
 
     def lines(signal: np.ndarray) -> np.ndarray:
-        return np.fft.rfft(signal[steady].reshape(periods, n), axis=1)[:, bins]
+        return np.fft.rfft(np.asarray(signal)[steady].reshape(periods, n), axis=1)[:, bins]
 
     D, U, Y = lines(d), lines(u), lines(y)
     Uc = U - D
@@ -135,15 +148,13 @@ def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyRes
     }
     spread = {
         name: np.abs(values - values.mean(0)).std(0, ddof=1) / math.sqrt(periods)
-        if periods > 1
-        else np.full(len(bins), np.nan)
         for name, values in per_period.items()
     }
     cross = np.abs((Y * D.conj()).sum(0)) ** 2
     coherence = cross / ((np.abs(Y) ** 2).sum(0) * (np.abs(D) ** 2).sum(0))
     frequencies = bins * ctrl.excitation_grid_hz
     return FrequencyResponse(
-        path=Path(path),
+        path=source,
         frequencies_hz=frequencies,
         responses=responses,
         spread=spread,

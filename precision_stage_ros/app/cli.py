@@ -430,6 +430,43 @@ def cmd_frf(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_verify(args: argparse.Namespace) -> int:
+    from ..analysis.verify import Limits, format_verify, verify
+
+    if not _importable("control"):
+        raise PipelineError(
+            "verify computes the margins with python-control, which is not installed "
+            "here: pip install control (or the package's frf extra)"
+        )
+    scenario = load_scenario(Path(args.params_file) if args.params_file else None)
+    estimates = None
+    if args.estimates_from:
+        from ..analysis.report import analyze
+
+        estimates = list(analyze(args.estimates_from).estimates.values())
+    limits = Limits(
+        min_gain_margin_db=args.min_gain_margin_db,
+        min_phase_margin_deg=args.min_phase_margin_deg,
+        max_sensitivity_peak_db=args.max_sensitivity_peak_db,
+    )
+    cases = verify(
+        scenario,
+        estimates=estimates,
+        reduced_gain_scale=args.reduced_gain_scale,
+        limits=limits,
+        transient_periods=args.transient_periods,
+        settling_time_s=scenario_settling_time(args, scenario),
+    )
+    if args.json:
+        print_json({"limits": vars(limits), "cases": [case.as_dict() for case in cases]})
+    else:
+        print(format_verify(cases, limits))
+    failed = [case.name for case in cases if case.failures]
+    if failed and not args.json:
+        print(f"below the limits: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else EXIT_OK
+
+
 def add_skip_damaged(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--skip-damaged",
@@ -759,6 +796,22 @@ def build_parser() -> argparse.ArgumentParser:
     frf.add_argument("--csv", metavar="F", help="every line's responses, spreads and coherence")
     frf.add_argument("--plot", metavar="F.png", help="Bode, Nyquist and |S| (needs matplotlib)")
     frf.set_defaults(func=cmd_frf)
+
+    ver = sub.add_parser(
+        "verify",
+        help="margins with adaptation frozen (at θ₀, at θ̂) and live (full and reduced "
+        "gain), offline; exit 1 when a case is below the limits",
+    )
+    ver.add_argument("--params-file", metavar="F", help="a scenario with an excitation")
+    ver.add_argument("--estimates-from", metavar="LOG.mcap", help="freeze at this log's final θ̂")
+    ver.add_argument("--reduced-gain-scale", type=float, default=0.1, metavar="X")
+    ver.add_argument("--transient-periods", type=int, default=1, metavar="P")
+    ver.add_argument("--min-gain-margin-db", type=float, default=6.0, metavar="DB")
+    ver.add_argument("--min-phase-margin-deg", type=float, default=30.0, metavar="DEG")
+    ver.add_argument("--max-sensitivity-peak-db", type=float, default=6.0, metavar="DB")
+    ver.add_argument("--json", action="store_true")
+    add_settling_time(ver, "RMS/peak")
+    ver.set_defaults(func=cmd_verify)
 
     cmp_ = sub.add_parser("compare", help="several logs side by side")
     cmp_.add_argument("logs", metavar="LOG.mcap", nargs="+")

@@ -306,7 +306,9 @@ def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
     for i, (g, th0, lo, hi) in enumerate(
         zip(ctrl.adaptation_gains, ctrl.initial_estimates, ctrl.lower_bounds, ctrl.upper_bounds)
     ):
-        c.update({f"neg_gain_{i}": -g, f"th0_{i}": th0, f"lo_{i}": lo, f"hi_{i}": hi})
+        # −g · 1.0 is −g to the bit: the default scale leaves the reference as it is.
+        neg_gain = -g * ctrl.adaptation_gain_scale
+        c.update({f"neg_gain_{i}": neg_gain, f"th0_{i}": th0, f"lo_{i}": lo, f"hi_{i}": hi})
     return c
 
 

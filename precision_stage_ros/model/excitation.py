@@ -13,6 +13,7 @@ import functools
 import math
 import random
 
+from ..errors import ConfigError
 from ..params.values import ControllerParams
 
 
@@ -26,8 +27,39 @@ def excitation_bins(params: ControllerParams) -> tuple[int, ...]:
     else:
         ratio = (hi / lo) ** (1.0 / (count - 1))
         wanted = [lo * ratio**i for i in range(count)]
-    bins = sorted({min(max(1, round(f / grid)), (n - 1) // 2) for f in wanted})
-    return tuple(bins)
+    bins = {min(max(1, round(f / grid)), (n - 1) // 2) for f in wanted}
+    # A periodic reference on the same grid, through the loop's nonlinearities
+    # (friction, ripple), puts its harmonics on every multiple of its fundamental:
+    # deterministic, so the coherence would not show them, and an excited line there
+    # would be measured wrong. Such lines are left out (a longer period puts lines
+    # between the harmonics: three times the reference's period, and two in three
+    # lines are free).
+    fundamental = reference_fundamental_bin(params)
+    if fundamental:
+        free = {b for b in bins if b % fundamental}
+        if not free:
+            raise ConfigError(
+                f"every excitation line of a {n}-sample period falls on a harmonic of the "
+                f"reference's {fundamental * grid:g} Hz fundamental: make "
+                "excitation_period_samples a multiple of 3 reference periods"
+            )
+        bins = free
+    return tuple(sorted(bins))
+
+
+def reference_fundamental_bin(params: ControllerParams) -> int:
+    """The bin of the reference's fundamental (the gcd of its components' bins), when
+    every component with an amplitude lies on the excitation's grid; else 0."""
+    grid = params.excitation_grid_hz
+    on_grid = []
+    for amplitude, f in zip(params.reference_amplitudes_m, params.reference_frequencies_hz):
+        if amplitude == 0.0:
+            continue
+        b = f / grid
+        if abs(b - round(b)) > 1e-9 * max(1.0, b):
+            return 0
+        on_grid.append(round(b))
+    return math.gcd(*on_grid) if on_grid else 0
 
 
 def excitation_lines_hz(params: ControllerParams) -> tuple[float, ...]:

@@ -93,6 +93,9 @@ class ControllerFields:
     """Damping feedback gain k_s on s. [N·s/m]"""
     adaptation_gains: tuple[float, ...]
     """Diagonal of Γ, one per estimate (4 + 2·N_h). [per estimate]"""
+    adaptation_gain_scale: float
+    """Γ is adaptation_gains times this: the commissioning step "enable adaptation at low gain"
+    (e.g. 0.1), then raise it, live. 0 freezes θ̂ (with leakage still on)."""
     leakage_sigma_per_s: float
     """σ-leakage pulling θ̂ toward θ₀. [1/s]"""
     force_limit_n: float

@@ -552,6 +552,14 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "Diagonal of Γ, one per estimate (4 + 2·N_h).",
         minimum=0.0,
     ),
+    _d(
+        "adaptation_gain_scale",
+        1.0,
+        "",
+        'Γ is adaptation_gains times this: the commissioning step "enable adaptation at '
+        'low gain" (e.g. 0.1), then raise it, live. 0 freezes θ̂ (with leakage still on).',
+        minimum=0.0,
+    ),
     _d("leakage_sigma_per_s", 0.05, "1/s", "σ-leakage pulling θ̂ toward θ₀.", minimum=0.0),
     _d(
         "force_limit_n",

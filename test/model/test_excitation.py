@@ -100,3 +100,26 @@ def test_an_excitation_that_cannot_be_is_refused_with_the_value(overrides, needl
 def test_a_run_of_a_fraction_of_a_period_is_refused():
     with pytest.raises(ConfigError, match="does not divide the run's 2500 samples"):
         load_scenario(overrides={"stage": {"duration_s": 0.25}, "controller": MULTISINE})
+
+
+def test_lines_on_the_reference_harmonics_are_left_out():
+    # The reference's 2 and 5 Hz have a 1 Hz fundamental; on the 1/3 Hz grid of a 3 s
+    # period, the lines on whole hertz would carry its harmonics (friction, ripple).
+    params = load_scenario(
+        overrides={
+            "stage": {"duration_s": 6.0},
+            "controller": {
+                **MULTISINE,
+                "excitation_period_samples": 30000,
+                "excitation_min_hz": 1.0,
+                "excitation_lines": 80,
+            },
+        }
+    ).controller
+    bins = excitation_bins(params)
+    assert bins and all(b % 3 for b in bins)
+    # On a 1 Hz grid every line is a harmonic: refused, with what to do.
+    with pytest.raises(ConfigError, match="multiple of 3 reference periods"):
+        excitation_bins(controller(excitation_period_samples=10000, excitation_min_hz=5.0))
+    # A reference off the grid (or of amplitude 0) leaves every line in.
+    assert len(excitation_bins(controller())) == 25

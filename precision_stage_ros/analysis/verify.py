@@ -1,0 +1,206 @@
+"""Does adaptation erode the margins? The frequency response of one scenario with
+adaptation frozen and live (offline, from the ROS-free core).
+
+Four runs of the scenario, each with its excitation: the law frozen at θ₀, frozen at
+the θ̂ an adaptive run ends with (or the one a log ends with), and adapting at the
+configured gain and at a reduced one (``adaptation_gain_scale``, the commissioning
+sequence's "enable adaptation at low gain"). For each, :func:`.frf.estimate_frf`
+gives the margins; the RMS error is the run's, excitation included. A live case whose
+loop changes within the run is not a linear time-invariant system: its coherence and
+its spread between periods say so, and the case says it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..evaluate.simulation import simulate
+from ..model.metrics import DEFAULT_SETTLING_TIME_S
+from ..params.config import Scenario
+from ..params.modes import ControlMode
+from ..params.values import ControllerParams, as_values, controller_params_from_values
+from .frf import FrequencyResponse, estimate_frf
+
+# A linear estimate is trusted where y is coherent with d and the periods agree.
+MIN_COHERENCE = 0.95
+MAX_RELATIVE_SPREAD = 0.1
+
+
+@dataclass(frozen=True)
+class Limits:
+    min_gain_margin_db: float = 6.0
+    min_phase_margin_deg: float = 30.0
+    max_sensitivity_peak_db: float = 6.0
+
+
+@dataclass
+class Case:
+    name: str
+    response: FrequencyResponse
+    rms_error_um: float
+    peak_error_um: float
+    max_force_n: float
+    coherence_at_crossover: float
+    spread_at_crossover: float
+    """The spread of L over the periods at the line nearest the crossover, relative to |L|."""
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def linear(self) -> bool:
+        return (
+            self.coherence_at_crossover >= MIN_COHERENCE
+            and self.spread_at_crossover <= MAX_RELATIVE_SPREAD
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        def finite(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        return {
+            "case": self.name,
+            "margins": {k: finite(v) for k, v in vars(self.response.margins).items()},
+            "rms_error_um": finite(self.rms_error_um),
+            "peak_error_um": finite(self.peak_error_um),
+            "max_force_n": finite(self.max_force_n),
+            "coherence_at_crossover": finite(self.coherence_at_crossover),
+            "relative_spread_at_crossover": finite(self.spread_at_crossover),
+            "linear_estimate_trusted": self.linear,
+            "failures": self.failures,
+        }
+
+
+def with_controller(ctrl: ControllerParams, **changes: object) -> ControllerParams:
+    return controller_params_from_values({**as_values(ctrl), **changes})
+
+
+def verify(
+    scenario: Scenario,
+    *,
+    estimates: Sequence[float] | None = None,
+    reduced_gain_scale: float = 0.1,
+    limits: Limits = Limits(),
+    transient_periods: int = 1,
+    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+) -> list[Case]:
+    ctrl = scenario.controller
+    if ctrl.excitation == "none":
+        raise ConfigError(
+            "verify measures the loop with an excitation, and the scenario has none: set the "
+            "controller's excitation: multisine (and its band, period and amplitude)"
+        )
+    if not 0.0 < reduced_gain_scale < 1.0:
+        raise ConfigError(f"--reduced-gain-scale: value {reduced_gain_scale!r} is not in (0, 1)")
+    if estimates is None:
+        # The θ̂ an adaptive run of the scenario ends with, without the excitation.
+        plain = with_controller(ctrl, mode=ControlMode.ADAPTIVE.value, excitation="none")
+        estimates = simulate(scenario.stage, plain).final_estimates
+    clipped = [
+        min(max(th, lo), hi) for th, lo, hi in zip(estimates, ctrl.lower_bounds, ctrl.upper_bounds)
+    ]
+    if len(clipped) != ctrl.estimate_count:
+        raise ConfigError(
+            f"--estimates-from: the log has {len(estimates)} estimates, the scenario "
+            f"{ctrl.estimate_count}"
+        )
+    runs = [
+        ("frozen at θ₀", with_controller(ctrl, mode=ControlMode.FIXED.value)),
+        (
+            "frozen at θ̂",
+            with_controller(ctrl, mode=ControlMode.FIXED.value, initial_estimates=clipped),
+        ),
+        (
+            f"adapting, Γ × {ctrl.adaptation_gain_scale:g}",
+            with_controller(ctrl, mode=ControlMode.ADAPTIVE.value),
+        ),
+        (
+            f"adapting, Γ × {ctrl.adaptation_gain_scale * reduced_gain_scale:g}",
+            with_controller(
+                ctrl,
+                mode=ControlMode.ADAPTIVE.value,
+                adaptation_gain_scale=ctrl.adaptation_gain_scale * reduced_gain_scale,
+            ),
+        ),
+    ]
+    return [
+        _case(name, scenario, params, limits, transient_periods, settling_time_s)
+        for name, params in runs
+    ]
+
+
+def _case(
+    name: str,
+    scenario: Scenario,
+    params: ControllerParams,
+    limits: Limits,
+    transient_periods: int,
+    settling_time_s: float,
+) -> Case:
+    trace = simulate(scenario.stage, params)
+    response = estimate_frf(
+        trace.excitation_n,
+        trace.force_n,
+        trace.measured_position_m,
+        params,
+        transient_periods=transient_periods,
+    )
+    metrics = trace.metrics(settling_time_s)
+    m = response.margins
+    f = response.frequencies_hz
+    at = int(np.argmin(np.abs(f - m.crossover_hz))) if math.isfinite(m.crossover_hz) else 0
+    loop = response.responses["L"]
+    case = Case(
+        name=name,
+        response=response,
+        rms_error_um=metrics.rms_error_um,
+        peak_error_um=metrics.peak_error_um,
+        max_force_n=metrics.max_force_n,
+        coherence_at_crossover=float(response.coherence[at]),
+        spread_at_crossover=float(response.spread["L"][at] / abs(loop[at])),
+    )
+    if m.gain_margin_db < limits.min_gain_margin_db:
+        case.failures.append(
+            f"gain margin {m.gain_margin_db:.1f} dB < {limits.min_gain_margin_db:g} dB"
+        )
+    if not m.phase_margin_deg >= limits.min_phase_margin_deg:
+        case.failures.append(
+            f"phase margin {m.phase_margin_deg:.1f} deg < {limits.min_phase_margin_deg:g} deg"
+        )
+    if m.sensitivity_peak_db > limits.max_sensitivity_peak_db:
+        case.failures.append(
+            f"|S|max {m.sensitivity_peak_db:.2f} dB > {limits.max_sensitivity_peak_db:g} dB"
+        )
+    return case
+
+
+def format_verify(cases: Sequence[Case], limits: Limits) -> str:
+    def num(value: float, fmt: str) -> str:
+        return format(value, fmt) if math.isfinite(value) else "-"
+
+    lines = [
+        f"limits: gain margin >= {limits.min_gain_margin_db:g} dB, phase margin >= "
+        f"{limits.min_phase_margin_deg:g} deg, |S|max <= {limits.max_sensitivity_peak_db:g} dB",
+        f"{'case':24s} {'GM dB':>6s} {'at Hz':>7s} {'PM deg':>6s} {'at Hz':>6s} "
+        f"{'|S|max dB':>9s} {'BW Hz':>6s} {'RMS um':>7s} {'coh':>6s}  verdict",
+    ]
+    for c in cases:
+        m = c.response.margins
+        verdict = "FAIL: " + "; ".join(c.failures) if c.failures else "ok"
+        if not c.linear:
+            verdict += (
+                f" (the loop changes within the run: coherence {c.coherence_at_crossover:.3f}, "
+                f"spread {100 * c.spread_at_crossover:.0f} % at the crossover; a linear "
+                "estimate is not to be trusted)"
+            )
+        lines.append(
+            f"{c.name:24s} {num(m.gain_margin_db, '6.1f')} {num(m.gain_crossover_hz, '7.1f')} "
+            f"{num(m.phase_margin_deg, '6.1f')} {num(m.crossover_hz, '6.1f')} "
+            f"{m.sensitivity_peak_db:9.2f} {num(m.bandwidth_hz, '6.1f')} "
+            f"{c.rms_error_um:7.3f} {c.coherence_at_crossover:6.3f}  {verdict}"
+        )
+    return "\n".join(lines)

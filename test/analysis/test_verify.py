@@ -1,0 +1,66 @@
+"""verify: the margins of one scenario with adaptation frozen and live. On a linear
+loop the frozen-at-θ₀ case is the analytic model's; limits are enforced."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from precision_stage_ros.analysis.verify import Limits, format_verify, verify
+from precision_stage_ros.errors import ConfigError
+from precision_stage_ros.params.config import load_scenario
+
+from .test_frf import CONTROLLER, LINEAR_STAGE
+
+
+def linear_scenario():
+    return load_scenario(overrides={"stage": LINEAR_STAGE, "controller": CONTROLLER})
+
+
+def test_four_cases_and_the_frozen_one_is_the_fixed_loop():
+    cases = verify(linear_scenario())
+    assert [c.name for c in cases] == [
+        "frozen at θ₀",
+        "frozen at θ̂",
+        "adapting, Γ × 1",
+        "adapting, Γ × 0.1",
+    ]
+    # θ₀ is the true plant here: the margins the frf test checks against the model
+    # (73.1° at 64 Hz on the rigid stage), and no gain margin.
+    frozen = cases[0].response.margins
+    assert frozen.phase_margin_deg == pytest.approx(73.06, rel=0.05)
+    assert frozen.crossover_hz == pytest.approx(63.98, rel=0.05)
+    assert math.isinf(frozen.gain_margin_db)
+    assert not any(c.failures for c in cases), format_verify(cases, Limits())
+    # A linear loop that hardly adapts (θ₀ is right) is measured as linear.
+    assert all(c.linear for c in cases)
+
+
+def test_a_case_below_the_limits_fails_with_the_figure():
+    cases = verify(linear_scenario(), limits=Limits(min_phase_margin_deg=80.0))
+    assert all(any("phase margin" in f and "< 80 deg" in f for f in c.failures) for c in cases)
+    assert "FAIL: phase margin" in format_verify(cases, Limits(min_phase_margin_deg=80.0))
+
+
+def test_the_command_exits_1_below_the_limits_and_2_without_an_excitation(tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    from precision_stage_ros.app.cli import main
+
+    example = Path(__file__).resolve().parents[2] / "config" / "flexible_stage.yaml"
+    # The shipped example falls below the default limits once it adapts (README).
+    assert main(["verify", "--params-file", str(example), "--json"]) == 1
+    result = json.loads(capsys.readouterr().out)
+    assert len(result["cases"]) == 4 and result["cases"][0]["failures"] == []
+    assert main(["verify", "--reduced-gain-scale", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "has none" in err  # the benchmark: no excitation
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ConfigError, match="not in \\(0, 1\\)"):
+        verify(linear_scenario(), reduced_gain_scale=1.5)
+    with pytest.raises(ConfigError, match="the scenario has none"):
+        verify(load_scenario())
