@@ -397,15 +397,34 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     )
     warn_damage(result.path, result.damage)
     check_log_settling(args, result)
+    return emit(args, result, write_analysis_csv, format_analysis, plot_analysis)
+
+
+def emit(
+    args: argparse.Namespace,
+    result: Any,
+    write_csv: Callable[[Path, Any], None],
+    text: Callable[[Any], str],
+    plot: Callable[[Path, Any], None],
+) -> int:
+    """A report's outputs as the options ask: --csv, then --json or the text, then --plot."""
     if args.csv:
-        write_analysis_csv(Path(args.csv), result)
+        write_csv(Path(args.csv), result)
     if args.json:
         print_json(result.as_dict())
     else:
-        print(format_analysis(result))
+        print(text(result))
     if args.plot:
-        plot_or_say_why(lambda: plot_analysis(Path(args.plot), result))
+        plot_or_say_why(lambda: plot(Path(args.plot), result))
     return EXIT_OK
+
+
+def need_python_control(command: str) -> None:
+    if not _importable("control"):
+        raise PipelineError(
+            f"{command} computes the margins with python-control, which is not installed "
+            "here: pip install control (or the package's frf extra)"
+        )
 
 
 def cmd_frf(args: argparse.Namespace) -> int:
@@ -413,31 +432,15 @@ def cmd_frf(args: argparse.Namespace) -> int:
     from ..analysis.render import plot_frf
 
     check_plot_destination(args.plot)
-    if not _importable("control"):
-        raise PipelineError(
-            "frf computes the margins with python-control, which is not installed "
-            "here: pip install control (or the package's frf extra)"
-        )
+    need_python_control("frf")
     result = measure_frf(args.log, transient_periods=args.transient_periods)
-    if args.csv:
-        write_frf_csv(Path(args.csv), result)
-    if args.json:
-        print_json(result.as_dict())
-    else:
-        print(format_frf(result))
-    if args.plot:
-        plot_or_say_why(lambda: plot_frf(Path(args.plot), result))
-    return EXIT_OK
+    return emit(args, result, write_frf_csv, format_frf, plot_frf)
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
     from ..analysis.verify import Limits, format_verify, verify
 
-    if not _importable("control"):
-        raise PipelineError(
-            "verify computes the margins with python-control, which is not installed "
-            "here: pip install control (or the package's frf extra)"
-        )
+    need_python_control("verify")
     scenario = load_scenario(Path(args.params_file) if args.params_file else None)
     estimates = None
     if args.estimates_from:

@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from precision_stage_ros.io.mcap_log import read_log
+from precision_stage_ros.io.topics import PER_SAMPLE_TOPICS
 
 from ..ros_helpers import Nodes
 
@@ -210,14 +211,7 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     # The hold is never taken for an encoder stall.
     assert "no encoder sample" not in errors, errors
     run = read_log(log)
-    for topic in (
-        "/clock",
-        "/stage/encoder",
-        "/stage/state",
-        "/controller/command",
-        "/controller/estimates",
-        "/controller/status",
-    ):
+    for topic in PER_SAMPLE_TOPICS:
         assert run.counts[topic] == 10_000, topic
     status = run.joint_states("/controller/status")
     if "the controller itself did not run" in errors:

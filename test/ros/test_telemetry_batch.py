@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 
 from precision_stage_ros.analysis.logs import read_log
 from precision_stage_ros.analysis.report import analyze, format_analysis
+from precision_stage_ros.io.topics import PER_SAMPLE_TOPICS
 
 from ..ros_helpers import Nodes
 
@@ -22,15 +23,7 @@ pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 # Not what the nodes say about themselves (their parameters differ by the batch size,
 # their /rosout lines by wall time): the run's data.
-DATA_TOPICS = (
-    "/clock",
-    "/stage/encoder",
-    "/stage/state",
-    "/controller/command",
-    "/controller/estimates",
-    "/controller/status",
-    "/stage/done",
-)
+DATA_TOPICS = (*PER_SAMPLE_TOPICS, "/stage/done")
 
 
 @pytest.fixture
