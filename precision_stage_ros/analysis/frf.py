@@ -31,6 +31,7 @@ from ..errors import ConfigError, LogError
 from ..io.mcap_log import LoggedRun
 from ..io.topics import COMMAND, ENCODER, STATUS, sample_index
 from ..model.excitation import excitation_bins
+from ..params.config import Scenario
 from ..params.values import ControllerParams
 from .logs import logged_scenario, open_run
 
@@ -67,6 +68,10 @@ class FrequencyResponse:
     periods: int
     transient_periods: int
     margins: Margins
+    model: dict[str, np.ndarray] | None = None
+    """The analytic model's P, C, L and S at the lines (analysis/linear_model.py: the
+    linear part, the controller at θ₀), where the log's scenario gives one."""
+    model_margins: Margins | None = None
 
     def as_dict(self) -> dict[str, Any]:
         def finite(x: float) -> float | None:
@@ -77,6 +82,9 @@ class FrequencyResponse:
             "periods": self.periods,
             "transient_periods": self.transient_periods,
             "margins": {k: finite(v) for k, v in vars(self.margins).items()},
+            "model_margins": None
+            if self.model_margins is None
+            else {k: finite(v) for k, v in vars(self.model_margins).items()},
             "lines": [
                 {
                     "frequency_hz": float(f),
@@ -99,14 +107,30 @@ class FrequencyResponse:
 def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyResponse:
     """The loop's frequency response from the steady periods of an excited log."""
     run = open_run(path)
-    ctrl = logged_scenario(run).controller
+    scenario = logged_scenario(run)
+    ctrl = scenario.controller
     if ctrl.excitation == "none":
         raise LogError(
             f"{str(path)!r} has no excitation (the controller ran with excitation: none); "
             "record one with -p excitation:=multisine"
         )
     d, u, y = _signals(run, ctrl.sample_rate_hz)
-    return estimate_frf(d, u, y, ctrl, transient_periods=transient_periods, source=Path(path))
+    result = estimate_frf(d, u, y, ctrl, transient_periods=transient_periods, source=Path(path))
+    add_model(result, scenario)
+    return result
+
+
+def add_model(result: FrequencyResponse, scenario: Scenario) -> None:
+    """The analytic model at the measured lines, and its margins on the same lines."""
+    from . import linear_model
+
+    dt = scenario.stage.dt_s
+    f = result.frequencies_hz
+    p = linear_model.frequency_response(linear_model.plant(scenario.stage), f, dt)
+    c = linear_model.frequency_response(linear_model.controller(scenario.controller), f, dt)
+    loop = c * p
+    result.model = {"P": p, "C": c, "L": loop, "S": 1.0 / (1.0 + loop)}
+    result.model_margins = margins(f, loop, result.model["S"])
 
 
 def estimate_frf(
@@ -235,6 +259,16 @@ def format_frf(result: FrequencyResponse) -> str:
         f"  |S| peak      {m.sensitivity_peak_db:.2f} dB at {m.sensitivity_peak_hz:.1f} Hz "
         f"(modulus margin {m.modulus_margin:.3f})",
         f"  bandwidth     {num(m.bandwidth_hz, 'Hz')} (|T| below -3 dB from there on)",
+        *(
+            [
+                f"  the analytic model (linear part, controller at θ₀) on the same lines: "
+                f"gain margin {num(result.model_margins.gain_margin_db, 'dB')}, phase margin "
+                f"{num(result.model_margins.phase_margin_deg, 'deg')}, |S| peak "
+                f"{result.model_margins.sensitivity_peak_db:.2f} dB"
+            ]
+            if result.model_margins is not None
+            else []
+        ),
         f"  {'line Hz':>9s} {'|P| dB':>8s} {'∠P deg':>7s} {'|L| dB':>7s} {'∠L deg':>7s} "
         f"{'|S| dB':>7s} {'coherence':>9s}",
     ]

@@ -181,8 +181,16 @@ def plot_frf(path: Path, r: FrequencyResponse) -> None:
     f = r.frequencies_hz
     for name, label in (("P", "P (m/N)"), ("C", "C (N/m)"), ("L", "L")):
         h = r.responses[name]
-        gain.semilogx(f, 20 * np.log10(np.abs(h)), ".-", label=label)
-        phase.semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".-", label=label)
+        (line,) = gain.semilogx(f, 20 * np.log10(np.abs(h)), ".-", label=label)
+        phase.semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".-", color=line.get_color())
+        if r.model is not None:  # the analytic model, dashed, in the same colour
+            model = r.model[name]
+            gain.semilogx(f, 20 * np.log10(np.abs(model)), "--", color=line.get_color(), lw=0.8)
+            phase.semilogx(
+                f, np.degrees(np.unwrap(np.angle(model))), "--", color=line.get_color(), lw=0.8
+            )
+    if r.model is not None:
+        gain.plot([], [], "k--", lw=0.8, label="model (linear part, θ₀)")
     gain.set(ylabel="gain (dB)", title="Bode")
     gain.legend()
     phase.set(xlabel="frequency (Hz)", ylabel="phase (deg)")
@@ -194,6 +202,9 @@ def plot_frf(path: Path, r: FrequencyResponse) -> None:
     nyquist.set(xlim=(-3, 3), ylim=(-3, 3), aspect="equal", title="Nyquist of L")
     nyquist.legend(loc="upper right")
     sens.semilogx(f, 20 * np.log10(np.abs(r.responses["S"])), ".-", label="|S|")
+    if r.model is not None:
+        sens.semilogx(f, 20 * np.log10(np.abs(r.model["S"])), "k--", lw=0.8, label="model")
+        sens.legend()
     sens.axhline(r.margins.sensitivity_peak_db, color="r", ls=":", lw=0.8)
     sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)")
     m = r.margins

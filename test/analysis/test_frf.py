@@ -1,6 +1,7 @@
-"""The frequency response measured in the closed loop agrees with the plant's own
-sampled model, written here from the physics (python-control), not by running the
-simulation again: within 0.5 dB and 3° at every line where the coherence is > 0.99."""
+"""The frequency response measured in the closed loop agrees with the loop's analytic
+sampled model (analysis/linear_model.py: python-control, written from the physics and
+the law, not by running the simulation again): within 0.5 dB and 3° at every line
+where the coherence is > 0.99, and the margins within 5 %."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import control  # a test requirement (requirements/dev.txt), and frf's extra
 import numpy as np
 import pytest
 
+from precision_stage_ros.analysis import linear_model
 from precision_stage_ros.analysis.frf import measure_frf
 from precision_stage_ros.errors import LogError
 from precision_stage_ros.evaluate.simulation import simulate
@@ -54,39 +56,14 @@ def measured(tmp_path, stage: dict):
     return measure_frf(path)
 
 
+def scenario_of(stage: dict):
+    return load_scenario(
+        overrides={"stage": {**LINEAR_STAGE, **stage}, "controller": CONTROLLER}
+    ).with_mode(ControlMode.FIXED)
+
+
 def at(system, frequencies_hz: np.ndarray) -> np.ndarray:
-    return np.array([complex(system(np.exp(2j * math.pi * f * DT_S))) for f in frequencies_hz])
-
-
-def rigid_model():
-    """The rigid stage as the reference integrates it: semi-implicit Euler, v first,
-    v' = v + dt (u − b v − k x)/m, then x' = x + dt v'; y_k = x_k (measured before
-    u_k is applied)."""
-    a_v = 1.0 - DT_S * DAMPING / MASS_KG
-    a = [
-        [1.0 - DT_S**2 * STIFFNESS / MASS_KG, DT_S * a_v],
-        [-DT_S * STIFFNESS / MASS_KG, a_v],
-    ]
-    return control.ss(a, [[DT_S**2 / MASS_KG], [DT_S / MASS_KG]], [[1.0, 0.0]], [[0.0]], DT_S)
-
-
-def flexible_model(frequency_hz: float, zeta: float, ratio: float, sensed: str):
-    """Motor and load bodies joined by k_s, c_s (f_r the coupled resonance), the
-    linear part held over each sample (a zero-order hold), y = the sensed body."""
-    m_load = ratio * MASS_KG
-    m_motor = MASS_KG - m_load
-    mu = m_motor * m_load / MASS_KG
-    w = 2.0 * math.pi * frequency_hz
-    k_s, c_s = mu * w**2, 2.0 * zeta * mu * w
-    a = [
-        [0, 1, 0, 0],
-        [-(STIFFNESS + k_s) / m_motor, -(DAMPING + c_s) / m_motor, k_s / m_motor, c_s / m_motor],
-        [0, 0, 0, 1],
-        [k_s / m_load, c_s / m_load, -k_s / m_load, -c_s / m_load],
-    ]
-    c = [[1, 0, 0, 0]] if sensed == "motor" else [[0, 0, 1, 0]]
-    continuous = control.ss(a, [[0], [1 / m_motor], [0], [0]], c, [[0]])
-    return control.c2d(continuous, DT_S, method="zoh")
+    return linear_model.frequency_response(system, frequencies_hz, DT_S)
 
 
 def assert_agrees(result, model):
@@ -102,7 +79,7 @@ def assert_agrees(result, model):
 
 
 def test_the_measured_rigid_plant_is_the_model(tmp_path):
-    assert_agrees(measured(tmp_path, {}), rigid_model())
+    assert_agrees(measured(tmp_path, {}), linear_model.plant(scenario_of({}).stage))
 
 
 @pytest.mark.parametrize("sensed", ["motor", "load"])
@@ -114,7 +91,7 @@ def test_the_measured_flexible_plant_is_the_model(tmp_path, sensed):
         "encoder_location": sensed,
     }
     result = measured(tmp_path, stage)
-    assert_agrees(result, flexible_model(400.0, 0.05, 0.3, sensed))
+    assert_agrees(result, linear_model.plant(scenario_of(stage).stage))
     # The resonance is in the measurement where the physics puts it: collocated,
     # the motor's response dips at the anti-resonance f_r √(1 − r) and peaks at f_r.
     if sensed == "motor":
@@ -126,37 +103,15 @@ def test_the_measured_flexible_plant_is_the_model(tmp_path, sensed):
         assert f[band][np.argmax(gain[band])] == pytest.approx(400, rel=0.2)
 
 
-def controller_model():
-    """The fixed law on a linear loop, from its equations: with q_d = 0 and θ₀ =
-    (m, b, k, 0, …), e = y, ė = v̂, s = v̂ + λy, q̇_r = −λy, q̈_r = −λv̂, so
-    u_c = m(−λv̂) + b(−λy) + k y − k_s(v̂ + λy) = −[(mλ + k_s) V(z) − (k − bλ − k_sλ)] y,
-    with the velocity filter V(z) = (1 − α)(1 − z⁻¹)/dt / (1 − α z⁻¹)."""
-    params = load_scenario(overrides={"controller": CONTROLLER}).controller
-    lam, ks = params.lambda_per_s, params.ks_n_s_per_m
-    alpha = math.exp(-2 * math.pi * params.velocity_filter_cutoff_hz * DT_S)
-    z = control.tf([1, 0], [1], DT_S)
-    velocity = (1 - alpha) * (1 - z**-1) / DT_S / (1 - alpha * z**-1)
-    return (MASS_KG * lam + ks) * velocity - (STIFFNESS - DAMPING * lam - ks * lam)
-
-
-def actuator_model(delay: int, bandwidth_hz: float):
-    """The delay line z⁻ⁿ, then the current loop f_k = β f_(k−1) + (1 − β) u_k."""
-    z = control.tf([1, 0], [1], DT_S)
-    beta = math.exp(-2 * math.pi * bandwidth_hz * DT_S)
-    return z**-delay * (1 - beta) / (1 - beta * z**-1)
-
-
 @pytest.mark.parametrize("case", ["rigid", "flexible", "flexible+actuator"])
 def test_the_measured_loop_and_its_margins_are_the_models(tmp_path, case):
     flexible = case != "rigid"
     stage = {"flexible_mode_frequency_hz": 400.0, "flexible_mode_damping_ratio": 0.05}
     if case == "flexible+actuator":
         stage.update(actuator_delay_samples=1, current_loop_bandwidth_hz=1500.0)
-    result = measured(tmp_path, stage if flexible else {})
-    plant = control.tf(flexible_model(400.0, 0.05, 0.2, "motor") if flexible else rigid_model())
-    if case == "flexible+actuator":
-        plant = plant * actuator_model(1, 1500.0)
-    loop = controller_model() * plant
+    stage = stage if flexible else {}
+    result = measured(tmp_path, stage)
+    loop = linear_model.loop(scenario_of(stage))
     good = result.coherence > 0.99
     ratio = result.responses["L"][good] / at(loop, result.frequencies_hz[good])
     assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) < 0.5
@@ -224,6 +179,13 @@ def test_the_command_prints_the_margins_and_refuses_a_plain_log(tmp_path, capsys
     assert main(["frf", str(path), "--json", "--csv", str(tmp_path / "lines.csv")]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["periods"] == 2 and result["margins"]["phase_margin_deg"] > 0
+    # The analytic model's margins on the same lines, beside the measured ones.
+    assert result["model_margins"]["phase_margin_deg"] == pytest.approx(
+        result["margins"]["phase_margin_deg"], rel=0.05
+    )
+    assert main(["frf", str(path), "--plot", str(tmp_path / "frf.png")]) == 0
+    assert (tmp_path / "frf.png").stat().st_size > 10_000
+    capsys.readouterr()
     assert len(result["lines"]) == len((tmp_path / "lines.csv").read_text().splitlines()) - 1
     plain = load_scenario(overrides={"stage": {"duration_s": 0.1}})
     write_simulation_log(
@@ -234,3 +196,24 @@ def test_the_command_prints_the_margins_and_refuses_a_plain_log(tmp_path, capsys
     assert main(["frf", str(tmp_path / "plain.mcap")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "has no excitation" in err
+
+
+def test_the_analytic_model_from_first_principles():
+    # At rest the stage is its spring: P(1) = 1/k (and the controller's DC term).
+    rigid = scenario_of({})
+    assert complex(linear_model.plant(rigid.stage)(1.0)) == pytest.approx(1 / STIFFNESS)
+    # Without damping and stiffness, the flexible model's poles are a double one at
+    # z = 1 (the free body) and e^((−ζω ± jω√(1−ζ²)) dt) (the mode at f_r).
+    free = scenario_of(
+        {
+            "damping_n_s_per_m": 0.0,
+            "stiffness_n_per_m": 0.0,
+            "flexible_mode_frequency_hz": 300.0,
+            "flexible_mode_damping_ratio": 0.1,
+        }
+    ).stage
+    poles = np.sort_complex(control.poles(linear_model.flexible_plant(free)))
+    w = 2 * math.pi * 300.0
+    mode = np.exp((-0.1 * w + 1j * w * math.sqrt(1 - 0.01)) * DT_S)
+    assert np.min(np.abs(poles - mode)) < 1e-9 and np.min(np.abs(poles - mode.conjugate())) < 1e-9
+    assert np.sum(np.abs(poles - 1.0) < 1e-6) == 2
