@@ -10,6 +10,7 @@ from ..errors import OutputError
 from .frf import FrequencyResponse
 from .report import Analysis, intervention_lines
 from .signals import spans
+from .verify import Case
 
 
 def plot_analysis(path: Path, a: Analysis) -> None:
@@ -182,13 +183,11 @@ def plot_frf(path: Path, r: FrequencyResponse) -> None:
     for name, label in (("P", "P (m/N)"), ("C", "C (N/m)"), ("L", "L")):
         h = r.responses[name]
         (line,) = gain.semilogx(f, 20 * np.log10(np.abs(h)), ".-", label=label)
-        phase.semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".-", color=line.get_color())
+        phase.semilogx(f, np.degrees(np.angle(h)), ".-", color=line.get_color())
         if r.model is not None:  # the analytic model, dashed, in the same colour
             model = r.model[name]
             gain.semilogx(f, 20 * np.log10(np.abs(model)), "--", color=line.get_color(), lw=0.8)
-            phase.semilogx(
-                f, np.degrees(np.unwrap(np.angle(model))), "--", color=line.get_color(), lw=0.8
-            )
+            phase.semilogx(f, np.degrees(np.angle(model)), "--", color=line.get_color(), lw=0.8)
     if r.model is not None:
         gain.plot([], [], "k--", lw=0.8, label="model (linear part, θ₀)")
     gain.set(ylabel="gain (dB)", title="Bode")
@@ -212,5 +211,29 @@ def plot_frf(path: Path, r: FrequencyResponse) -> None:
         f"{r.path.name}: GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg at "
         f"{m.crossover_hz:.1f} Hz, |S|max {m.sensitivity_peak_db:.2f} dB"
     )
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_verify(path: Path, cases: Sequence[Case]) -> None:
+    """|L|, ∠L and |S| of every case of ``verify``, on one figure."""
+    import numpy as np
+
+    plt = _pyplot()
+    fig, (gain, phase, sens) = plt.subplots(3, 1, figsize=(10, 10), sharex=True)
+    for case in cases:
+        r = case.response
+        f, loop = r.frequencies_hz, r.responses["L"]
+        m = r.margins
+        label = f"{case.name}: PM {m.phase_margin_deg:.1f} deg, GM {m.gain_margin_db:.1f} dB"
+        gain.semilogx(f, 20 * np.log10(np.abs(loop)), ".-", label=label)
+        phase.semilogx(f, np.degrees(np.angle(loop)), ".-")
+        sens.semilogx(f, 20 * np.log10(np.abs(r.responses["S"])), ".-")
+    gain.axhline(0.0, color="k", lw=0.6)
+    phase.axhline(-180.0, color="k", lw=0.6)
+    gain.set(ylabel="|L| (dB)", title="the loop with adaptation frozen and live")
+    gain.legend(fontsize=8)
+    phase.set(ylabel="∠L (deg)")
+    sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)")
     fig.tight_layout()
     _save(fig, path)

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,35 @@ class Limits:
     min_gain_margin_db: float = 6.0
     min_phase_margin_deg: float = 30.0
     max_sensitivity_peak_db: float = 6.0
+
+
+def read_limits(path: Path, given: Limits) -> Limits:
+    """An acceptance file (YAML: any of Limits' fields) over ``given``; a name it does
+    not know, or a value that is not a finite number, is a ConfigError naming it."""
+    import yaml
+
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"acceptance file {str(path)!r}: {exc}") from None
+    if not isinstance(document, dict):
+        raise ConfigError(f"acceptance file {str(path)!r} is not a mapping of limits")
+    known = {f.name for f in fields(Limits)}
+    values: dict[str, float] = {}
+    for name, value in document.items():
+        if name not in known:
+            raise ConfigError(
+                f"acceptance file {str(path)!r}: unknown limit {name!r} (one of "
+                f"{', '.join(sorted(known))})"
+            )
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise ConfigError(f"acceptance file {str(path)!r}: {name}: {value!r} is not a number")
+        values[name] = float(value)
+    return replace(given, **values)
 
 
 @dataclass

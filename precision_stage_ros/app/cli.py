@@ -438,7 +438,8 @@ def cmd_frf(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    from ..analysis.verify import Limits, format_verify, verify
+    from ..analysis.render import plot_verify
+    from ..analysis.verify import Limits, format_verify, read_limits, verify
 
     need_python_control("verify")
     scenario = load_scenario(Path(args.params_file) if args.params_file else None)
@@ -447,11 +448,14 @@ def cmd_verify(args: argparse.Namespace) -> int:
         from ..analysis.report import analyze
 
         estimates = list(analyze(args.estimates_from).estimates.values())
+    check_plot_destination(args.plot)
     limits = Limits(
         min_gain_margin_db=args.min_gain_margin_db,
         min_phase_margin_deg=args.min_phase_margin_deg,
         max_sensitivity_peak_db=args.max_sensitivity_peak_db,
     )
+    if args.limits:
+        limits = read_limits(Path(args.limits), limits)
     cases = verify(
         scenario,
         estimates=estimates,
@@ -464,6 +468,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
         print_json({"limits": vars(limits), "cases": [case.as_dict() for case in cases]})
     else:
         print(format_verify(cases, limits))
+    if args.plot:
+        plot_or_say_why(lambda: plot_verify(Path(args.plot), cases))
     failed = [case.name for case in cases if case.failures]
     if failed and not args.json:
         print(f"below the limits: {', '.join(failed)}", file=sys.stderr)
@@ -812,7 +818,14 @@ def build_parser() -> argparse.ArgumentParser:
     ver.add_argument("--min-gain-margin-db", type=float, default=6.0, metavar="DB")
     ver.add_argument("--min-phase-margin-deg", type=float, default=30.0, metavar="DEG")
     ver.add_argument("--max-sensitivity-peak-db", type=float, default=6.0, metavar="DB")
+    ver.add_argument(
+        "--limits",
+        metavar="F.yaml",
+        help="an acceptance file: min_gain_margin_db, min_phase_margin_deg, "
+        "max_sensitivity_peak_db (over the options above)",
+    )
     ver.add_argument("--json", action="store_true")
+    ver.add_argument("--plot", metavar="F.png", help="|L|, ∠L and |S| of every case")
     add_settling_time(ver, "RMS/peak")
     ver.set_defaults(func=cmd_verify)
 

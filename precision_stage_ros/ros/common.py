@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import faulthandler
 import os
+import re
 import signal
 import sys
 import threading
@@ -588,29 +589,99 @@ def run_node(
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return 2
     app: App | None = None
+    code = 1  # an exception none of the below names: a failed run
     try:
         app = make(options.allow_unknown_parameters)
         body(app)
-        return 0
+        code = 0
     except (ConfigError, LogError) as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 2
+        code = 2
     except PrecisionStageError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
-        return 1
+        code = 1
     except RCLError as exc:
         # No signal shuts the context down under us (StopSignals), so this is the
         # middleware failing: one line that says so, not a traceback.
         print(f"error: ROS middleware: {_rcl_reason(exc)}", file=sys.stderr, flush=True)
-        return 1
+        code = 1
     finally:
         if app is not None:
             app.close()
-        shutdown(app.node if app is not None else None)
+        shutdown(app.node if app is not None else None, exit_code=code)
+    return code
 
 
-def shutdown(node: Node | None) -> None:
-    """Destroy the node, its entities first, and then shut the context down."""
-    if node is not None:
-        node.destroy_node()
-    try_shutdown()
+# How long destroying a node may take before the node leaves without it.
+SHUTDOWN_GRACE_S = float(os.environ.get("PRECISION_STAGE_SHUTDOWN_GRACE_S", "20"))
+
+
+def shutdown(node: Node | None, *, exit_code: int = 0) -> None:
+    """Destroy the node, its entities first, and then shut the context down.
+
+    Fast DDS 2.14 can deadlock here: seen on fresh-clone CI, a controller that had
+    finished its run spun for minutes in ``DomainParticipant::set_listener`` (called by
+    the participant's deletion) while Fast DDS's UDP thread, in the participant
+    listener's ``onWriterDiscovery`` for a peer that was leaving at the same moment,
+    waited on a lock the deletion held. So a watchdog gives the deletion
+    SHUTDOWN_GRACE_S; past it the node says so, removes the shared-memory files only
+    it holds, and leaves with the exit code its run earned.
+    """
+    watchdog = threading.Timer(SHUTDOWN_GRACE_S, _leave_stuck_shutdown, args=(exit_code,))
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        if node is not None:
+            node.destroy_node()
+        try_shutdown()
+    finally:
+        watchdog.cancel()
+
+
+def _leave_stuck_shutdown(exit_code: int) -> None:
+    removed = _remove_own_shm_files()
+    print(
+        f"warning: the middleware did not finish destroying this node within "
+        f"{SHUTDOWN_GRACE_S:g} s (a Fast DDS deadlock when a peer leaves at the same "
+        f"moment); leaving without it, {removed} shared-memory file(s) of ours removed",
+        file=sys.stderr,
+        flush=True,
+    )
+    os._exit(exit_code)
+
+
+def _shm_names(pid: str) -> set[str]:
+    """The /dev/shm files process ``pid`` maps or holds open."""
+    names: set[str] = set()
+    with (
+        contextlib.suppress(OSError),
+        open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as maps,
+    ):
+        for line in maps:
+            at = line.find("/dev/shm/")
+            if at >= 0:
+                names.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0].strip())
+    with contextlib.suppress(OSError):
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            with contextlib.suppress(OSError):
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                if target.startswith("/dev/shm/"):
+                    names.add(target[len("/dev/shm/") :])
+    return names
+
+
+def _remove_own_shm_files() -> int:
+    """Unlink the Fast DDS files this process uses and no other process does (a
+    participant that is not deleted cannot remove them itself)."""
+    own = {n for n in _shm_names("self") if "fastrtps" in n}
+    for pid in os.listdir("/proc"):
+        if pid.isdigit() and int(pid) != os.getpid():
+            own -= _shm_names(pid)
+    # A port's named semaphore is mapped only while in use: it goes with its port.
+    own |= {f"sem.{name}_mutex" for name in own if re.fullmatch(r"fastrtps_port\d+", name)}
+    removed = 0
+    for name in own:
+        with contextlib.suppress(OSError):
+            os.unlink(f"/dev/shm/{name}")
+            removed += 1
+    return removed

@@ -64,3 +64,32 @@ def test_bad_input_is_refused():
         verify(linear_scenario(), reduced_gain_scale=1.5)
     with pytest.raises(ConfigError, match="the scenario has none"):
         verify(load_scenario())
+
+
+def test_an_acceptance_file_sets_the_limits_and_a_bad_one_is_named(tmp_path):
+    from pathlib import Path
+
+    from precision_stage_ros.analysis.verify import read_limits
+
+    good = tmp_path / "limits.yaml"
+    good.write_text("min_phase_margin_deg: 80\nmax_sensitivity_peak_db: 3.5\n")
+    limits = read_limits(good, Limits())
+    assert limits == Limits(min_phase_margin_deg=80.0, max_sensitivity_peak_db=3.5)
+    for text, needle in (
+        ("max_gain: 3\n", "unknown limit 'max_gain'"),
+        ("min_gain_margin_db: fast\n", "'fast' is not a number"),
+        ("- 6\n", "is not a mapping"),
+    ):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=needle):
+            read_limits(bad, Limits())
+    with pytest.raises(ConfigError, match="acceptance file"):
+        read_limits(Path(tmp_path / "missing.yaml"), Limits())
+
+
+def test_the_plot_has_every_case(tmp_path):
+    from precision_stage_ros.analysis.render import plot_verify  # matplotlib: a test need
+
+    plot_verify(tmp_path / "verify.png", verify(linear_scenario()))
+    assert (tmp_path / "verify.png").stat().st_size > 10_000

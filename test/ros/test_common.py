@@ -139,3 +139,38 @@ def test_a_cpu_affinity_that_cannot_be_is_one_error_line(nodes, cpus, needle):
     err = proc.stderr.read().decode()
     errors = [line for line in err.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and needle in errors[0], err
+
+
+STUCK = textwrap.dedent(
+    """
+    import time
+    from rclpy.node import Node
+    from precision_stage_ros.ros import common
+
+    class App:
+        def __init__(self, allow):
+            self.node = Node("stuck_probe")
+            # The Fast DDS deadlock, stood in for: the node's destruction never returns.
+            self.node.destroy_node = lambda: time.sleep(600)
+
+        def close(self):
+            pass
+
+    raise SystemExit(common.run_node([], "probe", App, lambda app: None))
+    """
+)
+
+
+def test_a_node_whose_destruction_hangs_leaves_with_its_exit_code(nodes):
+    done = subprocess.run(
+        [sys.executable, "-c", STUCK],
+        env={**nodes.env, "PRECISION_STAGE_SHUTDOWN_GRACE_S": "2"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    # The run itself succeeded: 0, after the grace (not the 600 s the destruction
+    # would take: the timeout above), with the reason on stderr.
+    assert done.returncode == 0, done.stderr
+    assert "did not finish destroying this node within 2 s" in done.stderr
+    # It removed the shared-memory files only it held: the teardown finds none left.
