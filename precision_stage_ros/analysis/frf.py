@@ -30,12 +30,15 @@ import numpy as np
 from ..errors import ConfigError, LogError
 from ..io.mcap_log import LoggedRun
 from ..io.topics import COMMAND, ENCODER, STATUS, sample_index
-from ..model.excitation import excitation_bins
+from ..model.excitation import excitation_bins, reference_fundamental_bin
 from ..params.config import Scenario
 from ..params.values import ControllerParams
 from .logs import logged_scenario, open_run
 
 RESPONSES = ("S", "PS", "P", "C", "L")
+# A line whose neighbouring free bins carry more than 1 % of its power (−20 dB) is
+# measured with an error of up to ±10 % in |·| from what lies there.
+DISTORTION_LIMIT_DB = -20.0
 
 
 @dataclass
@@ -65,6 +68,11 @@ class FrequencyResponse:
     """The uncertainty of each, as an absolute value per line."""
     coherence: np.ndarray
     """Of y with d, per line."""
+    distortion_db: np.ndarray
+    """Per line: the power of y at the bins around it that are not excited (and not the
+    reference's harmonics), against the line's own, in dB; nan where no such bin is
+    near. Noise, and nonlinear distortion that repeats with the periods (which the
+    coherence cannot show), both land there."""
     periods: int
     transient_periods: int
     margins: Margins
@@ -89,6 +97,7 @@ class FrequencyResponse:
                 {
                     "frequency_hz": float(f),
                     "coherence": float(self.coherence[i]),
+                    "distortion_db": finite(float(self.distortion_db[i])),
                     **{
                         f"{name}_{part}": value
                         for name in RESPONSES
@@ -174,6 +183,8 @@ def estimate_frf(
         name: np.abs(values - values.mean(0)).std(0, ddof=1) / math.sqrt(periods)
         for name, values in per_period.items()
     }
+    spectrum_y = np.fft.rfft(np.asarray(y)[steady].reshape(periods, n), axis=1).mean(0)
+    distortion = distortion_db(spectrum_y, bins, reference_fundamental_bin(ctrl))
     cross = np.abs((Y * D.conj()).sum(0)) ** 2
     coherence = cross / ((np.abs(Y) ** 2).sum(0) * (np.abs(D) ** 2).sum(0))
     frequencies = bins * ctrl.excitation_grid_hz
@@ -183,10 +194,31 @@ def estimate_frf(
         responses=responses,
         spread=spread,
         coherence=coherence,
+        distortion_db=distortion,
         periods=periods,
         transient_periods=transient_periods,
         margins=margins(frequencies, responses["L"], responses["S"]),
     )
+
+
+def distortion_db(spectrum: np.ndarray, bins: np.ndarray, fundamental: int) -> np.ndarray:
+    """For each excited bin, mean |Y|² over the free bins within ±max(3, 10 %) of it
+    (neither excited, nor DC, nor a multiple of the reference's fundamental) over |Y|²
+    at the bin, in dB."""
+    free = np.ones(len(spectrum), dtype=bool)
+    free[0] = False
+    free[bins] = False
+    if fundamental:
+        free[np.arange(len(spectrum)) % fundamental == 0] = False
+    power = np.abs(spectrum) ** 2
+    out = np.full(len(bins), np.nan)
+    for i, b in enumerate(bins):
+        width = max(3, int(0.1 * b))
+        lo, hi = max(1, b - width), min(len(spectrum), b + width + 1)
+        near = power[lo:hi][free[lo:hi]]
+        if near.size and power[b] > 0:
+            out[i] = 10.0 * math.log10(max(float(near.mean()), 1e-300) / float(power[b]))
+    return out
 
 
 def _signals(run: LoggedRun, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -270,14 +302,23 @@ def format_frf(result: FrequencyResponse) -> str:
             else []
         ),
         f"  {'line Hz':>9s} {'|P| dB':>8s} {'∠P deg':>7s} {'|L| dB':>7s} {'∠L deg':>7s} "
-        f"{'|S| dB':>7s} {'coherence':>9s}",
+        f"{'|S| dB':>7s} {'coherence':>9s} {'dist dB':>8s}",
     ]
     for i, f in enumerate(result.frequencies_hz):
         p, loop, s = (result.responses[name][i] for name in ("P", "L", "S"))
         lines.append(
             f"  {f:9.1f} {20 * math.log10(abs(p)):8.2f} {math.degrees(np.angle(p)):7.1f} "
             f"{20 * math.log10(abs(loop)):7.2f} {math.degrees(np.angle(loop)):7.1f} "
-            f"{20 * math.log10(abs(s)):7.2f} {result.coherence[i]:9.5f}"
+            f"{20 * math.log10(abs(s)):7.2f} {result.coherence[i]:9.5f} "
+            f"{result.distortion_db[i]:8.1f}"
+        )
+    distorted = result.distortion_db > DISTORTION_LIMIT_DB
+    if distorted.any():
+        at = result.frequencies_hz[distorted]
+        lines.append(
+            f"  note: noise or nonlinear distortion within {-DISTORTION_LIMIT_DB:g} dB of the "
+            f"excitation at {int(distorted.sum())} lines ({at[0]:g}-{at[-1]:g} Hz): there "
+            "the estimate is a best linear approximation, not the loop's response"
         )
     if np.min(result.coherence) < 0.9:
         low = result.frequencies_hz[result.coherence < 0.9]

@@ -26,7 +26,7 @@ from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.config import Scenario
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams, as_values, controller_params_from_values
-from .frf import FrequencyResponse, estimate_frf
+from .frf import DISTORTION_LIMIT_DB, FrequencyResponse, estimate_frf
 
 # A linear estimate is trusted where y is coherent with d and the periods agree.
 MIN_COHERENCE = 0.95
@@ -79,6 +79,8 @@ class Case:
     coherence_at_crossover: float
     spread_at_crossover: float
     """The spread of L over the periods at the line nearest the crossover, relative to |L|."""
+    distortion_at_crossover_db: float
+    """frf's distortion at the nearest line to the crossover that has free bins near it."""
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -86,6 +88,7 @@ class Case:
         return (
             self.coherence_at_crossover >= MIN_COHERENCE
             and self.spread_at_crossover <= MAX_RELATIVE_SPREAD
+            and not self.distortion_at_crossover_db > DISTORTION_LIMIT_DB
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -100,6 +103,7 @@ class Case:
             "max_force_n": finite(self.max_force_n),
             "coherence_at_crossover": finite(self.coherence_at_crossover),
             "relative_spread_at_crossover": finite(self.spread_at_crossover),
+            "distortion_at_crossover_db": finite(self.distortion_at_crossover_db),
             "linear_estimate_trusted": self.linear,
             "failures": self.failures,
         }
@@ -184,6 +188,8 @@ def _case(
     f = response.frequencies_hz
     at = int(np.argmin(np.abs(f - m.crossover_hz))) if math.isfinite(m.crossover_hz) else 0
     loop = response.responses["L"]
+    measured = np.nonzero(np.isfinite(response.distortion_db))[0]
+    near = measured[np.argmin(np.abs(measured - at))] if measured.size else None
     case = Case(
         name=name,
         response=response,
@@ -192,6 +198,9 @@ def _case(
         max_force_n=metrics.max_force_n,
         coherence_at_crossover=float(response.coherence[at]),
         spread_at_crossover=float(response.spread["L"][at] / abs(loop[at])),
+        distortion_at_crossover_db=math.nan
+        if near is None
+        else float(response.distortion_db[near]),
     )
     if m.gain_margin_db < limits.min_gain_margin_db:
         case.failures.append(
@@ -223,9 +232,10 @@ def format_verify(cases: Sequence[Case], limits: Limits) -> str:
         verdict = "FAIL: " + "; ".join(c.failures) if c.failures else "ok"
         if not c.linear:
             verdict += (
-                f" (the loop changes within the run: coherence {c.coherence_at_crossover:.3f}, "
-                f"spread {100 * c.spread_at_crossover:.0f} % at the crossover; a linear "
-                "estimate is not to be trusted)"
+                f" (not a linear estimate at the crossover: coherence "
+                f"{c.coherence_at_crossover:.3f}, spread {100 * c.spread_at_crossover:.0f} % "
+                f"between periods, distortion {c.distortion_at_crossover_db:.0f} dB: the loop "
+                "changes within the run or is not linear there; read its margins with care)"
             )
         lines.append(
             f"{c.name:24s} {num(m.gain_margin_db, '6.1f')} {num(m.gain_crossover_hz, '7.1f')} "

@@ -217,3 +217,24 @@ def test_the_analytic_model_from_first_principles():
     mode = np.exp((-0.1 * w + 1j * w * math.sqrt(1 - 0.01)) * DT_S)
     assert np.min(np.abs(poles - mode)) < 1e-9 and np.min(np.abs(poles - mode.conjugate())) < 1e-9
     assert np.sum(np.abs(poles - 1.0) < 1e-6) == 2
+
+
+def test_distortion_is_nil_on_a_linear_loop_and_named_on_a_frictional_one(tmp_path):
+    from pathlib import Path
+
+    from precision_stage_ros.analysis.frf import format_frf
+
+    linear = measured(tmp_path, {})
+    measured_lines = np.isfinite(linear.distortion_db)
+    assert measured_lines.sum() >= 10 and np.max(linear.distortion_db[measured_lines]) < -60
+    # The example: friction and a periodic reference. Its distortion repeats with the
+    # periods, so the coherence stays at 1, but the bins between the lines show it.
+    example = Path(__file__).resolve().parents[2] / "config" / "flexible_stage.yaml"
+    scenario = load_scenario(example).with_mode(ControlMode.FIXED)
+    path = tmp_path / "example.mcap"
+    trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
+    write_simulation_log(path, scenario, trace)
+    result = measure_frf(path)
+    assert np.min(result.coherence) > 0.99
+    assert np.nanmax(result.distortion_db) > -20
+    assert "noise or nonlinear distortion within 20 dB" in format_frf(result)
