@@ -355,16 +355,21 @@ class LoggerNode:
         # Whatever already arrived goes into the file too.
         self._drain_all()
         if self.waiter.interrupted:
-            self._collect_last_batches()
+            self._collect_in_flight()
         self._conclude(lost)
 
-    def _collect_last_batches(self) -> None:
-        """On a stop, the stage and the controller send the batches they have not
-        filled (io/batch.py), and wait up to STOP_FLUSH_S for us to have them: stay
-        while they are on the graph, that long and no longer, to record them."""
+    def _collect_in_flight(self) -> None:
+        """On a stop, the stage and the controller may still be sending: the messages
+        of the sample the signal came in (seen: the state the stage published as the
+        signal came reached us after our last drain), and the batches they had not
+        filled (io/batch.py; they wait up to STOP_FLUSH_S for us to have them). Stay
+        while they are on the graph, that long and no longer, and record it all."""
         deadline = time.monotonic() + STOP_FLUSH_S
+        topics = [sub.topic_name for sub in self.batch_subs] + [
+            self.by_topic[topic].topic_name for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
+        ]
         while time.monotonic() < deadline and any(
-            self.node.count_publishers(sub.topic_name) for sub in self.batch_subs
+            self.node.count_publishers(topic) for topic in topics
         ):
             time.sleep(BATCH_PAUSE_S)
             self._drain_all()
