@@ -8,9 +8,9 @@ import signal
 import subprocess
 import time
 
-from precision_stage_ros.app import shm
 from precision_stage_ros.app.pipeline import DomainLease, loopback_env, node_command
 from precision_stage_ros.params.config import default_params_file
+from precision_stage_ros.ros import shm
 
 SHM = shm.SHM
 

@@ -25,7 +25,7 @@ from ..errors import ConfigError, LogError, OutputError, PipelineError
 from ..io.mcap_log import LoggedRun, read_log
 from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.modes import ControlMode
-from . import shm
+from ..ros import shm
 
 NODE_MODULES = {
     "stage": "precision_stage_ros.ros.stage_node",

@@ -15,7 +15,6 @@ import argparse
 import contextlib
 import faulthandler
 import os
-import re
 import signal
 import sys
 import threading
@@ -42,6 +41,7 @@ from ..io.batch import Batcher
 from ..io.topics import DATA_DEPTH, PARAMETERS_TOPIC
 from ..params.config import read_params_document
 from ..params.values import disagreements
+from . import shm
 
 RCLError = _rclpy.RCLError
 
@@ -639,7 +639,11 @@ def shutdown(node: Node | None, *, exit_code: int = 0) -> None:
 
 
 def _leave_stuck_shutdown(exit_code: int) -> None:
-    removed = _remove_own_shm_files()
+    removed = 0
+    for name in shm.held_only_by_this_process():
+        with contextlib.suppress(OSError):
+            (shm.SHM / name).unlink()
+            removed += 1
     print(
         f"warning: the middleware did not finish destroying this node within "
         f"{SHUTDOWN_GRACE_S:g} s (a Fast DDS deadlock when a peer leaves at the same "
@@ -648,40 +652,3 @@ def _leave_stuck_shutdown(exit_code: int) -> None:
         flush=True,
     )
     os._exit(exit_code)
-
-
-def _shm_names(pid: str) -> set[str]:
-    """The /dev/shm files process ``pid`` maps or holds open."""
-    names: set[str] = set()
-    with (
-        contextlib.suppress(OSError),
-        open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as maps,
-    ):
-        for line in maps:
-            at = line.find("/dev/shm/")
-            if at >= 0:
-                names.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0].strip())
-    with contextlib.suppress(OSError):
-        for fd in os.listdir(f"/proc/{pid}/fd"):
-            with contextlib.suppress(OSError):
-                target = os.readlink(f"/proc/{pid}/fd/{fd}")
-                if target.startswith("/dev/shm/"):
-                    names.add(target[len("/dev/shm/") :])
-    return names
-
-
-def _remove_own_shm_files() -> int:
-    """Unlink the Fast DDS files this process uses and no other process does (a
-    participant that is not deleted cannot remove them itself)."""
-    own = {n for n in _shm_names("self") if "fastrtps" in n}
-    for pid in os.listdir("/proc"):
-        if pid.isdigit() and int(pid) != os.getpid():
-            own -= _shm_names(pid)
-    # A port's named semaphore is mapped only while in use: it goes with its port.
-    own |= {f"sem.{name}_mutex" for name in own if re.fullmatch(r"fastrtps_port\d+", name)}
-    removed = 0
-    for name in own:
-        with contextlib.suppress(OSError):
-            os.unlink(f"/dev/shm/{name}")
-            removed += 1
-    return removed

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from precision_stage_ros.app import shm
+from precision_stage_ros.ros import shm
 
 pytestmark = pytest.mark.skipif(not shm.SHM.is_dir(), reason="no /dev/shm on this system")
 

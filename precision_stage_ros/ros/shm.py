@@ -9,6 +9,8 @@ else's): a live participant keeps its segments and its port files mapped.
 
 from __future__ import annotations
 
+import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -33,15 +35,55 @@ def per_process(name: str) -> Iterator[tuple[int, str]]:
                 continue
 
 
+def _in_maps(maps: str) -> set[str]:
+    """The shared-memory files a /proc/PID/maps text names."""
+    out = set()
+    for line in maps.splitlines():
+        at = line.find("/dev/shm/")
+        if at >= 0:
+            out.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0])
+    return out
+
+
 def mapped_files() -> set[str]:
     """Shared-memory files some live process has mapped now (from /proc/*/maps)."""
     out = set()
     for _pid, maps in per_process("maps"):
-        for line in maps.splitlines():
-            at = line.find("/dev/shm/")
-            if at >= 0:
-                out.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0])
+        out |= _in_maps(maps)
     return out
+
+
+def used_by(pid: int | str) -> set[str]:
+    """The shared-memory files process ``pid`` (or "self") maps or holds open now
+    (the lock files of Fast DDS's ports are held open, not mapped)."""
+    proc = Path("/proc") / str(pid)
+    try:
+        out = _in_maps((proc / "maps").read_text())
+    except OSError:
+        return set()
+    try:
+        fds = list((proc / "fd").iterdir())
+    except OSError:
+        return out
+    for fd in fds:
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("/dev/shm/"):
+            out.add(target[len("/dev/shm/") :])
+    return out
+
+
+def held_only_by_this_process() -> set[str]:
+    """Fast DDS files this process uses and no other live process does, with the
+    named semaphores of such ports (mapped only while in use, they go with their port):
+    what a participant that cannot be deleted leaves for nobody else."""
+    own = {name for name in used_by("self") if name.startswith(_PREFIXES)}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            own -= used_by(entry.name)
+    return own | {f"sem.{name}_mutex" for name in own if re.fullmatch(r"fastrtps_port\d+", name)}
 
 
 def may_be_in_domain(name: str, domain_id: int) -> bool:
