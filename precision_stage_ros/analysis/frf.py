@@ -41,6 +41,11 @@ RESPONSES = ("S", "PS", "P", "C", "L")
 DISTORTION_LIMIT_DB = -20.0
 
 
+def finite(x: float) -> float | None:
+    """A figure for JSON and CSV: None where it was not measured (nan) or is unbounded."""
+    return float(x) if math.isfinite(x) else None
+
+
 @dataclass
 class Margins:
     gain_margin_db: float
@@ -82,9 +87,6 @@ class FrequencyResponse:
     model_margins: Margins | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        def finite(x: float) -> float | None:
-            return float(x) if math.isfinite(x) else None
-
         return {
             "log": str(self.path),
             "periods": self.periods,

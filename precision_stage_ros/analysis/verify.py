@@ -26,7 +26,7 @@ from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.config import Scenario
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams, as_values, controller_params_from_values
-from .frf import DISTORTION_LIMIT_DB, FrequencyResponse, estimate_frf
+from .frf import DISTORTION_LIMIT_DB, FrequencyResponse, estimate_frf, finite
 
 # A linear estimate is trusted where y is coherent with d and the periods agree.
 MIN_COHERENCE = 0.95
@@ -92,9 +92,6 @@ class Case:
         )
 
     def as_dict(self) -> dict[str, Any]:
-        def finite(x: float) -> float | None:
-            return float(x) if math.isfinite(x) else None
-
         return {
             "case": self.name,
             "margins": {k: finite(v) for k, v in vars(self.response.margins).items()},
