@@ -30,6 +30,7 @@ setup(
         "mcap": ["mcap>=1.1", "mcap-ros2-support>=0.5"],
         "plot": ["matplotlib>=3.6"],
         "frf": ["control>=0.10"],
+        "batch": ["numba>=0.59"],
         "test": ["pytest>=7", "hypothesis>=6", "rosbags>=0.10", "mypy>=1.5"],
     },
     zip_safe=True,

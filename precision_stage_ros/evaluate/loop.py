@@ -16,7 +16,8 @@ loop gives up (:class:`NeedsSupervision`) and ``simulate`` runs the objects.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from ..model import codegen
@@ -46,11 +47,34 @@ class NeedsSupervision(Exception):
     """A sample needs the safety supervisor; run the general loop instead."""
 
 
-def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[..., Any]:
-    """``run(time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est)``:
-    fills the per-sample columns (and ``est``, a list, when not None) and returns the
-    final θ̂. The blocks of :mod:`..model.equations`, in the lock-step order; only
-    the lines between them (state, recording, the supervisor's bail-outs) are here."""
+@dataclass(frozen=True)
+class ClosedLoopText:
+    """The closed loop of one scenario's structure as lines of Python, before they
+    are made a function: :func:`compile_closed_loop` makes them ``simulate``'s loop,
+    :mod:`.batch` a loop over many scenarios."""
+
+    sizes: dict[str, int]
+    constants: dict[str, object]
+    """Every symbol the lines read, by name, with this scenario's value."""
+    start: list[str]
+    """The state at t = 0 (θ̂, plant, filter), unindented."""
+    sample: list[str]
+    """Sample k, unindented, in the lock-step order."""
+    theta: str
+    """The estimates' names, ``th_0, th_1, …``."""
+
+
+def closed_loop_text(
+    stage: StageParams,
+    ctrl: ControllerParams,
+    *,
+    bail: Sequence[str],
+    record: Sequence[str],
+) -> ClosedLoopText:
+    """The blocks of :mod:`..model.equations` in the lock-step order; only the lines
+    between them (state, the supervisor's bail-outs, the caller's ``bail`` statements
+    and the recording of sample k, ``record``, over the symbols ``t x v qm qd e u ur s
+    vhat saturated adapt d``) are here."""
     encoder = encoder_arguments(stage)
     sizes = {**plant_sizes(stage), **controller_sizes(ctrl), **encoder_sizes(encoder)}
     constants: dict[str, object] = {
@@ -58,7 +82,6 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         **plant_constants(stage),
         **encoder_constants(**encoder),
         "isfinite": math.isfinite,
-        "NeedsSupervision": NeedsSupervision,
         "samples": stage.samples,
         "dt": stage.dt_s,
         "max_jump": ctrl.max_position_jump_m,
@@ -69,57 +92,71 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         constants[f"th0_{i}"] = value
     each = codegen.statements
     theta = "List⟨i in estimates: th_{i}⟩"
-    excited = sizes["excited"]
+    start = [
+        f"{theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
+        "x = x0; v = v0; vhat = 0.0; previous_qm = 0.0; last_u = 0.0; scale = 1.0",
+        *each([PLANT_STATE], sizes),
+    ]
+    bailing = codegen.indent(list(bail), 1)
+    sample = ["t = k * dt"]
+    # The encoder sees the body the scenario says (and the recorded state is its).
+    sensed = sensed_body(stage)
+    sample += codegen.renamed(each([ENCODER_NOISE, ENCODER], sizes), sensed)
+    sample += [  # the supervisor's checks: only plausible samples stay on this path
+        "if not isfinite(qm) or (k > 0 and not abs(qm - previous_qm) <= max_jump):",
+        *bailing,
+        "tc = k * cdt",
+    ]
+    sample += each([REFERENCE], sizes)
+    sample += [
+        "if k == 0:",  # the filter is primed by its first sample
+        "    previous_qm = qm",
+    ]
+    sample += each([VELOCITY_FILTER], sizes)
+    sample.append("previous_qm = qm")
+    sample += each([ERRORS, REGRESSOR, LAW], sizes)
+    sample += [
+        "if not isfinite(u):",
+        *bailing,
+        "last_u = u",
+        "if adapt:",
+    ]
+    sample += codegen.indent(each([UPDATE], sizes), 1)
+    sample += each([EXCITATION], sizes)
+    sample += codegen.renamed(list(record), sensed)  # sample k, as the caller records it
+    sample += each(plant_blocks(stage), sizes)
+    expand = codegen.expand
+    return ClosedLoopText(
+        sizes=sizes,
+        constants=constants,
+        start=[expand(line, sizes) for line in start],
+        sample=[expand(line, sizes) for line in sample],
+        theta=expand(theta, sizes),
+    )
+
+
+def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[..., Any]:
+    """``run(time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est)``:
+    fills the per-sample columns (and ``est``, a list, when not None) and returns the
+    final θ̂ (see :func:`closed_loop_text`)."""
+    excited = ctrl.excitation != "none"
+    record = [
+        "time_c[k] = t; x_c[k] = x; v_c[k] = v; meas_c[k] = qm; ref_c[k] = qd",
+        "e_c[k] = e; u_c[k] = u; uraw_c[k] = ur; s_c[k] = s; vhat_c[k] = vhat",
+        "sat[k] = saturated; act[k] = adapt",
+        *(["d_c[k] = d"] if excited else []),
+        "if est is not None:",
+        "    est.append([List⟨i in estimates: th_{i}⟩])",
+    ]
+    text = closed_loop_text(stage, ctrl, bail=["raise NeedsSupervision(k)"], record=record)
     # With an excitation, run() also takes d's column (d_c).
     signature = "time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est"
     lines = [
         f"def run({signature}{', d_c' if excited else ''}):",
-        f"    {theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
-        "    x = x0; v = v0; vhat = 0.0; previous_qm = None; last_u = 0.0; scale = 1.0",
-    ]
-    lines += codegen.indent(each([PLANT_STATE], sizes), 1)
-    lines += [
+        *codegen.indent(text.start, 1),
         "    for k in range(samples):",
-        "        t = k * dt",
+        *codegen.indent(text.sample, 2),
+        f"    return [{text.theta}]",
     ]
-    # The encoder sees the body the scenario says (and the recorded state is its).
-    sensed = sensed_body(stage)
-    lines += codegen.indent(codegen.renamed(each([ENCODER_NOISE, ENCODER], sizes), sensed), 2)
-    lines += [  # the supervisor's checks: only plausible samples stay on this path
-        "        if not isfinite(qm) or (previous_qm is not None"
-        " and not abs(qm - previous_qm) <= max_jump):",
-        "            raise NeedsSupervision(k)",
-        "        tc = k * cdt",
-    ]
-    lines += codegen.indent(each([REFERENCE], sizes), 2)
-    lines += [
-        "        if previous_qm is None:",  # the filter is primed by its first sample
-        "            previous_qm = qm",
-    ]
-    lines += codegen.indent(each([VELOCITY_FILTER], sizes), 2)
-    lines.append("        previous_qm = qm")
-    lines += codegen.indent(each([ERRORS, REGRESSOR, LAW], sizes), 2)
-    lines += [
-        "        if not isfinite(u):",
-        "            raise NeedsSupervision(k)",
-        "        last_u = u",
-        "        if adapt:",
-    ]
-    lines += codegen.indent(each([UPDATE], sizes), 3)
-    lines += codegen.indent(each([EXCITATION], sizes), 2)
-    if excited:
-        lines.append("        d_c[k] = d")
-    lines += codegen.renamed(  # sample k, as simulate records it
-        ["        time_c[k] = t; x_c[k] = x; v_c[k] = v; meas_c[k] = qm; ref_c[k] = qd"], sensed
-    )
-    lines += [
-        "        e_c[k] = e; u_c[k] = u; uraw_c[k] = ur; s_c[k] = s; vhat_c[k] = vhat",
-        "        sat[k] = saturated; act[k] = adapt",
-        "        if est is not None:",
-        f"            est.append([{theta}])",
-    ]
-    lines += codegen.indent(each(plant_blocks(stage), sizes), 2)
-    lines.append(f"    return [{theta}]")
-    return codegen.compile_function(
-        "run", [codegen.expand(line, sizes) for line in lines], constants
-    )
+    constants = {**text.constants, "NeedsSupervision": NeedsSupervision}
+    return codegen.compile_function("run", lines, constants)

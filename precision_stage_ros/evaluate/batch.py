@@ -1,0 +1,226 @@
+"""Many scenarios of one structure in one pass: the closed loop over a batch.
+
+A sweep runs thousands of scenarios that differ only in their values (mass,
+friction, gains…). The loop's text depends only on the structure (sizes and the
+features that are on, :func:`.loop.closed_loop_text`), so this module writes that
+text once more, inside a loop over the batch's scenarios, with every scalar symbol
+read from the scenario's row of a parameter matrix, and compiles it with numba
+when numba is installed (the ``batch`` extra). It is the same statements as
+``simulate``'s loop, in the same order, over the same C library's ``sin``,
+``cos`` and ``tanh``: each scenario's figures equal its own ``simulate``'s
+(``test/evaluate/test_batch.py`` checks 60 random scenarios, saturating ones
+among them).
+
+What the fast path cannot do it leaves to ``simulate``: a scenario whose sample
+needs the safety supervisor (a non-finite or implausible sample, a law with no
+finite force) is marked, and :func:`simulate_batch` runs it through
+:func:`.simulation.simulate`, which runs the objects the nodes run. Without
+numba every scenario is run that way: the same results, one scenario at a time.
+
+The kernel keeps per sample what the acceptance figures are computed from: the
+measured error, the force and the saturation flag; and the final estimates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ..model import codegen
+from ..params.values import ControllerParams, StageParams, check_consistent
+from .loop import closed_loop_text
+from .simulation import simulate
+
+if TYPE_CHECKING:
+    import numpy as np
+
+RECORD = ["e_out[n, k] = e; u_out[n, k] = u; sat_out[n, k] = saturated"]
+BAIL = ["status[n] = k + 1", "break"]
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What one compiled kernel serves: the loop's text and its fixed symbols."""
+
+    source: str
+    """The kernel's text (``def run_batch``)."""
+    columns: tuple[str, ...]
+    """The per-scenario symbols, in the parameter matrix's column order."""
+    fixed: tuple[tuple[str, Any], ...]
+    """The symbols every scenario of the batch must share (ints, tables)."""
+    samples: int
+    estimates: int
+
+
+def _per_scenario(value: object) -> bool:
+    return isinstance(value, (float, bool))
+
+
+def structure_of(stage: StageParams, ctrl: ControllerParams) -> tuple[Structure, list[float]]:
+    """The scenario's :class:`Structure` and its row of the parameter matrix."""
+    text = closed_loop_text(stage, ctrl, bail=BAIL, record=RECORD)
+    columns = tuple(sorted(k for k, v in text.constants.items() if _per_scenario(v)))
+    fixed = tuple(
+        sorted(
+            (k, v) for k, v in text.constants.items() if not _per_scenario(v) and not callable(v)
+        )
+    )
+    loads = [
+        f"{name} = P[n, {i}] != 0.0"
+        if isinstance(text.constants[name], bool)
+        else f"{name} = P[n, {i}]"
+        for i, name in enumerate(columns)
+    ]
+    estimates = len(ctrl.initial_estimates)
+    lines = [
+        "def run_batch(P, e_out, u_out, sat_out, est_out, status):",
+        "    for n in range(P.shape[0]):",
+        *codegen.indent(loads, 2),
+        *codegen.indent(text.start, 2),
+        "        status[n] = 0",
+        "        for k in range(samples):",
+        *codegen.indent(text.sample, 3),
+        f"        final = ({text.theta},)",
+        f"        for i in range({estimates}):",
+        "            est_out[n, i] = final[i]",
+    ]
+    row = [float(text.constants[name]) for name in columns]  # type: ignore[arg-type]
+    structure = Structure(
+        source="\n".join(lines) + "\n",
+        columns=columns,
+        fixed=fixed,
+        samples=stage.samples,
+        estimates=estimates,
+    )
+    return structure, row
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """One scenario's per-sample columns (numpy) and final estimates."""
+
+    error_m: np.ndarray
+    force_n: np.ndarray
+    saturated: np.ndarray
+    final_estimates: tuple[float, ...]
+    supervised: bool
+    """Run by ``simulate`` (the supervisor's path, or no numba)."""
+
+
+_KERNELS: dict[Structure, Callable[..., Any]] = {}
+
+
+def numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _round_half_even() -> Callable[[float], float]:
+    import numba
+    import numpy as np
+
+    # Python's round(v) is an int, but the encoder multiplies it by the resolution
+    # at once: the float np.rint gives (ties to even too) makes the same product
+    # (the int came from a float, so it converts back exactly); and it does not
+    # overflow where round() would raise: the non-finite q_m is then the bail-out.
+    @numba.njit(cache=False)
+    def rint(value: float) -> float:
+        return np.rint(value)  # type: ignore[no-any-return]
+
+    return rint  # type: ignore[no-any-return]
+
+
+def kernel(structure: Structure) -> Callable[..., Any]:
+    """The compiled ``run_batch`` of a structure (compiled once per process)."""
+    compiled = _KERNELS.get(structure)
+    if compiled is None:
+        import numba
+
+        namespace: dict[str, object] = {
+            "sin": math.sin,
+            "cos": math.cos,
+            "tanh": math.tanh,
+            "isfinite": math.isfinite,
+            "round": _round_half_even(),
+            **{name: _frozen(value) for name, value in structure.fixed},
+        }
+        python = codegen.compile_function("run_batch", structure.source.splitlines(), namespace)
+        compiled = _KERNELS[structure] = numba.njit(cache=False, nogil=True)(python)
+    return compiled
+
+
+def _frozen(value: object) -> object:
+    # A long table (the excitation's period) is an array to numba; a short tuple
+    # (the delay line's zeros) stays a tuple, which the delay line concatenates.
+    if isinstance(value, (tuple, list)) and len(value) > 32:
+        import numpy as np
+
+        return np.asarray(value, dtype=float)
+    return value
+
+
+def _group(
+    scenarios: Sequence[tuple[StageParams, ControllerParams]],
+) -> Iterator[tuple[Structure, list[int], list[list[float]]]]:
+    groups: dict[Structure, tuple[list[int], list[list[float]]]] = {}
+    for index, (stage, ctrl) in enumerate(scenarios):
+        check_consistent(stage, ctrl)
+        structure, row = structure_of(stage, ctrl)
+        members, rows = groups.setdefault(structure, ([], []))
+        members.append(index)
+        rows.append(row)
+    for structure, (members, rows) in groups.items():
+        yield structure, members, rows
+
+
+def simulate_batch(
+    scenarios: Sequence[tuple[StageParams, ControllerParams]], *, use_numba: bool | None = None
+) -> list[BatchResult]:
+    """Each scenario's run, in the order given (see the module's text)."""
+    import numpy as np
+
+    if use_numba is None:
+        use_numba = numba_available()
+    results: list[BatchResult | None] = [None] * len(scenarios)
+    if use_numba:
+        for structure, members, rows in _group(scenarios):
+            count, samples = len(members), structure.samples
+            e_out = np.zeros((count, samples))
+            u_out = np.zeros((count, samples))
+            sat_out = np.zeros((count, samples), dtype=np.bool_)
+            est_out = np.zeros((count, structure.estimates))
+            status = np.zeros(count, dtype=np.int64)
+            kernel(structure)(np.array(rows, dtype=float), e_out, u_out, sat_out, est_out, status)
+            for j, index in enumerate(members):
+                if status[j] == 0:
+                    results[index] = BatchResult(
+                        error_m=e_out[j],
+                        force_n=u_out[j],
+                        saturated=sat_out[j],
+                        final_estimates=tuple(float(v) for v in est_out[j]),
+                        supervised=False,
+                    )
+    for index, result in enumerate(results):
+        if result is None:
+            stage, ctrl = scenarios[index]
+            trace = simulate(stage, ctrl)
+            results[index] = BatchResult(
+                error_m=np.array(trace.error_m),
+                force_n=np.array(trace.force_n),
+                saturated=np.array(trace.saturated),
+                final_estimates=trace.final_estimates,
+                supervised=True,
+            )
+    return [r for r in results if r is not None]
+
+
+def sample_times(stage: StageParams) -> np.ndarray:
+    """t_k = k·dt as the loop computes it (an int times dt, exactly)."""
+    import numpy as np
+
+    return np.arange(stage.samples, dtype=float) * stage.dt_s
