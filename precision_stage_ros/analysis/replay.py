@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..io.mcap_log import LoggedRun
 from ..io.topics import COMMAND, ENCODER, ESTIMATES
 from ..model.safety import SupervisedController
@@ -107,28 +106,6 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
         parameter_changes=changes,
         resets=resets,
     )
-
-
-def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
-    """``controller.ks_n_s_per_m=70`` → {"controller": {"ks_n_s_per_m": 70.0}}."""
-    import yaml
-
-    from ..params.config import _RosYamlLoader
-
-    out: dict[str, dict[str, object]] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        node, dot, name = key.partition(".")
-        if not sep or not dot or node not in ("stage", "controller") or not name:
-            raise ConfigError(
-                f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or controller"
-            )
-        try:
-            value = yaml.load(text, Loader=_RosYamlLoader)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set: value {text!r} of {key} is not valid YAML") from None
-        out.setdefault(node, {})[name] = value
-    return out
 
 
 def what_if(run: LoggedRun, overrides: Mapping[str, Mapping[str, object]]) -> Scenario:

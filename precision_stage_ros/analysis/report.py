@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +16,16 @@ from ..io.mcap_log import LoggedRun
 from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS
 from ..model.metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
 from ..params.modes import ControlMode
+from .acceptance import (
+    Options,
+    line_labels,
+    line_metric,
+    pinned_estimates,
+    ripple_residual,
+    run_figures,
+)
 from .logs import Interventions, cut_short, logged_interventions, logged_scenario, open_run
-from .signals import at_stamp, line_amplitude, logged_result, pair_by_stamp, true_error
+from .signals import at_stamp, logged_result, pair_by_stamp, true_error
 
 PHASE_BINS = 36
 
@@ -56,6 +64,12 @@ class Analysis:
     ripple_residual_um: float
     pitch_coverage: float
     """How many ripple pitches the settled run swept."""
+    options: Options
+    """How the acceptance figures were measured."""
+    figures: dict[str, float]
+    """The acceptance figures (:func:`.acceptance.run_figures`), by metric name."""
+    pinned: list[str]
+    """The estimates that end at a projection bound."""
     interventions: Interventions
     expected_samples: int
     """The scenario's sample count."""
@@ -145,6 +159,12 @@ class Analysis:
             "cumulative_50_percent_hz": self.cas_50_hz,
             "cumulative_90_percent_hz": self.cas_90_hz,
             "ripple_residual_um": self.ripple_residual_um,
+            "settling_band_um": self.options.settling_band_um,
+            "band_settling_time_s": self.figures["settling_time_s"],
+            "rms_force_window_s": self.options.rms_force_window_s,
+            "rms_force_n": self.figures["rms_force_n"],
+            "pinned_estimates": self.pinned,
+            "acceptance_figures": self.figures,
             "parameter_changes": [
                 {"sample": c.sample, "values": c.values} for c in self.interventions.change_list
             ],
@@ -161,7 +181,15 @@ class Analysis:
         }
 
 
-def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S) -> Analysis:
+def analyze_run(
+    run: LoggedRun,
+    *,
+    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+    options: Options | None = None,
+) -> Analysis:
+    """The figures of a log; ``options`` measure the acceptance figures (the window
+    start is ``settling_time_s`` either way)."""
+    options = replace(options or Options(), window_start_s=settling_time_s)
     scenario = logged_scenario(run)
     ctrl, stage = scenario.controller, scenario.stage
     # controller/status is the record of every answered sample; the other topics
@@ -244,22 +272,6 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
     else:
         freq = amplitude = cas = np.zeros(0)
         total, cas_50, cas_90 = math.nan, math.nan, math.nan
-    lines = [
-        Line(
-            label="disturbance",
-            frequency_hz=stage.disturbance_frequency_hz,
-            amplitude_um=1e6 * line_amplitude(t[mask], settled, stage.disturbance_frequency_hz),
-        )
-    ]
-    for i, f in enumerate(ctrl.reference_frequencies_hz, start=1):
-        lines.append(
-            Line(
-                label=f"reference {i}",
-                frequency_hz=f,
-                amplitude_um=1e6 * line_amplitude(t[mask], settled, f),
-            )
-        )
-
     # Error against the encoder's spatial phase over the ripple pitch.
     # Paired by stamp: a log cut short can hold fewer encoder samples than
     # answered ones, and a missed sample shifts the two sequences.
@@ -277,15 +289,23 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
     with np.errstate(invalid="ignore", divide="ignore"):
         phase_error = 1e6 * sums / counts
     centres = (np.arange(PHASE_BINS) + 0.5) / PHASE_BINS
-    # The first spatial harmonic of the error is identifiable only when the run
-    # sweeps a whole pitch; over less, it is confounded with the tracking error.
-    coverage = float(np.ptp(q)) / ctrl.ripple_pitch_m if q.size else 0.0
-    ripple = math.nan
-    if q.size >= 3 and coverage >= 1.0:
-        ripple = 1e6 * line_amplitude(phase, settled_phased, 1.0)
+    ripple_m, coverage = ripple_residual(q, settled_phased, ctrl.ripple_pitch_m)
+    ripple = 1e6 * ripple_m
 
     names = estimates.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
+    final = tuple(float(v) for v in estimates.position[-1])
+    figures = run_figures(
+        time_s=t,
+        error_m=e,
+        force_n=u,
+        saturated=saturated,
+        measured_m=measured,
+        final_estimates=final,
+        stage=stage,
+        ctrl=ctrl,
+        options=options,
+    )
     return Analysis(
         path=run.path,
         namespace=run.namespace,
@@ -303,14 +323,20 @@ def analyze_run(run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIM
         saturated_samples=metrics.saturated_samples,
         saturation_duty=metrics.saturated_samples / n if n else math.nan,
         frozen_samples=frozen,
-        estimates={name: float(v) for name, v in zip(names, estimates.position[-1])},
+        estimates=dict(zip(names, final)),
         true_values={name: float(true_values.get(name, math.nan)) for name in names},
-        lines=lines,
         cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
         cas_50_hz=cas_50,
         cas_90_hz=cas_90,
         ripple_residual_um=ripple,
         pitch_coverage=coverage,
+        options=options,
+        figures=figures,
+        pinned=pinned_estimates(final, ctrl),
+        lines=[
+            Line(label=label, frequency_hz=f_hz, amplitude_um=figures[line_metric(label)])
+            for label, f_hz in line_labels(stage, ctrl)
+        ],
         interventions=events,
         expected_samples=stage.samples,
         cut_short=cut_short(run, stage.samples) + _unlogged(int(np.count_nonzero(unlogged))),
@@ -359,8 +385,13 @@ def analyze(
     *,
     settling_time_s: float = DEFAULT_SETTLING_TIME_S,
     allow_damage: bool = False,
+    options: Options | None = None,
 ) -> Analysis:
-    return analyze_run(open_run(path, allow_damage=allow_damage), settling_time_s=settling_time_s)
+    return analyze_run(
+        open_run(path, allow_damage=allow_damage),
+        settling_time_s=settling_time_s,
+        options=options,
+    )
 
 
 def format_analysis(a: Analysis) -> str:
@@ -380,6 +411,9 @@ def format_analysis(a: Analysis) -> str:
         f"{a.true_error_samples})",
         f"  max |u| = {a.max_force_n:.3f} N, saturated {a.saturated_samples} samples "
         f"({100 * a.saturation_duty:.2f} %), frozen by the gate {a.frozen_samples}",
+        f"  settling time {_settling(a.figures['settling_time_s'])} (|e| stays within "
+        f"{a.options.settling_band_um:g} um), RMS force {a.figures['rms_force_n']:.3f} N "
+        f"(largest over {1e3 * a.options.rms_force_window_s:g} ms)",
     ]
     if a.missed_samples or a.faulted_samples:
         out.append(
@@ -389,7 +423,8 @@ def format_analysis(a: Analysis) -> str:
         )
     out.append("  estimate                 final          true")
     for name, value in a.estimates.items():
-        out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}")
+        pinned = "  (at a projection bound)" if name in a.pinned else ""
+        out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}{pinned}")
     out.append("  spectral lines of the measured error:")
     for ln in a.lines:
         out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")
@@ -410,6 +445,10 @@ def format_analysis(a: Analysis) -> str:
         )
     out += _format_interventions(a.interventions)
     return "\n".join(out)
+
+
+def _settling(t_s: float) -> str:
+    return "never (the last sample is outside the band)" if math.isinf(t_s) else f"{t_s:.4f} s"
 
 
 def _coverage(a: Analysis) -> str:

@@ -187,7 +187,9 @@ def add_settling_time(parser: argparse.ArgumentParser, window: str) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    scenario: Scenario = load_scenario(args.params_file)
+    from ..params.config import parse_overrides
+
+    scenario: Scenario = load_scenario(args.params_file, overrides=parse_overrides(args.set))
     settling_time_s = scenario_settling_time(args, scenario)
 
     def mcap_target(mode: ControlMode) -> Path:
@@ -427,6 +429,44 @@ def need_python_control(command: str) -> None:
         )
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    from ..analysis.acceptance import Verdict, format_verdicts, judge, read_spec
+    from ..analysis.report import analyze
+
+    spec = read_spec(args.spec)
+    result = analyze(
+        args.log,
+        settling_time_s=spec.options.window_start_s,
+        allow_damage=args.skip_damaged,
+        options=spec.options,
+    )
+    warn_damage(result.path, result.damage)
+    verdicts = judge(spec, result.figures)
+    # A run that is not whole is not accepted, whatever its figures: they cover
+    # only part of it.
+    whole = Verdict("cut_short", float(len(result.cut_short)), 0.0)
+    verdicts.append(whole)
+    if args.json:
+        print_json(
+            {
+                "log": str(result.path),
+                "mode": result.mode,
+                "spec": str(args.spec),
+                "passed": all(v.passed for v in verdicts),
+                "cut_short": result.cut_short,
+                "criteria": [
+                    {"metric": v.metric, "value": v.value, "limit": v.limit, "passed": v.passed}
+                    for v in verdicts
+                ],
+            }
+        )
+    else:
+        for reason in result.cut_short:
+            print(f"note: the run was cut short: {reason}")
+        print(format_verdicts(verdicts, title=f"{result.path} ({result.mode}) against {args.spec}"))
+    return EXIT_OK if all(v.passed for v in verdicts) else EXIT_FAILURE
+
+
 def cmd_frf(args: argparse.Namespace) -> int:
     from ..analysis.frf import format_frf, measure_frf, write_frf_csv
     from ..analysis.render import plot_frf
@@ -538,7 +578,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from ..analysis.logs import cut_short, logged_scenario, open_run
-    from ..analysis.replay import parse_overrides, replay_controller, what_if
+    from ..analysis.replay import replay_controller, what_if
+    from ..params.config import parse_overrides
 
     run = open_run(args.log, allow_damage=args.skip_damaged)
     damage = [d.describe() for d in run.damage]
@@ -719,6 +760,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--params-file", metavar="F", help="ROS 2 params file (default: the bundled benchmark)"
     )
     sim.add_argument("--mode", choices=MODE_CHOICES, default="both")
+    sim.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.NAME=VALUE",
+        help="a parameter over the params file (repeatable), e.g. --set stage.mass_kg=0.8",
+    )
     sim.add_argument("--json", action="store_true", help="print the metrics as JSON")
     sim.add_argument("--csv", metavar="F", help="write every sample to a CSV file")
     sim.add_argument(
@@ -787,6 +835,16 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--csv", metavar="F", help="write the per-sample series to a CSV file")
     ana.add_argument("--plot", metavar="F.png", help="draw the summary figure (needs matplotlib)")
     ana.set_defaults(func=cmd_analyze)
+
+    chk = sub.add_parser(
+        "check",
+        help="a log against an acceptance file: each criterion PASS/FAIL; exit 1 when any fails",
+    )
+    chk.add_argument("log", metavar="LOG.mcap")
+    chk.add_argument("--spec", metavar="F.yaml", required=True, help="the acceptance file (limits)")
+    add_skip_damaged(chk)
+    chk.add_argument("--json", action="store_true")
+    chk.set_defaults(func=cmd_check)
 
     frf = sub.add_parser(
         "frf",

@@ -16,7 +16,7 @@ node, as in ROS, and node-specific keys win over it.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -157,3 +157,23 @@ def load_scenario(
     controller = controller_params_from_values(without_builtins(per_node["controller"]))
     check_consistent(stage, controller)
     return Scenario(stage=stage, controller=controller, source=str(source))
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
+    """``controller.ks_n_s_per_m=70`` → {"controller": {"ks_n_s_per_m": 70.0}}."""
+    import yaml
+
+    out: dict[str, dict[str, object]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        node, dot, name = key.partition(".")
+        if not sep or not dot or node not in ("stage", "controller") or not name:
+            raise ConfigError(
+                f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or controller"
+            )
+        try:
+            value = yaml.load(text, Loader=_RosYamlLoader)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set: value {text!r} of {key} is not valid YAML") from None
+        out.setdefault(node, {})[name] = value
+    return out

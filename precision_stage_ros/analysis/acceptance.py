@@ -1,0 +1,272 @@
+"""Acceptance: a run's figures against the limits of an acceptance file.
+
+The figures are the lesson's checklist's: RMS and peak error over the settled
+window, the settling time (from when on |e| stays inside a band), the largest
+force, the saturation duty, the RMS force over a moving window (the thermal load:
+the I²t-equivalent, a motor's continuous force rating is the limit it meets), the
+error's amplitude at the named spectral lines (the disturbance, each reference
+frequency, and the ripple's first spatial harmonic) and the estimates that end
+pinned at a projection bound (a sign the bounds or the model are wrong).
+
+:func:`run_figures` computes them from per-sample arrays, whatever made them: a
+log (``check``, ``analyze``) or a batch of simulated scenarios (``sweep``). An
+acceptance file (YAML)::
+
+    window_start_s: 0.2        # the RMS and peak window (as --settling-time)
+    settling_band_um: 25.0     # the settling time's band
+    rms_force_window_s: 0.1    # the RMS force's moving window
+    limits:                    # each a largest allowed value
+      rms_error_um: 10.0
+      line_disturbance_um: 5.0
+      pinned_estimates: 0
+
+Every limit is an upper bound; a figure that cannot be computed (NaN: no settled
+sample, a ripple the run does not sweep) fails its limit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..model.metrics import DEFAULT_SETTLING_TIME_S, check_settling_time, tracking_metrics
+from ..params.values import ControllerParams, StageParams
+from .signals import line_amplitude
+
+DEFAULT_BAND_UM = 25.0
+DEFAULT_RMS_FORCE_WINDOW_S = 0.1
+
+
+@dataclass(frozen=True, kw_only=True)
+class Options:
+    """How the figures are measured (the acceptance file's other keys)."""
+
+    window_start_s: float = DEFAULT_SETTLING_TIME_S
+    settling_band_um: float = DEFAULT_BAND_UM
+    rms_force_window_s: float = DEFAULT_RMS_FORCE_WINDOW_S
+
+
+FIXED_METRICS = {
+    "rms_error_um": "RMS measured error over the settled window",
+    "peak_error_um": "peak |measured error| over the settled window",
+    "settling_time_s": "time from which |e| stays inside the settling band",
+    "max_force_n": "largest |u|",
+    "saturation_duty": "share of samples saturated (clip, slew limit or soft start)",
+    "rms_force_n": "largest RMS force over the moving window (thermal load)",
+    "pinned_estimates": "estimates that end at a projection bound",
+}
+LINE_PREFIX = "line_"
+
+
+def line_metric(label: str) -> str:
+    """``reference 1`` → ``line_reference_1_um``."""
+    return f"{LINE_PREFIX}{label.replace(' ', '_')}_um"
+
+
+def line_labels(stage: StageParams, ctrl: ControllerParams) -> list[tuple[str, float]]:
+    """The named lines of a scenario: (label, frequency in Hz; 0 for the ripple,
+    which is a line in space, not in time)."""
+    lines = [("disturbance", stage.disturbance_frequency_hz)]
+    lines += [(f"reference {i}", f) for i, f in enumerate(ctrl.reference_frequencies_hz, start=1)]
+    return lines
+
+
+def ripple_residual(q_m: np.ndarray, e_m: np.ndarray, pitch_m: float) -> tuple[float, float]:
+    """(the first spatial harmonic of e against the encoder's phase over the pitch,
+    in m; the pitches the samples sweep). NaN when they sweep less than one whole
+    pitch: over less, the harmonic is confounded with the tracking error."""
+    coverage = float(np.ptp(q_m)) / pitch_m if q_m.size else 0.0
+    if q_m.size < 3 or coverage < 1.0:
+        return math.nan, coverage
+    phase = np.mod(q_m, pitch_m) / pitch_m
+    return line_amplitude(phase, e_m, 1.0), coverage
+
+
+def settling_time(time_s: np.ndarray, error_m: np.ndarray, band_m: float) -> float:
+    """The first t from which |e| ≤ band for every later sample (a sample with no
+    error, NaN, counts as outside); inf when the last sample is outside."""
+    outside = ~(np.abs(error_m) <= band_m)
+    if not outside.any():
+        return float(time_s[0]) if time_s.size else math.inf
+    last = int(np.flatnonzero(outside)[-1])
+    return float(time_s[last + 1]) if last + 1 < time_s.size else math.inf
+
+
+def moving_rms(force_n: np.ndarray, window: int) -> float:
+    """The largest RMS of ``force_n`` over ``window`` consecutive samples (the whole
+    run when it is shorter)."""
+    u2 = np.asarray(force_n, dtype=float) ** 2
+    if u2.size == 0:
+        return math.nan
+    window = max(1, min(window, u2.size))
+    sums = np.concatenate([[0.0], np.cumsum(u2)])
+    means = (sums[window:] - sums[:-window]) / window
+    return float(math.sqrt(max(float(np.max(means)), 0.0)))
+
+
+def run_figures(
+    *,
+    time_s: np.ndarray,
+    error_m: np.ndarray,
+    force_n: np.ndarray,
+    saturated: np.ndarray,
+    measured_m: np.ndarray | None,
+    final_estimates: Sequence[float],
+    stage: StageParams,
+    ctrl: ControllerParams,
+    options: Options = Options(),
+) -> dict[str, float]:
+    """Every acceptance figure of one run, by metric name (see the module's text)."""
+    check_settling_time(options.window_start_s)
+    tracking = tracking_metrics(
+        time_s=time_s,
+        error_m=error_m,
+        force_n=force_n,
+        saturated=saturated,
+        settling_time_s=options.window_start_s,
+    )
+    n = int(np.size(error_m))
+    window = max(1, round(options.rms_force_window_s * ctrl.sample_rate_hz))
+    pinned = pinned_estimates(final_estimates, ctrl)
+    out: dict[str, float] = {
+        "rms_error_um": tracking.rms_error_um,
+        "peak_error_um": tracking.peak_error_um,
+        "settling_time_s": settling_time(time_s, error_m, 1e-6 * options.settling_band_um),
+        "max_force_n": tracking.max_force_n,
+        "saturation_duty": tracking.saturated_samples / n if n else math.nan,
+        "rms_force_n": moving_rms(force_n, window),
+        "pinned_estimates": float(len(pinned)),
+    }
+    mask = (time_s >= options.window_start_s) & np.isfinite(error_m)
+    t, e = time_s[mask], error_m[mask]
+    for label, f_hz in line_labels(stage, ctrl):
+        out[line_metric(label)] = 1e6 * line_amplitude(t, e, f_hz)
+    if measured_m is not None:
+        phased = mask & np.isfinite(measured_m)
+        ripple, _ = ripple_residual(measured_m[phased], error_m[phased], ctrl.ripple_pitch_m)
+        out[line_metric("ripple")] = 1e6 * ripple
+    return out
+
+
+def pinned_estimates(final: Sequence[float], ctrl: ControllerParams) -> list[str]:
+    """The estimates that end at their lower or upper projection bound."""
+    return [
+        name
+        for name, value, lo, hi in zip(
+            ctrl.estimate_names, final, ctrl.lower_bounds, ctrl.upper_bounds
+        )
+        if value <= lo or value >= hi
+    ]
+
+
+@dataclass(frozen=True)
+class Spec:
+    """An acceptance file: how to measure, and the limits."""
+
+    options: Options = Options()
+    limits: dict[str, float] = field(default_factory=dict)
+    source: str = ""
+
+
+def known_metric(name: str, lines: Sequence[str] | None = None) -> bool:
+    if name in FIXED_METRICS:
+        return True
+    if not (name.startswith(LINE_PREFIX) and name.endswith("_um")):
+        return False
+    return lines is None or name in lines
+
+
+def read_spec(path: str | Path) -> Spec:
+    """The acceptance file at ``path``; ConfigError naming what is wrong in it."""
+    import yaml
+
+    where = f"acceptance file {str(path)!r}"
+    try:
+        document = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{where} does not exist") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    if not isinstance(document, dict):
+        raise ConfigError(f"{where} is not a mapping (window_start_s, ..., limits)")
+    return spec_from_mapping(document, where=where)
+
+
+def spec_from_mapping(document: Mapping[str, Any], *, where: str) -> Spec:
+    option_names = {f.name for f in fields(Options)}
+    unknown = set(document) - option_names - {"limits"}
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key {sorted(unknown)[0]!r} (one of "
+            f"{', '.join(sorted(option_names | {'limits'}))})"
+        )
+    options = Options(**{k: _number(where, k, document[k]) for k in option_names & set(document)})
+    if options.settling_band_um <= 0 or options.rms_force_window_s <= 0:
+        raise ConfigError(f"{where}: settling_band_um and rms_force_window_s must be > 0")
+    check_settling_time(options.window_start_s)
+    limits = document.get("limits")
+    if not isinstance(limits, dict) or not limits:
+        raise ConfigError(f"{where}: 'limits' must be a mapping of metric: largest value")
+    checked: dict[str, float] = {}
+    for name, value in limits.items():
+        if not known_metric(str(name)):
+            raise ConfigError(
+                f"{where}: unknown metric {name!r} (one of {', '.join(FIXED_METRICS)}, "
+                f"or {LINE_PREFIX}<line>_um: disturbance, reference_1, ..., ripple)"
+            )
+        checked[str(name)] = _number(where, f"limits.{name}", value)
+    return Spec(options=options, limits=checked, source=where)
+
+
+def _number(where: str, name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where}: {name} must be a finite number, not {value!r}")
+    return float(value)
+
+
+def check_lines_exist(spec: Spec, figures: Mapping[str, float]) -> None:
+    """A line limit must name a line of the scenario (``line_reference_3_um`` of a
+    two-term reference is a mistake in the file, not a pass)."""
+    for name in spec.limits:
+        if name not in figures:
+            lines = [k for k in figures if k.startswith(LINE_PREFIX)]
+            raise ConfigError(
+                f"{spec.source}: metric {name!r} is not a line of this scenario "
+                f"(its lines: {', '.join(lines)})"
+            )
+
+
+@dataclass(frozen=True)
+class Verdict:
+    metric: str
+    value: float
+    limit: float
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.value <= self.limit)  # NaN fails
+
+
+def judge(spec: Spec, figures: Mapping[str, float]) -> list[Verdict]:
+    check_lines_exist(spec, figures)
+    return [Verdict(name, figures[name], limit) for name, limit in spec.limits.items()]
+
+
+def format_verdicts(verdicts: Sequence[Verdict], *, title: str) -> str:
+    out = [title, f"  {'criterion':<26s} {'value':>12s} {'limit':>12s}  result"]
+    for v in verdicts:
+        value = "n/a" if math.isnan(v.value) else f"{v.value:12.6g}"
+        out.append(
+            f"  {v.metric:<26s} {value:>12s} {v.limit:12.6g}  {'PASS' if v.passed else 'FAIL'}"
+        )
+    failed = sum(not v.passed for v in verdicts)
+    out.append(
+        "  all criteria pass" if not failed else f"  {failed} of {len(verdicts)} criteria fail"
+    )
+    return "\n".join(out)
