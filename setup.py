@@ -31,6 +31,8 @@ setup(
         "plot": ["matplotlib>=3.6"],
         "frf": ["control>=0.10"],
         "batch": ["numba>=0.59"],
+        "cluster": ["dask[distributed]>=2024.1"],
+        "parquet": ["pyarrow>=14"],
         "test": ["pytest>=7", "hypothesis>=6", "rosbags>=0.10", "mypy>=1.5"],
     },
     zip_safe=True,

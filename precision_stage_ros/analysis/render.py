@@ -10,6 +10,7 @@ from ..errors import OutputError
 from .frf import FrequencyResponse
 from .report import Analysis, intervention_lines
 from .signals import spans
+from .sweep import SweepResult
 from .verify import Case
 
 
@@ -235,5 +236,64 @@ def plot_verify(path: Path, cases: Sequence[Case]) -> None:
     gain.legend(fontsize=8)
     phase.set(ylabel="∠L (deg)")
     sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_sweep(path: Path, result: SweepResult) -> None:
+    """One varied parameter: the figures against it, both modes; two on a grid: a
+    heat map of the RMS error per mode; otherwise (Monte Carlo, or more axes): the
+    CDFs of the RMS error and of the adaptive improvement per scenario."""
+    import numpy as np
+
+    plt = _pyplot()
+    modes = result.modes
+    if result.kind == "grid" and len(result.labels) == 1:
+        label = result.labels[0]
+        x = np.array([p[label] for p in result.points], dtype=float)
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+        for ax, metric, unit in zip(
+            axes, ("rms_error_um", "peak_error_um", "max_force_n"), ("um", "um", "N")
+        ):
+            for mode in modes:
+                ax.plot(x, result.column(mode, metric), marker="o", ms=3, label=mode)
+            ax.set(xlabel=label, ylabel=f"{metric} ({unit})", title=metric)
+            ax.legend()
+    elif result.kind == "grid" and len(result.labels) == 2:
+        a, b = result.labels
+        xs = sorted({p[a] for p in result.points})
+        ys = sorted({p[b] for p in result.points})
+        fig, axes = plt.subplots(1, len(modes), figsize=(6.5 * len(modes), 5), squeeze=False)
+        for ax, mode in zip(axes[0], modes):
+            grid = np.full((len(ys), len(xs)), np.nan)
+            for pair, value in enumerate(result.column(mode, "rms_error_um")):
+                point = result.points[pair]
+                grid[ys.index(point[b]), xs.index(point[a])] = value
+            image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], rotation=45, fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
+            ax.set(xlabel=a, ylabel=b, title=f"RMS error (um), {mode}")
+            fig.colorbar(image, ax=ax)
+    else:
+        from .sweep import adaptive_improvement
+
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+        ax = axes[0]
+        for mode in modes:
+            values = np.sort(result.column(mode, "rms_error_um"))
+            values = values[np.isfinite(values)]
+            ax.step(values, np.arange(1, values.size + 1) / max(values.size, 1), label=mode)
+        ax.set(xlabel="RMS error (um)", ylabel="share of scenarios", title="CDF of RMS error")
+        ax.legend()
+        ax = axes[1]
+        improvement = np.sort(adaptive_improvement(result))
+        if improvement.size:
+            ax.step(improvement, np.arange(1, improvement.size + 1) / improvement.size)
+        ax.axvline(0.0, color="k", lw=0.6)
+        ax.set(
+            xlabel="RMS improvement, adaptive vs fixed (%)",
+            ylabel="share of scenarios",
+            title="Adaptive improvement per scenario",
+        )
     fig.tight_layout()
     _save(fig, path)

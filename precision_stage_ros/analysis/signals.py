@@ -70,12 +70,34 @@ def spans(time_s: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
 
 
 def line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
-    """Least-squares amplitude of a sinusoid at exactly f_hz (no leakage, no scalloping)."""
+    """Least-squares amplitude of a sinusoid at exactly f_hz (no leakage, no
+    scalloping): e ≈ a sin(ωt) + b cos(ωt) + c, solved by its normal equations
+    (a 3×3 system: a tenth of the time of an SVD over the samples, which a sweep
+    pays per line and scenario)."""
     if e.size < 3:
         return math.nan
     w = 2.0 * math.pi * f_hz * t
-    basis = np.column_stack([np.sin(w), np.cos(w), np.ones_like(t)])
-    coef, *_ = np.linalg.lstsq(basis, e, rcond=None)
+    sin, cos = np.sin(w), np.cos(w)
+
+    def dot(a: np.ndarray, b: np.ndarray) -> float:
+        # Not a @ b: BLAS would start its threads in each of a sweep's workers, and
+        # two workers' threads on two cores made a sweep 3x slower (measured).
+        return float(np.add.reduce(a * b))
+
+    n = float(e.size)
+    s_sum, c_sum = float(np.add.reduce(sin)), float(np.add.reduce(cos))
+    gram = np.array(
+        [
+            [dot(sin, sin), dot(sin, cos), s_sum],
+            [dot(sin, cos), dot(cos, cos), c_sum],
+            [s_sum, c_sum, n],
+        ]
+    )
+    rhs = np.array([dot(sin, e), dot(cos, e), float(np.add.reduce(e))])
+    try:
+        coef = np.linalg.solve(gram, rhs)
+    except np.linalg.LinAlgError:  # f = 0 or a window too short to tell sin from 1
+        coef, *_ = np.linalg.lstsq(np.column_stack([sin, cos, np.ones_like(t)]), e, rcond=None)
     return float(math.hypot(coef[0], coef[1]))
 
 

@@ -836,6 +836,10 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--plot", metavar="F.png", help="draw the summary figure (needs matplotlib)")
     ana.set_defaults(func=cmd_analyze)
 
+    from .sweep import add_parser as add_sweep
+
+    add_sweep(sub, MODE_CHOICES)
+
     chk = sub.add_parser(
         "check",
         help="a log against an acceptance file: each criterion PASS/FAIL; exit 1 when any fails",

@@ -18,7 +18,8 @@ finite force) is marked, and :func:`simulate_batch` runs it through
 numba every scenario is run that way: the same results, one scenario at a time.
 
 The kernel keeps per sample what the acceptance figures are computed from: the
-measured error, the force and the saturation flag; and the final estimates.
+measured error, the force, the saturation flag and the measured position; and the
+final estimates.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from .simulation import simulate
 if TYPE_CHECKING:
     import numpy as np
 
-RECORD = ["e_out[n, k] = e; u_out[n, k] = u; sat_out[n, k] = saturated"]
+RECORD = ["e_out[n, k] = e; u_out[n, k] = u; sat_out[n, k] = saturated; q_out[n, k] = qm"]
 BAIL = ["status[n] = k + 1", "break"]
 
 
@@ -75,7 +76,7 @@ def structure_of(stage: StageParams, ctrl: ControllerParams) -> tuple[Structure,
     ]
     estimates = len(ctrl.initial_estimates)
     lines = [
-        "def run_batch(P, e_out, u_out, sat_out, est_out, status):",
+        "def run_batch(P, e_out, u_out, sat_out, q_out, est_out, status):",
         "    for n in range(P.shape[0]):",
         *codegen.indent(loads, 2),
         *codegen.indent(text.start, 2),
@@ -104,6 +105,7 @@ class BatchResult:
     error_m: np.ndarray
     force_n: np.ndarray
     saturated: np.ndarray
+    measured_m: np.ndarray
     final_estimates: tuple[float, ...]
     supervised: bool
     """Run by ``simulate`` (the supervisor's path, or no numba)."""
@@ -193,15 +195,19 @@ def simulate_batch(
             e_out = np.zeros((count, samples))
             u_out = np.zeros((count, samples))
             sat_out = np.zeros((count, samples), dtype=np.bool_)
+            q_out = np.zeros((count, samples))
             est_out = np.zeros((count, structure.estimates))
             status = np.zeros(count, dtype=np.int64)
-            kernel(structure)(np.array(rows, dtype=float), e_out, u_out, sat_out, est_out, status)
+            kernel(structure)(
+                np.array(rows, dtype=float), e_out, u_out, sat_out, q_out, est_out, status
+            )
             for j, index in enumerate(members):
                 if status[j] == 0:
                     results[index] = BatchResult(
                         error_m=e_out[j],
                         force_n=u_out[j],
                         saturated=sat_out[j],
+                        measured_m=q_out[j],
                         final_estimates=tuple(float(v) for v in est_out[j]),
                         supervised=False,
                     )
@@ -213,6 +219,7 @@ def simulate_batch(
                 error_m=np.array(trace.error_m),
                 force_n=np.array(trace.force_n),
                 saturated=np.array(trace.saturated),
+                measured_m=np.array(trace.measured_position_m),
                 final_estimates=trace.final_estimates,
                 supervised=True,
             )

@@ -15,6 +15,7 @@ loop gives up (:class:`NeedsSupervision`) and ``simulate`` runs the objects.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -90,6 +91,29 @@ def closed_loop_text(
     }
     for i, value in enumerate(ctrl.initial_estimates):
         constants[f"th0_{i}"] = value
+    start, sample, theta = _lines(
+        tuple(sorted(sizes.items())),
+        tuple(sorted(sensed_body(stage).items())),
+        tuple(plant_blocks(stage)),
+        tuple(bail),
+        tuple(record),
+    )
+    return ClosedLoopText(
+        sizes=sizes, constants=constants, start=list(start), sample=list(sample), theta=theta
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _lines(
+    size_items: tuple[tuple[str, int], ...],
+    sensed_items: tuple[tuple[str, str], ...],
+    plant: tuple[codegen.Block, ...],
+    bail: tuple[str, ...],
+    record: tuple[str, ...],
+) -> tuple[tuple[str, ...], tuple[str, ...], str]:
+    """The loop's lines for a structure (cached: a sweep asks for them per scenario,
+    and writing them out costs milliseconds)."""
+    sizes, sensed = dict(size_items), dict(sensed_items)
     each = codegen.statements
     theta = "List⟨i in estimates: th_{i}⟩"
     start = [
@@ -100,7 +124,6 @@ def closed_loop_text(
     bailing = codegen.indent(list(bail), 1)
     sample = ["t = k * dt"]
     # The encoder sees the body the scenario says (and the recorded state is its).
-    sensed = sensed_body(stage)
     sample += codegen.renamed(each([ENCODER_NOISE, ENCODER], sizes), sensed)
     sample += [  # the supervisor's checks: only plausible samples stay on this path
         "if not isfinite(qm) or (k > 0 and not abs(qm - previous_qm) <= max_jump):",
@@ -124,14 +147,12 @@ def closed_loop_text(
     sample += codegen.indent(each([UPDATE], sizes), 1)
     sample += each([EXCITATION], sizes)
     sample += codegen.renamed(list(record), sensed)  # sample k, as the caller records it
-    sample += each(plant_blocks(stage), sizes)
+    sample += each(plant, sizes)
     expand = codegen.expand
-    return ClosedLoopText(
-        sizes=sizes,
-        constants=constants,
-        start=[expand(line, sizes) for line in start],
-        sample=[expand(line, sizes) for line in sample],
-        theta=expand(theta, sizes),
+    return (
+        tuple(expand(line, sizes) for line in start),
+        tuple(expand(line, sizes) for line in sample),
+        expand(theta, sizes),
     )
 
 

@@ -159,10 +159,16 @@ def load_scenario(
     return Scenario(stage=stage, controller=controller, source=str(source))
 
 
+def parse_value(text: str, where: str) -> Any:
+    """A value on the command line, read as a params file reads it (YAML)."""
+    try:
+        return yaml.load(text, Loader=_RosYamlLoader)
+    except yaml.YAMLError:
+        raise ConfigError(f"{where}: value {text!r} is not valid YAML") from None
+
+
 def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
     """``controller.ks_n_s_per_m=70`` → {"controller": {"ks_n_s_per_m": 70.0}}."""
-    import yaml
-
     out: dict[str, dict[str, object]] = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -171,9 +177,5 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
             raise ConfigError(
                 f"--set: {item!r} is not NODE.NAME=VALUE with NODE stage or controller"
             )
-        try:
-            value = yaml.load(text, Loader=_RosYamlLoader)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set: value {text!r} of {key} is not valid YAML") from None
-        out.setdefault(node, {})[name] = value
+        out.setdefault(node, {})[name] = parse_value(text, f"--set {key}")
     return out

@@ -1,0 +1,280 @@
+"""A sweep's work and its results: scenarios in chunks through the batch loop, the
+acceptance figures of each, the table and the summary.
+
+The work is cut into :class:`Chunk` s that :func:`run_chunk` evaluates wherever
+it is sent (this process, a forked worker, a Dask worker): it needs only the
+chunk. Each scenario of the sweep is a point (the varied values) in one mode;
+both modes of a point share its ``pair`` number, so the adaptive improvement is
+measured scenario by scenario.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..evaluate.batch import sample_times, simulate_batch
+from ..io.files import open_output
+from ..params.values import ControllerParams, StageParams
+from .acceptance import FIXED_METRICS, Options, Spec, judge
+
+CHUNK_SCENARIOS = 32
+"""Scenarios per chunk: about 0.2 s of work for the 2 s benchmark, small enough to
+balance two workers and to show progress, large enough that sending one costs
+nothing beside it."""
+
+PERCENTILES = (5, 50, 95)
+
+
+@dataclass(frozen=True)
+class Job:
+    index: int
+    pair: int
+    mode: str
+    stage: StageParams
+    controller: ControllerParams
+
+
+@dataclass(frozen=True)
+class Chunk:
+    jobs: tuple[Job, ...]
+    options: Options
+
+
+@dataclass(frozen=True)
+class Row:
+    index: int
+    pair: int
+    mode: str
+    figures: dict[str, float]
+    supervised: bool
+
+
+def run_chunk(chunk: Chunk) -> list[Row]:
+    """Every job of the chunk through the batch loop, and its acceptance figures."""
+    from .acceptance import run_figures
+
+    results = simulate_batch([(job.stage, job.controller) for job in chunk.jobs])
+    rows = []
+    for job, result in zip(chunk.jobs, results):
+        figures = run_figures(
+            time_s=sample_times(job.stage),
+            error_m=result.error_m,
+            force_n=result.force_n,
+            saturated=result.saturated,
+            measured_m=result.measured_m,
+            final_estimates=result.final_estimates,
+            stage=job.stage,
+            ctrl=job.controller,
+            options=chunk.options,
+        )
+        rows.append(Row(job.index, job.pair, job.mode, figures, result.supervised))
+    return rows
+
+
+def chunks(jobs: Sequence[Job], options: Options, size: int = CHUNK_SCENARIOS) -> list[Chunk]:
+    return [Chunk(tuple(jobs[i : i + size]), options) for i in range(0, len(jobs), size)]
+
+
+@dataclass
+class SweepResult:
+    """The rows a sweep finished (all of them unless it was interrupted)."""
+
+    labels: tuple[str, ...]
+    """The varied parameters, by target label."""
+    points: list[dict[str, Any]]
+    """Per pair, its varied values."""
+    modes: tuple[str, ...]
+    kind: str
+    """``grid`` or ``monte carlo``."""
+    rows: list[Row] = field(default_factory=list)
+    expected: int = 0
+    spec: Spec | None = None
+    interrupted: bool = False
+
+    def sorted_rows(self) -> list[Row]:
+        return sorted(self.rows, key=lambda r: r.index)
+
+    def metrics(self) -> list[str]:
+        names: list[str] = []
+        for row in self.rows:
+            names += [k for k in row.figures if k not in names]
+        order = list(FIXED_METRICS)
+        return sorted(names, key=lambda n: (order.index(n) if n in order else len(order), n))
+
+    def verdicts(self, row: Row) -> list[str] | None:
+        """The criteria the row fails (empty: it passes); None without a spec."""
+        if self.spec is None:
+            return None
+        return [v.metric for v in judge(self.spec, row.figures) if not v.passed]
+
+    def column(self, mode: str, metric: str) -> np.ndarray:
+        """Per pair (in pair order), the metric of that pair's run in ``mode``
+        (NaN for a pair whose run did not finish)."""
+        out = np.full(len(self.points), math.nan)
+        for row in self.rows:
+            if row.mode == mode:
+                out[row.pair] = row.figures.get(metric, math.nan)
+        return out
+
+
+def write_table_csv(path: Path, result: SweepResult) -> None:
+    metrics = result.metrics()
+    with open_output(path, "sweep table") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(
+            ["index", "pair", "mode", *result.labels, *metrics, "supervised", "passed", "failed"]
+        )
+        for row in result.sorted_rows():
+            failed = result.verdicts(row)
+            writer.writerow(
+                [
+                    row.index,
+                    row.pair,
+                    row.mode,
+                    *(_cell(result.points[row.pair][label]) for label in result.labels),
+                    *(repr(row.figures.get(m, math.nan)) for m in metrics),
+                    int(row.supervised),
+                    "" if failed is None else int(not failed),
+                    "" if failed is None else " ".join(failed),
+                ]
+            )
+
+
+def _cell(value: object) -> object:
+    return repr(value) if isinstance(value, float) else value
+
+
+def table_columns(result: SweepResult) -> dict[str, list[Any]]:
+    """The table as columns (for Parquet)."""
+    metrics = result.metrics()
+    rows = result.sorted_rows()
+    columns: dict[str, list[Any]] = {
+        "index": [r.index for r in rows],
+        "pair": [r.pair for r in rows],
+        "mode": [r.mode for r in rows],
+    }
+    for label in result.labels:
+        columns[label] = [result.points[r.pair][label] for r in rows]
+    for m in metrics:
+        columns[m] = [r.figures.get(m, math.nan) for r in rows]
+    columns["supervised"] = [r.supervised for r in rows]
+    if result.spec is not None:
+        columns["passed"] = [not result.verdicts(r) for r in rows]
+    return columns
+
+
+def summarise(result: SweepResult, reproduce: Callable[[Row], str]) -> dict[str, Any]:
+    """Percentiles per mode and metric, the worst case (the largest RMS error) with
+    its parameters and the command that re-runs it (``reproduce``: per row index),
+    the share passing the spec, and the adaptive improvement per pair."""
+    summary: dict[str, Any] = {
+        "kind": result.kind,
+        "varied": list(result.labels),
+        "scenarios": result.expected,
+        "finished": len(result.rows),
+        "interrupted": result.interrupted,
+        "supervised": sum(r.supervised for r in result.rows),
+        "modes": {},
+    }
+    if result.spec is not None:
+        summary["spec"] = result.spec.source
+    for mode in result.modes:
+        rows = [r for r in result.rows if r.mode == mode]
+        if not rows:
+            continue
+        per_metric = {}
+        for metric in result.metrics():
+            values = np.array([r.figures.get(metric, math.nan) for r in rows])
+            finite = values[np.isfinite(values)]
+            per_metric[metric] = {
+                **{
+                    f"p{p}": float(np.percentile(finite, p)) if finite.size else math.nan
+                    for p in PERCENTILES
+                },
+                "max": float(finite.max()) if finite.size else math.nan,
+                "not_finite": int(values.size - finite.size),
+            }
+        worst = max(rows, key=lambda r: _nan_last(r.figures["rms_error_um"]))
+        entry: dict[str, Any] = {
+            "runs": len(rows),
+            "metrics": per_metric,
+            "worst": {
+                "by": "rms_error_um",
+                "index": worst.index,
+                "parameters": result.points[worst.pair],
+                "figures": worst.figures,
+                "command": reproduce(worst),
+            },
+        }
+        if result.spec is not None:
+            passed = sum(not result.verdicts(r) for r in rows)
+            entry["passing"] = passed / len(rows)
+            entry["passed"] = passed
+        summary["modes"][mode] = entry
+    improvement = adaptive_improvement(result)
+    if improvement.size:
+        summary["adaptive_improvement_percent"] = {
+            **{f"p{p}": float(np.percentile(improvement, p)) for p in PERCENTILES},
+            "min": float(improvement.min()),
+            "pairs": int(improvement.size),
+            "share_improved": float(np.mean(improvement > 0.0)),
+        }
+    return summary
+
+
+def _nan_last(value: float) -> float:
+    # A run with no figure (NaN: nothing settled, a fault) is the worst of all.
+    return math.inf if math.isnan(value) else value
+
+
+def adaptive_improvement(result: SweepResult) -> np.ndarray:
+    """Per pair with both runs finished: 100 (1 − RMS adaptive / RMS fixed), in %."""
+    if not {"fixed", "adaptive"} <= set(result.modes):
+        return np.zeros(0)
+    fixed = result.column("fixed", "rms_error_um")
+    adaptive = result.column("adaptive", "rms_error_um")
+    both = np.isfinite(fixed) & np.isfinite(adaptive) & (fixed > 0)
+    return np.asarray(100.0 * (1.0 - adaptive[both] / fixed[both]))
+
+
+def format_summary(summary: Mapping[str, Any]) -> str:
+    out = [
+        f"sweep ({summary['kind']}, varied: {', '.join(summary['varied'])}): "
+        f"{summary['finished']} of {summary['scenarios']} runs"
+        + (" (interrupted: the rows finished are kept)" if summary["interrupted"] else "")
+    ]
+    for mode, entry in summary["modes"].items():
+        m = entry["metrics"]
+        line = (
+            f"  {mode:>8s}: RMS error p50 {m['rms_error_um']['p50']:8.3f} um, p95 "
+            f"{m['rms_error_um']['p95']:8.3f} um, max {m['rms_error_um']['max']:8.3f} um; "
+            f"max |u| p95 {m['max_force_n']['p95']:.3f} N"
+        )
+        if "passing" in entry:
+            line += f"; passing {entry['passed']}/{entry['runs']} ({100 * entry['passing']:.1f} %)"
+        out.append(line)
+        worst = entry["worst"]
+        shown = ", ".join(f"{k}={v!r}" for k, v in worst["parameters"].items())
+        out.append(f"            worst: RMS {worst['figures']['rms_error_um']:.3f} um at {shown}")
+        if worst["command"]:
+            out.append(f"            re-run: {worst['command']}")
+    imp = summary.get("adaptive_improvement_percent")
+    if imp:
+        out.append(
+            f"  adaptive vs fixed, per scenario: RMS improvement p5 {imp['p5']:.1f} %, "
+            f"p50 {imp['p50']:.1f} %, p95 {imp['p95']:.1f} %, worst {imp['min']:.1f} %; "
+            f"better in {100 * imp['share_improved']:.1f} % of {imp['pairs']}"
+        )
+    if summary["supervised"]:
+        out.append(
+            f"  note: {summary['supervised']} run(s) needed the safety supervisor "
+            "(run by simulate's objects)"
+        )
+    return "\n".join(out)

@@ -1,0 +1,361 @@
+"""``precision-stage sweep``: the plan, where the work runs, progress and outputs.
+
+The plan (every scenario, the spec, the outputs' place) is checked whole before
+any work starts. The chunks (:mod:`..analysis.sweep`) then run in this process,
+on ``--workers`` forked processes (the default: one per usable core), or on a
+Dask distributed cluster (``--scheduler ADDRESS``). Forked workers inherit the
+batch kernels compiled here first; a Dask worker compiles its own once. A chunk's
+figures do not depend on where it ran, so a cluster gives the local run's
+results bit for bit.
+
+Ctrl-C stops the workers and keeps the rows finished: the table and the summary
+are written with them and say the sweep was interrupted (exit 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..analysis.acceptance import Options, Spec, line_labels, line_metric, read_spec
+from ..analysis.sweep import (
+    Chunk,
+    Job,
+    Row,
+    SweepResult,
+    chunks,
+    format_summary,
+    run_chunk,
+    summarise,
+    table_columns,
+    write_table_csv,
+)
+from ..errors import ConfigError, OutputError, PipelineError
+from ..params.config import Scenario, load_scenario, parse_overrides
+from ..params.modes import ControlMode
+from ..params.sweep import (
+    Target,
+    apply_point,
+    grid_points,
+    monte_carlo_points,
+    parse_distribution,
+    parse_vary,
+    set_arguments,
+)
+from .forked import usable_cpus
+
+OUTPUTS = ("scenarios.csv", "scenarios.parquet", "summary.json", "sweep.png")
+
+
+@dataclass
+class Plan:
+    base: Scenario
+    targets: dict[str, Target]
+    points: list[dict[str, Any]]
+    kind: str
+    modes: tuple[str, ...]
+    jobs: list[Job]
+    spec: Spec | None
+    options: Options
+
+
+def build_plan(args: argparse.Namespace) -> Plan:
+    base = load_scenario(args.params_file, overrides=parse_overrides(args.set))
+    if args.vary and args.distribution:
+        raise ConfigError("a sweep is a grid (--vary) or Monte Carlo (--distribution), not both")
+    if not args.vary and not args.distribution:
+        raise ConfigError("an empty sweep: give --vary NODE.NAME=... or --distribution ...")
+    if args.vary:
+        if args.samples is not None:
+            raise ConfigError("--samples is for Monte Carlo (--distribution), not a grid")
+        axes = [parse_vary(item, base) for item in args.vary]
+        points, kind = grid_points(axes), "grid"
+        targets = {axis.target.label: axis.target for axis in axes}
+    else:
+        distributions = [parse_distribution(item, base) for item in args.distribution]
+        samples = 1000 if args.samples is None else args.samples
+        points = monte_carlo_points(distributions, samples, args.seed, base)
+        kind = "monte carlo"
+        targets = {d.target.label: d.target for d in distributions}
+    modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
+    jobs: list[Job] = []
+    for pair, point in enumerate(points):
+        scenario = apply_point(base, point, targets)
+        for mode in modes:
+            run = scenario.with_mode(ControlMode(mode))
+            jobs.append(Job(len(jobs), pair, mode, run.stage, run.controller))
+    spec = read_spec(args.spec) if args.spec else None
+    options = spec.options if spec is not None else Options()
+    if spec is not None:
+        lines = {line_metric(label) for label, _ in line_labels(base.stage, base.controller)}
+        lines.add(line_metric("ripple"))
+        for name in spec.limits:
+            if name.startswith("line_") and name not in lines:
+                raise ConfigError(
+                    f"{spec.source}: metric {name!r} is not a line of this scenario "
+                    f"(its lines: {', '.join(sorted(lines))})"
+                )
+    return Plan(base, targets, points, kind, modes, jobs, spec, options)
+
+
+def reproduce_command(plan: Plan, args: argparse.Namespace) -> Callable[[Row], str]:
+    def command(row: Row) -> str:
+        words = ["precision-stage", "simulate"]
+        if args.params_file:
+            words += ["--params-file", args.params_file]
+        words += ["--mode", row.mode]
+        for item in [*args.set, *set_arguments(plan.points[row.pair], plan.base, plan.targets)]:
+            words += ["--set", item]
+        return shlex.join(words)
+
+    return command
+
+
+class Progress:
+    """Runs done, rate and ETA on stderr, redrawn in place; silent when stderr is not
+    a terminal (a CI log gets the summary only)."""
+
+    def __init__(self, total: int, stream: Any = None):
+        self.stream = stream or sys.stderr
+        self.total = total
+        self.done = 0
+        self.start = time.monotonic()
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self.start
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        bar = "#" * int(30 * self.done / self.total) if self.total else ""
+        return (
+            f"sweep [{bar:<30s}] {self.done}/{self.total} runs, {rate:.0f} runs/s, ETA {eta:.0f} s"
+        )
+
+    def advance(self, count: int) -> None:
+        self.done += count
+        if self.tty:
+            end = "\n" if self.done >= self.total else ""
+            print("\r" + self.line(), end=end, file=self.stream, flush=True)
+
+
+def _warm(chunk_list: Sequence[Chunk]) -> None:
+    """Compile each structure's kernel here, before workers are forked (they inherit it)."""
+    from ..evaluate.batch import kernel, numba_available, structure_of
+
+    if not numba_available():
+        return
+    seen = set()
+    for chunk in chunk_list:
+        for job in chunk.jobs:
+            structure, _ = structure_of(job.stage, job.controller)
+            if structure not in seen:
+                seen.add(structure)
+                kernel(structure)
+
+
+def _quiet_worker() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+
+
+def run_local(
+    chunk_list: Sequence[Chunk], workers: int, on_rows: Callable[[list[Row]], None]
+) -> None:
+    _warm(chunk_list)
+    if workers <= 1 or len(chunk_list) < 2 or not hasattr(os, "fork"):
+        for chunk in chunk_list:
+            on_rows(run_chunk(chunk))
+        return
+    import multiprocessing
+
+    pool = multiprocessing.get_context("fork").Pool(
+        min(workers, len(chunk_list)), initializer=_quiet_worker
+    )
+    try:
+        for rows in pool.imap_unordered(run_chunk, chunk_list):
+            on_rows(rows)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+
+
+def connect(address: str) -> Any:
+    """A Dask client of the scheduler at ``address``, or a PipelineError saying why not."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise PipelineError(
+            "--scheduler needs Dask distributed, which is not installed here: "
+            "pip install 'dask[distributed]' (the package's cluster extra)"
+        ) from None
+    try:
+        return Client(address, timeout="10s", set_as_default=False)  # type: ignore[no-untyped-call]
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise PipelineError(f"--scheduler {address}: cannot reach the scheduler ({exc})") from None
+
+
+def run_dask(
+    client: Any, chunk_list: Sequence[Chunk], on_rows: Callable[[list[Row]], None]
+) -> None:
+    from distributed import as_completed
+
+    futures = client.map(run_chunk, chunk_list, pure=False)
+    try:
+        for future in as_completed(futures):  # type: ignore[no-untyped-call]
+            on_rows(future.result())
+    except BaseException:
+        client.cancel(futures)
+        raise
+
+
+def check_outputs(out: Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {str(out)!r} is a file, not a directory")
+    existing = [name for name in OUTPUTS if (out / name).exists()]
+    if existing and not overwrite:
+        raise OutputError(
+            f"--out {str(out)!r} already holds {', '.join(existing)}; choose another "
+            "directory, or pass --overwrite to replace them"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot make --out {str(out)!r}: {exc.strerror}") from None
+
+
+def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot: bool) -> list[str]:
+    """The table (CSV, and Parquet where pyarrow is), the summary, the plot; returns
+    notes on what was not written and why."""
+    from .cli import _importable, _json_safe
+
+    notes = []
+    write_table_csv(out / "scenarios.csv", result)
+    if _importable("pyarrow"):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table(table_columns(result)), out / "scenarios.parquet")
+    else:
+        notes.append("no Parquet table: pyarrow is not installed (pip install pyarrow)")
+    text = json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n"
+    try:
+        (out / "summary.json").write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(out / 'summary.json')!r}: {exc.strerror}") from None
+    if plot and result.rows:
+        if _importable("matplotlib"):
+            from ..analysis.render import plot_sweep
+
+            plot_sweep(out / "sweep.png", result)
+        else:
+            notes.append("no plot: matplotlib is not installed (pip install matplotlib)")
+    return notes
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    plan = build_plan(args)
+    out = Path(args.out)
+    check_outputs(out, args.overwrite)
+    workers = args.workers if args.workers is not None else usable_cpus()
+    if workers < 1:
+        raise ConfigError(f"--workers: {workers} must be at least 1")
+    client = connect(args.scheduler) if args.scheduler else None
+    result = SweepResult(
+        labels=tuple(plan.targets),
+        points=plan.points,
+        modes=plan.modes,
+        kind=plan.kind,
+        expected=len(plan.jobs),
+        spec=plan.spec,
+    )
+    progress = Progress(len(plan.jobs))
+
+    def on_rows(rows: list[Row]) -> None:
+        result.rows.extend(rows)
+        progress.advance(len(rows))
+
+    chunk_list = chunks(plan.jobs, plan.options)
+    code = 0
+    try:
+        if client is not None:
+            run_dask(client, chunk_list, on_rows)
+        else:
+            run_local(chunk_list, workers, on_rows)
+    except KeyboardInterrupt:
+        result.interrupted = True
+        code = 130
+        if progress.tty:
+            print(file=sys.stderr)
+    finally:
+        if client is not None:
+            client.close()
+    summary = summarise(result, reproduce_command(plan, args))
+    notes = write_outputs(out, result, summary, plot=not args.no_plot)
+    if args.json:
+        from .cli import print_json
+
+        print_json(summary)
+    else:
+        print(format_summary(summary))
+        print(f"  written to {out}/: {', '.join(n for n in OUTPUTS if (out / n).exists())}")
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    if result.interrupted:
+        print("error: interrupted; the rows finished are kept", file=sys.stderr)
+    return code
+
+
+def add_parser(sub: Any, modes: Iterable[str]) -> None:
+    sw = sub.add_parser(
+        "sweep",
+        help="many scenarios (a grid or Monte Carlo), both modes paired: a table, a "
+        "summary, plots, the share passing an acceptance file",
+    )
+    sw.add_argument("--params-file", metavar="F", help="the base scenario (default: benchmark)")
+    sw.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.NAME=VALUE",
+        help="a parameter of the base scenario (repeatable)",
+    )
+    sw.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NODE.NAME=A:B:N|V1,V2,...",
+        help="a grid axis (repeatable): N points from A to B, or the values listed; "
+        "an array element as NODE.NAME[i]",
+    )
+    sw.add_argument(
+        "--distribution",
+        action="append",
+        default=[],
+        metavar="NODE.NAME=KIND(ARGS)",
+        help="Monte Carlo: normal(mean,sd), uniform(low,high), lognormal(mu,sigma), "
+        "choice(a,b,...) (repeatable)",
+    )
+    sw.add_argument("--samples", type=int, metavar="N", help="Monte Carlo draws (default 1000)")
+    sw.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
+    sw.add_argument("--mode", choices=list(modes), default="both")
+    sw.add_argument("--spec", metavar="F.yaml", help="an acceptance file: count passes")
+    sw.add_argument("--out", metavar="DIR", default="sweep", help="output directory (./sweep)")
+    sw.add_argument("--overwrite", action="store_true", help="replace the outputs in --out")
+    sw.add_argument("--workers", type=int, metavar="N", help="local processes (default: cores)")
+    sw.add_argument(
+        "--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, tcp://HOST:PORT"
+    )
+    sw.add_argument("--no-plot", action="store_true", help="no sweep.png")
+    sw.add_argument("--json", action="store_true", help="print the summary as JSON")
+    sw.set_defaults(func=cmd_sweep)
