@@ -124,12 +124,14 @@ class Progress:
     """Runs done, rate and ETA on stderr, redrawn in place; silent when stderr is not
     a terminal (a CI log gets the summary only)."""
 
-    def __init__(self, total: int, stream: Any = None):
+    def __init__(self, total: int, stream: Any = None, *, always: bool = False):
         self.stream = stream or sys.stderr
         self.total = total
         self.done = 0
         self.start = time.monotonic()
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.always = always
+        """--progress: a line per chunk even when stderr is not a terminal."""
 
     def line(self) -> str:
         elapsed = time.monotonic() - self.start
@@ -145,6 +147,8 @@ class Progress:
         if self.tty:
             end = "\n" if self.done >= self.total else ""
             print("\r" + self.line(), end=end, file=self.stream, flush=True)
+        elif self.always:
+            print(self.line(), file=self.stream, flush=True)
 
 
 def _warm(chunk_list: Sequence[Chunk]) -> None:
@@ -200,7 +204,7 @@ def connect(address: str) -> Any:
             "pip install 'dask[distributed]' (the package's cluster extra)"
         ) from None
     try:
-        return Client(address, timeout="10s", set_as_default=False)  # type: ignore[no-untyped-call]
+        return Client(address, timeout="5s", set_as_default=False)  # type: ignore[no-untyped-call]
     except (OSError, TimeoutError, ValueError) as exc:
         raise PipelineError(f"--scheduler {address}: cannot reach the scheduler ({exc})") from None
 
@@ -212,7 +216,7 @@ def run_dask(
 
     futures = client.map(run_chunk, chunk_list, pure=False)
     try:
-        for future in as_completed(futures):  # type: ignore[no-untyped-call]
+        for future in as_completed(futures, loop=client.loop):  # type: ignore[no-untyped-call]
             on_rows(future.result())
     except BaseException:
         client.cancel(futures)
@@ -279,7 +283,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         expected=len(plan.jobs),
         spec=plan.spec,
     )
-    progress = Progress(len(plan.jobs))
+    progress = Progress(len(plan.jobs), always=args.progress)
 
     def on_rows(rows: list[Row]) -> None:
         result.rows.extend(rows)
@@ -357,5 +361,10 @@ def add_parser(sub: Any, modes: Iterable[str]) -> None:
         "--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler, tcp://HOST:PORT"
     )
     sw.add_argument("--no-plot", action="store_true", help="no sweep.png")
+    sw.add_argument(
+        "--progress",
+        action="store_true",
+        help="a progress line per chunk even when stderr is not a terminal",
+    )
     sw.add_argument("--json", action="store_true", help="print the summary as JSON")
     sw.set_defaults(func=cmd_sweep)

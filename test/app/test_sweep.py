@@ -1,0 +1,261 @@
+"""`precision-stage sweep` end to end: its rows are the single runs' figures, its worst
+case re-runs, its passes are check's, a cluster gives the same table, Ctrl-C keeps
+what finished, and bad input stops it before any work."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from precision_stage_ros.app.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+SPEC = REPO / "config" / "acceptance.yaml"
+SHORT = ["--set", "stage.duration_s=0.5"]
+
+
+def sweep(tmp_path, *argv, out="out"):
+    code = main(["sweep", *argv, "--out", str(tmp_path / out), "--no-plot", "--workers", "1"])
+    return code, tmp_path / out
+
+
+def table(out: Path) -> list[dict[str, str]]:
+    with open(out / "scenarios.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def simulate_json(capsys, *argv):
+    assert main(["simulate", "--json", *argv]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_each_row_is_its_single_run_and_the_worst_case_reruns(tmp_path, capsys):
+    code, out = sweep(
+        tmp_path,
+        *SHORT,
+        "--vary",
+        "stage.mass_kg=0.45:0.95:3",
+        "--vary",
+        "controller.ks_n_s_per_m=30,80",
+    )
+    capsys.readouterr()
+    assert code == 0
+    rows = table(out)
+    assert len(rows) == 12 and {r["mode"] for r in rows} == {"fixed", "adaptive"}
+    for row in rows[:4]:
+        single = simulate_json(
+            capsys,
+            *SHORT,
+            "--mode",
+            row["mode"],
+            "--set",
+            f"stage.mass_kg={row['stage.mass_kg']}",
+            "--set",
+            f"controller.ks_n_s_per_m={row['controller.ks_n_s_per_m']}",
+        )[row["mode"]]
+        assert float(row["rms_error_um"]) == single["rms_error_um"]
+        assert float(row["max_force_n"]) == single["max_force_n"]
+    summary = json.loads((out / "summary.json").read_text())
+    for mode in ("fixed", "adaptive"):
+        worst = summary["modes"][mode]["worst"]
+        words = shlex.split(worst["command"])
+        assert words[:2] == ["precision-stage", "simulate"]
+        rerun = simulate_json(capsys, *words[2:])[mode]
+        assert rerun["rms_error_um"] == worst["figures"]["rms_error_um"]
+        assert worst["figures"]["rms_error_um"] == max(
+            float(r["rms_error_um"]) for r in rows if r["mode"] == mode
+        )
+    improvement = summary["adaptive_improvement_percent"]
+    assert improvement["pairs"] == 6 and improvement["share_improved"] == 1.0
+
+
+def test_passes_are_checks_verdicts(tmp_path, capsys):
+    """The benchmark itself as a one-axis sweep: each row's figures and verdict are
+    what `check` says of the same scenario's log."""
+    code, out = sweep(tmp_path, "--vary", "controller.ks_n_s_per_m=55,80", "--spec", str(SPEC))
+    assert code == 0
+    rows = {(r["mode"], r["controller.ks_n_s_per_m"]): r for r in table(out)}
+    assert main(["simulate", "--mcap", str(tmp_path / "bench.mcap")]) == 0
+    capsys.readouterr()
+    for mode in ("fixed", "adaptive"):
+        code = main(["check", str(tmp_path / f"bench-{mode}.mcap"), "--spec", str(SPEC), "--json"])
+        report = json.loads(capsys.readouterr().out)
+        row = rows[(mode, "55.0")]
+        assert row["passed"] == str(int(report["passed"])) and code == (
+            0 if report["passed"] else 1
+        )
+        for criterion in report["criteria"]:
+            if criterion["metric"] in row:
+                assert float(row[criterion["metric"]]) == pytest.approx(
+                    criterion["value"], rel=1e-9, abs=1e-12
+                )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["modes"]["adaptive"]["passed"] >= 1 and summary["modes"]["fixed"]["passed"] == 0
+
+
+def test_monte_carlo_is_reproducible_and_written_whole(tmp_path, capsys):
+    argv = [
+        *SHORT,
+        "--samples",
+        "40",
+        "--seed",
+        "7",
+        "--distribution",
+        "stage.mass_kg=normal(0.65,0.05)",
+        "--distribution",
+        "stage.coulomb_friction_n=uniform(0.3,0.8)",
+    ]
+    assert sweep(tmp_path, *argv, out="a")[0] == 0
+    assert sweep(tmp_path, *argv, out="b")[0] == 0
+    capsys.readouterr()
+    assert (tmp_path / "a" / "scenarios.csv").read_bytes() == (
+        tmp_path / "b" / "scenarios.csv"
+    ).read_bytes()
+    assert len(table(tmp_path / "a")) == 80
+    import pyarrow.parquet as pq
+
+    parquet = pq.read_table(tmp_path / "a" / "scenarios.parquet").to_pydict()
+    assert parquet["rms_error_um"] == [float(r["rms_error_um"]) for r in table(tmp_path / "a")]
+
+
+def test_plots_for_each_kind(tmp_path, capsys):
+    for name, argv in {
+        "one": ["--vary", "stage.mass_kg=0.5,0.7,0.9"],
+        "two": ["--vary", "stage.mass_kg=0.5,0.9", "--vary", "controller.ks_n_s_per_m=30,80"],
+        "mc": ["--samples", "6", "--distribution", "stage.mass_kg=uniform(0.5,0.9)"],
+    }.items():
+        code = main(["sweep", *SHORT, *argv, "--out", str(tmp_path / name), "--workers", "1"])
+        assert code == 0 and (tmp_path / name / "sweep.png").stat().st_size > 10_000
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        ([], "an empty sweep"),
+        (["--vary", "stage.nope=1,2"], "unknown parameter 'nope'"),
+        (["--vary", "stage.mass_kg=0.5:0.9:1"], "needs at least 2"),
+        (["--distribution", "stage.mass_kg=normal(0.65,0.5)"], "refused"),
+        (["--vary", "stage.mass_kg=0.5,0.6", "--spec", "{spec}"], "unknown metric 'speed'"),
+        (["--vary", "stage.mass_kg=0.5,0.6", "--spec", "{lines}"], "is not a line"),
+        (
+            ["--vary", "stage.mass_kg=0.5,0.6", "--distribution", "stage.mass_kg=uniform(1,2)"],
+            "not both",
+        ),
+        (["--vary", "stage.mass_kg=0.5,0.6", "--scheduler", "tcp://127.0.0.1:9"], "cannot reach"),
+        (["--vary", "stage.mass_kg=0.5,0.6", "--workers", "0"], "--workers"),
+    ],
+)
+def test_bad_input_stops_before_any_work(tmp_path, capsys, argv, needle):
+    (tmp_path / "spec.yaml").write_text("limits: {speed: 1}")
+    (tmp_path / "lines.yaml").write_text("limits: {line_reference_7_um: 1}")
+    argv = [a.format(spec=tmp_path / "spec.yaml", lines=tmp_path / "lines.yaml") for a in argv]
+    code = main(["sweep", *argv, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("error: ") and needle in err and err.count("\n") == 1
+    assert not (tmp_path / "out" / "scenarios.csv").exists()
+
+
+def test_outputs_are_not_overwritten_unasked(tmp_path, capsys):
+    argv = [*SHORT, "--vary", "stage.mass_kg=0.5,0.6"]
+    assert sweep(tmp_path, *argv)[0] == 0
+    code, _ = sweep(tmp_path, *argv)
+    assert code == 2 and "--overwrite" in capsys.readouterr().err
+    assert sweep(tmp_path, *argv, "--overwrite")[0] == 0
+
+
+def run_cli(*argv, **kwargs):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "precision_stage_ros", *argv],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
+
+
+@pytest.mark.multiprocess
+def test_ctrl_c_keeps_the_rows_finished(tmp_path):
+    out = tmp_path / "out"
+    proc = run_cli(
+        "sweep",
+        "--vary",
+        "stage.mass_kg=0.4:1.0:400",
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--progress",
+        "--no-plot",
+    )
+    try:
+        assert proc.stderr is not None
+        line = proc.stderr.readline()  # the first chunk is done: some rows exist
+        assert "runs" in line, line
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "error: interrupted; the rows finished are kept" in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    rows = table(out)
+    assert summary["interrupted"] and 0 < summary["finished"] == len(rows) < 800
+    assert all(r["rms_error_um"] not in ("", "nan") for r in rows)
+
+
+@pytest.mark.multiprocess
+def test_workers_and_a_dask_cluster_give_the_one_process_table(tmp_path, capsys):
+    from distributed import LocalCluster
+
+    argv = [
+        *SHORT,
+        "--samples",
+        "70",
+        "--seed",
+        "3",
+        "--distribution",
+        "stage.mass_kg=uniform(0.45,0.95)",
+        "--distribution",
+        "controller.force_limit_n=choice(1.0,5.0)",
+    ]
+    assert sweep(tmp_path, *argv, out="one")[0] == 0
+    code = main(["sweep", *argv, "--out", str(tmp_path / "two"), "--no-plot", "--workers", "2"])
+    assert code == 0
+    # Workers as processes of their own, on loopback, no dashboard.
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        code = main(
+            [
+                "sweep",
+                *argv,
+                "--out",
+                str(tmp_path / "dask"),
+                "--no-plot",
+                "--scheduler",
+                cluster.scheduler_address,
+            ]
+        )
+    assert code == 0
+    capsys.readouterr()
+    one = (tmp_path / "one" / "scenarios.csv").read_bytes()
+    assert (tmp_path / "two" / "scenarios.csv").read_bytes() == one
+    assert (tmp_path / "dask" / "scenarios.csv").read_bytes() == one
+    assert any(r["saturation_duty"] != "0.0" for r in table(tmp_path / "one"))
