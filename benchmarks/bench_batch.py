@@ -1,0 +1,157 @@
+"""Throughput of batch simulation (issue 12) against the lesson's C++ program.
+
+Compiles the lesson's C++ program (extracted from shared/reference into a
+temporary directory, g++ -O2) and times it, best of N: it runs both modes of the
+2 s benchmark and writes its CSV, so a run is half its time. Then times, on the
+same machine in the same script run:
+
+- the batch kernel (evaluate/batch.py) in one process: simulation only, and with
+  each run's acceptance figures (what a sweep computes per run);
+- ``precision-stage sweep`` end to end with --workers 1 and 2 (plan, compile,
+  workers, figures, outputs), as a user runs it.
+
+Every scenario is the 2 s benchmark (20 000 samples) with its mass varied.
+
+    .venv/bin/python benchmarks/bench_batch.py [--runs N] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+LESSON = REPO.parent / "shared" / "reference" / "adaptive-control-precision-motion-lesson.txt"
+
+
+def extract_cpp(lesson: Path, dest: Path) -> Path:
+    lines = lesson.read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.strip() == "Chapter25_Lesson4.cpp")
+    end = next(i for i, line in enumerate(lines) if line.startswith("12. Java Implementation"))
+    body = lines[start + 1 : end]
+    first = next(i for i, line in enumerate(body) if line.startswith("//"))
+    path = dest / "Chapter25_Lesson4.cpp"
+    path.write_text("\n".join(body[first:]) + "\n", encoding="utf-8")
+    return path
+
+
+def time_cpp(lesson: Path, repeat: int) -> tuple[float, str] | None:
+    compiler = shutil.which("g++")
+    if compiler is None or not lesson.exists():
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        source = extract_cpp(lesson, Path(tmp))
+        binary = Path(tmp) / "lesson"
+        subprocess.run(
+            [compiler, "-O2", "-std=c++17", str(source), "-o", str(binary)],
+            check=True,
+            capture_output=True,
+        )
+        best, out = float("inf"), ""
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            proc = subprocess.run(
+                [str(binary)], cwd=tmp, capture_output=True, text=True, check=True
+            )
+            best = min(best, time.perf_counter() - t0)
+            out = proc.stdout
+        return best / 2.0, out  # both modes per process
+
+
+def scenarios(runs: int):
+    from precision_stage_ros.params.config import load_scenario
+
+    base = load_scenario()
+    return [
+        (replace(base.stage, mass_kg=0.45 + 0.5 * i / max(runs - 1, 1)), base.controller)
+        for i in range(runs)
+    ]
+
+
+def time_kernel(runs: int, repeat: int) -> tuple[float, float]:
+    """(runs/s simulation only, runs/s with the acceptance figures), one process."""
+    from precision_stage_ros.analysis.sweep import Job, chunks, run_chunk
+    from precision_stage_ros.evaluate.batch import simulate_batch
+
+    pairs = scenarios(runs)
+    simulate_batch(pairs[:1])  # compile
+    best_sim = best_all = float("inf")
+    jobs = [Job(i, i, "adaptive", s, c) for i, (s, c) in enumerate(pairs)]
+    from precision_stage_ros.analysis.acceptance import Options
+
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for i in range(0, runs, 32):
+            simulate_batch(pairs[i : i + 32])
+        best_sim = min(best_sim, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for chunk in chunks(jobs, Options()):
+            run_chunk(chunk)
+        best_all = min(best_all, time.perf_counter() - t0)
+    return runs / best_sim, runs / best_all
+
+
+def time_sweep(runs: int, workers: int) -> float:
+    """Wall time of ``precision-stage sweep`` over runs/2 masses, both modes."""
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = [
+            sys.executable,
+            "-m",
+            "precision_stage_ros",
+            "sweep",
+            "--vary",
+            f"stage.mass_kg=0.45:0.95:{runs // 2}",
+            "--out",
+            tmp,
+            "--overwrite",
+            "--no-plot",
+            "--workers",
+            str(workers),
+        ]
+        t0 = time.perf_counter()
+        subprocess.run(argv, check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--lesson", type=Path, default=LESSON)
+    args = parser.parse_args()
+    print(f"machine: {os.cpu_count()} CPUs; {args.runs} runs of the 2 s benchmark each")
+    cpp = time_cpp(args.lesson, args.repeat)
+    if cpp is None:
+        print("lesson's C++ program: not timed (no g++ or no lesson)")
+    else:
+        per_run, out = cpp
+        table = [line for line in out.splitlines() if "RMS" in line]
+        print(
+            f"lesson's C++ program (g++ -O2, one core): {1e3 * per_run:.2f} ms per run "
+            f"= {1 / per_run:.0f} runs/s (best of {args.repeat}, CSV writing included)"
+        )
+        for line in table:
+            print(f"    {line}")
+    sim, with_figures = time_kernel(args.runs, args.repeat)
+    print(f"batch kernel, one process, simulation only: {sim:.0f} runs/s")
+    print(f"batch kernel, one process, with the acceptance figures: {with_figures:.0f} runs/s")
+    for workers in (1, 2):
+        wall = time_sweep(args.runs, workers)
+        print(
+            f"precision-stage sweep --workers {workers}, end to end ({args.runs} runs, "
+            f"start-up and compile included): {wall:.2f} s = {args.runs / wall:.0f} runs/s"
+        )
+    if cpp is not None:
+        print(f"goal: >= 200 runs/s on 2 cores; the C++ program: {1 / cpp[0]:.0f} runs/s on one")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
