@@ -24,34 +24,17 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..analysis.acceptance import Options, Spec, line_labels, line_metric, read_spec
-from ..analysis.sweep import (
-    Chunk,
-    Job,
-    Row,
-    SweepResult,
-    chunks,
-    format_summary,
-    run_chunk,
-    summarise,
-    table_columns,
-    write_table_csv,
-)
 from ..errors import ConfigError, OutputError, PipelineError
 from ..params.config import Scenario, load_scenario, parse_overrides
 from ..params.modes import ControlMode
-from ..params.sweep import (
-    Target,
-    apply_point,
-    grid_points,
-    monte_carlo_points,
-    parse_distribution,
-    parse_vary,
-    set_arguments,
-)
 from .forked import usable_cpus
+
+if TYPE_CHECKING:  # numpy's: imported when a sweep runs (simulate's start-up has no numpy)
+    from ..analysis.acceptance import Options, Spec
+    from ..analysis.sweep import Chunk, Job, Row, SweepResult
+    from ..params.sweep import Target
 
 OUTPUTS = ("scenarios.csv", "scenarios.parquet", "summary.json", "sweep.png")
 
@@ -69,6 +52,16 @@ class Plan:
 
 
 def build_plan(args: argparse.Namespace) -> Plan:
+    from ..analysis.acceptance import Options, line_labels, line_metric, read_spec
+    from ..analysis.sweep import Job
+    from ..params.sweep import (
+        apply_point,
+        grid_points,
+        monte_carlo_points,
+        parse_distribution,
+        parse_vary,
+    )
+
     base = load_scenario(args.params_file, overrides=parse_overrides(args.set))
     if args.vary and args.distribution:
         raise ConfigError("a sweep is a grid (--vary) or Monte Carlo (--distribution), not both")
@@ -108,6 +101,8 @@ def build_plan(args: argparse.Namespace) -> Plan:
 
 
 def reproduce_command(plan: Plan, args: argparse.Namespace) -> Callable[[Row], str]:
+    from ..params.sweep import set_arguments
+
     def command(row: Row) -> str:
         words = ["precision-stage", "simulate"]
         if args.params_file:
@@ -173,6 +168,8 @@ def _quiet_worker() -> None:
 def run_local(
     chunk_list: Sequence[Chunk], workers: int, on_rows: Callable[[list[Row]], None]
 ) -> None:
+    from ..analysis.sweep import run_chunk
+
     _warm(chunk_list)
     if workers <= 1 or len(chunk_list) < 2 or not hasattr(os, "fork"):
         for chunk in chunk_list:
@@ -214,6 +211,8 @@ def run_dask(
 ) -> None:
     from distributed import as_completed
 
+    from ..analysis.sweep import run_chunk
+
     futures = client.map(run_chunk, chunk_list, pure=False)
     try:
         for future in as_completed(futures, loop=client.loop):  # type: ignore[no-untyped-call]
@@ -241,6 +240,7 @@ def check_outputs(out: Path, overwrite: bool) -> None:
 def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot: bool) -> list[str]:
     """The table (CSV, and Parquet where pyarrow is), the summary, the plot; returns
     notes on what was not written and why."""
+    from ..analysis.sweep import table_columns, write_table_csv
     from .cli import _importable, _json_safe
 
     notes = []
@@ -268,6 +268,8 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..analysis.sweep import SweepResult, chunks, format_summary, summarise
+
     plan = build_plan(args)
     out = Path(args.out)
     check_outputs(out, args.overwrite)
