@@ -9,6 +9,8 @@ example (four 15 s runs; < 30 s asked).
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -37,14 +39,26 @@ def main() -> None:
         import control  # noqa: F401  (its import is part of frf's time)
 
         imported = time.perf_counter()
-        open_run(log)
-        read = time.perf_counter()
-        measure_frf(log)
-        done = time.perf_counter()
+        reads, totals, processes = [], [], []
+        for _ in range(3):  # best of 3 each: this machine's speed drifts
+            t0 = time.perf_counter()
+            open_run(log)
+            reads.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            measure_frf(log)
+            totals.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            subprocess.run(
+                [sys.executable, "-m", "precision_stage_ros", "frf", str(log), "--json"],
+                check=True,
+                capture_output=True,
+            )
+            processes.append(time.perf_counter() - t0)
     print(
-        f"frf of a {scenario.stage.samples}-sample log: {done - read:.2f} s "
-        f"(of it reading the log {read - imported:.2f} s); importing python-control "
-        f"{imported - started:.2f} s"
+        f"frf of a {scenario.stage.samples}-sample log, in process: {min(totals):.2f} s "
+        f"(of it reading the log {min(reads):.2f} s); importing python-control "
+        f"{imported - started:.2f} s; `precision-stage frf --json` as a process (start-up "
+        f"and imports included): {min(processes):.2f} s"
     )
     started = time.perf_counter()
     verify(load_scenario(EXAMPLE))

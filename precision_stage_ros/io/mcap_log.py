@@ -27,7 +27,7 @@ from .cdr import (
     decode_parameter_event,
     joint_state_layout,
 )
-from .mcap_reader import Damage, McapReader
+from .mcap_reader import ChannelMessages, Damage, McapReader
 from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition
 from .topics import JOINT_STATE, PARAMETERS_TOPIC, namespace_of
@@ -364,25 +364,31 @@ def _stack(rows: list[tuple[float, ...]]) -> np.ndarray:
     return out
 
 
-def _joint_states(datas: list[bytes]) -> JointStateSeries:
+def _joint_states(messages: list[bytes] | ChannelMessages) -> JointStateSeries:
     """Decode many JointStates: one numpy view when they share a layout, else one by one
-    (leaving out, and noting where, any message that does not decode)."""
+    (leaving out, and noting where, any message that does not decode). The reader's
+    :class:`ChannelMessages` may hold them as one (count, size) array already."""
+    blob = messages.rows if isinstance(messages, ChannelMessages) else None
+    head = blob[0].tobytes() if blob is not None else _as_list(messages)[0]
     try:
-        first = decode_joint_state(datas[0])
-        layout = joint_state_layout(datas[0])
+        first = decode_joint_state(head)
+        layout = joint_state_layout(head)
     except (LogError, struct.error):
         layout = None
-    length = len(datas[0])
-    if layout is not None and all(len(d) == length for d in datas):
-        blob = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), length)
+    if layout is not None and blob is None:
+        datas = _as_list(messages)
+        if all(len(d) == len(head) for d in datas):
+            blob = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), len(head))
+    if layout is not None and blob is not None:
         prefix_end = layout[0][0]
         if (blob[:, 12:prefix_end] == blob[0, 12:prefix_end]).all():
+            count_rows = blob.shape[0]
             sec = blob[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
             nsec = blob[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
             arrays = [
                 blob[:, off : off + 8 * count].copy().view("<f8")
                 if count
-                else np.zeros((len(datas), 0))
+                else np.zeros((count_rows, 0))
                 for off, count in layout
             ]
             return JointStateSeries(
@@ -392,6 +398,7 @@ def _joint_states(datas: list[bytes]) -> JointStateSeries:
                 velocity=arrays[1],
                 effort=arrays[2],
             )
+    datas = _as_list(messages)
     records: list[JointStateRecord] = []
     undecodable: list[int] = []
     names: tuple[str, ...] | None = None
@@ -414,6 +421,10 @@ def _joint_states(datas: list[bytes]) -> JointStateSeries:
     )
 
 
+def _as_list(messages: list[bytes] | ChannelMessages) -> list[bytes]:
+    return messages if isinstance(messages, list) else messages.as_bytes()
+
+
 def _relative(topic: str) -> tuple[str, str | None]:
     """(topic keyed without the namespace of our nodes, that namespace or None)."""
     ns = namespace_of(topic)
@@ -434,12 +445,28 @@ def read_log(
     wanted = None if topics is None else set(topics)
     run = LoggedRun(path=path, complete=False)
     kept: dict[int, list[bytes]] = {}  # channel id → messages, of the JointStates wanted
+    rows: dict[int, ChannelMessages] = {}  # the same, read through the indexes
     counted: dict[int, int] = {}  # channel id → messages, of the other channels
     events: list[bytes] = []
     # Decided once per channel: a topic's name is not parsed again per message.
     event_channels: set[int] = set()
     with McapReader(path) as reader:
-        for channel, _, payload in reader.messages():
+        by_channel = reader.messages_by_channel()
+        if by_channel is not None:  # a whole file: by channel, located through its indexes
+            for channel_id, found in by_channel.items():
+                schema = reader.schemas.get(found.channel.schema_id)
+                topic = _relative(found.channel.topic)[0]
+                if (
+                    schema is not None
+                    and schema.name == JOINT_STATE
+                    and (wanted is None or topic in wanted)
+                ):
+                    rows[channel_id] = found
+                else:
+                    counted[channel_id] = len(found)
+                    if topic == PARAMETERS_TOPIC:
+                        events += found.as_bytes()
+        for channel, _, payload in () if by_channel is not None else reader.messages():
             bucket = kept.get(channel.id)
             if bucket is None and channel.id not in counted:
                 schema = reader.schemas.get(channel.schema_id)
@@ -485,7 +512,10 @@ def read_log(
                 )
         run.topics.setdefault(topic, schemas.get(channel.schema_id, ""))
         run.counts[topic] = (
-            run.counts.get(topic, 0) + counted.get(channel.id, 0) + len(kept.get(channel.id, ()))
+            run.counts.get(topic, 0)
+            + counted.get(channel.id, 0)
+            + len(kept.get(channel.id, ()))
+            + (len(rows[channel.id]) if channel.id in rows else 0)
         )
     for payload in events:
         try:
@@ -504,4 +534,8 @@ def read_log(
         topic = _relative(channels[channel_id].topic)[0]
         if datas:
             run.series[topic] = _joint_states(datas)
+    for channel_id, found in rows.items():
+        topic = _relative(channels[channel_id].topic)[0]
+        if len(found):
+            run.series[topic] = _joint_states(found)
     return run

@@ -35,6 +35,7 @@ from array import array
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..errors import LogError
 from .mcap_writer import (
@@ -377,7 +378,6 @@ class McapReader:
         return crc == 0 or zlib.crc32(memoryview(self._data)[:data_end]) == crc
 
     def _indexed(self) -> Iterator[tuple[Channel, int, bytes]]:
-        data = self._data
         crc_ok = self._data_section_crc_ok(self._data_end)
         self._check_indexes = not crc_ok
         total = len(self._chunks)
@@ -412,6 +412,14 @@ class McapReader:
                         indexes[channel_id],
                         f"the message index of {self._topic(channel_id)} after chunk {number}",
                     )
+        self._read_metadata()
+        self.reached_data_end = True
+        if not crc_ok:
+            self._compare_channel_copies()
+            self._explain_data_section_crc(self._data_end)
+
+    def _read_metadata(self) -> None:
+        data = self._data
         for offset, size, name in self._metadata_at:
             try:
                 opcode, length = self._head(offset, self._data_end)
@@ -426,10 +434,62 @@ class McapReader:
                 self.damage.append(
                     Damage(place=f"metadata record {name!r} (byte {offset})", reason=str(exc))
                 )
+
+    def messages_by_channel(self) -> dict[int, ChannelMessages] | None:
+        """Every message, by channel, in file order, found through the message indexes
+        with numpy instead of record by record: the fast path of a file that is whole
+        (summary and data-section CRC present and matching; every chunk's CRC is
+        checked as it is inflated). A chunk whose indexed messages do not account for
+        every byte of its records (it holds other records too) is walked record by
+        record. None, before anything is read, when the file is not such a file: then
+        :meth:`messages` reads it, with everything it checks and reports."""
+        if not self.summary_used or self._data_end < 0:
+            return None
+        crc = int(_U32.unpack_from(self._data, self._data_end + _RECORD_HEAD.size)[0])
+        if crc == 0 or not self._data_section_crc_ok(self._data_end):
+            return None
+
+        found: dict[int, list[tuple[Any, Any]]] = {}  # channel → (log times, bodies) per chunk
+        damage_before = len(self.damage)
+        parts = self._bulk_chunks(found)
+        if parts is None:
+            del self.damage[damage_before:]  # messages() reads the file again, and says it
+            return None
+        self._read_metadata()
         self.reached_data_end = True
-        if not crc_ok:
-            self._compare_channel_copies()
-            self._explain_data_section_crc(self._data_end)
+        return {
+            channel_id: ChannelMessages.joined(self.channels[channel_id], chunks)
+            for channel_id, chunks in found.items()
+        }
+
+    def _bulk_chunks(self, found: dict[int, list[tuple[Any, Any]]]) -> bool | None:
+        import numpy as np
+
+        for number, chunk in enumerate(self._chunks, 1):
+            opcode, length = self._head(chunk.offset, self._data_end)
+            if opcode != CHUNK or _RECORD_HEAD.size + length != chunk.length:
+                return None
+            try:
+                records = self._chunk_records(chunk.offset, length, chunk)
+            except _Malformed:
+                return None
+            per_chunk = _indexed_messages(self._data, records, chunk, self._data_end)
+            if per_chunk is None:  # other records in the chunk: walk it
+                walked: dict[int, tuple[list[int], list[bytes]]] = {}
+                place = f"chunk {number} of {len(self._chunks)}"
+                generator = self._records(records, place, chunk)
+                for channel, log_ns, payload in generator:
+                    times, bodies = walked.setdefault(channel.id, ([], []))
+                    times.append(log_ns)
+                    bodies.append(payload)
+                if self.damage:
+                    return None
+                per_chunk = {c: (np.array(t, dtype=np.uint64), b) for c, (t, b) in walked.items()}
+            for channel_id, part in per_chunk.items():
+                if channel_id not in self.channels:
+                    return None
+                found.setdefault(channel_id, []).append(part)
+        return True
 
     def _index_entries(self, offset: int) -> int | None:
         """How many messages one message index record lists (None if it is not one)."""
@@ -697,3 +757,103 @@ class McapReader:
     def summary_problem(self) -> str:
         """Why the summary was not used ("" when it was, or when there is none)."""
         return self._summary_problem
+
+
+@dataclass
+class ChannelMessages:
+    """A channel's messages: their log times and serialized bodies, either one row
+    each of a (count, size) uint8 array (when all have one size) or a list of bytes."""
+
+    channel: Channel
+    log_ns: Any
+    """numpy uint64, one per message."""
+    rows: Any = None
+    """numpy uint8 (count, size), when every message has that size."""
+    bodies: list[bytes] | None = None
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
+
+    def as_bytes(self) -> list[bytes]:
+        if self.bodies is None:
+            self.bodies = [row.tobytes() for row in self.rows]
+        return self.bodies
+
+    @staticmethod
+    def joined(channel: Channel, parts: list[tuple[Any, Any]]) -> ChannelMessages:
+        import numpy as np
+
+        log_ns = np.concatenate([t for t, _ in parts]) if parts else np.zeros(0, np.uint64)
+        arrays = [b for _, b in parts if not isinstance(b, list)]
+        if len(arrays) == len(parts) and len({a.shape[1] for a in arrays}) == 1:
+            return ChannelMessages(channel, log_ns, rows=np.concatenate(arrays))
+        bodies: list[bytes] = []
+        for _, b in parts:
+            bodies += b if isinstance(b, list) else [row.tobytes() for row in b]
+        return ChannelMessages(channel, log_ns, bodies=bodies)
+
+
+_MESSAGE_BODY_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+
+
+def _indexed_messages(
+    data: bytes | mmap.mmap, records: bytes, chunk: ChunkIndex, data_end: int
+) -> dict[int, tuple[Any, Any]] | None:
+    """The messages of one inflated chunk by channel, located by its message indexes
+    and checked against the records they point at (a message record, of that
+    channel, at that time); None when they do not account for every byte of the
+    chunk's records, or do not check."""
+    import numpy as np
+
+    buf = np.frombuffer(records, dtype=np.uint8)
+    out: dict[int, tuple[Any, Any]] = {}
+    covered = 0
+    head = _RECORD_HEAD.size
+    for channel_id, offset in chunk.message_index_offsets.items():
+        if offset + head + 6 > data_end:
+            return None
+        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+        index_channel, size = struct.unpack_from("<HI", data, offset + head)
+        if opcode != MESSAGE_INDEX or index_channel != channel_id:
+            return None
+        if size % 16 or 6 + size != length:
+            return None
+        entries = np.frombuffer(data, dtype="<u8", count=size // 8, offset=offset + head + 6)
+        entries = entries.reshape(-1, 2)
+        at = entries[:, 1].astype(np.int64)
+        order = np.argsort(at, kind="stable")  # file order, whatever the index's order
+        at, log_ns = at[order], entries[order, 0]
+        if at.size == 0:
+            continue
+        if at.min() < 0 or at.max() + head + _MESSAGE_BODY_HEAD > buf.size:
+            return None
+        if not (buf[at] == MESSAGE).all():
+            return None
+        lengths = _gather(buf, at + 1, 8).view("<u8")[:, 0].astype(np.int64)
+        if (lengths < _MESSAGE_BODY_HEAD).any() or (at + head + lengths > buf.size).any():
+            return None
+        channels = _gather(buf, at + head, 2).view("<u2")[:, 0]
+        times = _gather(buf, at + head + 6, 8).view("<u8")[:, 0]
+        if not ((channels == channel_id).all() and (times == log_ns).all()):
+            return None
+        covered += int((head + lengths).sum())
+        starts = at + head + _MESSAGE_BODY_HEAD
+        sizes = lengths - _MESSAGE_BODY_HEAD
+        if (sizes == sizes[0]).all():
+            out[channel_id] = (log_ns.copy(), _gather(buf, starts, int(sizes[0])))
+        else:
+            out[channel_id] = (
+                log_ns.copy(),
+                [records[a : a + n] for a, n in zip(starts.tolist(), sizes.tolist())],
+            )
+    if covered != len(records):
+        return None
+    return out
+
+
+def _gather(buf: Any, starts: Any, width: int) -> Any:
+    """buf[start : start + width] for each start, as a (count, width) array."""
+    import numpy as np
+
+    # A row per start of a window view: one copy of whole rows, not an index per byte.
+    return np.lib.stride_tricks.sliding_window_view(buf, width)[starts]
