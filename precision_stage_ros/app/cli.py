@@ -749,6 +749,13 @@ def _drive(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--set NODE.NAME=VALUE`` (repeatable; :func:`..params.config.parse_overrides`)."""
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="NODE.NAME=VALUE", help=help_text
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="precision-stage", description="Adaptive control of a high-precision motion stage."
@@ -760,12 +767,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--params-file", metavar="F", help="ROS 2 params file (default: the bundled benchmark)"
     )
     sim.add_argument("--mode", choices=MODE_CHOICES, default="both")
-    sim.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="NODE.NAME=VALUE",
-        help="a parameter over the params file (repeatable), e.g. --set stage.mass_kg=0.8",
+    add_set_option(
+        sim, "a parameter over the params file (repeatable), e.g. --set stage.mass_kg=0.8"
     )
     sim.add_argument("--json", action="store_true", help="print the metrics as JSON")
     sim.add_argument("--csv", metavar="F", help="write every sample to a CSV file")
@@ -902,12 +905,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("replay", help="re-run the controller on a log; what-if re-runs")
     rep.add_argument("log", metavar="LOG.mcap")
     add_skip_damaged(rep)
-    rep.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="NODE.NAME=VALUE",
-        help="re-run the closed loop from the logged scenario with this change "
+    add_set_option(
+        rep,
+        "re-run the closed loop from the logged scenario with this change "
         "(repeatable), e.g. --set controller.ks_n_s_per_m=70.0",
     )
     add_settling_time(rep, "RMS/peak")

@@ -323,19 +323,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: Any, modes: Iterable[str]) -> None:
+    from .cli import add_set_option
+
     sw = sub.add_parser(
         "sweep",
         help="many scenarios (a grid or Monte Carlo), both modes paired: a table, a "
         "summary, plots, the share passing an acceptance file",
     )
     sw.add_argument("--params-file", metavar="F", help="the base scenario (default: benchmark)")
-    sw.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="NODE.NAME=VALUE",
-        help="a parameter of the base scenario (repeatable)",
-    )
+    add_set_option(sw, "a parameter of the base scenario (repeatable)")
     sw.add_argument(
         "--vary",
         action="append",
