@@ -26,6 +26,7 @@ from .acceptance import (
 )
 from .logs import Interventions, cut_short, logged_interventions, logged_scenario, open_run
 from .signals import at_stamp, logged_result, pair_by_stamp, true_error
+from .timing import TimingReport, format_timing, timing_report
 
 PHASE_BINS = 36
 
@@ -70,6 +71,8 @@ class Analysis:
     """The acceptance figures (:func:`.acceptance.run_figures`), by metric name."""
     pinned: list[str]
     """The estimates that end at a projection bound."""
+    timing: TimingReport | None
+    """Execution time per sample (None: the log has no timing, e.g. ``simulate``'s)."""
     interventions: Interventions
     expected_samples: int
     """The scenario's sample count."""
@@ -165,6 +168,7 @@ class Analysis:
             "rms_force_n": self.figures["rms_force_n"],
             "pinned_estimates": self.pinned,
             "acceptance_figures": self.figures,
+            "timing": None if self.timing is None else self.timing.as_dict(),
             "parameter_changes": [
                 {"sample": c.sample, "values": c.values} for c in self.interventions.change_list
             ],
@@ -333,6 +337,7 @@ def analyze_run(
         options=options,
         figures=figures,
         pinned=pinned_estimates(final, ctrl),
+        timing=timing_report(run, ctrl.sample_rate_hz),
         lines=[
             Line(label=label, frequency_hz=f_hz, amplitude_um=figures[line_metric(label)])
             for label, f_hz in line_labels(stage, ctrl)
@@ -443,6 +448,8 @@ def format_analysis(a: Analysis) -> str:
             f"  residual ripple (1st spatial harmonic of error vs encoder phase): "
             f"{a.ripple_residual_um:.3f} um over {a.pitch_coverage:.1f} pitches"
         )
+    if a.timing is not None:
+        out += format_timing(a.timing)
     out += _format_interventions(a.interventions)
     return "\n".join(out)
 

@@ -39,6 +39,7 @@ from .forked import map_forked
 
 if TYPE_CHECKING:
     from ..analysis.report import Analysis
+    from ..analysis.timing import TimingReport
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -322,6 +323,7 @@ def _benchmark(
     output_dir: Path,
     domain_id: int,
 ) -> int:
+    from ..analysis.timing import timing_report
     from .pipeline import (
         describe_placement,
         placement,
@@ -341,6 +343,7 @@ def _benchmark(
     parts: dict[str, dict[str, object]] = {}
     rows = []
     runs = []
+    timings: list[TimingReport | None] = []
     final = None
     for mode in modes_for(args.mode):
         run = run_pipeline(
@@ -351,9 +354,11 @@ def _benchmark(
             progress=None if args.json else ProgressLine(mode_label(mode)),
             overrides=overrides,
         )
-        _, result = read_result(
+        logged, result = read_result(
             run.mcap, settling_time_s=settling_time_s, expected_samples=scenario.stage.samples
         )
+        timing = timing_report(logged, scenario.stage.sample_rate_hz)
+        timings.append(timing)
         summary = run.stage_summary
         part = result_dict(result.metrics, result.estimate_names, result.final_estimates)
         part.update(
@@ -362,6 +367,7 @@ def _benchmark(
             missed_samples=summary["missed_samples"],
             latency_median_us=summary["latency_median_us"],
             latency_p99_us=summary["latency_p99_us"],
+            timing=None if timing is None else timing.as_dict(),
         )
         parts[mode.value] = part
         rows.append((mode, result.metrics))
@@ -372,7 +378,7 @@ def _benchmark(
         print_json(parts)
         return EXIT_OK
     print_table(rows, final)
-    for mode, run in runs:
+    for (mode, run), timing in zip(runs, timings):
         s = run.stage_summary
         print(
             f"{mode_label(mode):>8s}: real-time factor {s['realtime_factor']:.3f}, "
@@ -380,6 +386,13 @@ def _benchmark(
             f"p99 {s['latency_p99_us']:.0f} us, missed samples {s['missed_samples']}, "
             f"log {run.mcap}"
         )
+        if timing is not None and {"compute_us", "write_us"} <= set(timing.figures):
+            c, w = timing.figures["compute_us"], timing.figures["write_us"]
+            print(
+                f"          controller compute median {c.median_us:.1f} us, p99 "
+                f"{c.p99_us:.1f} us, max {c.max_us:.0f} us; command write median "
+                f"{w.median_us:.1f} us, p99 {w.p99_us:.1f} us"
+            )
     return EXIT_OK
 
 

@@ -33,7 +33,15 @@ NODE_MODULES = {
     "logger": "precision_stage_ros.ros.logger_node",
 }
 from ..analysis.signals import LoggedResult, logged_result  # noqa: E402
-from ..io.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATE, STATUS  # noqa: E402
+from ..io.topics import (  # noqa: E402
+    COMMAND,
+    ENCODER,
+    ESTIMATES,
+    PER_SAMPLE_TOPICS,
+    STATE,
+    STATUS,
+    TIMING_TOPICS,
+)
 
 Progress = Callable[[int, int], None]
 
@@ -445,7 +453,7 @@ def read_result(
     """The benchmark's figures from its log, which must be whole: every per-sample
     topic holds exactly the scenario's sample count (not merely as many as the
     others: two runs in one domain once made 11 933 of a 3 000-sample scenario)."""
-    run = read_log(path, topics=(STATUS, COMMAND, ESTIMATES, ENCODER, STATE))
+    run = read_log(path, topics=(STATUS, COMMAND, ESTIMATES, ENCODER, STATE, *TIMING_TOPICS))
     counts = {topic: run.counts.get(topic, 0) for topic in PER_SAMPLE_TOPICS}
     if any(count != expected_samples for count in counts.values()):
         raise LogError(

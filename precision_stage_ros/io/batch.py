@@ -2,7 +2,8 @@
 
 With ``telemetry_batch_samples`` = N > 1 (stage and controller; default 1, the
 per-sample contract), a node publishes the messages that only the logger reads
-(/clock and stage/state; controller/estimates and controller/status) not one
+(/clock, stage/state and stage/timing; controller/estimates, controller/status and
+controller/timing) not one
 by one but N samples at a time, on ``stage/telemetry`` and ``controller/telemetry``.
 Each entry of a batch is the exact serialized message the per-sample contract would
 have published; the logger writes every entry to its own topic, stamped as it
@@ -29,12 +30,26 @@ from typing import NamedTuple
 
 from ..errors import LogError
 from .cdr import CDR_LE_HEADER
-from .topics import CLOCK_TOPIC, ESTIMATES_TOPIC, STATE_TOPIC, STATUS_TOPIC
+from .topics import (
+    CLOCK_TOPIC,
+    CONTROLLER_TIMING_TOPIC,
+    ESTIMATES_TOPIC,
+    STAGE_TIMING_TOPIC,
+    STATE_TOPIC,
+    STATUS_TOPIC,
+)
 
 BATCH_MAGIC = b"PSTB"
 BATCH_VERSION = 1
 # An entry's topic byte is its index here: never reorder, only append.
-BATCH_TOPICS: tuple[str, ...] = (CLOCK_TOPIC, STATE_TOPIC, ESTIMATES_TOPIC, STATUS_TOPIC)
+BATCH_TOPICS: tuple[str, ...] = (
+    CLOCK_TOPIC,
+    STATE_TOPIC,
+    ESTIMATES_TOPIC,
+    STATUS_TOPIC,
+    STAGE_TIMING_TOPIC,
+    CONTROLLER_TIMING_TOPIC,
+)
 TOPIC_INDEX = {topic: index for index, topic in enumerate(BATCH_TOPICS)}
 
 _ENTRY = struct.Struct("<BI")

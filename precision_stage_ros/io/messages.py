@@ -4,7 +4,8 @@ Every data topic is a ``sensor_msgs/JointState`` stamped t_k; which of its
 arrays each one fills, and with what, is said here and used by the stage node,
 the controller node and the offline log writer alike. The controller's status
 is a named vector (``name`` = :data:`STATUS_FIELDS`), built from a
-:class:`StatusRecord` with named fields.
+:class:`StatusRecord` with named fields; so are the nodes' timing records,
+:class:`StageTimingRecord` and :class:`ControllerTimingRecord`.
 """
 
 from __future__ import annotations
@@ -55,6 +56,38 @@ class StatusRecord(NamedTuple):
 STATUS_FIELDS: tuple[str, ...] = StatusRecord._fields
 
 
+class StageTimingRecord(NamedTuple):
+    """stage/timing of one sample (wall clock, perf_counter): the loop's side of it."""
+
+    sample_index: int
+    round_trip_us: float
+    """From the encoder sample's publish call to its command taken: the controller's
+    answer as the stage sees it (transport both ways, the controller's work)."""
+    integration_us: float
+    """The plant's step over the sample (the stage's own computation)."""
+
+    def vector(self) -> tuple[float, ...]:
+        return tuple(map(float, self))
+
+
+class ControllerTimingRecord(NamedTuple):
+    """controller/timing of one sample (wall clock, perf_counter)."""
+
+    sample_index: int
+    compute_us: float
+    """From the encoder message taken to the command ready to write: decoding, the
+    supervised law and update, encoding."""
+    write_us: float
+    """The command's publish call (the DDS write), apart."""
+
+    def vector(self) -> tuple[float, ...]:
+        return tuple(map(float, self))
+
+
+STAGE_TIMING_FIELDS: tuple[str, ...] = StageTimingRecord._fields
+CONTROLLER_TIMING_FIELDS: tuple[str, ...] = ControllerTimingRecord._fields
+
+
 @dataclass(frozen=True)
 class MessageShapes:
     """One encoder per data topic: ``encode(t_ns, positions, velocities, efforts)``."""
@@ -69,6 +102,10 @@ class MessageShapes:
     """controller/estimates: position = θ̂, named by the estimates."""
     status: Encode
     """controller/status: position = StatusRecord.vector(), named by STATUS_FIELDS."""
+    stage_timing: Encode
+    """stage/timing: position = StageTimingRecord.vector(), named by its fields."""
+    controller_timing: Encode
+    """controller/timing: position = ControllerTimingRecord.vector(), likewise."""
     read_encoder: Callable[[bytes], JointStateRecord]
     """A stage/encoder message back (names not read), fastest when it has our shape."""
     read_command: Callable[[bytes], JointStateRecord]
@@ -87,6 +124,12 @@ def message_shapes(estimate_names: Sequence[str]) -> MessageShapes:
             name=tuple(estimate_names), positions=len(estimate_names)
         ).encode,
         status=JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode,
+        stage_timing=JointStateEncoder(
+            name=STAGE_TIMING_FIELDS, positions=len(STAGE_TIMING_FIELDS)
+        ).encode,
+        controller_timing=JointStateEncoder(
+            name=CONTROLLER_TIMING_FIELDS, positions=len(CONTROLLER_TIMING_FIELDS)
+        ).encode,
         read_encoder=encoder.read,
         read_command=command.read,
     )

@@ -11,6 +11,9 @@ DONE_TOPIC = "stage/done"
 COMMAND_TOPIC = "controller/command"
 ESTIMATES_TOPIC = "controller/estimates"
 STATUS_TOPIC = "controller/status"
+# Execution time per sample (io/messages.py's timing records), logged beside the data.
+STAGE_TIMING_TOPIC = "stage/timing"
+CONTROLLER_TIMING_TOPIC = "controller/timing"
 # Batched telemetry (telemetry_batch_samples > 1, see io/batch.py): the logger-only
 # messages of many samples in one; the logger writes them to their own topics.
 STAGE_TELEMETRY_TOPIC = "stage/telemetry"
@@ -28,9 +31,14 @@ DONE = "/" + DONE_TOPIC
 COMMAND = "/" + COMMAND_TOPIC
 ESTIMATES = "/" + ESTIMATES_TOPIC
 STATUS = "/" + STATUS_TOPIC
+STAGE_TIMING = "/" + STAGE_TIMING_TOPIC
+CONTROLLER_TIMING = "/" + CONTROLLER_TIMING_TOPIC
 PER_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS)
+"""The run's data: a whole run has the scenario's count on each. (The timing topics
+are measurements of the run, not its data: a simulated run has none.)"""
+TIMING_TOPICS = (STAGE_TIMING, CONTROLLER_TIMING)
 # The topics a namespace moves (the others are absolute).
-RELATIVE_TOPICS = (ENCODER, STATE, DONE, COMMAND, ESTIMATES, STATUS)
+RELATIVE_TOPICS = (ENCODER, STATE, DONE, COMMAND, ESTIMATES, STATUS, *TIMING_TOPICS)
 
 
 def namespace_of(topic: str) -> str | None:
@@ -57,6 +65,8 @@ TYPES = {
     COMMAND: JOINT_STATE,
     ESTIMATES: JOINT_STATE,
     STATUS: JOINT_STATE,
+    STAGE_TIMING: JOINT_STATE,
+    CONTROLLER_TIMING: JOINT_STATE,
     DONE: UINT64,
     PARAMETERS_TOPIC: PARAMETER_EVENT,
 }

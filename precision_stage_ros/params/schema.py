@@ -209,6 +209,20 @@ TELEMETRY_BATCH = ParamSpec(
     core=False,
 )
 
+# The same in the stage and the controller: the execution time of every sample.
+RECORD_TIMING = ParamSpec(
+    name="record_timing",
+    type=ParamType.BOOL,
+    default=True,
+    unit="",
+    description="Publish each sample's execution time on stage/timing (round trip, "
+    "integration) or controller/timing (compute, DDS write), which the logger records and "
+    "analyze reports (median, p99, p99.9, max, share over the sample period). False: "
+    "neither timed nor published (to measure what recording it costs).",
+    read_only=True,
+    core=False,
+)
+
 # The same in the stage and the controller: each waits for its readers at start.
 SUBSCRIBER_TIMEOUT = _d(
     "subscriber_timeout_s",
@@ -462,6 +476,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     PEER_TIMEOUT,
     CPU_AFFINITY,
     TELEMETRY_BATCH,
+    RECORD_TIMING,
     _d(
         "finish_timeout_s",
         15.0,
@@ -790,6 +805,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
     PEER_TIMEOUT,
     CPU_AFFINITY,
     TELEMETRY_BATCH,
+    RECORD_TIMING,
     _d(
         "finish_timeout_s",
         15.0,

@@ -80,47 +80,79 @@ STOP_FLUSH_S = 1.0
 SERVICE_POLL_SAMPLES = 50
 
 
+MEASUREMENT_BATCH_SAMPLES = 100
+"""The timing topics' batch: 1 message per 100 samples (10 per second at 10 kHz)."""
+
+
 class Telemetry:
     """A node's logger-only topics: published per sample, or batched (io/batch.py).
 
     ``send[topic]`` takes the place of that topic's ``publish`` in the loop, so the
     loop is the same either way. With ``batch_samples`` = 1 it is the publisher's
     own; otherwise the message joins the batch that goes out on ``batch_topic``.
+    The ``measurements`` (the timing topics) go batched either way, at least
+    MEASUREMENT_BATCH_SAMPLES at a time: two more messages per sample on these 2
+    cores cost the loop a quarter of its speed (RTF 0.24-0.31 against 0.33-0.44,
+    measured interleaved), and they are the logger's only.
     """
 
     def __init__(
-        self, node: Node, topics: Mapping[str, Any], *, batch_samples: int, batch_topic: str
+        self,
+        node: Node,
+        topics: Mapping[str, Any],
+        *,
+        batch_samples: int,
+        batch_topic: str,
+        measurements: tuple[str, ...] = (),
     ):
         self.batch_samples = batch_samples
-        self.batcher: Batcher | None = None
+        self.batchers: list[Batcher] = []
         self.send: dict[str, Callable[[bytes], None]]
+        self.publishers: list[Any] = []
+        """Every publisher (acknowledgements are waited for on all of them)."""
+        self.data_publishers: list[Any] = []
+        """Those of ``topics``, whose readers the node waits for at start (the
+        measurements' batches alone are for whoever records them)."""
+        batch_pub = None
+        if batch_samples > 1 or measurements:
+            batch_pub = node.create_publisher(UInt8MultiArray, batch_topic, DATA_QOS)
+            self.publishers.append(batch_pub)
         if batch_samples == 1:
-            self.publishers = [
+            per_sample = [
                 node.create_publisher(msg_type, topic, DATA_QOS)
                 for topic, msg_type in topics.items()
             ]
-            self.send = {
-                topic: pub.publish for topic, pub in zip(topics, self.publishers, strict=True)
-            }
+            self.publishers += per_sample
+            self.data_publishers = per_sample
+            self.send = {topic: pub.publish for topic, pub in zip(topics, per_sample, strict=True)}
         else:
-            batch_pub = node.create_publisher(UInt8MultiArray, batch_topic, DATA_QOS)
-            self.publishers = [batch_pub]
-            self.batcher = Batcher(batch_samples, tuple(topics), batch_pub.publish)
-            self.send = {topic: self.batcher.sender(topic) for topic in topics}
+            assert batch_pub is not None
+            self.data_publishers = [batch_pub]
+            batcher = Batcher(batch_samples, tuple(topics), batch_pub.publish)
+            self.batchers.append(batcher)
+            self.send = {topic: batcher.sender(topic) for topic in topics}
+        if measurements:
+            assert batch_pub is not None
+            measured = Batcher(
+                max(batch_samples, MEASUREMENT_BATCH_SAMPLES), measurements, batch_pub.publish
+            )
+            self.batchers.append(measured)
+            self.send.update({topic: measured.sender(topic) for topic in measurements})
 
     def readers(self) -> int:
-        """The fewest subscribers any of our topics has."""
-        return min(pub.get_subscription_count() for pub in self.publishers)
+        """The fewest subscribers any of our data topics has."""
+        return min(pub.get_subscription_count() for pub in self.data_publishers)
 
     def flush(self, *, acked_within_s: float = 0.0) -> None:
-        """Publish what a batch holds (nothing to do per sample). On a stop, with
-        ``acked_within_s``, wait that long for the readers to have it: the node
-        leaves next, and a writer destroyed with a message in flight loses it."""
-        if self.batcher is None:
-            return
-        before = self.batcher.batches
-        self.batcher.flush()
-        if acked_within_s > 0 and self.batcher.batches != before:
+        """Publish what the batches hold. On a stop, with ``acked_within_s``, wait that
+        long for the readers to have it: the node leaves next, and a writer destroyed
+        with a message in flight loses it."""
+        sent = False
+        for batcher in self.batchers:
+            before = batcher.batches
+            batcher.flush()
+            sent = sent or batcher.batches != before
+        if acked_within_s > 0 and sent:
             for pub in self.publishers:
                 pub.wait_for_all_acked(Duration(nanoseconds=int(acked_within_s * 1e9)))
 

@@ -23,7 +23,7 @@ from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
 from ..errors import LogError, PipelineError
-from ..io.messages import StatusRecord, message_shapes
+from ..io.messages import ControllerTimingRecord, StatusRecord, message_shapes
 from ..io.topics import (
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,
@@ -34,6 +34,7 @@ from ..io.topics import (
     STATUS_TOPIC,
     sample_index,
 )
+from ..io.topics import CONTROLLER_TIMING_TOPIC as TIMING_TOPIC
 from ..model.safety import Fault, SupervisedController
 from ..params.schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..params.values import controller_params_from_values
@@ -54,6 +55,7 @@ from .common import (
     take,
     wait_until,
 )
+from .diagnostics import ERROR, OK, WARN, Diagnostics, Window
 from .parameters import (
     applied_changes,
     declare_schema,
@@ -113,10 +115,12 @@ class ControllerNode:
             {ESTIMATES_TOPIC: JointState, STATUS_TOPIC: JointState},
             batch_samples=as_int(self.values, "telemetry_batch_samples"),
             batch_topic=CONTROLLER_TELEMETRY_TOPIC,
+            measurements=(TIMING_TOPIC,) if as_bool(self.values, "record_timing") else (),
         )
         node.create_service(Trigger, "controller/reset_estimates", self._on_reset_estimates)
         node.create_service(Trigger, "controller/reset_fault", self._on_reset_fault)
         self.snapshot_pub = publish_snapshot(node)
+        self.diagnostics = Diagnostics(node, "controller")
         # Not in the per-sample wait: read only when the encoder watchdog is due.
         self.paused_sub = node.create_subscription(
             Bool, STAGE_PAUSED_TOPIC, lambda _msg: None, LATEST_QOS
@@ -288,10 +292,15 @@ class ControllerNode:
         follow_sim_time = sim_time_follower(node)
         shapes = message_shapes(self.params.estimate_names)
         command_cdr, estimates_cdr, status_cdr = shapes.command, shapes.estimates, shapes.status
+        timing_cdr = shapes.controller_timing
         read_encoder = shapes.read_encoder
         publish_command = self.command_pub.publish
         publish_estimates = self.telemetry.send[ESTIMATES_TOPIC]
         publish_status = self.telemetry.send[STATUS_TOPIC]
+        publish_timing = self.telemetry.send.get(TIMING_TOPIC)
+        clock_ns = time.perf_counter_ns
+        computes, writes = Window(), Window()
+        faults_before = 0
         rate = self.params.sample_rate_hz
         done = False
         idle = True
@@ -310,6 +319,7 @@ class ControllerNode:
             if done_ready in ready and take(self.done_sub) is not None:
                 done = True  # answer whatever is still queued, then stop
             data = take(encoder_sub) if done or encoder_ready in ready else None
+            taken_ns = clock_ns()
             now = time.monotonic()
             # How long this loop itself did not run (SIGSTOP, a starved CPU): a gap
             # that is ours, not the encoder's, and the watchdog says so.
@@ -348,6 +358,7 @@ class ControllerNode:
                         f"unreadable encoder message: {exc}", throttle_duration_sec=1.0
                     )
                     data = take(encoder_sub) if done else None
+                    taken_ns = clock_ns()
                     continue
                 t_ns = sample.stamp_ns
                 k = sample_index(t_ns, rate)
@@ -363,7 +374,10 @@ class ControllerNode:
                 events = self.apply_pending(k)
                 position = sample.position[0] if sample.position else math.nan
                 out, fault, fault_count, latched = self.supervisor.step(k, position)
-                publish_command(command_cdr(t_ns, (), (), (out.force_n,)))
+                command = command_cdr(t_ns, (), (), (out.force_n,))
+                ready_ns = clock_ns()
+                publish_command(command)
+                written_ns = clock_ns()
                 follow_sim_time(t_ns)
                 publish_estimates(estimates_cdr(t_ns, self.core.estimates))
                 publish_status(
@@ -391,6 +405,19 @@ class ControllerNode:
                         ).vector(),
                     )
                 )
+                computes.add((ready_ns - taken_ns) / 1e3)
+                writes.add((written_ns - ready_ns) / 1e3)
+                if publish_timing is not None:
+                    publish_timing(
+                        timing_cdr(
+                            t_ns,
+                            ControllerTimingRecord(
+                                sample_index=k,
+                                compute_us=(ready_ns - taken_ns) / 1e3,
+                                write_us=(written_ns - ready_ns) / 1e3,
+                            ).vector(),
+                        )
+                    )
                 if events.changed:
                     self.record_applied_changes(t_ns, events.changed)
                 if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
@@ -412,9 +439,35 @@ class ControllerNode:
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:
                     waiter.poll_services()
+                    if self.diagnostics.due():
+                        self._report(computes, writes, fault_count - faults_before, latched)
+                        computes, writes = Window(), Window()
+                        faults_before = fault_count
                 # A backlog (after a stall) or the end: the wait would say so too.
                 data = take(encoder_sub) if done else None
+                taken_ns = clock_ns()
         return True
+
+    def _report(self, computes: Window, writes: Window, new_faults: int, latched: bool) -> None:
+        """/diagnostics: the last second's timing and the fault state."""
+        if latched:
+            level, message = ERROR, "fault latched: safe force until controller/reset_fault"
+        elif new_faults:
+            level, message = WARN, f"{new_faults} samples rejected in the last second"
+        else:
+            level, message = OK, f"{self.samples} samples answered"
+        self.diagnostics.publish(
+            level,
+            message,
+            {
+                "samples answered": self.samples,
+                "mode": self.params.mode.value,
+                "fault latched": latched,
+                "faults": self.supervisor.fault_count,
+                **computes.summary("compute"),
+                **writes.summary("command write"),
+            },
+        )
 
     def _finish(self) -> None:
         assert self.waiter is not None

@@ -62,6 +62,7 @@ class Driver:
             topic: node.create_subscription(JointState, topic, lambda _m: None, DATA_QOS, raw=True)
             for topic in (COMMAND_TOPIC, ESTIMATES_TOPIC, STATUS_TOPIC)
         }
+
         self._publish_stage_snapshot()
 
     def _publish_stage_snapshot(self) -> None:
@@ -81,17 +82,24 @@ class Driver:
         readers are there) and publishes commands."""
         deadline = time.monotonic() + timeout_s
         batches = self.node.resolve_topic_name(CONTROLLER_TELEMETRY_TOPIC)
+        status = self.subs[STATUS_TOPIC].topic_name
         while time.monotonic() < deadline:
-            if self.node.count_publishers(batches) > 0:
-                raise PipelineError(
-                    f"the controller publishes {batches}: it batches its estimates and "
-                    "status (telemetry_batch_samples > 1), and --drive compares them "
-                    "sample by sample; start it with -p telemetry_batch_samples:=1"
-                )
             if (
                 self.encoder_pub.get_subscription_count() > 0
                 and self.subs[COMMAND_TOPIC].get_publisher_count() > 0
             ):
+                # Its timing goes on its batch topic always; its status only when it
+                # batches its estimates and status too. (Looked at once it reads the
+                # encoder, which it does last: its publishers are known by then.)
+                if (
+                    self.node.count_publishers(batches) > 0
+                    and self.node.count_publishers(status) == 0
+                ):
+                    raise PipelineError(
+                        f"the controller publishes {batches}: it batches its estimates and "
+                        "status (telemetry_batch_samples > 1), and --drive compares them "
+                        "sample by sample; start it with -p telemetry_batch_samples:=1"
+                    )
                 return
             time.sleep(0.02)
         raise PipelineError(

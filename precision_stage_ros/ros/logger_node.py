@@ -36,6 +36,7 @@ from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,
+    CONTROLLER_TIMING_TOPIC,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
@@ -45,6 +46,7 @@ from ..io.topics import (
     PARAMETERS_TOPIC,
     PLAYER_NODE,
     STAGE_TELEMETRY_TOPIC,
+    STAGE_TIMING_TOPIC,
     STATE_TOPIC,
     STATUS_TOPIC,
     UINT8_MULTI_ARRAY,
@@ -103,6 +105,10 @@ RECORDED: tuple[Recorded, ...] = (
     Recorded(COMMAND_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
     Recorded(ESTIMATES_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
     Recorded(STATUS_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
+    # Measurements of the run, one per sample but not its data: a log without them
+    # (an older node, play of a simulated log) is still whole.
+    Recorded(STAGE_TIMING_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, False),
+    Recorded(CONTROLLER_TIMING_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, False),
     Recorded(DONE_TOPIC, UInt64, UINT64, DONE_QOS, False, False),
     Recorded(
         "/parameter_events",

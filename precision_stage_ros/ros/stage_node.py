@@ -37,7 +37,7 @@ from std_msgs.msg import Bool, UInt64
 from ..errors import PipelineError
 from ..evaluate.simulation import make_encoder
 from ..io.cdr import encode_time_only
-from ..io.messages import message_shapes
+from ..io.messages import StageTimingRecord, message_shapes
 from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -49,6 +49,7 @@ from ..io.topics import (
     STATE_TOPIC,
     sample_time_ns,
 )
+from ..io.topics import STAGE_TIMING_TOPIC as TIMING_TOPIC
 from ..model.plant import Plant
 from ..params.schema import STAGE_SCHEMA, as_bool, as_float, as_int
 from ..params.values import StageParams, stage_params_from_values
@@ -70,6 +71,7 @@ from .common import (
     take,
     wait_until,
 )
+from .diagnostics import OK, WARN, Diagnostics, Window
 from .parameters import declare_schema, make_validator, publish_snapshot, publishers_of
 
 PROGRESS_STEPS = 10
@@ -105,8 +107,12 @@ class StageNode:
             {CLOCK_TOPIC: Clock, STATE_TOPIC: JointState},
             batch_samples=as_int(values, "telemetry_batch_samples"),
             batch_topic=STAGE_TELEMETRY_TOPIC,
+            measurements=(TIMING_TOPIC,) if as_bool(values, "record_timing") else (),
         )
         self.done_pub = node.create_publisher(UInt64, DONE_TOPIC, DONE_QOS)
+        self.diagnostics = Diagnostics(node, "stage")
+        self.round_trips, self.integrations = Window(), Window()
+        self.missed_reported = 0
         # Raw: the loop reads and writes CDR itself (cdr.py), which is several
         # times cheaper than rclpy's conversion to and from Python messages.
         self.command_sub = node.create_subscription(
@@ -308,9 +314,11 @@ class StageNode:
             self.telemetry.flush(acked_within_s=STOP_FLUSH_S)
         return self.summary(wall_s, latency_ns)
 
-    def _finish(self, last_state: bytes | None) -> None:
+    def _finish(self, last_state: tuple[bytes, bytes] | None) -> None:
         if last_state is not None:
-            self.telemetry.send[STATE_TOPIC](last_state)
+            self.telemetry.send[STATE_TOPIC](last_state[0])
+            if TIMING_TOPIC in self.telemetry.send:
+                self.telemetry.send[TIMING_TOPIC](last_state[1])
         self.telemetry.flush()
         self.done_pub.publish(UInt64(data=self.samples_done))
         # Leave last: once the controller and the logger have gone, they have
@@ -332,9 +340,13 @@ class StageNode:
 
     def _loop(
         self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
-    ) -> bytes | None:
-        """The samples; returns the last state message, not yet published."""
+    ) -> tuple[bytes, bytes] | None:
+        """The samples; returns the last state and timing messages, not yet published."""
         encoder_cdr, state_cdr = self.shapes.encoder, self.shapes.state
+        timing_cdr = self.shapes.stage_timing
+        recording = TIMING_TOPIC in self.telemetry.send
+        timing_pub = self.telemetry.send.get(TIMING_TOPIC, _not_recorded)
+        clock_ns = time.perf_counter_ns
         progress_every = max(1, n // PROGRESS_STEPS)
         # Often enough that the lag cannot run far past the bound between two looks.
         # (Also where the stage looks whether the logger is still there.)
@@ -347,6 +359,8 @@ class StageNode:
         clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
         follow_sim_time = sim_time_follower(self.node)
         previous_state: bytes | None = None
+        previous_timing = b""
+        add_round_trip, add_integration = self.round_trips.add, self.integrations.add
         for k in range(n):
             if k % lag_every == 0:
                 self._hold_for_logger(k)
@@ -356,17 +370,20 @@ class StageNode:
             t = k * dt
             x, v = plant.position_m, plant.velocity_m_per_s
             measured = encoder.measure(x, t)
-            sent = time.perf_counter_ns()
+            sent = clock_ns()
             encoder_pub(encoder_cdr(t_ns, (measured,)))
             # The controller is at work now; what follows overlaps with it.
             if previous_state is not None:
                 state_pub(previous_state)
+                timing_pub(previous_timing)
             clock_pub(encode_time_only(t_ns))
             follow_sim_time(t_ns)
             force, answered = self._await_command(t_ns)
             if self.waiter.stop_requested() or self.peer_lost:
                 break
-            latency_ns.append(time.perf_counter_ns() - sent)
+            round_trip_ns = clock_ns() - sent
+            latency_ns.append(round_trip_ns)
+            add_round_trip(round_trip_ns / 1e3)
             if not answered:
                 self.missed_samples += 1
             # Unanswered samples for peer_timeout_s (a restarted controller is back
@@ -378,15 +395,58 @@ class StageNode:
                     f"{k + 1} of {n}"
                 )
             previous_state = state_cdr(t_ns, (x,), (v,), (force,))
+            stepping = clock_ns()
             plant.step(force, t, dt)
+            add_integration((clock_ns() - stepping) / 1e3)
+            if recording:
+                previous_timing = timing_cdr(
+                    t_ns,
+                    StageTimingRecord(
+                        sample_index=k,
+                        round_trip_us=round_trip_ns / 1e3,
+                        integration_us=(clock_ns() - stepping) / 1e3,
+                    ).vector(),
+                )
             self.samples_done = k + 1
             if k % SERVICE_POLL_SAMPLES == 0:
-                self.waiter.poll_services()
+                self._between_samples(k + 1, n)
             if (k + 1) % progress_every == 0 or k + 1 == n:
                 print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
             if self.peer_lost:
                 break
-        return previous_state
+        return None if previous_state is None else (previous_state, previous_timing)
+
+    def _between_samples(self, done: int, n: int) -> None:
+        """Every SERVICE_POLL_SAMPLES: the parameter services, and /diagnostics when due."""
+        self.waiter.poll_services()
+        if self.diagnostics.due():
+            self._report(done, n)
+
+    def _report(self, done: int, n: int) -> None:
+        """/diagnostics: the last second's timing and what went wrong in it."""
+        missed = self.missed_samples - self.missed_reported
+        self.missed_reported = self.missed_samples
+        level, message = (
+            (WARN, f"{missed} samples without a command in time in the last second")
+            if missed
+            else (OK, f"sample {done} of {n}")
+        )
+        self.diagnostics.publish(
+            level,
+            message,
+            {
+                "samples": done,
+                "expected samples": n,
+                "missed samples": self.missed_samples,
+                "stale commands": self.stale_commands,
+                "invalid commands": self.invalid_commands,
+                "logger holds": self.logger_holds,
+                **self.round_trips.summary("round trip"),
+                **self.integrations.summary("integration"),
+            },
+        )
+        self.round_trips.reset()
+        self.integrations.reset()
 
     def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
         ordered = sorted(latency_ns)
@@ -418,6 +478,10 @@ class StageNode:
     def close(self) -> None:
         self.waiter.destroy()
         self.progress_waiter.destroy()
+
+
+def _not_recorded(_message: bytes) -> None:
+    """record_timing false: the timing goes nowhere (and is not made)."""
 
 
 def _run(stage: StageNode) -> None:

@@ -1,0 +1,145 @@
+"""Execution time and jitter of every sample, from a log's timing topics.
+
+The stage and the controller time each sample with the wall clock
+(``time.perf_counter_ns``) and log it on stage/timing and controller/timing
+(:mod:`..io.messages`' timing records): the stage's round trip (its encoder
+sample's publish call to the command taken) and its integration, the controller's
+compute (encoder message taken to command ready) and its DDS write, apart. A log
+from ``simulate`` has none: nothing ran against a clock.
+
+Each figure is given as median, p99, p99.9 and max, with the share of samples over
+the sample period (a sample that took longer than its period could not keep a
+real-time loop at that rate, whatever the mean).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import LogError
+from ..io.mcap_log import LoggedRun
+from ..io.messages import CONTROLLER_TIMING_FIELDS, STAGE_TIMING_FIELDS
+from ..io.topics import CONTROLLER_TIMING, STAGE_TIMING
+
+SERIES = (
+    (STAGE_TIMING, "round_trip_us", "stage round trip"),
+    (STAGE_TIMING, "integration_us", "stage integration"),
+    (CONTROLLER_TIMING, "compute_us", "controller compute"),
+    (CONTROLLER_TIMING, "write_us", "controller write"),
+)
+assert {f for t, f, _ in SERIES if t == STAGE_TIMING} <= set(STAGE_TIMING_FIELDS)
+assert {f for t, f, _ in SERIES if t == CONTROLLER_TIMING} <= set(CONTROLLER_TIMING_FIELDS)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimingFigure:
+    label: str
+    name: str
+    samples: int
+    median_us: float
+    p99_us: float
+    p999_us: float
+    max_us: float
+    over_period: float
+    """Share of the samples that took longer than the sample period."""
+    worst_sample: int
+    """Where the max was (its sample index)."""
+    sample_index: np.ndarray = field(repr=False)
+    values_us: np.ndarray = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "label": self.label,
+            "samples": self.samples,
+            "median_us": self.median_us,
+            "p99_us": self.p99_us,
+            "p99_9_us": self.p999_us,
+            "max_us": self.max_us,
+            "over_period": self.over_period,
+            "worst_sample": self.worst_sample,
+        }
+
+
+@dataclass(frozen=True)
+class TimingReport:
+    period_us: float
+    figures: dict[str, TimingFigure]
+    """By field name (round_trip_us, integration_us, compute_us, write_us)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "period_us": self.period_us,
+            **{name: figure.as_dict() for name, figure in self.figures.items()},
+        }
+
+
+def figure(
+    label: str, name: str, k: np.ndarray, values: np.ndarray, period_us: float
+) -> TimingFigure:
+    finite = np.isfinite(values)
+    k, values = k[finite], values[finite]
+    if values.size == 0:
+        nan = math.nan
+        return TimingFigure(
+            label=label,
+            name=name,
+            samples=0,
+            median_us=nan,
+            p99_us=nan,
+            p999_us=nan,
+            max_us=nan,
+            over_period=nan,
+            worst_sample=-1,
+            sample_index=k,
+            values_us=values,
+        )
+    p50, p99, p999 = np.percentile(values, [50.0, 99.0, 99.9])
+    worst = int(np.argmax(values))
+    return TimingFigure(
+        label=label,
+        name=name,
+        samples=int(values.size),
+        median_us=float(p50),
+        p99_us=float(p99),
+        p999_us=float(p999),
+        max_us=float(values[worst]),
+        over_period=float(np.mean(values > period_us)),
+        worst_sample=int(k[worst]),
+        sample_index=k,
+        values_us=values,
+    )
+
+
+def timing_report(run: LoggedRun, sample_rate_hz: float) -> TimingReport | None:
+    """The timing figures of a log; None when it has no timing topic (``simulate``)."""
+    period_us = 1e6 / sample_rate_hz
+    figures: dict[str, TimingFigure] = {}
+    for topic, name, label in SERIES:
+        series = run.series.get(topic)
+        if series is None or not len(series):
+            continue
+        try:
+            values = series.column(name)
+            k = series.column("sample_index").astype(np.int64)
+        except LogError:  # a timing record of another layout: left out, not guessed
+            continue
+        figures[name] = figure(label, name, k, values, period_us)
+    return TimingReport(period_us, figures) if figures else None
+
+
+def format_timing(report: TimingReport) -> list[str]:
+    out = [
+        f"  execution time per sample (us; period {report.period_us:g} us):",
+        f"    {'':<20s} {'median':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s}  over period",
+    ]
+    for f in report.figures.values():
+        out.append(
+            f"    {f.label:<20s} {f.median_us:8.1f} {f.p99_us:8.1f} {f.p999_us:8.1f} "
+            f"{f.max_us:9.1f}  {100 * f.over_period:6.2f} % (worst at sample {f.worst_sample}, "
+            f"{f.samples} samples)"
+        )
+    return out
