@@ -11,12 +11,14 @@ from .frf import FrequencyResponse
 from .report import Analysis, intervention_lines
 from .signals import spans
 from .sweep import SweepResult
+from .timing import TimingReport
 from .verify import Case
 
 
 def plot_analysis(path: Path, a: Analysis) -> None:
     plt = _pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    rows = 2 if a.timing is None else 3
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 4 * rows))
     ax = axes[0][0]
     ax.plot(a.time_s, 1e6 * a.error_m, lw=0.7, label="measured")
     if a.stage_time_s.size:
@@ -101,12 +103,45 @@ def plot_analysis(path: Path, a: Analysis) -> None:
             transform=axes[0][0].transAxes,
             bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8},
         )
+    if a.timing is not None:
+        _plot_timing(axes[2], a.timing, [k for k, _ in events], a.timing.period_us)
     title = f"{a.path.name}: {a.mode}"
     if a.cut_short:
         title += " (cut short: " + "; ".join(a.cut_short)[:120] + ")"
     fig.suptitle(title)
     fig.tight_layout()
     _save(fig, path)
+
+
+def _plot_timing(axes: Any, timing: TimingReport, events: list[int], period_us: float) -> None:
+    """Histograms of each figure (log scales: the tail is the story), and the time
+    series of the round trip and the compute with the run's events marked, so the
+    worst cases show where they happened (start-up, parameter changes, batches)."""
+    import numpy as np
+
+    ax = axes[0]
+    edges = np.logspace(-0.5, 4.5, 120)
+    for figure in timing.figures.values():
+        ax.hist(figure.values_us, bins=edges, histtype="step", label=figure.label)
+    ax.axvline(period_us, color="k", ls="--", lw=0.8, label="sample period")
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="time per sample (us)",
+        ylabel="samples",
+        title="Execution time per sample",
+    )
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    for name in ("round_trip_us", "compute_us"):
+        series = timing.figures.get(name)
+        if series is not None:
+            ax.plot(series.sample_index, series.values_us, ",", label=series.label)
+    for k in events:
+        ax.axvline(k, color="0.4", ls=":", lw=0.8)
+    ax.axhline(period_us, color="k", ls="--", lw=0.8)
+    ax.set(yscale="log", xlabel="sample", ylabel="us", title="Where the worst cases were")
+    ax.legend(fontsize=7, markerscale=20)
 
 
 def plot_compare(path: Path, analyses: Sequence[Analysis]) -> None:

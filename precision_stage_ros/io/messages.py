@@ -67,7 +67,7 @@ class StageTimingRecord(NamedTuple):
     """The plant's step over the sample (the stage's own computation)."""
 
     def vector(self) -> tuple[float, ...]:
-        return tuple(map(float, self))
+        return (float(self.sample_index), self.round_trip_us, self.integration_us)
 
 
 class ControllerTimingRecord(NamedTuple):
@@ -81,7 +81,8 @@ class ControllerTimingRecord(NamedTuple):
     """The command's publish call (the DDS write), apart."""
 
     def vector(self) -> tuple[float, ...]:
-        return tuple(map(float, self))
+        # The durations are floats already; per sample, map(float) costs 0.3 µs.
+        return (float(self.sample_index), self.compute_us, self.write_us)
 
 
 STAGE_TIMING_FIELDS: tuple[str, ...] = StageTimingRecord._fields

@@ -412,9 +412,7 @@ class ControllerNode:
                         timing_cdr(
                             t_ns,
                             ControllerTimingRecord(
-                                sample_index=k,
-                                compute_us=(ready_ns - taken_ns) / 1e3,
-                                write_us=(written_ns - ready_ns) / 1e3,
+                                k, (ready_ns - taken_ns) / 1e3, (written_ns - ready_ns) / 1e3
                             ).vector(),
                         )
                     )

@@ -83,23 +83,26 @@ class Driver:
         deadline = time.monotonic() + timeout_s
         batches = self.node.resolve_topic_name(CONTROLLER_TELEMETRY_TOPIC)
         status = self.subs[STATUS_TOPIC].topic_name
+        count = self.node.count_publishers
+        batching_since: float | None = None
         while time.monotonic() < deadline:
-            if (
-                self.encoder_pub.get_subscription_count() > 0
-                and self.subs[COMMAND_TOPIC].get_publisher_count() > 0
-            ):
-                # Its timing goes on its batch topic always; its status only when it
-                # batches its estimates and status too. (Looked at once it reads the
-                # encoder, which it does last: its publishers are known by then.)
-                if (
-                    self.node.count_publishers(batches) > 0
-                    and self.node.count_publishers(status) == 0
-                ):
+            # Its timing goes on its batch topic always; its status there only when it
+            # batches its estimates and status too. Judged over half a second, as
+            # discovery may show one of its publishers before the other.
+            if count(batches) > 0 and count(status) == 0:
+                batching_since = batching_since or time.monotonic()
+                if time.monotonic() - batching_since > 0.5:
                     raise PipelineError(
                         f"the controller publishes {batches}: it batches its estimates and "
                         "status (telemetry_batch_samples > 1), and --drive compares them "
                         "sample by sample; start it with -p telemetry_batch_samples:=1"
                     )
+            else:
+                batching_since = None
+            if (
+                self.encoder_pub.get_subscription_count() > 0
+                and self.subs[COMMAND_TOPIC].get_publisher_count() > 0
+            ):
                 return
             time.sleep(0.02)
         raise PipelineError(

@@ -402,9 +402,7 @@ class StageNode:
                 previous_timing = timing_cdr(
                     t_ns,
                     StageTimingRecord(
-                        sample_index=k,
-                        round_trip_us=round_trip_ns / 1e3,
-                        integration_us=(clock_ns() - stepping) / 1e3,
+                        k, round_trip_ns / 1e3, (clock_ns() - stepping) / 1e3
                     ).vector(),
                 )
             self.samples_done = k + 1

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+from dataclasses import replace
 
 import pytest
 
@@ -74,9 +75,14 @@ def test_a_batched_run_logs_what_the_per_sample_contract_logs(tmp_path, nodes):
     # And analyze says the same of both: a complete run, the same figures.
     plain, lean_result = analyze(per_sample), analyze(batched)
     assert lean_result.complete and not lean_result.cut_short, format_analysis(lean_result)
-    assert format_analysis(lean_result).replace(str(batched), "LOG") == format_analysis(
-        plain
-    ).replace(str(per_sample), "LOG")
+    # The same text but for the execution times (wall clock: another run's); both timed
+    # every sample.
+    assert format_analysis(replace(lean_result, timing=None)).replace(
+        str(batched), "LOG"
+    ) == format_analysis(replace(plain, timing=None)).replace(str(per_sample), "LOG")
+    for result in (plain, lean_result):
+        assert result.timing is not None
+        assert {f.samples for f in result.timing.figures.values()} == {503}
     assert lean_result.stage_samples == plain.stage_samples == 503
     assert read_log(batched).parameters("stage")["telemetry_batch_samples"] == 7
 
