@@ -421,9 +421,14 @@ def format_analysis(a: Analysis) -> str:
         f"(largest over {1e3 * a.options.rms_force_window_s:g} ms)",
     ]
     if a.missed_samples or a.faulted_samples:
+        why = (
+            "its command came after the sample's period: the stage applied an earlier "
+            "one, or the late-command policy's"
+            if a.timing is not None and a.timing.delay is not None
+            else "the stage applied 0 N, not the command: none came in time"
+        )
         out.append(
-            f"  samples the controller did not steer: {a.missed_samples} missed (the "
-            f"stage applied 0 N, not the command: none came in time), "
+            f"  samples the controller did not steer: {a.missed_samples} missed ({why}), "
             f"{a.faulted_samples} faulted (rejected, or held at the safe force)"
         )
     out.append("  estimate                 final          true")

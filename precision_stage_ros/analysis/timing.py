@@ -64,17 +64,60 @@ class TimingFigure:
         }
 
 
+@dataclass(frozen=True, kw_only=True)
+class DelayReport:
+    """A paced run's effective delay: per sample, how many samples old the command
+    applied over it was (stage/timing's ``applied_sample``)."""
+
+    samples: int
+    by_delay: dict[int, int]
+    """Samples per delay 0, 1, 2 and 3 (3: three or more)."""
+    none: int
+    """Samples with no command applied (before the first, or late_command_policy zero)."""
+    release_late: TimingFigure
+    """How late each sample was released against t₀ + k·dt."""
+
+    @property
+    def deadline_misses(self) -> int:
+        return self.samples - self.by_delay.get(0, 0)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "samples": self.samples,
+            "delay_samples": {("3+" if d == 3 else str(d)): c for d, c in self.by_delay.items()},
+            "no_command": self.none,
+            "deadline_misses": self.deadline_misses,
+            "release_late": self.release_late.as_dict(),
+        }
+
+
 @dataclass(frozen=True)
 class TimingReport:
     period_us: float
     figures: dict[str, TimingFigure]
     """By field name (round_trip_us, integration_us, compute_us, write_us)."""
+    delay: DelayReport | None = None
+    """pacing realtime only."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "period_us": self.period_us,
             **{name: figure.as_dict() for name, figure in self.figures.items()},
+            "effective_delay": None if self.delay is None else self.delay.as_dict(),
         }
+
+
+def delay_report(k: np.ndarray, applied: np.ndarray, late_us: np.ndarray) -> DelayReport:
+    delay = k - applied
+    has = applied >= 0
+    by_delay = {d: int(np.count_nonzero(has & (delay == d))) for d in (0, 1, 2)}
+    by_delay[3] = int(np.count_nonzero(has & (delay >= 3)))
+    return DelayReport(
+        samples=int(k.size),
+        by_delay=by_delay,
+        none=int(np.count_nonzero(~has)),
+        release_late=figure("released late", "release_late_us", k, late_us, math.inf),
+    )
 
 
 def figure(
@@ -128,7 +171,17 @@ def timing_report(run: LoggedRun, sample_rate_hz: float) -> TimingReport | None:
         except LogError:  # a timing record of another layout: left out, not guessed
             continue
         figures[name] = figure(label, name, k, values, period_us)
-    return TimingReport(period_us, figures) if figures else None
+    delay = None
+    stage = run.series.get(STAGE_TIMING)
+    if stage is not None and len(stage) and "release_late_us" in stage.names:
+        late = stage.column("release_late_us")
+        if np.isfinite(late).any():  # a schedule: pacing realtime
+            delay = delay_report(
+                stage.column("sample_index").astype(np.int64),
+                stage.column("applied_sample").astype(np.int64),
+                late,
+            )
+    return TimingReport(period_us, figures, delay) if figures else None
 
 
 def format_timing(report: TimingReport) -> list[str]:
@@ -142,4 +195,16 @@ def format_timing(report: TimingReport) -> list[str]:
             f"{f.max_us:9.1f}  {100 * f.over_period:6.2f} % (worst at sample {f.worst_sample}, "
             f"{f.samples} samples)"
         )
+    d = report.delay
+    if d is not None:
+        share = {k: 100.0 * v / d.samples for k, v in d.by_delay.items()}
+        late = d.release_late
+        out += [
+            f"  effective delay (pacing realtime, {d.samples} samples): on time "
+            f"{share[0]:.2f} %, 1 sample {share[1]:.2f} %, 2 {share[2]:.2f} %, 3 or more "
+            f"{share[3]:.2f} %, no command {100.0 * d.none / d.samples:.2f} %; "
+            f"{d.deadline_misses} deadline misses",
+            f"    released late: median {late.median_us:.1f} us, p99 {late.p99_us:.1f} us, "
+            f"max {late.max_us:.1f} us (at sample {late.worst_sample})",
+        ]
     return out

@@ -10,6 +10,7 @@ is a named vector (``name`` = :data:`STATUS_FIELDS`), built from a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -65,9 +66,21 @@ class StageTimingRecord(NamedTuple):
     answer as the stage sees it (transport both ways, the controller's work)."""
     integration_us: float
     """The plant's step over the sample (the stage's own computation)."""
+    release_late_us: float = math.nan
+    """pacing realtime: how long after t₀ + k·dt the sample was released (NaN in
+    lock-step, where there is no schedule)."""
+    applied_sample: int = -1
+    """The sample whose command was applied over this one (k when on time; -1: none,
+    0 N in lock-step after the timeout, or the late-command policy's zero)."""
 
     def vector(self) -> tuple[float, ...]:
-        return (float(self.sample_index), self.round_trip_us, self.integration_us)
+        return (
+            float(self.sample_index),
+            self.round_trip_us,
+            self.integration_us,
+            self.release_late_us,
+            float(self.applied_sample),
+        )
 
 
 class ControllerTimingRecord(NamedTuple):

@@ -442,6 +442,33 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
     ),
     # Node plumbing (the lock-step protocol), not used by the ROS-free core.
     ParamSpec(
+        name="pacing",
+        type=ParamType.STRING,
+        default="lockstep",
+        unit="",
+        description="`lockstep` (default, deterministic): each sample waits for its "
+        "command. `realtime`: sample k is released at wall time t₀ + k·dt (t₀ when the "
+        "run starts); over each sample the stage applies the newest command that has "
+        "arrived by the end of its period, so a late command takes effect from the sample "
+        "in which it arrived, and a sample with none new follows late_command_policy. "
+        "stage/timing records per sample which command was applied and how late the "
+        "sample was released; deadline misses are counted.",
+        choices=("lockstep", "realtime"),
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="late_command_policy",
+        type=ParamType.STRING,
+        default="hold",
+        unit="",
+        description="pacing: realtime, a sample in whose period no new command arrived: "
+        "`hold` applies the last command again, `zero` applies 0 N.",
+        choices=("hold", "zero"),
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
         name="wait_for_subscribers",
         type=ParamType.BOOL,
         default=True,

@@ -94,6 +94,8 @@ class Recorded(NamedTuple):
     """Exactly one message per sample: the run is complete when all have arrived."""
 
 
+TIMING = (STAGE_TIMING_TOPIC, CONTROLLER_TIMING_TOPIC)
+
 # The per-sample topics the stage publishes itself: one message each per sample,
 # whatever the controller does.
 STAGE_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER_TOPIC, STATE_TOPIC)
@@ -238,7 +240,10 @@ class LoggerNode:
             except LogError:  # recorded all the same: the log keeps what was sent
                 self._malformed(rec.topic, len(data))
                 t_ns = self.latest_ns
-            if t_ns > self.latest_ns:
+            # Only a sample's stamp (simulated time) moves it: a node's first
+            # parameter events carry its wall clock, and a fresh-clone CI run once
+            # recorded one, so that stage/done got a wall-clock log time.
+            if t_ns > self.latest_ns and (rec.per_sample or rec.topic in TIMING):
                 self.latest_ns = t_ns
             # log_time never goes back within a channel: a node started mid-run
             # stamps its first events with its clock before any sample (0).

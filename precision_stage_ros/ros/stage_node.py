@@ -47,11 +47,12 @@ from ..io.topics import (
     STAGE_PAUSED_TOPIC,
     STAGE_TELEMETRY_TOPIC,
     STATE_TOPIC,
+    sample_index,
     sample_time_ns,
 )
 from ..io.topics import STAGE_TIMING_TOPIC as TIMING_TOPIC
 from ..model.plant import Plant
-from ..params.schema import STAGE_SCHEMA, as_bool, as_float, as_int
+from ..params.schema import STAGE_SCHEMA, as_bool, as_float, as_int, as_str
 from ..params.values import StageParams, stage_params_from_values
 from .common import (
     DATA_QOS,
@@ -91,6 +92,10 @@ class StageNode:
         self.params: StageParams = stage_params_from_values(values)
         self.command_timeout_s = as_float(values, "command_timeout_s")
         self.command_spin_ns = int(as_float(values, "command_spin_us") * 1000)
+        self.pacing = as_str(values, "pacing")
+        self.hold_late = as_str(values, "late_command_policy") == "hold"
+        self.deadline_misses = 0
+        self.release_late_ns = array("q")
         self.spin_ns = 0
         # Only command_timeout_s is dynamic; a float store is atomic, and the
         # loop reads it once per sample, so a change applies at a sample boundary.
@@ -306,7 +311,8 @@ class StageNode:
         n, dt, rate = p.samples, p.dt_s, p.sample_rate_hz
         latency_ns = array("q")
         wall_start = time.perf_counter()
-        last_state = self._loop(n, dt, rate, plant, encoder, latency_ns)
+        loop = self._loop_paced if self.pacing == "realtime" else self._loop
+        last_state = loop(n, dt, rate, plant, encoder, latency_ns)
         wall_s = time.perf_counter() - wall_start
         if not self.waiter.interrupted:
             self._finish(last_state)
@@ -402,7 +408,11 @@ class StageNode:
                 previous_timing = timing_cdr(
                     t_ns,
                     StageTimingRecord(
-                        k, round_trip_ns / 1e3, (clock_ns() - stepping) / 1e3
+                        k,
+                        round_trip_ns / 1e3,
+                        (clock_ns() - stepping) / 1e3,
+                        math.nan,
+                        k if answered else -1,
                     ).vector(),
                 )
             self.samples_done = k + 1
@@ -446,6 +456,140 @@ class StageNode:
         self.round_trips.reset()
         self.integrations.reset()
 
+    # -- pacing: realtime -------------------------------------------------------
+
+    def _loop_paced(
+        self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
+    ) -> tuple[bytes, bytes] | None:
+        """The samples against the wall clock: sample k released at t₀ + k·dt, the
+        newest command that has come by the end of its period applied over it."""
+        encoder_cdr, state_cdr = self.shapes.encoder, self.shapes.state
+        timing_cdr = self.shapes.stage_timing
+        timing_pub = self.telemetry.send.get(TIMING_TOPIC, _not_recorded)
+        encoder_pub = self.encoder_pub.publish
+        clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
+        follow_sim_time = sim_time_follower(self.node)
+        clock_ns = time.perf_counter_ns
+        period_ns = round(1e9 / rate)
+        progress_every = max(1, n // PROGRESS_STEPS)
+        lag_every = (
+            max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4))
+            if self.max_logger_lag
+            else LAG_CHECK_SAMPLES
+        )
+        previous: tuple[bytes, bytes] | None = None
+        applied_sample, applied_force = -1, 0.0
+        self.newest = (-1, 0.0)
+        start_ns = clock_ns()  # the clock starts with the run, never before
+        for k in range(n):
+            if k % lag_every == 0:
+                # A hold for the logger stops the clock: the schedule resumes after it.
+                start_ns += self._hold_paced(k)
+                if self.waiter.interrupted or self.peer_lost:
+                    break
+            release_ns = start_ns + k * period_ns
+            _sleep_until(release_ns)
+            late_ns = clock_ns() - release_ns
+            self.release_late_ns.append(late_ns)
+            t_ns = sample_time_ns(k, rate)
+            t = k * dt
+            x, v = plant.position_m, plant.velocity_m_per_s
+            sent = clock_ns()
+            encoder_pub(encoder_cdr(t_ns, (encoder.measure(x, t),)))
+            if previous is not None:
+                state_pub(previous[0])
+                timing_pub(previous[1])
+            clock_pub(encode_time_only(t_ns))
+            follow_sim_time(t_ns)
+            arrived_ns = self._commands_until(release_ns + period_ns, k, rate)
+            if self.waiter.stop_requested() or self.peer_lost:
+                break
+            on_time = arrived_ns is not None
+            round_trip_ns = arrived_ns - sent if arrived_ns is not None else -1
+            if round_trip_ns >= 0:
+                latency_ns.append(round_trip_ns)
+            if not on_time:
+                self.deadline_misses += 1
+                self.missed_samples += 1
+            applied_sample, applied_force = self._choose((applied_sample, applied_force))
+            self._watch_controller(self.newest[0] >= k - 1, k, n)
+            state = state_cdr(t_ns, (x,), (v,), (applied_force,))
+            stepping = clock_ns()
+            plant.step(applied_force, t, dt)
+            integration_ns = clock_ns() - stepping
+            self.round_trips.add(round_trip_ns / 1e3 if round_trip_ns >= 0 else 0.0)
+            self.integrations.add(integration_ns / 1e3)
+            timing = timing_cdr(
+                t_ns,
+                StageTimingRecord(
+                    k,
+                    round_trip_ns / 1e3 if round_trip_ns >= 0 else math.nan,
+                    integration_ns / 1e3,
+                    late_ns / 1e3,
+                    applied_sample,
+                ).vector(),
+            )
+            previous = (state, timing)
+            self.samples_done = k + 1
+            if k % SERVICE_POLL_SAMPLES == 0:
+                self._between_samples(k + 1, n)
+            if (k + 1) % progress_every == 0 or k + 1 == n:
+                print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
+            if self.peer_lost:
+                break
+        return previous
+
+    def _hold_paced(self, k: int) -> int:
+        """The hold for the logger, if one is due; how long it took (ns)."""
+        held_s = self.logger_hold_s
+        self._hold_for_logger(k)
+        return round((self.logger_hold_s - held_s) * 1e9)
+
+    def _choose(self, applied: tuple[int, float]) -> tuple[int, float]:
+        """(sample, force) applied over this sample: the newest command if it is new
+        (from this sample on), else late_command_policy's."""
+        if self.newest[0] > applied[0]:
+            return self.newest
+        return applied if self.hold_late else (-1, 0.0)
+
+    def _watch_controller(self, answering: bool, k: int, n: int) -> None:
+        if self.controller_watch.lost(answering):
+            self.peer_lost = (
+                f"the controller stopped answering mid-run (no command for "
+                f"{self.controller_watch.timeout_s:g} s); the run ended at sample "
+                f"{k + 1} of {n}"
+            )
+
+    def _commands_until(self, deadline_ns: int, k: int, rate: float) -> int | None:
+        """Take the commands that come until ``deadline_ns`` (at least those already
+        here); keep the newest in ``self.newest``. Returns when sample k's own command
+        came (perf_counter ns), or None when it did not come in time."""
+        sub, waiter = self.command_sub, self.waiter
+        arrived: int | None = None
+        while True:
+            data = take(sub)
+            while data is not None:
+                command = self.shapes.read_command(data)
+                j = sample_index(command.stamp_ns, rate)
+                force = command.effort[0] if command.effort else math.nan
+                if not math.isfinite(force):
+                    self.invalid_commands += 1
+                    force = 0.0
+                if j > self.newest[0]:
+                    self.newest = (j, float(force))
+                else:
+                    self.stale_commands += 1
+                if j == k and arrived is None:
+                    arrived = time.perf_counter_ns()
+                data = take(sub)
+            now = time.perf_counter_ns()
+            if now >= deadline_ns or arrived is not None and self.newest[0] >= k:
+                # Sample k has its command: nothing newer can come in its period.
+                return arrived
+            waiter.wait(deadline_ns - now, with_services=False)
+            if waiter.interrupted:
+                return arrived
+
     def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
         ordered = sorted(latency_ns)
 
@@ -469,6 +613,12 @@ class StageNode:
             "logger_holds": self.logger_holds,
             "logger_hold_s": self.logger_hold_s,
             "command_spin_s": self.spin_ns / 1e9,
+            "pacing": self.pacing,
+            "deadline_misses": self.deadline_misses,
+            "release_late_median_us": _percentile_us(self.release_late_ns, 0.5),
+            "release_late_max_us": max(self.release_late_ns, default=0) / 1000.0
+            if self.release_late_ns
+            else math.nan,
             "interrupted": self.waiter.interrupted,
             "peer_lost": self.peer_lost,
         }
@@ -476,6 +626,26 @@ class StageNode:
     def close(self) -> None:
         self.waiter.destroy()
         self.progress_waiter.destroy()
+
+
+def _percentile_us(values_ns: Sequence[int], q: float) -> float:
+    if not values_ns:
+        return math.nan
+    ordered = sorted(values_ns)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1000.0
+
+
+SPIN_BEFORE_RELEASE_NS = 200_000
+"""Sleep until this long before a release, then look at the clock until it: a sleep's
+wake-up here is late by 50-100 µs (a timer's slack and the wake-up of a halted vCPU)."""
+
+
+def _sleep_until(release_ns: int) -> None:
+    now = time.perf_counter_ns()
+    if release_ns - now > SPIN_BEFORE_RELEASE_NS:
+        time.sleep((release_ns - now - SPIN_BEFORE_RELEASE_NS) / 1e9)
+    while time.perf_counter_ns() < release_ns:
+        pass
 
 
 def _not_recorded(_message: bytes) -> None:
