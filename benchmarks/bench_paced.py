@@ -23,6 +23,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=2.0)
     parser.add_argument("--rates", default="1000,2000,5000,10000")
+    parser.add_argument(
+        "--command-spin-us",
+        type=float,
+        default=None,
+        help="the stage's command_spin_us (default: benchmark --cpus auto's, 1000)",
+    )
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from precision_stage_ros.analysis.report import analyze
@@ -31,7 +37,11 @@ def main() -> int:
     from precision_stage_ros.params.config import default_params_file, load_scenario
     from precision_stage_ros.params.modes import ControlMode
 
-    print(f"machine: {os.cpu_count()} CPUs; {args.duration:g} s per run, adaptive, --cpus auto")
+    spin = "1000 (--cpus auto)" if args.command_spin_us is None else f"{args.command_spin_us:g}"
+    print(
+        f"machine: {os.cpu_count()} CPUs; {args.duration:g} s per run, adaptive, --cpus auto, "
+        f"stage command_spin_us {spin}"
+    )
     print(
         "| rate | samples | deadline misses | on time | 1 late | 2 late | 3+ late | none "
         "| released late p99 | RMS error paced | RMS error lock-step |"
@@ -45,6 +55,8 @@ def main() -> int:
             }
             stage = {**overrides.get("stage", {}), **shared, "duration_s": args.duration}
             stage["pacing"] = "realtime"
+            if args.command_spin_us is not None:
+                stage["command_spin_us"] = args.command_spin_us
             controller = {**overrides.get("controller", {}), **shared}
             log = Path(tmp) / f"paced-{rate:g}.mcap"
             run_pipeline(

@@ -566,6 +566,8 @@ class StageNode:
         came (perf_counter ns), or None when it did not come in time."""
         sub, waiter = self.command_sub, self.waiter
         arrived: int | None = None
+        # As in lock-step, command_spin_us: look (take, yield) this long before blocking.
+        spin_until = time.perf_counter_ns() + self.command_spin_ns
         while True:
             data = take(sub)
             while data is not None:
@@ -586,6 +588,11 @@ class StageNode:
             if now >= deadline_ns or arrived is not None and self.newest[0] >= k:
                 # Sample k has its command: nothing newer can come in its period.
                 return arrived
+            if now < spin_until:
+                if waiter.stop_requested():
+                    return arrived
+                os.sched_yield()
+                continue
             waiter.wait(deadline_ns - now, with_services=False)
             if waiter.interrupted:
                 return arrived
