@@ -354,13 +354,7 @@ class StageNode:
         timing_pub = self.telemetry.send.get(TIMING_TOPIC, _not_recorded)
         clock_ns = time.perf_counter_ns
         progress_every = max(1, n // PROGRESS_STEPS)
-        # Often enough that the lag cannot run far past the bound between two looks.
-        # (Also where the stage looks whether the logger is still there.)
-        lag_every = (
-            max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4))
-            if self.max_logger_lag
-            else LAG_CHECK_SAMPLES
-        )
+        lag_every = self._lag_every()
         encoder_pub = self.encoder_pub.publish
         clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
         follow_sim_time = sim_time_follower(self.node)
@@ -415,14 +409,25 @@ class StageNode:
                         k if answered else -1,
                     ).vector(),
                 )
-            self.samples_done = k + 1
-            if k % SERVICE_POLL_SAMPLES == 0:
-                self._between_samples(k + 1, n)
-            if (k + 1) % progress_every == 0 or k + 1 == n:
-                print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
-            if self.peer_lost:
+            if self._sample_done(k, n, progress_every):
                 break
         return None if previous_state is None else (previous_state, previous_timing)
+
+    def _lag_every(self) -> int:
+        # Often enough that the lag cannot run far past the bound between two looks.
+        # (Also where the stage looks whether the logger is still there.)
+        if not self.max_logger_lag:
+            return LAG_CHECK_SAMPLES
+        return max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4))
+
+    def _sample_done(self, k: int, n: int, progress_every: int) -> bool:
+        """Sample k is done: services, /diagnostics, progress. True when the run ends."""
+        self.samples_done = k + 1
+        if k % SERVICE_POLL_SAMPLES == 0:
+            self._between_samples(k + 1, n)
+        if (k + 1) % progress_every == 0 or k + 1 == n:
+            print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
+        return bool(self.peer_lost)
 
     def _between_samples(self, done: int, n: int) -> None:
         """Every SERVICE_POLL_SAMPLES: the parameter services, and /diagnostics when due."""
@@ -472,11 +477,7 @@ class StageNode:
         clock_ns = time.perf_counter_ns
         period_ns = round(1e9 / rate)
         progress_every = max(1, n // PROGRESS_STEPS)
-        lag_every = (
-            max(1, min(LAG_CHECK_SAMPLES, self.max_logger_lag // 4))
-            if self.max_logger_lag
-            else LAG_CHECK_SAMPLES
-        )
+        lag_every = self._lag_every()
         previous: tuple[bytes, bytes] | None = None
         applied_sample, applied_force = -1, 0.0
         self.newest = (-1, 0.0)
@@ -530,12 +531,7 @@ class StageNode:
                 ).vector(),
             )
             previous = (state, timing)
-            self.samples_done = k + 1
-            if k % SERVICE_POLL_SAMPLES == 0:
-                self._between_samples(k + 1, n)
-            if (k + 1) % progress_every == 0 or k + 1 == n:
-                print(json.dumps({"progress": k + 1, "samples": n}), flush=True)
-            if self.peer_lost:
+            if self._sample_done(k, n, progress_every):
                 break
         return previous
 
