@@ -143,6 +143,10 @@ class Telemetry:
         """The fewest subscribers any of our data topics has."""
         return min(pub.get_subscription_count() for pub in self.data_publishers)
 
+    def all_readers(self) -> int:
+        """Subscribers on any of our topics, the measurements' included."""
+        return sum(pub.get_subscription_count() for pub in self.publishers)
+
     def flush(self, *, acked_within_s: float = 0.0) -> None:
         """Publish what the batches hold. On a stop, with ``acked_within_s``, wait that
         long for the readers to have it: the node leaves next, and a writer destroyed
@@ -662,12 +666,20 @@ def shutdown(node: Node | None, *, exit_code: int = 0) -> None:
     watchdog = threading.Timer(SHUTDOWN_GRACE_S, _leave_stuck_shutdown, args=(exit_code,))
     watchdog.daemon = True
     watchdog.start()
+    # The timer is Python: it runs only if the deletion lets go of the GIL. Seen on
+    # fresh-clone CI: a controller spun for 5 minutes in destroy_node holding it, and
+    # the timer never ran. faulthandler's watchdog is a C thread that needs no GIL:
+    # past a further 10 s it prints every thread's stack and leaves with exit code 1
+    # (the shared-memory files are then left to whoever started the node: the
+    # pipeline and the tests remove those no process maps).
+    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 10.0, exit=True)
     try:
         if node is not None:
             node.destroy_node()
         try_shutdown()
     finally:
         watchdog.cancel()
+        faulthandler.cancel_dump_traceback_later()
 
 
 def _leave_stuck_shutdown(exit_code: int) -> None:

@@ -476,7 +476,11 @@ class ControllerNode:
         finish_s = as_float(self.values, "finish_timeout_s")
         for publisher in (self.command_pub, *self.telemetry.publishers):
             publisher.wait_for_all_acked(Duration(nanoseconds=int(finish_s * 1e9)))
-        wait_until(lambda: self.telemetry.readers() == 0, finish_s, self.waiter)
+        # Gone from every one of our topics, the timing batches' too: a participant
+        # deleted while a reader's departure is still being discovered is the Fast DDS
+        # deadlock of ros/common.shutdown (seen again on fresh-clone CI once only the
+        # data topics were waited for here).
+        wait_until(lambda: self.telemetry.all_readers() == 0, finish_s, self.waiter)
 
     def close(self) -> None:
         if self.waiter is not None:

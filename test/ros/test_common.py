@@ -174,3 +174,27 @@ def test_a_node_whose_destruction_hangs_leaves_with_its_exit_code(nodes):
     assert done.returncode == 0, done.stderr
     assert "did not finish destroying this node within 2 s" in done.stderr
     # It removed the shared-memory files only it held: the teardown finds none left.
+
+
+# The deadlock as it was seen: inside destroy_node, in C, holding the GIL (PyDLL calls
+# do not release it), so no Python thread, the grace timer's included, can run.
+STUCK_WITH_THE_GIL = STUCK.replace(
+    "self.node.destroy_node = lambda: time.sleep(600)",
+    "import ctypes; self.node.destroy_node = lambda: ctypes.PyDLL(None).sleep(600)",
+)
+
+
+def test_a_destruction_that_hangs_holding_the_gil_still_ends(nodes):
+    done = subprocess.run(
+        [sys.executable, "-c", STUCK_WITH_THE_GIL],
+        env={**nodes.env, "PRECISION_STAGE_SHUTDOWN_GRACE_S": "2"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    # faulthandler's C watchdog: every thread's stack, then exit 1, 10 s after the grace.
+    # It left by _exit, its files behind it, as after SIGKILL: teardown removes them,
+    # as the pipeline does after its runs.
+    nodes.killed = True
+    assert done.returncode == 1, done.stderr
+    assert "Timeout (0:00:12)!" in done.stderr and "in shutdown" in done.stderr
