@@ -323,7 +323,7 @@ def _benchmark(
     output_dir: Path,
     domain_id: int,
 ) -> int:
-    from ..analysis.timing import timing_report
+    from ..analysis.timing import format_timing, timing_report
     from .pipeline import (
         describe_placement,
         placement,
@@ -386,13 +386,9 @@ def _benchmark(
             f"p99 {s['latency_p99_us']:.0f} us, missed samples {s['missed_samples']}, "
             f"log {run.mcap}"
         )
-        if timing is not None and {"compute_us", "write_us"} <= set(timing.figures):
-            c, w = timing.figures["compute_us"], timing.figures["write_us"]
-            print(
-                f"          controller compute median {c.median_us:.1f} us, p99 "
-                f"{c.p99_us:.1f} us, max {c.max_us:.0f} us; command write median "
-                f"{w.median_us:.1f} us, p99 {w.p99_us:.1f} us"
-            )
+        if timing is not None:
+            # Each figure: median, p99, p99.9, max and the share over the sample period.
+            print("\n".join("  " + line for line in format_timing(timing)))
     return EXIT_OK
 
 
