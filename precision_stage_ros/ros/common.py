@@ -151,12 +151,13 @@ class Telemetry:
         """Publish what the batches hold. On a stop, with ``acked_within_s``, wait that
         long for the readers to have it: the node leaves next, and a writer destroyed
         with a message in flight loses it."""
-        sent = False
         for batcher in self.batchers:
-            before = batcher.batches
             batcher.flush()
-            sent = sent or batcher.batches != before
-        if acked_within_s > 0 and sent:
+        # Every publisher, whether a batch went out now or not: the per-sample ones
+        # may hold the message of the sample the stop came in (a fresh-clone CI run
+        # lost the stage's last state so: encoder 5001, state 4999); each wait ends
+        # at once when all is acknowledged.
+        if acked_within_s > 0:
             for pub in self.publishers:
                 pub.wait_for_all_acked(Duration(nanoseconds=int(acked_within_s * 1e9)))
 

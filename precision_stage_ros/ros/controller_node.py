@@ -481,10 +481,33 @@ class ControllerNode:
         # deadlock of ros/common.shutdown (seen again on fresh-clone CI once only the
         # data topics were waited for here).
         wait_until(lambda: self.telemetry.all_readers() == 0, finish_s, self.waiter)
+        self._let_the_stage_leave_first()
+
+    def _let_the_stage_leave_first(self) -> None:
+        """Drop our encoder subscription, which is what the stage waits for to leave,
+        and wait (up to STAGE_LEAVES_FIRST_S) until it has: then nothing leaves while
+        our participant is deleted. Deleting it while the stage left (the stage went
+        the moment our encoder reader did) is the Fast DDS deadlock of
+        ros/common.shutdown, seen twice on fresh-clone CI; the order is now logger,
+        stage, controller, each leaving while the others are idle."""
+        assert self.waiter is not None
+        self.waiter.destroy()
+        self.node.destroy_subscription(self.encoder_sub)
+        self.waiter = SampleWaitSet(self.node, [self.done_sub])
+        wait_until(
+            lambda: self.command_pub.get_subscription_count() == 0,
+            STAGE_LEAVES_FIRST_S,
+            self.waiter,
+        )
 
     def close(self) -> None:
         if self.waiter is not None:
             self.waiter.destroy()
+
+
+STAGE_LEAVES_FIRST_S = 10.0
+"""A reader of our commands that stays longer (a test's driver, a second logger) only
+delays our exit this much."""
 
 
 def _run(ctrl: ControllerNode) -> None:

@@ -74,6 +74,11 @@ from .parameters import (
 )
 
 BATCH_PAUSE_S = 0.005
+STOP_COLLECT_S = 3 * STOP_FLUSH_S
+"""How long a stopped logger stays for what its peers still send while they are on the
+graph (it leaves as soon as they have). 1 s was short once under the whole suite's load:
+the state the stage had published before the signal came was not yet read (encoder 5001,
+state 4999)."""
 LOGGER_NICENESS = 10
 ROSOUT_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -374,8 +379,8 @@ class LoggerNode:
         of the sample the signal came in (seen: the state the stage published as the
         signal came reached us after our last drain), and the batches they had not
         filled (io/batch.py; they wait up to STOP_FLUSH_S for us to have them). Stay
-        while they are on the graph, that long and no longer, and record it all."""
-        deadline = time.monotonic() + STOP_FLUSH_S
+        while they are on the graph, up to STOP_COLLECT_S, and record it all."""
+        deadline = time.monotonic() + STOP_COLLECT_S
         topics = [sub.topic_name for sub in self.batch_subs] + [
             self.by_topic[topic].topic_name for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
         ]
