@@ -74,6 +74,7 @@ from .parameters import (
 )
 
 BATCH_PAUSE_S = 0.005
+MEASUREMENT_WAIT_S = 3.0
 STOP_COLLECT_S = 3 * STOP_FLUSH_S
 """How long a stopped logger stays for what its peers still send while they are on the
 graph (it leaves as soon as they have). 1 s was short once under the whole suite's load:
@@ -186,6 +187,8 @@ class LoggerNode:
         self.last_log_ns: dict[int, int] = {}
         self.expected_samples: int | None = None
         self.recorded_nodes: set[str] = set()
+        self.timing_expected = False
+        """A node of the loop said record_timing: its timing batches are waited for."""
         self.snapshot_pub = publish_snapshot(self.node)
         # Back-pressure: the stage holds when we fall too far behind (stage_node).
         self.progress_pub = self.node.create_publisher(UInt64, LOGGER_PROGRESS_TOPIC, LATEST_QOS)
@@ -270,6 +273,8 @@ class LoggerNode:
                 if values and node not in self.recorded_nodes:  # a start snapshot
                     self.recorded_nodes.add(node)
                     self.writer.add_parameters(node, values)
+                    if values.get("record_timing") is True:
+                        self.timing_expected = True
         except LogError:
             self._malformed(rec.topic, len(data))
 
@@ -372,7 +377,32 @@ class LoggerNode:
         self._drain_all()
         if self.waiter.interrupted:
             self._collect_in_flight()
+        elif not lost:
+            self._collect_measurements()
         self._conclude(lost)
+
+    def _collect_measurements(self) -> None:
+        """The timing travels in batches of 100 samples, behind the data: wait (up to
+        MEASUREMENT_WAIT_S) until each timing topic holds as many messages as the data it
+        times, stage/timing the stage's samples and controller/timing the answers (seen:
+        a run whose log lacked 900 of its 20 000 controller timings, the logger having
+        left as soon as the data was whole)."""
+        if not self.timing_expected:
+            return
+        counts = self.writer.message_counts
+        pairs = [
+            (self.by_topic[timing].topic_name, self.by_topic[data].topic_name)
+            for timing, data in (
+                (STAGE_TIMING_TOPIC, STATE_TOPIC),
+                (CONTROLLER_TIMING_TOPIC, STATUS_TOPIC),
+            )
+        ]
+        deadline = time.monotonic() + MEASUREMENT_WAIT_S
+        while any(counts[t] < counts[d] for t, d in pairs) and time.monotonic() < deadline:
+            self.waiter.wait(20_000_000)
+            if self.waiter.interrupted:
+                break
+            self._drain_all()
 
     def _collect_in_flight(self) -> None:
         """On a stop, the stage and the controller may still be sending: the messages
