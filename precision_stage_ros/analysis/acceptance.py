@@ -27,7 +27,7 @@ sample, a ripple the run does not sweep) fails its limit.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -230,16 +230,25 @@ def _number(where: str, name: str, value: object) -> float:
     return float(value)
 
 
-def check_lines_exist(spec: Spec, figures: Mapping[str, float]) -> None:
+def check_lines_exist(spec: Spec, metrics: Iterable[str]) -> None:
     """A line limit must name a line of the scenario (``line_reference_3_um`` of a
-    two-term reference is a mistake in the file, not a pass)."""
+    two-term reference is a mistake in the file, not a pass); ``metrics``: the
+    scenario's (a run's figures, or :func:`scenario_metrics`)."""
+    known = set(metrics)
     for name in spec.limits:
-        if name not in figures:
-            lines = [k for k in figures if k.startswith(LINE_PREFIX)]
+        if name not in known:
+            lines = sorted(k for k in known if k.startswith(LINE_PREFIX))
             raise ConfigError(
                 f"{spec.source}: metric {name!r} is not a line of this scenario "
                 f"(its lines: {', '.join(lines)})"
             )
+
+
+def scenario_metrics(stage: StageParams, ctrl: ControllerParams) -> set[str]:
+    """The metrics :func:`run_figures` gives for a scenario's runs (with the measured
+    position, so the ripple line too), known before any run."""
+    lines = {line_metric(label) for label, _ in line_labels(stage, ctrl)}
+    return set(FIXED_METRICS) | lines | {line_metric("ripple")}
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ class Plan:
 
 
 def build_plan(args: argparse.Namespace) -> Plan:
-    from ..analysis.acceptance import Options, line_labels, line_metric, read_spec
+    from ..analysis.acceptance import Options, check_lines_exist, read_spec, scenario_metrics
     from ..analysis.sweep import Job
     from ..params.sweep import (
         apply_point,
@@ -89,14 +89,7 @@ def build_plan(args: argparse.Namespace) -> Plan:
     spec = read_spec(args.spec) if args.spec else None
     options = spec.options if spec is not None else Options()
     if spec is not None:
-        lines = {line_metric(label) for label, _ in line_labels(base.stage, base.controller)}
-        lines.add(line_metric("ripple"))
-        for name in spec.limits:
-            if name.startswith("line_") and name not in lines:
-                raise ConfigError(
-                    f"{spec.source}: metric {name!r} is not a line of this scenario "
-                    f"(its lines: {', '.join(sorted(lines))})"
-                )
+        check_lines_exist(spec, scenario_metrics(base.stage, base.controller))
     return Plan(base, targets, points, kind, modes, jobs, spec, options)
 
 

@@ -24,6 +24,7 @@ final estimates.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -122,6 +123,7 @@ def numba_available() -> bool:
     return True
 
 
+@functools.lru_cache(maxsize=1)
 def _round_half_even() -> Callable[[float], float]:
     import numba
     import numpy as np

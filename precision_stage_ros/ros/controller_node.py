@@ -405,16 +405,12 @@ class ControllerNode:
                         ).vector(),
                     )
                 )
-                computes.add((ready_ns - taken_ns) / 1e3)
-                writes.add((written_ns - ready_ns) / 1e3)
+                compute_us, write_us = (ready_ns - taken_ns) / 1e3, (written_ns - ready_ns) / 1e3
+                computes.add(compute_us)
+                writes.add(write_us)
                 if publish_timing is not None:
                     publish_timing(
-                        timing_cdr(
-                            t_ns,
-                            ControllerTimingRecord(
-                                k, (ready_ns - taken_ns) / 1e3, (written_ns - ready_ns) / 1e3
-                            ).vector(),
-                        )
+                        timing_cdr(t_ns, ControllerTimingRecord(k, compute_us, write_us).vector())
                     )
                 if events.changed:
                     self.record_applied_changes(t_ns, events.changed)
@@ -439,7 +435,8 @@ class ControllerNode:
                     waiter.poll_services()
                     if self.diagnostics.due():
                         self._report(computes, writes, fault_count - faults_before, latched)
-                        computes, writes = Window(), Window()
+                        computes.reset()
+                        writes.reset()
                         faults_before = fault_count
                 # A backlog (after a stall) or the end: the wait would say so too.
                 data = take(encoder_sub) if done else None

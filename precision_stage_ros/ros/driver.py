@@ -62,7 +62,6 @@ class Driver:
             topic: node.create_subscription(JointState, topic, lambda _m: None, DATA_QOS, raw=True)
             for topic in (COMMAND_TOPIC, ESTIMATES_TOPIC, STATUS_TOPIC)
         }
-
         self._publish_stage_snapshot()
 
     def _publish_stage_snapshot(self) -> None:

@@ -94,7 +94,6 @@ class StageNode:
         self.command_spin_ns = int(as_float(values, "command_spin_us") * 1000)
         self.pacing = as_str(values, "pacing")
         self.hold_late = as_str(values, "late_command_policy") == "hold"
-        self.deadline_misses = 0
         self.release_late_ns = array("q")
         self.spin_ns = 0
         # Only command_timeout_s is dynamic; a float store is atomic, and the
@@ -388,25 +387,17 @@ class StageNode:
                 self.missed_samples += 1
             # Unanswered samples for peer_timeout_s (a restarted controller is back
             # well within it): the controller is gone, stopped or stuck.
-            if self.controller_watch.lost(answered):
-                self.peer_lost = (
-                    f"the controller stopped answering mid-run (no command for "
-                    f"{self.controller_watch.timeout_s:g} s); the run ended at sample "
-                    f"{k + 1} of {n}"
-                )
+            self._watch_controller(answered, k, n)
             previous_state = state_cdr(t_ns, (x,), (v,), (force,))
             stepping = clock_ns()
             plant.step(force, t, dt)
-            add_integration((clock_ns() - stepping) / 1e3)
+            integration_us = (clock_ns() - stepping) / 1e3
+            add_integration(integration_us)
             if recording:
                 previous_timing = timing_cdr(
                     t_ns,
                     StageTimingRecord(
-                        k,
-                        round_trip_ns / 1e3,
-                        (clock_ns() - stepping) / 1e3,
-                        math.nan,
-                        k if answered else -1,
+                        k, round_trip_ns / 1e3, integration_us, math.nan, k if answered else -1
                     ).vector(),
                 )
             if self._sample_done(k, n, progress_every):
@@ -505,20 +496,19 @@ class StageNode:
             arrived_ns = self._commands_until(release_ns + period_ns, k, rate)
             if self.waiter.stop_requested() or self.peer_lost:
                 break
-            on_time = arrived_ns is not None
             round_trip_ns = arrived_ns - sent if arrived_ns is not None else -1
             if round_trip_ns >= 0:
                 latency_ns.append(round_trip_ns)
-            if not on_time:
-                self.deadline_misses += 1
-                self.missed_samples += 1
+            else:
+                self.missed_samples += 1  # a deadline miss
             applied_sample, applied_force = self._choose((applied_sample, applied_force))
             self._watch_controller(self.newest[0] >= k - 1, k, n)
             state = state_cdr(t_ns, (x,), (v,), (applied_force,))
             stepping = clock_ns()
             plant.step(applied_force, t, dt)
             integration_ns = clock_ns() - stepping
-            self.round_trips.add(round_trip_ns / 1e3 if round_trip_ns >= 0 else 0.0)
+            if round_trip_ns >= 0:
+                self.round_trips.add(round_trip_ns / 1e3)
             self.integrations.add(integration_ns / 1e3)
             timing = timing_cdr(
                 t_ns,
@@ -594,13 +584,6 @@ class StageNode:
                 return arrived
 
     def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
-        ordered = sorted(latency_ns)
-
-        def pct(q: float) -> float:
-            if not ordered:
-                return math.nan
-            return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1000.0
-
         sim_s = self.samples_done * self.params.dt_s
         return {
             "samples": self.samples_done,
@@ -611,17 +594,15 @@ class StageNode:
             "wall_s": wall_s,
             "simulated_s": sim_s,
             "realtime_factor": sim_s / wall_s if wall_s > 0 else math.nan,
-            "latency_median_us": pct(0.5),
-            "latency_p99_us": pct(0.99),
+            "latency_median_us": _percentile_us(latency_ns, 0.5),
+            "latency_p99_us": _percentile_us(latency_ns, 0.99),
             "logger_holds": self.logger_holds,
             "logger_hold_s": self.logger_hold_s,
             "command_spin_s": self.spin_ns / 1e9,
             "pacing": self.pacing,
-            "deadline_misses": self.deadline_misses,
+            "deadline_misses": self.missed_samples if self.pacing == "realtime" else 0,
             "release_late_median_us": _percentile_us(self.release_late_ns, 0.5),
-            "release_late_max_us": max(self.release_late_ns, default=0) / 1000.0
-            if self.release_late_ns
-            else math.nan,
+            "release_late_max_us": _percentile_us(self.release_late_ns, 1.0),
             "interrupted": self.waiter.interrupted,
             "peer_lost": self.peer_lost,
         }
