@@ -21,6 +21,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/foxglove", glob("config/foxglove/*.json")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools"],
@@ -33,7 +34,9 @@ setup(
         "batch": ["numba>=0.59"],
         "cluster": ["dask[distributed]>=2024.1"],
         "parquet": ["pyarrow>=14"],
-        "test": ["pytest>=7", "hypothesis>=6", "rosbags>=0.10", "mypy>=1.5"],
+        # The logger's live view (viewer: true) for the Foxglove app.
+        "viewer": ["foxglove-sdk>=0.30"],
+        "test": ["pytest>=7", "hypothesis>=6", "rosbags>=0.10", "mypy>=1.5", "websockets>=12"],
     },
     zip_safe=True,
     maintainer="precision_stage_ros maintainers",

@@ -333,6 +333,8 @@ def _benchmark(
     )
 
     overrides = with_telemetry_batch(placement(args.cpus), args.telemetry_batch)
+    if args.viewer is not None:
+        overrides.setdefault("logger", {}).update(viewer=True, viewer_port=args.viewer)
     if not args.json:
         print(
             f"ROS 2 benchmark: {scenario.stage.samples} samples per run, three processes "
@@ -650,6 +652,33 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_layout(args: argparse.Namespace) -> int:
+    from ..io.foxglove_layout import check_layout, layout_text, read_layout
+
+    params_file = Path(args.params_file) if args.params_file else None
+    names = load_scenario(params_file).controller.estimate_names
+    if args.file is None:
+        text = layout_text(names)
+        if args.write:
+            with open_output(Path(args.write), "layout") as out:
+                out.write(text)
+            print(f"wrote {args.write}")
+        else:
+            sys.stdout.write(text)
+        return EXIT_OK
+    problems = check_layout(read_layout(args.file), names)
+    for problem in problems:
+        print(f"FAIL {problem}")
+    if problems:
+        print(
+            f"error: layout {args.file!r}: {len(problems)} path(s) name what no node publishes",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+    print(f"PASS {args.file}: every topic and field it names exists")
+    return EXIT_OK
+
+
 def cmd_params(args: argparse.Namespace) -> int:
     nodes = [args.node] if args.node else list(SCHEMAS)
     print("\n\n".join(markdown_table(node, SCHEMAS[node]) for node in nodes))
@@ -836,6 +865,14 @@ def build_parser() -> argparse.ArgumentParser:
         "go N samples at a time (telemetry_batch_samples; the log is the same). "
         "Default 1: every topic per sample",
     )
+    bench.add_argument(
+        "--viewer",
+        type=int,
+        metavar="PORT",
+        default=None,
+        help="serve the runs live to the Foxglove app on ws://127.0.0.1:PORT (the "
+        "logger's viewer; needs the viewer extra); the logs are the same",
+    )
     add_settling_time(bench, "RMS/peak")
     bench.set_defaults(func=cmd_benchmark)
 
@@ -922,6 +959,20 @@ def build_parser() -> argparse.ArgumentParser:
     add_settling_time(rep, "RMS/peak")
     rep.add_argument("--json", action="store_true")
     rep.set_defaults(func=cmd_replay)
+
+    lay = sub.add_parser(
+        "layout",
+        help="the Foxglove layout: print or --write it, or check a layout file against "
+        "the topics and fields the nodes publish",
+    )
+    lay.add_argument("file", nargs="?", help="a layout to check (default: print the layout)")
+    lay.add_argument("--write", metavar="F", help="write the layout to F")
+    lay.add_argument(
+        "--params-file",
+        metavar="F",
+        help="the scenario whose estimates it plots (default: the bundled benchmark)",
+    )
+    lay.set_defaults(func=cmd_layout)
 
     par = sub.add_parser("params", help="print the parameter tables (Markdown)")
     par.add_argument("node", nargs="?", choices=sorted(SCHEMAS))

@@ -908,6 +908,75 @@ LOGGER_SCHEMA: tuple[ParamSpec, ...] = (
     ),
     PEER_TIMEOUT,
     CPU_AFFINITY,
+    # The live view (io/live_view.py): served from the logger, which already takes
+    # every message of the run, so that watching adds no reader to the loop's topics.
+    ParamSpec(
+        name="viewer",
+        type=ParamType.BOOL,
+        default=False,
+        unit="",
+        description="Serve the run live to the Foxglove app over its WebSocket protocol "
+        "(foxglove-sdk, the `viewer` extra): every recorded topic, decimated for "
+        "display, /clock as the server's time, and the parameters of "
+        "viewer_parameter_node in the app's Parameters panel. The log still holds "
+        "every sample.",
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="viewer_address",
+        type=ParamType.STRING,
+        default="127.0.0.1",
+        unit="",
+        description="The address the live view binds to; one that is not a loopback "
+        "address needs viewer_allow_remote.",
+        read_only=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="viewer_port",
+        type=ParamType.INTEGER,
+        default=8765,
+        unit="TCP port",
+        description="The live view's port (8765: the app's default); 0 takes a free one, "
+        "named in the logger's start-up line.",
+        read_only=True,
+        minimum=0,
+        maximum=65535,
+        core=False,
+    ),
+    ParamSpec(
+        name="viewer_allow_remote",
+        type=ParamType.BOOL,
+        default=False,
+        unit="",
+        description="Let viewer_address be an address other machines can reach (the "
+        "server has no authentication: anyone who reaches it can set parameters).",
+        read_only=True,
+        core=False,
+    ),
+    _d(
+        "viewer_rate_hz",
+        200.0,
+        "Hz (simulated time)",
+        "The live view's rate per per-sample topic: the first message of each "
+        "1/viewer_rate_hz of simulated time is sent, the same sample on every topic.",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+        core=False,
+    ),
+    ParamSpec(
+        name="viewer_parameter_node",
+        type=ParamType.STRING,
+        default="controller",
+        unit="",
+        description="The node whose parameters the live view offers (through that "
+        "node's own parameter services, as `ros2 param set`); relative names are in "
+        'the logger\'s namespace, "" offers none.',
+        read_only=True,
+        core=False,
+    ),
 )
 
 SCHEMAS: Mapping[str, tuple[ParamSpec, ...]] = {

@@ -72,6 +72,7 @@ from .parameters import (
     qualified_name,
     snapshot_values,
 )
+from .viewer import Viewer
 
 BATCH_PAUSE_S = 0.005
 MEASUREMENT_WAIT_S = 3.0
@@ -157,12 +158,22 @@ class LoggerNode:
         drive_clock_from_samples(self.node)
         self.values = declare_schema(self.node, LOGGER_SCHEMA, allow_unknown=allow_unknown)
         place_threads("logger", self.values)
-        self.writer = McapLogWriter(
-            as_str(self.values, "output_path"),
-            compression=as_str(self.values, "compression"),
-            chunk_size_bytes=as_int(self.values, "chunk_size_bytes"),
-            overwrite=as_bool(self.values, "overwrite"),
-        )
+        # First: a viewer that cannot serve (its port in use) must not leave a log
+        # file behind, which overwrite: false would then refuse to replace.
+        self.viewer = Viewer(self.node, self.values) if as_bool(self.values, "viewer") else None
+        try:
+            self.writer = McapLogWriter(
+                as_str(self.values, "output_path"),
+                compression=as_str(self.values, "compression"),
+                chunk_size_bytes=as_int(self.values, "chunk_size_bytes"),
+                overwrite=as_bool(self.values, "overwrite"),
+            )
+        except BaseException:
+            if self.viewer is not None:
+                self.viewer.close()
+            raise
+        self.viewed: dict[int, int] = {}
+        """Writer channel → the live view's topic index."""
         self.subs: list[Any] = []
         self.channels: dict[int, tuple[int, Recorded, Any]] = {}
         for rec in RECORDED:
@@ -172,6 +183,13 @@ class LoggerNode:
             channel = self.writer.add_topic(sub.topic_name, rec.type_name, qos=_describe(rec.qos))
             self.subs.append(sub)
             self.channels[sub.handle.pointer] = (channel, rec, sub)
+            if self.viewer is not None:
+                self.viewed[channel] = self.viewer.view.add_topic(
+                    sub.topic_name,
+                    rec.type_name,
+                    per_sample=rec.per_sample or rec.topic in TIMING,
+                    latched=rec.topic == PARAMETERS_TOPIC,
+                )
         by_relative = {rec.topic: (channel, rec) for channel, rec, _ in self.channels.values()}
         # Batched telemetry: taken here, written to the topics its entries name.
         self.batch_subs = [
@@ -263,6 +281,8 @@ class LoggerNode:
         else:
             t_ns = self.latest_ns
         self.writer.write(channel, t_ns, data)
+        if self.viewed:
+            self.viewer.view.offer(self.viewed[channel], t_ns, data)  # type: ignore[union-attr]
         try:
             if rec.topic == DONE_TOPIC:
                 self.expected_samples = decode_uint64(data)
@@ -468,6 +488,8 @@ class LoggerNode:
         raise PipelineError(f"logger: {self.outcome.reason}")
 
     def close(self) -> None:
+        if self.viewer is not None:
+            self.viewer.close()
         self.waiter.destroy()
         try:
             self.writer.close(self.outcome)

@@ -37,6 +37,12 @@ def _typed(node: str, name: str, text: str) -> Any:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
         raise ConfigError(f"{name}: value {text!r} is not valid YAML") from None
+    return typed_value(node, name, value)
+
+
+def typed_value(node: str, name: str, value: Any) -> Any:
+    """``value`` typed by the node's schema when it is one of ours (70 → 70.0 for a
+    double: a client that cannot tell them apart must not be refused for it)."""
     schema = SCHEMAS.get(node.rsplit("/", 1)[-1])
     if schema is None:
         return value  # not one of ours: the node decides

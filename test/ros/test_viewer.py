@@ -1,0 +1,210 @@
+"""The live view end to end: the three nodes with the logger serving the run
+(viewer: true), and a WebSocket client in this process that speaks the Foxglove
+protocol as the app does. What the client receives must be what the log holds for
+the same stamps; a parameter set through the server must take effect in the
+controller and be recorded as `ros2 param set`'s is; a bad one is refused with the
+node's reason; a client that sends junk changes nothing in the run or its log."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import struct
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("foxglove")
+websockets = pytest.importorskip("websockets")
+
+from precision_stage_ros.analysis.logs import logged_interventions, open_run  # noqa: E402
+from precision_stage_ros.io.cdr import decode_joint_state  # noqa: E402
+from precision_stage_ros.io.live_view import SUBPROTOCOL  # noqa: E402
+from precision_stage_ros.io.mcap_reader import McapReader  # noqa: E402
+from precision_stage_ros.io.topics import STATUS  # noqa: E402
+from precision_stage_ros.params.config import load_scenario  # noqa: E402
+
+from ..ros_helpers import Nodes  # noqa: E402
+
+pytestmark = pytest.mark.ros  # starts ROS 2 node processes
+
+RATE_HZ = 10_000.0
+VIEW_HZ = 200.0
+DURATION_S = 4.0
+
+
+@pytest.fixture
+def nodes():
+    n = Nodes()
+    yield n
+    n.cleanup()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class App:
+    """The app's side of the protocol (JSON control, binary data)."""
+
+    def __init__(self, ws) -> None:
+        self.ws = ws
+        self.data: dict[int, list[tuple[int, bytes]]] = {}
+        self.json: list[dict] = []
+        self.times = 0
+
+    async def receive(self, timeout: float) -> None:
+        raw = await asyncio.wait_for(self.ws.recv(), timeout)
+        if isinstance(raw, str):
+            self.json.append(json.loads(raw))
+        elif raw[0] == 1:
+            sub, log_time = struct.unpack_from("<IQ", raw, 1)
+            self.data.setdefault(sub, []).append((log_time, bytes(raw[13:])))
+        elif raw[0] == 2:
+            self.times += 1
+
+    async def next_json(self, op: str, request_id: str | None = None) -> dict:
+        deadline = time.monotonic() + 30
+        while True:
+            for i, m in enumerate(self.json):
+                if m["op"] == op and (request_id is None or m.get("id") == request_id):
+                    return self.json.pop(i)
+            assert time.monotonic() < deadline, (op, self.json[-5:])
+            await self.receive(30)
+
+    async def send(self, **message) -> None:
+        await self.ws.send(json.dumps(message))
+
+
+async def connect(port: int, procs) -> object:
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            return await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL])
+        except OSError:
+            assert all(p.poll() is None for p in procs), "a node left before serving"
+            assert time.monotonic() < deadline, "the live view never served"
+            await asyncio.sleep(0.2)
+
+
+def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, nodes):
+    log = tmp_path / "run.mcap"
+    port = free_port()
+    nodes.start(
+        "logger",
+        "logger",
+        {"output_path": str(log), "viewer": True, "viewer_port": port, "viewer_rate_hz": VIEW_HZ},
+        stderr=subprocess.PIPE,
+    )
+    nodes.start("controller", "controller", {}, stderr=subprocess.PIPE)
+    nodes.start(
+        "stage", "stage", {"duration_s": DURATION_S}, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    procs = list(nodes.procs.values())
+    outcome: dict[str, object] = {}
+
+    async def session() -> None:
+        ws = await connect(port, procs)
+        app = App(ws)
+        # Channels are advertised as the logger creates them, in one or more messages.
+        ids: dict[str, int] = {}
+        while not {"/clock", "/stage/state", STATUS, "/precision_stage/parameters"} <= set(ids):
+            ids.update(
+                {c["topic"]: c["id"] for c in (await app.next_json("advertise"))["channels"]}
+            )
+        await ws.send(b"\xff\x00junk")  # the SDK answers with a status; nothing else
+        await app.send(
+            op="subscribe",
+            subscriptions=[
+                {"id": 1, "channelId": ids[STATUS]},
+                {"id": 2, "channelId": ids["/stage/state"]},
+                {"id": 3, "channelId": ids["/clock"]},
+            ],
+        )
+        # The Parameters panel: the controller's own, named as foxglove_bridge does.
+        # (Empty, with a status saying why, until the controller is on the graph.)
+        values: dict[str, object] = {}
+        while "/controller.ks_n_s_per_m" not in values:
+            await app.send(op="getParameters", parameterNames=[], id="all")
+            answer = await app.next_json("parameterValues", "all")
+            values = {p["name"]: p["value"] for p in answer["parameters"]}
+        started = load_scenario().controller
+        assert values["/controller.ks_n_s_per_m"] == started.ks_n_s_per_m
+        assert values["/controller.mode"] == started.mode.value
+        # Samples are flowing before the change is made, so it lands mid-run.
+        while len(app.data.get(1, [])) < 20:
+            await app.receive(30)
+        # 80 as the app may send a whole double: typed by the schema, as param set does.
+        await app.send(
+            op="setParameters",
+            parameters=[{"name": "/controller.ks_n_s_per_m", "value": 80}],
+            id="set",
+        )
+        answer = await app.next_json("parameterValues", "set")
+        outcome["set"] = answer["parameters"]
+        await app.send(
+            op="setParameters",
+            parameters=[{"name": "/controller.force_limit_n", "value": -1.0}],
+            id="bad",
+        )
+        outcome["refusal"] = (await app.next_json("status", "bad"))["message"]
+        outcome["kept"] = (await app.next_json("parameterValues", "bad"))["parameters"]
+        # Everything until the logger closes the server at the end of the run.
+        try:
+            while True:
+                await app.receive(120)
+        except websockets.ConnectionClosed:
+            pass
+        outcome["data"] = app.data
+        outcome["times"] = app.times
+
+    asyncio.run(session())
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=180) == 0, (name, proc.stderr.read().decode()[-2000:])
+
+    assert outcome["set"] == [
+        {"name": "/controller.ks_n_s_per_m", "type": "float64", "value": 80.0}
+    ]
+    refusal = str(outcome["refusal"])
+    assert "/controller refused force_limit_n = -1.0" in refusal, refusal
+    assert outcome["kept"][0]["value"] > 0  # the node kept its limit
+
+    # What the app received is byte for byte what the log holds at those stamps.
+    logged = {
+        t_ns: bytes(data)
+        for channel, t_ns, data in McapReader(log).messages()
+        if channel.topic == STATUS
+    }
+    received = outcome["data"][1]
+    assert len(received) > 50
+    for t_ns, payload in received:
+        assert payload == logged[t_ns]
+        assert decode_joint_state(payload).stamp_ns == t_ns
+    # Decimated to the view's rate: one sample in each 1/VIEW_HZ of simulated time,
+    # the same samples on the stage's state as on the controller's status.
+    period_ns = int(1e9 / VIEW_HZ)
+    stamps = np.array([t for t, _ in received])
+    assert np.all(stamps % period_ns == 0)
+    assert np.all(np.diff(stamps) >= period_ns)
+    state_stamps = {t for t, _ in outcome["data"][2]}
+    assert set(stamps.tolist()) <= state_stamps | {int(stamps[-1])}
+    assert outcome["times"] > 0
+
+    # The change took effect at a sample and is recorded as param set's is: analyze
+    # and replay read it from the log like any other.
+    run = open_run(log)
+    assert run.run_record.outcome == "complete"
+    changes = logged_interventions(run, sample_rate_hz=RATE_HZ).changes
+    assert [v for v in changes.values()] == [{"ks_n_s_per_m": 80.0}]
+    (k,) = changes
+    assert 0 < k < DURATION_S * RATE_HZ
+    status = run.joint_states(STATUS)
+    assert status.column("last_change_sample")[-1] == k
+    # Every sample is in the log, the view notwithstanding.
+    assert run.counts[STATUS] == DURATION_S * RATE_HZ
