@@ -155,6 +155,25 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
         )
         outcome["refusal"] = (await app.next_json("status", "bad"))["message"]
         outcome["kept"] = (await app.next_json("parameterValues", "bad"))["parameters"]
+        # A second client that subscribes to everything and vanishes mid-run, without
+        # a close handshake: the run and its log must not notice.
+        other = await connect(port, procs)
+        advertised = json.loads(await other.recv())
+        while advertised["op"] != "advertise":
+            advertised = json.loads(await other.recv())
+        await other.send(
+            json.dumps(
+                {
+                    "op": "subscribe",
+                    "subscriptions": [
+                        {"id": i, "channelId": c["id"]}
+                        for i, c in enumerate(advertised["channels"], start=1)
+                    ],
+                }
+            )
+        )
+        await asyncio.sleep(0.5)
+        other.transport.abort()
         # Everything until the logger closes the server at the end of the run.
         try:
             while True:
@@ -208,3 +227,28 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
     assert status.column("last_change_sample")[-1] == k
     # Every sample is in the log, the view notwithstanding.
     assert run.counts[STATUS] == DURATION_S * RATE_HZ
+
+
+@pytest.mark.parametrize("case", ["port_in_use", "remote_address"])
+def test_a_viewer_that_cannot_serve_is_one_error_line_and_no_log(tmp_path, nodes, case):
+    log = tmp_path / "run.mcap"
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        if case == "port_in_use":
+            overrides = {"viewer_port": taken.getsockname()[1]}
+            needle = f"cannot serve on 127.0.0.1:{taken.getsockname()[1]}"
+        else:
+            overrides = {"viewer_address": "0.0.0.0", "viewer_port": 0}
+            needle = "'0.0.0.0' is not a loopback address"
+        proc = nodes.start(
+            "logger",
+            "logger",
+            {"output_path": str(log), "viewer": True, **overrides},
+            stderr=subprocess.PIPE,
+        )
+        assert proc.wait(timeout=60) == 2
+    err = proc.stderr.read().decode()
+    errors = [line for line in err.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and needle in errors[0], err
+    assert not log.exists()  # nothing left for overwrite: false to refuse next time
