@@ -35,9 +35,16 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..model.metrics import DEFAULT_SETTLING_TIME_S, check_settling_time, tracking_metrics
+from ..model.metrics import DEFAULT_SETTLING_TIME_S, check_settling_time
 from ..params.values import ControllerParams, StageParams
-from .signals import line_amplitude
+from .accumulate import (
+    ErrorMoments,
+    LineFit,
+    MaxAbs,
+    MovingRms,
+    RippleFit,
+    SettlingTracker,
+)
 
 DEFAULT_BAND_UM = 25.0
 DEFAULT_RMS_FORCE_WINDOW_S = 0.1
@@ -79,35 +86,89 @@ def line_labels(stage: StageParams, ctrl: ControllerParams) -> list[tuple[str, f
 
 def ripple_residual(q_m: np.ndarray, e_m: np.ndarray, pitch_m: float) -> tuple[float, float]:
     """(the first spatial harmonic of e against the encoder's phase over the pitch,
-    in m; the pitches the samples sweep). NaN when they sweep less than one whole
-    pitch: over less, the harmonic is confounded with the tracking error."""
-    coverage = float(np.ptp(q_m)) / pitch_m if q_m.size else 0.0
-    if q_m.size < 3 or coverage < 1.0:
-        return math.nan, coverage
-    phase = np.mod(q_m, pitch_m) / pitch_m
-    return line_amplitude(phase, e_m, 1.0), coverage
+    in m; the pitches the samples sweep): :class:`.accumulate.RippleFit`."""
+    fit = RippleFit(pitch_m)
+    fit.add(q_m, e_m)
+    return fit.amplitude, fit.coverage
 
 
 def settling_time(time_s: np.ndarray, error_m: np.ndarray, band_m: float) -> float:
-    """The first t from which |e| ≤ band for every later sample (a sample with no
-    error, NaN, counts as outside); inf when the last sample is outside."""
-    outside = ~(np.abs(error_m) <= band_m)
-    if not outside.any():
-        return float(time_s[0]) if time_s.size else math.inf
-    last = int(np.flatnonzero(outside)[-1])
-    return float(time_s[last + 1]) if last + 1 < time_s.size else math.inf
+    """The first t from which |e| ≤ band for every later sample:
+    :class:`.accumulate.SettlingTracker`."""
+    tracker = SettlingTracker(band_m)
+    tracker.add(time_s, error_m)
+    return tracker.result
 
 
 def moving_rms(force_n: np.ndarray, window: int) -> float:
     """The largest RMS of ``force_n`` over ``window`` consecutive samples (the whole
-    run when it is shorter)."""
-    u2 = np.asarray(force_n, dtype=float) ** 2
-    if u2.size == 0:
-        return math.nan
-    window = max(1, min(window, u2.size))
-    sums = np.concatenate([[0.0], np.cumsum(u2)])
-    means = (sums[window:] - sums[:-window]) / window
-    return float(math.sqrt(max(float(np.max(means)), 0.0)))
+    run when it is shorter): :class:`.accumulate.MovingRms`."""
+    rms = MovingRms(window)
+    rms.add(force_n)
+    return rms.result
+
+
+class FigureTotals:
+    """The acceptance figures of one run, given a part at a time in time order (the
+    whole run as one part for a run that fits in memory): see the module's text."""
+
+    def __init__(
+        self, stage: StageParams, ctrl: ControllerParams, options: Options = Options()
+    ) -> None:
+        check_settling_time(options.window_start_s)
+        self.stage, self.ctrl, self.options = stage, ctrl, options
+        self.errors = ErrorMoments()
+        self.force = MaxAbs()
+        self.saturated = 0
+        self.samples = 0
+        self.settling = SettlingTracker(1e-6 * options.settling_band_um)
+        self.rms_force = MovingRms(max(1, round(options.rms_force_window_s * ctrl.sample_rate_hz)))
+        self.lines = [(label, LineFit(f_hz)) for label, f_hz in line_labels(stage, ctrl)]
+        self.ripple: RippleFit | None = None
+
+    def add(
+        self,
+        *,
+        time_s: np.ndarray,
+        error_m: np.ndarray,
+        force_n: np.ndarray,
+        saturated: np.ndarray,
+        measured_m: np.ndarray | None,
+    ) -> None:
+        # tracking_metrics's selection: settled, and a finite error (rejected samples
+        # carry none).
+        mask = (time_s >= self.options.window_start_s) & np.isfinite(error_m)
+        self.errors.add(error_m[mask])
+        self.force.add(force_n)
+        self.saturated += int(np.count_nonzero(saturated))
+        self.samples += int(np.size(error_m))
+        self.settling.add(time_s, error_m)
+        self.rms_force.add(force_n)
+        t, e = time_s[mask], error_m[mask]
+        for _, fit in self.lines:
+            fit.add(t, e)
+        if measured_m is not None:
+            if self.ripple is None:
+                self.ripple = RippleFit(self.ctrl.ripple_pitch_m)
+            phased = mask & np.isfinite(measured_m)
+            self.ripple.add(measured_m[phased], error_m[phased])
+
+    def figures(self, final_estimates: Sequence[float]) -> dict[str, float]:
+        n = self.samples
+        out: dict[str, float] = {
+            "rms_error_um": self.errors.rms_um,
+            "peak_error_um": self.errors.peak_um,
+            "settling_time_s": self.settling.result,
+            "max_force_n": self.force.result,
+            "saturation_duty": self.saturated / n if n else math.nan,
+            "rms_force_n": self.rms_force.result,
+            "pinned_estimates": float(len(pinned_estimates(final_estimates, self.ctrl))),
+        }
+        for label, fit in self.lines:
+            out[line_metric(label)] = 1e6 * fit.amplitude
+        if self.ripple is not None:
+            out[line_metric("ripple")] = 1e6 * self.ripple.amplitude
+        return out
 
 
 def run_figures(
@@ -123,35 +184,11 @@ def run_figures(
     options: Options = Options(),
 ) -> dict[str, float]:
     """Every acceptance figure of one run, by metric name (see the module's text)."""
-    check_settling_time(options.window_start_s)
-    tracking = tracking_metrics(
-        time_s=time_s,
-        error_m=error_m,
-        force_n=force_n,
-        saturated=saturated,
-        settling_time_s=options.window_start_s,
+    totals = FigureTotals(stage, ctrl, options)
+    totals.add(
+        time_s=time_s, error_m=error_m, force_n=force_n, saturated=saturated, measured_m=measured_m
     )
-    n = int(np.size(error_m))
-    window = max(1, round(options.rms_force_window_s * ctrl.sample_rate_hz))
-    pinned = pinned_estimates(final_estimates, ctrl)
-    out: dict[str, float] = {
-        "rms_error_um": tracking.rms_error_um,
-        "peak_error_um": tracking.peak_error_um,
-        "settling_time_s": settling_time(time_s, error_m, 1e-6 * options.settling_band_um),
-        "max_force_n": tracking.max_force_n,
-        "saturation_duty": tracking.saturated_samples / n if n else math.nan,
-        "rms_force_n": moving_rms(force_n, window),
-        "pinned_estimates": float(len(pinned)),
-    }
-    mask = (time_s >= options.window_start_s) & np.isfinite(error_m)
-    t, e = time_s[mask], error_m[mask]
-    for label, f_hz in line_labels(stage, ctrl):
-        out[line_metric(label)] = 1e6 * line_amplitude(t, e, f_hz)
-    if measured_m is not None:
-        phased = mask & np.isfinite(measured_m)
-        ripple, _ = ripple_residual(measured_m[phased], error_m[phased], ctrl.ripple_pitch_m)
-        out[line_metric("ripple")] = 1e6 * ripple
-    return out
+    return totals.figures(final_estimates)
 
 
 def pinned_estimates(final: Sequence[float], ctrl: ControllerParams) -> list[str]:

@@ -29,11 +29,12 @@ import numpy as np
 
 from ..errors import ConfigError, LogError
 from ..io.mcap_log import LoggedRun
-from ..io.topics import COMMAND, ENCODER, STATUS, sample_index
+from ..io.mcap_reader import McapReader
+from ..io.topics import COMMAND, ENCODER, STATUS
 from ..model.excitation import excitation_bins, reference_fundamental_bin
 from ..params.config import Scenario
 from ..params.values import ControllerParams
-from .logs import logged_scenario, open_run
+from .logs import WindowedLog, logged_scenario, open_run
 
 RESPONSES = ("S", "PS", "P", "C", "L")
 # A line whose neighbouring free bins carry more than 1 % of its power (−20 dB) is
@@ -117,16 +118,28 @@ class FrequencyResponse:
 
 def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyResponse:
     """The loop's frequency response from the steady periods of an excited log."""
-    run = open_run(path)
-    scenario = logged_scenario(run)
-    ctrl = scenario.controller
-    if ctrl.excitation == "none":
-        raise LogError(
-            f"{str(path)!r} has no excitation (the controller ran with excitation: none); "
-            "record one with -p excitation:=multisine"
-        )
-    d, u, y = _signals(run, ctrl.sample_rate_hz)
-    result = estimate_frf(d, u, y, ctrl, transient_periods=transient_periods, source=Path(path))
+    with McapReader(Path(path)) as reader:
+        long_log = WindowedLog.open(path, reader)
+        parts = iter(long_log) if long_log is not None else iter([open_run(path)])
+        lines: PeriodLines | None = None
+        next_k = 0
+        for part in parts:
+            if lines is None:
+                scenario = logged_scenario(part)
+                ctrl = scenario.controller
+                if ctrl.excitation == "none":
+                    raise LogError(
+                        f"{str(path)!r} has no excitation (the controller ran with excitation: "
+                        "none); record one with -p excitation:=multisine"
+                    )
+                lines = PeriodLines(ctrl, transient_periods=transient_periods)
+            d, u, y = _signals(part, ctrl.sample_rate_hz, first_k=next_k)
+            next_k += d.size
+            lines.add(d, u, y)
+        if long_log is not None:
+            long_log.whole()
+    assert lines is not None
+    result = lines.estimate(Path(path))
     add_model(result, scenario)
     return result
 
@@ -144,6 +157,87 @@ def add_model(result: FrequencyResponse, scenario: Scenario) -> None:
     result.model_margins = margins(f, loop, result.model["S"])
 
 
+class PeriodLines:
+    """The excited lines of d, u and y, period by period: each whole period's FFT at
+    the excited bins, and the sum of y's spectra (for the distortion), fed the
+    samples in order from sample 0 a part at a time (a long log's windows), keeping
+    only what the estimate needs (a few numbers per period)."""
+
+    def __init__(self, ctrl: ControllerParams, *, transient_periods: int = 1):
+        if transient_periods < 0:
+            raise ConfigError(f"--transient-periods: value {transient_periods} must be >= 0")
+        self.ctrl = ctrl
+        self.n = ctrl.excitation_period_samples
+        self.bins = np.array(excitation_bins(ctrl))
+        self.transient_periods = transient_periods
+        self.whole_periods = 0
+        self.pending: list[np.ndarray] = [np.zeros(0), np.zeros(0), np.zeros(0)]
+        self.lines: list[list[np.ndarray]] = [[], [], []]
+        self.spectrum_y_sum: np.ndarray | None = None
+
+    def add(self, d: np.ndarray, u: np.ndarray, y: np.ndarray) -> None:
+        joined = [
+            np.concatenate([p, np.asarray(x, dtype=float)]) if p.size else np.asarray(x, float)
+            for p, x in zip(self.pending, (d, u, y))
+        ]
+        n = self.n
+        whole = joined[0].size // n
+        first = self.whole_periods
+        steady = max(0, self.transient_periods - first)  # periods of this part to drop
+        if whole > steady:
+            for i, signal in enumerate(joined):
+                spectra = np.fft.rfft(signal[steady * n : whole * n].reshape(-1, n), axis=1)
+                self.lines[i].append(spectra[:, self.bins])
+                if i == 2:
+                    total = spectra.sum(0)
+                    self.spectrum_y_sum = (
+                        total if self.spectrum_y_sum is None else self.spectrum_y_sum + total
+                    )
+        self.whole_periods += whole
+        self.pending = [x[whole * n :].copy() for x in joined]
+
+    def estimate(self, source: Path) -> FrequencyResponse:
+        ctrl, n, bins = self.ctrl, self.n, self.bins
+        periods = self.whole_periods - self.transient_periods
+        if periods < 2 or self.spectrum_y_sum is None:
+            raise LogError(
+                f"{str(source)!r} holds {self.whole_periods} whole periods of {n} samples; "
+                f"with {self.transient_periods} transient period(s) dropped that leaves "
+                f"{max(periods, 0)}, and a spread needs at least 2 steady periods"
+            )
+        D, U, Y = (np.concatenate(parts) for parts in self.lines)
+        Uc = U - D
+        per_period = {"S": U / D, "PS": Y / D, "P": Y / U, "C": -Uc / Y, "L": -Uc / U}
+        mean_d, mean_u, mean_y, mean_uc = D.mean(0), U.mean(0), Y.mean(0), Uc.mean(0)
+        responses = {
+            "S": mean_u / mean_d,
+            "PS": mean_y / mean_d,
+            "P": mean_y / mean_u,
+            "C": -mean_uc / mean_y,
+            "L": -mean_uc / mean_u,
+        }
+        spread = {
+            name: np.abs(values - values.mean(0)).std(0, ddof=1) / math.sqrt(periods)
+            for name, values in per_period.items()
+        }
+        spectrum_y = self.spectrum_y_sum / periods
+        distortion = distortion_db(spectrum_y, bins, reference_fundamental_bin(ctrl))
+        cross = np.abs((Y * D.conj()).sum(0)) ** 2
+        coherence = cross / ((np.abs(Y) ** 2).sum(0) * (np.abs(D) ** 2).sum(0))
+        frequencies = bins * ctrl.excitation_grid_hz
+        return FrequencyResponse(
+            path=source,
+            frequencies_hz=frequencies,
+            responses=responses,
+            spread=spread,
+            coherence=coherence,
+            distortion_db=distortion,
+            periods=periods,
+            transient_periods=self.transient_periods,
+            margins=margins(frequencies, responses["L"], responses["S"]),
+        )
+
+
 def estimate_frf(
     d: np.ndarray,
     u: np.ndarray,
@@ -154,53 +248,9 @@ def estimate_frf(
     source: Path = Path("-"),
 ) -> FrequencyResponse:
     """The frequency response from d, u (= u_c + d) and y per sample, from sample 0."""
-    if transient_periods < 0:
-        raise ConfigError(f"--transient-periods: value {transient_periods} must be >= 0")
-    n = ctrl.excitation_period_samples
-    periods = len(d) // n - transient_periods
-    if periods < 2:
-        raise LogError(
-            f"{str(source)!r} holds {len(d) // n} whole periods of {n} samples; with "
-            f"{transient_periods} transient period(s) dropped that leaves {max(periods, 0)}, "
-            "and a spread needs at least 2 steady periods"
-        )
-    bins = np.array(excitation_bins(ctrl))
-    steady = slice(transient_periods * n, (transient_periods + periods) * n)
-
-    def lines(signal: np.ndarray) -> np.ndarray:
-        return np.fft.rfft(np.asarray(signal)[steady].reshape(periods, n), axis=1)[:, bins]
-
-    D, U, Y = lines(d), lines(u), lines(y)
-    Uc = U - D
-    per_period = {"S": U / D, "PS": Y / D, "P": Y / U, "C": -Uc / Y, "L": -Uc / U}
-    mean_d, mean_u, mean_y, mean_uc = D.mean(0), U.mean(0), Y.mean(0), Uc.mean(0)
-    responses = {
-        "S": mean_u / mean_d,
-        "PS": mean_y / mean_d,
-        "P": mean_y / mean_u,
-        "C": -mean_uc / mean_y,
-        "L": -mean_uc / mean_u,
-    }
-    spread = {
-        name: np.abs(values - values.mean(0)).std(0, ddof=1) / math.sqrt(periods)
-        for name, values in per_period.items()
-    }
-    spectrum_y = np.fft.rfft(np.asarray(y)[steady].reshape(periods, n), axis=1).mean(0)
-    distortion = distortion_db(spectrum_y, bins, reference_fundamental_bin(ctrl))
-    cross = np.abs((Y * D.conj()).sum(0)) ** 2
-    coherence = cross / ((np.abs(Y) ** 2).sum(0) * (np.abs(D) ** 2).sum(0))
-    frequencies = bins * ctrl.excitation_grid_hz
-    return FrequencyResponse(
-        path=source,
-        frequencies_hz=frequencies,
-        responses=responses,
-        spread=spread,
-        coherence=coherence,
-        distortion_db=distortion,
-        periods=periods,
-        transient_periods=transient_periods,
-        margins=margins(frequencies, responses["L"], responses["S"]),
-    )
+    lines = PeriodLines(ctrl, transient_periods=transient_periods)
+    lines.add(d, u, y)
+    return lines.estimate(source)
 
 
 def distortion_db(spectrum: np.ndarray, bins: np.ndarray, fundamental: int) -> np.ndarray:
@@ -223,15 +273,18 @@ def distortion_db(spectrum: np.ndarray, bins: np.ndarray, fundamental: int) -> n
     return out
 
 
-def _signals(run: LoggedRun, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """d, u and y per sample, from sample 0 on, for the samples the log holds in order."""
+def _signals(
+    run: LoggedRun, rate_hz: float, *, first_k: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """d, u and y per sample, from sample ``first_k`` on (0: the first of the run;
+    more: a long log's next window), for the samples the log holds in order."""
     status = run.joint_states(STATUS)
     encoder = run.joint_states(ENCODER)
     command = run.joint_states(COMMAND)
-    k = np.array([sample_index(int(t), rate_hz) for t in status.stamp_ns])
+    k = np.rint(status.stamp_ns * rate_hz / 1e9).astype(np.int64)
     count = len(k)
     if not (
-        np.array_equal(k, np.arange(count))
+        np.array_equal(k, np.arange(first_k, first_k + count))
         and len(encoder) >= count
         and len(command) >= count
         and np.array_equal(command.stamp_ns[:count], status.stamp_ns)

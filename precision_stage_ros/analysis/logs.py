@@ -3,14 +3,15 @@ happened between samples, and whether the log is the whole run."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigError, LogError
-from ..io.mcap_log import JointStateSeries, LoggedRun, read_log
+from ..io.mcap_log import JointStateSeries, LoggedRun, read_log, reader_windows
+from ..io.mcap_reader import McapReader
 from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, TYPES, sample_index
 from ..params.config import Scenario
 from ..params.schema import CONTROLLER_SCHEMA, STAGE_SCHEMA, ParamSpec, spec_by_name
@@ -27,6 +28,16 @@ def open_run(path: str | Path, *, allow_damage: bool = False) -> LoggedRun:
     A damaged log is refused (:class:`DamagedLog`) unless ``allow_damage``; then
     its damaged parts are left out and ``damage`` names them."""
     run = read_log(path, allow_damage=allow_damage)
+    check_ours(run)
+    return run
+
+
+def check_ours(run: LoggedRun, decoded: Mapping[str, int] | None = None) -> None:
+    """LogError unless ``run`` (a whole log's topics and counts) is one of ours.
+    ``decoded``: the JointStates per topic that decode (default: ``run.series``'s)."""
+    path = run.path
+    if decoded is None:
+        decoded = {topic: len(series) for topic, series in run.series.items()}
     if ENCODER not in run.topics or run.counts.get(ENCODER, 0) == 0:
         ours = set(TYPES)
         foreign = sorted(
@@ -42,12 +53,11 @@ def open_run(path: str | Path, *, allow_damage: bool = False) -> LoggedRun:
     for topic in (ENCODER, STATUS, COMMAND, ESTIMATES):
         if run.counts.get(topic, 0) == 0:
             raise LogError(f"{str(path)!r} has no {topic} messages")
-        if topic in run.series and not len(run.series[topic]):
+        if topic in decoded and not decoded[topic]:
             raise LogError(
                 f"{str(path)!r}: none of the {run.counts[topic]} messages on "
                 f"{topic} decodes as a JointState"
             )
-    return run
 
 
 def known_values(schema: Sequence[ParamSpec], values: Mapping[str, object]) -> dict[str, object]:
@@ -150,7 +160,7 @@ class Interventions:
         return [ParameterChange(sample=k, values=v) for k, v in sorted(self.changes.items())]
 
 
-def _flagged(status: JointStateSeries, name: str) -> frozenset[int]:
+def flagged(status: JointStateSeries, name: str) -> frozenset[int]:
     if name not in status.names:  # a log from before the flag existed
         return frozenset()
     ks = status.column("sample_index")[status.column(name) > 0.5]
@@ -171,8 +181,8 @@ def logged_interventions(
         if event.changed_parameters:
             k = sample_index(event.stamp_ns, sample_rate_hz)
             changes.setdefault(k, {}).update(event.changed_parameters)
-    status = run.joint_states(STATUS)
-    started = _flagged(status, "controller_started")
+    status = run.series.get(STATUS) or JointStateSeries.empty()
+    started = flagged(status, "controller_started")
     encoder = run.series.get(ENCODER)
     if not started and encoder is not None and len(encoder):
         # No start in the log (it began late, or predates the flag): the controller
@@ -182,9 +192,9 @@ def logged_interventions(
         starts=starts or [run.parameters(node)],
         changes=changes,
         started_at=started,
-        estimates_reset_at=_flagged(status, "estimates_reset"),
-        fault_reset_at=_flagged(status, "fault_reset"),
-        watchdog_at=_flagged(status, "watchdog_expired"),
+        estimates_reset_at=flagged(status, "estimates_reset"),
+        fault_reset_at=flagged(status, "fault_reset"),
+        watchdog_at=flagged(status, "watchdog_expired"),
     )
 
 
@@ -195,3 +205,67 @@ def controller_params_of(run: LoggedRun, values: Mapping[str, object]) -> Contro
         raise LogError(
             f"log {str(run.path)!r}: recorded controller parameters are invalid: {exc}"
         ) from None
+
+
+WINDOW_MESSAGES = 400_000
+"""A long log is read a window of about this many messages at a time (50 000 samples
+of the eight per-sample topics: about 120 MB of it in memory at once). Up to three
+windows' worth, a log is read whole (measured: 300 bytes of memory per message)."""
+
+
+class WindowedLog:
+    """A log a window of log time at a time, in time order (``analyze``, ``check``,
+    ``compare``, ``replay`` of a long log). Each window is a :class:`LoggedRun` of
+    the messages logged in it, whose ``parameter_events`` are every record up to its
+    end; :attr:`summary` is the log as a whole once every window was read (counts,
+    parameter records, how it ended; no series). Messages are paired by stamp within
+    a window, and a message is logged at its stamp, so what pairs whole pairs here
+    (a sample whose stamp went back lands in the window of the time it came)."""
+
+    def __init__(self, path: str | Path, reader: McapReader, windows: Sequence[tuple[int, int]]):
+        self.path = Path(path)
+        self.reader = reader
+        self.windows = list(windows)
+        self.summary: LoggedRun | None = None
+        self.decoded: dict[str, int] = {}
+
+    @staticmethod
+    def open(
+        path: str | Path, reader: McapReader, window_messages: int | None = None
+    ) -> WindowedLog | None:
+        """The windows of a long log; None when it is read whole (small, or not whole).
+        ``window_messages``: default WINDOW_MESSAGES."""
+        window_messages = window_messages or WINDOW_MESSAGES
+        windows = reader_windows(reader, window_messages, whole_messages=3 * window_messages)
+        if windows is None or len(windows) < 2:
+            return None
+        return WindowedLog(path, reader, windows)
+
+    def __iter__(self) -> Iterator[LoggedRun]:
+        for window in self.windows:
+            part = read_log(self.path, window=window, reader=self.reader)
+            if self.summary is None:
+                self.summary = replace(
+                    part,
+                    series={},
+                    counts=dict(part.counts),
+                    topics=dict(part.topics),
+                    parameter_events=list(part.parameter_events),
+                )
+            else:
+                summary = self.summary
+                for topic, count in part.counts.items():
+                    summary.counts[topic] = summary.counts.get(topic, 0) + count
+                summary.topics.update(part.topics)
+                summary.parameter_events += part.parameter_events
+                summary.undecodable_parameter_events += part.undecodable_parameter_events
+                part.parameter_events = summary.parameter_events  # every change up to here
+            for topic, series in part.series.items():
+                self.decoded[topic] = self.decoded.get(topic, 0) + len(series)
+            yield part
+
+    def whole(self) -> LoggedRun:
+        """The log as a whole, checked to be one of ours (after every window)."""
+        assert self.summary is not None, "read every window first"
+        check_ours(self.summary, self.decoded)
+        return self.summary

@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..io.mcap_log import LoggedRun
-from ..io.topics import COMMAND, ENCODER, ESTIMATES
+from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATUS
 from ..model.safety import SupervisedController
 from ..params.config import Scenario
 from ..params.values import (
@@ -20,7 +20,14 @@ from ..params.values import (
     controller_params_from_values,
     stage_params_from_values,
 )
-from .logs import controller_params_of, logged_interventions, logged_scenario
+from .logs import (
+    Interventions,
+    WindowedLog,
+    controller_params_of,
+    flagged,
+    logged_interventions,
+    logged_scenario,
+)
 from .signals import pair_by_stamp
 
 
@@ -32,6 +39,114 @@ class ReplayResult:
     controller_starts: int = 1
     parameter_changes: int = 0
     resets: int = 0
+
+
+class Replayer:
+    """The control law re-run on a log's encoder samples, a window at a time in time
+    order (the whole log as one window: :func:`replay_controller`)."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.ctrl: SupervisedController | None = None
+        self.values: dict[str, object] = {}
+        self.begun: set[int] = set()
+        self.seen: set[int] = set()
+        self.resets = self.changes = 0
+        self.samples = 0
+        self.max_du = 0.0
+        self.max_dtheta = 0.0
+        self.starts_seen = False
+
+    def add(self, run: LoggedRun, *, last_command_ns: int | None = None) -> None:
+        """One window: its encoder samples stepped, the answers compared with the
+        logged commands and estimates of the same stamps. ``last_command_ns``: the
+        whole log's last command (samples after it cannot be compared; default all)."""
+        encoder = run.series.get(ENCODER)
+        if encoder is None or not len(encoder):
+            return
+        rate = self.scenario.controller.sample_rate_hz
+        events = logged_interventions(run, sample_rate_hz=rate)
+        if self.starts_seen:
+            # Only a flagged start is a start after the first window: the fallback
+            # for a log without the flag is its first encoder sample, once.
+            status = run.series.get(STATUS)
+            events = replace(
+                events,
+                started_at=flagged(status, "controller_started")
+                if status is not None and len(status)
+                else frozenset(),
+            )
+        self.starts_seen = True
+        stop = encoder.stamp_ns.size
+        if last_command_ns is not None:
+            stop = int(np.searchsorted(encoder.stamp_ns, last_command_ns, side="right"))
+        ks = np.rint(encoder.stamp_ns[:stop] * rate / 1e9).astype(np.int64).tolist()
+        forces = np.full(stop, math.nan)
+        thetas = np.full((stop, self.scenario.controller.estimate_count), math.nan)
+        starts = iter(events.starts)
+        unreadable_before = Counter(encoder.undecodable)
+        for i, (k, q) in enumerate(zip(ks, encoder.position[:stop, 0].tolist())):
+            if k in events.started_at and k not in self.begun:
+                self.begun.add(k)
+                # A restarted process reads the same params file as the first.
+                self.values = dict(next(starts, events.starts[0]))
+                self.ctrl = SupervisedController(controller_params_of(run, self.values))
+            ctrl = self.ctrl
+            if ctrl is None:
+                continue  # no controller was running yet
+            for _ in range(unreadable_before[i]):
+                ctrl.reject_unreadable()
+            if k not in self.seen:  # a duplicated sample follows what preceded its first copy
+                self.seen.add(k)
+                self._between(ctrl, k, events, run)
+            forces[i] = ctrl.step(k, q).output.force_n
+            thetas[i] = ctrl.controller.estimates
+        self._compare(run, encoder.stamp_ns[:stop], forces, thetas)
+
+    def _between(
+        self, ctrl: SupervisedController, k: int, events: Interventions, run: LoggedRun
+    ) -> None:
+        """What happened before sample k, in the node's order."""
+        if k in events.watchdog_at:
+            ctrl.watchdog_expired()
+        if k in events.fault_reset_at:
+            ctrl.reset_fault()
+            self.resets += 1
+        if k in events.estimates_reset_at:
+            ctrl.controller.reset_estimates()
+            self.resets += 1
+        change = events.changes.get(k)
+        if change is not None:
+            self.values.update(change)
+            ctrl.configure(controller_params_of(run, self.values))
+            self.changes += 1
+
+    def _compare(
+        self, run: LoggedRun, asked: np.ndarray, forces: np.ndarray, thetas: np.ndarray
+    ) -> None:
+        command = run.series.get(COMMAND)
+        if command is not None and len(command):
+            replayed, logged = pair_by_stamp(asked, command.stamp_ns)
+            du = np.abs(forces[replayed] - command.effort[logged, 0])
+            self.samples += int(replayed.size)
+            if du.size:
+                self.max_du = max(self.max_du, float(du.max()))
+        estimates = run.series.get(ESTIMATES)
+        if estimates is not None and len(estimates):
+            replayed_e, logged_e = pair_by_stamp(asked, estimates.stamp_ns)
+            dth = np.abs(thetas[replayed_e] - estimates.position[logged_e])
+            if dth.size:
+                self.max_dtheta = max(self.max_dtheta, float(dth.max()))
+
+    def result(self) -> ReplayResult:
+        return ReplayResult(
+            samples=self.samples,
+            max_command_difference_n=self.max_du,
+            max_estimate_difference=self.max_dtheta,
+            controller_starts=len(self.begun),
+            parameter_changes=self.changes,
+            resets=self.resets,
+        )
 
 
 def replay_controller(run: LoggedRun) -> ReplayResult:
@@ -46,66 +161,27 @@ def replay_controller(run: LoggedRun) -> ReplayResult:
     logged command and estimates of the same stamp, wherever the log holds them
     (``samples`` counts those comparisons).
     """
-    scenario = logged_scenario(run)
-    encoder = run.joint_states(ENCODER)
+    run.joint_states(ENCODER)  # a log without them is an error, named
     command = run.joint_states(COMMAND)
-    estimates = run.joint_states(ESTIMATES)
+    run.joint_states(ESTIMATES)
     if not len(command):
         return ReplayResult(samples=0, max_command_difference_n=0.0, max_estimate_difference=0.0)
-    rate = scenario.controller.sample_rate_hz
-    events = logged_interventions(run, sample_rate_hz=rate)
+    replayer = Replayer(logged_scenario(run))
     # Encoder samples after the last answered one cannot be compared with anything.
-    n = int(np.searchsorted(encoder.stamp_ns, command.stamp_ns.max(), side="right"))
-    ks = np.rint(encoder.stamp_ns[:n] * rate / 1e9).astype(np.int64).tolist()
-    forces = np.full(n, math.nan)
-    thetas = np.full((n, scenario.controller.estimate_count), math.nan)
-    ctrl: SupervisedController | None = None
-    values: dict[str, object] = {}
-    starts = iter(events.starts)
-    begun: set[int] = set()
-    seen: set[int] = set()
-    resets = changes = 0
-    unreadable_before = Counter(encoder.undecodable)
-    for i, (k, q) in enumerate(zip(ks, encoder.position[:n, 0].tolist())):
-        if k in events.started_at and k not in begun:
-            begun.add(k)
-            # A restarted process reads the same params file as the first.
-            values = dict(next(starts, events.starts[0]))
-            ctrl = SupervisedController(controller_params_of(run, values))
-        if ctrl is None:
-            continue  # no controller was running yet
-        for _ in range(unreadable_before[i]):
-            ctrl.reject_unreadable()
-        if k not in seen:  # a duplicated sample follows what preceded its first copy
-            seen.add(k)
-            if k in events.watchdog_at:
-                ctrl.watchdog_expired()
-            if k in events.fault_reset_at:
-                ctrl.reset_fault()
-                resets += 1
-            if k in events.estimates_reset_at:
-                ctrl.controller.reset_estimates()
-                resets += 1
-            change = events.changes.get(k)
-            if change is not None:
-                values.update(change)
-                ctrl.configure(controller_params_of(run, values))
-                changes += 1
-        forces[i] = ctrl.step(k, q).output.force_n
-        thetas[i] = ctrl.controller.estimates
-    asked = encoder.stamp_ns[:n]
-    replayed, logged = pair_by_stamp(asked, command.stamp_ns)
-    du = np.abs(forces[replayed] - command.effort[logged, 0])
-    replayed_e, logged_e = pair_by_stamp(asked, estimates.stamp_ns)
-    dth = np.abs(thetas[replayed_e] - estimates.position[logged_e])
-    return ReplayResult(
-        samples=int(replayed.size),
-        max_command_difference_n=float(du.max()) if du.size else 0.0,
-        max_estimate_difference=float(dth.max()) if dth.size else 0.0,
-        controller_starts=len(begun),
-        parameter_changes=changes,
-        resets=resets,
-    )
+    replayer.add(run, last_command_ns=int(command.stamp_ns.max()))
+    return replayer.result()
+
+
+def replay_windows(log: WindowedLog) -> ReplayResult:
+    """:func:`replay_controller` of a long log, a window at a time."""
+    replayer: Replayer | None = None
+    for part in log:
+        if replayer is None:
+            replayer = Replayer(logged_scenario(part))
+        replayer.add(part)
+    log.whole()
+    assert replayer is not None
+    return replayer.result()
 
 
 def what_if(run: LoggedRun, overrides: Mapping[str, Mapping[str, object]]) -> Scenario:

@@ -12,21 +12,26 @@ from typing import Any
 import numpy as np
 
 from ..io.files import open_output
-from ..io.mcap_log import LoggedRun
-from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS
-from ..model.metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
+from ..io.mcap_log import JointStateSeries, LoggedRun
+from ..io.mcap_reader import McapReader
+from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, sample_index
+from ..model.metrics import DEFAULT_SETTLING_TIME_S
+from ..params.config import Scenario
 from ..params.modes import ControlMode
-from .acceptance import (
-    Options,
-    line_labels,
-    line_metric,
-    pinned_estimates,
-    ripple_residual,
-    run_figures,
+from . import logs
+from .acceptance import FigureTotals, Options, line_labels, line_metric, pinned_estimates
+from .accumulate import ErrorMoments, ErrorSpectrum
+from .logs import (
+    Interventions,
+    WindowedLog,
+    cut_short,
+    flagged,
+    logged_interventions,
+    logged_scenario,
+    open_run,
 )
-from .logs import Interventions, cut_short, logged_interventions, logged_scenario, open_run
-from .signals import at_stamp, logged_result, pair_by_stamp, true_error
-from .timing import TimingReport, format_timing, timing_report
+from .signals import at_stamp, pair_by_stamp, true_error
+from .timing import TimingReport, TimingTotals, format_timing
 
 PHASE_BINS = 36
 
@@ -62,6 +67,8 @@ class Analysis:
     cas_total_um: float
     cas_50_hz: float
     cas_90_hz: float
+    spectrum_method: str
+    """'whole record', or Welch's averaging for a long log (analysis/accumulate.py)."""
     ripple_residual_um: float
     pitch_coverage: float
     """How many ripple pitches the settled run swept."""
@@ -103,6 +110,11 @@ class Analysis:
     """Messages per topic that do not decode, left out of the figures."""
     damage: list[str]
     """Parts of the file that fail their checksum, left out of the figures."""
+    windows: int
+    """1: the log was read whole; more: a window at a time (a long log), and the
+    per-sample arrays below are empty."""
+    last_sample_s: float
+    """t of the last answered sample."""
     # Arrays for plots and CSV.
     time_s: np.ndarray = field(repr=False)
     error_m: np.ndarray = field(repr=False)
@@ -161,6 +173,8 @@ class Analysis:
             "cumulative_amplitude_um": self.cas_total_um,
             "cumulative_50_percent_hz": self.cas_50_hz,
             "cumulative_90_percent_hz": self.cas_90_hz,
+            "spectrum_method": self.spectrum_method,
+            "read_in_windows": self.windows,
             "ripple_residual_um": self.ripple_residual_um,
             "settling_band_um": self.options.settling_band_um,
             "band_settling_time_s": self.figures["settling_time_s"],
@@ -185,194 +199,321 @@ class Analysis:
         }
 
 
-def analyze_run(
-    run: LoggedRun,
-    *,
-    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
-    options: Options | None = None,
-) -> Analysis:
-    """The figures of a log; ``options`` measure the acceptance figures (the window
-    start is ``settling_time_s`` either way)."""
-    options = replace(options or Options(), window_start_s=settling_time_s)
-    scenario = logged_scenario(run)
-    ctrl, stage = scenario.controller, scenario.stage
-    # controller/status is the record of every answered sample; the other topics
-    # are paired with it by stamp.
-    status = run.joint_states(STATUS)
-    estimates = run.joint_states(ESTIMATES)
-    n = len(status)
-    t = status.column("sample_index") * ctrl.dt_s
-    e = status.column("error_m")
-    u = status.column("force_n")
-    saturated = status.column("saturated") > 0.5
-    metrics = logged_result(run, settling_time_s=settling_time_s).metrics
-    estimate_history = np.full((n, estimates.position.shape[1]), math.nan)
-    at_status, at_estimates = pair_by_stamp(status.stamp_ns, estimates.stamp_ns)
-    estimate_history[at_status] = estimates.position[at_estimates]
-    # Per answered sample, the true error beside the measured one (the CSV's rows).
-    stamps = status.stamp_ns
-    true_e = np.full(n, math.nan)
-    state = run.series.get(STATE)
-    if state is not None:
-        at, same = at_stamp(state, stamps)
-        true_e[same] = state.position[at[same], 0] - status.column("reference_m")[same]
-    # The true-error figures cover every sample the stage ran, answered or not: a
-    # stalled controller's samples count (at 0 N they are the worst ones).
-    events = logged_interventions(run, sample_rate_hz=ctrl.sample_rate_hz)
-    faulted = status.column("fault") != 0
-    settled_status = t >= settling_time_s
-    rejected = int(np.count_nonzero(settled_status & ~np.isfinite(e)))
-    if state is not None and len(state):
-        answer, answered = at_stamp(status, state.stamp_ns)
-        stage_t, stage_e = true_error(run, scenario, state, status, answer, answered, events)
+class _Totals:
+    """What the figures of a run need, added a window at a time in time order."""
+
+    def __init__(
+        self, scenario: Scenario, settling_time_s: float, options: Options, *, keep_arrays: bool
+    ):
+        self.scenario, self.settling_time_s, self.options = scenario, settling_time_s, options
+        ctrl, stage = scenario.controller, scenario.stage
+        self.keep_arrays = keep_arrays
+        self.arrays: dict[str, list[np.ndarray]] = {}
+        self.figures = FigureTotals(stage, ctrl, options)
+        self.true = ErrorMoments()
+        self.spectrum = ErrorSpectrum(ctrl.dt_s)
+        self.phase_sums = np.zeros(PHASE_BINS)
+        self.phase_counts = np.zeros(PHASE_BINS, dtype=np.int64)
+        self.timing = TimingTotals(ctrl.sample_rate_hz)
+        self.counts = {
+            name: 0
+            for name in (
+                "samples",
+                "stage_samples",
+                "true_samples",
+                "measured_samples",
+                "unanswered",
+                "rejected",
+                "missed",
+                "unlogged",
+                "faulted",
+            )
+        }
+        self.flags: dict[str, set[int]] = {}
+        self.first_encoder_ns: int | None = None
+        self.final: tuple[float, ...] = ()
+        self.names: tuple[str, ...] = ()
+        self.undecodable: dict[str, int] = {}
+        self.windows = 1
+        self.last_sample_s = math.nan
+
+    def keep(self, **arrays: np.ndarray) -> None:
+        if self.keep_arrays:
+            for name, array in arrays.items():
+                self.arrays.setdefault(name, []).append(array)
+
+    def array(self, name: str, empty: np.ndarray | None = None) -> np.ndarray:
+        parts = self.arrays.get(name)
+        if not parts:
+            return np.zeros(0) if empty is None else empty
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def add(self, run: LoggedRun, events: Interventions) -> None:
+        """One window of the run (the whole run, for a log read whole)."""
+        for topic, series in run.series.items():
+            if series.undecodable:
+                self.undecodable[topic] = self.undecodable.get(topic, 0) + len(series.undecodable)
+        self.timing.add(run)
+        encoder = run.series.get(ENCODER) or JointStateSeries.empty()
+        if len(encoder) and self.first_encoder_ns is None:
+            self.first_encoder_ns = int(encoder.stamp_ns[0])
+        # controller/status is the record of every answered sample; the other topics
+        # are paired with it by stamp.
+        status = run.series.get(STATUS) or None
+        a = self._answered(status, run.series.get(ESTIMATES))
+        t, e = a["t"], a["e"]
+        state = run.series.get(STATE)
+        # Per answered sample, the true error beside the measured one (the CSV's rows).
+        if self.keep_arrays:
+            true_e = np.full(t.size, math.nan)
+            if state is not None and status is not None:
+                at, same = at_stamp(state, status.stamp_ns)
+                true_e[same] = state.position[at[same], 0] - status.column("reference_m")[same]
+            self.keep(true_error_m=true_e)
+        settled_status = t >= self.settling_time_s
+        self.counts["rejected"] += int(np.count_nonzero(settled_status & ~np.isfinite(e)))
+        self.counts["faulted"] += int(np.count_nonzero(a["faulted"]))
+        self.counts["measured_samples"] += int(np.count_nonzero(settled_status & np.isfinite(e)))
+        if state is not None and len(state):
+            self._add_stage(run, state, status, events)
+        self.keep(time_s=t, error_m=e, force_n=a["u"], faulted_mask=a["faulted"])
+        # Samples the supervisor rejected carry no error; they are left out, as in the metrics.
+        mask = settled_status & np.isfinite(e)
+        # Spectrum of the settled measured error: one-sided, rectangular window, so that
+        # the cumulative amplitude spectrum ends at the RMS (Parseval).
+        self.spectrum.add(e[mask])
+        # Error against the encoder's spatial phase over the ripple pitch.
+        # Paired by stamp: a log cut short can hold fewer encoder samples than
+        # answered ones, and a missed sample shifts the two sequences.
+        measured = np.full(t.size, math.nan)
+        if len(encoder):
+            at_status, at_encoder = pair_by_stamp(a["stamps"], encoder.stamp_ns)
+            measured[at_status] = encoder.position[at_encoder, 0]
+        phased = mask & np.isfinite(measured)
+        pitch_m = self.scenario.controller.ripple_pitch_m
+        phase = np.mod(measured[phased], pitch_m) / pitch_m
+        bins = np.minimum((phase * PHASE_BINS).astype(int), PHASE_BINS - 1)
+        self.phase_sums += np.bincount(bins, weights=e[phased], minlength=PHASE_BINS)
+        self.phase_counts += np.bincount(bins, minlength=PHASE_BINS)
+        self.figures.add(
+            time_s=t, error_m=e, force_n=a["u"], saturated=a["saturated"], measured_m=measured
+        )
+
+    def _answered(
+        self, status: JointStateSeries | None, estimates: JointStateSeries | None
+    ) -> dict[str, np.ndarray]:
+        """The answered samples' columns (none when the window has no status)."""
+        if status is None:
+            none = np.zeros(0)
+            no = np.zeros(0, dtype=bool)
+            return {"t": none, "e": none, "u": none, "saturated": no, "faulted": no,
+                    "stamps": np.zeros(0, dtype=np.int64)}  # fmt: skip
+        for name in FLAGS:
+            self.flags.setdefault(name, set()).update(flagged(status, name))
+        n = len(status)
+        self.counts["samples"] += n
+        if estimates is not None and len(estimates):
+            self.final = tuple(float(v) for v in estimates.position[-1])
+            self.names = estimates.names
+            if self.keep_arrays:
+                history = np.full((n, estimates.position.shape[1]), math.nan)
+                at_status, at_estimates = pair_by_stamp(status.stamp_ns, estimates.stamp_ns)
+                history[at_status] = estimates.position[at_estimates]
+                self.keep(estimate_history=history)
+        return {
+            "t": status.column("sample_index") * self.scenario.controller.dt_s,
+            "e": status.column("error_m"),
+            "u": status.column("force_n"),
+            "saturated": status.column("saturated") > 0.5,
+            "faulted": status.column("fault") != 0,
+            "stamps": status.stamp_ns,
+        }
+
+    def _add_stage(
+        self,
+        run: LoggedRun,
+        state: JointStateSeries,
+        status: JointStateSeries | None,
+        events: Interventions,
+    ) -> None:
+        """The true-error figures cover every sample the stage ran, answered or not:
+        a stalled controller's samples count (at 0 N they are the worst ones)."""
+        settling_time_s = self.settling_time_s
+        empty = JointStateSeries.empty() if status is None else status
+        answer, answered = at_stamp(empty, state.stamp_ns)
+        stage_t, stage_e = true_error(run, self.scenario, state, empty, answer, answered, events)
         applied = state.effort[:, 0]
-        true = tracking_metrics(
-            time_s=stage_t,
-            error_m=stage_e,
-            force_n=applied,
-            saturated=np.zeros(stage_t.size, dtype=bool),
-            settling_time_s=settling_time_s,
-        )
-        command = run.joint_states(COMMAND)
+        self.true.add(stage_e[(stage_t >= settling_time_s) & np.isfinite(stage_e)])
+        command = run.series.get(COMMAND) or JointStateSeries.empty()
         commanded, has_command = at_stamp(command, state.stamp_ns)
+        sent = command.effort[commanded, 0] if len(command) else np.full(applied.size, math.nan)
         unlogged = ~has_command & (applied != 0.0)
-        missed = (~has_command & ~unlogged) | (
-            has_command & (command.effort[commanded, 0] != applied)
-        )
+        missed = (~has_command & ~unlogged) | (has_command & (sent != applied))
         settled_stage = stage_t >= settling_time_s
-        unanswered = int(np.count_nonzero(settled_stage & ~answered & ~unlogged))
-        true_samples = int(np.count_nonzero(settled_stage & np.isfinite(stage_e)))
-    else:  # no stage in the log (a controller driven by hand): the answered samples
-        stage_t = stage_e = np.zeros(0)
-        true = tracking_metrics(
-            time_s=t,
-            error_m=true_e,
-            force_n=u,
-            saturated=saturated,
-            settling_time_s=settling_time_s,
-        )
-        missed = unlogged = np.zeros(0, dtype=bool)
-        unanswered = 0
-        true_samples = int(np.count_nonzero(settled_status & np.isfinite(true_e)))
-    # Samples the supervisor rejected carry no error; they are left out, as in the metrics.
-    mask = (t >= settling_time_s) & np.isfinite(e)
-    frozen = int(np.count_nonzero(saturated)) if ctrl.mode is ControlMode.ADAPTIVE else 0
+        self.counts["unanswered"] += int(np.count_nonzero(settled_stage & ~answered & ~unlogged))
+        self.counts["true_samples"] += int(np.count_nonzero(settled_stage & np.isfinite(stage_e)))
+        self.counts["stage_samples"] += int(stage_t.size)
+        self.counts["missed"] += int(np.count_nonzero(missed))
+        self.counts["unlogged"] += int(np.count_nonzero(unlogged))
+        self.keep(stage_time_s=stage_t, stage_true_error_m=stage_e, missed_mask=missed)
 
-    # Spectrum of the settled measured error: one-sided, rectangular window, so that
-    # the cumulative amplitude spectrum ends at the RMS (Parseval).
-    settled = e[mask]
-    m = settled.size
-    if m >= 2:
-        spectrum = np.fft.rfft(settled)
-        power = np.abs(spectrum) ** 2 / m**2
-        power[1 : (m + 1) // 2] *= 2.0
-        freq = np.fft.rfftfreq(m, d=ctrl.dt_s)
-        amplitude = 1e6 * np.sqrt(power)  # one-sided RMS amplitude of each bin
-        cumulative = np.cumsum(power)
-        cas = 1e6 * np.sqrt(cumulative)
-        total = float(cumulative[-1])
-        cas_50 = float(freq[np.searchsorted(cumulative, 0.5 * total)]) if total > 0 else 0.0
-        cas_90 = float(freq[np.searchsorted(cumulative, 0.9 * total)]) if total > 0 else 0.0
-    else:
-        freq = amplitude = cas = np.zeros(0)
-        total, cas_50, cas_90 = math.nan, math.nan, math.nan
-    # Error against the encoder's spatial phase over the ripple pitch.
-    # Paired by stamp: a log cut short can hold fewer encoder samples than
-    # answered ones, and a missed sample shifts the two sequences.
-    encoder = run.joint_states(ENCODER)
-    at_status, at_encoder = pair_by_stamp(stamps, encoder.stamp_ns)
-    measured = np.full(n, math.nan)
-    measured[at_status] = encoder.position[at_encoder, 0]
-    phased = mask & np.isfinite(measured)
-    q = measured[phased]
-    settled_phased = e[phased]
-    phase = np.mod(q, ctrl.ripple_pitch_m) / ctrl.ripple_pitch_m
-    bins = np.minimum((phase * PHASE_BINS).astype(int), PHASE_BINS - 1)
-    sums = np.bincount(bins, weights=settled_phased, minlength=PHASE_BINS)
-    counts = np.bincount(bins, minlength=PHASE_BINS)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        phase_error = 1e6 * sums / counts
-    centres = (np.arange(PHASE_BINS) + 0.5) / PHASE_BINS
-    ripple_m, coverage = ripple_residual(q, settled_phased, ctrl.ripple_pitch_m)
-    ripple = 1e6 * ripple_m
 
-    names = estimates.names
-    true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
-    final = tuple(float(v) for v in estimates.position[-1])
-    figures = run_figures(
-        time_s=t,
-        error_m=e,
-        force_n=u,
-        saturated=saturated,
-        measured_m=measured,
-        final_estimates=final,
-        stage=stage,
-        ctrl=ctrl,
-        options=options,
+FLAGS = ("controller_started", "estimates_reset", "fault_reset", "watchdog_expired")
+
+
+def _interventions(run: LoggedRun, totals: _Totals, sample_rate_hz: float) -> Interventions:
+    """The log's interventions: its parameter records (all of them by now), the
+    status flags of every window."""
+    events = logged_interventions(run, sample_rate_hz=sample_rate_hz)
+    started = frozenset(totals.flags.get("controller_started", ()))
+    if not started and totals.first_encoder_ns is not None:
+        # No start in the log (it began late, or predates the flag): the controller
+        # is taken to have seen every logged encoder sample.
+        started = frozenset([sample_index(totals.first_encoder_ns, sample_rate_hz)])
+    return replace(
+        events,
+        started_at=started,
+        estimates_reset_at=frozenset(totals.flags.get("estimates_reset", ())),
+        fault_reset_at=frozenset(totals.flags.get("fault_reset", ())),
+        watchdog_at=frozenset(totals.flags.get("watchdog_expired", ())),
     )
+
+
+def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analysis:
+    scenario, options = totals.scenario, totals.options
+    ctrl, stage = scenario.controller, scenario.stage
+    n = totals.counts["samples"]
+    figures = totals.figures.figures(totals.final)
+    spectrum = totals.spectrum.result()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        phase_error = 1e6 * totals.phase_sums / totals.phase_counts
+    ripple = totals.figures.ripple
+    names = totals.names
+    true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
+    no_stage = totals.counts["stage_samples"] == 0
+    true_rms = totals.true.rms_um
+    true_peak = totals.true.peak_um
+    true_samples = totals.counts["true_samples"]
+    if no_stage:
+        # No stage in the log: the true error of the answered samples (NaN without one).
+        true_rms = true_peak = math.nan
+        true_samples = 0
+    unlogged = totals.counts["unlogged"]
     return Analysis(
-        path=run.path,
-        namespace=run.namespace,
+        path=summary.path,
+        namespace=summary.namespace,
         mode=ctrl.mode.value,
         sample_rate_hz=ctrl.sample_rate_hz,
         samples=n,
-        complete=run.complete,
-        problem=run.problem,
-        settling_time_s=settling_time_s,
-        rms_error_um=metrics.rms_error_um,
-        peak_error_um=metrics.peak_error_um,
-        true_rms_error_um=true.rms_error_um,
-        true_peak_error_um=true.peak_error_um,
-        max_force_n=metrics.max_force_n,
-        saturated_samples=metrics.saturated_samples,
-        saturation_duty=metrics.saturated_samples / n if n else math.nan,
-        frozen_samples=frozen,
-        estimates=dict(zip(names, final)),
+        complete=summary.complete,
+        problem=summary.problem,
+        settling_time_s=totals.settling_time_s,
+        rms_error_um=figures["rms_error_um"],
+        peak_error_um=figures["peak_error_um"],
+        true_rms_error_um=true_rms,
+        true_peak_error_um=true_peak,
+        max_force_n=figures["max_force_n"],
+        saturated_samples=totals.figures.saturated,
+        saturation_duty=totals.figures.saturated / n if n else math.nan,
+        frozen_samples=totals.figures.saturated if ctrl.mode is ControlMode.ADAPTIVE else 0,
+        estimates=dict(zip(names, totals.final)),
         true_values={name: float(true_values.get(name, math.nan)) for name in names},
-        cas_total_um=1e6 * math.sqrt(total) if total == total else math.nan,
-        cas_50_hz=cas_50,
-        cas_90_hz=cas_90,
-        ripple_residual_um=ripple,
-        pitch_coverage=coverage,
+        cas_total_um=1e6 * math.sqrt(spectrum.total)
+        if spectrum.total == spectrum.total
+        else math.nan,
+        cas_50_hz=spectrum.cas_50_hz,
+        cas_90_hz=spectrum.cas_90_hz,
+        spectrum_method=spectrum.method,
+        ripple_residual_um=figures.get(line_metric("ripple"), math.nan),
+        pitch_coverage=ripple.coverage if ripple is not None else 0.0,
         options=options,
         figures=figures,
-        pinned=pinned_estimates(final, ctrl),
-        timing=timing_report(run, ctrl.sample_rate_hz),
+        pinned=pinned_estimates(totals.final, ctrl),
+        timing=totals.timing.report(),
         lines=[
             Line(label=label, frequency_hz=f_hz, amplitude_um=figures[line_metric(label)])
             for label, f_hz in line_labels(stage, ctrl)
         ],
         interventions=events,
         expected_samples=stage.samples,
-        cut_short=cut_short(run, stage.samples) + _unlogged(int(np.count_nonzero(unlogged))),
-        stage_samples=int(stage_t.size),
+        cut_short=cut_short(summary, stage.samples) + _unlogged(unlogged),
+        stage_samples=totals.counts["stage_samples"],
         true_error_samples=true_samples,
-        measured_error_samples=int(np.count_nonzero(settled_status & np.isfinite(e))),
-        unanswered_samples=unanswered,
-        rejected_samples=rejected,
-        missed_samples=int(np.count_nonzero(missed)),
-        unlogged_answers=int(np.count_nonzero(unlogged)),
-        faulted_samples=int(np.count_nonzero(faulted)),
-        stage_time_s=stage_t,
-        stage_true_error_m=stage_e,
-        missed_mask=missed,
-        faulted_mask=faulted,
-        undecodable={
-            topic: len(series.undecodable)
-            for topic, series in run.series.items()
-            if series.undecodable
-        },
-        damage=[d.describe() for d in run.damage],
-        time_s=t,
-        error_m=e,
-        true_error_m=true_e,
-        force_n=u,
-        estimate_history=estimate_history,
-        frequency_hz=freq,
-        amplitude_um=amplitude,
-        cas_um=cas,
-        phase_centres=centres,
+        measured_error_samples=totals.counts["measured_samples"],
+        unanswered_samples=totals.counts["unanswered"],
+        rejected_samples=totals.counts["rejected"],
+        missed_samples=totals.counts["missed"],
+        unlogged_answers=unlogged,
+        faulted_samples=totals.counts["faulted"],
+        windows=totals.windows,
+        last_sample_s=totals.last_sample_s,
+        stage_time_s=totals.array("stage_time_s"),
+        stage_true_error_m=totals.array("stage_true_error_m"),
+        missed_mask=totals.array("missed_mask", np.zeros(0, dtype=bool)),
+        faulted_mask=totals.array("faulted_mask", np.zeros(0, dtype=bool)),
+        undecodable=dict(totals.undecodable),
+        damage=[d.describe() for d in summary.damage],
+        time_s=totals.array("time_s"),
+        error_m=totals.array("error_m"),
+        true_error_m=totals.array("true_error_m"),
+        force_n=totals.array("force_n"),
+        estimate_history=totals.array("estimate_history", np.zeros((0, len(names)))),
+        frequency_hz=spectrum.frequency_hz,
+        amplitude_um=spectrum.amplitude_um,
+        cas_um=spectrum.cas_um,
+        phase_centres=(np.arange(PHASE_BINS) + 0.5) / PHASE_BINS,
         phase_error_um=phase_error,
+    )
+
+
+def analyze_run(
+    run: LoggedRun,
+    *,
+    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+    options: Options | None = None,
+) -> Analysis:
+    """The figures of a log read whole; ``options`` measure the acceptance figures
+    (the window start is ``settling_time_s`` either way)."""
+    options = replace(options or Options(), window_start_s=settling_time_s)
+    scenario = logged_scenario(run)
+    run.joint_states(STATUS)  # a log without it is an error, named
+    run.joint_states(ESTIMATES)
+    events = logged_interventions(run, sample_rate_hz=scenario.controller.sample_rate_hz)
+    totals = _Totals(scenario, settling_time_s, options, keep_arrays=True)
+    totals.add(run, events)
+    totals.windows = 1
+    totals.last_sample_s = _last_sample_s(totals)
+    return _finish(run, totals, events)
+
+
+def _last_sample_s(totals: _Totals) -> float:
+    t = totals.arrays.get("time_s")
+    return float(t[-1][-1]) if t and t[-1].size else math.nan
+
+
+def analyze_windows(
+    log: WindowedLog,
+    *,
+    settling_time_s: float = DEFAULT_SETTLING_TIME_S,
+    options: Options | None = None,
+) -> Analysis:
+    """The figures of a long log read a window of log time at a time, in bounded
+    memory: each window's arrays go into the running totals and are dropped."""
+    options = replace(options or Options(), window_start_s=settling_time_s)
+    totals: _Totals | None = None
+    for part in log:
+        if totals is None:
+            totals = _Totals(logged_scenario(part), settling_time_s, options, keep_arrays=False)
+        rate = totals.scenario.controller.sample_rate_hz
+        totals.add(part, logged_interventions(part, sample_rate_hz=rate))
+        status = part.series.get(STATUS)
+        if status is not None and len(status):
+            totals.last_sample_s = float(status.column("sample_index")[-1]) / rate
+    assert totals is not None
+    summary = log.whole()
+    totals.windows = len(log.windows)
+    return _finish(
+        summary, totals, _interventions(summary, totals, totals.scenario.controller.sample_rate_hz)
     )
 
 
@@ -391,12 +532,36 @@ def analyze(
     settling_time_s: float = DEFAULT_SETTLING_TIME_S,
     allow_damage: bool = False,
     options: Options | None = None,
+    arrays: bool = False,
+    window_messages: int | None = None,
 ) -> Analysis:
+    """A log's figures: read whole when it fits (three windows' worth), else a window
+    of about ``window_messages`` (default WINDOW_MESSAGES) at a time (memory bounded
+    by the window, not the log). ``arrays``: the per-sample arrays are wanted
+    (--plot, --csv), so the log is read whole whatever its length (the caller says
+    what that costs)."""
+    with McapReader(Path(path)) as reader:
+        log = None if arrays else WindowedLog.open(path, reader, window_messages)
+        if log is not None:
+            return analyze_windows(log, settling_time_s=settling_time_s, options=options)
     return analyze_run(
         open_run(path, allow_damage=allow_damage),
         settling_time_s=settling_time_s,
         options=options,
     )
+
+
+def whole_read_bytes(path: str | Path) -> int | None:
+    """About what reading a log whole costs in memory (None: not known, or small)."""
+    with McapReader(Path(path)) as reader:
+        messages = reader.message_count()
+    if messages <= 3 * logs.WINDOW_MESSAGES:
+        return None
+    return messages * WHOLE_READ_BYTES_PER_MESSAGE
+
+
+WHOLE_READ_BYTES_PER_MESSAGE = 300
+"""Measured: 711-740 MB of resident memory for a 30 s log of 2.1 million messages."""
 
 
 def format_analysis(a: Analysis) -> str:
@@ -406,6 +571,10 @@ def format_analysis(a: Analysis) -> str:
         out.append(f"  warning: damaged: {damage}")
     for reason in a.cut_short:
         out.append(f"  note: the run was cut short: {reason}")
+    if a.windows > 1:
+        out.append(
+            f"  note: a long log, read in {a.windows} windows; spectrum: {a.spectrum_method}"
+        )
     for topic, count in sorted(a.undecodable.items()):
         out.append(f"  note: {count} message(s) on {topic} do not decode as a JointState; left out")
     out += [

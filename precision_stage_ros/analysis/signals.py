@@ -38,7 +38,8 @@ def true_error(
     dt_s = scenario.controller.dt_s
     ks = np.rint(state.stamp_ns * scenario.controller.sample_rate_hz / 1e9).astype(np.int64)
     reference = np.full(len(state), math.nan)
-    reference[answered] = status.column("reference_m")[answer[answered]]
+    if answered.any():
+        reference[answered] = status.column("reference_m")[answer[answered]]
     from ..model.reference import MultisineReference
 
     changes = events.change_list
@@ -67,38 +68,6 @@ def spans(time_s: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
     edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     return [(float(time_s[a]), float(time_s[b])) for a, b in zip(starts, ends)]
-
-
-def line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
-    """Least-squares amplitude of a sinusoid at exactly f_hz (no leakage, no
-    scalloping): e ≈ a sin(ωt) + b cos(ωt) + c, solved by its normal equations
-    (a 3×3 system: a tenth of the time of an SVD over the samples, which a sweep
-    pays per line and scenario)."""
-    if e.size < 3:
-        return math.nan
-    w = 2.0 * math.pi * f_hz * t
-    sin, cos = np.sin(w), np.cos(w)
-
-    def dot(a: np.ndarray, b: np.ndarray) -> float:
-        # Not a @ b: BLAS would start its threads in each of a sweep's workers, and
-        # two workers' threads on two cores made a sweep 3x slower (measured).
-        return float(np.add.reduce(a * b))
-
-    n = float(e.size)
-    s_sum, c_sum = float(np.add.reduce(sin)), float(np.add.reduce(cos))
-    gram = np.array(
-        [
-            [dot(sin, sin), dot(sin, cos), s_sum],
-            [dot(sin, cos), dot(cos, cos), c_sum],
-            [s_sum, c_sum, n],
-        ]
-    )
-    rhs = np.array([dot(sin, e), dot(cos, e), float(np.add.reduce(e))])
-    try:
-        coef = np.linalg.solve(gram, rhs)
-    except np.linalg.LinAlgError:  # f = 0 or a window too short to tell sin from 1
-        coef, *_ = np.linalg.lstsq(np.column_stack([sin, cos, np.ones_like(t)]), e, rcond=None)
-    return float(math.hypot(coef[0], coef[1]))
 
 
 def at_stamp(series: JointStateSeries, stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

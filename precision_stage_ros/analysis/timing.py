@@ -24,6 +24,7 @@ from ..errors import LogError
 from ..io.mcap_log import LoggedRun
 from ..io.messages import CONTROLLER_TIMING_FIELDS, STAGE_TIMING_FIELDS
 from ..io.topics import CONTROLLER_TIMING, STAGE_TIMING
+from .accumulate import Quantiles
 
 SERIES = (
     (STAGE_TIMING, "round_trip_us", "stage round trip"),
@@ -107,19 +108,6 @@ class TimingReport:
         }
 
 
-def delay_report(k: np.ndarray, applied: np.ndarray, late_us: np.ndarray) -> DelayReport:
-    delay = k - applied
-    has = applied >= 0
-    by_delay = {d: int(np.count_nonzero(has & (delay == d))) for d in (0, 1, 2)}
-    by_delay[3] = int(np.count_nonzero(has & (delay >= 3)))
-    return DelayReport(
-        samples=int(k.size),
-        by_delay=by_delay,
-        none=int(np.count_nonzero(~has)),
-        release_late=figure("released late", "release_late_us", k, late_us, math.inf),
-    )
-
-
 def figure(
     label: str, name: str, k: np.ndarray, values: np.ndarray, period_us: float
 ) -> TimingFigure:
@@ -157,31 +145,114 @@ def figure(
     )
 
 
+EXACT_TIMING_SAMPLES = 2_000_000
+"""Up to this many samples per figure, the percentiles are exact (every value kept);
+beyond, they come from :class:`.accumulate.Quantiles` (relative resolution 1e-4)."""
+
+
+class _FigureTotals:
+    """One figure's samples, a window at a time."""
+
+    def __init__(self, label: str, name: str, period_us: float):
+        self.label, self.name, self.period_us = label, name, period_us
+        self.parts: list[tuple[np.ndarray, np.ndarray]] | None = []
+        self.count = 0
+        self.quantiles = Quantiles()
+
+    def add(self, k: np.ndarray, values: np.ndarray) -> None:
+        self.count += int(values.size)
+        self.quantiles.add(k, values, self.period_us)
+        if self.parts is not None:
+            self.parts.append((k, values))
+            if self.count > EXACT_TIMING_SAMPLES:
+                self.parts = None
+
+    def figure(self) -> TimingFigure:
+        if self.parts is not None:
+            if len(self.parts) == 1:
+                k, v = self.parts[0]
+            else:
+                k = np.concatenate([p[0] for p in self.parts])
+                v = np.concatenate([p[1] for p in self.parts])
+            return figure(self.label, self.name, k, v, self.period_us)
+        q = self.quantiles
+        empty = np.zeros(0)
+        return TimingFigure(
+            label=self.label,
+            name=self.name,
+            samples=q.count,
+            median_us=q.percentile(50.0),
+            p99_us=q.percentile(99.0),
+            p999_us=q.percentile(99.9),
+            max_us=q.max_value if q.count else math.nan,
+            over_period=q.over / q.count if q.count else math.nan,
+            worst_sample=q.max_at,
+            sample_index=empty,
+            values_us=empty,
+        )
+
+
+class TimingTotals:
+    """The timing figures of a log given a window at a time (the whole log as one
+    window: :func:`timing_report`)."""
+
+    def __init__(self, sample_rate_hz: float):
+        self.period_us = 1e6 / sample_rate_hz
+        self.figures: dict[str, _FigureTotals] = {}
+        self.delays: dict[int, int] = {0: 0, 1: 0, 2: 0, 3: 0}
+        self.no_command = 0
+        self.delayed = 0
+        self.late: _FigureTotals | None = None
+
+    def add(self, run: LoggedRun) -> None:
+        for topic, name, label in SERIES:
+            series = run.series.get(topic)
+            if series is None or not len(series):
+                continue
+            try:
+                values = series.column(name)
+                k = series.column("sample_index").astype(np.int64)
+            except LogError:  # a timing record of another layout: left out, not guessed
+                continue
+            if name not in self.figures:
+                self.figures[name] = _FigureTotals(label, name, self.period_us)
+            self.figures[name].add(k, values)
+        stage = run.series.get(STAGE_TIMING)
+        if stage is not None and len(stage) and "release_late_us" in stage.names:
+            late = stage.column("release_late_us")
+            if np.isfinite(late).any():  # a schedule: pacing realtime
+                k = stage.column("sample_index").astype(np.int64)
+                applied = stage.column("applied_sample").astype(np.int64)
+                delay, has = k - applied, applied >= 0
+                for d in (0, 1, 2):
+                    self.delays[d] += int(np.count_nonzero(has & (delay == d)))
+                self.delays[3] += int(np.count_nonzero(has & (delay >= 3)))
+                self.no_command += int(np.count_nonzero(~has))
+                self.delayed += int(k.size)
+                if self.late is None:
+                    self.late = _FigureTotals("released late", "release_late_us", math.inf)
+                self.late.add(k, late)
+
+    def report(self) -> TimingReport | None:
+        if not self.figures:
+            return None
+        delay = None
+        if self.late is not None:
+            delay = DelayReport(
+                samples=self.delayed,
+                by_delay=dict(self.delays),
+                none=self.no_command,
+                release_late=self.late.figure(),
+            )
+        figures = {name: totals.figure() for name, totals in self.figures.items()}
+        return TimingReport(self.period_us, figures, delay)
+
+
 def timing_report(run: LoggedRun, sample_rate_hz: float) -> TimingReport | None:
     """The timing figures of a log; None when it has no timing topic (``simulate``)."""
-    period_us = 1e6 / sample_rate_hz
-    figures: dict[str, TimingFigure] = {}
-    for topic, name, label in SERIES:
-        series = run.series.get(topic)
-        if series is None or not len(series):
-            continue
-        try:
-            values = series.column(name)
-            k = series.column("sample_index").astype(np.int64)
-        except LogError:  # a timing record of another layout: left out, not guessed
-            continue
-        figures[name] = figure(label, name, k, values, period_us)
-    delay = None
-    stage = run.series.get(STAGE_TIMING)
-    if stage is not None and len(stage) and "release_late_us" in stage.names:
-        late = stage.column("release_late_us")
-        if np.isfinite(late).any():  # a schedule: pacing realtime
-            delay = delay_report(
-                stage.column("sample_index").astype(np.int64),
-                stage.column("applied_sample").astype(np.int64),
-                late,
-            )
-    return TimingReport(period_us, figures, delay) if figures else None
+    totals = TimingTotals(sample_rate_hz)
+    totals.add(run)
+    return totals.report()
 
 
 def format_timing(report: TimingReport) -> list[str]:

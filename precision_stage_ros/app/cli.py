@@ -396,17 +396,29 @@ def _benchmark(
 
 def check_log_settling(args: argparse.Namespace, result: Analysis) -> None:
     resolve_settling_time(
-        args, last_sample_s=float(result.time_s[-1]), source=f"log {str(result.path)!r}"
+        args, last_sample_s=result.last_sample_s, source=f"log {str(result.path)!r}"
     )
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     from ..analysis.render import plot_analysis
-    from ..analysis.report import analyze, format_analysis, write_analysis_csv
+    from ..analysis.report import analyze, format_analysis, whole_read_bytes, write_analysis_csv
 
     check_plot_destination(args.plot)
+    arrays = bool(args.plot or args.csv)
+    if arrays:
+        cost = whole_read_bytes(args.log)
+        if cost is not None:
+            print(
+                f"note: --plot and --csv need every sample in memory: {args.log} is read "
+                f"whole (about {cost / 1e9:.1f} GB); without them it is read in windows",
+                file=sys.stderr,
+            )
     result = analyze(
-        args.log, settling_time_s=given_settling_time(args), allow_damage=args.skip_damaged
+        args.log,
+        settling_time_s=given_settling_time(args),
+        allow_damage=args.skip_damaged,
+        arrays=arrays,
     )
     warn_damage(result.path, result.damage)
     check_log_settling(args, result)
@@ -588,15 +600,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from ..analysis.logs import cut_short, logged_scenario, open_run
-    from ..analysis.replay import replay_controller, what_if
+    from ..analysis.logs import WindowedLog, cut_short, logged_scenario, open_run
+    from ..analysis.replay import replay_controller, replay_windows, what_if
+    from ..io.mcap_reader import McapReader
     from ..params.config import parse_overrides
 
-    run = open_run(args.log, allow_damage=args.skip_damaged)
+    with McapReader(Path(args.log)) as reader:
+        long_log = WindowedLog.open(args.log, reader)
+        if long_log is not None:  # a window at a time, in bounded memory
+            replay = replay_windows(long_log)
+            run = long_log.whole()
+    if long_log is None:
+        run = open_run(args.log, allow_damage=args.skip_damaged)
+        replay = replay_controller(run)
     damage = [d.describe() for d in run.damage]
     warn_damage(run.path, damage)
     short = cut_short(run, logged_scenario(run).stage.samples)
-    replay = replay_controller(run)
     out: dict[str, object] = {
         "damage": damage,
         "cut_short": short,
@@ -614,10 +633,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
         scenario = what_if(run, parse_overrides(args.set))
         settling_time_s = scenario_settling_time(args, scenario)
         trace = simulate(scenario.stage, scenario.controller)
-        logged = logged_result(run, settling_time_s=settling_time_s)
+        if long_log is None:
+            logged = logged_result(run, settling_time_s=settling_time_s)
+            last_k = int(run.joint_states(STATUS).column("sample_index").max())
+        else:
+            logged, last_k = _long_logged_result(args.log, settling_time_s)
         # Over the same window as the logged figures: a log cut short ends early,
         # and the what-if run must not be scored over samples the log never had.
-        last_k = int(run.joint_states(STATUS).column("sample_index").max())
         window = slice(0, last_k + 1)
         what_if_metrics = tracking_metrics(
             time_s=trace.time_s[window],
@@ -650,6 +672,30 @@ def cmd_replay(args: argparse.Namespace) -> int:
     for label, metrics in rows:
         print(format_metrics_line(label, metrics))
     return EXIT_OK
+
+
+def _long_logged_result(path: str, settling_time_s: float) -> tuple[Any, int]:
+    """logged_result of a long log (analyze's figures, a window at a time), and its
+    last answered sample."""
+    from ..analysis.report import analyze
+    from ..analysis.signals import LoggedResult
+    from ..model.metrics import TrackingMetrics
+
+    a = analyze(path, settling_time_s=settling_time_s)
+    metrics = TrackingMetrics(
+        rms_error_um=a.rms_error_um,
+        peak_error_um=a.peak_error_um,
+        max_force_n=a.max_force_n,
+        saturated_samples=a.saturated_samples,
+        samples=a.samples,
+    )
+    result = LoggedResult(
+        metrics=metrics,
+        estimate_names=tuple(a.estimates),
+        final_estimates=tuple(a.estimates.values()),
+        samples=a.samples,
+    )
+    return result, round(a.last_sample_s * a.sample_rate_hz)
 
 
 def cmd_layout(args: argparse.Namespace) -> int:

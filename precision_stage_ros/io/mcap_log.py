@@ -282,6 +282,18 @@ class JointStateSeries:
     def __len__(self) -> int:
         return int(self.stamp_ns.size)
 
+    @staticmethod
+    def empty() -> JointStateSeries:
+        """No messages (a topic a window of a log does not hold)."""
+        none = np.zeros((0, 0))
+        return JointStateSeries(
+            stamp_ns=np.zeros(0, dtype=np.int64),
+            names=(),
+            position=none,
+            velocity=none,
+            effort=none,
+        )
+
     def column(self, name: str) -> np.ndarray:
         """The ``position`` element labelled ``name`` (named-vector topics)."""
         try:
@@ -432,7 +444,12 @@ def _relative(topic: str) -> tuple[str, str | None]:
 
 
 def read_log(
-    path: str | Path, *, topics: Iterable[str] | None = None, allow_damage: bool = False
+    path: str | Path,
+    *,
+    topics: Iterable[str] | None = None,
+    allow_damage: bool = False,
+    window: tuple[int, int] | None = None,
+    reader: McapReader | None = None,
 ) -> LoggedRun:
     """Read a log, every checksum checked (:mod:`precision_stage_ros.mcap_reader`).
 
@@ -440,6 +457,12 @@ def read_log(
     its last whole chunk (``complete`` is then False and ``problem`` says why).
     A part whose checksum disagrees raises :class:`DamagedLog`, naming it, unless
     ``allow_damage``: then its messages are left out and ``damage`` lists it.
+
+    ``window`` = (start, end) log times: only the messages logged in [start, end),
+    series, counts and parameter records alike (a long log a window at a time:
+    :func:`log_windows`). Only a whole file is read so (:meth:`McapReader.indexed`).
+    ``reader``: the file already open (its summary read and checked once for all
+    the windows); it is left open.
     """
     path = Path(path)
     wanted = None if topics is None else set(topics)
@@ -450,8 +473,11 @@ def read_log(
     events: list[bytes] = []
     # Decided once per channel: a topic's name is not parsed again per message.
     event_channels: set[int] = set()
-    with McapReader(path) as reader:
-        by_channel = reader.messages_by_channel()
+    opened = McapReader(path) if reader is None else contextlib.nullcontext(reader)
+    with opened as reader:
+        by_channel = reader.messages_by_channel(window)
+        if by_channel is None and window is not None:
+            raise LogError(f"log {str(path)!r} is not whole: it cannot be read a window at a time")
         if by_channel is not None:  # a whole file: by channel, located through its indexes
             for channel_id, found in by_channel.items():
                 schema = reader.schemas.get(found.channel.schema_id)
@@ -539,3 +565,28 @@ def read_log(
         if len(found):
             run.series[topic] = _joint_states(found)
     return run
+
+
+def log_windows(
+    path: str | Path, window_messages: int, *, whole_messages: int = 0
+) -> list[tuple[int, int]] | None:
+    """Consecutive [start, end) log-time windows of equal length covering a whole
+    log's messages, about ``window_messages`` each (one window when it holds at most
+    ``whole_messages``); None for a file that cannot be read so (not whole: it is
+    read at once, as it always was)."""
+    with McapReader(Path(path)) as reader:
+        return reader_windows(reader, window_messages, whole_messages=whole_messages)
+
+
+def reader_windows(
+    reader: McapReader, window_messages: int, *, whole_messages: int = 0
+) -> list[tuple[int, int]] | None:
+    """:func:`log_windows` of a file already open."""
+    span = reader.time_range()
+    total = reader.message_count()
+    if span is None:
+        return None
+    first, last = span
+    count = 1 if total <= whole_messages else max(1, math.ceil(total / window_messages))
+    edges = [first + (last + 1 - first) * i // count for i in range(count + 1)]
+    return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]

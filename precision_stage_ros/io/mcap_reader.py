@@ -273,6 +273,7 @@ class McapReader:
         self._summary_records: dict[tuple[int, int], bytes] = {}  # (opcode, id) → record
         self._rebuilt: list[tuple[int, bytes, str]] = []  # (offset, record as written, what)
         self._check_indexes = False
+        self._whole: bool | None = None
         self._read_summary()
 
     def close(self) -> None:
@@ -435,23 +436,54 @@ class McapReader:
                     Damage(place=f"metadata record {name!r} (byte {offset})", reason=str(exc))
                 )
 
-    def messages_by_channel(self) -> dict[int, ChannelMessages] | None:
+    def indexed(self) -> bool:
+        """Whether the file is whole, so that :meth:`messages_by_channel` reads it
+        (summary and data-section CRC present and matching; checked once)."""
+        if self._whole is None:
+            self._whole = False
+            if self.summary_used and self._data_end >= 0:
+                at = self._data_end + _RECORD_HEAD.size
+                crc = int(_U32.unpack_from(self._data, at)[0])
+                self._whole = crc != 0 and self._data_section_crc_ok(self._data_end)
+        return self._whole
+
+    def time_range(self) -> tuple[int, int] | None:
+        """(first, last) log time of the messages of a whole file, from its chunk
+        indexes (None when there are none)."""
+        if not self.indexed() or not self._chunks:
+            return None
+        return min(c.start_ns for c in self._chunks), max(c.end_ns for c in self._chunks)
+
+    def message_count(self) -> int:
+        """The messages of a whole file, by its chunk indexes (0 when unknown)."""
+        if not self.indexed():
+            return 0
+        total = 0
+        for chunk in self._chunks:
+            for offset in chunk.message_index_offsets.values():
+                total += self._index_entries(offset) or 0
+        return total
+
+    def messages_by_channel(
+        self, window: tuple[int, int] | None = None
+    ) -> dict[int, ChannelMessages] | None:
         """Every message, by channel, in file order, found through the message indexes
         with numpy instead of record by record: the fast path of a file that is whole
         (summary and data-section CRC present and matching; every chunk's CRC is
         checked as it is inflated). A chunk whose indexed messages do not account for
         every byte of its records (it holds other records too) is walked record by
         record. None, before anything is read, when the file is not such a file: then
-        :meth:`messages` reads it, with everything it checks and reports."""
-        if not self.summary_used or self._data_end < 0:
-            return None
-        crc = int(_U32.unpack_from(self._data, self._data_end + _RECORD_HEAD.size)[0])
-        if crc == 0 or not self._data_section_crc_ok(self._data_end):
+        :meth:`messages` reads it, with everything it checks and reports.
+
+        ``window`` = (start, end): only the messages logged at start <= t < end, from
+        only the chunks whose time range meets it (a long log, read a window at a
+        time in bounded memory)."""
+        if not self.indexed():
             return None
 
         found: dict[int, list[tuple[Any, Any]]] = {}  # channel → (log times, bodies) per chunk
         damage_before = len(self.damage)
-        parts = self._bulk_chunks(found)
+        parts = self._bulk_chunks(found, window)
         if parts is None:
             del self.damage[damage_before:]  # messages() reads the file again, and says it
             return None
@@ -462,10 +494,16 @@ class McapReader:
             for channel_id, chunks in found.items()
         }
 
-    def _bulk_chunks(self, found: dict[int, list[tuple[Any, Any]]]) -> bool | None:
+    def _bulk_chunks(
+        self, found: dict[int, list[tuple[Any, Any]]], window: tuple[int, int] | None
+    ) -> bool | None:
         import numpy as np
 
         for number, chunk in enumerate(self._chunks, 1):
+            if window is not None and not (
+                chunk.start_ns < window[1] and chunk.end_ns >= window[0]
+            ):
+                continue
             opcode, length = self._head(chunk.offset, self._data_end)
             if opcode != CHUNK or _RECORD_HEAD.size + length != chunk.length:
                 return None
@@ -488,6 +526,8 @@ class McapReader:
             for channel_id, part in per_chunk.items():
                 if channel_id not in self.channels:
                     return None
+                if window is not None:
+                    part = _within(part, window)
                 found.setdefault(channel_id, []).append(part)
         return True
 
@@ -827,13 +867,15 @@ def _indexed_messages(
             continue
         if at.min() < 0 or at.max() + head + _MESSAGE_BODY_HEAD > buf.size:
             return None
-        if not (buf[at] == MESSAGE).all():
+        # Each record's opcode, length, channel, sequence and log time, in one gather.
+        heads = _gather(buf, at, head + 14)
+        if not (heads[:, 0] == MESSAGE).all():
             return None
-        lengths = _gather(buf, at + 1, 8).view("<u8")[:, 0].astype(np.int64)
+        lengths = heads[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64)
         if (lengths < _MESSAGE_BODY_HEAD).any() or (at + head + lengths > buf.size).any():
             return None
-        channels = _gather(buf, at + head, 2).view("<u2")[:, 0]
-        times = _gather(buf, at + head + 6, 8).view("<u8")[:, 0]
+        channels = heads[:, head : head + 2].copy().view("<u2")[:, 0]
+        times = heads[:, head + 6 : head + 14].copy().view("<u8")[:, 0]
         if not ((channels == channel_id).all() and (times == log_ns).all()):
             return None
         covered += int((head + lengths).sum())
@@ -851,9 +893,28 @@ def _indexed_messages(
     return out
 
 
+def _within(part: tuple[Any, Any], window: tuple[int, int]) -> tuple[Any, Any]:
+    """The messages of one chunk's channel logged in [start, end)."""
+    log_ns, bodies = part
+    keep = (log_ns >= window[0]) & (log_ns < window[1])
+    if keep.all():
+        return part
+    if isinstance(bodies, list):
+        return log_ns[keep], [b for b, k in zip(bodies, keep.tolist()) if k]
+    return log_ns[keep], bodies[keep]
+
+
 def _gather(buf: Any, starts: Any, width: int) -> Any:
     """buf[start : start + width] for each start, as a (count, width) array."""
     import numpy as np
 
-    # A row per start of a window view: one copy of whole rows, not an index per byte.
-    return np.lib.stride_tricks.sliding_window_view(buf, width)[starts]
+    if width <= 16:
+        # A field: an index per byte is cheapest (measured: 50-75 us for 1000 rows,
+        # against 160 us for a window view, whose set-up is the cost).
+        return buf[starts[:, None] + np.arange(width)]
+    # A message body: a row per start of a strided view, one copy of whole rows, not
+    # an index per byte (54 us for 1000 rows of 200 bytes, against 940 us).
+    rows = np.lib.stride_tricks.as_strided(
+        buf, shape=(buf.size - width + 1, width), strides=(1, 1), writeable=False
+    )
+    return rows[starts]

@@ -71,7 +71,7 @@ def test_a_damaged_file_is_left_to_the_walk(log, tmp_path):
 
 def test_read_log_is_the_same_either_way(log, monkeypatch):
     fast_run = read_log(log)
-    monkeypatch.setattr(McapReader, "messages_by_channel", lambda self: None)
+    monkeypatch.setattr(McapReader, "messages_by_channel", lambda self, window=None: None)
     slow_run = read_log(log)
     assert fast_run.counts == slow_run.counts and fast_run.metadata == slow_run.metadata
     assert fast_run.parameter_events == slow_run.parameter_events

@@ -1,0 +1,168 @@
+"""Long logs, a window at a time: a log that fits both ways has the same figures read
+whole and read in windows (analyze, replay, frf), the windows partition the log's
+messages, and the accumulators behind them give what they claim from first
+principles (Welch's spectrum of a known sine, percentiles of a known series)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from precision_stage_ros.analysis import frf, logs
+from precision_stage_ros.analysis.accumulate import ErrorSpectrum, LineFit, Quantiles
+from precision_stage_ros.analysis.logs import WindowedLog, open_run
+from precision_stage_ros.analysis.replay import replay_controller, replay_windows
+from precision_stage_ros.analysis.report import analyze, analyze_run
+from precision_stage_ros.app.cli import main
+from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.io.mcap_log import reader_windows
+from precision_stage_ros.io.mcap_reader import McapReader
+from precision_stage_ros.io.offline_log import write_simulation_log
+from precision_stage_ros.params.config import load_scenario
+from precision_stage_ros.params.modes import ControlMode
+
+REPO = Path(__file__).resolve().parents[2]
+WINDOW = 40_000  # messages: a 6 s simulated log (about 360 000 of them) in 10 windows
+
+
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory) -> Path:
+    """A 6 s benchmark run, written as `simulate --mcap` writes it (cheap: no ROS)."""
+    scenario = load_scenario(overrides={"stage": {"duration_s": 6.0}})
+    path = tmp_path_factory.mktemp("long") / "adaptive.mcap"
+    write_simulation_log(
+        path, scenario, simulate(scenario.stage, scenario.controller, record_estimates=True)
+    )
+    return path
+
+
+def test_the_windows_partition_the_log(long_log):
+    """Every message in exactly one window, in file order within its channel."""
+    with McapReader(long_log) as reader:
+        whole = reader.messages_by_channel()
+        windows = reader_windows(reader, WINDOW)
+        assert windows is not None and len(windows) >= 9
+        assert reader.message_count() == sum(len(m) for m in whole.values())
+        parts = [reader.messages_by_channel(w) for w in windows]
+    for channel, messages in whole.items():
+        times = np.concatenate([p[channel].log_ns for p in parts if channel in p])
+        assert np.array_equal(times, messages.log_ns)
+        rows = [p[channel].as_bytes() for p in parts if channel in p]
+        assert [b for part in rows for b in part] == messages.as_bytes()
+
+
+def test_analyze_in_windows_equals_analyze_whole(long_log):
+    whole = analyze_run(open_run(long_log)).as_dict()
+    windowed = analyze(long_log, window_messages=WINDOW).as_dict()
+    assert windowed.pop("read_in_windows") >= 9 and whole.pop("read_in_windows") == 1
+    assert windowed["spectrum_method"] == whole["spectrum_method"] == "whole record"
+    for key, value in whole.items():
+        other = windowed[key]
+        if isinstance(value, float):
+            # Sums added window by window: equal but for the last bits.
+            assert other == pytest.approx(value, rel=1e-9, abs=1e-12, nan_ok=True), key
+        elif key == "spectral_lines":
+            for a, b in zip(value, other):
+                assert b["amplitude_um"] == pytest.approx(a["amplitude_um"], rel=1e-9), a
+        elif key == "error_vs_phase":
+            assert other["phase"] == value["phase"]
+            assert np.allclose(other["mean_error_um"], value["mean_error_um"], equal_nan=True)
+        elif key == "acceptance_figures":
+            assert other == pytest.approx(value, rel=1e-9, nan_ok=True), key
+        else:
+            assert other == value, key
+    # The benchmark's digits, either way.
+    assert f"{windowed['rms_error_um']:.3f}" == f"{whole['rms_error_um']:.3f}"
+
+
+def test_replay_in_windows_equals_replay_whole(long_log):
+    whole = replay_controller(open_run(long_log))
+    with McapReader(long_log) as reader:
+        log = WindowedLog.open(long_log, reader, WINDOW)
+        assert log is not None
+        windowed = replay_windows(log)
+    assert windowed == whole
+    assert whole.samples == 60_000 and whole.max_command_difference_n == 0.0
+
+
+def test_the_commands_read_a_long_log_in_windows(long_log, monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(logs, "WINDOW_MESSAGES", WINDOW)
+    with McapReader(long_log) as reader:
+        windows = len(reader_windows(reader, WINDOW))
+    assert main(["analyze", str(long_log), "--json"]) == 0
+    out = capsys.readouterr().out
+    assert f'"read_in_windows": {windows}' in out
+    assert main(["replay", str(long_log)]) == 0
+    assert "replayed 60000 samples" in capsys.readouterr().out
+    assert main(["check", str(long_log), "--spec", str(REPO / "config" / "acceptance.yaml")]) == 0
+    # --csv needs every sample: the log is read whole, and the user is told.
+    csv = tmp_path / "rows.csv"
+    assert main(["analyze", str(long_log), "--csv", str(csv)]) == 0
+    assert "read whole" in capsys.readouterr().err
+    assert sum(1 for _ in csv.open()) == 60_001
+
+
+def test_frf_in_windows_equals_frf_whole(tmp_path, monkeypatch):
+    scenario = load_scenario(
+        REPO / "config" / "flexible_stage.yaml", overrides={"stage": {"duration_s": 21.0}}
+    ).with_mode(ControlMode.FIXED)
+    path = tmp_path / "excited.mcap"
+    write_simulation_log(
+        path, scenario, simulate(scenario.stage, scenario.controller, record_estimates=True)
+    )
+    whole = frf.measure_frf(path)
+    monkeypatch.setattr(logs, "WINDOW_MESSAGES", 100_000)
+    with McapReader(path) as reader:
+        assert len(reader_windows(reader, 100_000)) >= 9
+    windowed = frf.measure_frf(path)
+    assert windowed.periods == whole.periods
+    for name, response in whole.responses.items():
+        assert np.allclose(windowed.responses[name], response, rtol=1e-12, atol=0), name
+    assert windowed.margins.phase_margin_deg == pytest.approx(whole.margins.phase_margin_deg)
+    assert np.allclose(windowed.distortion_db, whole.distortion_db, rtol=1e-9, equal_nan=True)
+
+
+def test_welch_gives_a_sines_amplitude_and_parseval():
+    """A sine on a bin of Welch's segment: one line of its RMS amplitude, and the
+    cumulative amplitude ends at the RMS of the samples covered."""
+    dt, segment, amplitude = 1e-4, 1024, 3e-6
+    f_hz = 37 / (segment * dt)  # bin 37 exactly
+    t = np.arange(50 * segment) * dt
+    e = amplitude * np.sin(2 * math.pi * f_hz * t + 0.3)
+    spectrum = ErrorSpectrum(dt, whole_limit=4 * segment, segment=segment)
+    for part in np.array_split(e, 7):  # parts that do not fall on segment boundaries
+        spectrum.add(part)
+    result = spectrum.result()
+    assert result.method == "Welch, 50 segments of 1024 samples"
+    peak = int(np.argmax(result.amplitude_um))
+    assert result.frequency_hz[peak] == pytest.approx(f_hz)
+    assert result.amplitude_um[peak] == pytest.approx(1e6 * amplitude / math.sqrt(2), rel=1e-9)
+    assert result.cas_um[-1] == pytest.approx(1e6 * math.sqrt(np.mean(e**2)), rel=1e-9)
+    assert result.cas_50_hz == pytest.approx(f_hz)
+
+
+def test_a_line_fit_over_parts_is_the_fit_over_the_whole():
+    rng = np.random.default_rng(3)
+    t = np.arange(20_000) * 1e-4
+    e = 2e-6 * np.sin(2 * math.pi * 73.0 * t + 1.0) + 1e-7 * rng.standard_normal(t.size)
+    whole, parts = LineFit(73.0), LineFit(73.0)
+    whole.add(t, e)
+    for a, b in zip(np.array_split(t, 9), np.array_split(e, 9)):
+        parts.add(a, b)
+    assert parts.amplitude == pytest.approx(whole.amplitude, rel=1e-12)
+    assert whole.amplitude == pytest.approx(2e-6, rel=1e-3)
+
+
+def test_quantiles_of_a_known_series():
+    values = np.arange(1, 100_001, dtype=float) * 0.01  # 0.01 .. 1000 us, uniform
+    k = np.arange(values.size)
+    q = Quantiles()
+    for part in np.array_split(np.arange(values.size), 13):
+        q.add(k[part], values[part], period_us=100.0)
+    for p in (50.0, 99.0, 99.9):
+        assert q.percentile(p) == pytest.approx(np.percentile(values, p), rel=2e-4)
+    assert q.max_value == 1000.0 and q.max_at == values.size - 1
+    assert q.over == int(np.count_nonzero(values > 100.0))
