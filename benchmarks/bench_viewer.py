@@ -96,7 +96,8 @@ def main() -> int:
             rtf["with"].append(result["realtime_factor"])
             print(
                 f"run {i + 1}: with the view     RTF {result['realtime_factor']:.3f} "
-                f"({counts['messages']} messages to the client in {time.monotonic() - start:.1f} s)",
+                f"({counts['messages']} messages to the client in "
+                f"{time.monotonic() - start:.1f} s)",
                 flush=True,
             )
     without, with_view = statistics.median(rtf["without"]), statistics.median(rtf["with"])

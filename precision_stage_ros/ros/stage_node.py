@@ -25,7 +25,6 @@ import math
 import os
 import sys
 import time
-from array import array
 from collections.abc import Sequence
 from typing import Any
 
@@ -94,7 +93,7 @@ class StageNode:
         self.command_spin_ns = int(as_float(values, "command_spin_us") * 1000)
         self.pacing = as_str(values, "pacing")
         self.hold_late = as_str(values, "late_command_policy") == "hold"
-        self.release_late_ns = array("q")
+        self.release_late = RunDurations()
         self.spin_ns = 0
         # Only command_timeout_s is dynamic; a float store is atomic, and the
         # loop reads it once per sample, so a change applies at a sample boundary.
@@ -308,7 +307,7 @@ class StageNode:
         plant = Plant(p)
         encoder = make_encoder(p)
         n, dt, rate = p.samples, p.dt_s, p.sample_rate_hz
-        latency_ns = array("q")
+        latency_ns = RunDurations()
         wall_start = time.perf_counter()
         loop = self._loop_paced if self.pacing == "realtime" else self._loop
         last_state = loop(n, dt, rate, plant, encoder, latency_ns)
@@ -381,7 +380,7 @@ class StageNode:
             if self.waiter.stop_requested() or self.peer_lost:
                 break
             round_trip_ns = clock_ns() - sent
-            latency_ns.append(round_trip_ns)
+            latency_ns.add(round_trip_ns)
             add_round_trip(round_trip_ns / 1e3)
             if not answered:
                 self.missed_samples += 1
@@ -482,7 +481,7 @@ class StageNode:
             release_ns = start_ns + k * period_ns
             _sleep_until(release_ns)
             late_ns = clock_ns() - release_ns
-            self.release_late_ns.append(late_ns)
+            self.release_late.add(late_ns)
             t_ns = sample_time_ns(k, rate)
             t = k * dt
             x, v = plant.position_m, plant.velocity_m_per_s
@@ -498,7 +497,7 @@ class StageNode:
                 break
             round_trip_ns = arrived_ns - sent if arrived_ns is not None else -1
             if round_trip_ns >= 0:
-                latency_ns.append(round_trip_ns)
+                latency_ns.add(round_trip_ns)
             else:
                 self.missed_samples += 1  # a deadline miss
             applied_sample, applied_force = self._choose((applied_sample, applied_force))
@@ -583,7 +582,7 @@ class StageNode:
             if waiter.interrupted:
                 return arrived
 
-    def summary(self, wall_s: float, latency_ns: Sequence[int]) -> dict[str, Any]:
+    def summary(self, wall_s: float, latency_ns: RunDurations) -> dict[str, Any]:
         sim_s = self.samples_done * self.params.dt_s
         return {
             "samples": self.samples_done,
@@ -594,15 +593,15 @@ class StageNode:
             "wall_s": wall_s,
             "simulated_s": sim_s,
             "realtime_factor": sim_s / wall_s if wall_s > 0 else math.nan,
-            "latency_median_us": _percentile_us(latency_ns, 0.5),
-            "latency_p99_us": _percentile_us(latency_ns, 0.99),
+            "latency_median_us": latency_ns.percentile_us(50.0),
+            "latency_p99_us": latency_ns.percentile_us(99.0),
             "logger_holds": self.logger_holds,
             "logger_hold_s": self.logger_hold_s,
             "command_spin_s": self.spin_ns / 1e9,
             "pacing": self.pacing,
             "deadline_misses": self.missed_samples if self.pacing == "realtime" else 0,
-            "release_late_median_us": _percentile_us(self.release_late_ns, 0.5),
-            "release_late_max_us": _percentile_us(self.release_late_ns, 1.0),
+            "release_late_median_us": self.release_late.percentile_us(50.0),
+            "release_late_max_us": self.release_late.max_us(),
             "interrupted": self.waiter.interrupted,
             "peer_lost": self.peer_lost,
         }
@@ -612,11 +611,54 @@ class StageNode:
         self.progress_waiter.destroy()
 
 
-def _percentile_us(values_ns: Sequence[int], q: float) -> float:
-    if not values_ns:
-        return math.nan
-    ordered = sorted(values_ns)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1000.0
+class RunDurations:
+    """A whole run's durations for the summary in bounded memory, whatever the run's
+    length (a 10-minute run is 6 million samples; they were kept and sorted once):
+    a histogram of 1 µs bins up to 10 ms and 100 µs bins up to 1 s, the max exact.
+    Pure Python per sample (one int() and one increment): no numpy call in the loop,
+    whose stall would show as a late sample."""
+
+    FINE_US = 10_000
+    COARSE_US = 1_000_000
+    COARSE_BIN_US = 100
+
+    def __init__(self) -> None:
+        self.fine = [0] * self.FINE_US
+        self.coarse = [0] * (self.COARSE_US // self.COARSE_BIN_US)
+        self.over = 0
+        self.count = 0
+        self.max_ns = -1
+
+    def add(self, value_ns: int) -> None:
+        self.count += 1
+        if value_ns > self.max_ns:
+            self.max_ns = value_ns
+        us = value_ns // 1000
+        if us < self.FINE_US:
+            self.fine[us if us > 0 else 0] += 1
+        elif us < self.COARSE_US:
+            self.coarse[us // self.COARSE_BIN_US] += 1
+        else:
+            self.over += 1
+
+    def percentile_us(self, q: float) -> float:
+        """The upper edge of the bin that holds the q-th percentile (NaN: no values)."""
+        if not self.count:
+            return math.nan
+        rank = min(self.count, int(q / 100.0 * self.count) + 1)
+        seen = 0
+        for i, n in enumerate(self.fine):
+            seen += n
+            if seen >= rank:
+                return float(i + 1)
+        for i, n in enumerate(self.coarse):
+            seen += n
+            if seen >= rank:
+                return float((i + 1) * self.COARSE_BIN_US)
+        return self.max_ns / 1000.0
+
+    def max_us(self) -> float:
+        return self.max_ns / 1000.0 if self.count else math.nan
 
 
 SPIN_BEFORE_RELEASE_NS = 200_000
