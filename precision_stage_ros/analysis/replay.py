@@ -51,6 +51,7 @@ class Replayer:
         self.values: dict[str, object] = {}
         self.begun: set[int] = set()
         self.seen: set[int] = set()
+        self.newest = -1
         self.resets = self.changes = 0
         self.samples = 0
         self.max_du = 0.0
@@ -97,11 +98,23 @@ class Replayer:
             for _ in range(unreadable_before[i]):
                 ctrl.reject_unreadable()
             if k not in self.seen:  # a duplicated sample follows what preceded its first copy
-                self.seen.add(k)
+                self._saw(k)
                 self._between(ctrl, k, events, run)
             forces[i] = ctrl.step(k, q).output.force_n
             thetas[i] = ctrl.controller.estimates
         self._compare(run, encoder.stamp_ns[:stop], forces, thetas)
+
+    SEEN_SAMPLES = 100_000
+    """How far back a duplicate is looked for: the samples seen, of the last 10 s at
+    10 kHz (a set of every sample of a 10-minute run held 350 MB)."""
+
+    def _saw(self, k: int) -> None:
+        self.seen.add(k)
+        if k > self.newest:
+            self.newest = k
+        if len(self.seen) > 2 * self.SEEN_SAMPLES:
+            oldest = self.newest - self.SEEN_SAMPLES
+            self.seen = {s for s in self.seen if s > oldest}
 
     def _between(
         self, ctrl: SupervisedController, k: int, events: Interventions, run: LoggedRun

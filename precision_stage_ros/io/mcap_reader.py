@@ -53,6 +53,10 @@ from .mcap_writer import (
 )
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length of the body
+_FAULT_AROUND = 64 << 10
+"""A fault in a file mapping maps this much around it (Linux's fault_around_bytes)."""
+_RELEASE_BLOCK = 64 << 20
+"""The data section's CRC is computed over blocks of this size, each let go after."""
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, CRC
 _DATA_END_SIZE = _RECORD_HEAD.size + 4
 # The largest chunk this reader inflates: a damaged size field must not ask for more.
@@ -376,7 +380,29 @@ class McapReader:
 
     def _data_section_crc_ok(self, data_end: int) -> bool:
         crc = int(_U32.unpack_from(self._data, data_end + _RECORD_HEAD.size)[0])
-        return crc == 0 or zlib.crc32(memoryview(self._data)[:data_end]) == crc
+        if crc == 0:
+            return True
+        computed = 0
+        view = memoryview(self._data)
+        for start in range(0, data_end, _RELEASE_BLOCK):
+            end = min(start + _RELEASE_BLOCK, data_end)
+            computed = zlib.crc32(view[start:end], computed)
+            self._release(start, end)
+        view.release()
+        return computed == crc
+
+    def _release(self, start: int, end: int) -> None:
+        """Let the pages of [start, end) of the mapped file go from this process: read
+        through once, a 1.4 GB log would otherwise stay in its resident memory (as
+        clean file pages, but counted). They come back from the page cache if read
+        again."""
+        if not isinstance(self._data, mmap.mmap):
+            return
+        page = mmap.PAGESIZE
+        first = start // page * page
+        last = min(end, len(self._data)) // page * page
+        if last > first:
+            self._data.madvise(mmap.MADV_DONTNEED, first, last - first)
 
     def _indexed(self) -> Iterator[tuple[Channel, int, bytes]]:
         crc_ok = self._data_section_crc_ok(self._data_end)
@@ -462,7 +488,16 @@ class McapReader:
         for chunk in self._chunks:
             for offset in chunk.message_index_offsets.values():
                 total += self._index_entries(offset) or 0
+            self._release_chunk(chunk)
         return total
+
+    def _release_chunk(self, chunk: ChunkIndex) -> None:
+        """Let go of a chunk's pages and its message indexes' (a fault maps the pages
+        around it too: reading the indexes of a 1.4 GB log kept 945 MB resident)."""
+        offsets = list(chunk.message_index_offsets.values())
+        around = _FAULT_AROUND
+        end = max(offsets, default=chunk.offset + chunk.length) + around
+        self._release(max(0, chunk.offset - around), end)
 
     def messages_by_channel(
         self, window: tuple[int, int] | None = None
@@ -529,6 +564,7 @@ class McapReader:
                 if window is not None:
                     part = _within(part, window)
                 found.setdefault(channel_id, []).append(part)
+            self._release_chunk(chunk)
         return True
 
     def _index_entries(self, offset: int) -> int | None:
@@ -556,8 +592,10 @@ class McapReader:
         if self.summary_used and (start_ns, end_ns) != (chunk.start_ns, chunk.end_ns):
             raise _Malformed("its time range differs from its index's")
         records = _inflate(compression, compressed, size)
+        compressed.release()
         if crc != 0 and zlib.crc32(records) != crc:
             raise _Malformed("its CRC does not match")
+        self._release(at, at + _RECORD_HEAD.size + length)
         return records
 
     def _damaged(self, place: str, reason: str, chunk: ChunkIndex | None) -> None:
