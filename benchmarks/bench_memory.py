@@ -78,18 +78,23 @@ def run_loop(duration_s: float, every_s: float, out: Path) -> None:
                 pids.update(node_pids(proc.pid))
             now = {n: rss_mb(p) for n, p in pids.items()}
             if now and all(v is not None for v in now.values()):
-                rows.append((time.monotonic() - start, {n: v for n, v in now.items() if v}))
+                t = time.monotonic() - start
+                rows.append((t, {n: v for n, v in now.items() if v}))
+                # As it goes: a run stopped early still leaves its figures.
+                print(
+                    f"  {t:7.0f} " + " ".join(f"{now.get(n) or float('nan'):16.1f}" for n in NODES),
+                    flush=True,
+                )
             stop.wait(every_s)
 
+    print(f"ROS loop, {duration_s:g} s simulated: resident MB", flush=True)
+    print(f"  {'wall s':>7s} " + " ".join(f"{n:>16s}" for n in NODES), flush=True)
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
     stdout, _ = proc.communicate()
     stop.set()
     sampler.join()
-    print(f"ROS loop, {duration_s:g} s simulated (exit {proc.returncode}): resident MB")
-    print(f"  {'wall s':>7s} " + " ".join(f"{n:>16s}" for n in NODES))
-    for t, values in rows:
-        print(f"  {t:7.0f} " + " ".join(f"{values.get(n, float('nan')):16.1f}" for n in NODES))
+    print(f"  (benchmark exit {proc.returncode})")
     settled = [values for t, values in rows if t >= 60.0] or [v for _, v in rows]
     if settled:
         growth = {n: settled[-1].get(n, 0.0) - settled[0].get(n, 0.0) for n in NODES}
@@ -164,12 +169,14 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=600.0, help="simulated seconds")
     parser.add_argument("--every", type=float, default=10.0, help="RSS sample period, wall s")
     parser.add_argument("--skip-loop", action="store_true", help="only the commands")
+    parser.add_argument("--skip-commands", action="store_true", help="only the loop")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         if not args.skip_loop:
             run_loop(args.duration, args.every, out)
-        run_commands(args.duration, out, out / "logs" / "adaptive.mcap")
+        if not args.skip_commands:
+            run_commands(args.duration, out, out / "logs" / "adaptive.mcap")
     return 0
 
 

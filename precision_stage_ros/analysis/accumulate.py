@@ -7,7 +7,7 @@ figure exactly as computed over the whole array (the same numpy reductions, the
 same order), so a log that fits in memory keeps its figures to the last digit; fed
 many parts, the sums are added part by part (rounding differs in the last bits).
 
-- :class:`ErrorMoments`: RMS and peak |e| (``tracking_metrics``'s expressions).
+- :class:`ErrorMoments` (model.metrics's): RMS and peak |e|, ``tracking_metrics``'s.
 - :class:`SettlingTracker`: the first time from which |e| stays in a band.
 - :class:`MovingRms`: the largest RMS over a moving window, across part boundaries.
 - :class:`LineFit`: a sinusoid's least-squares amplitude by its normal equations,
@@ -27,37 +27,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..model.metrics import ErrorMoments as ErrorMoments  # beside the figures below
+
 WHOLE_SPECTRUM_SAMPLES = 1 << 21
 """Up to this many settled samples (210 s at 10 kHz) the spectrum is the whole record's:
 its frequency resolution is 1/T; its FFT needs 50 MB."""
 WELCH_SAMPLES = 1 << 16
 """Welch's segment beyond that: 6.6 s at 10 kHz, 0.15 Hz resolution, far below the
 lowest line of the benchmark (2 Hz)."""
-
-
-@dataclass
-class ErrorMoments:
-    """RMS and peak of the finite errors given (those already chosen: settled)."""
-
-    count: int = 0
-    sum_of_squares: float = 0.0
-    peak: float = -math.inf
-
-    def add(self, e: np.ndarray) -> None:
-        if e.size == 0:
-            return
-        self.count += int(e.size)
-        # tracking_metrics's expressions: numpy's pairwise sum of the squares.
-        self.sum_of_squares += float(np.add.reduce(np.asarray(e, dtype=float) ** 2))
-        self.peak = max(self.peak, float(np.max(np.abs(e))))
-
-    @property
-    def rms_um(self) -> float:
-        return 1.0e6 * math.sqrt(self.sum_of_squares / self.count) if self.count else math.nan
-
-    @property
-    def peak_um(self) -> float:
-        return 1.0e6 * self.peak if self.count else math.nan
 
 
 @dataclass

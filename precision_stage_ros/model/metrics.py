@@ -67,22 +67,43 @@ def tracking_metrics(
     log, and plain Python's, for a simulated run (so ``simulate`` needs no numpy)."""
     ops: _Primitives = _NUMPY if _is_numpy(error_m) else _PYTHON
     # Samples rejected by the safety checks carry no error (NaN); they are left out.
-    settled = ops.settled(time_s, error_m, settling_time_s)
-    count = ops.size(settled)
-    if count == 0:
-        rms = peak = float("nan")
-    else:
-        # The reference program's expressions: RMS = sqrt(mean(e²)), with numpy's
-        # pairwise summation, so the last digit is the same.
-        rms = 1.0e6 * math.sqrt(ops.sum_of_squares(settled) / count)
-        peak = 1.0e6 * ops.max_abs(settled)
+    errors = ErrorMoments()
+    errors.add(ops.settled(time_s, error_m, settling_time_s))
     return TrackingMetrics(
-        rms_error_um=rms,
-        peak_error_um=peak,
+        rms_error_um=errors.rms_um,
+        peak_error_um=errors.peak_um,
         max_force_n=ops.max_abs(force_n) if ops.size(force_n) else float("nan"),
         saturated_samples=ops.count_true(saturated),
         samples=ops.size(error_m),
     )
+
+
+@dataclass
+class ErrorMoments:
+    """RMS and peak of the errors given (those already chosen: settled, finite), a
+    part at a time (a long log's windows; ``analysis.accumulate``). Given the run as
+    one part, the reference program's expressions: RMS = sqrt(mean(e²)), with numpy's
+    pairwise summation, so the last digit is the same."""
+
+    count: int = 0
+    sum_of_squares: float = 0.0
+    peak: float = -math.inf
+
+    def add(self, settled: Any) -> None:
+        ops: _Primitives = _NUMPY if _is_numpy(settled) else _PYTHON
+        size = ops.size(settled)
+        if size:
+            self.count += size
+            self.sum_of_squares += ops.sum_of_squares(settled)
+            self.peak = max(self.peak, ops.max_abs(settled))
+
+    @property
+    def rms_um(self) -> float:
+        return 1.0e6 * math.sqrt(self.sum_of_squares / self.count) if self.count else math.nan
+
+    @property
+    def peak_um(self) -> float:
+        return 1.0e6 * self.peak if self.count else math.nan
 
 
 class _Primitives(Protocol):
