@@ -66,7 +66,8 @@ def run_loop(duration_s: float, every_s: float, out: Path) -> None:
     argv = [sys.executable, "-m", "precision_stage_ros", "benchmark", "--mode", "adaptive"]
     argv += ["--params-file", str(params), "--output-dir", str(out / "logs"), "--json"]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+    errors = (out / "benchmark.err").open("w")
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=errors, env=env)
     rows: list[tuple[float, dict[str, float]]] = []
     start = time.monotonic()
     stop = threading.Event()
@@ -94,7 +95,10 @@ def run_loop(duration_s: float, every_s: float, out: Path) -> None:
     stdout, _ = proc.communicate()
     stop.set()
     sampler.join()
+    errors.close()
     print(f"  (benchmark exit {proc.returncode})")
+    if proc.returncode:
+        print("  " + (out / "benchmark.err").read_text().strip().splitlines()[-1])
     settled = [values for t, values in rows if t >= 60.0] or [v for _, v in rows]
     if settled:
         growth = {n: settled[-1].get(n, 0.0) - settled[0].get(n, 0.0) for n in NODES}

@@ -67,9 +67,10 @@ def instrumentation_us(samples: int = 200_000, repeat: int = 5) -> tuple[float, 
     return min(timed() for _ in range(repeat)), min(bare() for _ in range(repeat))
 
 
-def benchmark(params_file: Path | None, out: Path) -> dict:
+def benchmark(params_file: Path | None, out: Path, extra: tuple[str, ...] = ()) -> dict:
+    """One `precision-stage benchmark --mode adaptive`'s JSON (bench_viewer's too)."""
     argv = [sys.executable, "-m", "precision_stage_ros", "benchmark", "--mode", "adaptive"]
-    argv += ["--json", "--output-dir", str(out)]
+    argv += ["--json", "--output-dir", str(out), *extra]
     if params_file is not None:
         argv += ["--params-file", str(params_file)]
     done = subprocess.run(argv, check=True, capture_output=True, text=True)

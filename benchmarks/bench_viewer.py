@@ -16,7 +16,6 @@ import asyncio
 import json
 import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -66,12 +65,10 @@ def watch(port: int, counts: dict[str, int], stop: threading.Event) -> None:
 
 
 def benchmark(out: Path, viewer_port: int | None) -> dict:
-    argv = [sys.executable, "-m", "precision_stage_ros", "benchmark", "--mode", "adaptive"]
-    argv += ["--json", "--output-dir", str(out)]
-    if viewer_port is not None:
-        argv += ["--viewer", str(viewer_port)]
-    done = subprocess.run(argv, check=True, capture_output=True, text=True)
-    return json.loads(done.stdout)["adaptive"]
+    from bench_timing import benchmark as adaptive_benchmark  # this directory's
+
+    extra = () if viewer_port is None else ("--viewer", str(viewer_port))
+    return adaptive_benchmark(None, out, extra)
 
 
 def main() -> int:

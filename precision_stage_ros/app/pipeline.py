@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from ..errors import ConfigError, LogError, OutputError, PipelineError
+from ..errors import ConfigError, LogError, OutputError, PipelineError, PrecisionStageError
 from ..io.mcap_log import LoggedRun, read_log
 from ..model.metrics import DEFAULT_SETTLING_TIME_S
+from ..params.config import load_scenario
 from ..params.modes import ControlMode
 from ..ros import shm
 
@@ -335,6 +336,30 @@ class _Processes:
             err.close()
 
 
+MIN_REALTIME_FACTOR = 0.02
+"""The slowest run the pipeline waits for: 50 times slower than real time (measured here:
+0.10-0.55 at 10 kHz). A fixed 600 s ended a 10-minute scenario at 58 s of it once."""
+
+
+def run_timeout_s(duration_s: float) -> float:
+    """The whole run's time limit: start-up and the end's drain, then the scenario at
+    MIN_REALTIME_FACTOR."""
+    return 600.0 + duration_s / MIN_REALTIME_FACTOR
+
+
+def _duration_s(params_file: Path, overrides: Mapping[str, Mapping[str, object]]) -> float:
+    """The run's simulated duration, as the stage will read it; a params file or an
+    override the stage will refuse is the stage's to report (with its own error line),
+    so here it only falls back to the benchmark's."""
+    duration = overrides.get("stage", {}).get("duration_s")
+    if isinstance(duration, (int, float)) and duration > 0:
+        return float(duration)
+    try:
+        return load_scenario(params_file).stage.duration_s
+    except PrecisionStageError:
+        return load_scenario().stage.duration_s
+
+
 def run_pipeline(
     *,
     params_file: Path,
@@ -343,9 +368,15 @@ def run_pipeline(
     domain_id: int,
     overrides: Mapping[str, Mapping[str, object]] | None = None,
     progress: Progress | None = None,
-    timeout_s: float = 600.0,
+    timeout_s: float | None = None,
 ) -> PipelineRun:
-    """One closed-loop run over DDS: logger, controller and stage, each a process."""
+    """One closed-loop run over DDS: logger, controller and stage, each a process.
+
+    ``timeout_s``: how long the whole run may take (default: :func:`run_timeout_s` of
+    the params file's scenario; a stalled node is noticed sooner by its peers'
+    ``peer_timeout_s``)."""
+    if timeout_s is None:
+        timeout_s = run_timeout_s(_duration_s(params_file, overrides or {}))
     overrides = overrides or {}
     env = loopback_env(domain_id)
     try:
