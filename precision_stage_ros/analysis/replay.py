@@ -84,13 +84,14 @@ class Replayer:
         ks = np.rint(encoder.stamp_ns[:stop] * rate / 1e9).astype(np.int64).tolist()
         forces = np.full(stop, math.nan)
         thetas = np.full((stop, self.scenario.controller.estimate_count), math.nan)
-        starts = iter(events.starts)
         unreadable_before = Counter(encoder.undecodable)
         for i, (k, q) in enumerate(zip(ks, encoder.position[:stop, 0].tolist())):
             if k in events.started_at and k not in self.begun:
                 self.begun.add(k)
-                # A restarted process reads the same params file as the first.
-                self.values = dict(next(starts, events.starts[0]))
+                # The n-th start's parameters (counted over every window); a restarted
+                # process without a record of its own read the same params file as the first.
+                nth = len(self.begun) - 1
+                self.values = dict(events.starts[nth if nth < len(events.starts) else 0])
                 self.ctrl = SupervisedController(controller_params_of(run, self.values))
             ctrl = self.ctrl
             if ctrl is None:
