@@ -21,6 +21,7 @@ python-control's (``control.frd``, ``stability_margins``) on the measured L.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,7 +121,10 @@ def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyRes
     """The loop's frequency response from the steady periods of an excited log."""
     with McapReader(Path(path)) as reader:
         long_log = WindowedLog.open(path, reader)
-        parts = iter(long_log) if long_log is not None else iter([open_run(path)])
+        # A log read whole uses the same reader: its data CRC is checked once.
+        parts: Iterator[LoggedRun] = (
+            iter(long_log) if long_log is not None else iter([open_run(path, reader=reader)])
+        )
         lines: PeriodLines | None = None
         next_k = 0
         for part in parts:

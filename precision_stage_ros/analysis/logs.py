@@ -23,11 +23,13 @@ from ..params.values import (
 )
 
 
-def open_run(path: str | Path, *, allow_damage: bool = False) -> LoggedRun:
+def open_run(
+    path: str | Path, *, allow_damage: bool = False, reader: McapReader | None = None
+) -> LoggedRun:
     """Read a log and check that it is one of ours, with a clear error if not.
     A damaged log is refused (:class:`DamagedLog`) unless ``allow_damage``; then
     its damaged parts are left out and ``damage`` names them."""
-    run = read_log(path, allow_damage=allow_damage)
+    run = read_log(path, allow_damage=allow_damage, reader=reader)
     check_ours(run)
     return run
 

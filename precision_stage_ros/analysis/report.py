@@ -390,14 +390,6 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
     ripple = totals.figures.ripple
     names = totals.names
     true_values = dict(zip(ctrl.estimate_names, stage.true_estimates()))
-    no_stage = totals.counts["stage_samples"] == 0
-    true_rms = totals.true.rms_um
-    true_peak = totals.true.peak_um
-    true_samples = totals.counts["true_samples"]
-    if no_stage:
-        # No stage in the log: the true error of the answered samples (NaN without one).
-        true_rms = true_peak = math.nan
-        true_samples = 0
     unlogged = totals.counts["unlogged"]
     return Analysis(
         path=summary.path,
@@ -410,8 +402,9 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         settling_time_s=totals.settling_time_s,
         rms_error_um=figures["rms_error_um"],
         peak_error_um=figures["peak_error_um"],
-        true_rms_error_um=true_rms,
-        true_peak_error_um=true_peak,
+        # Without a stage in the log these are NaN and 0: nothing was added.
+        true_rms_error_um=totals.true.rms_um,
+        true_peak_error_um=totals.true.peak_um,
         max_force_n=figures["max_force_n"],
         saturated_samples=totals.figures.saturated,
         saturation_duty=totals.figures.saturated / n if n else math.nan,
@@ -438,7 +431,7 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         expected_samples=stage.samples,
         cut_short=cut_short(summary, stage.samples) + _unlogged(unlogged),
         stage_samples=totals.counts["stage_samples"],
-        true_error_samples=true_samples,
+        true_error_samples=totals.counts["true_samples"],
         measured_error_samples=totals.counts["measured_samples"],
         unanswered_samples=totals.counts["unanswered"],
         rejected_samples=totals.counts["rejected"],
@@ -481,7 +474,6 @@ def analyze_run(
     events = logged_interventions(run, sample_rate_hz=scenario.controller.sample_rate_hz)
     totals = _Totals(scenario, settling_time_s, options, keep_arrays=True)
     totals.add(run, events)
-    totals.windows = 1
     totals.last_sample_s = _last_sample_s(totals)
     return _finish(run, totals, events)
 
@@ -544,11 +536,12 @@ def analyze(
         log = None if arrays else WindowedLog.open(path, reader, window_messages)
         if log is not None:
             return analyze_windows(log, settling_time_s=settling_time_s, options=options)
-    return analyze_run(
-        open_run(path, allow_damage=allow_damage),
-        settling_time_s=settling_time_s,
-        options=options,
-    )
+        # The same reader: its summary and data CRC are read and checked once.
+        return analyze_run(
+            open_run(path, allow_damage=allow_damage, reader=reader),
+            settling_time_s=settling_time_s,
+            options=options,
+        )
 
 
 def whole_read_bytes(path: str | Path) -> int | None:
