@@ -3,7 +3,7 @@ happened between samples, and whether the log is the whole run."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -169,10 +169,39 @@ def flagged(status: JointStateSeries, name: str) -> frozenset[int]:
     return frozenset(int(k) for k in np.rint(ks).astype(np.int64).tolist())
 
 
+STATUS_FLAGS = ("controller_started", "estimates_reset", "fault_reset", "watchdog_expired")
+"""The controller/status flags that mark an intervention between two samples."""
+
+
+def status_flags(status: JointStateSeries | None) -> dict[str, frozenset[int]]:
+    """The samples each of :data:`STATUS_FLAGS` is set at (none without a status)."""
+    if status is None or not len(status):
+        return {name: frozenset() for name in STATUS_FLAGS}
+    return {name: flagged(status, name) for name in STATUS_FLAGS}
+
+
+class _FromRun:
+    """The default of :func:`logged_interventions`'s ``first_encoder_ns``: the run's."""
+
+
+_FROM_RUN = _FromRun()
+
+
 def logged_interventions(
-    run: LoggedRun, *, sample_rate_hz: float, node: str = "controller"
+    run: LoggedRun,
+    *,
+    sample_rate_hz: float,
+    node: str = "controller",
+    flags: Mapping[str, Iterable[int]] | None = None,
+    first_encoder_ns: int | None | _FromRun = _FROM_RUN,
 ) -> Interventions:
-    """Parameter changes (with the sample they took effect at), resets, restarts."""
+    """Parameter changes (with the sample they took effect at), resets, restarts.
+
+    The flags are ``run``'s status flags unless given (a long log's, gathered over
+    every window). A controller start that no flag marks (a log that began late, or
+    predates the flag) is taken to be at the first logged encoder sample,
+    ``first_encoder_ns`` (default ``run``'s; ``None``: no such fallback).
+    """
     starts: list[dict[str, object]] = []
     changes: dict[int, dict[str, object]] = {}
     for event in run.parameter_events:
@@ -183,20 +212,25 @@ def logged_interventions(
         if event.changed_parameters:
             k = sample_index(event.stamp_ns, sample_rate_hz)
             changes.setdefault(k, {}).update(event.changed_parameters)
-    status = run.series.get(STATUS) or JointStateSeries.empty()
-    started = flagged(status, "controller_started")
-    encoder = run.series.get(ENCODER)
-    if not started and encoder is not None and len(encoder):
-        # No start in the log (it began late, or predates the flag): the controller
-        # is taken to have seen every logged encoder sample.
-        started = frozenset([sample_index(int(encoder.stamp_ns[0]), sample_rate_hz)])
+    at = (
+        status_flags(run.series.get(STATUS))
+        if flags is None
+        else {name: frozenset(flags.get(name, ())) for name in STATUS_FLAGS}
+    )
+    if isinstance(first_encoder_ns, _FromRun):
+        encoder = run.series.get(ENCODER)
+        first_encoder_ns = int(encoder.stamp_ns[0]) if encoder else None
+    started = at["controller_started"]
+    if not started and first_encoder_ns is not None:
+        # The controller is taken to have seen every logged encoder sample.
+        started = frozenset([sample_index(first_encoder_ns, sample_rate_hz)])
     return Interventions(
         starts=starts or [run.parameters(node)],
         changes=changes,
         started_at=started,
-        estimates_reset_at=flagged(status, "estimates_reset"),
-        fault_reset_at=flagged(status, "fault_reset"),
-        watchdog_at=flagged(status, "watchdog_expired"),
+        estimates_reset_at=at["estimates_reset"],
+        fault_reset_at=at["fault_reset"],
+        watchdog_at=at["watchdog_expired"],
     )
 
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..io.mcap_log import LoggedRun
-from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATUS
+from ..io.topics import COMMAND, ENCODER, ESTIMATES
 from ..model.safety import SupervisedController
 from ..params.config import Scenario
 from ..params.values import (
@@ -24,7 +24,6 @@ from .logs import (
     Interventions,
     WindowedLog,
     controller_params_of,
-    flagged,
     logged_interventions,
     logged_scenario,
 )
@@ -66,17 +65,12 @@ class Replayer:
         if encoder is None or not len(encoder):
             return
         rate = self.scenario.controller.sample_rate_hz
-        events = logged_interventions(run, sample_rate_hz=rate)
+        # Only a flagged start is a start after the first window: the fallback for a
+        # log without the flag is its first encoder sample, once.
         if self.starts_seen:
-            # Only a flagged start is a start after the first window: the fallback
-            # for a log without the flag is its first encoder sample, once.
-            status = run.series.get(STATUS)
-            events = replace(
-                events,
-                started_at=flagged(status, "controller_started")
-                if status is not None and len(status)
-                else frozenset(),
-            )
+            events = logged_interventions(run, sample_rate_hz=rate, first_encoder_ns=None)
+        else:
+            events = logged_interventions(run, sample_rate_hz=rate)
         self.starts_seen = True
         stop = encoder.stamp_ns.size
         if last_command_ns is not None:

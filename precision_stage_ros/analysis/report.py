@@ -14,7 +14,7 @@ import numpy as np
 from ..io.files import open_output
 from ..io.mcap_log import JointStateSeries, LoggedRun
 from ..io.mcap_reader import McapReader
-from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS, sample_index
+from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATE, STATUS
 from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.config import Scenario
 from ..params.modes import ControlMode
@@ -25,10 +25,10 @@ from .logs import (
     Interventions,
     WindowedLog,
     cut_short,
-    flagged,
     logged_interventions,
     logged_scenario,
     open_run,
+    status_flags,
 )
 from .signals import at_stamp, pair_by_stamp, true_error
 from .timing import TimingReport, TimingTotals, format_timing
@@ -262,6 +262,8 @@ class _Totals:
         status = run.series.get(STATUS) or None
         a = self._answered(status, run.series.get(ESTIMATES))
         t, e = a["t"], a["e"]
+        if t.size:
+            self.last_sample_s = float(t[-1])
         state = run.series.get(STATE)
         # Per answered sample, the true error beside the measured one (the CSV's rows).
         if self.keep_arrays:
@@ -308,8 +310,8 @@ class _Totals:
             no = np.zeros(0, dtype=bool)
             return {"t": none, "e": none, "u": none, "saturated": no, "faulted": no,
                     "stamps": np.zeros(0, dtype=np.int64)}  # fmt: skip
-        for name in FLAGS:
-            self.flags.setdefault(name, set()).update(flagged(status, name))
+        for name, ks in status_flags(status).items():
+            self.flags.setdefault(name, set()).update(ks)
         n = len(status)
         self.counts["samples"] += n
         if estimates is not None and len(estimates):
@@ -356,27 +358,6 @@ class _Totals:
         self.counts["missed"] += int(np.count_nonzero(missed))
         self.counts["unlogged"] += int(np.count_nonzero(unlogged))
         self.keep(stage_time_s=stage_t, stage_true_error_m=stage_e, missed_mask=missed)
-
-
-FLAGS = ("controller_started", "estimates_reset", "fault_reset", "watchdog_expired")
-
-
-def _interventions(run: LoggedRun, totals: _Totals, sample_rate_hz: float) -> Interventions:
-    """The log's interventions: its parameter records (all of them by now), the
-    status flags of every window."""
-    events = logged_interventions(run, sample_rate_hz=sample_rate_hz)
-    started = frozenset(totals.flags.get("controller_started", ()))
-    if not started and totals.first_encoder_ns is not None:
-        # No start in the log (it began late, or predates the flag): the controller
-        # is taken to have seen every logged encoder sample.
-        started = frozenset([sample_index(totals.first_encoder_ns, sample_rate_hz)])
-    return replace(
-        events,
-        started_at=started,
-        estimates_reset_at=frozenset(totals.flags.get("estimates_reset", ())),
-        fault_reset_at=frozenset(totals.flags.get("fault_reset", ())),
-        watchdog_at=frozenset(totals.flags.get("watchdog_expired", ())),
-    )
 
 
 def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analysis:
@@ -429,7 +410,7 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         ],
         interventions=events,
         expected_samples=stage.samples,
-        cut_short=cut_short(summary, stage.samples) + _unlogged(unlogged),
+        cut_short=cut_short(summary, stage.samples) + _unlogged(unlogged, bool(summary.damage)),
         stage_samples=totals.counts["stage_samples"],
         true_error_samples=totals.counts["true_samples"],
         measured_error_samples=totals.counts["measured_samples"],
@@ -474,13 +455,7 @@ def analyze_run(
     events = logged_interventions(run, sample_rate_hz=scenario.controller.sample_rate_hz)
     totals = _Totals(scenario, settling_time_s, options, keep_arrays=True)
     totals.add(run, events)
-    totals.last_sample_s = _last_sample_s(totals)
     return _finish(run, totals, events)
-
-
-def _last_sample_s(totals: _Totals) -> float:
-    t = totals.arrays.get("time_s")
-    return float(t[-1][-1]) if t and t[-1].size else math.nan
 
 
 def analyze_windows(
@@ -498,24 +473,29 @@ def analyze_windows(
             totals = _Totals(logged_scenario(part), settling_time_s, options, keep_arrays=False)
         rate = totals.scenario.controller.sample_rate_hz
         totals.add(part, logged_interventions(part, sample_rate_hz=rate))
-        status = part.series.get(STATUS)
-        if status is not None and len(status):
-            totals.last_sample_s = float(status.column("sample_index")[-1]) / rate
     assert totals is not None
     summary = log.whole()
     totals.windows = len(log.windows)
-    return _finish(
-        summary, totals, _interventions(summary, totals, totals.scenario.controller.sample_rate_hz)
+    events = logged_interventions(
+        summary,
+        sample_rate_hz=totals.scenario.controller.sample_rate_hz,
+        flags=totals.flags,
+        first_encoder_ns=totals.first_encoder_ns,
     )
+    return _finish(summary, totals, events)
 
 
-def _unlogged(count: int) -> list[str]:
+def _unlogged(count: int, damaged: bool) -> list[str]:
     if not count:
         return []
-    return [
-        f"{count} answers the stage applied are missing from the log (lost in transit to "
-        "the logger, e.g. from a controller killed while the logger was behind)"
-    ]
+    # In a damaged log an answer whose state survived may have been in a lost part.
+    where = (
+        "in the damaged part(s) of the file, or lost in transit to the logger"
+        if damaged
+        else "lost in transit to the logger, e.g. from a controller killed while the "
+        "logger was behind"
+    )
+    return [f"{count} answers the stage applied are missing from the log ({where})"]
 
 
 def analyze(

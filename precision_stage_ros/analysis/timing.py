@@ -161,11 +161,15 @@ class _FigureTotals:
 
     def add(self, k: np.ndarray, values: np.ndarray) -> None:
         self.count += int(values.size)
-        self.quantiles.add(k, values, self.period_us)
-        if self.parts is not None:
-            self.parts.append((k, values))
-            if self.count > EXACT_TIMING_SAMPLES:
-                self.parts = None
+        if self.parts is None:
+            self.quantiles.add(k, values, self.period_us)
+            return
+        self.parts.append((k, values))
+        if self.count > EXACT_TIMING_SAMPLES:
+            # Too many to keep: the histogram from here on, from every part so far.
+            for kept_k, kept in self.parts:
+                self.quantiles.add(kept_k, kept, self.period_us)
+            self.parts = None
 
     def figure(self) -> TimingFigure:
         if self.parts is not None:

@@ -13,9 +13,6 @@ import pytest
 
 from precision_stage_ros.analysis import frf, logs
 from precision_stage_ros.analysis.accumulate import ErrorSpectrum, LineFit, Quantiles
-from precision_stage_ros.analysis.logs import WindowedLog, open_run
-from precision_stage_ros.analysis.replay import replay_controller, replay_windows
-from precision_stage_ros.analysis.report import analyze, analyze_run
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.io.mcap_log import reader_windows
@@ -23,6 +20,8 @@ from precision_stage_ros.io.mcap_reader import McapReader
 from precision_stage_ros.io.offline_log import write_simulation_log
 from precision_stage_ros.params.config import load_scenario
 from precision_stage_ros.params.modes import ControlMode
+
+from ..analysis_helpers import analyze_both_ways, replay_both_ways
 
 REPO = Path(__file__).resolve().parents[2]
 WINDOW = 40_000  # messages: a 6 s simulated log (about 360 000 of them) in 10 windows
@@ -55,36 +54,15 @@ def test_the_windows_partition_the_log(long_log):
 
 
 def test_analyze_in_windows_equals_analyze_whole(long_log):
-    whole = analyze_run(open_run(long_log)).as_dict()
-    windowed = analyze(long_log, window_messages=WINDOW).as_dict()
-    assert windowed.pop("read_in_windows") >= 9 and whole.pop("read_in_windows") == 1
+    whole, windowed = analyze_both_ways(long_log, WINDOW)
+    assert windowed["read_in_windows"] >= 9
     assert windowed["spectrum_method"] == whole["spectrum_method"] == "whole record"
-    for key, value in whole.items():
-        other = windowed[key]
-        if isinstance(value, float):
-            # Sums added window by window: equal but for the last bits.
-            assert other == pytest.approx(value, rel=1e-9, abs=1e-12, nan_ok=True), key
-        elif key == "spectral_lines":
-            for a, b in zip(value, other):
-                assert b["amplitude_um"] == pytest.approx(a["amplitude_um"], rel=1e-9), a
-        elif key == "error_vs_phase":
-            assert other["phase"] == value["phase"]
-            assert np.allclose(other["mean_error_um"], value["mean_error_um"], equal_nan=True)
-        elif key == "acceptance_figures":
-            assert other == pytest.approx(value, rel=1e-9, nan_ok=True), key
-        else:
-            assert other == value, key
     # The benchmark's digits, either way.
     assert f"{windowed['rms_error_um']:.3f}" == f"{whole['rms_error_um']:.3f}"
 
 
 def test_replay_in_windows_equals_replay_whole(long_log):
-    whole = replay_controller(open_run(long_log))
-    with McapReader(long_log) as reader:
-        log = WindowedLog.open(long_log, reader, WINDOW)
-        assert log is not None
-        windowed = replay_windows(log)
-    assert windowed == whole
+    whole = replay_both_ways(long_log, WINDOW)
     assert whole.samples == 60_000 and whole.max_command_difference_n == 0.0
 
 
@@ -166,3 +144,60 @@ def test_quantiles_of_a_known_series():
         assert q.percentile(p) == pytest.approx(np.percentile(values, p), rel=2e-4)
     assert q.max_value == 1000.0 and q.max_at == values.size - 1
     assert q.over == int(np.count_nonzero(values > 100.0))
+
+
+def test_timing_percentiles_switch_from_exact_to_the_histogram(monkeypatch):
+    from precision_stage_ros.analysis import timing
+
+    rng = np.random.default_rng(3)
+    values = rng.lognormal(mean=3.0, sigma=0.5, size=60_000)  # µs, a skewed spread
+    k = np.arange(values.size)
+    kept, binned = (timing._FigureTotals("compute", "compute_us", 100.0) for _ in range(2))
+    monkeypatch.setattr(timing, "EXACT_TIMING_SAMPLES", 25_000)
+    for part in np.array_split(k, 3):  # the second part passes the limit
+        binned.add(k[part], values[part])
+    monkeypatch.setattr(timing, "EXACT_TIMING_SAMPLES", values.size)
+    for part in np.array_split(k, 3):
+        kept.add(k[part], values[part])
+    exact, histogram = kept.figure(), binned.figure()
+    assert exact.p99_us == np.percentile(values, 99.0) and exact.values_us.size == values.size
+    # Every sample counted once, whichever part it came in.
+    assert histogram.samples == values.size and histogram.values_us.size == 0
+    for name in ("median_us", "p99_us", "p999_us"):
+        assert getattr(histogram, name) == pytest.approx(getattr(exact, name), rel=2e-4)
+    assert histogram.max_us == exact.max_us and histogram.worst_sample == exact.worst_sample
+    assert histogram.over_period == exact.over_period
+
+
+def test_a_damaged_long_log_is_read_whole_and_says_what_is_lost(long_log, tmp_path, capsys):
+    """A long log with a damaged chunk: no windows over data that cannot be trusted.
+    Without --skip-damaged it is one error line; with it, the rest is read whole and
+    the figures say what the damage took."""
+    from mcap.reader import make_reader
+
+    from precision_stage_ros.analysis.report import analyze
+    from precision_stage_ros.errors import LogError
+
+    with open(long_log, "rb") as f:
+        chunks = sorted(
+            make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset
+        )
+    middle = chunks[len(chunks) // 2]
+    bad = tmp_path / "bad.mcap"
+    data = bytearray(long_log.read_bytes())
+    data[middle.chunk_start_offset + middle.chunk_length // 2] ^= 0x55
+    bad.write_bytes(bytes(data))
+
+    with pytest.raises(LogError, match="is damaged: chunk"):
+        analyze(bad, window_messages=WINDOW)
+    a = analyze(bad, window_messages=WINDOW, allow_damage=True)
+    assert a.windows == 1 and len(a.damage) == 1
+    assert 0 < a.samples < 60_000
+    assert any("damaged" in reason for reason in a.cut_short)
+    # An answer lost with the chunk is not blamed on the transport alone.
+    for reason in a.cut_short:
+        if "answers the stage applied are missing" in reason:
+            assert "damaged part" in reason
+    assert main(["analyze", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "--skip-damaged" in err
