@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -115,4 +116,18 @@ class Nodes:
         assert not still_running, (
             f"still running at teardown, killed: {still_running}\n" + "\n".join(stacks)
         )
-        assert self.killed or leftovers == set(), sorted(leftovers)
+        assert self.killed or leftovers == set(), (
+            f"left in /dev/shm: {sorted(leftovers)}\n" + self._exits()
+        )
+
+    def _exits(self) -> str:
+        """How each process ended, with what it said when its stderr was captured and
+        not read by the test (an intermittent leftover needs this to be understood)."""
+        out = []
+        for name, proc in self.procs.items():
+            said = ""
+            if proc.stderr is not None and not proc.stderr.closed:
+                with contextlib.suppress(OSError, ValueError):
+                    said = proc.stderr.read().decode(errors="replace")[-2000:]
+            out.append(f"--- {name}: exit {proc.returncode}\n{said}")
+        return "\n".join(out)

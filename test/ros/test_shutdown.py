@@ -15,6 +15,7 @@ pytest.importorskip("rclpy")
 from precision_stage_ros.io.mcap_log import read_log
 from precision_stage_ros.io.topics import PER_SAMPLE_TOPICS
 
+from ..analysis_helpers import analyze_both_ways, replay_both_ways
 from ..ros_helpers import Nodes
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
@@ -99,7 +100,12 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     # sample dropped on a busy machine is resent before it gives up (seen with 1 s
     # under two CPU hogs: 11 stage samples short).
     nodes.start("logger", "logger", {"output_path": str(log), "drain_timeout_s": 4.0})
-    nodes.start("controller", "controller", quick)
+    # This test is about the restart, not the watchdog: a busy machine stalled the
+    # stage for over 1 s (the default encoder_timeout_s) after the restart, seen on
+    # fresh-clone CI, and the latched fault's safe force left 1380 samples without a
+    # reference. The watchdog has its own test below.
+    patient = {**quick, "encoder_timeout_s": 60.0}
+    nodes.start("controller", "controller", patient)
     stage = nodes.start(
         "stage",
         "stage",
@@ -110,7 +116,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     )
     nodes.progress()
     nodes.kill("controller")
-    restarted = nodes.start("restarted", "controller", quick)
+    restarted = nodes.start("restarted", "controller", patient)
     lines = [json.loads(line) for line in stage.stdout]
     assert stage.wait(timeout=60) == 0
     assert restarted.wait(timeout=60) == 0
@@ -166,6 +172,12 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     assert replay.samples == answered
     assert replay.max_command_difference_n == 0.0
     assert replay.max_estimate_difference == 0.0
+
+    # Read a window at a time, as a long log is, the restarted run tells the same
+    # story: the same gap, the same starts, every answer replayed exactly.
+    _, windowed = analyze_both_ways(log, window_messages=20_000)
+    assert windowed["missed_samples"] == result.missed_samples > 0
+    assert replay_both_ways(log, window_messages=20_000) == replay
 
     # log_time never goes back within a channel, although the restarted process
     # stamped its start snapshot with its clock before any sample (0).
