@@ -107,13 +107,16 @@ def joint_state_layout(buf: bytes) -> list[tuple[int, int]] | None:
 
 
 class JointStateEncoder:
-    """Serialize JointStates of one fixed shape (names, array lengths) fast.
+    """Serialize and read JointStates of one fixed shape (names, array lengths) fast.
 
-    The loop publishes the same shape every sample; only the stamp and the
-    numbers change, so the whole message is one precompiled ``struct``.
+    The loop sends the same shape every sample: every byte of such a message but the
+    stamp and the numbers is the same (the header, frame id, names, counts and
+    padding). So the message is laid out once, as constant runs between the variable
+    fields, and one precompiled ``struct`` writes it (the runs as ``s`` fields) or
+    reads it (the runs skipped, and compared).
     """
 
-    __slots__ = ("_struct", "_prefix", "name", "lengths")
+    __slots__ = ("name", "lengths", "size", "_pack", "_unpack", "_constants", "_checks", "_slices")
 
     def __init__(
         self,
@@ -126,11 +129,11 @@ class JointStateEncoder:
     ):
         self.name = tuple(name)
         self.lengths = (positions, velocities, efforts)
+        # The whole message, laid out field by field (CDR alignment is relative to
+        # the payload, after the 4-byte encapsulation header).
         fmt = ["<4siI"]  # encapsulation, stamp.sec, stamp.nanosec
+        values: list[object] = [CDR_LE_HEADER, 0, 0]
         offset = _HEADER + 8
-        frame = frame_id.encode() + b"\0"
-        fmt.append(f"I{len(frame)}s")
-        offset += 4 + len(frame)
 
         def pad(to: int) -> None:
             nonlocal offset
@@ -139,28 +142,56 @@ class JointStateEncoder:
                 fmt.append(f"{aligned - offset}x")
             offset = aligned
 
-        pad(4)
-        fmt.append("I")
-        offset += 4
-        for n in self.name:
-            pad(4)
-            raw = n.encode() + b"\0"
+        for i, text in enumerate((frame_id, *self.name)):
+            if i == 1:  # the names' count, after the frame id
+                pad(4)
+                fmt.append("I")
+                values.append(len(self.name))
+                offset += 4
+            if i:
+                pad(4)
+            raw = text.encode() + b"\0"
             fmt.append(f"I{len(raw)}s")
+            values += [len(raw), raw]
             offset += 4 + len(raw)
+        if not self.name:
+            pad(4)
+            fmt.append("I")
+            values.append(0)
+            offset += 4
+        arrays: list[tuple[int, int]] = []  # (offset, count) of position, velocity, effort
         for count in self.lengths:
             pad(4)
             fmt.append("I")
+            values.append(count)
             offset += 4
             if count:
                 pad(8)
                 fmt.append(f"{count}d")
-                offset += 8 * count
-        self._struct = struct.Struct("".join(fmt))
-        prefix: list[object] = [len(frame), frame, len(self.name)]
-        for n in self.name:
-            raw = n.encode() + b"\0"
-            prefix += [len(raw), raw]
-        self._prefix = tuple(prefix)
+                values += [0.0] * count
+            arrays.append((offset, count))
+            offset += 8 * count
+        template = struct.pack("".join(fmt), *values)
+        self.size = len(template)
+        # The constant runs: the header, then what lies between the stamp and each
+        # array, and after the last (a run may be empty).
+        starts = [0, _HEADER + 8] + [at + 8 * count for at, count in arrays]
+        ends = [_HEADER] + [at for at, _ in arrays] + [self.size]
+        runs = list(zip(starts, ends))
+        self._constants = tuple(template[a:b] for a, b in runs)
+        # What read compares: the runs, joined where no number lies between them.
+        checks: list[tuple[int, int]] = []
+        for a, b in runs:
+            if checks and checks[-1][1] == a:
+                checks[-1] = (checks[-1][0], b)
+            elif b > a:
+                checks.append((a, b))
+        self._checks = tuple((a, b, template[a:b]) for a, b in checks)
+        p, v, e = self.lengths
+        n = [b - a for a, b in runs[1:]]
+        self._pack = struct.Struct(f"<4siI{n[0]}s{p}d{n[1]}s{v}d{n[2]}s{e}d{n[3]}s").pack
+        self._unpack = struct.Struct(f"<4xiI{n[0]}x{p}d{n[1]}x{v}d{n[2]}x{e}d{n[3]}x").unpack
+        self._slices = (slice(2, 2 + p), slice(2 + p, 2 + p + v), slice(2 + p + v, 2 + p + v + e))
 
     def encode(
         self,
@@ -173,38 +204,29 @@ class JointStateEncoder:
         p, v, e = self.lengths
         if len(position) != p or len(velocity) != v or len(effort) != e:
             raise ValueError("JointState shape differs from the encoder's")
-        args: list[object] = [
-            CDR_LE_HEADER,
-            sec,
-            nanosec,
-            *self._prefix,
-            p,
-            *position,
-            v,
-            *velocity,
-            e,
-            *effort,
-        ]
-        return self._struct.pack(*args)
+        header, c1, c2, c3, c4 = self._constants
+        return self._pack(header, sec, nanosec, c1, *position, c2, *velocity, c3, *effort, c4)
 
     def read(self, buf: bytes) -> JointStateRecord:
         """``decode_joint_state(buf, with_names=False)``, in one ``struct`` step when the
-        message has exactly this encoder's shape (little-endian, these names, these
-        array lengths), as every message of the loop does; any other goes the general
-        way, so the result never depends on which way was taken."""
-        if len(buf) == self._struct.size and buf[:4] == CDR_LE_HEADER:
-            fields = self._struct.unpack(buf)
-            end = 3 + len(self._prefix)
-            if fields[3:end] == self._prefix:
-                arrays = []
-                for count in self.lengths:
-                    if fields[end] != count:
-                        break
-                    arrays.append(fields[end + 1 : end + 1 + count])
-                    end += 1 + count
-                else:
-                    stamp_ns = fields[1] * 1_000_000_000 + fields[2]
-                    return JointStateRecord(stamp_ns, (), *arrays)
+        message has exactly this encoder's bytes but for the stamp and the numbers
+        (little-endian, these names, these array lengths, zero padding), as every
+        message of the loop does; any other goes the general way, so the result never
+        depends on which way was taken."""
+        if len(buf) == self.size:
+            for a, b, constant in self._checks:
+                if buf[a:b] != constant:
+                    break
+            else:
+                fields = self._unpack(buf)
+                position, velocity, effort = self._slices
+                return JointStateRecord(
+                    fields[0] * 1_000_000_000 + fields[1],
+                    (),
+                    fields[position],
+                    fields[velocity],
+                    fields[effort],
+                )
         return decode_joint_state(buf, with_names=False)
 
 

@@ -29,6 +29,7 @@ from rclpy.duration import Duration
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
 from rclpy.signals import SignalHandlerOptions
@@ -84,6 +85,15 @@ MEASUREMENT_BATCH_SAMPLES = 100
 """The timing topics' batch: 1 message per 100 samples (10 per second at 10 kHz)."""
 
 
+def raw_publish(publisher: Publisher) -> Callable[[bytes], None]:
+    """``publisher.publish`` for a serialized message, as the loops call it every
+    sample: the handle's own ``publish_raw``, without rclpy's per-call type checks and
+    use-guard (measured: 2.1 µs a call against 4.2 µs; the nodes publish three messages
+    a sample). The guard keeps another thread from destroying the publisher during
+    the call; these publishers are used and destroyed by the main thread only."""
+    return publisher.handle.publish_raw
+
+
 class Telemetry:
     """A node's logger-only topics: published per sample, or batched (io/batch.py).
 
@@ -124,17 +134,19 @@ class Telemetry:
             ]
             self.publishers += per_sample
             self.data_publishers = per_sample
-            self.send = {topic: pub.publish for topic, pub in zip(topics, per_sample, strict=True)}
+            self.send = {
+                topic: raw_publish(pub) for topic, pub in zip(topics, per_sample, strict=True)
+            }
         else:
             assert batch_pub is not None
             self.data_publishers = [batch_pub]
-            batcher = Batcher(batch_samples, tuple(topics), batch_pub.publish)
+            batcher = Batcher(batch_samples, tuple(topics), raw_publish(batch_pub))
             self.batchers.append(batcher)
             self.send = {topic: batcher.sender(topic) for topic in topics}
         if measurements:
             assert batch_pub is not None
             measured = Batcher(
-                max(batch_samples, MEASUREMENT_BATCH_SAMPLES), measurements, batch_pub.publish
+                max(batch_samples, MEASUREMENT_BATCH_SAMPLES), measurements, raw_publish(batch_pub)
             )
             self.batchers.append(measured)
             self.send.update({topic: measured.sender(topic) for topic in measurements})

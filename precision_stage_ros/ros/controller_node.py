@@ -50,6 +50,7 @@ from .common import (
     check_shared_parameters,
     drive_clock_from_samples,
     place_threads,
+    raw_publish,
     run_node,
     sim_time_follower,
     take,
@@ -294,7 +295,7 @@ class ControllerNode:
         command_cdr, estimates_cdr, status_cdr = shapes.command, shapes.estimates, shapes.status
         timing_cdr = shapes.controller_timing
         read_encoder = shapes.read_encoder
-        publish_command = self.command_pub.publish
+        publish_command = raw_publish(self.command_pub)
         publish_estimates = self.telemetry.send[ESTIMATES_TOPIC]
         publish_status = self.telemetry.send[STATUS_TOPIC]
         publish_timing = self.telemetry.send.get(TIMING_TOPIC)
@@ -414,19 +415,20 @@ class ControllerNode:
                     )
                 if events.changed:
                     self.record_applied_changes(t_ns, events.changed)
-                if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
-                    stages = publishers_of(node, ENCODER_TOPIC)
-                    if len(stages) > 1:
-                        raise PipelineError(
-                            f"controller: sample {k} came again or out of order, and "
-                            f"stage/encoder has {len(stages)} publishers ({', '.join(stages)})"
-                            ": another stage shares this topic; leaving"
+                if fault:  # Fault.NONE is 0: nearly every sample, one test
+                    if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
+                        stages = publishers_of(node, ENCODER_TOPIC)
+                        if len(stages) > 1:
+                            raise PipelineError(
+                                f"controller: sample {k} came again or out of order, and "
+                                f"stage/encoder has {len(stages)} publishers ({', '.join(stages)})"
+                                ": another stage shares this topic; leaving"
+                            )
+                    if fault is not Fault.LATCHED:
+                        node.get_logger().warning(
+                            f"sample {k} rejected ({fault.name}), holding {out.force_n:g} N",
+                            throttle_duration_sec=1.0,
                         )
-                if fault is not Fault.NONE and fault is not Fault.LATCHED:
-                    node.get_logger().warning(
-                        f"sample {k} rejected ({fault.name}), holding {out.force_n:g} N",
-                        throttle_duration_sec=1.0,
-                    )
                 self.samples += 1
                 self.stage_watch.lost(True)
                 last_sample_at = now

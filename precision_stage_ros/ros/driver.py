@@ -43,7 +43,7 @@ from ..io.topics import (
     STATUS_TOPIC,
 )
 from ..params.values import SHARED_PARAMETERS
-from .common import DATA_QOS, DONE_QOS, take
+from .common import DATA_QOS, DONE_QOS, raw_publish, take
 from .parameters import SNAPSHOT_QOS
 
 
@@ -120,9 +120,10 @@ class Driver:
         error = np.zeros(n)
         saturated = np.zeros(n, dtype=bool)
         err_at, sat_at = STATUS_FIELDS.index("error_m"), STATUS_FIELDS.index("saturated")
+        publish_encoder = raw_publish(self.encoder_pub)
         for k, data in enumerate(encoder):
             stamp = decode_joint_state(data).stamp_ns
-            self.encoder_pub.publish(data)
+            publish_encoder(data)
             got = self._answers(stamp, sample_timeout_s, k)
             stamps[k] = stamp
             force[k] = got[COMMAND_TOPIC].effort[0]

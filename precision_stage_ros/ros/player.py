@@ -29,6 +29,7 @@ from ..errors import ConfigError
 from ..io.cdr import encode_time_only
 from ..io.playback import NS_PER_S, Pacer, Playback, Qos
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
+from .common import raw_publish
 
 NODE_NAME = PLAYER_NODE
 # A publication later than this after its due time counts as late in the summary.
@@ -143,6 +144,7 @@ class Player:
                 while True:
                     pacer = Pacer(playback.start_ns, time.monotonic(), rate)
                     last_clock = None
+                    publish = {name: raw_publish(p) for name, p in self.publishers.items()}
                     for log_ns, recorded, data in playback.messages:
                         self._wait(pacer, log_ns, keyboard, stdin)
                         now = time.monotonic()
@@ -152,7 +154,7 @@ class Player:
                             self.clock_pub.publish(encode_time_only(log_ns))
                             summary.counts[CLOCK_TOPIC] += 1
                             last_clock = log_ns
-                        self.publishers[recorded].publish(data)
+                        publish[recorded](data)
                         summary.counts[outlets[recorded].topic] += 1
                         if progress is not None and now >= next_progress:
                             next_progress = now + PROGRESS_EVERY_S

@@ -65,6 +65,7 @@ from .common import (
     check_shared_parameters,
     drive_clock_from_samples,
     place_threads,
+    raw_publish,
     refuse_other_publishers,
     run_node,
     sim_time_follower,
@@ -353,7 +354,7 @@ class StageNode:
         clock_ns = time.perf_counter_ns
         progress_every = max(1, n // PROGRESS_STEPS)
         lag_every = self._lag_every()
-        encoder_pub = self.encoder_pub.publish
+        encoder_pub = raw_publish(self.encoder_pub)
         clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
         follow_sim_time = sim_time_follower(self.node)
         previous_state: bytes | None = None
@@ -461,7 +462,7 @@ class StageNode:
         encoder_cdr, state_cdr = self.shapes.encoder, self.shapes.state
         timing_cdr = self.shapes.stage_timing
         timing_pub = self.telemetry.send.get(TIMING_TOPIC, _not_recorded)
-        encoder_pub = self.encoder_pub.publish
+        encoder_pub = raw_publish(self.encoder_pub)
         clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
         follow_sim_time = sim_time_follower(self.node)
         clock_ns = time.perf_counter_ns
