@@ -14,6 +14,7 @@ from typing import Any, NamedTuple
 from ..errors import LogError
 
 _HEADER = 4
+_make_tuple = tuple.__new__
 # The encapsulation header every message this package writes starts with (CDR, little-endian).
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
 
@@ -220,12 +221,17 @@ class JointStateEncoder:
             else:
                 fields = self._unpack(buf)
                 position, velocity, effort = self._slices
-                return JointStateRecord(
-                    fields[0] * 1_000_000_000 + fields[1],
-                    (),
-                    fields[position],
-                    fields[velocity],
-                    fields[effort],
+                # The record made from its fields' tuple: half the time of calling
+                # its class (a NamedTuple's __new__ is Python).
+                return _make_tuple(
+                    JointStateRecord,
+                    (
+                        fields[0] * 1_000_000_000 + fields[1],
+                        (),
+                        fields[position],
+                        fields[velocity],
+                        fields[effort],
+                    ),
                 )
         return decode_joint_state(buf, with_names=False)
 
