@@ -552,6 +552,21 @@ def take(sub: Subscription) -> Any | None:
     return None if taken is None else taken[0]
 
 
+def taker(sub: Subscription) -> Callable[[], Any | None]:
+    """``take(sub)`` as the loops call it, per message: the handle's ``take_message``
+    bound once, without rclpy's use-guard (measured: 1.1 µs a take against 3.0 µs; the
+    logger takes eight messages a sample). As for :func:`raw_publish`, the guard keeps
+    another thread from destroying the subscription mid-call, and these are used and
+    destroyed by the main thread only."""
+    take_message, msg_type, raw = sub.handle.take_message, sub.msg_type, sub.raw
+
+    def take_one() -> Any | None:
+        taken = take_message(msg_type, raw)
+        return None if taken is None else taken[0]
+
+    return take_one
+
+
 def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argparse.Namespace:
     """rclpy.init with the ROS arguments; the node's own options from the rest."""
     args = list(sys.argv if argv is None else argv)

@@ -54,6 +54,7 @@ from .common import (
     run_node,
     sim_time_follower,
     take,
+    taker,
     wait_until,
 )
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Window
@@ -308,6 +309,7 @@ class ControllerNode:
         last_sample_at: float | None = None
         last_ran_at = time.monotonic()
         encoder_ready, done_ready = encoder_sub.handle.pointer, self.done_sub.handle.pointer
+        take_encoder = taker(encoder_sub)
         while not done:
             # Mid-run, samples arrive every few hundred µs and services are
             # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
@@ -319,7 +321,7 @@ class ControllerNode:
                 return False
             if done_ready in ready and take(self.done_sub) is not None:
                 done = True  # answer whatever is still queued, then stop
-            data = take(encoder_sub) if done or encoder_ready in ready else None
+            data = take_encoder() if done or encoder_ready in ready else None
             taken_ns = clock_ns()
             now = time.monotonic()
             # How long this loop itself did not run (SIGSTOP, a starved CPU): a gap
@@ -358,7 +360,7 @@ class ControllerNode:
                     node.get_logger().warning(
                         f"unreadable encoder message: {exc}", throttle_duration_sec=1.0
                     )
-                    data = take(encoder_sub) if done else None
+                    data = take_encoder() if done else None
                     taken_ns = clock_ns()
                     continue
                 t_ns = sample.stamp_ns
@@ -441,7 +443,7 @@ class ControllerNode:
                         writes.reset()
                         faults_before = fault_count
                 # A backlog (after a stall) or the end: the wait would say so too.
-                data = take(encoder_sub) if done else None
+                data = take_encoder() if done else None
                 taken_ns = clock_ns()
         return True
 

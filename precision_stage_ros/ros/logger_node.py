@@ -63,7 +63,7 @@ from .common import (
     drive_clock_from_samples,
     place_threads,
     run_node,
-    take,
+    taker,
 )
 from .parameters import (
     SNAPSHOT_QOS,
@@ -226,8 +226,9 @@ class LoggerNode:
         )
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
+        take_one = taker(sub)
         while True:
-            data = take(sub)  # raw: the serialized bytes
+            data = take_one()  # raw: the serialized bytes
             if data is None:
                 return
             self._record(channel, rec, data)
@@ -236,8 +237,9 @@ class LoggerNode:
         """Batched telemetry (io/batch.py): each entry to its own topic, as if it had
         come on its own. A batch that does not decode is kept as it came, on its
         own topic, rather than lost."""
+        take_one = taker(sub)
         while True:
-            data = take(sub)
+            data = take_one()
             if data is None:
                 return
             try:

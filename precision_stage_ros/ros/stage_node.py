@@ -70,6 +70,7 @@ from .common import (
     run_node,
     sim_time_follower,
     take,
+    taker,
     wait_until,
 )
 from .diagnostics import OK, WARN, Diagnostics, Window
@@ -122,6 +123,7 @@ class StageNode:
         self.command_sub = node.create_subscription(
             JointState, COMMAND_TOPIC, lambda _msg: None, DATA_QOS, raw=True
         )
+        self.take_command = taker(self.command_sub)
         self.snapshot_pub = publish_snapshot(node)
         self.waiter = SampleWaitSet(node, [self.command_sub])
         # Back-pressure from the logger (see _hold_for_logger).
@@ -267,10 +269,10 @@ class StageNode:
         deadline = started + int(self.command_timeout_s * 1e9)
         # Look first (command_spin_us), then block: see the parameter's description.
         spin_until = started + self.command_spin_ns
-        sub = self.command_sub
+        take_command = self.take_command
         waiter = self.waiter
         while True:
-            data = take(sub)
+            data = take_command()
             while data is not None:
                 command = self.shapes.read_command(data)
                 if command.stamp_ns == self.last_answered_ns:
@@ -290,7 +292,7 @@ class StageNode:
                         return 0.0, True
                     return float(force), True
                 self.stale_commands += 1
-                data = take(sub)
+                data = take_command()
             now = time.perf_counter_ns()
             if now >= deadline:
                 return 0.0, False
@@ -550,12 +552,12 @@ class StageNode:
         """Take the commands that come until ``deadline_ns`` (at least those already
         here); keep the newest in ``self.newest``. Returns when sample k's own command
         came (perf_counter ns), or None when it did not come in time."""
-        sub, waiter = self.command_sub, self.waiter
+        take_command, waiter = self.take_command, self.waiter
         arrived: int | None = None
         # As in lock-step, command_spin_us: look (take, yield) this long before blocking.
         spin_until = time.perf_counter_ns() + self.command_spin_ns
         while True:
-            data = take(sub)
+            data = take_command()
             while data is not None:
                 command = self.shapes.read_command(data)
                 j = sample_index(command.stamp_ns, rate)
@@ -569,7 +571,7 @@ class StageNode:
                     self.stale_commands += 1
                 if j == k and arrived is None:
                     arrived = time.perf_counter_ns()
-                data = take(sub)
+                data = take_command()
             now = time.perf_counter_ns()
             if now >= deadline_ns or arrived is not None and self.newest[0] >= k:
                 # Sample k has its command: nothing newer can come in its period.

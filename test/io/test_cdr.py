@@ -43,6 +43,19 @@ def test_truncated_message_is_a_log_error():
         decode_joint_state(data[: len(data) - 14])
 
 
+def test_a_stamp_in_either_byte_order_and_a_short_message():
+    import struct
+
+    little = b"\x00\x01\x00\x00" + struct.pack("<iI", 12, 345) + b"rest"
+    big = b"\x00\x00\x00\x00" + struct.pack(">iI", 12, 345) + b"rest"
+    assert stamp_ns(little) == stamp_ns(big) == 12_000_000_345
+    assert stamp_ns(little[:12]) == 12_000_000_345  # a bare Time (rosgraph_msgs/Clock)
+    with pytest.raises(LogError, match="too short for its stamp"):
+        stamp_ns(little[:11])
+    with pytest.raises(LogError, match="unsupported CDR encapsulation"):
+        stamp_ns(b"\x00\x07" + little[2:])
+
+
 @pytest.mark.parametrize(
     ("names", "p", "v", "e", "frame"),
     [
