@@ -44,7 +44,7 @@ def stamp_ns(buf: bytes) -> int:
     """The builtin_interfaces/Time that opens a message (Header.stamp, Clock.clock …)."""
     if len(buf) >= _HEADER + 8 and buf[1] == 1:  # little-endian, as every node writes
         sec, nanosec = _STAMP_LE.unpack_from(buf, _HEADER)
-        return sec * 1_000_000_000 + nanosec
+        return int(sec * 1_000_000_000 + nanosec)
     try:
         sec, nanosec = struct.unpack_from(_endian(buf) + "iI", buf, _HEADER)
     except struct.error:

@@ -220,3 +220,26 @@ def test_a_shaped_read_is_the_general_read_of_any_message():
     for reader, (_names, p, v, e) in zip(readers, SHAPES):
         data = reader.encode(7_000_123, [0.5] * p, [-1.0] * v, [2.0] * e)
         assert reader.read(data) == decode_joint_state(data, with_names=False)
+
+
+def test_a_status_record_is_written_as_the_doubles_of_its_fields():
+    """controller/status is its record's fields as doubles: ints, bools and a fault
+    code written as float() gives them, whether or not converted first."""
+    from precision_stage_ros.io.messages import STATUS_FIELDS, StatusRecord, message_shapes
+    from precision_stage_ros.model.safety import Fault
+
+    record = StatusRecord(
+        *(0.25 * i for i in range(7)),
+        saturated=True,
+        adaptation_active=False,
+        fault=Fault.POSITION_JUMP,
+        fault_count=2**53 + 1,  # past a double's integers: rounded as float() rounds it
+        fault_latched=True,
+        last_change_sample=-1,
+        excitation_n=-0.5,
+    )
+    encode = message_shapes(("a",)).status
+    data = encode(5, record.vector())
+    assert data == encode(5, tuple(float(v) for v in record))
+    assert decode_joint_state(data).position == tuple(float(v) for v in record)
+    assert decode_joint_state(data).name == STATUS_FIELDS
