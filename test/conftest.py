@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,18 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_DOMAIN_ID"] = os.environ.get(
     "PRECISION_STAGE_TEST_DOMAIN_ID", str(1 + os.getpid() % 100)
 )
+
+
+# A test run started in the background by a script (a CI runner, `make test &`)
+# inherits SIGINT ignored, and so would every node it starts: a node then ignores
+# a SIGINT until its own handlers are in (StopSignals.install, at the start of
+# run_node), as rclpy's and rclcpp's nodes do before init. The tests that signal a
+# node during its start-up assume a terminal's default, under which such a signal
+# ends the interpreter (seen: 2 of 4 of those tests hung for 30 s in a background
+# run, with the SIGINT lost). Python's own handler here means the nodes start with
+# the default disposition (a handler is reset by exec; an ignored signal is not).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_configure(config: pytest.Config) -> None:
