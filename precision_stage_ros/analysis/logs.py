@@ -300,6 +300,12 @@ class WindowedLog:
                 self.decoded[topic] = self.decoded.get(topic, 0) + len(series)
             yield part
 
+    def head(self) -> LoggedRun:
+        """The log's records without its messages (its parameters, as every window
+        has them), read before any window."""
+        start = self.windows[0][0]
+        return read_log(self.path, window=(start, start), reader=self.reader)
+
     def whole(self) -> LoggedRun:
         """The log as a whole, checked to be one of ours (after every window)."""
         assert self.summary is not None, "read every window first"

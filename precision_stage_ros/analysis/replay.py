@@ -6,6 +6,7 @@ import math
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from .logs import (
     logged_scenario,
 )
 from .signals import pair_by_stamp
+
+if TYPE_CHECKING:
+    from .report import Analysis
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -190,6 +194,25 @@ def replay_windows(log: WindowedLog) -> ReplayResult:
     log.whole()
     assert replayer is not None
     return replayer.result()
+
+
+def replay_and_analyze_windows(
+    log: WindowedLog, settling_time_s: float
+) -> tuple[ReplayResult, Analysis]:
+    """:func:`replay_windows` and :func:`.report.analyze_windows` of a long log in
+    one pass over its windows (``replay --set``: the replay, and the logged figures
+    the what-if is scored against)."""
+    from .report import analyze_windows
+
+    replayers: list[Replayer] = []
+
+    def replay_part(part: LoggedRun) -> None:
+        if not replayers:
+            replayers.append(Replayer(logged_scenario(part)))
+        replayers[0].add(part)
+
+    analysis = analyze_windows(log, settling_time_s=settling_time_s, each=replay_part)
+    return replayers[0].result(), analysis
 
 
 def what_if(run: LoggedRun, overrides: Mapping[str, Mapping[str, object]]) -> Scenario:

@@ -4,7 +4,7 @@ figures, the text, the CSV."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -463,12 +463,16 @@ def analyze_windows(
     *,
     settling_time_s: float = DEFAULT_SETTLING_TIME_S,
     options: Options | None = None,
+    each: Callable[[LoggedRun], None] | None = None,
 ) -> Analysis:
     """The figures of a long log read a window of log time at a time, in bounded
-    memory: each window's arrays go into the running totals and are dropped."""
+    memory: each window's arrays go into the running totals and are dropped.
+    ``each`` is given every window first (what else is made of the same pass)."""
     options = replace(options or Options(), window_start_s=settling_time_s)
     totals: _Totals | None = None
     for part in log:
+        if each is not None:
+            each(part)
         if totals is None:
             totals = _Totals(logged_scenario(part), settling_time_s, options, keep_arrays=False)
         rate = totals.scenario.controller.sample_rate_hz

@@ -601,13 +601,28 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from ..analysis.logs import WindowedLog, cut_short, logged_scenario, open_run
-    from ..analysis.replay import replay_controller, replay_windows, what_if
+    from ..analysis.replay import (
+        replay_and_analyze_windows,
+        replay_controller,
+        replay_windows,
+        what_if,
+    )
     from ..io.mcap_reader import McapReader
     from ..params.config import parse_overrides
 
+    overrides = parse_overrides(args.set) if args.set else None
+    scenario = settling_time_s = long_logged = None
     with McapReader(Path(args.log)) as reader:
         long_log = WindowedLog.open(args.log, reader)
-        if long_log is not None:  # a window at a time, in bounded memory
+        if long_log is not None and overrides is not None:
+            # Replayed and scored in one pass over the windows: the what-if's
+            # settling time comes from the log's parameters, read first.
+            scenario = what_if(long_log.head(), overrides)
+            settling_time_s = scenario_settling_time(args, scenario)
+            replay, analysis = replay_and_analyze_windows(long_log, settling_time_s)
+            long_logged = _logged_result_of(analysis)
+            run = long_log.whole()
+        elif long_log is not None:  # a window at a time, in bounded memory
             replay = replay_windows(long_log)
             run = long_log.whole()
     if long_log is None:
@@ -627,17 +642,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
         "resets": replay.resets,
     }
     rows = []
-    if args.set:
+    if overrides is not None:
         from ..analysis.signals import logged_result
 
-        scenario = what_if(run, parse_overrides(args.set))
-        settling_time_s = scenario_settling_time(args, scenario)
-        trace = simulate(scenario.stage, scenario.controller)
-        if long_log is None:
+        if long_logged is None:
+            scenario = what_if(run, overrides)
+            settling_time_s = scenario_settling_time(args, scenario)
             logged = logged_result(run, settling_time_s=settling_time_s)
             last_k = int(run.joint_states(STATUS).column("sample_index").max())
         else:
-            logged, last_k = _long_logged_result(args.log, settling_time_s)
+            logged, last_k = long_logged
+        assert scenario is not None and settling_time_s is not None
+        trace = simulate(scenario.stage, scenario.controller)
         # Over the same window as the logged figures: a log cut short ends early,
         # and the what-if run must not be scored over samples the log never had.
         window = slice(0, last_k + 1)
@@ -674,14 +690,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _long_logged_result(path: str, settling_time_s: float) -> tuple[Any, int]:
-    """logged_result of a long log (analyze's figures, a window at a time), and its
+def _logged_result_of(a: Any) -> tuple[Any, int]:
+    """logged_result of a long log, from its analysis (a window at a time), and its
     last answered sample."""
-    from ..analysis.report import analyze
     from ..analysis.signals import LoggedResult
     from ..model.metrics import TrackingMetrics
 
-    a = analyze(path, settling_time_s=settling_time_s)
     metrics = TrackingMetrics(
         rms_error_um=a.rms_error_um,
         peak_error_um=a.peak_error_um,

@@ -201,3 +201,35 @@ def test_a_damaged_long_log_is_read_whole_and_says_what_is_lost(long_log, tmp_pa
     assert main(["analyze", str(bad), "--json"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "--skip-damaged" in err
+
+
+def test_replay_set_of_a_long_log_is_one_pass_with_the_figures_of_a_whole_read(
+    long_log, monkeypatch, capsys
+):
+    """`replay --set` replays a long log and scores it in the same pass over its
+    windows; the document is the whole read's, but for the last bits of the sums."""
+    import json
+
+    argv = ["replay", str(long_log), "--json", "--set", "controller.ks_n_s_per_m=80.0"]
+    assert main(argv) == 0
+    whole = json.loads(capsys.readouterr().out)
+    monkeypatch.setattr(logs, "WINDOW_MESSAGES", WINDOW)
+    reads = []
+    real_read = logs.read_log
+    monkeypatch.setattr(logs, "read_log", lambda *a, **k: reads.append(k) or real_read(*a, **k))
+    assert main(argv) == 0
+    windowed = json.loads(capsys.readouterr().out)
+    with McapReader(long_log) as reader:
+        windows = len(reader_windows(reader, WINDOW))
+    # The parameters first, then each window once.
+    assert len(reads) == windows + 1 and all("window" in k for k in reads)
+    for key in ("samples", "max_command_difference_n", "max_estimate_difference",
+                "controller_starts", "cut_short", "damage"):  # fmt: skip
+        assert windowed[key] == whole[key], key
+    assert whole["samples"] == 60_000 and whole["max_command_difference_n"] == 0.0
+    for part in ("logged", "what_if"):
+        assert windowed[part].keys() == whole[part].keys()
+        for key, value in whole[part].items():
+            expected = pytest.approx(value, rel=1e-9) if value is not None else None
+            assert windowed[part][key] == expected, (part, key)
+    assert whole["what_if"] != whole["logged"]
