@@ -25,7 +25,9 @@ def assert_same_analysis(whole: dict, windowed: dict) -> None:
             assert other == pytest.approx(value, rel=1e-9, abs=1e-12, nan_ok=True), key
         elif key == "spectral_lines":
             for a, b in zip(value, other):
-                assert b["amplitude_um"] == pytest.approx(a["amplitude_um"], rel=1e-9), a
+                assert b["amplitude_um"] == pytest.approx(
+                    a["amplitude_um"], rel=1e-9, nan_ok=True
+                ), a
         elif key == "error_vs_phase":
             assert other["phase"] == value["phase"]
             assert np.allclose(other["mean_error_um"], value["mean_error_um"], equal_nan=True)

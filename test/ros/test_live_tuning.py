@@ -40,6 +40,7 @@ from precision_stage_ros.ros.parameters import (  # noqa: E402
     publish_snapshot,
 )
 
+from ..analysis_helpers import analyze_both_ways, replay_both_ways  # noqa: E402
 from ..ros_helpers import fastdds_shm_files  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
@@ -433,3 +434,12 @@ def test_the_log_of_all_the_above_replays_exactly(harness):
     assert replay.resets == len(events.estimates_reset_at) + len(events.fault_reset_at)
     assert len(events.fault_reset_at) >= harness.fault_resets_made
     assert len(run.joint_states("/stage/encoder").undecodable) == harness.unreadable_sent
+    # Read a window at a time, as a long log is, it tells the same story: stamps that
+    # went back (the duplicate and out-of-order samples), unreadable samples, changes,
+    # resets and the watchdog, in whichever window they fell.
+    from precision_stage_ros.io.mcap_reader import McapReader
+
+    with McapReader(harness.log_path) as reader:
+        window_messages = reader.message_count() // 8
+    analyze_both_ways(harness.log_path, window_messages)
+    assert replay_both_ways(harness.log_path, window_messages) == replay
