@@ -5,9 +5,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import time
+import warnings
 
 from precision_stage_ros.app.pipeline import DomainLease, loopback_env, node_command
 from precision_stage_ros.params.config import default_params_file
@@ -50,6 +52,25 @@ def where_it_is(proc: subprocess.Popen) -> str:
     proc.kill()
     proc.wait()
     return proc.stderr.read().decode(errors="replace")[-4000:]
+
+
+def lone_port_segments(names: set[str]) -> set[str]:
+    """Port segments left alone: ``fastrtps_portN`` without its listener's lock file
+    (``_el``) or its mutex. Fast DDS leaves these when every process exits cleanly
+    (seen in 3 of about 10 fresh-clone runs; the one whose exits were recorded, after
+    two processes that both exited 0): a sender that opens a port which no longer
+    exists creates it anew (``SharedMemGlobal::open_port``), and the segment goes
+    only with its last reference. A participant that is not deleted leaves its locks
+    and mutexes too, so this pattern alone is tolerated (and removed), and only after
+    clean exits."""
+    present = shm.fastdds_files()
+    return {
+        name
+        for name in names
+        if re.fullmatch(r"fastrtps_port\d+", name)
+        and f"{name}_el" not in present
+        and f"sem.{name}_mutex" not in present
+    }
 
 
 class Nodes:
@@ -111,6 +132,21 @@ class Nodes:
             # a failed test does not leave them behind for every later run.
             for name in leftovers:
                 (SHM / name).unlink(missing_ok=True)
+        if (
+            not self.killed
+            and not still_running
+            and all(proc.returncode == 0 for proc in self.procs.values())
+        ):
+            orphans = lone_port_segments(leftovers)
+            for name in orphans:
+                (SHM / name).unlink(missing_ok=True)
+            if orphans:
+                warnings.warn(
+                    f"Fast DDS left lone port segment(s) {sorted(orphans)} after every "
+                    "process exited 0; removed",
+                    stacklevel=2,
+                )
+            leftovers -= orphans
         # A node still running at teardown did not leave when it should have.
         self.lease.release()
         assert not still_running, (
