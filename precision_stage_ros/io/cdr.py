@@ -149,40 +149,39 @@ class JointStateEncoder:
                 fmt.append(f"{aligned - offset}x")
             offset = aligned
 
-        for i, text in enumerate((frame_id, *self.name)):
-            if i == 1:  # the names' count, after the frame id
-                pad(4)
-                fmt.append("I")
-                values.append(len(self.name))
-                offset += 4
-            if i:
-                pad(4)
+        def count(value: int) -> None:
+            nonlocal offset
+            pad(4)
+            fmt.append("I")
+            values.append(value)
+            offset += 4
+
+        def string(text: str) -> None:
+            nonlocal offset
             raw = text.encode() + b"\0"
             fmt.append(f"I{len(raw)}s")
-            values += [len(raw), raw]
+            values.extend((len(raw), raw))
             offset += 4 + len(raw)
-        if not self.name:
+
+        string(frame_id)
+        count(len(self.name))
+        for name_text in self.name:
             pad(4)
-            fmt.append("I")
-            values.append(0)
-            offset += 4
+            string(name_text)
         arrays: list[tuple[int, int]] = []  # (offset, count) of position, velocity, effort
-        for count in self.lengths:
-            pad(4)
-            fmt.append("I")
-            values.append(count)
-            offset += 4
-            if count:
+        for length in self.lengths:
+            count(length)
+            if length:
                 pad(8)
-                fmt.append(f"{count}d")
-                values += [0.0] * count
-            arrays.append((offset, count))
-            offset += 8 * count
+                fmt.append(f"{length}d")
+                values += [0.0] * length
+            arrays.append((offset, length))
+            offset += 8 * length
         template = struct.pack("".join(fmt), *values)
         self.size = len(template)
         # The constant runs: the header, then what lies between the stamp and each
         # array, and after the last (a run may be empty).
-        starts = [0, _HEADER + 8] + [at + 8 * count for at, count in arrays]
+        starts = [0, _HEADER + 8] + [at + 8 * length for at, length in arrays]
         ends = [_HEADER] + [at for at, _ in arrays] + [self.size]
         runs = list(zip(starts, ends))
         self._constants = tuple(template[a:b] for a, b in runs)
