@@ -194,10 +194,11 @@ def test_a_damaged_long_log_is_read_whole_and_says_what_is_lost(long_log, tmp_pa
     assert a.windows == 1 and len(a.damage) == 1
     assert 0 < a.samples < 60_000
     assert any("damaged" in reason for reason in a.cut_short)
-    # An answer lost with the chunk is not blamed on the transport alone.
-    for reason in a.cut_short:
-        if "answers the stage applied are missing" in reason:
-            assert "damaged part" in reason
+    # Every sample the damage left is counted, and the answer it took with it (its
+    # state survived in the next chunk) is not blamed on the transport alone.
+    assert f"/stage/encoder holds {a.samples} of the scenario's 60000 samples" in a.cut_short
+    missing = [r for r in a.cut_short if "answers the stage applied are missing" in r]
+    assert a.unlogged_answers > 0 and len(missing) == 1 and "damaged part" in missing[0]
     assert main(["analyze", str(bad), "--json"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "--skip-damaged" in err
