@@ -9,7 +9,7 @@ sample (user + system, from its rusage) with the overhead beyond the floor's rol
 Start-up (imports, discovery) is taken out by running each twice, SHORT and 3 x SHORT
 samples long: CPU per sample = (CPU(long) - CPU(short)) / (long - short).
 
-    .venv/bin/python benchmarks/bench_rtf.py [--runs 3] [--cpus auto|none] [--mode both]
+    .venv/bin/python benchmarks/bench_rtf.py [--runs 3] [--cpus auto|none|S/C/L] [--mode both]
                                              [--telemetry-batch N]
 
 The floor's processes block on every wait; with --cpus auto our stage looks for each
@@ -36,6 +36,7 @@ from precision_stage_ros.app.pipeline import (
     placement,
     with_telemetry_batch,
 )
+from precision_stage_ros.errors import ConfigError
 from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
@@ -128,7 +129,7 @@ def per_sample_us(run, short: int) -> tuple[float, dict[str, float]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--cpus", choices=("auto", "none"), default="auto")
+    parser.add_argument("--cpus", default="auto", metavar="auto|none|S/C/L")
     parser.add_argument("--mode", choices=("fixed", "adaptive", "both"), default="both")
     parser.add_argument(
         "--telemetry-batch",
@@ -144,7 +145,11 @@ def main() -> int:
         return 2
     stage = load_scenario().stage
     samples, rate_hz = stage.samples, stage.sample_rate_hz
-    overrides = with_telemetry_batch(placement(args.cpus), args.telemetry_batch)
+    try:
+        overrides = with_telemetry_batch(placement(args.cpus), args.telemetry_batch)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(
         f"placement: {describe_placement(overrides)}; {samples} and {3 * samples} samples "
         f"per run; {args.runs} runs each"

@@ -272,11 +272,12 @@ def _importable(module: str) -> bool:
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from ..params.config import default_params_file
-    from .pipeline import DomainLease
+    from .pipeline import DomainLease, placement
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
     TELEMETRY_BATCH.check(args.telemetry_batch)  # ConfigError names the bounds
+    placement(args.cpus)  # ConfigError names a CPU that is not there
     if not _importable("rclpy"):
         raise PipelineError(
             "benchmark runs the ROS 2 nodes, and rclpy is not installed "
@@ -910,11 +911,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--cpus",
-        choices=("auto", "none"),
         default="auto",
+        metavar="auto|none|S/C/L",
         help="where the nodes run: auto (default) puts the stage on one core and the "
         "controller and the logger on another, when there are two; none leaves them to "
-        "the scheduler (and to the params file's cpu_affinity)",
+        "the scheduler (and to the params file's cpu_affinity); S/C/L gives the stage, "
+        "the controller and the logger a CPU each, e.g. 0/1/0",
     )
     bench.add_argument(
         "--telemetry-batch",

@@ -139,28 +139,56 @@ class DomainLease:
 STAGE_SPIN_US = 1000.0
 
 
+PLACEMENT_ROLES = ("stage", "controller", "logger")
+PLACEMENT_FORM = "auto, none, or a CPU index per node as STAGE/CONTROLLER/LOGGER (e.g. 0/1/0)"
+
+
 def placement(choice: str, cpus: set[int] | None = None) -> dict[str, dict[str, object]]:
     """Per-node overrides for ``benchmark --cpus``: ``cpu_affinity``, and the
-    stage's ``command_spin_us`` once it has a CPU of its own.
+    stage's ``command_spin_us`` when its CPU is its own.
 
-    ``auto`` on two or more usable CPUs: the stage on the first, looking for each
-    command for up to STAGE_SPIN_US before it blocks; the controller and the
-    logger on the second. Measured here (see docs/architecture.md, Process
-    topology): the placement alone takes the RTF at 10 kHz from 0.37 unpinned to
-    0.36-0.46, and the stage's looking to medians of 0.44-0.51 (0.94-0.98 of the
-    transport floor), against 0.29-0.31 with the lock-step pair on one core.
-    ``none``, or a single CPU: every node as it is started (the params file's
-    cpu_affinity and command_spin_us).
+    ``auto`` on two or more usable CPUs is ``A/B/B`` with A and B the first two:
+    the stage on one, the controller and the logger on the other. Measured here
+    (see docs/architecture.md, Process topology): the placement alone takes the
+    RTF at 10 kHz from 0.37 unpinned to 0.36-0.46, and the stage's looking to
+    medians of 0.44-0.51 (0.94-0.98 of the transport floor), against 0.29-0.31
+    with the lock-step pair on one core. ``STAGE/CONTROLLER/LOGGER`` puts each
+    node on the CPU given (``0/1/0``: the controller on a core of its own). The
+    stage looks for each command for up to STAGE_SPIN_US before it blocks only
+    on a CPU that no other node shares: looking elsewhere would keep that node
+    off its CPU. ``none``, or ``auto`` with a single CPU: every node as it is
+    started (the params file's cpu_affinity and command_spin_us).
     """
     usable = sorted(os.sched_getaffinity(0) if cpus is None else cpus)
-    if choice == "none" or len(usable) < 2:
+    if choice == "none":
         return {}
-    stage_cpu, other_cpu = usable[0], usable[1]
-    return {
-        "stage": {"cpu_affinity": [stage_cpu], "command_spin_us": STAGE_SPIN_US},
-        "controller": {"cpu_affinity": [other_cpu]},
-        "logger": {"cpu_affinity": [other_cpu]},
+    if choice == "auto":
+        if len(usable) < 2:
+            return {}
+        chosen: tuple[int, ...] = (usable[0], usable[1], usable[1])
+    else:
+        chosen = _explicit_placement(choice, usable)
+    roles = dict(zip(PLACEMENT_ROLES, chosen, strict=True))
+    out: dict[str, dict[str, object]] = {
+        role: {"cpu_affinity": [cpu]} for role, cpu in roles.items()
     }
+    if roles["stage"] not in (roles["controller"], roles["logger"]):
+        out["stage"]["command_spin_us"] = STAGE_SPIN_US
+    return out
+
+
+def _explicit_placement(choice: str, usable: Sequence[int]) -> tuple[int, ...]:
+    parts = choice.split("/")
+    if len(parts) != len(PLACEMENT_ROLES) or not all(p.strip().isdigit() for p in parts):
+        raise ConfigError(f"--cpus: expected {PLACEMENT_FORM}, got {choice!r}")
+    chosen = tuple(int(p) for p in parts)
+    missing = sorted(set(chosen) - set(usable))
+    if missing:
+        raise ConfigError(
+            f"--cpus {choice}: CPU {', '.join(map(str, missing))} is not available to this "
+            f"process (it may use {', '.join(map(str, usable))})"
+        )
+    return chosen
 
 
 def with_telemetry_batch(

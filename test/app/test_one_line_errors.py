@@ -156,3 +156,19 @@ def test_benchmark_refuses_a_telemetry_batch_out_of_bounds(capsys, batch):
     code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--telemetry-batch", batch)
     assert code == 2
     assert f"telemetry_batch_samples: value {batch} must be" in one_error_line(err)
+
+
+@pytest.mark.parametrize(
+    ("cpus", "needle"),
+    [
+        ("0/1", "--cpus: expected auto, none, or a CPU index per node as STAGE/CONTROLLER/"),
+        ("fast", "got 'fast'"),
+        ("0/1/-1", "got '0/1/-1'"),
+        ("0/4096/0", "--cpus 0/4096/0: CPU 4096 is not available to this process"),
+    ],
+)
+def test_benchmark_refuses_a_placement_it_cannot_make(capsys, cpus, needle):
+    # Before any process starts (rclpy is not needed to say so).
+    code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--cpus", cpus)
+    assert code == 2
+    assert needle in one_error_line(err)

@@ -270,6 +270,28 @@ def test_the_default_placement_keeps_the_stage_apart():
     assert describe_placement({}) == "CPUs as started"
 
 
+def test_a_placement_given_per_node_looks_only_on_a_cpu_of_its_own():
+    from precision_stage_ros.app.pipeline import STAGE_SPIN_US, describe_placement, placement
+
+    # The controller apart: the stage shares its CPU with the logger, so it blocks
+    # (looking would keep the logger off that CPU).
+    apart = placement("0/1/0", {0, 1})
+    assert apart == {
+        "stage": {"cpu_affinity": [0]},
+        "controller": {"cpu_affinity": [1]},
+        "logger": {"cpu_affinity": [0]},
+    }
+    assert describe_placement(apart) == "stage on CPU 0, controller on CPU 1, logger on CPU 0"
+    # The lock-step pair together: the stage must not look on the controller's CPU.
+    assert "command_spin_us" not in placement("1/1/0", {0, 1})["stage"]
+    # A CPU of its own: it looks, as with auto, which is 3/7/7 here.
+    assert placement("3/7/7", {3, 7}) == placement("auto", {7, 3})
+    assert placement("2/0/1", {0, 1, 2})["stage"] == {
+        "cpu_affinity": [2],
+        "command_spin_us": STAGE_SPIN_US,
+    }
+
+
 def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
     from precision_stage_ros.app.pipeline import (
         describe_placement,
