@@ -8,6 +8,7 @@ command was), how late samples were released, and the RMS error against the lock
 run of the same scenario (from ``simulate``, which is the lock-step ROS run to the bit).
 
     .venv/bin/python benchmarks/bench_paced.py [--duration 2] [--rates 1000,2000,5000,10000]
+                                               [--cpus auto|none|S/C/L] [--command-spin-us US]
 """
 
 from __future__ import annotations
@@ -23,24 +24,33 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=2.0)
     parser.add_argument("--rates", default="1000,2000,5000,10000")
+    parser.add_argument("--cpus", default="auto", metavar="auto|none|S/C/L")
     parser.add_argument(
         "--command-spin-us",
         type=float,
         default=None,
-        help="the stage's command_spin_us (default: benchmark --cpus auto's, 1000)",
+        help="the stage's command_spin_us (default: what --cpus gives it)",
     )
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from precision_stage_ros.analysis.report import analyze
-    from precision_stage_ros.app.pipeline import DomainLease, placement, run_pipeline
+    from precision_stage_ros.app.pipeline import (
+        DomainLease,
+        describe_placement,
+        placement,
+        run_pipeline,
+    )
     from precision_stage_ros.evaluate.simulation import simulate
     from precision_stage_ros.params.config import default_params_file, load_scenario
     from precision_stage_ros.params.modes import ControlMode
 
-    spin = "1000 (--cpus auto)" if args.command_spin_us is None else f"{args.command_spin_us:g}"
+    chosen = placement(args.cpus, paced=True)
+    spin = (
+        "" if args.command_spin_us is None else f"; stage command_spin_us {args.command_spin_us:g}"
+    )
     print(
-        f"machine: {os.cpu_count()} CPUs; {args.duration:g} s per run, adaptive, --cpus auto, "
-        f"stage command_spin_us {spin}"
+        f"machine: {os.cpu_count()} CPUs; {args.duration:g} s per run, adaptive, "
+        f"--cpus {args.cpus}: {describe_placement(chosen)}{spin}"
     )
     print(
         "| rate | samples | deadline misses | on time | 1 late | 2 late | 3+ late | none "
@@ -50,9 +60,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp, DomainLease() as lease:
         for rate in (float(r) for r in args.rates.split(",")):
             shared = {"sample_rate_hz": rate}
-            overrides = {
-                **placement("auto"),
-            }
+            overrides = {**chosen}
             stage = {**overrides.get("stage", {}), **shared, "duration_s": args.duration}
             stage["pacing"] = "realtime"
             if args.command_spin_us is not None:

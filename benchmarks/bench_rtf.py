@@ -12,8 +12,9 @@ samples long: CPU per sample = (CPU(long) - CPU(short)) / (long - short).
     .venv/bin/python benchmarks/bench_rtf.py [--runs 3] [--cpus auto|none|S/C/L] [--mode both]
                                              [--telemetry-batch N]
 
-The floor's processes block on every wait; with --cpus auto our stage looks for each
-command for a while first (command_spin_us), which the floor does not do.
+The floor's processes block on every wait; where our stage has a CPU to itself (--cpus
+0/1/1, or auto on three or more) it looks for each command for a while first
+(command_spin_us), which the floor does not do.
 
 Every process keeps DDS on loopback; each run takes a domain of its own.
 """

@@ -31,7 +31,7 @@ from ..model.metrics import (
     format_metrics_line,
     tracking_metrics,
 )
-from ..params.config import Scenario, load_scenario
+from ..params.config import Scenario, load_scenario, read_params_file
 from ..params.modes import ControlMode
 from ..params.schema import SCHEMAS, TELEMETRY_BATCH, markdown_table
 from .arrayprint import array_str
@@ -333,7 +333,9 @@ def _benchmark(
         with_telemetry_batch,
     )
 
-    overrides = with_telemetry_batch(placement(args.cpus), args.telemetry_batch)
+    # Where the nodes run best depends on who keeps time (see placement).
+    paced = read_params_file(params_file)["stage"].get("pacing") == "realtime"
+    overrides = with_telemetry_batch(placement(args.cpus, paced=paced), args.telemetry_batch)
     if args.viewer is not None:
         overrides.setdefault("logger", {}).update(viewer=True, viewer_port=args.viewer)
     if not args.json:
@@ -913,8 +915,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--cpus",
         default="auto",
         metavar="auto|none|S/C/L",
-        help="where the nodes run: auto (default) puts the stage on one core and the "
-        "controller and the logger on another, when there are two; none leaves them to "
+        help="where the nodes run: auto (default), on two cores, gives the controller one "
+        "and the stage and the logger the other (paced by the wall clock, the stage one "
+        "and the controller and the logger the other); a core each when there are three "
+        "or more; none leaves them to "
         "the scheduler (and to the params file's cpu_affinity); S/C/L gives the stage, "
         "the controller and the logger a CPU each, e.g. 0/1/0",
     )

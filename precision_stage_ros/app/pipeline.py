@@ -143,21 +143,28 @@ PLACEMENT_ROLES = ("stage", "controller", "logger")
 PLACEMENT_FORM = "auto, none, or a CPU index per node as STAGE/CONTROLLER/LOGGER (e.g. 0/1/0)"
 
 
-def placement(choice: str, cpus: set[int] | None = None) -> dict[str, dict[str, object]]:
+def placement(
+    choice: str, cpus: set[int] | None = None, *, paced: bool = False
+) -> dict[str, dict[str, object]]:
     """Per-node overrides for ``benchmark --cpus``: ``cpu_affinity``, and the
     stage's ``command_spin_us`` when its CPU is its own.
 
-    ``auto`` on two or more usable CPUs is ``A/B/B`` with A and B the first two:
-    the stage on one, the controller and the logger on the other. Measured here
-    (see docs/architecture.md, Process topology): the placement alone takes the
-    RTF at 10 kHz from 0.37 unpinned to 0.36-0.46, and the stage's looking to
-    medians of 0.44-0.51 (0.94-0.98 of the transport floor), against 0.29-0.31
-    with the lock-step pair on one core. ``STAGE/CONTROLLER/LOGGER`` puts each
-    node on the CPU given (``0/1/0``: the controller on a core of its own). The
-    stage looks for each command for up to STAGE_SPIN_US before it blocks only
-    on a CPU that no other node shares: looking elsewhere would keep that node
-    off its CPU. ``none``, or ``auto`` with a single CPU: every node as it is
-    started (the params file's cpu_affinity and command_spin_us).
+    ``auto`` on two usable CPUs, A and B the first two, depends on the stage's
+    pacing (measured on these 2-core machines: docs/architecture.md, Process
+    topology). In lock-step, ``A/B/A``: the controller on a core of its own, the
+    stage and the logger on the other; against the stage apart (``A/B/B``, the
+    earlier default) a higher RTF in 8 of 10 interleaved rounds over two days
+    (one equal), medians of 3 of 0.23-0.25 against 0.16-0.20, and the command
+    write's p99 0.14-0.41 ms against 0.5-2.7 ms. Paced (``paced``: pacing
+    realtime), ``A/B/B``: the stage, which keeps the wall clock, on a core of its
+    own, looking for each command; more samples on time at 1 and 2 kHz in 3 of 3
+    rounds (2 kHz: 72-79 % against 56-63 %). On three or more, ``A/B/C`` either
+    way: each node a core, the stage looking (by those measurements; not measured
+    on such a machine). ``STAGE/CONTROLLER/LOGGER`` puts each node on the CPU
+    given. The stage looks for each command for up to STAGE_SPIN_US before it
+    blocks only on a CPU that no other node shares: looking elsewhere would keep
+    that node off its CPU. ``none``, or ``auto`` with a single CPU: every node as
+    it is started (the params file's cpu_affinity and command_spin_us).
     """
     usable = sorted(os.sched_getaffinity(0) if cpus is None else cpus)
     if choice == "none":
@@ -165,7 +172,10 @@ def placement(choice: str, cpus: set[int] | None = None) -> dict[str, dict[str, 
     if choice == "auto":
         if len(usable) < 2:
             return {}
-        chosen: tuple[int, ...] = (usable[0], usable[1], usable[1])
+        a, b = usable[:2]
+        chosen: tuple[int, ...] = (
+            tuple(usable[:3]) if len(usable) > 2 else (a, b, b) if paced else (a, b, a)
+        )
     else:
         chosen = _explicit_placement(choice, usable)
     roles = dict(zip(PLACEMENT_ROLES, chosen, strict=True))

@@ -183,9 +183,9 @@ CPU_AFFINITY = ParamSpec(
     unit="CPU indices",
     description="The CPUs every thread of this node may run on (the node's own and "
     "Fast DDS's), set once its parameters are read; [-1] leaves them as the node was "
-    "started (e.g. by taskset). `benchmark` sets it unless told --cpus none: the stage "
-    "on one core, the controller and the logger on another (measured: docs/"
-    "architecture.md, Process topology).",
+    "started (e.g. by taskset). `benchmark` sets it unless told --cpus none: on two "
+    "cores the controller on one, the stage and the logger on the other (paced: the stage "
+    "on one, the others on the other; measured: docs/architecture.md, Process topology).",
     read_only=True,
     minimum=-1,
     core=False,

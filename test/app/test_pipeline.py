@@ -252,18 +252,33 @@ def test_where_a_stuck_process_was_is_read_from_its_stack_dump():
     assert main_thread_line(["no dump here"]) == ""
 
 
-def test_the_default_placement_keeps_the_stage_apart():
+def test_the_default_placement_gives_the_controller_a_core_of_its_own():
     from precision_stage_ros.app.pipeline import STAGE_SPIN_US, describe_placement, placement
 
-    auto = placement("auto", {3, 1, 7})
+    # Two CPUs: the controller alone; the stage shares its CPU with the logger,
+    # so it blocks (looking would keep the logger off that CPU).
+    auto = placement("auto", {3, 1})
     assert auto == {
-        # A CPU of its own, so the stage may look for its commands before it blocks.
+        "stage": {"cpu_affinity": [1]},
+        "controller": {"cpu_affinity": [3]},
+        "logger": {"cpu_affinity": [1]},
+    }
+    assert describe_placement(auto) == "stage on CPU 1, controller on CPU 3, logger on CPU 1"
+    # Paced by the wall clock, the stage keeps time: a core of its own, looking.
+    assert placement("auto", {3, 1}, paced=True) == {
         "stage": {"cpu_affinity": [1], "command_spin_us": STAGE_SPIN_US},
         "controller": {"cpu_affinity": [3]},
         "logger": {"cpu_affinity": [3]},
     }
-    assert describe_placement(auto) == (
-        "stage on CPU 1 (looks for commands 1000 us), controller on CPU 3, logger on CPU 3"
+    # Three or more: a CPU each, the first three, and the stage, alone, looks.
+    assert (
+        placement("auto", {3, 1, 7, 9})
+        == placement("auto", {3, 1, 7}, paced=True)
+        == {
+            "stage": {"cpu_affinity": [1], "command_spin_us": STAGE_SPIN_US},
+            "controller": {"cpu_affinity": [3]},
+            "logger": {"cpu_affinity": [7]},
+        }
     )
     assert placement("auto", {0}) == {}  # one CPU: nothing to choose
     assert placement("none", {0, 1}) == {}
@@ -284,8 +299,13 @@ def test_a_placement_given_per_node_looks_only_on_a_cpu_of_its_own():
     assert describe_placement(apart) == "stage on CPU 0, controller on CPU 1, logger on CPU 0"
     # The lock-step pair together: the stage must not look on the controller's CPU.
     assert "command_spin_us" not in placement("1/1/0", {0, 1})["stage"]
-    # A CPU of its own: it looks, as with auto, which is 3/7/7 here.
-    assert placement("3/7/7", {3, 7}) == placement("auto", {7, 3})
+    # auto, spelled out.
+    assert placement("3/7/3", {3, 7}) == placement("auto", {7, 3})
+    # A CPU of its own: it looks.
+    assert placement("3/7/7", {3, 7})["stage"] == {
+        "cpu_affinity": [3],
+        "command_spin_us": STAGE_SPIN_US,
+    }
     assert placement("2/0/1", {0, 1, 2})["stage"] == {
         "cpu_affinity": [2],
         "command_spin_us": STAGE_SPIN_US,
@@ -306,9 +326,9 @@ def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
         "controller": {"telemetry_batch_samples": 25},
     }
     assert describe_placement(lean) == "CPUs as started; telemetry in batches of 25 samples"
-    both = with_telemetry_batch(placement("auto", {0, 1}), 25)
+    both = with_telemetry_batch(placement("2/0/1", {0, 1, 2}), 25)
     assert both["stage"] == {
-        "cpu_affinity": [0],
+        "cpu_affinity": [2],
         "command_spin_us": 1000.0,
         "telemetry_batch_samples": 25,
     }
