@@ -29,7 +29,11 @@ REPO = Path(__file__).resolve().parents[1]
 def instrumentation_us(samples: int = 200_000, repeat: int = 5) -> tuple[float, float]:
     """(µs per sample with the instrumentation, without), best of ``repeat``."""
     from precision_stage_ros.io.batch import Batcher
-    from precision_stage_ros.io.messages import ControllerTimingRecord, message_shapes
+    from precision_stage_ros.io.messages import (
+        ControllerTimingRecord,
+        make_record,
+        message_shapes,
+    )
     from precision_stage_ros.io.topics import CONTROLLER_TIMING_TOPIC
     from precision_stage_ros.ros.diagnostics import Window
 
@@ -39,23 +43,20 @@ def instrumentation_us(samples: int = 200_000, repeat: int = 5) -> tuple[float, 
     send = batcher.sender(CONTROLLER_TIMING_TOPIC)
     clock = time.perf_counter_ns
     computes, writes = Window(), Window()
+    add_compute, add_write = computes.add, writes.add
 
     def timed() -> float:
+        computes.reset()  # as the node does every second
+        writes.reset()
         t0 = time.perf_counter()
         for k in range(samples):
             taken = clock()
             ready = clock()
             written = clock()
-            computes.add((ready - taken) / 1e3)
-            writes.add((written - ready) / 1e3)
-            send(
-                encode(
-                    k,
-                    ControllerTimingRecord(
-                        k, (ready - taken) / 1e3, (written - ready) / 1e3
-                    ).vector(),
-                )
-            )
+            compute_us, write_us = (ready - taken) / 1e3, (written - ready) / 1e3
+            add_compute(compute_us)
+            add_write(write_us)
+            send(encode(k, make_record(ControllerTimingRecord, (k, compute_us, write_us)).vector()))
         return (time.perf_counter() - t0) / samples * 1e6
 
     def bare() -> float:

@@ -76,13 +76,8 @@ class StageTimingRecord(NamedTuple):
     0 N in lock-step after the timeout, or the late-command policy's zero)."""
 
     def vector(self) -> tuple[float, ...]:
-        return (
-            float(self.sample_index),
-            self.round_trip_us,
-            self.integration_us,
-            self.release_late_us,
-            float(self.applied_sample),
-        )
+        """The ``position`` array of the message: the record itself (see StatusRecord)."""
+        return self  # type: ignore[return-value]
 
 
 class ControllerTimingRecord(NamedTuple):
@@ -96,8 +91,16 @@ class ControllerTimingRecord(NamedTuple):
     """The command's publish call (the DDS write), apart."""
 
     def vector(self) -> tuple[float, ...]:
-        # The durations are floats already; per sample, map(float) costs 0.3 µs.
-        return (float(self.sample_index), self.compute_us, self.write_us)
+        """The ``position`` array of the message: the record itself (see StatusRecord)."""
+        return self  # type: ignore[return-value]
+
+
+make_record = tuple.__new__
+"""``make_record(Record, (field, ...))``: a record from all its fields in order,
+without the class's ``__new__``, which is Python: per sample, 0.25 µs against 0.56 µs
+for ``ControllerTimingRecord(k, compute_us, write_us)``, measured here. Nothing checks
+the count but the encoder (a vector of another length is refused), so the loops use it
+only where every field is written out."""
 
 
 STAGE_TIMING_FIELDS: tuple[str, ...] = StageTimingRecord._fields

@@ -23,7 +23,7 @@ from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
 from ..errors import LogError, PipelineError
-from ..io.messages import ControllerTimingRecord, StatusRecord, message_shapes
+from ..io.messages import ControllerTimingRecord, StatusRecord, make_record, message_shapes
 from ..io.topics import (
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,
@@ -302,6 +302,7 @@ class ControllerNode:
         publish_timing = self.telemetry.send.get(TIMING_TOPIC)
         clock_ns = time.perf_counter_ns
         computes, writes = Window(), Window()
+        add_compute, add_write = computes.add, writes.add  # bound once: reset keeps them
         faults_before = 0
         rate = self.params.sample_rate_hz
         done = False
@@ -409,11 +410,14 @@ class ControllerNode:
                     )
                 )
                 compute_us, write_us = (ready_ns - taken_ns) / 1e3, (written_ns - ready_ns) / 1e3
-                computes.add(compute_us)
-                writes.add(write_us)
+                add_compute(compute_us)
+                add_write(write_us)
                 if publish_timing is not None:
                     publish_timing(
-                        timing_cdr(t_ns, ControllerTimingRecord(k, compute_us, write_us).vector())
+                        timing_cdr(
+                            t_ns,
+                            make_record(ControllerTimingRecord, (k, compute_us, write_us)).vector(),
+                        )
                     )
                 if events.changed:
                     self.record_applied_changes(t_ns, events.changed)

@@ -3,10 +3,9 @@ at 1 Hz of wall time from the stage and the controller, as ROS drivers publish i
 so that rqt_runtime_monitor, diagnostic_aggregator or Foxglove show the loop's
 timing, missed samples and fault state beside everything else.
 
-A node adds each sample's timing to a :class:`Window` (a histogram in whole µs:
-one increment per sample, no sorting in the loop) and, when :meth:`Diagnostics.due`,
-publishes the window's median, p99 and max with its counters, then starts a new
-window.
+A node adds each sample's timing to a :class:`Window` (one list append per
+sample) and, when :meth:`Diagnostics.due`, publishes the window's median, p99 and
+max with its counters, then starts a new window.
 """
 
 from __future__ import annotations
@@ -14,51 +13,55 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
 PERIOD_S = 1.0
-HISTOGRAM_US = 5000
-"""Bins of 1 µs; a value past the last (5 ms) counts in it, and the max is kept apart."""
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
 class Window:
-    """One figure's values over the current window, as a histogram of whole µs."""
+    """One figure's values over the current window.
+
+    ``add`` is the list's own ``append`` (bound once; ``reset`` empties the same
+    list): 0.04 µs a value, against 0.36 µs for a histogram bin's increment in a
+    method, measured here. The percentiles are computed only when the window is
+    reported (once a second: a sort of the second's values, ~0.2 ms at the loop's
+    rates here), the same way ``analyze`` computes them (``numpy.percentile``).
+    """
+
+    __slots__ = ("values", "add")
 
     def __init__(self) -> None:
-        self.reset()
+        self.values: list[float] = []
+        self.add = self.values.append
 
     def reset(self) -> None:
-        self.counts = [0] * HISTOGRAM_US
-        self.samples = 0
-        self.max_us = 0.0
+        self.values.clear()
 
-    def add(self, value_us: float) -> None:
-        i = int(value_us)
-        self.counts[i if i < HISTOGRAM_US else HISTOGRAM_US - 1] += 1
-        self.samples += 1
-        if value_us > self.max_us:
-            self.max_us = value_us
+    @property
+    def samples(self) -> int:
+        return len(self.values)
+
+    @property
+    def max_us(self) -> float:
+        return max(self.values, default=0.0)
 
     def percentile_us(self, q: float) -> float:
-        """The upper edge of the bin that holds the q-quantile (NaN with no values)."""
-        if not self.samples:
+        """The q-quantile (0 ≤ q ≤ 1) of the window's values (NaN with none)."""
+        if not self.values:
             return float("nan")
-        rank = q * self.samples
-        seen = 0
-        for i, count in enumerate(self.counts):
-            seen += count
-            if seen >= rank:
-                return float(i + 1)
-        return self.max_us
+        return float(np.percentile(self.values, 100.0 * q))
 
     def summary(self, name: str) -> dict[str, str]:
+        nan = float("nan")
+        median, p99 = np.percentile(self.values, [50.0, 99.0]) if self.values else (nan, nan)
         return {
-            f"{name} median (us)": f"{self.percentile_us(0.5):.0f}",
-            f"{name} p99 (us)": f"{self.percentile_us(0.99):.0f}",
+            f"{name} median (us)": f"{median:.1f}",
+            f"{name} p99 (us)": f"{p99:.1f}",
             f"{name} max (us)": f"{self.max_us:.1f}",
         }
 

@@ -36,7 +36,7 @@ from std_msgs.msg import Bool, UInt64
 from ..errors import PipelineError
 from ..evaluate.simulation import make_encoder
 from ..io.cdr import encode_time_only
-from ..io.messages import StageTimingRecord, message_shapes
+from ..io.messages import StageTimingRecord, make_record, message_shapes
 from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -398,8 +398,9 @@ class StageNode:
             if recording:
                 previous_timing = timing_cdr(
                     t_ns,
-                    StageTimingRecord(
-                        k, round_trip_ns / 1e3, integration_us, math.nan, k if answered else -1
+                    make_record(
+                        StageTimingRecord,
+                        (k, round_trip_ns / 1e3, integration_us, math.nan, k if answered else -1),
                     ).vector(),
                 )
             if self._sample_done(k, n, progress_every):
@@ -514,12 +515,15 @@ class StageNode:
             self.integrations.add(integration_ns / 1e3)
             timing = timing_cdr(
                 t_ns,
-                StageTimingRecord(
-                    k,
-                    round_trip_ns / 1e3 if round_trip_ns >= 0 else math.nan,
-                    integration_ns / 1e3,
-                    late_ns / 1e3,
-                    applied_sample,
+                make_record(
+                    StageTimingRecord,
+                    (
+                        k,
+                        round_trip_ns / 1e3 if round_trip_ns >= 0 else math.nan,
+                        integration_ns / 1e3,
+                        late_ns / 1e3,
+                        applied_sample,
+                    ),
                 ).vector(),
             )
             previous = (state, timing)

@@ -129,12 +129,18 @@ def test_an_offline_log_has_no_timing(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["timing"] is None
 
 
-def test_the_window_histogram():
+def test_the_diagnostics_window():
     w = Window()
-    for v in range(1, 101):  # 1..100 us
-        w.add(float(v) - 0.5)
-    assert w.percentile_us(0.5) == 50.0 and w.percentile_us(0.99) == 99.0
-    w.add(123_456.0)  # far past the histogram: in its last bin, and the max
-    assert w.max_us == 123_456.0
+    add = w.add  # as the nodes bind it once
+    for v in range(1, 101):  # 0.5 .. 99.5 us
+        add(float(v) - 0.5)
+    # numpy's percentiles, as analyze computes them: between the order statistics.
+    assert w.percentile_us(0.5) == 50.0 and w.percentile_us(0.99) == pytest.approx(98.51)
+    add(123_456.0)
+    assert w.max_us == 123_456.0 and w.samples == 101
+    assert w.summary("compute")["compute max (us)"] == "123456.0"
     w.reset()
     assert w.samples == 0 and np.isnan(w.percentile_us(0.5))
+    assert w.summary("compute")["compute median (us)"] == "nan"  # the same keys
+    add(7.0)  # the binding outlives the reset
+    assert w.samples == 1 and w.percentile_us(0.99) == 7.0
