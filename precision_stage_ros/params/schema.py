@@ -852,6 +852,20 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         min_exclusive=True,
         core=False,
     ),
+    _d(
+        "encoder_spin_us",
+        0.0,
+        "µs (wall clock)",
+        "After answering a sample, look for the next encoder sample this long, yielding "
+        "the CPU between looks, before blocking on it (the stage's command_spin_us, on "
+        "this side). Only for a controller with a CPU of its own; `benchmark` leaves it "
+        "at 0, since on 2 cores it shortened the round trip's median but not the run "
+        "(measured: docs/architecture.md, Process topology). 0: block at once.",
+        read_only=True,
+        minimum=0.0,
+        maximum=1_000_000.0,
+        core=False,
+    ),
 )
 
 # --- the logger ----------------------------------------------------------------

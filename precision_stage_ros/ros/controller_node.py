@@ -11,6 +11,7 @@ next sample, never within one. A watchdog latches a fault when samples stop.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -311,18 +312,32 @@ class ControllerNode:
         last_ran_at = time.monotonic()
         encoder_ready, done_ready = encoder_sub.handle.pointer, self.done_sub.handle.pointer
         take_encoder = taker(encoder_sub)
+        spin_ns = int(as_float(self.values, "encoder_spin_us") * 1000)
+        yield_cpu = os.sched_yield
         while not done:
-            # Mid-run, samples arrive every few hundred µs and services are
-            # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
-            # In lock-step one sample is queued at a time, so the loop waits, then
-            # takes what the wait says is there: no take that finds nothing
-            # (~3 µs each) on the way from the encoder sample to the command.
-            ready = waiter.wait(IDLE_WAIT_NS, with_services=idle)
-            if waiter.interrupted:
-                return False
-            if done_ready in ready and take(self.done_sub) is not None:
-                done = True  # answer whatever is still queued, then stop
-            data = take_encoder() if done or encoder_ready in ready else None
+            data = None
+            if spin_ns and not idle:
+                # Mid-run, look for the next sample first (encoder_spin_us): the
+                # CPU stays awake for it instead of halting and being woken.
+                spin_until = clock_ns() + spin_ns
+                data = take_encoder()
+                while data is None and clock_ns() < spin_until:
+                    if waiter.stop_requested():
+                        return False
+                    yield_cpu()
+                    data = take_encoder()
+            if data is None:
+                # Mid-run, samples arrive every few hundred µs and services are
+                # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
+                # In lock-step one sample is queued at a time, so the loop waits, then
+                # takes what the wait says is there: no take that finds nothing
+                # (~3 µs each) on the way from the encoder sample to the command.
+                ready = waiter.wait(IDLE_WAIT_NS, with_services=idle)
+                if waiter.interrupted:
+                    return False
+                if done_ready in ready and take(self.done_sub) is not None:
+                    done = True  # answer whatever is still queued, then stop
+                data = take_encoder() if done or encoder_ready in ready else None
             taken_ns = clock_ns()
             now = time.monotonic()
             # How long this loop itself did not run (SIGSTOP, a starved CPU): a gap

@@ -60,11 +60,12 @@ def run(nodes: Nodes, log, stage: dict, controller: dict) -> None:
 def test_a_batched_run_logs_what_the_per_sample_contract_logs(tmp_path, nodes):
     # 503 samples in batches of 7: the last batch is partial (6 samples), and goes
     # out at the end of the run all the same. The stage also looks for its commands
-    # before it blocks (command_spin_us): a matter of speed, not of results.
+    # before it blocks (command_spin_us), and the controller for its samples
+    # (encoder_spin_us): a matter of speed, not of results.
     per_sample, batched = tmp_path / "per_sample.mcap", tmp_path / "batched.mcap"
     run(nodes, per_sample, {}, {})
     lean = {"telemetry_batch_samples": 7}
-    run(nodes, batched, {**lean, "command_spin_us": 500.0}, lean)
+    run(nodes, batched, {**lean, "command_spin_us": 500.0}, {**lean, "encoder_spin_us": 500.0})
     expected, got = messages(per_sample), messages(batched)
     for topic in DATA_TOPICS:
         # In order, with the log times (the stamps) the per-sample contract gives.
@@ -88,12 +89,15 @@ def test_a_batched_run_logs_what_the_per_sample_contract_logs(tmp_path, nodes):
 
 
 def test_a_batched_run_stopped_mid_run_logs_every_sample_it_sent(tmp_path, nodes):
-    # The stage also looks for its commands before it blocks, as benchmark runs it:
-    # a stage that finds every command without waiting must still notice the signal.
+    # The stage also looks for its commands before it blocks, and the controller for
+    # its samples: a node that finds its data without waiting must still notice the
+    # signal.
     log = tmp_path / "run.mcap"
     lean = {"telemetry_batch_samples": 100}
     nodes.start("logger", "logger", {"output_path": str(log)}, stderr=subprocess.PIPE)
-    nodes.start("controller", "controller", lean, stderr=subprocess.PIPE)
+    nodes.start(
+        "controller", "controller", {**lean, "encoder_spin_us": 1000.0}, stderr=subprocess.PIPE
+    )
     nodes.start(
         "stage",
         "stage",
