@@ -33,6 +33,7 @@ from pathlib import Path
 from precision_stage_ros.app.pipeline import (
     DomainLease,
     describe_placement,
+    loopback_env,
     node_command,
     placement,
     with_telemetry_batch,
@@ -58,11 +59,7 @@ def run_ours(
     """(RTF, CPU seconds per process) of one run of ``samples`` samples; the stage's
     time looking for commands (command_spin_us) is counted apart, as ``looking``."""
     with DomainLease(None) as lease, tempfile.TemporaryDirectory() as tmp:
-        env = dict(
-            os.environ,
-            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-            ROS_DOMAIN_ID=str(lease.domain_id),
-        )
+        env = loopback_env(lease.domain_id, fastdds_profile=True)  # as benchmark's nodes
         procs = {}
         for role in ROLES:
             extra = dict(overrides.get(role, {}))
@@ -93,11 +90,7 @@ def run_ours(
 
 def run_floor(overrides: dict, samples: int) -> tuple[float, dict[str, float]]:
     with DomainLease(None) as lease:
-        env = dict(
-            os.environ,
-            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-            ROS_DOMAIN_ID=str(lease.domain_id),
-        )
+        env = loopback_env(lease.domain_id, fastdds_profile=True)  # the same transports
         for role in ROLES:
             cpus = overrides.get(role, {}).get("cpu_affinity")
             if cpus:

@@ -47,12 +47,24 @@ from ..io.topics import (  # noqa: E402
 Progress = Callable[[int, int], None]
 
 
-def loopback_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The environment of every node process: DDS on loopback, a private domain."""
+FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "data" / "fastdds_loopback.xml"
+"""Larger shared-memory buffers and UDP on 127.0.0.1 only: the file says why."""
+PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def loopback_env(
+    domain_id: int, base: Mapping[str, str] | None = None, *, fastdds_profile: bool = False
+) -> dict[str, str]:
+    """The environment of every node process: DDS on loopback, a private domain.
+
+    ``fastdds_profile`` (benchmark's nodes): Fast DDS reads FASTDDS_PROFILE, unless
+    the environment names a profiles file of its own, which is kept."""
     env = dict(os.environ if base is None else base)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["PYTHONUNBUFFERED"] = "1"
+    if fastdds_profile and not any(env.get(name) for name in PROFILE_VARIABLES):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILE)
     return env
 
 
@@ -416,7 +428,7 @@ def run_pipeline(
     if timeout_s is None:
         timeout_s = run_timeout_s(_duration_s(params_file, overrides or {}))
     overrides = overrides or {}
-    env = loopback_env(domain_id)
+    env = loopback_env(domain_id, fastdds_profile=True)
     try:
         mcap_path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -332,3 +332,84 @@ def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
         "command_spin_us": 1000.0,
         "telemetry_batch_samples": 25,
     }
+
+
+def test_benchmark_nodes_get_the_loopback_profile_unless_one_is_set():
+    from precision_stage_ros.app.pipeline import FASTDDS_PROFILE, loopback_env
+
+    env = loopback_env(7, {}, fastdds_profile=True)
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILE)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in loopback_env(7, {})
+    for name in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        # The caller's own profile is theirs: kept, and not joined by ours.
+        own = loopback_env(7, {name: "/etc/mine.xml"}, fastdds_profile=True)
+        assert own[name] == "/etc/mine.xml"
+        assert set(own) & {"FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"} == {
+            name
+        }
+
+
+def test_the_loopback_profile_reaches_no_other_address():
+    import xml.etree.ElementTree as ET
+
+    from precision_stage_ros.app.pipeline import FASTDDS_PROFILE
+
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(FASTDDS_PROFILE).getroot()
+    transports = {
+        t.findtext("p:transport_id", namespaces=ns): t
+        for t in root.iterfind("p:transport_descriptors/p:transport_descriptor", ns)
+    }
+    (participant,) = root.iterfind("p:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    rtps = participant.find("p:rtps", ns)
+    assert rtps is not None
+    # Only the transports declared here: none of Fast DDS's built-in ones (UDP on
+    # every interface among them).
+    assert rtps.findtext("p:useBuiltinTransports", namespaces=ns) == "false"
+    used = [t.text for t in rtps.iterfind("p:userTransports/p:transport_id", ns)]
+    assert sorted(used) == sorted(transports)
+    kinds = {name: t.findtext("p:type", namespaces=ns) for name, t in transports.items()}
+    assert sorted(kinds.values()) == ["SHM", "UDPv4"]
+    (udp,) = (t for t in transports.values() if t.findtext("p:type", namespaces=ns) == "UDPv4")
+    assert [a.text for a in udp.iterfind("p:interfaceWhiteList/p:address", ns)] == ["127.0.0.1"]
+
+
+def test_the_loopback_profile_takes_effect(no_leftovers):
+    # Fast DDS sizes a participant's shared-memory segment by the profile's
+    # segment_size (4 MiB here, against 512 KiB by default), so the segment a
+    # participant started with the profile maps says which one it read.
+    import os
+    import subprocess
+    import sys
+
+    from precision_stage_ros.app.pipeline import PROFILE_VARIABLES, loopback_env
+
+    base = {k: v for k, v in os.environ.items() if k not in PROFILE_VARIABLES}
+    script = (
+        "import os, rclpy\n"
+        "from precision_stage_ros.ros import shm\n"
+        "rclpy.init()\n"
+        "node = rclpy.create_node('profile_probe')\n"
+        "node.create_publisher(__import__('std_msgs.msg').msg.UInt64, 'probe', 10)\n"
+        "sizes = [os.path.getsize(shm.SHM / n) for n in shm.used_by('self')\n"
+        "         if n.startswith('fastrtps_') and not n.startswith('fastrtps_port')\n"
+        "         and not n.endswith('_el')]\n"
+        "print(max(sizes, default=0))\n"
+        "node.destroy_node()\n"
+        "rclpy.shutdown()\n"
+    )
+    sizes = {}
+    for profile in (False, True):
+        done = subprocess.run(
+            [sys.executable, "-c", script],
+            env=loopback_env(_domain(), base, fastdds_profile=profile),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        sizes[profile] = int(done.stdout.split()[-1])
+    assert 512 * 1024 <= sizes[False] < 1024 * 1024, sizes
+    assert sizes[True] >= 4 * 1024 * 1024, sizes

@@ -1,0 +1,42 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  The Fast DDS participant profile that `precision-stage benchmark` gives its node
+  processes (FASTRTPS_DEFAULT_PROFILES_FILE, unless the caller has set a profile of its
+  own): larger shared-memory buffers, and UDP on the loopback interface only.
+
+  Why (docs/architecture.md, Process topology): the logger reads eight messages a
+  sample on a CPU it shares, and falls behind in bursts. With the default shared-memory
+  transport (512 KiB a segment, 512 descriptors a port) a burst fills a writer's segment
+  or the logger's port, the sample is sent again as a repair, and the run slows down:
+  interleaved here, RTF 0.136-0.286 (median 0.217) with the defaults against
+  0.218-0.255 (median 0.237) with this profile, in eight rounds.
+
+  Nothing leaves the machine: the only transports are shared memory and UDPv4 bound to
+  127.0.0.1 (no built-in transports), as ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST asks.
+-->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>precision_stage_shm</transport_id>
+      <type>SHM</type>
+      <segment_size>4194304</segment_size>
+      <port_queue_capacity>4096</port_queue_capacity>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>precision_stage_loopback_udp</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList>
+        <address>127.0.0.1</address>
+      </interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="precision_stage_participant" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>precision_stage_shm</transport_id>
+        <transport_id>precision_stage_loopback_udp</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
