@@ -5,10 +5,9 @@
   own): larger shared-memory buffers, and UDP on the loopback interface only.
 
   Why (docs/architecture.md, Process topology): the logger reads eight messages a
-  sample on a CPU it shares, and falls behind in bursts. With the default shared-memory
-  transport (512 KiB a segment, 512 descriptors a port) a burst fills a writer's segment
-  or the logger's port, the sample is sent again as a repair, and the run slows down:
-  interleaved here, RTF 0.136-0.286 (median 0.217) with the defaults against
+  sample on a CPU it shares, and falls behind in bursts, which the default shared-memory
+  transport (512 KiB a segment, 512 descriptors a port) may not hold. Measured, not
+  explained: interleaved here, RTF 0.136-0.286 (median 0.217) with the defaults against
   0.218-0.255 (median 0.237) with this profile, in eight rounds.
 
   Nothing leaves the machine: the only transports are shared memory and UDPv4 bound to
