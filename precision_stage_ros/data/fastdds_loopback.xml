@@ -2,13 +2,25 @@
 <!--
   The Fast DDS participant profile that `precision-stage benchmark` gives its node
   processes (FASTRTPS_DEFAULT_PROFILES_FILE, unless the caller has set a profile of its
-  own): larger shared-memory buffers, and UDP on the loopback interface only.
+  own): larger shared-memory buffers, writers that do not wake Fast DDS's event thread
+  for every message, and UDP on the loopback interface only.
 
   Why (docs/architecture.md, Process topology): the logger reads eight messages a
   sample on a CPU it shares, and falls behind in bursts, which the default shared-memory
   transport (512 KiB a segment, 512 descriptors a port) may not hold. Measured, not
   explained: interleaved here, RTF 0.136-0.286 (median 0.217) with the defaults against
   0.218-0.255 (median 0.237) with this profile, in eight rounds.
+
+  Every writer's NACK suppression is 5 ms (Fast DDS's default: 0). After each sample
+  sent, a reliable writer arms a timer per reader that, when it fires, re-marks the
+  reader's in-flight changes under the writer's lock; at 0 it fires at once, every
+  message, so Fast DDS's event thread woke and took the lock for each (125-153 ms of CPU
+  per second of run in the stage and the controller, perf: perform_nack_supression,
+  lock waits) and the next publish call waited for it. At 5 ms: 26-27 ms, the command's
+  publish call's median 32-34 µs against 71-82 µs, RTF higher in 5 of 6 interleaved
+  runs. What it changes: a NACK for a sample sent less than 5 ms ago is not answered
+  at once (the sample is in flight), so a sample truly lost is repaired up to 5 ms
+  later; reliability, history and every other QoS stay what the nodes ask for.
 
   Nothing leaves the machine: the only transports are shared memory and UDPv4 bound to
   127.0.0.1 (no built-in transports), as ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST asks.
@@ -38,4 +50,12 @@
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
   </participant>
+  <data_writer profile_name="precision_stage_writer" is_default_profile="true">
+    <times>
+      <nackSupressionDuration>
+        <sec>0</sec>
+        <nanosec>5000000</nanosec>
+      </nackSupressionDuration>
+    </times>
+  </data_writer>
 </profiles>

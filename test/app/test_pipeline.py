@@ -374,6 +374,13 @@ def test_the_loopback_profile_reaches_no_other_address():
     assert sorted(kinds.values()) == ["SHM", "UDPv4"]
     (udp,) = (t for t in transports.values() if t.findtext("p:type", namespaces=ns) == "UDPv4")
     assert [a.text for a in udp.iterfind("p:interfaceWhiteList/p:address", ns)] == ["127.0.0.1"]
+    # The writers' profile sets timing only: reliability, history and durability stay
+    # what each node asks for (a lossless log depends on them).
+    (writer,) = root.iterfind("p:data_writer", ns)
+    assert writer.get("is_default_profile") == "true"
+    assert [child.tag.split("}")[1] for child in writer] == ["times"]
+    (times,) = writer
+    assert [child.tag.split("}")[1] for child in times] == ["nackSupressionDuration"]
 
 
 def test_the_loopback_profile_takes_effect(no_leftovers):
