@@ -48,7 +48,8 @@ Progress = Callable[[int, int], None]
 
 
 FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "data" / "fastdds_loopback.xml"
-"""Larger shared-memory buffers and UDP on 127.0.0.1 only: the file says why."""
+"""Larger shared-memory buffers, writers that do not wake Fast DDS's event thread for every
+message, and UDP on 127.0.0.1 only: the file says why."""
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
