@@ -51,7 +51,8 @@ def where_it_is(proc: subprocess.Popen) -> str:
     time.sleep(1.0)
     proc.kill()
     proc.wait()
-    return proc.stderr.read().decode(errors="replace")[-4000:]
+    err = proc.stderr.read()  # bytes, or text when the test started it with text=True
+    return (err.decode(errors="replace") if isinstance(err, bytes) else err)[-4000:]
 
 
 def lone_port_segments(names: set[str]) -> set[str]:

@@ -42,7 +42,7 @@ from ..io.batch import Batcher
 from ..io.topics import DATA_DEPTH, PARAMETERS_TOPIC
 from ..params.config import read_params_document
 from ..params.values import disagreements
-from . import shm
+from . import early_stop, shm
 
 RCLError = _rclpy.RCLError
 
@@ -250,6 +250,11 @@ class StopSignals:
             target=self._take, args=(read_fd,), name="stop-signals", daemon=True
         )
         self._thread.start()
+        # Signals that came while the process was still importing (early_stop.hold):
+        # the same requests, handed to the thread through the same pipe.
+        held = bytes(early_stop.held())
+        if held:
+            os.write(write_fd, held)
 
     def _take(self, read_fd: int) -> None:
         count = 0

@@ -10,6 +10,11 @@ next sample, never within one. A watchdog latches a fault when samples stop.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # a node process: no stop signal lost during the imports
+    from precision_stage_ros.ros import early_stop
+
+    early_stop.hold()
+
 import math
 import os
 import sys

@@ -7,6 +7,11 @@ one, the latest stamp seen), so a log replays in simulated time.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # a node process: no stop signal lost during the imports
+    from precision_stage_ros.ros import early_stop
+
+    early_stop.hold()
+
 import contextlib
 import os
 import sys

@@ -20,6 +20,11 @@ and exits 0.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # a node process: no stop signal lost during the imports
+    from precision_stage_ros.ros import early_stop
+
+    early_stop.hold()
+
 import json
 import math
 import os

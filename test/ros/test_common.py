@@ -198,3 +198,24 @@ def test_a_destruction_that_hangs_holding_the_gil_still_ends(nodes):
     nodes.killed = True
     assert done.returncode == 1, done.stderr
     assert "Timeout (0:00:12)!" in done.stderr and "in shutdown" in done.stderr
+
+
+def test_a_stop_signal_held_during_the_imports_is_a_stop_request():
+    # As a node process starts: early_stop.hold() before the heavy imports, a SIGINT
+    # meanwhile (written down, not raised), then StopSignals.install(): the request
+    # is there, as if the signal had come after.
+    script = (
+        "import os, signal\n"
+        "from precision_stage_ros.ros import early_stop\n"
+        "early_stop.hold()\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "assert early_stop.held() == [signal.SIGINT]\n"
+        "from precision_stage_ros.ros.common import STOP\n"
+        "STOP.install()\n"
+        "print(STOP.requested.wait(10))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["True"]
