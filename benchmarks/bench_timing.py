@@ -29,11 +29,8 @@ REPO = Path(__file__).resolve().parents[1]
 def instrumentation_us(samples: int = 200_000, repeat: int = 5) -> tuple[float, float]:
     """(µs per sample with the instrumentation, without), best of ``repeat``."""
     from precision_stage_ros.io.batch import Batcher
-    from precision_stage_ros.io.messages import (
-        ControllerTimingRecord,
-        make_record,
-        message_shapes,
-    )
+    from precision_stage_ros.io.cdr import make_record
+    from precision_stage_ros.io.messages import ControllerTimingRecord, message_shapes
     from precision_stage_ros.io.topics import CONTROLLER_TIMING_TOPIC
     from precision_stage_ros.ros.diagnostics import Window
 

@@ -95,14 +95,6 @@ class ControllerTimingRecord(NamedTuple):
         return self  # type: ignore[return-value]
 
 
-make_record = tuple.__new__
-"""``make_record(Record, (field, ...))``: a record from all its fields in order,
-without the class's ``__new__``, which is Python: per sample, 0.25 µs against 0.56 µs
-for ``ControllerTimingRecord(k, compute_us, write_us)``, measured here. Nothing checks
-the count but the encoder (a vector of another length is refused), so the loops use it
-only where every field is written out."""
-
-
 STAGE_TIMING_FIELDS: tuple[str, ...] = StageTimingRecord._fields
 CONTROLLER_TIMING_FIELDS: tuple[str, ...] = ControllerTimingRecord._fields
 

@@ -227,8 +227,8 @@ class StopSignals:
     waits (exit status 128 + the signal's number, as a shell reports it).
     """
 
-    SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
-    FORCE_AFTER = 3
+    SIGNALS = frozenset(early_stop.STOP_SIGNALS)
+    FORCE_AFTER = early_stop.FORCE_AFTER
 
     def __init__(self) -> None:
         self.requested = threading.Event()

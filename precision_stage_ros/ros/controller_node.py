@@ -29,7 +29,8 @@ from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
 from ..errors import LogError, PipelineError
-from ..io.messages import ControllerTimingRecord, StatusRecord, make_record, message_shapes
+from ..io.cdr import make_record
+from ..io.messages import ControllerTimingRecord, StatusRecord, message_shapes
 from ..io.topics import (
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,

@@ -57,11 +57,9 @@ class Window:
         return float(np.percentile(self.values, 100.0 * q))
 
     def summary(self, name: str) -> dict[str, str]:
-        nan = float("nan")
-        median, p99 = np.percentile(self.values, [50.0, 99.0]) if self.values else (nan, nan)
         return {
-            f"{name} median (us)": f"{median:.1f}",
-            f"{name} p99 (us)": f"{p99:.1f}",
+            f"{name} median (us)": f"{self.percentile_us(0.5):.1f}",
+            f"{name} p99 (us)": f"{self.percentile_us(0.99):.1f}",
             f"{name} max (us)": f"{self.max_us:.1f}",
         }
 

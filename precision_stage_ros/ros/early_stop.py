@@ -14,14 +14,21 @@ so that holding starts a few milliseconds into the process.
 
 from __future__ import annotations
 
+import os
 import signal
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+FORCE_AFTER = 3
+"""The stop signal that ends the process at once, for a process stuck where it never
+stops on its own (exit status 128 + the signal's number, as a shell reports it);
+``StopSignals`` counts the held ones with its own."""
 _held: list[int] = []
 
 
 def _write_down(signum: int, _frame: object) -> None:
     _held.append(signum)
+    if len(_held) >= FORCE_AFTER:  # stuck in an import: leave, as StopSignals would
+        os._exit(128 + signum)
 
 
 def hold() -> None:

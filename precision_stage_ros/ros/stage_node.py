@@ -40,8 +40,8 @@ from std_msgs.msg import Bool, UInt64
 
 from ..errors import PipelineError
 from ..evaluate.simulation import make_encoder
-from ..io.cdr import encode_time_only
-from ..io.messages import StageTimingRecord, make_record, message_shapes
+from ..io.cdr import encode_time_only, make_record
+from ..io.messages import StageTimingRecord, message_shapes
 from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,

@@ -219,3 +219,22 @@ def test_a_stop_signal_held_during_the_imports_is_a_stop_request():
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["True"]
+
+
+def test_a_third_stop_signal_while_held_ends_the_process():
+    # Held, a signal is written down; a node stuck in its imports must still be
+    # stoppable from the keyboard, as StopSignals makes it once installed.
+    script = (
+        "import os, signal, time\n"
+        "from precision_stage_ros.ros import early_stop\n"
+        "early_stop.hold()\n"
+        "for _ in range(early_stop.FORCE_AFTER):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "time.sleep(30)\n"
+        "print('still here')\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 128 + signal.SIGINT, (done.returncode, done.stderr[-2000:])
+    assert "still here" not in done.stdout
