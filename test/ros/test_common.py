@@ -200,22 +200,32 @@ def test_a_destruction_that_hangs_holding_the_gil_still_ends(nodes):
     assert "Timeout (0:00:12)!" in done.stderr and "in shutdown" in done.stderr
 
 
+def held_then(*lines: str) -> subprocess.CompletedProcess:
+    """A Python process that holds the stop signals (as a node module's first line
+    does), then runs ``lines``."""
+    script = "\n".join(
+        (
+            "import os, signal, time",
+            "from precision_stage_ros.ros import early_stop",
+            "early_stop.hold()",
+            *lines,
+        )
+    )
+    return subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+
+
 def test_a_stop_signal_held_during_the_imports_is_a_stop_request():
     # As a node process starts: early_stop.hold() before the heavy imports, a SIGINT
     # meanwhile (written down, not raised), then StopSignals.install(): the request
     # is there, as if the signal had come after.
-    script = (
-        "import os, signal\n"
-        "from precision_stage_ros.ros import early_stop\n"
-        "early_stop.hold()\n"
-        "os.kill(os.getpid(), signal.SIGINT)\n"
-        "assert early_stop.held() == [signal.SIGINT]\n"
-        "from precision_stage_ros.ros.common import STOP\n"
-        "STOP.install()\n"
-        "print(STOP.requested.wait(10))\n"
-    )
-    done = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    done = held_then(
+        "os.kill(os.getpid(), signal.SIGINT)",
+        "assert early_stop.held() == [signal.SIGINT]",
+        "from precision_stage_ros.ros.common import STOP",
+        "STOP.install()",
+        "print(STOP.requested.wait(10))",
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["True"]
@@ -224,17 +234,11 @@ def test_a_stop_signal_held_during_the_imports_is_a_stop_request():
 def test_a_third_stop_signal_while_held_ends_the_process():
     # Held, a signal is written down; a node stuck in its imports must still be
     # stoppable from the keyboard, as StopSignals makes it once installed.
-    script = (
-        "import os, signal, time\n"
-        "from precision_stage_ros.ros import early_stop\n"
-        "early_stop.hold()\n"
-        "for _ in range(early_stop.FORCE_AFTER):\n"
-        "    os.kill(os.getpid(), signal.SIGINT)\n"
-        "time.sleep(30)\n"
-        "print('still here')\n"
-    )
-    done = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    done = held_then(
+        "for _ in range(early_stop.FORCE_AFTER):",
+        "    os.kill(os.getpid(), signal.SIGINT)",
+        "time.sleep(30)",
+        "print('still here')",
     )
     assert done.returncode == 128 + signal.SIGINT, (done.returncode, done.stderr[-2000:])
     assert "still here" not in done.stdout
