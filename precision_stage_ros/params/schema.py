@@ -242,7 +242,8 @@ PEER_TIMEOUT = _d(
     "silent or gone before this node ends the run and leaves with exit code 1: "
     "the controller and the logger when no encoder sample has come, the stage "
     "when no command has come or the logger has left the graph; the logger "
-    "then marks the log as cut short. Keep it above the stage's "
+    "then marks the log as cut short. The controller also leaves when a stage "
+    "it saw leaves the graph before the first sample. Keep it above the stage's "
     "command_timeout_s.",
     read_only=True,
     minimum=0.0,

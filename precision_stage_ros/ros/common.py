@@ -427,13 +427,14 @@ def check_shared_parameters(
     peer: str,
     peer_topic: str,
     timeout_s: float,
-) -> None:
+) -> bool:
     """Refuse to run with a peer that disagrees on a shared fact (the sample rate,
     the ripple pitch, the friction velocity scale: ``params.SHARED_PARAMETERS``).
 
     ``peer`` (``stage`` or ``controller``) is whoever publishes on ``peer_topic``;
     its values come from its start snapshot (latched). A peer that publishes no
     snapshot (a hand-made test node) is not checked. ConfigError names both values.
+    True when a publisher on ``peer_topic`` was seen meanwhile (it may have left).
     """
     from .parameters import PeerSnapshots, publishers_of
 
@@ -458,7 +459,7 @@ def check_shared_parameters(
                 peers = snapshotting
                 break
             if waited > timeout_s or waiter.interrupted:
-                return
+                return bool(seen)
             waiter.wait(5_000_000)
         for name in sorted(peers):
             values = snapshots.by_node[name.lstrip("/")]
@@ -469,6 +470,7 @@ def check_shared_parameters(
                     f"{own}: the {peer} {name} disagrees on a shared parameter: "
                     + "; ".join(differ)
                 )
+        return bool(seen)
     finally:
         snapshots.destroy(node)
 

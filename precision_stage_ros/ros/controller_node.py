@@ -211,6 +211,19 @@ class ControllerNode:
             "fault latched, safe force until controller/reset_fault"
         )
 
+    def _stage_present(self) -> bool:
+        """Whether the stage is there while no encoder sample comes.
+
+        Before the first sample its encoder publisher in the graph: a stage that
+        appeared and then left without starting (it refused this controller's
+        parameters, it was killed) is noticed, instead of being waited for forever
+        (seen on fresh-clone CI: the stage refused, this controller had already
+        subscribed and waited). Mid-run, its announced hold (stage/paused).
+        """
+        if not self.samples:
+            return self.node.count_publishers(self.encoder_sub.topic_name) >= 1
+        return self._stage_holding()
+
     def _stage_holding(self) -> bool:
         """Whether the stage announced that it holds the run for the logger (back-
         pressure); looked at only when the watchdog would otherwise fire."""
@@ -249,7 +262,8 @@ class ControllerNode:
                 if wait_until(
                     lambda: ready() or self.node.count_publishers(encoder) >= 1, timeout, waiter
                 ):
-                    check_shared_parameters(
+                    # A stage seen here is one to notice leaving, even before the run.
+                    self.stage_watch.seen = check_shared_parameters(
                         self.node,
                         waiter,
                         own="controller",
@@ -351,7 +365,12 @@ class ControllerNode:
             own_gap_s, last_ran_at = now - last_ran_at, now
             # The stage sends a sample at least every command_timeout_s, unless it
             # announced a hold: silence past peer_timeout_s means it is gone.
-            if data is None and self.stage_watch.lost(self._stage_holding()):
+            if data is None and self.stage_watch.lost(self._stage_present()):
+                if not self.samples:
+                    raise PipelineError(
+                        f"controller: the stage left before the run began (stage/encoder "
+                        f"has had no publisher for {self.stage_watch.timeout_s:g} s); leaving"
+                    )
                 raise PipelineError(
                     f"controller: the stage stopped mid-run after {self.samples} samples "
                     f"without ending the run (no encoder sample for "

@@ -211,6 +211,33 @@ def test_stage_and_controller_must_agree_on_the_sample_rate(tmp_path, nodes):
     assert nodes.procs["logger"].wait(timeout=30) == 0
 
 
+def test_a_stage_that_leaves_before_the_run_is_not_waited_for_forever(tmp_path, nodes, capsys):
+    # The sample-rate test above, made certain: the controller has found its
+    # readers and waits for the first sample when the stage leaves without starting
+    # (here it waits for a third encoder reader that never comes, and gives up).
+    log = tmp_path / "never-started.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    controller = nodes.start("controller", "controller", QUICK, stderr=subprocess.PIPE)
+    stage = nodes.start(
+        "stage",
+        "stage",
+        {"encoder_subscribers": 3, "subscriber_timeout_s": 5.0},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert stage.wait(timeout=60) == 1
+    assert "stage/encoder has 2 of 3" in stage.stderr.read().decode()
+    assert stage.stdout.read() == b""  # not a sample was run
+    assert controller.wait(timeout=30) == 1
+    err = controller.stderr.read().decode()
+    assert "the stage left before the run began" in err, err
+    nodes.procs["logger"].send_signal(signal.SIGINT)
+    assert nodes.procs["logger"].wait(timeout=30) == 0
+    # What the log says of it: a run that never began, not a result.
+    assert main(["analyze", str(log)]) == 2
+    assert "has no /stage/encoder messages" in capsys.readouterr().err
+
+
 # ------------------------------------------------------- 2. a lost peer is noticed
 
 
