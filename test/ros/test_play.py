@@ -8,6 +8,7 @@ import signal
 import struct
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -90,6 +91,35 @@ def test_a_played_log_records_as_it_was(tmp_path, nodes, short_log):
         assert again[topic] == datas, topic
     assert "played 3001 messages" in done.stdout
     assert "/stage/encoder 500" in done.stdout
+
+
+def _catches(pid: int, signum: int) -> bool:
+    """Whether the process has a handler for ``signum`` (SigCgt in /proc)."""
+    with open(f"/proc/{pid}/status") as status:
+        caught = next(line for line in status if line.startswith("SigCgt:"))
+    return bool(int(caught.split()[1], 16) >> (signum - 1) & 1)
+
+
+def test_a_play_that_seems_stuck_says_where_it_is_on_sigusr1(nodes, short_log):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "precision_stage_ros", "play", str(short_log), "--loop"],
+        env=nodes.env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    nodes.procs["play"] = proc
+    deadline = time.monotonic() + 60
+    while not _catches(proc.pid, signal.SIGUSR1) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGUSR1)
+    time.sleep(1.0)
+    assert proc.poll() is None  # it printed its stacks and went on
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "most recent call first" in err and "precision_stage_ros" in err, err
+    assert "stopped by Ctrl-C after" in out, out
 
 
 def test_topics_and_remap_do_what_they_say(tmp_path, nodes, short_log):
