@@ -804,15 +804,15 @@ def cmd_play(args: argparse.Namespace) -> int:
         )
     from ..ros.player import play
 
-    summary = play(
+    play(
         playback,
         rate=rate,
         loop=args.loop,
         clock=clock,
         wait_for_subscribers_s=args.wait_for_subscribers,
         progress=sys.stderr if sys.stderr.isatty() else None,
+        report=lambda summary: print(summary.line(), flush=True),
     )
-    print(summary.line())
     return EXIT_OK
 
 
@@ -832,22 +832,23 @@ def _drive(args: argparse.Namespace) -> int:
             "play publishes on ROS 2 topics, and rclpy is not installed here: "
             "pip install -r requirements/ros-wheels.txt"
         )
-    from ..ros.driver import drive_controller
+    from ..ros.driver import driving
 
-    answers = drive_controller(
+    with driving(
         run,
         encoder,
         namespace=args.namespace or "",
         controller_timeout_s=args.wait_for_subscribers or 30.0,
-        sample_timeout_s=args.sample_timeout,
-    )
-    result = compare_answers(run, answers, settling_time_s=given_settling_time(args))
-    if args.csv:
-        write_bench_csv(Path(args.csv), result)
-    if args.json:
-        print_json(result.as_dict())
-    else:
-        print("\n".join(result.lines()))
+    ) as driver:
+        answers = driver.drive(sample_timeout_s=args.sample_timeout)
+        result = compare_answers(run, answers, settling_time_s=given_settling_time(args))
+        if args.csv:
+            write_bench_csv(Path(args.csv), result)
+        if args.json:
+            print_json(result.as_dict())
+        else:
+            print("\n".join(result.lines()))
+        sys.stdout.flush()  # out before the driver leaves the graph
     return EXIT_OK
 
 

@@ -687,8 +687,9 @@ def run_node(
 SHUTDOWN_GRACE_S = float(os.environ.get("PRECISION_STAGE_SHUTDOWN_GRACE_S", "20"))
 
 
-def shutdown(node: Node | None, *, exit_code: int = 0) -> None:
-    """Destroy the node, its entities first, and then shut the context down.
+def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None = None) -> None:
+    """Destroy the node, its entities first, and then shut its context down (the
+    default one unless ``context`` is given: ``play``'s own).
 
     Fast DDS 2.14 can deadlock here: seen on fresh-clone CI, a controller that had
     finished its run spun for minutes in ``DomainParticipant::set_listener`` (called by
@@ -711,7 +712,7 @@ def shutdown(node: Node | None, *, exit_code: int = 0) -> None:
     try:
         if node is not None:
             node.destroy_node()
-        try_shutdown()
+        try_shutdown(context=context)
     finally:
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()

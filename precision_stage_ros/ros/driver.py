@@ -12,8 +12,9 @@ stage, and ``stage/done`` at the end. The comparison is
 
 from __future__ import annotations
 
-import contextlib
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -43,7 +44,7 @@ from ..io.topics import (
     STATUS_TOPIC,
 )
 from ..params.values import SHARED_PARAMETERS
-from .common import DATA_QOS, DONE_QOS, raw_publish, take
+from .common import DATA_QOS, DONE_QOS, raw_publish, shutdown, take
 from .parameters import SNAPSHOT_QOS
 
 
@@ -169,29 +170,32 @@ class Driver:
                 time.sleep(0.0001)
         return got
 
-    def close(self) -> None:
-        for sub in self.subs.values():
-            self.node.destroy_subscription(sub)
-        self.node.destroy_node()
-        with contextlib.suppress(Exception):
-            self.context.try_shutdown()
+    def close(self, *, exit_code: int) -> None:
+        """Leave the graph, as a node does (``shutdown``: a deletion that hangs in Fast
+        DDS ends the process with ``exit_code`` after its grace)."""
+        shutdown(self.node, exit_code=exit_code, context=self.context)
 
 
 ESTIMATES_ABS = "/" + ESTIMATES_TOPIC
 
 
-def drive_controller(
+@contextmanager
+def driving(
     run: LoggedRun,
     encoder: list[bytes],
     *,
     namespace: str,
     controller_timeout_s: float,
-    sample_timeout_s: float,
-) -> Answers:
-    """``encoder``: the logged stage/encoder messages, in order, as recorded."""
+) -> Iterator[Driver]:
+    """A driver whose controller is there; ``encoder``: the logged stage/encoder
+    messages, in order, as recorded. The caller reports what it drove before the
+    block ends: leaving the graph can hang in Fast DDS (``shutdown``), and what was
+    measured is out by then."""
     driver = Driver(run, encoder, namespace=namespace)
+    ok = False
     try:
         driver.wait_for_controller(controller_timeout_s)
-        return driver.drive(sample_timeout_s=sample_timeout_s)
+        yield driver
+        ok = True
     finally:
-        driver.close()
+        driver.close(exit_code=0 if ok else 1)

@@ -14,7 +14,7 @@ import importlib
 import select
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..io.cdr import encode_time_only
 from ..io.playback import NS_PER_S, Pacer, Playback, Qos
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
-from .common import raw_publish
+from .common import raw_publish, shutdown
 
 NODE_NAME = PLAYER_NODE
 # A publication later than this after its due time counts as late in the summary.
@@ -198,10 +198,10 @@ class Player:
         )
         out.flush()
 
-    def close(self, ack_timeout_s: float = ACK_TIMEOUT_S) -> None:
-        """Let reliable subscribers acknowledge what was sent, then leave: a message
-        a starved reader dropped is resent only on the next DDS heartbeat (~3 s), and
-        leaving earlier loses it (seen under two CPU hogs: 393 of 500 samples)."""
+    def wait_for_acks(self, ack_timeout_s: float = ACK_TIMEOUT_S) -> None:
+        """Let reliable subscribers acknowledge what was sent: a message a starved
+        reader dropped is resent only on the next DDS heartbeat (~3 s), and leaving
+        earlier loses it (seen under two CPU hogs: 393 of 500 samples)."""
         deadline = time.monotonic() + ack_timeout_s
         unacked = []
         for recorded, publisher in self.publishers.items():
@@ -214,9 +214,11 @@ class Player:
                 f"{', '.join(unacked)} had not acknowledged every message",
                 file=sys.stderr,
             )
-        self.node.destroy_node()
-        with contextlib.suppress(Exception):
-            self.context.try_shutdown()
+
+    def close(self, *, exit_code: int) -> None:
+        """Leave the graph (``shutdown``: a deletion that hangs in Fast DDS ends the
+        process with ``exit_code`` after its grace)."""
+        shutdown(self.node, exit_code=exit_code, context=self.context)
 
 
 def play(
@@ -228,8 +230,13 @@ def play(
     wait_for_subscribers_s: float,
     stdin: TextIO | None = None,
     progress: TextIO | None = None,
+    report: Callable[[PlaySummary], None] = lambda _summary: None,
 ) -> PlaySummary:
+    """Play ``playback``; ``report`` gets the summary once every subscriber has
+    acknowledged what was sent (or the wait for that ended), before the player leaves
+    the graph, which can hang in Fast DDS (``shutdown``)."""
     player = Player(playback, clock=clock)
+    summary: PlaySummary | None = None
     try:
         if wait_for_subscribers_s > 0 and not player.wait_for_subscribers(wait_for_subscribers_s):
             missing = [
@@ -242,6 +249,9 @@ def play(
                 f"{', '.join(missing)}; playing anyway",
                 file=sys.stderr,
             )
-        return player.run(rate=rate, loop=loop, stdin=stdin or sys.stdin, progress=progress)
+        summary = player.run(rate=rate, loop=loop, stdin=stdin or sys.stdin, progress=progress)
+        player.wait_for_acks()
+        report(summary)
+        return summary
     finally:
-        player.close()
+        player.close(exit_code=1 if summary is None else 0)

@@ -122,6 +122,29 @@ def test_a_play_that_seems_stuck_says_where_it_is_on_sigusr1(nodes, short_log):
     assert "stopped by Ctrl-C after" in out, out
 
 
+# The Fast DDS deadlock in a participant's deletion (ros.common.shutdown), stood in for.
+STUCK_PLAY = """
+import sys, time
+from rclpy.node import Node
+Node.destroy_node = lambda self: time.sleep(600)
+from precision_stage_ros.app.cli import main
+raise SystemExit(main(sys.argv[1:]))
+"""
+
+
+def test_a_play_whose_leaving_hangs_has_said_its_result_and_ends(nodes, short_log):
+    done = subprocess.run(
+        [sys.executable, "-c", STUCK_PLAY, "play", str(short_log), "--as-fast-as-possible"],
+        env={**nodes.env, "PRECISION_STAGE_SHUTDOWN_GRACE_S": "2"},
+        capture_output=True,
+        text=True,
+        timeout=120,  # not the 600 s the deletion would take
+    )
+    assert done.returncode == 0, done.stderr
+    assert "played 3001 messages" in done.stdout  # said before it left
+    assert "did not finish destroying this node within 2 s" in done.stderr
+
+
 def test_topics_and_remap_do_what_they_say(tmp_path, nodes, short_log):
     # The logger runs in /bench; only the encoder and the end marker are played,
     # remapped into it.
