@@ -764,13 +764,13 @@ def cmd_param(args: argparse.Namespace) -> int:
     for line in _ros_tool().param_command(
         args.action, args.node, args.name, args.value, timeout_s=args.timeout
     ):
-        print(line)
+        print(line, flush=True)  # out before the session leaves the graph
     return EXIT_OK
 
 
 def cmd_call(args: argparse.Namespace) -> int:
     for line in _ros_tool().call_trigger(args.node, args.service, timeout_s=args.timeout):
-        print(line)
+        print(line, flush=True)  # out before the session leaves the graph
     return EXIT_OK
 
 

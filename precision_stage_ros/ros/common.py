@@ -708,7 +708,9 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
     # past a further 10 s it prints every thread's stack and leaves with exit code 1
     # (the shared-memory files are then left to whoever started the node: the
     # pipeline and the tests remove those no process maps).
-    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 10.0, exit=True)
+    # To the process's own stderr (file descriptor 2): `param` and `call` may run in a
+    # process that captures sys.stderr (the tests), which has no descriptor then.
+    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 10.0, exit=True, file=2)
     try:
         if node is not None:
             node.destroy_node()

@@ -198,4 +198,4 @@ def driving(
         yield driver
         ok = True
     finally:
-        driver.close(exit_code=0 if ok else 1)
+        driver.close(exit_code=0 if ok else 2)  # as main for our errors

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import rclpy
@@ -19,11 +20,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import try_shutdown
 from std_srvs.srv import Trigger
 
 from ..errors import ConfigError, PipelineError
 from ..params.schema import SCHEMAS, ParamValue
+from .common import shutdown
 
 TRIGGER_SERVICES = ("reset_estimates", "reset_fault")
 
@@ -86,16 +87,18 @@ class _Session:
             )
         return client
 
-    def close(self) -> None:
+    def close(self, *, exit_code: int) -> None:
+        """Leave the graph as the nodes do (``shutdown``: a deletion that hangs in Fast
+        DDS ends the process with ``exit_code`` after its grace)."""
         self.executor.shutdown()
-        self.node.destroy_node()
-        try_shutdown(context=self.context)
+        shutdown(self.node, exit_code=exit_code, context=self.context)
 
 
 def param_command(
     action: str, node: str, name: str | None, value: str | None, *, timeout_s: float
-) -> list[str]:
-    """The lines to print for ``param list|get|set``."""
+) -> Iterator[str]:
+    """The lines to print for ``param list|get|set``. A generator: the session leaves
+    the graph once the caller has taken (and printed) the last line."""
     node = _qualified(node)
     if (action == "list" and name) or (action == "get" and value is not None):
         raise ConfigError(f"param {action}: too many arguments")
@@ -105,33 +108,39 @@ def param_command(
         raise ConfigError("param set: a value is needed")
     typed = _typed(node, name, value) if action == "set" and name and value is not None else None
     session = _Session(timeout_s)
+    failed = True
     try:
         client = session.parameters(node)
         if action == "list":
             names = sorted(session.wait(client.list_parameters(), f"{node} list").result.names)
             values = session.wait(client.get_parameters(names), f"{node} get").values
-            return [f"{n}: {_shown(v)}" for n, v in zip(names, values)]
-        assert name is not None
-        if action == "get":
+            yield from (f"{n}: {_shown(v)}" for n, v in zip(names, values))
+        elif action == "get":
+            assert name is not None
             got = session.wait(client.get_parameters([name]), f"{node} get").values
             if not got or got[0].type == 0:  # PARAMETER_NOT_SET
                 raise ConfigError(f"{node} has no parameter {name!r}")
-            return [f"{name}: {_shown(got[0])}"]
-        (result,) = session.wait(
-            client.set_parameters([Parameter(name, value=typed)]), f"{node} set"
-        ).results
-        if not result.successful:
-            raise ConfigError(f"{node} refused {name} = {value}: {result.reason}")
-        return [f"{node}: {name} = {typed!r}, from its next sample"]
+            yield f"{name}: {_shown(got[0])}"
+        else:
+            assert name is not None
+            (result,) = session.wait(
+                client.set_parameters([Parameter(name, value=typed)]), f"{node} set"
+            ).results
+            if not result.successful:
+                raise ConfigError(f"{node} refused {name} = {value}: {result.reason}")
+            yield f"{node}: {name} = {typed!r}, from its next sample"
+        failed = False
     finally:
-        session.close()
+        session.close(exit_code=2 if failed else 0)
 
 
-def call_trigger(node: str, service: str, *, timeout_s: float) -> list[str]:
+def call_trigger(node: str, service: str, *, timeout_s: float) -> Iterator[str]:
+    """The line to print for ``call``; a generator, as ``param_command``."""
     if service not in TRIGGER_SERVICES:
         raise ConfigError(f"call: service {service!r} is not one of {', '.join(TRIGGER_SERVICES)}")
     name = f"{_qualified(node)}/{service}"
     session = _Session(timeout_s)
+    failed = True
     try:
         client = session.node.create_client(Trigger, name)
         if not client.wait_for_service(timeout_sec=timeout_s):
@@ -139,9 +148,10 @@ def call_trigger(node: str, service: str, *, timeout_s: float) -> list[str]:
         response = session.wait(client.call_async(Trigger.Request()), name)
         if not response.success:
             raise PipelineError(f"{name}: {response.message}")
-        return [f"{name}: {response.message}"]
+        yield f"{name}: {response.message}"
+        failed = False
     finally:
-        session.close()
+        session.close(exit_code=2 if failed else 0)
 
 
 def _shown(value_msg: Any) -> str:

@@ -254,4 +254,4 @@ def play(
         report(summary)
         return summary
     finally:
-        player.close(exit_code=1 if summary is None else 0)
+        player.close(exit_code=2 if summary is None else 0)  # as main for our errors
