@@ -1136,10 +1136,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     # SIGUSR1 prints where every thread is, as the nodes do (ros.common.run_node): a
     # `play` or `benchmark` that seems stuck can be asked where (seen on fresh-clone
     # CI: a `play --drive` that did not end in 120 s, killed by the test's SIGUSR1,
-    # which printed nothing). To the process's own stderr (sys.__stderr__): when main
-    # is called in a process that captures sys.stderr, that has no file descriptor.
-    if sys.__stderr__ is not None:
-        faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)
+    # which printed nothing). To the process's own stderr, file descriptor 2, as
+    # ros.common.shutdown's watchdog: when main is called in a process that captures
+    # sys.stderr, that has no file descriptor.
+    faulthandler.register(signal.SIGUSR1, file=2, all_threads=True)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

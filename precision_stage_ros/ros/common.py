@@ -19,7 +19,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Protocol, TypeVar
 
 import rclpy
@@ -718,6 +718,21 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
     finally:
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()
+
+
+@contextlib.contextmanager
+def leaving_after(node: Node, context: Context) -> Iterator[None]:
+    """Run the block, then leave the graph through ``shutdown``: the command line's own
+    participants (``play``, ``play --drive``, ``param``, ``call``) print their result
+    inside the block, so it is out before a deletion that may hang. Past the grace the
+    process ends with 0 when the block finished, 2 (``main``'s code for our errors)
+    when it raised."""
+    failed = True
+    try:
+        yield
+        failed = False
+    finally:
+        shutdown(node, exit_code=2 if failed else 0, context=context)
 
 
 def _leave_stuck_shutdown(exit_code: int) -> None:

@@ -44,7 +44,7 @@ from ..io.topics import (
     STATUS_TOPIC,
 )
 from ..params.values import SHARED_PARAMETERS
-from .common import DATA_QOS, DONE_QOS, raw_publish, shutdown, take
+from .common import DATA_QOS, DONE_QOS, leaving_after, raw_publish, take
 from .parameters import SNAPSHOT_QOS
 
 
@@ -170,11 +170,6 @@ class Driver:
                 time.sleep(0.0001)
         return got
 
-    def close(self, *, exit_code: int) -> None:
-        """Leave the graph, as a node does (``shutdown``: a deletion that hangs in Fast
-        DDS ends the process with ``exit_code`` after its grace)."""
-        shutdown(self.node, exit_code=exit_code, context=self.context)
-
 
 ESTIMATES_ABS = "/" + ESTIMATES_TOPIC
 
@@ -189,13 +184,9 @@ def driving(
 ) -> Iterator[Driver]:
     """A driver whose controller is there; ``encoder``: the logged stage/encoder
     messages, in order, as recorded. The caller reports what it drove before the
-    block ends: leaving the graph can hang in Fast DDS (``shutdown``), and what was
-    measured is out by then."""
+    block ends: leaving the graph can hang in Fast DDS (``leaving_after``), and what
+    was measured is out by then."""
     driver = Driver(run, encoder, namespace=namespace)
-    ok = False
-    try:
+    with leaving_after(driver.node, driver.context):
         driver.wait_for_controller(controller_timeout_s)
         yield driver
-        ok = True
-    finally:
-        driver.close(exit_code=0 if ok else 2)  # as main for our errors

@@ -9,6 +9,7 @@ when it is one of ours (so `70` sets a double to 70.0).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Iterator
@@ -24,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from ..errors import ConfigError, PipelineError
 from ..params.schema import SCHEMAS, ParamValue
-from .common import shutdown
+from .common import leaving_after
 
 TRIGGER_SERVICES = ("reset_estimates", "reset_fault")
 
@@ -87,11 +88,15 @@ class _Session:
             )
         return client
 
-    def close(self, *, exit_code: int) -> None:
-        """Leave the graph as the nodes do (``shutdown``: a deletion that hangs in Fast
-        DDS ends the process with ``exit_code`` after its grace)."""
-        self.executor.shutdown()
-        shutdown(self.node, exit_code=exit_code, context=self.context)
+    @contextlib.contextmanager
+    def open(self) -> Iterator[_Session]:
+        """The session for the block; then its executor stops and it leaves the graph
+        (``leaving_after``)."""
+        with leaving_after(self.node, self.context):
+            try:
+                yield self
+            finally:
+                self.executor.shutdown()
 
 
 def param_command(
@@ -107,9 +112,7 @@ def param_command(
     if action == "set" and value is None:
         raise ConfigError("param set: a value is needed")
     typed = _typed(node, name, value) if action == "set" and name and value is not None else None
-    session = _Session(timeout_s)
-    failed = True
-    try:
+    with _Session(timeout_s).open() as session:
         client = session.parameters(node)
         if action == "list":
             names = sorted(session.wait(client.list_parameters(), f"{node} list").result.names)
@@ -129,9 +132,6 @@ def param_command(
             if not result.successful:
                 raise ConfigError(f"{node} refused {name} = {value}: {result.reason}")
             yield f"{node}: {name} = {typed!r}, from its next sample"
-        failed = False
-    finally:
-        session.close(exit_code=2 if failed else 0)
 
 
 def call_trigger(node: str, service: str, *, timeout_s: float) -> Iterator[str]:
@@ -139,9 +139,7 @@ def call_trigger(node: str, service: str, *, timeout_s: float) -> Iterator[str]:
     if service not in TRIGGER_SERVICES:
         raise ConfigError(f"call: service {service!r} is not one of {', '.join(TRIGGER_SERVICES)}")
     name = f"{_qualified(node)}/{service}"
-    session = _Session(timeout_s)
-    failed = True
-    try:
+    with _Session(timeout_s).open() as session:
         client = session.node.create_client(Trigger, name)
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise PipelineError(f"service {name} did not appear within {timeout_s:g} s")
@@ -149,9 +147,6 @@ def call_trigger(node: str, service: str, *, timeout_s: float) -> Iterator[str]:
         if not response.success:
             raise PipelineError(f"{name}: {response.message}")
         yield f"{name}: {response.message}"
-        failed = False
-    finally:
-        session.close(exit_code=2 if failed else 0)
 
 
 def _shown(value_msg: Any) -> str:

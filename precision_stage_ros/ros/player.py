@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..io.cdr import encode_time_only
 from ..io.playback import NS_PER_S, Pacer, Playback, Qos
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
-from .common import raw_publish, shutdown
+from .common import leaving_after, raw_publish
 
 NODE_NAME = PLAYER_NODE
 # A publication later than this after its due time counts as late in the summary.
@@ -215,11 +215,6 @@ class Player:
                 file=sys.stderr,
             )
 
-    def close(self, *, exit_code: int) -> None:
-        """Leave the graph (``shutdown``: a deletion that hangs in Fast DDS ends the
-        process with ``exit_code`` after its grace)."""
-        shutdown(self.node, exit_code=exit_code, context=self.context)
-
 
 def play(
     playback: Playback,
@@ -234,10 +229,9 @@ def play(
 ) -> PlaySummary:
     """Play ``playback``; ``report`` gets the summary once every subscriber has
     acknowledged what was sent (or the wait for that ended), before the player leaves
-    the graph, which can hang in Fast DDS (``shutdown``)."""
+    the graph, which can hang in Fast DDS (``leaving_after``)."""
     player = Player(playback, clock=clock)
-    summary: PlaySummary | None = None
-    try:
+    with leaving_after(player.node, player.context):
         if wait_for_subscribers_s > 0 and not player.wait_for_subscribers(wait_for_subscribers_s):
             missing = [
                 playback.outlets[t].topic
@@ -253,5 +247,3 @@ def play(
         player.wait_for_acks()
         report(summary)
         return summary
-    finally:
-        player.close(exit_code=2 if summary is None else 0)  # as main for our errors
