@@ -1,39 +1,76 @@
 # Two set-up-to-result commands for a fresh machine: `make demo` and `make test`.
-# Both build .venv when it is missing (ROS 2 Jazzy from the ros-jazzy-* wheels)
-# and are quick when it is there.
+# Both build .venv from the lock when it is missing or the lock changed (ROS 2 Jazzy
+# from the ros-jazzy-* wheels) and are quick when it is there.
+#
+#   make lock         re-resolve requirements/*.in to the newest versions, on purpose
+#   make test-kilted  the ROS tests again on ROS 2 Kilted (.venv-kilted); CI runs both
 
 PYTHON ?= python3
 VENV   := .venv
-BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.precision-stage-installed
+KILTED := .venv-kilted
 
 # Every ROS process started from here keeps DDS on loopback.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# Bytecode is written as modules are first imported (the venv is filled without it:
+# compiling all of it at install costs 30 s, most of it for modules no test imports).
+unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: demo test bench clean-venv
+# The locks are for CPython 3.11 on x86_64 Linux (manylinux_2_28), the machines this
+# package is tested on; uv records the hash of every file of each pinned release.
+LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_28
 
-$(STAMP): requirements/dev.txt requirements/ros-wheels.txt setup.py
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -r requirements/dev.txt
-	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
-	# Bytecode now, as pip does for a regular install: an editable install has none, and
-	# with PYTHONDONTWRITEBYTECODE set every command would compile the package again.
-	$(BIN)/python -m compileall -q precision_stage_ros
+.PHONY: demo test test-kilted lock bench clean-venv
+
+# The suite on pytest-xdist's workers, each in a mount namespace of its own with a
+# private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
+# must not meet the other's checks), where this machine lets us make one; else in one
+# process. `make test WORKERS=1` forces one.
+WORKERS ?= 2
+WORKER  := $(CURDIR)/test/tools/isolated-python
+ISOLATED := $(shell PRECISION_STAGE_WORKER_PYTHON=true $(WORKER) 2>/dev/null && echo yes)
+PARALLEL := $(if $(and $(ISOLATED),$(filter-out 1,$(WORKERS))),--dist load --tx $(WORKERS)*popen//python=$(WORKER))
+
+# $(1): the venv; $(2): its lock. pip installs only the pinned uv (by hash); uv then
+# makes the venv exactly the lock (removing what it does not list) and adds this
+# package, editable, without its dependencies (they are the lock's).
+define fill_venv
+	@test -x $(1)/bin/python || $(PYTHON) -m venv $(1)
+	$(1)/bin/python -m pip install --quiet --disable-pip-version-check --require-hashes --no-deps -r requirements/bootstrap.lock
+	$(1)/bin/uv pip sync --quiet --python $(1)/bin/python --require-hashes $(2)
+	$(1)/bin/uv pip install --quiet --python $(1)/bin/python --no-deps --no-build-isolation -e .
 	@touch $@
+endef
 
-demo: $(STAMP)
-	$(BIN)/precision-stage benchmark
+$(VENV)/.installed: requirements/bootstrap.lock requirements/jazzy.lock setup.py
+	$(call fill_venv,$(VENV),requirements/jazzy.lock)
 
-test: $(STAMP)
-	$(BIN)/python -m mypy
-	$(BIN)/python -m ruff check precision_stage_ros test benchmarks
-	$(BIN)/python -m ruff format --check precision_stage_ros test benchmarks
-	PRECISION_STAGE_REQUIRE_ROS=1 $(BIN)/python -m pytest
+$(KILTED)/.installed: requirements/bootstrap.lock requirements/kilted.lock setup.py
+	$(call fill_venv,$(KILTED),requirements/kilted.lock)
 
-bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_simulate.py
-	$(BIN)/python benchmarks/bench_analyze.py
+demo: $(VENV)/.installed
+	$(VENV)/bin/precision-stage benchmark
+
+test: $(VENV)/.installed
+	$(VENV)/bin/python -m mypy
+	$(VENV)/bin/python -m ruff check precision_stage_ros test benchmarks
+	$(VENV)/bin/python -m ruff format --check precision_stage_ros test benchmarks
+	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(VENV)/bin/python \
+		$(VENV)/bin/python -m pytest --durations=25 $(PARALLEL)
+
+test-kilted: $(KILTED)/.installed
+	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(KILTED)/bin/python \
+		$(KILTED)/bin/python -m pytest -m ros $(PARALLEL)
+
+# Upgrading is a decision: this re-resolves every input to its newest release; the code
+# is fixed in the same change until `make test` passes again.
+lock: $(VENV)/.installed
+	$(VENV)/bin/uv pip compile $(LOCK_FLAGS) --upgrade requirements/bootstrap.in -o requirements/bootstrap.lock
+	$(VENV)/bin/uv pip compile $(LOCK_FLAGS) --upgrade -c requirements/bootstrap.lock requirements/dev.in requirements/ros-jazzy.in -o requirements/jazzy.lock
+	$(VENV)/bin/uv pip compile $(LOCK_FLAGS) --upgrade -c requirements/bootstrap.lock requirements/dev.in requirements/ros-kilted.in -o requirements/kilted.lock
+
+bench: $(VENV)/.installed
+	$(VENV)/bin/python benchmarks/bench_simulate.py
+	$(VENV)/bin/python benchmarks/bench_analyze.py
 
 clean-venv:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(KILTED)

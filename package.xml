@@ -19,8 +19,21 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- The launch file (launch/benchmark.launch.py). -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- MCAP logs: mcap and mcap_ros2 come from pip (setup.py's mcap extra); the chunk codecs. -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <!-- frf and verify (python-control is pip-only: setup.py's frf extra). -->
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- analyze/frf/sweep plots. -->
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

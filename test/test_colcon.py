@@ -36,7 +36,7 @@ IGNORED = shutil.ignore_patterns(
 def _colcon() -> str:
     exe = Path(sys.executable).with_name("colcon")
     if not exe.exists():
-        pytest.fail("colcon is not installed in this environment (requirements/dev.txt)")
+        pytest.fail("colcon is not installed in this environment (requirements/dev.in)")
     return str(exe)
 
 

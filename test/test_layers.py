@@ -158,7 +158,7 @@ def test_benchmark_without_rclpy_says_what_to_install(tmp_path):
     )
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.endswith(
-        "error: benchmark runs the ROS 2 nodes, and rclpy is not "
-        "installed here: use a ROS 2 Jazzy environment, or pip install "
-        "-r requirements/ros-wheels.txt (make demo does both)\n"
+        "error: benchmark runs the ROS 2 nodes, and rclpy is not installed here: "
+        "source a ROS 2 Jazzy or Kilted environment, or pip install -r "
+        "requirements/ros-jazzy.in (make demo does it)\n"
     )

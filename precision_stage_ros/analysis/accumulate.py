@@ -225,7 +225,7 @@ class Spectrum:
 
 def _one_sided_power(x: np.ndarray) -> np.ndarray:
     m = x.size
-    power = np.abs(np.fft.rfft(x)) ** 2 / m**2
+    power: np.ndarray = np.abs(np.fft.rfft(x)) ** 2 / m**2
     power[1 : (m + 1) // 2] *= 2.0
     return power
 

@@ -49,6 +49,8 @@ class VelocityFilter:
         previous = self.previous_position_m
         if previous is None:
             previous = measured_position_m
-        self.estimate_m_per_s = self._step(self.estimate_m_per_s, previous, measured_position_m)
+        # The step is generated code (model/codegen.py), typed Any for the checker.
+        estimate: float = self._step(self.estimate_m_per_s, previous, measured_position_m)
+        self.estimate_m_per_s = estimate
         self.previous_position_m = measured_position_m
-        return self.estimate_m_per_s
+        return estimate
