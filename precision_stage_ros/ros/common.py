@@ -2,11 +2,12 @@
 loop and the shared `main` (topic names and layouts are in ``topics.py``).
 
 The lock-step loop runs at up to 10 kHz of simulated time, so the nodes do
-not use an executor per sample: each waits on an rclpy ``WaitSet`` holding
+not use an executor per sample: each waits on an rcl wait set holding
 exactly the subscriptions it needs, plus a stop guard condition (SIGINT/SIGTERM,
-see :class:`StopSignals`), and takes messages straight from the subscription handles (the path
-``rclpy.wait_for_message`` uses). Services (parameters, resets) are answered
-by calling their callbacks directly (:func:`serve_one`), between samples.
+see :class:`StopSignals`), and takes messages straight from the subscriptions (the path
+``rclpy.wait_for_message`` uses; that private API is in ``rclpy_private.py``). Services
+(parameters, resets) are answered by calling their callbacks directly (:func:`serve_one`),
+between samples.
 """
 
 from __future__ import annotations
@@ -23,13 +24,10 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Protocol, TypeVar
 
 import rclpy
-from rclpy.clock_type import ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.guard_condition import GuardCondition
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
 from rclpy.signals import SignalHandlerOptions
@@ -43,8 +41,14 @@ from ..io.topics import DATA_DEPTH, PARAMETERS_TOPIC
 from ..params.config import read_params_document
 from ..params.values import disagreements
 from . import early_stop, shm
-
-RCLError = _rclpy.RCLError
+from .rclpy_private import (
+    RCLError,
+    WaitSet,
+    detach_time_source,
+    entity_id,
+    raw_publish,
+    take_request,
+)
 
 # Reliable, keep-last with a deep history. Measured here, keep-all costs
 # ~490 µs per round trip against ~110-190 µs for keep-last, so keep-all would
@@ -83,15 +87,6 @@ SERVICE_POLL_SAMPLES = 50
 
 MEASUREMENT_BATCH_SAMPLES = 100
 """The timing topics' batch: 1 message per 100 samples (10 per second at 10 kHz)."""
-
-
-def raw_publish(publisher: Publisher) -> Callable[[bytes], None]:
-    """``publisher.publish`` for a serialized message, as the loops call it every
-    sample: the handle's own ``publish_raw``, without rclpy's per-call type checks and
-    use-guard (measured: 2.1 µs a call against 4.2 µs; the nodes publish three messages
-    a sample). The guard keeps another thread from destroying the publisher during
-    the call; these publishers are used and destroyed by the main thread only."""
-    return publisher.handle.publish_raw
 
 
 class Telemetry:
@@ -189,23 +184,7 @@ def drive_clock_from_samples(node: Node) -> None:
     subscription is dropped (the clock stays in ROS-time mode) and the loop
     calls the function :func:`sim_time_follower` makes with the stamp of each sample.
     """
-    node._time_source.detach_node()
-
-
-def sim_time_follower(node: Node) -> Callable[[int], None]:
-    """``follow(t_ns)``: advance the node's ROS clock to t_k (see
-    :func:`drive_clock_from_samples`). It sets the override on the clock's handle
-    directly, as ``Clock.set_ros_time_override(Time(nanoseconds=t_ns))`` does, without
-    building an rclpy ``Time`` each sample (measured: 2.7 µs a call that way)."""
-    set_override = node.get_clock().handle.set_ros_time_override
-    time_point = _rclpy.rcl_time_point_t
-    # rclpy.time.Time's default clock type, which that call passes.
-    clock_type = ClockType.SYSTEM_TIME
-
-    def follow(t_ns: int) -> None:
-        set_override(time_point(t_ns, clock_type))
-
-    return follow
+    detach_time_source(node)
 
 
 class StopSignals:
@@ -307,41 +286,33 @@ class SampleWaitSet:
         self._subscriptions = list(subscriptions)
         self._signal_guard = STOP.guard(node.context)
         self._services: list[Service] = []
-        self._data_only: Any = None
-        self._with_services: Any = None
-        self._services_only: Any = None
+        self._data_only: WaitSet
+        self._with_services: WaitSet
+        self._services_only: WaitSet
         self.refresh_services()
         self.interrupted = False
 
     def refresh_services(self) -> None:
         """Pick up services created after this wait set."""
-        handle = self._node.context.handle
+        context, guard = self._node.context, self._signal_guard
         self._services = list(self._node.services)
-        n_subs, n_srvs = len(self._subscriptions), len(self._services)
-        self._data_only = _rclpy.WaitSet(n_subs, 1, 0, 0, 0, 0, handle)
-        self._with_services = _rclpy.WaitSet(n_subs, 1, 0, 0, n_srvs, 0, handle)
-        self._services_only = _rclpy.WaitSet(0, 1, 0, 0, n_srvs, 0, handle)
+        self._data_only = WaitSet(context, self._subscriptions, (), guard)
+        self._with_services = WaitSet(context, self._subscriptions, self._services, guard)
+        self._services_only = WaitSet(context, (), self._services, guard)
 
     def wait(self, timeout_ns: int, *, with_services: bool = True) -> list[int]:
-        """Wait; return the pointers of the subscriptions that are ready.
+        """Wait; return the ids (``rclpy_private.entity_id``) of the subscriptions
+        that are ready.
 
         Pending service requests (parameter changes, resets) are served here,
         that is between samples, never in the middle of one.
         """
         ws = self._with_services if with_services and self._services else self._data_only
-        ws.clear_entities()
-        for sub in self._subscriptions:
-            ws.add_subscription(sub.handle)
-        if ws is self._with_services:
-            for srv in self._services:
-                ws.add_service(srv.handle)
-        ws.add_guard_condition(self._signal_guard.handle)
-        ws.wait(timeout_ns)
-        ready: list[int] = ws.get_ready_entities("subscription")
+        ready = ws.wait(timeout_ns)
         # A stop is a wake-up with the flag set; a context shut down from outside
         # (not by a signal: see StopSignals) is looked for only when nothing came,
         # since Context.ok() takes its lock on every call (~1.5 µs a sample).
-        if self._check_interrupted(ws, look_at_context=not ready):
+        if self._check_interrupted(look_at_context=not ready):
             return []
         if ws is self._with_services:
             self._serve_ready(ws)
@@ -351,14 +322,9 @@ class SampleWaitSet:
         """Serve every request already waiting; do not block."""
         if not self._services:
             return
-        ws = self._services_only
-        ws.clear_entities()
-        for srv in self._services:
-            ws.add_service(srv.handle)
-        ws.add_guard_condition(self._signal_guard.handle)
-        ws.wait(0)
-        if not self._check_interrupted(ws):
-            self._serve_ready(ws)
+        self._services_only.wait(0)
+        if not self._check_interrupted():
+            self._serve_ready(self._services_only)
 
     def stop_requested(self) -> bool:
         """Whether a stop signal came, looked at without waiting: a loop that finds
@@ -367,18 +333,18 @@ class SampleWaitSet:
             self.interrupted = True
         return self.interrupted
 
-    def _check_interrupted(self, ws: Any, *, look_at_context: bool = True) -> bool:
+    def _check_interrupted(self, *, look_at_context: bool = True) -> bool:
         # The guard only wakes the wait: StopSignals sets `requested` before it
         # triggers any guard, so that flag alone says whether we were stopped.
         if STOP.requested.is_set() or (look_at_context and not self._node.context.ok()):
             self.interrupted = True
         return self.interrupted
 
-    def _serve_ready(self, ws: Any) -> None:
-        ready = ws.get_ready_entities("service")
+    def _serve_ready(self, ws: WaitSet) -> None:
+        ready = ws.ready_services()
         if ready:
             for srv in self._services:
-                if srv.handle.pointer in ready:
+                if entity_id(srv) in ready:
                     serve_one(srv)
 
     def destroy(self) -> None:
@@ -540,38 +506,13 @@ def serve_one(srv: Service) -> None:
     An executor is not used because it would also take the node's data
     subscriptions, whose messages belong to the lock-step loop.
     """
-    srv_type: Any = srv.srv_type
-    with srv.handle:
-        taken = srv.handle.service_take_request(srv_type.Request)
+    taken = take_request(srv)
     if taken is None:
         return
     request, header = taken
-    if header is None:
-        return
+    srv_type: Any = srv.srv_type
     response = srv.callback(request, srv_type.Response())
     srv.send_response(response, header)
-
-
-def take(sub: Subscription) -> Any | None:
-    """One message (or raw bytes), or None when the queue is empty."""
-    with sub.handle:
-        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-    return None if taken is None else taken[0]
-
-
-def taker(sub: Subscription) -> Callable[[], Any | None]:
-    """``take(sub)`` as the loops call it, per message: the handle's ``take_message``
-    bound once, without rclpy's use-guard (measured: 1.1 µs a take against 3.0 µs; the
-    logger takes eight messages a sample). As for :func:`raw_publish`, the guard keeps
-    another thread from destroying the subscription mid-call, and these are used and
-    destroyed by the main thread only."""
-    take_message, msg_type, raw = sub.handle.take_message, sub.msg_type, sub.raw
-
-    def take_one() -> Any | None:
-        taken = take_message(msg_type, raw)
-        return None if taken is None else taken[0]
-
-    return take_one
 
 
 def init_and_parse_args(argv: Sequence[str] | None, description: str) -> argparse.Namespace:
@@ -718,6 +659,10 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
     finally:
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()
+    # What Fast DDS left that nobody can use (see shm.orphaned_port_mutexes).
+    for name in shm.orphaned_port_mutexes():
+        with contextlib.suppress(OSError):
+            (shm.SHM / name).unlink()
 
 
 @contextlib.contextmanager

@@ -57,11 +57,7 @@ from .common import (
     check_shared_parameters,
     drive_clock_from_samples,
     place_threads,
-    raw_publish,
     run_node,
-    sim_time_follower,
-    take,
-    taker,
     wait_until,
 )
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Window
@@ -72,6 +68,7 @@ from .parameters import (
     publish_snapshot,
     publishers_of,
 )
+from .rclpy_private import entity_id, raw_publish, sim_time_follower, take, taker
 
 IDLE_WAIT_NS = 100_000_000
 
@@ -330,7 +327,7 @@ class ControllerNode:
         idle = True
         last_sample_at: float | None = None
         last_ran_at = time.monotonic()
-        encoder_ready, done_ready = encoder_sub.handle.pointer, self.done_sub.handle.pointer
+        encoder_ready, done_ready = entity_id(encoder_sub), entity_id(self.done_sub)
         take_encoder = taker(encoder_sub)
         spin_ns = int(as_float(self.values, "encoder_spin_us") * 1000)
         yield_cpu = os.sched_yield

@@ -44,8 +44,9 @@ from ..io.topics import (
     STATUS_TOPIC,
 )
 from ..params.values import SHARED_PARAMETERS
-from .common import DATA_QOS, DONE_QOS, leaving_after, raw_publish, take
+from .common import DATA_QOS, DONE_QOS, leaving_after
 from .parameters import SNAPSHOT_QOS
+from .rclpy_private import raw_publish, take
 
 
 class Driver:

@@ -68,7 +68,6 @@ from .common import (
     drive_clock_from_samples,
     place_threads,
     run_node,
-    taker,
 )
 from .parameters import (
     SNAPSHOT_QOS,
@@ -77,6 +76,7 @@ from .parameters import (
     qualified_name,
     snapshot_values,
 )
+from .rclpy_private import entity_id, taker
 from .viewer import Viewer
 
 BATCH_PAUSE_S = 0.005
@@ -187,7 +187,7 @@ class LoggerNode:
             )
             channel = self.writer.add_topic(sub.topic_name, rec.type_name, qos=_describe(rec.qos))
             self.subs.append(sub)
-            self.channels[sub.handle.pointer] = (channel, rec, sub)
+            self.channels[entity_id(sub)] = (channel, rec, sub)
             if self.viewer is not None:
                 self.viewed[channel] = self.viewer.view.add_topic(
                     sub.topic_name,

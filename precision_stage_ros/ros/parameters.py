@@ -20,6 +20,8 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rcl_interfaces.srv import ListParameters
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -29,6 +31,7 @@ from ..errors import ConfigError, PrecisionStageError
 from ..io.cdr import decode_parameter_event
 from ..io.topics import PARAMETERS_TOPIC
 from ..params.schema import ROS_BUILTIN_PARAMETERS, ParamSpec, ParamType, ParamValue
+from .rclpy_private import parameter_overrides, take
 
 _ROS_TYPES = {
     ParamType.BOOL: ParameterType.PARAMETER_BOOL,
@@ -38,15 +41,6 @@ _ROS_TYPES = {
     ParamType.INTEGER_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY,
     ParamType.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
     ParamType.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
-}
-_PARAMETER_TYPES = {
-    ParamType.BOOL: Parameter.Type.BOOL,
-    ParamType.INTEGER: Parameter.Type.INTEGER,
-    ParamType.DOUBLE: Parameter.Type.DOUBLE,
-    ParamType.STRING: Parameter.Type.STRING,
-    ParamType.INTEGER_ARRAY: Parameter.Type.INTEGER_ARRAY,
-    ParamType.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
-    ParamType.STRING_ARRAY: Parameter.Type.STRING_ARRAY,
 }
 
 
@@ -95,7 +89,11 @@ def declare_schema(
     ``allow_unknown``.
     """
     specs = {spec.name: spec for spec in schema}
-    overrides: dict[str, Parameter] = node._parameter_overrides
+    overrides = parameter_overrides(node)
+    if overrides is None:
+        # This rclpy keeps its overrides to itself: it applies them as each parameter
+        # is declared, and a name no spec declares goes unseen.
+        return _declare_with_rclpy_overrides(node, schema)
     unknown = sorted(set(overrides) - set(specs) - ROS_BUILTIN_PARAMETERS)
     if unknown:
         shown = ", ".join(f"{name!r} (value {_plain(overrides[name].value)!r})" for name in unknown)
@@ -105,17 +103,33 @@ def declare_schema(
     values: dict[str, ParamValue] = {}
     for spec in schema:
         override = overrides.get(spec.name)
-        if override is not None:
+        if override is None:
+            parameter = node.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+        else:
             if override.value is None:
                 raise ConfigError(
                     f"{spec.name}: the value given has no type ROS can read "
                     f"(an empty list [] is untyped in ROS), expected "
                     f"{spec.type.value}"
                 )
-            # ROS types `2` as an integer; where a double is due, accept it.
+            # ROS types `2` as an integer; where a double is due, accept it: the
+            # checked value is declared in place of the override.
             checked = spec.check(_plain(override.value))
-            overrides[spec.name] = Parameter(spec.name, _PARAMETER_TYPES[spec.type], checked)
-        parameter = node.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+            parameter = node.declare_parameter(
+                spec.name, checked, descriptor_for(spec), ignore_override=True
+            )
+        values[spec.name] = spec.check(_plain(parameter.value))
+    return values
+
+
+def _declare_with_rclpy_overrides(node: Node, schema: Sequence[ParamSpec]) -> dict[str, ParamValue]:
+    """``declare_schema`` through the public API alone: rclpy applies each override."""
+    values: dict[str, ParamValue] = {}
+    for spec in schema:
+        try:
+            parameter = node.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+        except InvalidParameterTypeException as exc:
+            raise ConfigError(f"{spec.name}: {exc}, expected {spec.type.value}") from None
         values[spec.name] = spec.check(_plain(parameter.value))
     return values
 
@@ -172,7 +186,7 @@ def publish_snapshot(node: Node) -> Publisher:
     publisher = node.create_publisher(ParameterEvent, PARAMETERS_TOPIC, SNAPSHOT_QOS)
     event = ParameterEvent()
     event.node = node.get_fully_qualified_name()
-    names = sorted(node._parameters)
+    names = sorted(node.list_parameters([], ListParameters.Request.DEPTH_RECURSIVE).names)
     event.new_parameters = [p.to_parameter_msg() for p in node.get_parameters(names)]
     publisher.publish(event)
     return publisher
@@ -209,12 +223,11 @@ class PeerSnapshots:
 
     def take_all(self) -> None:
         while True:
-            with self._sub.handle:
-                taken = self._sub.handle.take_message(self._sub.msg_type, True)
-            if taken is None:
+            data = take(self._sub)
+            if data is None:
                 return
             try:
-                name, values = snapshot_values(taken[0])
+                name, values = snapshot_values(data)
             except PrecisionStageError:
                 continue  # not ours to judge here; the logger records it as it came
             if values:

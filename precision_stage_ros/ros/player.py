@@ -29,7 +29,8 @@ from ..errors import ConfigError
 from ..io.cdr import encode_time_only
 from ..io.playback import NS_PER_S, Pacer, Playback, Qos
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
-from .common import leaving_after, raw_publish
+from .common import leaving_after
+from .rclpy_private import raw_publish
 
 NODE_NAME = PLAYER_NODE
 # A publication later than this after its due time counts as late in the summary.

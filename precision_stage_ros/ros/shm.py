@@ -65,6 +65,12 @@ def used_by(pid: int | str) -> set[str]:
         fds = list((proc / "fd").iterdir())
     except OSError:
         return out
+    return out | _held_open(fds)
+
+
+def _held_open(fds: list[Path]) -> set[str]:
+    """The shared-memory files that these /proc/PID/fd entries are open on."""
+    out = set()
     for fd in fds:
         try:
             target = os.readlink(fd)
@@ -100,12 +106,44 @@ def may_be_in_domain(name: str, domain_id: int) -> bool:
     return first <= int(digits) < first + 250
 
 
-def stale_files(before: set[str], domain_id: int) -> set[str]:
-    """Files that appeared since ``before``, may be the domain's, and nobody maps."""
-    return {
+def in_use() -> set[str]:
+    """Shared-memory files some live process maps or holds open now: a participant's
+    lock files (``_el``) are held open and never mapped, so maps alone would call a
+    live participant's locks stale (another run's, beside this one)."""
+    out = mapped_files()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                out |= _held_open(list((entry / "fd").iterdir()))
+            except OSError:
+                continue  # gone meanwhile, or not ours to read
+    return out
+
+
+def orphaned_port_mutexes() -> set[str]:
+    """Port mutexes (``sem.fastrtps_portN_mutex``) whose port (``fastrtps_portN``) is
+    gone and that no live process maps: nobody can use them any more.
+
+    Fast DDS leaves them when a sender finds a port unhealthy (its listener did not take
+    for a second: a reader that was stopped, SIGSTOP in the tests, a stalled disk in
+    life) and removes that port to make it anew, and when every user of a port leaves
+    at once. Seen after runs whose processes all exited 0 (test_shutdown's stalled
+    logger, every time in a /dev/shm of its own), so the nodes remove them as they
+    leave (``common.shutdown``)."""
+    present = fastdds_files()
+    candidates = {
         name
-        for name in fastdds_files() - before - mapped_files()
-        if may_be_in_domain(name, domain_id)
+        for name in present
+        if (m := re.fullmatch(r"sem\.(fastrtps_port\d+)_mutex", name)) and m[1] not in present
+    }
+    return candidates - in_use() if candidates else set()
+
+
+def stale_files(before: set[str], domain_id: int) -> set[str]:
+    """Files that appeared since ``before``, may be the domain's, and no live process
+    maps or holds open."""
+    return {
+        name for name in fastdds_files() - before - in_use() if may_be_in_domain(name, domain_id)
     }
 
 

@@ -70,16 +70,13 @@ from .common import (
     check_shared_parameters,
     drive_clock_from_samples,
     place_threads,
-    raw_publish,
     refuse_other_publishers,
     run_node,
-    sim_time_follower,
-    take,
-    taker,
     wait_until,
 )
 from .diagnostics import OK, WARN, Diagnostics, Window
 from .parameters import declare_schema, make_validator, publish_snapshot, publishers_of
+from .rclpy_private import raw_publish, sim_time_follower, take, taker
 
 PROGRESS_STEPS = 10
 LAG_CHECK_SAMPLES = 256

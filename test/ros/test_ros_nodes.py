@@ -54,7 +54,7 @@ def test_every_schema_parameter_is_declared_with_its_descriptor(controller, make
         assert spec.description.split()[0] in descriptor.description
     stage = StageNode(context=make_context())
     try:
-        assert {s.name for s in STAGE_SCHEMA} <= set(stage.node._parameters)
+        assert all(stage.node.has_parameter(s.name) for s in STAGE_SCHEMA)
         assert stage.node.describe_parameter("mass_kg").floating_point_range[0].from_value == 0.0
     finally:
         stage.close()
