@@ -1,21 +1,36 @@
-"""Shared fixtures. Also pins every ROS process of this test run to loopback
-and to a ROS domain of its own, so parallel runs on one machine never meet."""
+"""Shared fixtures, and the per-test timeout's handler. Also pins every ROS process of
+this test run to loopback and to a ROS domain of its own, so parallel runs (and
+pytest-xdist's workers) on one machine never meet."""
 
 from __future__ import annotations
 
+import contextlib
+import faulthandler
 import json
 import os
 import signal
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# One domain per test run, whatever the shell's ROS_DOMAIN_ID (it may be the one a
-# real robot uses); 1..100 keeps Fast DDS's port arithmetic valid.
-os.environ["ROS_DOMAIN_ID"] = os.environ.get(
-    "PRECISION_STAGE_TEST_DOMAIN_ID", str(1 + os.getpid() % 100)
+
+from precision_stage_ros.app.pipeline import DomainLease
+
+# The tests' ROS domains (benchmark runs take 140..232). Each is leased through a lock
+# file held while in use, so that test runs and pytest-xdist workers side by side on one
+# machine never share one: this process's own (the in-process contexts and the
+# pipelines it runs) for the whole session, and one per ``nodes`` fixture
+# (test/ros/conftest.py). 1..139 keeps Fast DDS's port arithmetic valid.
+TEST_DOMAINS = range(1, 140)
+_chosen = os.environ.get("PRECISION_STAGE_TEST_DOMAIN_ID")
+SESSION_DOMAIN = DomainLease(
+    domains=TEST_DOMAINS, domain_id=None if _chosen is None else int(_chosen)
 )
+# Whatever the shell's ROS_DOMAIN_ID (it may be the one a real robot uses).
+os.environ["ROS_DOMAIN_ID"] = str(SESSION_DOMAIN.domain_id)
 
 
 # A test run started in the background by a script (a CI runner, `make test &`)
@@ -41,6 +56,132 @@ def pytest_configure(config: pytest.Config) -> None:
             raise pytest.UsageError(
                 f"PRECISION_STAGE_REQUIRE_ROS=1 but rclpy does not import: {exc}"
             ) from None
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (from /proc; no process-name matching)."""
+    parent_of = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as stat:
+                    # Field 4, after the parenthesised command, is the parent PID.
+                    parent_of[int(entry)] = int(stat.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue  # gone meanwhile
+    found, frontier = [], [pid]
+    while frontier:
+        children = [child for child, parent in parent_of.items() if parent in frontier]
+        found += children
+        frontier = children
+    return found
+
+
+def catches(pid: int, signum: int) -> bool:
+    """Whether the process has a handler for ``signum`` (SigCgt in /proc)."""
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            caught = next(line for line in status if line.startswith("SigCgt:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(int(caught.split()[1], 16) >> (signum - 1) & 1)
+
+
+def _on_timeout(item: pytest.Item, timeout_s: float) -> None:
+    """A test past its timeout: every process it started that prints its stacks on
+    SIGUSR1 (the nodes and the ``precision-stage`` command do) is asked to, this
+    process's threads are dumped, and the test fails. Its fixtures then stop what it
+    started (``Nodes.cleanup`` shows the stacks of the nodes it had to kill)."""
+    asked = [pid for pid in descendants(os.getpid()) if catches(pid, signal.SIGUSR1)]
+    for pid in asked:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGUSR1)
+    if asked:
+        time.sleep(1.0)  # for them to print (to their own stderr, or the test's)
+    sys.stderr.write(
+        f"\n+++ Timeout: {item.nodeid} after {timeout_s:g} s; processes asked "
+        f"for their stacks: {asked}\n"
+    )
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    pytest.fail(f"Timeout: the test ran for more than {timeout_s:g} s", pytrace=False)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_timeout_set_timer(item: pytest.Item, settings) -> bool:
+    """pytest-timeout's timer, ours: a hung test fails alone (no CI kill), with the
+    stacks of every process it started. SIGALRM in the main thread, as pytest-timeout's
+    own ``signal`` method, which lets the test's teardown run."""
+    timeout_s = settings.timeout
+    if not timeout_s:
+        return True
+
+    def handler(_signum: int, _frame: object) -> None:
+        _on_timeout(item, timeout_s)
+
+    signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, timeout_s)
+    return True
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_timeout_cancel_timer(item: pytest.Item) -> bool:
+    signal.setitimer(signal.ITIMER_REAL, 0)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    return True
+
+
+def describe(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as cmdline:
+            return f"{pid}: " + cmdline.read().replace(b"\0", b" ").decode(errors="replace")[:300]
+    except OSError:
+        return f"{pid}: (gone)"
+
+
+def _children() -> set[int]:
+    """This process's children that are still running (not zombies: those have exited)."""
+    me = os.getpid()
+    out = set()
+    for pid in descendants(me):
+        try:
+            with open(f"/proc/{pid}/stat") as stat:
+                state, parent = stat.read().rsplit(")", 1)[1].split()[:2]
+        except (OSError, ValueError):
+            continue
+        if int(parent) == me and state != "Z" and not _lives_with_the_interpreter(pid):
+            out.add(pid)
+    return out
+
+
+def _lives_with_the_interpreter(pid: int) -> bool:
+    """multiprocessing's resource tracker: started once (by a process pool, a Dask
+    cluster), it stays until this interpreter exits, by design."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as cmdline:
+            return b"multiprocessing.resource_tracker" in cmdline.read()
+    except OSError:
+        return False
+
+
+@pytest.fixture(scope="module", autouse=True)
+def no_process_outlives_its_module():
+    """A process a module's tests started and left running fails that module, by name,
+    instead of the test that next counts this process's children or Fast DDS files
+    (seen with two workers: a later test blamed for another's leftover). Children get
+    a few seconds to finish leaving (a Dask worker's exit, a node's shutdown grace)."""
+    before = _children()
+    yield
+    deadline = time.monotonic() + 10.0
+    while (left := _children() - before) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    named = [describe(pid) for pid in sorted(left)]
+    for pid in left:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    for pid in left:
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+    assert not left, "still running after the module's tests, killed:\n" + "\n".join(named)
 
 
 REPO = Path(__file__).resolve().parents[1]

@@ -22,7 +22,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from ..ros_helpers import Nodes
+from .conftest import Nodes
 
 pytestmark = pytest.mark.ros  # starts ROS 2 processes
 
@@ -63,13 +63,6 @@ PROBE = textwrap.dedent(
         time.sleep(0.05)
     """
 )
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def run_probe(nodes: Nodes, more_signals: int) -> subprocess.CompletedProcess[str]:

@@ -41,7 +41,7 @@ from precision_stage_ros.ros.parameters import (  # noqa: E402
 )
 
 from ..analysis_helpers import analyze_both_ways, replay_both_ways  # noqa: E402
-from ..ros_helpers import fastdds_shm_files  # noqa: E402
+from .conftest import fastdds_shm_files  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 

@@ -16,16 +16,9 @@ from precision_stage_ros.analysis.replay import replay_controller
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.io.topics import COMMAND, STAGE_TIMING, STATE
 
-from ..ros_helpers import Nodes
+from .conftest import Nodes
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def paced_run(nodes: Nodes, log, rate_hz: float, duration_s: float, **stage) -> dict:

@@ -19,8 +19,6 @@ from precision_stage_ros.io.offline_log import write_simulation_log
 from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
-from ..ros_helpers import Nodes
-
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 FEATURES = {
@@ -31,13 +29,6 @@ FEATURES = {
     "flexible_mode_damping_ratio": 0.05,
     "encoder_location": "load",
 }
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def messages(path, topic):

@@ -21,16 +21,7 @@ from precision_stage_ros.io.offline_log import write_simulation_log
 from precision_stage_ros.params.config import load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
-from ..ros_helpers import Nodes
-
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 @pytest.fixture(scope="module")

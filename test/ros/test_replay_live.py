@@ -28,8 +28,6 @@ from precision_stage_ros.evaluate.simulation import simulate  # noqa: E402
 from precision_stage_ros.io.mcap_log import read_log  # noqa: E402
 from precision_stage_ros.params.config import load_scenario  # noqa: E402
 
-from ..ros_helpers import Nodes  # noqa: E402
-
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 TUNED_KS = 70.0
@@ -60,13 +58,6 @@ class Tuner:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def test_a_run_tuned_and_reset_while_running_replays_exactly(tmp_path, nodes, capsys):

@@ -30,7 +30,9 @@ def test_a_stale_file_of_the_domain_goes_and_nothing_else_does():
     segment = make(f"fastrtps_test{pid:x}segment")
     other_domain = make(f"fastrtps_port{7400 + 250 * 3 + 7}")
     mapped = make(f"fastrtps_port{65150 + 9}")
-    with open(shm.SHM / mapped, "r+b") as handle:
+    # A live participant's lock file is held open, not mapped (another run's, beside).
+    held = make(f"fastrtps_test{pid:x}segment_el")
+    with open(shm.SHM / mapped, "r+b") as handle, open(shm.SHM / held, "rb"):
         view = mmap.mmap(handle.fileno(), 0)
         try:
             removed = shm.remove_stale(before, DOMAIN)
@@ -39,8 +41,27 @@ def test_a_stale_file_of_the_domain_goes_and_nothing_else_does():
     try:
         assert stale in removed and segment in removed
         assert not (shm.SHM / stale).exists() and not (shm.SHM / segment).exists()
-        for kept in (before_name, other_domain, mapped):
+        for kept in (before_name, other_domain, mapped, held):
             assert kept not in removed and (shm.SHM / kept).exists()
     finally:
-        for name in (before_name, stale, segment, other_domain, mapped):
+        for name in (before_name, stale, segment, other_domain, mapped, held):
+            (shm.SHM / name).unlink(missing_ok=True)
+
+
+def test_a_port_mutex_goes_with_its_port_and_only_when_nobody_maps_it():
+    orphan = make(f"sem.fastrtps_port{65150 + 11}_mutex")
+    with_port = make(f"sem.fastrtps_port{65150 + 12}_mutex")
+    port = make(f"fastrtps_port{65150 + 12}")
+    mapped = make(f"sem.fastrtps_port{65150 + 13}_mutex")
+    try:
+        with open(shm.SHM / mapped, "r+b") as handle:
+            view = mmap.mmap(handle.fileno(), 0)
+            try:
+                found = shm.orphaned_port_mutexes()
+            finally:
+                view.close()
+        assert orphan in found
+        assert not {with_port, port, mapped} & found
+    finally:
+        for name in (orphan, with_port, port, mapped):
             (shm.SHM / name).unlink(missing_ok=True)

@@ -16,16 +16,8 @@ from precision_stage_ros.io.mcap_log import read_log
 from precision_stage_ros.io.topics import PER_SAMPLE_TOPICS
 
 from ..analysis_helpers import analyze_both_ways, replay_both_ways
-from ..ros_helpers import Nodes
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -18,20 +18,13 @@ from precision_stage_ros.analysis.logs import read_log
 from precision_stage_ros.analysis.report import analyze, format_analysis
 from precision_stage_ros.io.topics import PER_SAMPLE_TOPICS
 
-from ..ros_helpers import Nodes
+from .conftest import Nodes
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 # Not what the nodes say about themselves (their parameters differ by the batch size,
 # their /rosout lines by wall time): the run's data.
 DATA_TOPICS = (*PER_SAMPLE_TOPICS, "/stage/done")
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def messages(path) -> dict[str, list[tuple[int, bytes]]]:

@@ -20,16 +20,9 @@ from precision_stage_ros.app.cli import main
 from precision_stage_ros.io.topics import CONTROLLER_TIMING, STAGE_TIMING
 from precision_stage_ros.ros.diagnostics import Window
 
-from ..ros_helpers import Nodes
+from .conftest import Nodes
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def run(nodes: Nodes, log, duration_s: float, extra: dict | None = None) -> None:

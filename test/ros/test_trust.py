@@ -24,18 +24,11 @@ from precision_stage_ros.analysis.report import analyze, format_analysis
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.io.mcap_log import read_log
 
-from ..ros_helpers import Nodes, children_of
+from .conftest import children_of
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 QUICK = {"peer_timeout_s": 1.0, "finish_timeout_s": 3.0}
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def _cli(*argv: str, **popen) -> subprocess.Popen:

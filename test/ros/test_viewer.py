@@ -28,20 +28,11 @@ from precision_stage_ros.io.mcap_reader import McapReader  # noqa: E402
 from precision_stage_ros.io.topics import STATUS  # noqa: E402
 from precision_stage_ros.params.config import load_scenario  # noqa: E402
 
-from ..ros_helpers import Nodes  # noqa: E402
-
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 RATE_HZ = 10_000.0
 VIEW_HZ = 200.0
 DURATION_S = 4.0
-
-
-@pytest.fixture
-def nodes():
-    n = Nodes()
-    yield n
-    n.cleanup()
 
 
 def free_port() -> int:

@@ -1,4 +1,9 @@
-"""Helpers for the tests that start DDS participants."""
+"""The one fixture module of the tests that start ROS 2 node processes.
+
+``nodes`` gives a test its own ROS domain and stops whatever it started, whatever
+happens; a node still running at teardown fails the test with its stack, and so do
+Fast DDS shared-memory files it left. Test modules mark themselves ``ros``.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,8 @@ import signal
 import subprocess
 import time
 import warnings
+
+import pytest
 
 from precision_stage_ros.app.pipeline import DomainLease, loopback_env, node_command
 from precision_stage_ros.params.config import default_params_file
@@ -37,8 +44,8 @@ def my_children() -> list[int]:
     return children_of(os.getpid())
 
 
-# Domains for the tests' node processes (benchmark runs take 140..232).
-TEST_DOMAINS = range(1, 140)
+from ..conftest import TEST_DOMAINS  # noqa: E402
+
 _next_domain = os.getpid() % len(TEST_DOMAINS)
 
 
@@ -168,3 +175,10 @@ class Nodes:
                     said = proc.stderr.read().decode(errors="replace")[-2000:]
             out.append(f"--- {name}: exit {proc.returncode}\n{said}")
         return "\n".join(out)
+
+
+@pytest.fixture
+def nodes():
+    n = Nodes()
+    yield n
+    n.cleanup()

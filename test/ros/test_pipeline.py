@@ -20,8 +20,10 @@ from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.io.mcap_log import read_log
 from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode
+from precision_stage_ros.ros import shm
 
-from ..ros_helpers import fastdds_shm_files, my_children
+from ..conftest import describe
+from .conftest import fastdds_shm_files, my_children
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
@@ -31,11 +33,12 @@ PER_SAMPLE_TOPICS = ("/clock", ENCODER, STATE, COMMAND, ESTIMATES, STATUS)
 
 @pytest.fixture
 def no_leftovers():
-    """Every run must end with no child process and no new Fast DDS file."""
+    """Every run must end with no child process and no new Fast DDS file of its
+    domain (another test run's, or another xdist worker's, are theirs)."""
     before = fastdds_shm_files()
     yield
-    assert my_children() == []
-    assert fastdds_shm_files() - before == set()
+    assert [describe(pid) for pid in my_children()] == []
+    assert shm.stale_files(before, _domain()) == set()
 
 
 def _domain() -> int:
@@ -153,13 +156,11 @@ def test_a_node_failing_at_start_stops_the_run_at_once(tmp_path, no_leftovers):
         )
 
 
-def test_nodes_in_a_namespace(tmp_path, no_leftovers):
+def test_nodes_in_a_namespace(tmp_path, nodes):
     """`-r __ns:=/axis1` with a params file keyed for that namespace: the nodes get
     its values, and analyze and replay read the namespaced log as any other."""
     from precision_stage_ros.analysis.replay import replay_controller
     from precision_stage_ros.analysis.report import analyze
-
-    from ..ros_helpers import Nodes
 
     log = tmp_path / "axis1.mcap"
     params = tmp_path / "axis1.yaml"
@@ -168,14 +169,10 @@ def test_nodes_in_a_namespace(tmp_path, no_leftovers):
         "/axis1/controller:\n  ros__parameters: {ks_n_s_per_m: 60.0}\n"
         f"/axis1/logger:\n  ros__parameters: {{output_path: '{log}'}}\n"
     )
-    nodes = Nodes()
-    try:
-        for node in ("logger", "controller", "stage"):
-            nodes.start(node, node, params_file=params, ros_args=("-r", "__ns:=/axis1"))
-        for name, proc in nodes.procs.items():
-            assert proc.wait(timeout=120) == 0, name
-    finally:
-        nodes.cleanup()
+    for node in ("logger", "controller", "stage"):
+        nodes.start(node, node, params_file=params, ros_args=("-r", "__ns:=/axis1"))
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=120) == 0, name
 
     run = read_log(log)
     assert run.namespace == "/axis1"
