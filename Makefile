@@ -28,7 +28,7 @@ LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform 
 WORKERS ?= 2
 WORKER  := $(CURDIR)/test/tools/isolated-python
 ISOLATED := $(shell PRECISION_STAGE_WORKER_PYTHON=true $(WORKER) 2>/dev/null && echo yes)
-PARALLEL := $(if $(and $(ISOLATED),$(filter-out 1,$(WORKERS))),--dist load --tx $(WORKERS)*popen//python=$(WORKER))
+PARALLEL := $(if $(and $(ISOLATED),$(filter-out 1,$(WORKERS))),--dist loadfile --tx $(WORKERS)*popen//python=$(WORKER))
 
 # $(1): the venv; $(2): its lock. pip installs only the pinned uv (by hash); uv then
 # makes the venv exactly the lock (removing what it does not list) and adds this

@@ -58,6 +58,15 @@ def pytest_configure(config: pytest.Config) -> None:
             ) from None
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The tests that start ROS node processes first, in their order: they take most of
+    the suite's time (about 480 of its 690 s in one process), so the workers begin with
+    them and the core's short tests fill in at the end, rather than a long module
+    starting last. The workers take whole files (``--dist loadfile``): a module's tests
+    may share one harness and depend on its order (test_live_tuning's)."""
+    items.sort(key=lambda item: item.get_closest_marker("ros") is None)
+
+
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid`` (from /proc; no process-name matching)."""
     parent_of = {}

@@ -660,9 +660,8 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()
     # What Fast DDS left that nobody can use (see shm.orphaned_port_mutexes).
-    for name in shm.orphaned_port_mutexes():
-        with contextlib.suppress(OSError):
-            (shm.SHM / name).unlink()
+    with contextlib.suppress(OSError):
+        shm.remove_orphaned_port_mutexes()
 
 
 @contextlib.contextmanager

@@ -89,7 +89,9 @@ def held_only_by_this_process() -> set[str]:
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and int(entry.name) != os.getpid():
             own -= used_by(entry.name)
-    return own | {f"sem.{name}_mutex" for name in own if re.fullmatch(r"fastrtps_port\d+", name)}
+    return own | {
+        f"sem.{name}_mutex" for name in own if re.fullmatch(r"fast(?:rtps|dds)_port\d+", name)
+    }
 
 
 def may_be_in_domain(name: str, domain_id: int) -> bool:
@@ -121,8 +123,9 @@ def in_use() -> set[str]:
 
 
 def orphaned_port_mutexes() -> set[str]:
-    """Port mutexes (``sem.fastrtps_portN_mutex``) whose port (``fastrtps_portN``) is
-    gone and that no live process maps: nobody can use them any more.
+    """Port mutexes (``sem.fastrtps_portN_mutex``; ``fastdds_`` from Fast DDS 3, Kilted)
+    whose port (``fastrtps_portN``) is gone and that no live process maps: nobody can
+    use them any more.
 
     Fast DDS leaves them when a sender finds a port unhealthy (its listener did not take
     for a second: a reader that was stopped, SIGSTOP in the tests, a stalled disk in
@@ -131,12 +134,20 @@ def orphaned_port_mutexes() -> set[str]:
     logger, every time in a /dev/shm of its own), so the nodes remove them as they
     leave (``common.shutdown``)."""
     present = fastdds_files()
-    candidates = {
-        name
-        for name in present
-        if (m := re.fullmatch(r"sem\.(fastrtps_port\d+)_mutex", name)) and m[1] not in present
-    }
+    mutex = re.compile(r"sem\.(fast(?:rtps|dds)_port\d+)_mutex")
+    candidates = {name for name in present if (m := mutex.fullmatch(name)) and m[1] not in present}
     return candidates - in_use() if candidates else set()
+
+
+def remove_orphaned_port_mutexes() -> list[str]:
+    """Remove :func:`orphaned_port_mutexes`; returns their names. Each node does as it
+    leaves, and so does whoever started the nodes once they have all left (the
+    benchmark's pipeline, the tests): nodes leaving at the same moment each see the
+    others still using the port, so the last one's look can come too early."""
+    removed = sorted(orphaned_port_mutexes())
+    for name in removed:
+        (SHM / name).unlink(missing_ok=True)
+    return removed
 
 
 def stale_files(before: set[str], domain_id: int) -> set[str]:

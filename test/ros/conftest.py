@@ -75,7 +75,7 @@ def lone_port_segments(names: set[str]) -> set[str]:
     return {
         name
         for name in names
-        if re.fullmatch(r"fastrtps_port\d+", name)
+        if re.fullmatch(r"fast(?:rtps|dds)_port\d+", name)
         and f"{name}_el" not in present
         and f"sem.{name}_mutex" not in present
     }
@@ -130,6 +130,8 @@ class Nodes:
                 stacks.append(f"--- {name}:\n{where_it_is(proc)}")
                 proc.kill()
                 proc.wait()
+        # As the benchmark's pipeline does once its nodes have left.
+        shm.remove_orphaned_port_mutexes()
         # Only this test's own leftovers: a file some live process still maps
         # (another user's ROS process, this test process's own context) is not
         # one, nor a port file of another domain.

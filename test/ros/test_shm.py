@@ -50,6 +50,7 @@ def test_a_stale_file_of_the_domain_goes_and_nothing_else_does():
 
 def test_a_port_mutex_goes_with_its_port_and_only_when_nobody_maps_it():
     orphan = make(f"sem.fastrtps_port{65150 + 11}_mutex")
+    orphan_3 = make(f"sem.fastdds_port{65150 + 14}_mutex")  # Fast DDS 3 (Kilted)
     with_port = make(f"sem.fastrtps_port{65150 + 12}_mutex")
     port = make(f"fastrtps_port{65150 + 12}")
     mapped = make(f"sem.fastrtps_port{65150 + 13}_mutex")
@@ -60,8 +61,8 @@ def test_a_port_mutex_goes_with_its_port_and_only_when_nobody_maps_it():
                 found = shm.orphaned_port_mutexes()
             finally:
                 view.close()
-        assert orphan in found
+        assert orphan in found and orphan_3 in found
         assert not {with_port, port, mapped} & found
     finally:
-        for name in (orphan, with_port, port, mapped):
+        for name in (orphan, orphan_3, with_port, port, mapped):
             (shm.SHM / name).unlink(missing_ok=True)
