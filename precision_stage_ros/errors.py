@@ -43,3 +43,7 @@ class PipelineError(PrecisionStageError):
 
 class OutputError(PrecisionStageError):
     """A result file (CSV, plot) cannot be written."""
+
+
+class DivergedError(PrecisionStageError):
+    """A simulated run left the floating-point range: the loop is unstable there."""

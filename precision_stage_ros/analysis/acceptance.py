@@ -60,8 +60,12 @@ class Options:
 
 
 FIXED_METRICS = {
-    "rms_error_um": "RMS measured error over the settled window",
-    "peak_error_um": "peak |measured error| over the settled window",
+    "rms_error_um": "RMS error over the settled window: the true error x - q_d over every "
+    "settled sample where the stage's truth is known (a log), else the measured one",
+    "peak_error_um": "peak |error| over the settled window (true, as rms_error_um)",
+    "measured_rms_error_um": "RMS measured error q_m - q_d over the settled samples the "
+    "controller accepted (the reference table's)",
+    "measured_peak_error_um": "peak |measured error| over the settled accepted samples",
     "settling_time_s": "time from which |e| stays inside the settling band",
     "max_force_n": "largest |u|",
     "saturation_duty": "share of samples saturated (clip, slew limit or soft start)",
@@ -118,6 +122,9 @@ class FigureTotals:
         check_settling_time(options.window_start_s)
         self.stage, self.ctrl, self.options = stage, ctrl, options
         self.errors = ErrorMoments()
+        self.true = ErrorMoments()
+        """The true error x − q_d over every settled sample the stage ran (empty where
+        the stage's truth is not known)."""
         self.force = MaxAbs()
         self.saturated = 0
         self.samples = 0
@@ -153,11 +160,22 @@ class FigureTotals:
             phased = mask & np.isfinite(measured_m)
             self.ripple.add(measured_m[phased], error_m[phased])
 
+    def add_true(self, time_s: np.ndarray, true_error_m: np.ndarray) -> None:
+        """The true error x_k − q_d(t_k) of stage samples (all of them, answered or not)."""
+        settled = (time_s >= self.options.window_start_s) & np.isfinite(true_error_m)
+        self.true.add(true_error_m[settled])
+
     def figures(self, final_estimates: Sequence[float]) -> dict[str, float]:
         n = self.samples
+        # The criteria judge the true error wherever the stage's truth is known: the
+        # measured one leaves out what a stalled or rejecting controller never
+        # measured (analysis/figures.py); it keeps a name of its own.
+        judged = self.true if self.true.count else self.errors
         out: dict[str, float] = {
-            "rms_error_um": self.errors.rms_um,
-            "peak_error_um": self.errors.peak_um,
+            "rms_error_um": judged.rms_um,
+            "peak_error_um": judged.peak_um,
+            "measured_rms_error_um": self.errors.rms_um,
+            "measured_peak_error_um": self.errors.peak_um,
             "settling_time_s": self.settling.result,
             "max_force_n": self.force.result,
             "saturation_duty": self.saturated / n if n else math.nan,
@@ -182,12 +200,16 @@ def run_figures(
     stage: StageParams,
     ctrl: ControllerParams,
     options: Options = Options(),
+    true_error_m: np.ndarray | None = None,
 ) -> dict[str, float]:
-    """Every acceptance figure of one run, by metric name (see the module's text)."""
+    """Every acceptance figure of one run, by metric name (see the module's text);
+    ``true_error_m``: x_k − q_d(t_k) per sample, where the run's truth is known."""
     totals = FigureTotals(stage, ctrl, options)
     totals.add(
         time_s=time_s, error_m=error_m, force_n=force_n, saturated=saturated, measured_m=measured_m
     )
+    if true_error_m is not None:
+        totals.add_true(time_s, true_error_m)
     return totals.figures(final_estimates)
 
 

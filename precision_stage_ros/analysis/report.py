@@ -20,7 +20,7 @@ from ..params.config import Scenario
 from ..params.modes import ControlMode
 from . import logs
 from .acceptance import FigureTotals, Options, line_labels, line_metric, pinned_estimates
-from .accumulate import ErrorMoments, ErrorSpectrum
+from .accumulate import ErrorSpectrum
 from .logs import (
     Interventions,
     WindowedLog,
@@ -210,7 +210,6 @@ class _Totals:
         self.keep_arrays = keep_arrays
         self.arrays: dict[str, list[np.ndarray]] = {}
         self.figures = FigureTotals(stage, ctrl, options)
-        self.true = ErrorMoments()
         self.spectrum = ErrorSpectrum(ctrl.dt_s)
         self.phase_sums = np.zeros(PHASE_BINS)
         self.phase_counts = np.zeros(PHASE_BINS, dtype=np.int64)
@@ -345,7 +344,7 @@ class _Totals:
         answer, answered = at_stamp(empty, state.stamp_ns)
         stage_t, stage_e = true_error(run, self.scenario, state, empty, answer, answered, events)
         applied = state.effort[:, 0]
-        self.true.add(stage_e[(stage_t >= settling_time_s) & np.isfinite(stage_e)])
+        self.figures.add_true(stage_t, stage_e)
         command = run.series.get(COMMAND) or JointStateSeries.empty()
         commanded, has_command = at_stamp(command, state.stamp_ns)
         sent = command.effort[commanded, 0] if len(command) else np.full(applied.size, math.nan)
@@ -381,11 +380,11 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         complete=summary.complete,
         problem=summary.problem,
         settling_time_s=totals.settling_time_s,
-        rms_error_um=figures["rms_error_um"],
-        peak_error_um=figures["peak_error_um"],
+        rms_error_um=figures["measured_rms_error_um"],
+        peak_error_um=figures["measured_peak_error_um"],
         # Without a stage in the log these are NaN and 0: nothing was added.
-        true_rms_error_um=totals.true.rms_um,
-        true_peak_error_um=totals.true.peak_um,
+        true_rms_error_um=totals.figures.true.rms_um,
+        true_peak_error_um=totals.figures.true.peak_um,
         max_force_n=figures["max_force_n"],
         saturated_samples=totals.figures.saturated,
         saturation_duty=totals.figures.saturated / n if n else math.nan,

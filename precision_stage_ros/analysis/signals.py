@@ -1,21 +1,17 @@
-"""Signals of a logged run: pairing topics by stamp, the true error, spectral
-lines, and the simulate-style figures every command reports (one route)."""
+"""Signals of a logged run: pairing topics by stamp and the true error (the figures
+every command reports are ``figures.py``'s, from ``analyze``)."""
 
 from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..errors import LogError
 from ..io.mcap_log import JointStateSeries, LoggedRun
-from ..io.topics import ESTIMATES, STATUS
-from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
 from ..params.config import Scenario
-from .logs import Interventions, logged_scenario, parameters_at
+from .logs import Interventions, parameters_at
 
 
 def true_error(
@@ -114,47 +110,3 @@ def pair_by_stamp(a_ns: np.ndarray, b_ns: np.ndarray) -> tuple[np.ndarray, np.nd
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
     ia, ib = zip(*pairs)
     return np.asarray(ia, dtype=np.intp), np.asarray(ib, dtype=np.intp)
-
-
-def status_metrics(
-    status: JointStateSeries, *, dt_s: float, settling_time_s: float
-) -> TrackingMetrics:
-    """simulate's metrics from controller/status alone (it carries the force too).
-
-    t_k = k·dt exactly as the controller computed it: from the logged sample index.
-    """
-    return tracking_metrics(
-        time_s=status.column("sample_index") * dt_s,
-        error_m=status.column("error_m"),
-        force_n=status.column("force_n"),
-        saturated=status.column("saturated") > 0.5,
-        settling_time_s=settling_time_s,
-    )
-
-
-@dataclass(frozen=True, kw_only=True)
-class LoggedResult:
-    """simulate's figures, from a log."""
-
-    metrics: TrackingMetrics
-    estimate_names: tuple[str, ...]
-    final_estimates: tuple[float, ...]
-    samples: int
-
-
-def logged_result(
-    run: LoggedRun, *, settling_time_s: float = DEFAULT_SETTLING_TIME_S
-) -> LoggedResult:
-    """The simulate-style figures of a log, from controller/status at the logged
-    sample period: the one route from a log to them (analyze, benchmark, replay)."""
-    status = run.joint_states(STATUS)
-    estimates = run.joint_states(ESTIMATES)
-    if len(status) == 0:
-        raise LogError(f"log {str(run.path)!r} holds no {STATUS} messages")
-    dt_s = logged_scenario(run).controller.dt_s
-    return LoggedResult(
-        metrics=status_metrics(status, dt_s=dt_s, settling_time_s=settling_time_s),
-        estimate_names=estimates.names,
-        final_estimates=tuple(float(v) for v in estimates.position[-1]),
-        samples=len(status),
-    )

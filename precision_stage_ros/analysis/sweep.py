@@ -69,6 +69,7 @@ def run_chunk(chunk: Chunk) -> list[Row]:
             force_n=result.force_n,
             saturated=result.saturated,
             measured_m=result.measured_m,
+            true_error_m=result.true_error_m,
             final_estimates=result.final_estimates,
             stage=job.stage,
             ctrl=job.controller,

@@ -24,7 +24,6 @@ from typing import TYPE_CHECKING, Any
 from ..errors import DamagedLog, OutputError, PipelineError, PrecisionStageError
 from ..evaluate.simulation import SimulationTrace, simulate
 from ..io.files import open_output
-from ..io.topics import STATUS
 from ..model.metrics import (
     DEFAULT_SETTLING_TIME_S,
     TrackingMetrics,
@@ -39,6 +38,7 @@ from .arrayprint import array_str
 from .forked import map_forked
 
 if TYPE_CHECKING:
+    from ..analysis.figures import RunFigures
     from ..analysis.report import Analysis
     from ..analysis.timing import TimingReport
 
@@ -76,6 +76,15 @@ def print_table(
     if final_adaptive is not None:
         # As the lesson prints it: numpy's array text (written without numpy).
         print("Final adaptive parameter estimate:", array_str(final_adaptive))
+
+
+def print_figures(rows: Sequence[tuple[ControlMode, RunFigures]]) -> None:
+    """The reference table (the measured error, the lesson's definition), its final
+    estimate, and under it each run's true error and what the table left out."""
+    final = next((f.final_estimates for mode, f in rows if mode is ControlMode.ADAPTIVE), None)
+    print_table([(mode, f.metrics) for mode, f in rows], final)
+    for mode, f in rows:
+        print(f.summary(mode_label(mode)))
 
 
 # The CSV's columns: signals of the trace (as reprs), then its two flags (0/1).
@@ -225,17 +234,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             )
     if args.csv is not None:
         write_trace_csv(Path(args.csv), traces)
-    rows = [(mode, tr.metrics(settling_time_s)) for mode, tr in traces]
+    from ..analysis.figures import figures_of_trace
+
+    figures = [
+        (mode, figures_of_trace(tr, scenario.with_mode(mode).controller, settling_time_s))
+        for mode, tr in traces
+    ]
     if args.json:
-        print_json(
-            {
-                mode.value: result_dict(m, tr.estimate_names, tr.final_estimates)
-                for (mode, m), (_, tr) in zip(rows, traces)
-            }
-        )
+        print_json({mode.value: f.as_dict() for mode, f in figures})
         return EXIT_OK
-    final = next((tr.final_estimates for mode, tr in traces if mode is ControlMode.ADAPTIVE), None)
-    print_table(rows, final)
+    print_figures(figures)
     return EXIT_OK
 
 
@@ -342,10 +350,9 @@ def _benchmark(
             file=sys.stderr,
         )
     parts: dict[str, dict[str, object]] = {}
-    rows = []
+    rows: list[tuple[ControlMode, RunFigures]] = []
     runs = []
     timings: list[TimingReport | None] = []
-    final = None
     for mode in modes_for(args.mode):
         run = run_pipeline(
             params_file=params_file,
@@ -361,7 +368,7 @@ def _benchmark(
         timing = timing_report(logged, scenario.stage.sample_rate_hz)
         timings.append(timing)
         summary = run.stage_summary
-        part = result_dict(result.metrics, result.estimate_names, result.final_estimates)
+        part = result.as_dict()
         part.update(
             realtime_factor=summary["realtime_factor"],
             mcap=str(run.mcap),
@@ -371,14 +378,12 @@ def _benchmark(
             timing=None if timing is None else timing.as_dict(),
         )
         parts[mode.value] = part
-        rows.append((mode, result.metrics))
+        rows.append((mode, result))
         runs.append((mode, run))
-        if mode is ControlMode.ADAPTIVE:
-            final = result.final_estimates
     if args.json:
         print_json(parts)
         return EXIT_OK
-    print_table(rows, final)
+    print_figures(rows)
     for (mode, run), timing in zip(runs, timings):
         s = run.stage_summary
         print(
@@ -599,6 +604,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from ..analysis.figures import figures_of
     from ..analysis.logs import WindowedLog, cut_short, logged_scenario, open_run
     from ..analysis.replay import (
         replay_and_analyze_windows,
@@ -610,7 +616,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from ..params.config import parse_overrides
 
     overrides = parse_overrides(args.set) if args.set else None
-    scenario = settling_time_s = long_logged = None
+    scenario = settling_time_s = None
+    long_logged: RunFigures | None = None
     with McapReader(Path(args.log)) as reader:
         long_log = WindowedLog.open(args.log, reader)
         if long_log is not None and overrides is not None:
@@ -619,7 +626,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             scenario = what_if(long_log.head(), overrides)
             settling_time_s = scenario_settling_time(args, scenario)
             replay, analysis = replay_and_analyze_windows(long_log, settling_time_s)
-            long_logged = _logged_result_of(analysis)
+            long_logged = figures_of(analysis)
             run = long_log.whole()
         elif long_log is not None:  # a window at a time, in bounded memory
             replay = replay_windows(long_log)
@@ -641,16 +648,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
         "resets": replay.resets,
     }
     rows = []
+    logged: RunFigures | None = None
     if overrides is not None:
-        from ..analysis.signals import logged_result
+        from ..analysis.figures import figures_of
+        from ..analysis.report import analyze_run
 
         if long_logged is None:
             scenario = what_if(run, overrides)
             settling_time_s = scenario_settling_time(args, scenario)
-            logged = logged_result(run, settling_time_s=settling_time_s)
-            last_k = int(run.joint_states(STATUS).column("sample_index").max())
+            logged = figures_of(analyze_run(run, settling_time_s=settling_time_s))
         else:
-            logged, last_k = long_logged
+            logged = long_logged
+        last_k = logged.last_sample
         assert scenario is not None and settling_time_s is not None
         trace = simulate(scenario.stage, scenario.controller)
         # Over the same window as the logged figures: a log cut short ends early,
@@ -663,12 +672,22 @@ def cmd_replay(args: argparse.Namespace) -> int:
             saturated=trace.saturated[window],
             settling_time_s=settling_time_s,
         )
-        out["logged"] = result_dict(logged.metrics, logged.estimate_names, logged.final_estimates)
+        out["logged"] = logged.as_dict()
         out["what_if"] = result_dict(what_if_metrics, trace.estimate_names, trace.final_estimates)
         rows = [("logged", logged.metrics), ("what-if", what_if_metrics)]
     if args.json:
         print_json(out)
-        return EXIT_OK
+    else:
+        _print_replay(replay, short, rows, logged)
+    return EXIT_OK
+
+
+def _print_replay(
+    replay: Any,
+    short: Sequence[str],
+    rows: Sequence[tuple[str, TrackingMetrics]],
+    logged: RunFigures | None,
+) -> None:
     applied = []
     if replay.parameter_changes:
         applied.append(f"{replay.parameter_changes} live parameter change(s)")
@@ -686,29 +705,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     )
     for label, metrics in rows:
         print(format_metrics_line(label, metrics))
-    return EXIT_OK
-
-
-def _logged_result_of(a: Any) -> tuple[Any, int]:
-    """logged_result of a long log, from its analysis (a window at a time), and its
-    last answered sample."""
-    from ..analysis.signals import LoggedResult
-    from ..model.metrics import TrackingMetrics
-
-    metrics = TrackingMetrics(
-        rms_error_um=a.rms_error_um,
-        peak_error_um=a.peak_error_um,
-        max_force_n=a.max_force_n,
-        saturated_samples=a.saturated_samples,
-        samples=a.samples,
-    )
-    result = LoggedResult(
-        metrics=metrics,
-        estimate_names=tuple(a.estimates),
-        final_estimates=tuple(a.estimates.values()),
-        samples=a.samples,
-    )
-    return result, round(a.last_sample_s * a.sample_rate_hz)
+    if logged is not None:
+        print(logged.summary("logged"))
 
 
 def cmd_layout(args: argparse.Namespace) -> int:

@@ -33,7 +33,7 @@ NODE_MODULES = {
     "controller": "precision_stage_ros.ros.controller_node",
     "logger": "precision_stage_ros.ros.logger_node",
 }
-from ..analysis.signals import LoggedResult, logged_result  # noqa: E402
+from ..analysis.figures import RunFigures  # noqa: E402
 from ..io.topics import (  # noqa: E402
     COMMAND,
     ENCODER,
@@ -371,6 +371,8 @@ class _Processes:
                     file=sys.stderr,
                     flush=True,
                 )
+        # Every node has left: what Fast DDS left that nobody can use.
+        shm.remove_orphaned_port_mutexes()
         # A node that was killed, or crashed, could not remove its Fast DDS files.
         if any(proc.returncode is not None and proc.returncode < 0 for proc in self.procs.values()):
             removed = shm.remove_stale(self.shm_before, self.domain_id)
@@ -531,7 +533,7 @@ def _raise_if_failed(procs: _Processes, names: Sequence[str]) -> None:
 
 def read_result(
     path: Path, *, expected_samples: int, settling_time_s: float = DEFAULT_SETTLING_TIME_S
-) -> tuple[LoggedRun, LoggedResult]:
+) -> tuple[LoggedRun, RunFigures]:
     """The benchmark's figures from its log, which must be whole: every per-sample
     topic holds exactly the scenario's sample count (not merely as many as the
     others: two runs in one domain once made 11 933 of a 3 000-sample scenario)."""
@@ -548,4 +550,9 @@ def read_result(
             record.reason if record is not None else "it has no record of how the run ended"
         )
         raise LogError(f"log {str(path)!r} is not a complete run: {why}")
-    return run, logged_result(run, settling_time_s=settling_time_s)
+    from ..analysis.figures import figures_of
+    from ..analysis.report import analyze
+
+    # The figures by analyze's one route: the measured and the true error, and what
+    # was faulted, rejected, missed or unanswered (a stalled node's samples count).
+    return run, figures_of(analyze(path, settling_time_s=settling_time_s))

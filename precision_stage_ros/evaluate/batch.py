@@ -18,8 +18,9 @@ finite force) is marked, and :func:`simulate_batch` runs it through
 numba every scenario is run that way: the same results, one scenario at a time.
 
 The kernel keeps per sample what the acceptance figures are computed from: the
-measured error, the force, the saturation flag and the measured position; and the
-final estimates.
+measured error, the force, the saturation flag, the measured position, and the true
+position and the reference (the true error, which the criteria judge); and the final
+estimates.
 """
 
 from __future__ import annotations
@@ -33,12 +34,15 @@ from typing import TYPE_CHECKING, Any
 from ..model import codegen
 from ..params.values import ControllerParams, StageParams, check_consistent
 from .loop import closed_loop_text
-from .simulation import simulate
+from .simulation import simulate, true_errors
 
 if TYPE_CHECKING:
     import numpy as np
 
-RECORD = ["e_out[n, k] = e; u_out[n, k] = u; sat_out[n, k] = saturated; q_out[n, k] = qm"]
+RECORD = [
+    "e_out[n, k] = e; u_out[n, k] = u; sat_out[n, k] = saturated; q_out[n, k] = qm",
+    "x_out[n, k] = x; qd_out[n, k] = qd",
+]
 BAIL = ["status[n] = k + 1", "break"]
 
 
@@ -77,7 +81,7 @@ def structure_of(stage: StageParams, ctrl: ControllerParams) -> tuple[Structure,
     ]
     estimates = len(ctrl.initial_estimates)
     lines = [
-        "def run_batch(P, e_out, u_out, sat_out, q_out, est_out, status):",
+        "def run_batch(P, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):",
         "    for n in range(P.shape[0]):",
         *codegen.indent(loads, 2),
         *codegen.indent(text.start, 2),
@@ -107,6 +111,8 @@ class BatchResult:
     force_n: np.ndarray
     saturated: np.ndarray
     measured_m: np.ndarray
+    true_error_m: np.ndarray
+    """x_k − q_d(t_k): the stage's truth (every sample, as ``analyze``'s)."""
     final_estimates: tuple[float, ...]
     supervised: bool
     """Run by ``simulate`` (the supervisor's path, or no numba)."""
@@ -198,10 +204,20 @@ def simulate_batch(
             u_out = np.zeros((count, samples))
             sat_out = np.zeros((count, samples), dtype=np.bool_)
             q_out = np.zeros((count, samples))
+            x_out = np.zeros((count, samples))
+            qd_out = np.zeros((count, samples))
             est_out = np.zeros((count, structure.estimates))
             status = np.zeros(count, dtype=np.int64)
             kernel(structure)(
-                np.array(rows, dtype=float), e_out, u_out, sat_out, q_out, est_out, status
+                np.array(rows, dtype=float),
+                e_out,
+                u_out,
+                sat_out,
+                q_out,
+                x_out,
+                qd_out,
+                est_out,
+                status,
             )
             for j, index in enumerate(members):
                 if status[j] == 0:
@@ -210,6 +226,9 @@ def simulate_batch(
                         force_n=u_out[j],
                         saturated=sat_out[j],
                         measured_m=q_out[j],
+                        # A run the kernel finished needed no supervisor: it has a
+                        # reference at every sample.
+                        true_error_m=x_out[j] - qd_out[j],
                         final_estimates=tuple(float(v) for v in est_out[j]),
                         supervised=False,
                     )
@@ -222,6 +241,7 @@ def simulate_batch(
                 force_n=np.array(trace.force_n),
                 saturated=np.array(trace.saturated),
                 measured_m=np.array(trace.measured_position_m),
+                true_error_m=np.array(true_errors(trace, ctrl)),
                 final_estimates=trace.final_estimates,
                 supervised=True,
             )

@@ -11,9 +11,11 @@ from array import array
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from ..errors import DivergedError
 from ..model.encoder import Encoder, encoder_arguments
 from ..model.metrics import DEFAULT_SETTLING_TIME_S, TrackingMetrics, tracking_metrics
 from ..model.plant import Plant
+from ..model.reference import MultisineReference
 from ..model.safety import SupervisedController
 from ..params.values import ControllerParams, StageParams, check_consistent
 from .loop import NeedsSupervision, compile_closed_loop
@@ -115,6 +117,24 @@ SimulationTrace.SIGNALS = tuple(
 )
 
 
+def true_errors(trace: SimulationTrace, controller: ControllerParams) -> list[float]:
+    """x_k − q_d(t_k) for every sample of the run, as ``analyze`` computes it from a
+    log: q_d is the reference the controller used where it has one, and q_d(t_k) itself
+    where the supervisor rejected the sample (the trace, like controller/status, holds
+    no reference there). Plain Python: ``simulate`` printing its figures needs no numpy."""
+    evaluate = MultisineReference(
+        amplitudes_m=controller.reference_amplitudes_m,
+        frequencies_hz=controller.reference_frequencies_hz,
+    ).evaluate
+    dt_s = controller.dt_s
+    out = []
+    for k, (x_m, q_d) in enumerate(zip(trace.columns["x"], trace.columns["ref"])):
+        if q_d != q_d:  # NaN: rejected
+            q_d = evaluate(k * dt_s)[0]
+        out.append(x_m - q_d)
+    return out
+
+
 def simulate(
     stage: StageParams,
     controller_params: ControllerParams,
@@ -193,25 +213,34 @@ def _simulate_objects(
     (time_c, ref_c, meas_c, x_c, v_c, e_c, u_c, uraw_c, s_c, vhat_c, sat, act, est) = cols.arrays()
     d_c = cols.cols["d"]
     measure, step_controller, step_plant = encoder.measure, supervised.step, plant.step
-    for k in range(stage.samples):
-        t = k * dt
-        x = plant.position_m
-        q_m = measure(x, t)
-        u, u_raw, e, s, q_d, v_hat, saturated, adapted, d = step_controller(k, q_m).output
-        time_c[k] = t
-        x_c[k] = x
-        v_c[k] = plant.velocity_m_per_s
-        meas_c[k] = q_m
-        ref_c[k] = q_d
-        e_c[k] = e
-        u_c[k] = u
-        uraw_c[k] = u_raw
-        s_c[k] = s
-        vhat_c[k] = v_hat
-        sat[k] = saturated
-        act[k] = adapted
-        d_c[k] = d
-        if est is not None:
-            est.append(controller.estimates)
-        step_plant(u, t, dt)
+    k = 0
+    try:
+        for k in range(stage.samples):
+            t = k * dt
+            x = plant.position_m
+            q_m = measure(x, t)
+            u, u_raw, e, s, q_d, v_hat, saturated, adapted, d = step_controller(k, q_m).output
+            time_c[k] = t
+            x_c[k] = x
+            v_c[k] = plant.velocity_m_per_s
+            meas_c[k] = q_m
+            ref_c[k] = q_d
+            e_c[k] = e
+            u_c[k] = u
+            uraw_c[k] = u_raw
+            s_c[k] = s
+            vhat_c[k] = v_hat
+            sat[k] = saturated
+            act[k] = adapted
+            d_c[k] = d
+            if est is not None:
+                est.append(controller.estimates)
+            step_plant(u, t, dt)
+    except OverflowError as exc:
+        # A state that left the floats (|x| past 1e308: an unstable loop) cannot be
+        # quantised by the encoder; said as what it is, not as a traceback.
+        raise DivergedError(
+            f"the simulated run diverged at sample {k} (t = {k * dt:.6g} s): {exc}; the "
+            "closed loop is unstable with these parameters"
+        ) from None
     return cols.trace(controller_params, controller.estimates)

@@ -49,10 +49,28 @@ def test_json_shape_and_values(capsys, reference_data):
             "saturated_samples",
             "samples",
             "final_estimates",
+            # analysis/figures.py: the measured figures under their own names too, the
+            # true error, and what the measured one leaves out.
+            "measured_rms_error_um",
+            "measured_peak_error_um",
+            "true_rms_error_um",
+            "true_peak_error_um",
+            "true_error_samples",
+            "measured_error_samples",
+            "impaired",
+            "faulted_samples",
+            "rejected_samples",
+            "missed_samples",
+            "unanswered_samples",
         }
         for key in ("rms_error_um", "peak_error_um", "max_force_n"):
             assert part[key] == pytest.approx(reference_data[mode][key], abs=5e-4)
         assert part["samples"] == 20_000
+        assert part["impaired"] is False and part["true_error_samples"] == 18_000
+        # The true error of a clean run differs from the measured one by the encoder's
+        # quantisation and noise alone (10 nm steps, nanometre noise).
+        assert abs(part["true_rms_error_um"] - part["rms_error_um"]) < 1e-3
+        assert abs(part["true_peak_error_um"] - part["peak_error_um"]) < 0.02
     assert list(doc["adaptive"]["final_estimates"].values()) == pytest.approx(
         reference_data["final_adaptive_estimates"], rel=1e-6
     )
@@ -61,7 +79,9 @@ def test_json_shape_and_values(capsys, reference_data):
 def test_single_mode_and_csv(capsys, tmp_path):
     path = tmp_path / "run.csv"
     code, out, _ = run(capsys, "simulate", "--mode", "fixed", "--csv", str(path))
-    assert code == 0 and len(out.splitlines()) == 1 and out.startswith("   Fixed:")
+    lines = out.splitlines()
+    assert code == 0 and len(lines) == 2 and lines[0].startswith("   Fixed: RMS error =")
+    assert lines[1].startswith("   Fixed: true error: RMS")
     with path.open() as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 20_000
@@ -286,7 +306,9 @@ def test_the_command_alone_needs_no_numpy_and_prints_what_numpy_would(capsys, re
     import numpy as np
 
     expected = np.array(list(adaptive["final_estimates"].values()))
-    assert "\n".join(lines[2:-1]) == f"Final adaptive parameter estimate: {expected}"
+    assert "\n".join(lines[2:-3]) == f"Final adaptive parameter estimate: {expected}"
+    assert [line.split(":")[0].strip() for line in lines[-3:-1]] == ["Fixed", "Adaptive"]
+    assert all("true error: RMS" in line for line in lines[-3:-1])
 
 
 def test_both_modes_record_the_same_files_on_one_core_or_two(capsys, tmp_path, monkeypatch):

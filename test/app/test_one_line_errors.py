@@ -172,3 +172,12 @@ def test_benchmark_refuses_a_placement_it_cannot_make(capsys, cpus, needle):
     code, _, err = run(capsys, "benchmark", "--mode", "fixed", "--cpus", cpus)
     assert code == 2
     assert needle in one_error_line(err)
+
+
+def test_a_run_that_diverges_is_one_line_naming_the_sample(capsys):
+    # A 1 mg stage under the benchmark's gains: the state passes 1e308 within 0.01 s
+    # and the encoder cannot quantise it (issue 25, R2: an OverflowError traceback).
+    code, out, err = run(capsys, "simulate", "--mode", "adaptive", "--set", "stage.mass_kg=1e-6")
+    assert code == 2 and out == ""
+    line = one_error_line(err)
+    assert "the simulated run diverged at sample " in line and "unstable" in line

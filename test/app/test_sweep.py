@@ -61,7 +61,10 @@ def test_each_row_is_its_single_run_and_the_worst_case_reruns(tmp_path, capsys):
             "--set",
             f"controller.ks_n_s_per_m={row['controller.ks_n_s_per_m']}",
         )[row["mode"]]
-        assert float(row["rms_error_um"]) == single["rms_error_um"]
+        # A row holds the acceptance figures: the judged error is the true one
+        # (analysis/figures.py); the measured one, simulate's table, is beside it.
+        assert float(row["rms_error_um"]) == single["true_rms_error_um"]
+        assert float(row["measured_rms_error_um"]) == single["rms_error_um"]
         assert float(row["max_force_n"]) == single["max_force_n"]
     summary = json.loads((out / "summary.json").read_text())
     for mode in ("fixed", "adaptive"):
@@ -69,7 +72,7 @@ def test_each_row_is_its_single_run_and_the_worst_case_reruns(tmp_path, capsys):
         words = shlex.split(worst["command"])
         assert words[:2] == ["precision-stage", "simulate"]
         rerun = simulate_json(capsys, *words[2:])[mode]
-        assert rerun["rms_error_um"] == worst["figures"]["rms_error_um"]
+        assert rerun["true_rms_error_um"] == worst["figures"]["rms_error_um"]
         assert worst["figures"]["rms_error_um"] == max(
             float(r["rms_error_um"]) for r in rows if r["mode"] == mode
         )

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from precision_stage_ros.evaluate.batch import sample_times, simulate_batch, structure_of
-from precision_stage_ros.evaluate.simulation import simulate
+from precision_stage_ros.evaluate.simulation import simulate, true_errors
 from precision_stage_ros.model.metrics import tracking_metrics
 from precision_stage_ros.params.config import load_scenario
 from precision_stage_ros.params.modes import ControlMode
@@ -73,6 +73,8 @@ def test_each_scenario_equals_its_own_simulate():
         assert result.final_estimates == pytest.approx(
             trace.final_estimates, rel=1e-12, nan_ok=True
         )
+        # The true error, which the criteria judge: the same statements, the same bits.
+        np.testing.assert_array_equal(result.true_error_m, true_errors(trace, ctrl))
         saturating += want.saturated_samples > 0
         supervised += result.supervised
     # The sample covers what it says: saturating runs, and runs the supervisor took.
@@ -87,6 +89,7 @@ def test_the_benchmark_to_the_bit():
         assert not result.supervised
         assert np.array_equal(result.error_m, trace.error_m)
         assert np.array_equal(result.force_n, trace.force_n)
+        assert np.array_equal(result.true_error_m, trace.true_position_m - trace.reference_m)
         assert result.final_estimates == trace.final_estimates
 
 

@@ -7,13 +7,14 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from precision_stage_ros.analysis.figures import figures_of
+from precision_stage_ros.analysis.report import analyze
 from precision_stage_ros.app.pipeline import (
     COMMAND,
     ENCODER,
     ESTIMATES,
     STATE,
     STATUS,
-    logged_result,
     run_pipeline,
 )
 from precision_stage_ros.evaluate.simulation import simulate
@@ -94,7 +95,7 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
     log = read_log(result.mcap)
     for topic in PER_SAMPLE_TOPICS:
         assert log.counts[topic] == 20_000, topic
-    logged = logged_result(log)
+    logged = figures_of(analyze(result.mcap))
     for key in ("rms_error_um", "peak_error_um", "max_force_n"):
         assert round(getattr(logged.metrics, key), 3) == pytest.approx(
             reference_data["adaptive"][key], abs=1e-9
@@ -107,7 +108,6 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
     # analyze reads the same figures from the ROS log, and replay finds no difference.
     from precision_stage_ros.analysis.logs import open_run
     from precision_stage_ros.analysis.replay import replay_controller
-    from precision_stage_ros.analysis.report import analyze
 
     analysed = analyze(result.mcap)
     assert (
@@ -160,7 +160,6 @@ def test_nodes_in_a_namespace(tmp_path, nodes):
     """`-r __ns:=/axis1` with a params file keyed for that namespace: the nodes get
     its values, and analyze and replay read the namespaced log as any other."""
     from precision_stage_ros.analysis.replay import replay_controller
-    from precision_stage_ros.analysis.report import analyze
 
     log = tmp_path / "axis1.mcap"
     params = tmp_path / "axis1.yaml"
@@ -180,7 +179,7 @@ def test_nodes_in_a_namespace(tmp_path, nodes):
     assert run.parameters("controller")["ks_n_s_per_m"] == 60.0
     scenario = load_scenario(params)
     trace = simulate(scenario.stage, scenario.controller)
-    logged, core = logged_result(run).metrics, trace.metrics(0.2)
+    logged, core = figures_of(analyze(log)).metrics, trace.metrics(0.2)
     assert logged.samples == core.samples == 3000
     for key in ("rms_error_um", "peak_error_um", "max_force_n"):
         assert getattr(logged, key) == pytest.approx(getattr(core, key), rel=1e-12), key
@@ -398,7 +397,8 @@ def test_the_loopback_profile_takes_effect(no_leftovers):
         "node = rclpy.create_node('profile_probe')\n"
         "node.create_publisher(__import__('std_msgs.msg').msg.UInt64, 'probe', 10)\n"
         "sizes = [os.path.getsize(shm.SHM / n) for n in shm.used_by('self')\n"
-        "         if n.startswith('fastrtps_') and not n.startswith('fastrtps_port')\n"
+        # Fast DDS 2 (Jazzy) names its files fastrtps_, Fast DDS 3 (Kilted) fastdds_.
+        "         if n.startswith(('fastrtps_', 'fastdds_')) and '_port' not in n\n"
         "         and not n.endswith('_el')]\n"
         "print(max(sizes, default=0))\n"
         "node.destroy_node()\n"

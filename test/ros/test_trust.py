@@ -316,7 +316,9 @@ def test_sigterm_to_benchmark_stops_every_node(tmp_path):
 # ------------------------------------------- 3. figures over what happened, all of it
 
 
-def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(tmp_path, nodes):
+def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
+    tmp_path, nodes, capsys
+):
     log = tmp_path / "stalled.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
@@ -359,6 +361,33 @@ def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
     as_json = result.as_dict()
     assert as_json["faulted_samples"] == result.faulted_samples
     assert as_json["true_error_samples"] == settled
+
+    # Every command tells the same truth of it (R1 of issue 25: check passed it, and
+    # replay's "logged" said 8 um, from the measured error alone).
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("limits:\n  rms_error_um: 10.0\n")
+    assert main(["check", str(log), "--spec", str(spec), "--json"]) == 1
+    (verdict,) = [
+        c for c in json.loads(capsys.readouterr().out)["criteria"] if c["metric"] == "rms_error_um"
+    ]
+    assert verdict["value"] == pytest.approx(result.true_rms_error_um, rel=1e-9)
+    assert not verdict["passed"]
+    assert main(["replay", str(log), "--set", "controller.ks_n_s_per_m=56.0", "--json"]) == 0
+    logged = json.loads(capsys.readouterr().out)["logged"]
+    assert logged["true_rms_error_um"] == pytest.approx(result.true_rms_error_um, rel=1e-9)
+    assert logged["impaired"] is True and logged["faulted_samples"] == result.faulted_samples
+    # benchmark reads its figures the same way (app.pipeline.read_result).
+    from precision_stage_ros.analysis.figures import figures_of
+    from precision_stage_ros.app.pipeline import read_result
+
+    _run, figures = read_result(log, expected_samples=20_000)
+    assert figures == figures_of(result)
+    # And the truth itself, from stage/state and the reference's closed form.
+    state = read_log(log).joint_states("/stage/state")
+    t_s = np.rint(state.stamp_ns / 1e5) / 1e4
+    q_d = 4e-4 * np.sin(2 * np.pi * 2.0 * t_s) + 1.5e-4 * np.sin(2 * np.pi * 5.0 * t_s)
+    e = (state.position[:, 0] - q_d)[t_s >= 0.2]
+    assert 1e6 * float(np.sqrt(np.mean(e**2))) == pytest.approx(result.true_rms_error_um, rel=1e-9)
 
 
 def test_a_starved_logger_does_not_call_a_live_stage_lost(tmp_path, nodes):
