@@ -16,6 +16,8 @@ from pathlib import Path
 
 SHM = Path("/dev/shm")
 _PREFIXES = ("fastrtps_", "sem.fastrtps_", "fast_datasharing", "fastdds_", "sem.fastdds_")
+# A port's segment: fastrtps_portN (Fast DDS 2, Jazzy) or fastdds_portN (3, Kilted).
+_PORT = re.compile(r"fast(?:rtps|dds)_port\d+")
 
 
 def fastdds_files() -> set[str]:
@@ -89,9 +91,7 @@ def held_only_by_this_process() -> set[str]:
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and int(entry.name) != os.getpid():
             own -= used_by(entry.name)
-    return own | {
-        f"sem.{name}_mutex" for name in own if re.fullmatch(r"fast(?:rtps|dds)_port\d+", name)
-    }
+    return own | {f"sem.{name}_mutex" for name in own if _PORT.fullmatch(name)}
 
 
 def may_be_in_domain(name: str, domain_id: int) -> bool:
@@ -119,20 +119,21 @@ def in_use() -> set[str]:
                 out |= _held_open(list((entry / "fd").iterdir()))
             except OSError:
                 continue  # gone meanwhile, or not ours to read
-    return out
+    # A port's named mutex is mapped only while it is taken, but it is the port's as
+    # long as the port is in use (seen: a test process's own participant kept port
+    # 7000, whose mutex a node had made anew, and that mutex was taken for stale).
+    return out | {f"sem.{name}_mutex" for name in out if _PORT.fullmatch(name)}
 
 
 def orphaned_port_mutexes() -> set[str]:
     """Port mutexes (``sem.fastrtps_portN_mutex``; ``fastdds_`` from Fast DDS 3, Kilted)
     whose port (``fastrtps_portN``) is gone and that no live process maps: nobody can
-    use them any more.
+    use them any more, and Fast DDS does not remove them itself then.
 
-    Fast DDS leaves them when a sender finds a port unhealthy (its listener did not take
-    for a second: a reader that was stopped, SIGSTOP in the tests, a stalled disk in
-    life) and removes that port to make it anew, and when every user of a port leaves
-    at once. Seen after runs whose processes all exited 0 (test_shutdown's stalled
-    logger, every time in a /dev/shm of its own), so the nodes remove them as they
-    leave (``common.shutdown``)."""
+    How they come about is not yet reproduced in isolation (a sender that finds a port
+    unhealthy removes the port and makes it anew; users of a port leaving together);
+    removing them is safe either way, so the nodes do as they leave
+    (``common.shutdown``), and so does whoever started them once all have left."""
     present = fastdds_files()
     mutex = re.compile(r"sem\.(fast(?:rtps|dds)_port\d+)_mutex")
     candidates = {name for name in present if (m := mutex.fullmatch(name)) and m[1] not in present}

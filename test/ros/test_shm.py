@@ -30,6 +30,8 @@ def test_a_stale_file_of_the_domain_goes_and_nothing_else_does():
     segment = make(f"fastrtps_test{pid:x}segment")
     other_domain = make(f"fastrtps_port{7400 + 250 * 3 + 7}")
     mapped = make(f"fastrtps_port{65150 + 9}")
+    # The mutex of a port in use is the port's, though it is mapped only while taken.
+    mapped_mutex = make(f"sem.fastrtps_port{65150 + 9}_mutex")
     # A live participant's lock file is held open, not mapped (another run's, beside).
     held = make(f"fastrtps_test{pid:x}segment_el")
     with open(shm.SHM / mapped, "r+b") as handle, open(shm.SHM / held, "rb"):
@@ -41,10 +43,10 @@ def test_a_stale_file_of_the_domain_goes_and_nothing_else_does():
     try:
         assert stale in removed and segment in removed
         assert not (shm.SHM / stale).exists() and not (shm.SHM / segment).exists()
-        for kept in (before_name, other_domain, mapped, held):
+        for kept in (before_name, other_domain, mapped, mapped_mutex, held):
             assert kept not in removed and (shm.SHM / kept).exists()
     finally:
-        for name in (before_name, stale, segment, other_domain, mapped, held):
+        for name in (before_name, stale, segment, other_domain, mapped, mapped_mutex, held):
             (shm.SHM / name).unlink(missing_ok=True)
 
 
