@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -257,15 +258,19 @@ def estimate_frf(
     return lines.estimate(source)
 
 
-def distortion_db(spectrum: np.ndarray, bins: np.ndarray, fundamental: int) -> np.ndarray:
+def distortion_db(
+    spectrum: np.ndarray, bins: np.ndarray, fundamental: Fraction | None
+) -> np.ndarray:
     """For each excited bin, mean |Y|² over the free bins within ±max(3, 10 %) of it
     (neither excited, nor DC, nor a multiple of the reference's fundamental) over |Y|²
     at the bin, in dB."""
     free = np.ones(len(spectrum), dtype=bool)
     free[0] = False
     free[bins] = False
-    if fundamental:
-        free[np.arange(len(spectrum)) % fundamental == 0] = False
+    if fundamental is not None:
+        # Bin b is on a harmonic when b / (p/q) is whole: b·q divisible by p.
+        p, q = fundamental.numerator, fundamental.denominator
+        free[(np.arange(len(spectrum)) * q) % p == 0] = False
     power = np.abs(spectrum) ** 2
     out = np.full(len(bins), np.nan)
     for i, b in enumerate(bins):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import math
 import random
+from fractions import Fraction
 
 from ..errors import ConfigError
 from ..params.values import ControllerParams
@@ -35,31 +36,50 @@ def excitation_bins(params: ControllerParams) -> tuple[int, ...]:
     # between the harmonics: three times the reference's period, and two in three
     # lines are free).
     fundamental = reference_fundamental_bin(params)
-    if fundamental:
-        free = {b for b in bins if b % fundamental}
+    if fundamental is not None:
+        free = {b for b in bins if not is_reference_harmonic(b, fundamental)}
         if not free:
             raise ConfigError(
-                f"every excitation line of a {n}-sample period falls on a harmonic of the "
-                f"reference's {fundamental * grid:g} Hz fundamental: make "
-                "excitation_period_samples a multiple of 3 reference periods"
+                f"every excitation line of a {n}-sample period ({grid:g} Hz apart) falls on "
+                f"a harmonic of the reference's {float(fundamental) * grid:g} Hz fundamental: "
+                "make excitation_period_samples a multiple of 3 reference periods"
             )
         bins = free
     return tuple(sorted(bins))
 
 
-def reference_fundamental_bin(params: ControllerParams) -> int:
-    """The bin of the reference's fundamental (the gcd of its components' bins), when
-    every component with an amplitude lies on the excitation's grid; else 0."""
-    grid = params.excitation_grid_hz
-    on_grid = []
-    for amplitude, f in zip(params.reference_amplitudes_m, params.reference_frequencies_hz):
-        if amplitude == 0.0:
-            continue
-        b = f / grid
-        if abs(b - round(b)) > 1e-9 * max(1.0, b):
-            return 0
-        on_grid.append(round(b))
-    return math.gcd(*on_grid) if on_grid else 0
+def reference_fundamental_bin(params: ControllerParams) -> Fraction | None:
+    """The reference's fundamental in bins of the excitation's grid, exactly: the
+    greatest common divisor of its components' frequencies over the grid's spacing (2
+    and 5 Hz on a 2 Hz grid: 1 Hz, half a bin). None without a reference.
+
+    Each frequency is read as the nearest fraction with a denominator up to 1000 (a
+    parameter of 0.7 Hz is 7/10 Hz, not its binary double)."""
+    components = [
+        Fraction(f).limit_denominator(1000)
+        for amplitude, f in zip(params.reference_amplitudes_m, params.reference_frequencies_hz)
+        if amplitude != 0.0 and f > 0.0
+    ]
+    if not components:
+        return None
+    fundamental_hz = functools.reduce(_fraction_gcd, components)
+    # The grid is f_s / N: exact as a fraction of the two.
+    grid_hz = Fraction(params.sample_rate_hz).limit_denominator(1000) / (
+        params.excitation_period_samples
+    )
+    return fundamental_hz / grid_hz
+
+
+def _fraction_gcd(a: Fraction, b: Fraction) -> Fraction:
+    return Fraction(
+        math.gcd(a.numerator * b.denominator, b.numerator * a.denominator),
+        a.denominator * b.denominator,
+    )
+
+
+def is_reference_harmonic(bin_: int, fundamental: Fraction | None) -> bool:
+    """Whether the bin's frequency is a whole multiple of the reference's fundamental."""
+    return fundamental is not None and (bin_ / fundamental).denominator == 1
 
 
 def excitation_lines_hz(params: ControllerParams) -> tuple[float, ...]:

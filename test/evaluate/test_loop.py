@@ -68,6 +68,8 @@ SCENARIOS = {
             "excitation_min_hz": 20.0,
             "excitation_max_hz": 2000.0,
             "excitation_period_samples": 1000,
+            # The reference's 1 Hz harmonics would take every line of a 10 Hz grid.
+            "reference_amplitudes_m": [0.0, 0.0],
         },
     ),
     "saturating": ({"duration_s": 0.2}, {"force_limit_n": 0.5}),

@@ -24,6 +24,9 @@ MULTISINE = {
     "excitation_max_hz": 2000.0,
     "excitation_lines": 25,
     "excitation_period_samples": 2000,
+    # The multisine alone: a reference's harmonics would take every line of a 5 Hz
+    # grid (its 1 Hz fundamental divides them all; see the last test).
+    "reference_amplitudes_m": [0.0, 0.0],
 }
 
 
@@ -113,6 +116,7 @@ def test_lines_on_the_reference_harmonics_are_left_out():
                 "excitation_period_samples": 30000,
                 "excitation_min_hz": 1.0,
                 "excitation_lines": 80,
+                "reference_amplitudes_m": [4e-4, 1.5e-4],
             },
         }
     ).controller
@@ -120,6 +124,42 @@ def test_lines_on_the_reference_harmonics_are_left_out():
     assert bins and all(b % 3 for b in bins)
     # On a 1 Hz grid every line is a harmonic: refused, with what to do.
     with pytest.raises(ConfigError, match="multiple of 3 reference periods"):
-        excitation_bins(controller(excitation_period_samples=10000, excitation_min_hz=5.0))
-    # A reference off the grid (or of amplitude 0) leaves every line in.
+        excitation_bins(
+            controller(
+                excitation_period_samples=10000,
+                excitation_min_hz=5.0,
+                reference_amplitudes_m=[4e-4, 1.5e-4],
+            )
+        )
+    # A reference of amplitude 0 leaves every line in.
     assert len(excitation_bins(controller())) == 25
+
+
+@pytest.mark.parametrize("period_samples", [5000, 15000, 25000])
+def test_the_harmonics_come_from_the_reference_itself_not_from_its_bins(period_samples):
+    """Issue 25, R3: the 5 Hz component is off the 2 Hz grid of a 5000-sample period, and
+    the old code then dropped no line at all, though the 2 + 5 Hz reference repeats
+    every second: its harmonics are on every whole hertz, every line of that grid."""
+    params = load_scenario(
+        overrides={
+            # Two whole periods.
+            "stage": {"duration_s": 2 * period_samples / 10_000.0},
+            "controller": {
+                **MULTISINE,
+                "excitation_period_samples": period_samples,
+                "excitation_min_hz": 3.0,
+                "excitation_lines": 30,
+                "reference_amplitudes_m": [4e-4, 1.5e-4],  # 2 and 5 Hz, the benchmark's
+            },
+        }
+    ).controller
+    grid_hz = 10_000.0 / period_samples
+    whole_hz = [
+        b for b in range(1, period_samples // 2) if abs(b * grid_hz - round(b * grid_hz)) < 1e-9
+    ]
+    if len(whole_hz) == period_samples // 2 - 1:  # every line of the grid: refused
+        with pytest.raises(ConfigError, match="falls on a harmonic of the reference's 1 Hz"):
+            excitation_bins(params)
+        return
+    bins = excitation_bins(params)
+    assert bins and not set(bins) & set(whole_hz)

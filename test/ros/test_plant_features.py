@@ -47,6 +47,8 @@ EXCITATION = {
     "excitation_max_hz": 3000.0,
     "excitation_lines": 12,
     "excitation_period_samples": 100,
+    # The reference's 1 Hz harmonics would take every line of a 100 Hz grid.
+    "reference_amplitudes_m": [0.0, 0.0],
 }
 
 
