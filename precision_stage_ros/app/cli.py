@@ -290,7 +290,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     _require_rclpy("benchmark runs the ROS 2 nodes")
     settling_time_s = scenario_settling_time(args, scenario)
     output_dir = Path(args.output_dir)
-    with DomainLease(args.domain_id) as lease, _signals_end_the_run():
+    with DomainLease(args.domain_id) as lease, signals_end_the_run():
         return _benchmark(args, params_file, scenario, settling_time_s, output_dir, lease.domain_id)
 
 
@@ -303,7 +303,7 @@ class Terminated(Exception):
 
 
 @contextmanager
-def _signals_end_the_run() -> Iterator[None]:
+def signals_end_the_run() -> Iterator[None]:
     """Turn SIGTERM/SIGHUP into an exception, so that every ``finally`` runs and the
     node processes are stopped (Python's default would exit at once, orphaning them)."""
 

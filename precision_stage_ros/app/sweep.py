@@ -9,7 +9,8 @@ figures do not depend on where it ran, so a cluster gives the local run's
 results bit for bit.
 
 Ctrl-C stops the workers and keeps the rows finished: the table and the summary
-are written with them and say the sweep was interrupted (exit 130).
+are written with them and say the sweep was interrupted (exit 130; SIGTERM and SIGHUP
+likewise, exit 143 and 129).
 """
 
 from __future__ import annotations
@@ -156,6 +157,11 @@ def _warm(chunk_list: Sequence[Chunk]) -> None:
 
 def _quiet_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    # A worker is forked with the parent's handlers, which turn SIGTERM into an
+    # exception (cli.signals_end_the_run); the pool stops its workers with SIGTERM, and
+    # a worker that caught it would never end (seen: the sweep hung after Ctrl-C).
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_DFL)
 
 
 def run_local(
@@ -284,16 +290,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         result.rows.extend(rows)
         progress.advance(len(rows))
 
+    from .cli import Terminated, signals_end_the_run
+
     chunk_list = chunks(plan.jobs, plan.options)
     code = 0
     try:
-        if client is not None:
-            run_dask(client, chunk_list, on_rows)
-        else:
-            run_local(chunk_list, workers, on_rows)
-    except KeyboardInterrupt:
+        # SIGTERM (and SIGHUP) as Ctrl-C: the workers are stopped and the rows finished
+        # are written, marked (before, SIGTERM lost every row, exit 143).
+        with signals_end_the_run():
+            if client is not None:
+                run_dask(client, chunk_list, on_rows)
+            else:
+                run_local(chunk_list, workers, on_rows)
+    except (KeyboardInterrupt, Terminated) as exc:
         result.interrupted = True
-        code = 130
+        code = 128 + exc.signum if isinstance(exc, Terminated) else 130
         if progress.tty:
             print(file=sys.stderr)
     finally:

@@ -188,7 +188,10 @@ def run_cli(*argv, **kwargs):
 
 
 @pytest.mark.multiprocess
-def test_ctrl_c_keeps_the_rows_finished(tmp_path):
+@pytest.mark.parametrize(
+    ("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
+)
+def test_a_stop_keeps_the_rows_finished(tmp_path, signum, code):
     out = tmp_path / "out"
     proc = run_cli(
         "sweep",
@@ -205,14 +208,15 @@ def test_ctrl_c_keeps_the_rows_finished(tmp_path):
         assert proc.stderr is not None
         line = proc.stderr.readline()  # the first chunk is done: some rows exist
         assert "runs" in line, line
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == code, stderr
     assert "error: interrupted; the rows finished are kept" in stderr
+    assert "Traceback" not in stderr
     summary = json.loads((out / "summary.json").read_text())
     rows = table(out)
     assert summary["interrupted"] and 0 < summary["finished"] == len(rows) < 800
