@@ -199,10 +199,40 @@ def connect(address: str) -> Any:
             "--scheduler needs Dask distributed, which is not installed here: "
             "pip install 'dask[distributed]' (the package's cluster extra)"
         ) from None
+    _probe(address)
     try:
         return Client(address, timeout="5s", set_as_default=False)  # type: ignore[no-untyped-call]
     except (OSError, TimeoutError, ValueError) as exc:
         raise PipelineError(f"--scheduler {address}: cannot reach the scheduler ({exc})") from None
+
+
+DASK_SCHEDULER_PORT = 8786
+
+
+def _probe(address: str) -> None:
+    """PipelineError unless something listens at a tcp:// ``address``. A Client whose
+    connection fails is left half made, and its ``__del__`` then printed a TimeoutError
+    traceback at exit after the error line (issue 25, R6); a plain socket leaves
+    nothing behind."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme != "tcp":
+        return  # another transport (tls://, inproc://): the Client says what is wrong
+    try:
+        host, port = parts.hostname, parts.port or DASK_SCHEDULER_PORT
+    except ValueError as exc:
+        raise PipelineError(f"--scheduler {address}: not an address ({exc})") from None
+    if not host:
+        raise PipelineError(f"--scheduler {address}: no host in the address")
+    try:
+        socket.create_connection((host, port), timeout=5.0).close()
+    except OSError as exc:
+        raise PipelineError(
+            f"--scheduler {address}: cannot reach the scheduler at {host}:{port} "
+            f"({exc.strerror or exc})"
+        ) from None
 
 
 def run_dask(

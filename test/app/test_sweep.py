@@ -266,3 +266,23 @@ def test_workers_and_a_dask_cluster_give_the_one_process_table(tmp_path, capsys)
     assert (tmp_path / "two" / "scenarios.csv").read_bytes() == one
     assert (tmp_path / "dask" / "scenarios.csv").read_bytes() == one
     assert any(r["saturation_duty"] != "0.0" for r in table(tmp_path / "one"))
+
+
+def test_an_unreachable_scheduler_is_one_line_to_the_end_of_the_process(tmp_path):
+    # Issue 25, R6: the error line came, then a TimeoutError traceback from the half-made
+    # Dask client's __del__ as the process ended. Port 9 on loopback: nobody listens.
+    proc = run_cli(
+        "sweep",
+        "--out",
+        str(tmp_path / "out"),
+        "--no-plot",
+        "--vary",
+        "stage.mass_kg=0.5,0.6",
+        "--scheduler",
+        "tcp://localhost:9",
+    )
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 2, stderr
+    assert stderr.startswith("error: --scheduler tcp://localhost:9: cannot reach") and (
+        stderr.count("\n") == 1
+    ), stderr
