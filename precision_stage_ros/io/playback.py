@@ -158,6 +158,22 @@ def _check_names(
             )
 
 
+def _check_one_stream_a_topic(outlets: dict[str, Outlet]) -> None:
+    """ConfigError where two recorded topics would go out on one topic: two streams of
+    one type would interleave unsaid, and of two types ROS cannot publish them at all
+    (``--remap /stage/state:=/clock`` was an RCLError traceback: issue 25, R4)."""
+    by_topic: dict[str, list[Outlet]] = {}
+    for outlet in outlets.values():
+        by_topic.setdefault(outlet.topic, []).append(outlet)
+    for topic, sharing in sorted(by_topic.items()):
+        if len(sharing) > 1:
+            named = " and ".join(f"{o.recorded_topic} ({o.type_name})" for o in sharing)
+            raise ConfigError(
+                f"--remap: {named} would both be played on {topic}; remap one elsewhere, "
+                "or leave one out with --exclude"
+            )
+
+
 def load_playback(
     path: str | Path,
     *,
@@ -203,6 +219,7 @@ def load_playback(
     for outlet in outlets.values():
         if not outlet.type_name:
             raise LogError(f"{str(path)!r}: topic {outlet.recorded_topic} has no message type")
+    _check_one_stream_a_topic(outlets)
     # Log-time order; the file's order among equal times (the recorder's order).
     messages.sort(key=lambda m: m[0])
     if not messages:

@@ -74,6 +74,9 @@ def test_start_offset_and_duration_cut_by_log_time(log):
         ({"start_offset_s": -1.0}, "must be >= 0"),
         ({"duration_s": 0.0}, "must be > 0"),
         ({"namespace": "axis"}, "must start with /"),
+        # Two streams on one topic: of two types ROS cannot publish them (issue 25, R4).
+        ({"remaps": {"/stage/state": "/clock"}}, "would both be played on /clock"),
+        ({"remaps": {"/stage/state": "/stage/encoder"}}, "would both be played on"),
     ],
 )
 def test_bad_input_is_named(log, kwargs, needle):

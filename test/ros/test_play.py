@@ -175,6 +175,8 @@ def test_bad_input_is_one_line(nodes, short_log):
         (["--rate", "0"], "--rate: value 0.0 must be between"),
         (["--start-offset", "9"], "past the end of the log"),
         (["--remap", "/stage/encoder"], "is not FROM:=TO"),
+        # Issue 25, R4: an RCLError traceback (a JointState on /clock's Clock topic).
+        (["--remap", "/stage/state:=/clock"], "would both be played on /clock"),
     ]:
         done = play(nodes, str(short_log), *argv)
         assert done.returncode == 2, (argv, done.stderr)
