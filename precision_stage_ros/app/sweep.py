@@ -16,6 +16,7 @@ likewise, exit 143 and 129).
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import os
 import shlex
@@ -25,9 +26,10 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from ..errors import ConfigError, OutputError, PipelineError
+from ..io.files import open_output, replaced_whole
 from ..params.config import Scenario, load_scenario, parse_overrides
 from ..params.modes import ControlMode
 from .forked import usable_cpus
@@ -38,6 +40,8 @@ if TYPE_CHECKING:  # numpy's: imported when a sweep runs (simulate's start-up ha
     from ..params.sweep import Target
 
 OUTPUTS = ("scenarios.csv", "scenarios.parquet", "summary.json", "sweep.png")
+LOCK_NAME = ".sweep.lock"
+"""Held (flock) by the sweep writing to the directory, for as long as it runs."""
 
 
 @dataclass
@@ -251,19 +255,34 @@ def run_dask(
         raise
 
 
-def check_outputs(out: Path, overwrite: bool) -> None:
+def check_outputs(out: Path, overwrite: bool) -> IO[bytes]:
+    """Make ``out`` and take its lock for the sweep (returned: held until closed); an
+    OutputError when another running sweep holds it, or when it holds outputs and
+    ``overwrite`` is not given."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {str(out)!r} is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        lock = (out / LOCK_NAME).open("ab")
+    except OSError as exc:
+        raise OutputError(f"cannot make --out {str(out)!r}: {exc.strerror}") from None
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        # Two sweeps on one --out both said "written to", and one result was gone.
+        raise OutputError(
+            f"--out {str(out)!r} is in use by another running sweep; wait for it, or "
+            "choose another directory"
+        ) from None
     existing = [name for name in OUTPUTS if (out / name).exists()]
     if existing and not overwrite:
+        lock.close()
         raise OutputError(
             f"--out {str(out)!r} already holds {', '.join(existing)}; choose another "
             "directory, or pass --overwrite to replace them"
         )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot make --out {str(out)!r}: {exc.strerror}") from None
+    return lock
 
 
 def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot: bool) -> list[str]:
@@ -278,14 +297,13 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        pq.write_table(pa.table(table_columns(result)), out / "scenarios.parquet")
+        with replaced_whole(out / "scenarios.parquet", "Parquet table") as target:
+            pq.write_table(pa.table(table_columns(result)), target)
     else:
         notes.append("no Parquet table: pyarrow is not installed (pip install pyarrow)")
     text = json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n"
-    try:
-        (out / "summary.json").write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise OutputError(f"cannot write {str(out / 'summary.json')!r}: {exc.strerror}") from None
+    with open_output(out / "summary.json", "sweep summary") as handle:
+        handle.write(text)
     if plot and result.rows:
         if _importable("matplotlib"):
             from ..analysis.render import plot_sweep
@@ -297,11 +315,15 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..analysis.sweep import SweepResult, chunks, format_summary, summarise
-
     plan = build_plan(args)
     out = Path(args.out)
-    check_outputs(out, args.overwrite)
+    with check_outputs(out, args.overwrite):
+        return _sweep(args, plan, out)
+
+
+def _sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
+    from ..analysis.sweep import SweepResult, chunks, format_summary, summarise
+
     workers = args.workers if args.workers is not None else usable_cpus()
     if workers < 1:
         raise ConfigError(f"--workers: {workers} must be at least 1")

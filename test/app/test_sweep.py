@@ -286,3 +286,34 @@ def test_an_unreachable_scheduler_is_one_line_to_the_end_of_the_process(tmp_path
     assert stderr.startswith("error: --scheduler tcp://localhost:9: cannot reach") and (
         stderr.count("\n") == 1
     ), stderr
+
+
+def test_a_second_sweep_on_the_same_out_is_refused_while_the_first_runs(tmp_path, capsys):
+    # Issue 25, R7: both printed "written to" and one result was gone.
+    out = tmp_path / "same"
+    first = run_cli(
+        "sweep", "--vary", "stage.mass_kg=0.4:1.0:400", "--out", str(out), "--workers", "1",
+        "--progress", "--no-plot",
+    )  # fmt: skip
+    try:
+        assert first.stderr is not None
+        assert "runs" in first.stderr.readline()  # running, and holding --out
+        for extra in ([], ["--overwrite"]):
+            code = main(["sweep", *SHORT, "--vary", "stage.mass_kg=0.5,0.6", "--out", str(out),
+                         "--no-plot", *extra])  # fmt: skip
+            err = capsys.readouterr().err
+            assert code == 2 and err.count("\n") == 1, err
+            assert "is in use by another running sweep" in err
+        first.send_signal(signal.SIGINT)
+        first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    # The first one's table is whole (written beside itself, renamed into place).
+    pq = pytest.importorskip("pyarrow.parquet")
+    assert pq.read_table(out / "scenarios.parquet").num_rows == len(table(out)) > 0
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".partial")]
+    # Once it has ended, --out is free again.
+    assert main(["sweep", *SHORT, "--vary", "stage.mass_kg=0.5,0.6", "--out", str(out),
+                 "--no-plot", "--overwrite"]) == 0  # fmt: skip
