@@ -54,6 +54,8 @@ class Row:
     mode: str
     figures: dict[str, float]
     supervised: bool
+    diverged: bool = False
+    """The run left the floating-point range: every figure NaN, every criterion failed."""
 
 
 def run_chunk(chunk: Chunk) -> list[Row]:
@@ -75,7 +77,9 @@ def run_chunk(chunk: Chunk) -> list[Row]:
             ctrl=job.controller,
             options=chunk.options,
         )
-        rows.append(Row(job.index, job.pair, job.mode, figures, result.supervised))
+        if result.diverged:
+            figures = {name: math.nan for name in figures}
+        rows.append(Row(job.index, job.pair, job.mode, figures, result.supervised, result.diverged))
     return rows
 
 
@@ -113,7 +117,8 @@ class SweepResult:
         """The criteria the row fails (empty: it passes); None without a spec."""
         if self.spec is None:
             return None
-        return [v.metric for v in judge(self.spec, row.figures) if not v.passed]
+        failed = [v.metric for v in judge(self.spec, row.figures) if not v.passed]
+        return ["diverged", *failed] if row.diverged else failed
 
     def column(self, mode: str, metric: str) -> np.ndarray:
         """Per pair (in pair order), the metric of that pair's run in ``mode``
@@ -130,7 +135,17 @@ def write_table_csv(path: Path, result: SweepResult) -> None:
     with open_output(path, "sweep table") as handle:
         writer = csv.writer(handle)
         writer.writerow(
-            ["index", "pair", "mode", *result.labels, *metrics, "supervised", "passed", "failed"]
+            [
+                "index",
+                "pair",
+                "mode",
+                *result.labels,
+                *metrics,
+                "supervised",
+                "diverged",
+                "passed",
+                "failed",
+            ]
         )
         for row in result.sorted_rows():
             failed = result.verdicts(row)
@@ -142,6 +157,7 @@ def write_table_csv(path: Path, result: SweepResult) -> None:
                     *(_cell(result.points[row.pair][label]) for label in result.labels),
                     *(repr(row.figures.get(m, math.nan)) for m in metrics),
                     int(row.supervised),
+                    int(row.diverged),
                     "" if failed is None else int(not failed),
                     "" if failed is None else " ".join(failed),
                 ]
@@ -166,6 +182,7 @@ def table_columns(result: SweepResult) -> dict[str, list[Any]]:
     for m in metrics:
         columns[m] = [r.figures.get(m, math.nan) for r in rows]
     columns["supervised"] = [r.supervised for r in rows]
+    columns["diverged"] = [r.diverged for r in rows]
     if result.spec is not None:
         columns["passed"] = [not result.verdicts(r) for r in rows]
     return columns
@@ -182,6 +199,7 @@ def summarise(result: SweepResult, reproduce: Callable[[Row], str]) -> dict[str,
         "finished": len(result.rows),
         "interrupted": result.interrupted,
         "supervised": sum(r.supervised for r in result.rows),
+        "diverged": sum(r.diverged for r in result.rows),
         "modes": {},
     }
     if result.spec is not None:
@@ -277,5 +295,10 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         out.append(
             f"  note: {summary['supervised']} run(s) needed the safety supervisor "
             "(run by simulate's objects)"
+        )
+    if summary["diverged"]:
+        out.append(
+            f"  WARNING: {summary['diverged']} run(s) diverged (the loop is unstable there): "
+            "marked 'diverged' in the table, every figure NaN, every criterion failed"
         )
     return "\n".join(out)

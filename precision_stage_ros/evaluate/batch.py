@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..errors import DivergedError
 from ..model import codegen
 from ..params.values import ControllerParams, StageParams, check_consistent
 from .loop import closed_loop_text
@@ -116,6 +117,9 @@ class BatchResult:
     final_estimates: tuple[float, ...]
     supervised: bool
     """Run by ``simulate`` (the supervisor's path, or no numba)."""
+    diverged: bool = False
+    """The run left the floating-point range (``simulate``'s DivergedError): the loop is
+    unstable there, and the columns are NaN."""
 
 
 _KERNELS: dict[Structure, Callable[..., Any]] = {}
@@ -235,7 +239,22 @@ def simulate_batch(
     for index, result in enumerate(results):
         if result is None:
             stage, ctrl = scenarios[index]
-            trace = simulate(stage, ctrl)
+            try:
+                trace = simulate(stage, ctrl)
+            except DivergedError:
+                # A row of its own, marked, never the sweep's end (issue 25, R2).
+                nan = np.full(stage.samples, math.nan)
+                results[index] = BatchResult(
+                    error_m=nan,
+                    force_n=nan,
+                    saturated=np.zeros(stage.samples, dtype=bool),
+                    measured_m=nan,
+                    true_error_m=nan,
+                    final_estimates=(math.nan,) * len(ctrl.initial_estimates),
+                    supervised=True,
+                    diverged=True,
+                )
+                continue
             results[index] = BatchResult(
                 error_m=np.array(trace.error_m),
                 force_n=np.array(trace.force_n),

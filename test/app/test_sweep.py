@@ -317,3 +317,25 @@ def test_a_second_sweep_on_the_same_out_is_refused_while_the_first_runs(tmp_path
     # Once it has ended, --out is free again.
     assert main(["sweep", *SHORT, "--vary", "stage.mass_kg=0.5,0.6", "--out", str(out),
                  "--no-plot", "--overwrite"]) == 0  # fmt: skip
+
+
+def test_a_scenario_that_diverges_is_a_row_marked_diverged(tmp_path, capsys):
+    # Issue 25, R2: an OverflowError ended the sweep with nothing written. A stiffness
+    # of 1e9 N/m (a 6 kHz mode at 0.65 kg, sampled at 10 kHz) leaves the floats.
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("limits:\n  max_force_n: 1000.0\n")
+    code, out = sweep(
+        tmp_path, *SHORT, "--vary", "stage.stiffness_n_per_m=250.0,1e9", "--spec", str(spec)
+    )
+    text = capsys.readouterr().out
+    assert code == 0
+    rows = table(out)
+    diverged = [r for r in rows if r["diverged"] == "1"]
+    assert {r["stage.stiffness_n_per_m"] for r in diverged} == {"1000000000.0"}
+    assert len(diverged) == 2  # both modes
+    for row in diverged:
+        assert row["passed"] == "0" and row["failed"].split()[0] == "diverged"
+        assert row["rms_error_um"] == row["max_force_n"] == "nan"
+    assert all(r["passed"] == "1" for r in rows if r["diverged"] == "0")
+    assert "2 run(s) diverged" in text
+    assert json.loads((out / "summary.json").read_text())["diverged"] == 2
