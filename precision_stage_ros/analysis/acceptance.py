@@ -245,12 +245,19 @@ def read_spec(path: str | Path) -> Spec:
     """The acceptance file at ``path``; ConfigError naming what is wrong in it."""
     import yaml
 
+    from ..params.config import UniqueKeyLoader
+
     where = f"acceptance file {str(path)!r}"
     try:
-        document = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        document = yaml.load(Path(path).read_text(encoding="utf-8"), Loader=UniqueKeyLoader)
     except FileNotFoundError:
         raise ConfigError(f"{where} does not exist") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{where} is not valid YAML{at}: {problem}") from None
+    except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
     if not isinstance(document, dict):
         raise ConfigError(f"{where} is not a mapping (window_start_s, ..., limits)")

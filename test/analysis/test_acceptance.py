@@ -114,6 +114,11 @@ def test_the_ripple_line_from_the_encoder_phase():
         ("band: 3\nlimits: {rms_error_um: 1}", "unknown key 'band'"),
         ("settling_band_um: 0\nlimits: {rms_error_um: 1}", "must be > 0"),
         ("[1, 2]", "is not a mapping"),
+        # Issue 25: the last of the two won, silently.
+        (
+            "limits:\n  rms_error_um: 10.0\n  rms_error_um: 100.0\n",
+            "at line 3: key 'rms_error_um' is given twice",
+        ),
     ],
 )
 def test_bad_acceptance_files_are_named(tmp_path, text, needle):
