@@ -9,7 +9,7 @@ becomes a value with :func:`stage_params_from_values` /
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 
 from ..errors import ConfigError
@@ -56,6 +56,25 @@ class StageParams(StageFields):
                     f"{name}: value {getattr(self, name)!r} is not below the Nyquist "
                     f"frequency ({nyquist_hz:g} Hz at sample_rate_hz {self.sample_rate_hz!r})"
                 )
+        # A sine sampled above Nyquist is another, slower sine: refused, not aliased.
+        _below_nyquist(
+            "disturbance_frequency_hz",
+            [self.disturbance_amplitude_n],
+            [self.disturbance_frequency_hz],
+            self.sample_rate_hz,
+        )
+        _below_nyquist(
+            "noise_sin_frequencies_hz",
+            self.noise_sin_amplitudes_m,
+            self.noise_sin_frequencies_hz,
+            self.sample_rate_hz,
+        )
+        _below_nyquist(
+            "noise_cos_frequencies_hz",
+            self.noise_cos_amplitudes_m,
+            self.noise_cos_frequencies_hz,
+            self.sample_rate_hz,
+        )
         if self.flexible_mode_mass_ratio >= 1.0:
             raise ConfigError(
                 f"flexible_mode_mass_ratio: value {self.flexible_mode_mass_ratio!r} must "
@@ -134,6 +153,12 @@ class ControllerParams(ControllerFields):
             "reference_frequencies_hz",
             self.reference_frequencies_hz,
         )
+        _below_nyquist(
+            "reference_frequencies_hz",
+            self.reference_amplitudes_m,
+            self.reference_frequencies_hz,
+            self.sample_rate_hz,
+        )
         if self.excitation != "none":
             nyquist_hz, grid_hz = self.sample_rate_hz / 2.0, self.excitation_grid_hz
             if not self.excitation_min_hz < self.excitation_max_hz < nyquist_hz:
@@ -187,6 +212,25 @@ def parse_mode(value: object) -> ControlMode:
         raise ConfigError(
             f"mode: value {value!r} is not one of {', '.join(m.value for m in ControlMode)}"
         ) from None
+
+
+def _below_nyquist(
+    name: str, amplitudes: Sequence[float], frequencies_hz: Sequence[float], rate_hz: float
+) -> None:
+    """ConfigError for a component with an amplitude at or above the Nyquist frequency."""
+    nyquist_hz = rate_hz / 2.0
+    for amplitude, f_hz in zip(amplitudes, frequencies_hz):
+        if amplitude != 0.0 and abs(f_hz) >= nyquist_hz:
+            raise ConfigError(
+                f"{name}: value {f_hz!r} is not below the Nyquist frequency ({nyquist_hz:g} Hz "
+                f"at sample_rate_hz {rate_hz!r}); sampled, it would be a {_alias(f_hz, rate_hz):g}"
+                " Hz sine"
+            )
+
+
+def _alias(f_hz: float, rate_hz: float) -> float:
+    folded = abs(f_hz) % rate_hz
+    return min(folded, rate_hz - folded)
 
 
 def _same_length(name_a: str, a: tuple[float, ...], name_b: str, b: tuple[float, ...]) -> None:
