@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..errors import DamagedLog, OutputError, PipelineError, PrecisionStageError
+from ..errors import ConfigError, DamagedLog, OutputError, PipelineError, PrecisionStageError
 from ..evaluate.simulation import SimulationTrace, simulate
 from ..io.files import open_output
 from ..model.metrics import (
@@ -510,11 +510,26 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
     need_python_control("verify")
     scenario = load_scenario(Path(args.params_file) if args.params_file else None)
+    for option, value in (
+        ("--min-gain-margin-db", args.min_gain_margin_db),
+        ("--min-phase-margin-deg", args.min_phase_margin_deg),
+        ("--max-sensitivity-peak-db", args.max_sensitivity_peak_db),
+    ):
+        if not math.isfinite(value):  # a NaN limit judged nothing, and passed
+            raise ConfigError(f"{option}: value {value!r} must be a finite number")
     estimates = None
     if args.estimates_from:
         from ..analysis.report import analyze
 
-        estimates = list(analyze(args.estimates_from).estimates.values())
+        logged = analyze(args.estimates_from)
+        if logged.mode != ControlMode.ADAPTIVE.value:
+            # Its estimates never moved: they are θ₀, not what adaptation found.
+            raise ConfigError(
+                f"--estimates-from {args.estimates_from}: the log's controller ran in "
+                f"{logged.mode} mode, so its estimates are the initial ones; give the log of "
+                "an adaptive run"
+            )
+        estimates = list(logged.estimates.values())
     check_plot_destination(args.plot)
     limits = Limits(
         min_gain_margin_db=args.min_gain_margin_db,

@@ -93,3 +93,19 @@ def test_the_plot_has_every_case(tmp_path):
 
     plot_verify(tmp_path / "verify.png", verify(linear_scenario()))
     assert (tmp_path / "verify.png").stat().st_size > 10_000
+
+
+def test_a_nan_limit_and_the_estimates_of_a_fixed_run_are_refused(tmp_path, capsys):
+    # Issue 25: a NaN limit judged nothing (and passed); a fixed run's log gave its θ₀
+    # as if adaptation had found them.
+    from precision_stage_ros.app.cli import main
+
+    assert main(["verify", "--min-gain-margin-db", "nan"]) == 2
+    assert "--min-gain-margin-db: value nan must be a finite number" in capsys.readouterr().err
+    log = tmp_path / "fixed.mcap"
+    argv = ["simulate", "--mode", "fixed", "--set", "stage.duration_s=0.1", "--mcap", str(log)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main(["verify", "--estimates-from", str(log)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "ran in fixed mode" in err and err.count("\n") == 1
