@@ -89,8 +89,10 @@ class SettlingTracker:
 
 @dataclass
 class MovingRms:
-    """The largest RMS of the force over ``window`` consecutive samples (of the
-    whole run when it is shorter), the window running across part boundaries."""
+    """The largest RMS of the force over ``window`` consecutive samples, the window
+    running across part boundaries. A run shorter than the window cannot say what the
+    force does over it: NaN, which fails its limit (issue 25: a 100 s window on a 2 s
+    run passed with the whole run's RMS)."""
 
     window: int
     count: int = 0
@@ -113,9 +115,8 @@ class MovingRms:
     def result(self) -> float:
         if self.count == 0:
             return math.nan
-        if self.count < max(1, self.window):  # shorter than the window: the whole run
-            sums = np.concatenate([[0.0], np.cumsum(self.tail)])
-            return float(math.sqrt(max(float((sums[-1] - sums[0]) / self.tail.size), 0.0)))
+        if self.count < max(1, self.window):  # shorter than the window: not measured
+            return math.nan
         return float(math.sqrt(max(self.best, 0.0)))
 
 

@@ -55,6 +55,9 @@ def test_rms_force_over_a_moving_window():
     burst[3000:4000] = 3.0
     assert moving_rms(burst, 1000) == pytest.approx(3.0, rel=1e-12)
     assert moving_rms(burst, 2000) == pytest.approx(3.0 / math.sqrt(2.0), rel=1e-12)
+    # A window longer than the run is not measured (it passed with the run's own RMS).
+    assert math.isnan(moving_rms(burst, 10_001))
+    assert moving_rms(burst, 10_000) == pytest.approx(3.0 / math.sqrt(10.0), rel=1e-12)
 
 
 def test_lines_and_pinned_estimates():
