@@ -147,6 +147,9 @@ class DomainLease:
         self.release()
 
 
+LOGGER_STOP_GRACE_S = 30.0
+"""How long a stop waits for the logger to finish its file before killing it."""
+
 # With a CPU of its own, the stage looks for each command this long before it
 # blocks (its command_spin_us): see placement().
 STAGE_SPIN_US = 1000.0
@@ -350,14 +353,18 @@ class _Processes:
         return errors[-1] if errors else " | ".join(text[-3:])
 
     def stop_all(self, grace_s: float = 5.0) -> None:
-        """SIGINT (a clean ROS shutdown), then SIGKILL whoever is still there."""
+        """SIGINT (a clean ROS shutdown), then SIGKILL whoever is still there. The
+        logger gets LOGGER_STOP_GRACE_S: it records what is still in flight and writes
+        the file's index and summary, and killing it would cut the log (seen: a 20 s run
+        stopped by SIGTERM on a loaded machine, its logger killed after 5 s)."""
         for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + grace_s
+        started = time.monotonic()
         for name, proc in self.procs.items():
+            allowed_s = max(grace_s, LOGGER_STOP_GRACE_S) if name == "logger" else grace_s
             try:
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                proc.wait(timeout=max(0.0, started + allowed_s - time.monotonic()))
             except subprocess.TimeoutExpired:
                 # Where it was: the nodes print every thread's stack on SIGUSR1.
                 proc.send_signal(signal.SIGUSR1)
@@ -366,7 +373,7 @@ class _Processes:
                 proc.wait()
                 where = main_thread_line(self._stderr_lines(name))
                 print(
-                    f"warning: {name} did not stop within {grace_s:g} s of SIGINT; killed"
+                    f"warning: {name} did not stop within {allowed_s:g} s of SIGINT; killed"
                     + (f" (it was at {where})" if where else ""),
                     file=sys.stderr,
                     flush=True,
