@@ -23,12 +23,16 @@ LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform 
 
 # The suite on pytest-xdist's workers, each in a mount namespace of its own with a
 # private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
-# must not meet the other's checks), where this machine lets us make one; else in one
-# process. `make test WORKERS=1` forces one.
-WORKERS ?= 2
+# must not meet the other's checks, nor another ROS workload's on this machine), where
+# this machine lets us make one; else in this process. One worker by default:
+# `make test WORKERS=2` takes 6.5 instead of 11 minutes, but two of three fresh-clone
+# runs with two workers each met a Fast DDS failure not yet understood (a participant's
+# files left by a node that refused to run; a logger that never saw stage/done after a
+# paced run: docs/performance.md), so CI does not run it that way yet.
+WORKERS ?= 1
 WORKER  := $(CURDIR)/test/tools/isolated-python
 ISOLATED := $(shell PRECISION_STAGE_WORKER_PYTHON=true $(WORKER) 2>/dev/null && echo yes)
-PARALLEL := $(if $(and $(ISOLATED),$(filter-out 1,$(WORKERS))),--dist loadfile --tx $(WORKERS)*popen//python=$(WORKER))
+PARALLEL := $(if $(ISOLATED),--dist loadfile --tx $(WORKERS)*popen//python=$(WORKER))
 
 # $(1): the venv; $(2): its lock. pip installs only the pinned uv (by hash); uv then
 # makes the venv exactly the lock (removing what it does not list) and adds this
