@@ -147,7 +147,7 @@ def describe(pid: int) -> str:
         return f"{pid}: (gone)"
 
 
-def _children() -> set[int]:
+def running_children() -> set[int]:
     """This process's children that are still running (not zombies: those have exited)."""
     me = os.getpid()
     out = set()
@@ -178,10 +178,10 @@ def no_process_outlives_its_module():
     instead of the test that next counts this process's children or Fast DDS files
     (seen with two workers: a later test blamed for another's leftover). Children get
     a few seconds to finish leaving (a Dask worker's exit, a node's shutdown grace)."""
-    before = _children()
+    before = running_children()
     yield
     deadline = time.monotonic() + 10.0
-    while (left := _children() - before) and time.monotonic() < deadline:
+    while (left := running_children() - before) and time.monotonic() < deadline:
         time.sleep(0.1)
     named = [describe(pid) for pid in sorted(left)]
     for pid in left:

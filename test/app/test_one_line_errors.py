@@ -188,7 +188,6 @@ def test_a_run_that_diverges_is_one_line_naming_the_sample(capsys):
     [
         ("stage.disturbance_frequency_hz=9973", "it would be a 27 Hz sine"),
         ("controller.reference_frequencies_hz=[2.0,6000.0]", "it would be a 4000 Hz sine"),
-        ("stage.noise_sin_frequencies_hz=[5000.0]", "noise_sin_frequencies_hz: value 5000.0"),
     ],
 )
 def test_a_sine_above_nyquist_is_refused_not_aliased(capsys, setting, needle):

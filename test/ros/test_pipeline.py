@@ -23,8 +23,8 @@ from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode
 from precision_stage_ros.ros import shm
 
-from ..conftest import describe
-from .conftest import fastdds_shm_files, my_children
+from ..conftest import describe, running_children
+from .conftest import fastdds_shm_files
 
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
@@ -38,7 +38,8 @@ def no_leftovers():
     domain (another test run's, or another xdist worker's, are theirs)."""
     before = fastdds_shm_files()
     yield
-    assert [describe(pid) for pid in my_children()] == []
+    # multiprocessing's resource tracker (an earlier module's pool) lives on, by design.
+    assert [describe(pid) for pid in running_children()] == []
     assert shm.stale_files(before, _domain()) == set()
 
 
