@@ -25,10 +25,9 @@ LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform 
 # private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
 # must not meet the other's checks, nor another ROS workload's on this machine), where
 # this machine lets us make one; else in this process. One worker by default:
-# `make test WORKERS=2` takes 6.5 instead of 11 minutes, but two of three fresh-clone
-# runs with two workers each met a Fast DDS failure not yet understood (a participant's
-# files left by a node that refused to run; a logger that never saw stage/done after a
-# paced run: docs/performance.md), so CI does not run it that way yet.
+# `make test WORKERS=2` takes 6.5 instead of 11 minutes, but a fresh-clone run with two
+# workers met a Fast DDS failure not yet understood (a participant's files left by a node
+# that refused to run: docs/performance.md), so CI does not run it that way yet.
 WORKERS ?= 1
 WORKER  := $(CURDIR)/test/tools/isolated-python
 ISOLATED := $(shell PRECISION_STAGE_WORKER_PYTHON=true $(WORKER) 2>/dev/null && echo yes)
