@@ -142,10 +142,15 @@ class Nodes:
             # a failed test does not leave them behind for every later run.
             for name in leftovers:
                 (SHM / name).unlink(missing_ok=True)
+        # After exits through the nodes' own shutdown, whatever code the run earned (a
+        # node that refuses to run exits 1 or 2 cleanly: fresh-clone CI, 2026-12-20, left
+        # a lone fastrtps_port33917 so), not after a signal.
         if (
             not self.killed
             and not still_running
-            and all(proc.returncode == 0 for proc in self.procs.values())
+            and all(
+                proc.returncode is not None and proc.returncode >= 0 for proc in self.procs.values()
+            )
         ):
             orphans = lone_port_segments(leftovers)
             for name in orphans:
