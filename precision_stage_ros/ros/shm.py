@@ -18,6 +18,8 @@ SHM = Path("/dev/shm")
 _PREFIXES = ("fastrtps_", "sem.fastrtps_", "fast_datasharing", "fastdds_", "sem.fastdds_")
 # A port's segment: fastrtps_portN (Fast DDS 2, Jazzy) or fastdds_portN (3, Kilted).
 _PORT = re.compile(r"fast(?:rtps|dds)_port\d+")
+# Its named mutex: sem.<port>_mutex.
+_MUTEX = re.compile(rf"sem\.({_PORT.pattern})_mutex")
 
 
 def fastdds_files() -> set[str]:
@@ -135,8 +137,7 @@ def orphaned_port_mutexes() -> set[str]:
     removing them is safe either way, so the nodes do as they leave
     (``common.shutdown``), and so does whoever started them once all have left."""
     present = fastdds_files()
-    mutex = re.compile(r"sem\.(fast(?:rtps|dds)_port\d+)_mutex")
-    candidates = {name for name in present if (m := mutex.fullmatch(name)) and m[1] not in present}
+    candidates = {name for name in present if (m := _MUTEX.fullmatch(name)) and m[1] not in present}
     return candidates - in_use() if candidates else set()
 
 
