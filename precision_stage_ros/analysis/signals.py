@@ -52,6 +52,8 @@ def true_error(
             evaluate = evaluators[in_effect] = MultisineReference(
                 amplitudes_m=params.reference_amplitudes_m,
                 frequencies_hz=params.reference_frequencies_hz,
+                velocity_m_per_s=params.reference_velocity_m_per_s,
+                ramp_start_m=params.reference_ramp_start_m,
             ).evaluate
         reference[i] = evaluate(k * dt_s)[0]
     return ks * dt_s, state.position[:, 0] - reference

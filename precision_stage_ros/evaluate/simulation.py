@@ -125,6 +125,8 @@ def true_errors(trace: SimulationTrace, controller: ControllerParams) -> list[fl
     evaluate = MultisineReference(
         amplitudes_m=controller.reference_amplitudes_m,
         frequencies_hz=controller.reference_frequencies_hz,
+        velocity_m_per_s=controller.reference_velocity_m_per_s,
+        ramp_start_m=controller.reference_ramp_start_m,
     ).evaluate
     dt_s = controller.dt_s
     out = []

@@ -26,13 +26,14 @@ from .equations import (
     REGRESSOR,
     UPDATE,
     controller_constants,
+    reference_sizes,
 )
 from .velocity_filter import VelocityFilter
 
 
 def controller_sizes(params: ControllerParams) -> dict[str, int]:
     return {
-        "reference": len(params.reference_amplitudes_m),
+        **reference_sizes(params.reference_amplitudes_m, params.reference_velocity_m_per_s),
         "harmonics": params.ripple_harmonics,
         "estimates": params.estimate_count,
         "excited": 0 if params.excitation == "none" else 1,

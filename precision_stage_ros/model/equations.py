@@ -179,20 +179,29 @@ def encoder_constants(
 
 REFERENCE = Block(
     "reference",
-    "q_d = Σ_i A_i sin(ω_i t), q̇_d = Σ_i A_i ω_i cos(ω_i t), q̈_d = Σ_i −A_i ω_i² sin(ω_i t)",
+    "q_d = Σ_i A_i sin(ω_i t) + (q_0 + v t), q̇_d = Σ_i A_i ω_i cos(ω_i t) + v, "
+    "q̈_d = Σ_i −A_i ω_i² sin(ω_i t) (the ramp q_0 + v t only where v ≠ 0)",
     (
         "for i in reference: ref_sin_{i} = sin(ref_w_{i} * tc); ref_cos_{i} = cos(ref_w_{i} * tc)",
         "qd = Σ⟨i in reference: ref_a_{i} * ref_sin_{i}⟩",
         "vd = Σ⟨i in reference: ref_aw_{i} * ref_cos_{i}⟩",
         "ad = Σ⟨i in reference: ref_naw2_{i} * ref_sin_{i}⟩",
+        "for i in ramp: qd = qd + (ref_q0 + ref_v * tc); vd = vd + ref_v",
     ),
 )
 
 
+def reference_sizes(amplitudes_m: Sequence[float], velocity_m_per_s: float) -> dict[str, int]:
+    return {"reference": len(amplitudes_m), "ramp": 1 if velocity_m_per_s != 0.0 else 0}
+
+
 def reference_constants(
-    amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]
+    amplitudes_m: Sequence[float],
+    frequencies_hz: Sequence[float],
+    velocity_m_per_s: float = 0.0,
+    ramp_start_m: float = 0.0,
 ) -> dict[str, object]:
-    c: dict[str, object] = {}
+    c: dict[str, object] = {"ref_v": velocity_m_per_s, "ref_q0": ramp_start_m}
     for i, (a, f) in enumerate(zip(amplitudes_m, frequencies_hz)):
         w = TWO_PI * f
         # The products keep the reference program's order: a·w·cos and −a·w²·sin.
@@ -286,7 +295,12 @@ def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
     dt_s = ctrl.dt_s
     c: dict[str, object] = {
         **MATH,
-        **reference_constants(ctrl.reference_amplitudes_m, ctrl.reference_frequencies_hz),
+        **reference_constants(
+            ctrl.reference_amplitudes_m,
+            ctrl.reference_frequencies_hz,
+            ctrl.reference_velocity_m_per_s,
+            ctrl.reference_ramp_start_m,
+        ),
         "cdt": dt_s,
         "lam": ctrl.lambda_per_s,
         "ks": ctrl.ks_n_s_per_m,
@@ -300,7 +314,7 @@ def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
     }
     if ctrl.excitation != "none":
         c["excitation_table"] = excitation_table(ctrl)
-        c["excitation_period"] = ctrl.excitation_period_samples
+        c["excitation_period"] = ctrl.excitation_cycle_samples
     for j in range(1, ctrl.ripple_harmonics + 1):
         c[f"two_pi_j_{j}"] = TWO_PI * j
     for i, (g, th0, lo, hi) in enumerate(

@@ -28,7 +28,11 @@ def excitation_bins(params: ControllerParams) -> tuple[int, ...]:
     else:
         ratio = (hi / lo) ** (1.0 / (count - 1))
         wanted = [lo * ratio**i for i in range(count)]
+    wanted += [f for f in params.excitation_extra_lines_hz if f > 0.0]
     bins = {min(max(1, round(f / grid)), (n - 1) // 2) for f in wanted}
+    # At constant velocity v the ripple is a force at v/p and its harmonics, on the
+    # grid when v/p is (verify makes it so): lines there would read the ripple.
+    bins -= set(ramp_ripple_bins(params))
     # A periodic reference on the same grid, through the loop's nonlinearities
     # (friction, ripple), puts its harmonics on every multiple of its fundamental:
     # deterministic, so the coherence would not show them, and an excited line there
@@ -77,6 +81,21 @@ def _fraction_gcd(a: Fraction, b: Fraction) -> Fraction:
     )
 
 
+RIPPLE_ORDERS_PER_HARMONIC = 4
+
+
+def ramp_ripple_bins(params: ControllerParams) -> tuple[int, ...]:
+    """The bins of the ripple's force at the reference's constant velocity: j·v/p for j
+    up to 4 per modelled harmonic (the plant's ripple at the ramp's velocity, and the
+    products of its harmonics); none without a ramp."""
+    v = abs(params.reference_velocity_m_per_s)
+    if v == 0.0:
+        return ()
+    fundamental_bins = v / params.ripple_pitch_m / params.excitation_grid_hz
+    orders = RIPPLE_ORDERS_PER_HARMONIC * max(1, params.ripple_harmonics)
+    return tuple(sorted({round(j * fundamental_bins) for j in range(1, orders + 1)} - {0}))
+
+
 def is_reference_harmonic(bin_: int, fundamental: Fraction | None) -> bool:
     """Whether the bin's frequency is a whole multiple of the reference's fundamental."""
     return fundamental is not None and (bin_ / fundamental).denominator == 1
@@ -87,24 +106,34 @@ def excitation_lines_hz(params: ControllerParams) -> tuple[float, ...]:
     return tuple(b * params.excitation_grid_hz for b in excitation_bins(params))
 
 
-def excitation_phases(params: ControllerParams, lines: int) -> tuple[float, ...]:
-    """Random phases, uniform in [0, 2π), from ``excitation_seed``."""
-    rng = random.Random(params.excitation_seed)
+def excitation_phases(
+    params: ControllerParams, lines: int, *, realization: int = 0
+) -> tuple[float, ...]:
+    """Random phases, uniform in [0, 2π), from ``excitation_seed`` (+ the realization)."""
+    rng = random.Random(params.excitation_seed + realization)
     return tuple(rng.uniform(0.0, 2.0 * math.pi) for _ in range(lines))
 
 
 def excitation_table(params: ControllerParams) -> tuple[float, ...]:
-    """d over one period (N samples), its peak |d| = excitation_amplitude_n."""
+    """d over one period (N samples), its peak |d| = excitation_amplitude_n; with
+    realizations, over all of them one after another (each repeated for its periods),
+    which is the table's period then."""
     bins = excitation_bins(params)
-    phases = excitation_phases(params, len(bins))
-    # Cached: a controller rebuilds its constants on every parameter change.
-    return _table(
-        params.excitation_period_samples,
-        bins,
-        phases,
-        params.excitation_amplitude_n,
-        params.excitation_crest_optimised,
-    )
+    realizations = params.excitation_realizations
+    table: tuple[float, ...] = ()
+    for r in range(realizations):
+        # Cached: a controller rebuilds its constants on every parameter change.
+        one = _table(
+            params.excitation_period_samples,
+            bins,
+            excitation_phases(params, len(bins), realization=r),
+            params.excitation_amplitude_n,
+            params.excitation_crest_optimised,
+        )
+        if realizations == 1:
+            return one
+        table += one * params.excitation_realization_periods
+    return table
 
 
 CREST_ROUNDS = 100

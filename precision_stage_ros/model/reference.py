@@ -1,4 +1,4 @@
-"""The multisine position reference q_d(t) = Σ a_i sin(2π f_i t)
+"""The position reference q_d(t) = Σ a_i sin(2π f_i t) + v t
 (:data:`.equations.REFERENCE`)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from . import codegen
-from .equations import MATH, REFERENCE, reference_constants
+from .equations import MATH, REFERENCE, reference_constants, reference_sizes
 
 
 class ReferenceSample(NamedTuple):
@@ -17,7 +17,10 @@ class ReferenceSample(NamedTuple):
 
 
 def reference_function(
-    amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]
+    amplitudes_m: Sequence[float],
+    frequencies_hz: Sequence[float],
+    velocity_m_per_s: float = 0.0,
+    ramp_start_m: float = 0.0,
 ) -> Callable[..., Any]:
     """t_s ↦ (q_d, q̇_d, q̈_d)."""
     if len(amplitudes_m) != len(frequencies_hz):
@@ -27,16 +30,28 @@ def reference_function(
         ("tc",),
         [REFERENCE],
         "qd, vd, ad",
-        constants={**MATH, **reference_constants(amplitudes_m, frequencies_hz)},
-        sizes={"reference": len(amplitudes_m)},
+        constants={
+            **MATH,
+            **reference_constants(amplitudes_m, frequencies_hz, velocity_m_per_s, ramp_start_m),
+        },
+        sizes=reference_sizes(amplitudes_m, velocity_m_per_s),
     )
 
 
 class MultisineReference:
-    """Any number of sine components, with exact first and second derivatives."""
+    """Any number of sine components and a ramp, with exact first and second derivatives."""
 
     __slots__ = ("evaluate",)
 
-    def __init__(self, *, amplitudes_m: Sequence[float], frequencies_hz: Sequence[float]):
-        self.evaluate = reference_function(amplitudes_m, frequencies_hz)
+    def __init__(
+        self,
+        *,
+        amplitudes_m: Sequence[float],
+        frequencies_hz: Sequence[float],
+        velocity_m_per_s: float = 0.0,
+        ramp_start_m: float = 0.0,
+    ):
+        self.evaluate = reference_function(
+            amplitudes_m, frequencies_hz, velocity_m_per_s, ramp_start_m
+        )
         """t_s ↦ (q_d, q̇_d, q̈_d); see :class:`ReferenceSample` for the names."""

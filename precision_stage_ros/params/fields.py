@@ -151,7 +151,29 @@ class ControllerFields:
     spaced lines). false: the random phases as drawn."""
     excitation_seed: int
     """The seed of the lines' random phases (uniform in [0, 2π))."""
+    excitation_extra_lines_hz: tuple[float, ...]
+    """Lines added to the log-spaced ones, each moved to the nearest bin: dense lines where the
+    loop is sharp (a mode, a crossover, a peak of |S|; verify places them from the model).
+    Entries <= 0 are none (the default [0.0]: rclpy types an empty default as a byte array).
+    [Hz]"""
+    excitation_realizations: int
+    """Random-phase realizations of the multisine, one after another, each for
+    excitation_realization_periods periods (realization r draws its phases from
+    excitation_seed + r): the spread of the response between realizations is the nonlinear
+    distortion, the spread between a realization's periods the noise (Pintelon & Schoukens'
+    robust method). 1: every period the same."""
+    excitation_realization_periods: int
+    """How many periods each realization lasts, its first the transient after the phases change
+    (so at least 3: one transient and two steady periods, the least a noise estimate needs).
+    Only with excitation_realizations > 1. [periods]"""
     reference_amplitudes_m: tuple[float, ...]
     """Multisine reference: amplitude of each sine component. [m]"""
     reference_frequencies_hz: tuple[float, ...]
     """Multisine reference: frequency of each sine component. [Hz]"""
+    reference_velocity_m_per_s: float
+    """A constant-velocity ramp added to the reference, q_d = v t + Σ A_i sin(ω_i t): measured at
+    constant velocity, friction is a constant force and the loop is linear (verify's default
+    operating point). 0: none. [m/s]"""
+    reference_ramp_start_m: float
+    """Where the ramp starts: q_d = q_0 + v t + Σ A_i sin(ω_i t) (verify centres the ramp on the
+    travel). Only with a ramp (reference_velocity_m_per_s ≠ 0). [m]"""

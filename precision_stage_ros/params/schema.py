@@ -31,6 +31,7 @@ ParamValue = bool | int | float | str | tuple[int, ...] | tuple[float, ...] | tu
 # `simulate --mcap` needs about 0.85 kB of memory per sample (measured: 843 MB
 # for 1 million), so that is the most these 24 GiB machines hold.
 MAX_ARRAY_ELEMENTS = 64
+MAX_EXCITATION_LINES = 10_000
 MAX_SAMPLES = 20_000_000
 
 
@@ -66,6 +67,8 @@ class ParamSpec:
     plumbing only."""
     value_type: str = ""
     """The value type's field type, when not the one ``type`` implies (an enum)."""
+    max_elements: int = MAX_ARRAY_ELEMENTS
+    """An array's longest (the excitation's lines are many more than a model's terms)."""
 
     def coerce(self, value: object) -> ParamValue:
         """``value`` in this parameter's type (2 → 2.0 for a double), without the range
@@ -76,9 +79,9 @@ class ParamSpec:
         """Return ``value`` coerced to this parameter's type, or raise ConfigError."""
         coerced = _coerce(self, value)
         values: Sequence[object]
-        if isinstance(coerced, tuple) and len(coerced) > MAX_ARRAY_ELEMENTS:
+        if isinstance(coerced, tuple) and len(coerced) > self.max_elements:
             raise ConfigError(
-                f"{self.name}: {len(coerced)} elements; at most {MAX_ARRAY_ELEMENTS} are allowed"
+                f"{self.name}: {len(coerced)} elements; at most {self.max_elements} are allowed"
             )
         if self.type in (ParamType.DOUBLE_ARRAY, ParamType.INTEGER_ARRAY):
             values = coerced  # type: ignore[assignment]
@@ -749,7 +752,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "period's FFT grid (lines that fall on one bin count once).",
         read_only=True,
         minimum=1,
-        maximum=10_000,
+        maximum=MAX_EXCITATION_LINES,
     ),
     ParamSpec(
         name="excitation_period_samples",
@@ -784,6 +787,43 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         minimum=0,
     ),
     _a(
+        "excitation_extra_lines_hz",
+        (0.0,),
+        "Hz",
+        "Lines added to the log-spaced ones, each moved to the nearest bin: dense lines "
+        "where the loop is sharp (a mode, a crossover, a peak of |S|; verify places them "
+        "from the model). Entries <= 0 are none (the default [0.0]: rclpy types an empty "
+        "default as a byte array).",
+        read_only=True,
+        max_elements=MAX_EXCITATION_LINES,
+    ),
+    ParamSpec(
+        name="excitation_realizations",
+        type=ParamType.INTEGER,
+        default=1,
+        unit="",
+        description="Random-phase realizations of the multisine, one after another, each "
+        "for excitation_realization_periods periods (realization r draws its phases from "
+        "excitation_seed + r): the spread of the response between realizations is the "
+        "nonlinear distortion, the spread between a realization's periods the noise "
+        "(Pintelon & Schoukens' robust method). 1: every period the same.",
+        read_only=True,
+        minimum=1,
+        maximum=1000,
+    ),
+    ParamSpec(
+        name="excitation_realization_periods",
+        type=ParamType.INTEGER,
+        default=3,
+        unit="periods",
+        description="How many periods each realization lasts, its first the transient "
+        "after the phases change (so at least 3: one transient and two steady periods, "
+        "the least a noise estimate needs). Only with excitation_realizations > 1.",
+        read_only=True,
+        minimum=3,
+        maximum=1000,
+    ),
+    _a(
         "reference_amplitudes_m",
         (4.0e-4, 1.5e-4),
         "m",
@@ -796,6 +836,23 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "Multisine reference: frequency of each sine component.",
         read_only=True,
         minimum=0.0,
+    ),
+    _d(
+        "reference_velocity_m_per_s",
+        0.0,
+        "m/s",
+        "A constant-velocity ramp added to the reference, q_d = v t + Σ A_i sin(ω_i t): "
+        "measured at constant velocity, friction is a constant force and the loop is "
+        "linear (verify's default operating point). 0: none.",
+        read_only=True,
+    ),
+    _d(
+        "reference_ramp_start_m",
+        0.0,
+        "m",
+        "Where the ramp starts: q_d = q_0 + v t + Σ A_i sin(ω_i t) (verify centres the ramp "
+        "on the travel). Only with a ramp (reference_velocity_m_per_s ≠ 0).",
+        read_only=True,
     ),
     # Node plumbing, not used by the ROS-free core.
     ParamSpec(

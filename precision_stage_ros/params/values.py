@@ -9,6 +9,7 @@ becomes a value with :func:`stage_params_from_values` /
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 
@@ -163,6 +164,7 @@ class ControllerParams(ControllerFields):
                     f"of a period of {self.excitation_period_samples} samples ({grid_hz:g} Hz):"
                     " lengthen excitation_period_samples"
                 )
+            _below_nyquist_lines(self.excitation_extra_lines_hz, nyquist_hz)
         if abs(self.safe_force_n) > self.force_limit_n:
             raise ConfigError(
                 f"safe_force_n: value {self.safe_force_n!r} exceeds "
@@ -183,8 +185,27 @@ class ControllerParams(ControllerFields):
         return self.sample_rate_hz / self.excitation_period_samples
 
     @property
+    def excitation_cycle_samples(self) -> int:
+        """The samples after which d repeats: one period, or every realization's periods."""
+        if self.excitation_realizations == 1:
+            return self.excitation_period_samples
+        return (
+            self.excitation_period_samples
+            * self.excitation_realizations
+            * self.excitation_realization_periods
+        )
+
+    @property
     def estimate_names(self) -> tuple[str, ...]:
         return estimate_names(self.ripple_harmonics)
+
+
+def _below_nyquist_lines(lines_hz: Sequence[float], nyquist_hz: float) -> None:
+    if not all(math.isfinite(f) and f < nyquist_hz for f in lines_hz):
+        raise ConfigError(
+            f"excitation_extra_lines_hz: value {list(lines_hz)!r} holds lines that are not "
+            f"finite or not below the Nyquist frequency {nyquist_hz:g} Hz"
+        )
 
 
 def estimate_names(ripple_harmonics: int) -> tuple[str, ...]:
@@ -282,4 +303,11 @@ def check_consistent(stage: StageParams, controller: ControllerParams) -> None:
             f"excitation_period_samples: value {period} does not divide the run's "
             f"{stage.samples} samples ({stage.samples / period:g} periods): a frequency "
             "response is measured over whole periods"
+        )
+    cycle = controller.excitation_cycle_samples
+    if controller.excitation != "none" and stage.samples % cycle:
+        raise ConfigError(
+            f"excitation_realizations: {controller.excitation_realizations} realizations of "
+            f"{controller.excitation_realization_periods} periods ({cycle} samples) do not "
+            f"divide the run's {stage.samples} samples: every realization is measured whole"
         )

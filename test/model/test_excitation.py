@@ -163,3 +163,70 @@ def test_the_harmonics_come_from_the_reference_itself_not_from_its_bins(period_s
         return
     bins = excitation_bins(params)
     assert bins and not set(bins) & set(whole_hz)
+
+
+def test_realizations_follow_each_other_each_with_its_own_phases():
+    # Three realizations of four periods: the table is all twelve periods, each
+    # realization's periods the same, its lines those of one period, and its phases
+    # those of seed + r (realization 0: the single-realization table itself).
+    params = load_scenario(
+        overrides={
+            "stage": {"duration_s": 2.4},
+            "controller": {
+                **MULTISINE,
+                "excitation_realizations": 3,
+                "excitation_realization_periods": 4,
+            },
+        }
+    ).controller
+    n = params.excitation_period_samples
+    table = np.array(excitation_table(params))
+    assert len(table) == params.excitation_cycle_samples == 3 * 4 * n
+    periods = table.reshape(12, n)
+    single = np.array(excitation_table(controller()))
+    assert np.array_equal(periods[0], single)
+    bins = np.array(excitation_bins(params))
+    for r in range(3):
+        block = periods[4 * r : 4 * r + 4]
+        assert np.array_equal(block, np.repeat(block[:1], 4, axis=0))
+        spectrum = np.fft.rfft(block[0])
+        off = np.ones(len(spectrum), bool)
+        off[bins] = False
+        assert np.max(np.abs(spectrum[off])) < 1e-9 * np.max(np.abs(spectrum))
+    # Different phases: no two realizations alike; within each, the lines are of one
+    # amplitude, and each has the peak asked for (its crest factor is its own).
+    spectra = np.fft.rfft(periods[[0, 4, 8]], axis=1)[:, bins]
+    for r in range(3):
+        assert np.allclose(np.abs(spectra[r]), np.abs(spectra[r][0]), rtol=1e-9)
+        assert np.max(np.abs(periods[4 * r])) == pytest.approx(params.excitation_amplitude_n)
+    assert not np.allclose(np.angle(spectra[0]), np.angle(spectra[1]))
+
+
+def test_extra_lines_are_added_on_the_grid_and_the_ramps_ripple_left_out():
+    grid = 10_000 / 2000  # 5 Hz
+    params = controller(excitation_extra_lines_hz=[251.0, 253.0, 0.0, 1001.2])
+    bins = set(excitation_bins(params))
+    assert {round(251 / grid), round(1001.2 / grid)} <= bins  # 250 Hz and 1000 Hz bins
+    # A ramp at 25 mm/s over a 5 mm pitch: the ripple at 5 Hz and its harmonics up to
+    # 4 per modelled harmonic (one): bins 1 to 4 are not excited.
+    ramp = controller(reference_velocity_m_per_s=0.025, excitation_min_hz=5.0, excitation_lines=200)
+    assert not set(excitation_bins(ramp)) & {1, 2, 3, 4}
+    assert {5, 6} <= set(excitation_bins(ramp))
+    with pytest.raises(ConfigError, match="excitation_extra_lines_hz"):
+        controller(excitation_extra_lines_hz=[6000.0])
+
+
+def test_the_ramp_is_in_the_reference_and_its_derivative():
+    from precision_stage_ros.model.reference import reference_function
+
+    evaluate = reference_function([1e-4], [3.0], 0.02, -0.05)
+    for t in (0.0, 0.37, 2.5):
+        q, v, a = evaluate(t)
+        w = 2 * math.pi * 3.0
+        assert q == pytest.approx(-0.05 + 0.02 * t + 1e-4 * math.sin(w * t), abs=1e-15)
+        assert v == pytest.approx(0.02 + 1e-4 * w * math.cos(w * t), abs=1e-15)
+        assert a == pytest.approx(-1e-4 * w * w * math.sin(w * t), abs=1e-12)
+    # Without a ramp the reference is bit for bit what it was (the benchmark's).
+    assert reference_function([4e-4], [2.0])(0.3) == reference_function([4e-4], [2.0], 0.0, 0.7)(
+        0.3
+    )
