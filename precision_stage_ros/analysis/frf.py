@@ -2,8 +2,8 @@
 
 With d added at the plant input (u = u_c + d, ``model/excitation.py``) and the loop
 periodic in d's period N, each steady period p gives, at every excited line, the
-DFTs D_p, U_p, U_c,p and Y_p (y: the measured position). From their means over the
-periods:
+DFTs D_p, U_p, U_c,p and Y_p (y: the measured position). Per realization (a set of
+random phases, held for several periods) their means give
 
     S = U / D          the input sensitivity 1/(1 + L)
     PS = Y / D         the plant times S
@@ -11,18 +11,32 @@ periods:
     C = −U_c / Y       the controller, as the loop sees it (u_c = −C y)
     L = −U_c / U       the loop gain at the plant input (= C P)
 
-The spread is the standard deviation of the per-period estimates over √periods
-(the uncertainty of the mean); the coherence of y with d, |Σ Y_p D_p*|² /
-(Σ |Y_p|² Σ |D_p|²), is 1 for a loop that is linear, time-invariant and quiet, and
-falls with noise, nonlinearity and a time-varying (adapting) loop. The margins are
-python-control's (``control.frd``, ``stability_margins``) on the measured L.
+and the best linear approximation (BLA) is their mean over the realizations
+(Pintelon & Schoukens' robust method). Its variance has two parts, each reported
+per line relative to |L|: the **noise** (the spread between a realization's periods,
+over their count) and the **nonlinear distortion** (what the spread between
+realizations adds: friction, quantisation and ripple through a loop that is not
+linear give each realization's phases a different error, while every period of one
+realization repeats it exactly, so that the coherence cannot show it). With one
+realization the distortion cannot be separated, and only the bins between the lines
+(``distortion_db``) hint at it.
+
+A constant-velocity ramp (``reference_velocity_m_per_s``) puts a ramp in y and u; its
+slope is read exactly from the periods' means (a periodic signal has the same mean
+every period) and its DFT, the same in every period, is taken out.
+
+A line is trusted where the uncertainty of L is below 3.5 % of |L| (0.3 dB, 2°), y
+is coherent with d, the bins beside it are quiet, and no known disturbance of the
+stage (its sine, its sensor's sines, the ripple at the ramp's velocity) sits on it.
+The margins are :mod:`.margins`': exactly from the analytic model, and from the
+trusted lines only where they resolve each crossing.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -32,16 +46,25 @@ import numpy as np
 from ..errors import ConfigError, LogError
 from ..io.mcap_log import LoggedRun
 from ..io.mcap_reader import McapReader
-from ..io.topics import COMMAND, ENCODER, STATUS
-from ..model.excitation import excitation_bins, reference_fundamental_bin
+from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATUS
+from ..model.excitation import excitation_bins, ramp_ripple_bins, reference_fundamental_bin
 from ..params.config import Scenario
-from ..params.values import ControllerParams
+from ..params.modes import ControlMode
+from ..params.values import ControllerParams, StageParams
 from .logs import WindowedLog, logged_scenario, open_run
+from .margins import LoopMargins, RationalLoop, exact_margins, measured_margins
 
 RESPONSES = ("S", "PS", "P", "C", "L")
 # A line whose neighbouring free bins carry more than 1 % of its power (−20 dB) is
 # measured with an error of up to ±10 % in |·| from what lies there.
 DISTORTION_LIMIT_DB = -20.0
+# The uncertainty of L a trusted line may have: 3.5 % is 0.3 dB and 2°, so that
+# margins read between two such lines are within the 1 dB and 3° a sign-off needs.
+MAX_RELATIVE_UNCERTAINTY = 0.035
+MIN_COHERENCE = 0.95
+# Friction is a constant force where |v| stays above this many velocity scales:
+# tanh(20) is 1 − 8e-18, 1.0 in a double.
+FRICTION_CONSTANT_SCALES = 20.0
 
 
 def finite(x: float) -> float | None:
@@ -50,20 +73,28 @@ def finite(x: float) -> float | None:
 
 
 @dataclass
-class Margins:
-    gain_margin_db: float
-    """inf when the phase never crosses −180° over the lines."""
-    gain_crossover_hz: float
-    """Where the phase crosses −180° (the gain margin's frequency)."""
-    phase_margin_deg: float
-    crossover_hz: float
-    """Where |L| = 1 (the phase margin's frequency)."""
-    sensitivity_peak_db: float
-    """max |S| over the lines (its inverse is the modulus margin)."""
-    sensitivity_peak_hz: float
-    modulus_margin: float
-    bandwidth_hz: float
-    """The first line above which |T| = |1 − S| stays below −3 dB (nan: never)."""
+class OperatingPoint:
+    """Where the loop was measured: at rest, at constant velocity or while tracking."""
+
+    kind: str
+    """``standstill``, ``constant velocity`` or ``tracking reference``."""
+    velocity_min_m_per_s: float
+    velocity_max_m_per_s: float
+    """The stage's velocity over the steady periods (from y, over 1 ms)."""
+    friction_constant: bool
+    """|v| stayed above 20 velocity scales: friction was a constant force."""
+
+    def describe(self) -> str:
+        text = (
+            f"{self.kind}; velocity {self.velocity_min_m_per_s * 1e3:.2f} to "
+            f"{self.velocity_max_m_per_s * 1e3:.2f} mm/s"
+        )
+        if self.friction_constant:
+            return text + ", friction a constant force"
+        return text + (
+            ", friction not constant (the velocity comes near zero): the lines are a "
+            "best linear approximation of a loop with a relay in it"
+        )
 
 
 @dataclass
@@ -71,38 +102,84 @@ class FrequencyResponse:
     path: Path
     frequencies_hz: np.ndarray
     responses: dict[str, np.ndarray]
-    """S, PS, P, C and L (complex) at each line."""
+    """S, PS, P, C and L (complex, the BLA) at each line."""
     spread: dict[str, np.ndarray]
-    """The uncertainty of each, as an absolute value per line."""
+    """The uncertainty (standard deviation) of each, absolute, per line: noise and
+    nonlinear distortion together."""
+    noise_db: np.ndarray
+    """Per line: the noise part of L's uncertainty (a standard deviation of the BLA),
+    relative to |L|, in dB."""
+    nonlinear_db: np.ndarray
+    """Per line: the nonlinear distortion's part of it, relative to |L|, in dB; nan
+    with one realization (-inf: none measurable)."""
     coherence: np.ndarray
     """Of y with d, per line."""
     distortion_db: np.ndarray
-    """Per line: the power of y at the bins around it that are not excited (and not the
-    reference's harmonics), against the line's own, in dB; nan where no such bin is
-    near. Noise, and nonlinear distortion that repeats with the periods (which the
-    coherence cannot show), both land there."""
+    """Per line: the power of y at the bins around it that are neither excited nor
+    known (the reference's harmonics, the stage's disturbances), against the line's
+    own, in dB; nan where no such bin is near."""
+    trusted: np.ndarray
+    """Per line: whether its L is trusted (module docstring)."""
+    why_untrusted: list[str]
+    """Per line: "" where trusted, else why not."""
     periods: int
     transient_periods: int
-    margins: Margins
+    realizations: int
+    operating_point: OperatingPoint
+    samples: int
+    saturated_samples: int
+    margins: LoopMargins
+    """From the trusted lines, each figure only where they resolve it."""
     model: dict[str, np.ndarray] | None = None
     """The analytic model's P, C, L and S at the lines (analysis/linear_model.py: the
-    linear part, the controller at θ₀), where the log's scenario gives one."""
-    model_margins: Margins | None = None
+    linear part; the controller at the estimates of ``model_label``)."""
+    model_margins: LoopMargins | None = None
+    """The model's, exact (analysis/margins.py)."""
+    model_label: str = ""
+    model_dense: dict[str, np.ndarray] | None = None
+    """The model on a dense grid (``f`` and P, C, L, S there): the curve the lines
+    are drawn against, resolved around every lightly damped pole and zero."""
+    estimates: dict[str, float] = field(default_factory=dict)
+    """The estimates the model's controller holds."""
+
+    @property
+    def instability(self) -> str | None:
+        """Why the run has no margins at all: an unstable model or a saturated force."""
+        reasons = []
+        if self.model_margins is not None and self.model_margins.instability:
+            reasons.append(f"{self.model_margins.instability} (the model, {self.model_label})")
+        if self.saturated_samples:
+            reasons.append(
+                f"the force saturated in {self.saturated_samples:,} of {self.samples:,} samples"
+            )
+        return "; ".join(reasons) or None
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "log": str(self.path),
             "periods": self.periods,
             "transient_periods": self.transient_periods,
-            "margins": {k: finite(v) for k, v in vars(self.margins).items()},
-            "model_margins": None
-            if self.model_margins is None
-            else {k: finite(v) for k, v in vars(self.model_margins).items()},
+            "realizations": self.realizations,
+            "operating_point": {
+                **vars(self.operating_point),
+                "description": self.operating_point.describe(),
+            },
+            "samples": self.samples,
+            "saturated_samples": self.saturated_samples,
+            "instability": self.instability,
+            "margins": self.margins.as_dict(),
+            "model": self.model_label or None,
+            "model_estimates": self.estimates,
+            "model_margins": None if self.model_margins is None else self.model_margins.as_dict(),
             "lines": [
                 {
                     "frequency_hz": float(f),
+                    "trusted": bool(self.trusted[i]),
+                    "why_untrusted": self.why_untrusted[i],
                     "coherence": float(self.coherence[i]),
                     "distortion_db": finite(float(self.distortion_db[i])),
+                    "noise_db": finite(float(self.noise_db[i])),
+                    "nonlinear_db": finite(float(self.nonlinear_db[i])),
                     **{
                         f"{name}_{part}": value
                         for name in RESPONSES
@@ -112,6 +189,18 @@ class FrequencyResponse:
                             ("spread", float(self.spread[name][i])),
                         )
                     },
+                    **(
+                        {
+                            f"model_{name}_{part}": value
+                            for name in ("L", "S")
+                            for part, value in (
+                                ("db", float(20 * np.log10(abs(self.model[name][i])))),
+                                ("deg", float(np.degrees(np.angle(self.model[name][i])))),
+                            )
+                        }
+                        if self.model is not None
+                        else {}
+                    ),
                 }
                 for i, f in enumerate(self.frequencies_hz)
             ],
@@ -137,110 +226,337 @@ def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyRes
                         f"{str(path)!r} has no excitation (the controller ran with excitation: "
                         "none); record one with -p excitation:=multisine"
                     )
-                lines = PeriodLines(ctrl, transient_periods=transient_periods)
-            d, u, y = _signals(part, ctrl.sample_rate_hz, first_k=next_k)
+                lines = PeriodLines(ctrl, transient_periods=transient_periods, stage=scenario.stage)
+            d, u, y, estimates = _signals(part, ctrl.sample_rate_hz, first_k=next_k)
             next_k += d.size
-            lines.add(d, u, y)
+            lines.add(d, u, y, estimates)
         if long_log is not None:
             long_log.whole()
     assert lines is not None
-    result = lines.estimate(Path(path))
-    add_model(result, scenario)
-    return result
+    return lines.estimate(Path(path), scenario)
 
 
-def add_model(result: FrequencyResponse, scenario: Scenario) -> None:
-    """The analytic model at the measured lines, and its margins on the same lines."""
+def add_model(
+    result: FrequencyResponse, scenario: Scenario, estimates: tuple[float, ...], label: str
+) -> None:
+    """The analytic model at the measured lines, its exact margins, and the measured
+    margins judged against it."""
     from . import linear_model
 
     dt = scenario.stage.dt_s
     f = result.frequencies_hz
+    loop_tf = linear_model.loop(scenario, estimates)
     p = linear_model.frequency_response(linear_model.plant(scenario.stage), f, dt)
-    c = linear_model.frequency_response(linear_model.controller(scenario.controller), f, dt)
+    c = linear_model.frequency_response(
+        linear_model.controller(scenario.controller, estimates), f, dt
+    )
     loop = c * p
     result.model = {"P": p, "C": c, "L": loop, "S": 1.0 / (1.0 + loop)}
-    result.model_margins = margins(f, loop, result.model["S"])
+    rational = RationalLoop.of(loop_tf)
+    result.model_margins = exact_margins(rational, f_min_hz=max(float(f[0]) / 10.0, 1e-3))
+    dense = rational.grid(max(float(f[0]) / 2.0, 1e-3), min(float(f[-1]) * 2.0, 0.499 / dt))
+    dense_p = RationalLoop.of(linear_model.plant(scenario.stage))(dense)
+    dense_c = RationalLoop.of(linear_model.controller(scenario.controller, estimates))(dense)
+    dense_l = rational(dense)
+    result.model_dense = {
+        "f": dense,
+        "P": dense_p,
+        "C": dense_c,
+        "L": dense_l,
+        "S": 1 / (1 + dense_l),
+    }
+    result.model_label = label
+    result.estimates = dict(zip(scenario.controller.estimate_names, estimates))
+    result.margins = measured_margins(
+        f,
+        result.responses["L"],
+        result.trusted,
+        model=rational,
+        model_margins=result.model_margins,
+        relative_uncertainty=result.spread["L"] / np.abs(result.responses["L"]),
+    )
+
+
+def known_disturbance_bins(ctrl: ControllerParams, stage: StageParams | None) -> set[int]:
+    """Bins where the stage puts a deterministic signal of its own: its disturbance's
+    sine, its sensor's sines, and the ripple at the ramp's velocity."""
+    grid = ctrl.excitation_grid_hz
+    bins = set(ramp_ripple_bins(ctrl))
+    if stage is not None:
+        sines = [(stage.disturbance_amplitude_n, stage.disturbance_frequency_hz)]
+        sines += list(zip(stage.noise_sin_amplitudes_m, stage.noise_sin_frequencies_hz))
+        sines += list(zip(stage.noise_cos_amplitudes_m, stage.noise_cos_frequencies_hz))
+        for amplitude, f in sines:
+            if amplitude != 0.0 and 0.0 < f < ctrl.sample_rate_hz / 2.0:
+                # Where it is not on the grid it leaks to the bins either side.
+                bins |= {math.floor(f / grid), math.ceil(f / grid)}
+    return bins
 
 
 class PeriodLines:
     """The excited lines of d, u and y, period by period: each whole period's FFT at
-    the excited bins, and the sum of y's spectra (for the distortion), fed the
-    samples in order from sample 0 a part at a time (a long log's windows), keeping
-    only what the estimate needs (a few numbers per period)."""
+    the excited bins, its mean (for a ramp's slope) and the sum of y's spectra (for
+    the distortion), fed the samples in order from sample 0 a part at a time (a long
+    log's windows), keeping only what the estimate needs (a few numbers per period)."""
 
-    def __init__(self, ctrl: ControllerParams, *, transient_periods: int = 1):
+    def __init__(
+        self,
+        ctrl: ControllerParams,
+        *,
+        transient_periods: int = 1,
+        stage: StageParams | None = None,
+    ):
         if transient_periods < 0:
             raise ConfigError(f"--transient-periods: value {transient_periods} must be >= 0")
         self.ctrl = ctrl
+        self.stage = stage
         self.n = ctrl.excitation_period_samples
         self.bins = np.array(excitation_bins(ctrl))
+        self.realizations = ctrl.excitation_realizations
+        self.per_realization = ctrl.excitation_realization_periods if self.realizations > 1 else 0
+        if self.per_realization and transient_periods >= self.per_realization - 1:
+            raise ConfigError(
+                f"--transient-periods: value {transient_periods} leaves fewer than 2 steady "
+                f"periods of each realization's {self.per_realization}"
+            )
         self.transient_periods = transient_periods
         self.whole_periods = 0
         self.pending: list[np.ndarray] = [np.zeros(0), np.zeros(0), np.zeros(0)]
         self.lines: list[list[np.ndarray]] = [[], [], []]
+        self.means: list[list[np.ndarray]] = [[], []]  # of u and y, per period
         self.spectrum_y_sum: np.ndarray | None = None
+        self.kept: list[int] = []  # the global index of each period kept
+        self.samples = 0
+        self.saturated = 0
+        self.velocity_range = [math.inf, -math.inf]
+        self.estimates_sum: np.ndarray | None = None
+        self.estimates_count = 0
+        self.last_y = np.zeros(0)
 
-    def add(self, d: np.ndarray, u: np.ndarray, y: np.ndarray) -> None:
-        joined = [
-            np.concatenate([p, np.asarray(x, dtype=float)]) if p.size else np.asarray(x, float)
-            for p, x in zip(self.pending, (d, u, y))
-        ]
+    def _steady(self, period: Any) -> Any:
+        """Whether each period (an int or an array of them) is a steady one."""
+        if self.per_realization:
+            return (period % self.per_realization >= self.transient_periods) & (
+                period >= self.transient_periods
+            )
+        return period >= self.transient_periods
+
+    def add(
+        self, d: np.ndarray, u: np.ndarray, y: np.ndarray, estimates: np.ndarray | None = None
+    ) -> None:
+        d, u, y = (np.asarray(x, dtype=float) for x in (d, u, y))
+        limit = self.ctrl.force_limit_n
+        if estimates is not None and len(estimates):
+            # θ̂ over the steady periods (the model of an adapting loop is at its mean).
+            period_of = (self.samples + np.arange(len(estimates))) // self.n
+            rows = np.asarray(estimates, dtype=float)[self._steady(period_of)]
+            if rows.size:
+                total = rows.sum(0)
+                self.estimates_sum = (
+                    total if self.estimates_sum is None else self.estimates_sum + total
+                )
+                self.estimates_count += len(rows)
+        self.samples += d.size
+        # The law clips u_c to ±limit exactly: at the limit, the loop is open.
+        self.saturated += int(np.count_nonzero(np.abs(u - d) >= limit))
+        joined = [np.concatenate([p, x]) if p.size else x for p, x in zip(self.pending, (d, u, y))]
         n = self.n
         whole = joined[0].size // n
         first = self.whole_periods
-        steady = max(0, self.transient_periods - first)  # periods of this part to drop
-        if whole > steady:
+        keep = [p for p in range(whole) if bool(self._steady(first + p))]
+        if keep:
+            index = np.array(keep)
             for i, signal in enumerate(joined):
-                spectra = np.fft.rfft(signal[steady * n : whole * n].reshape(-1, n), axis=1)
+                periods = signal[: whole * n].reshape(-1, n)[index]
+                spectra = np.fft.rfft(periods, axis=1)
                 self.lines[i].append(spectra[:, self.bins])
+                if i:
+                    self.means[i - 1].append(periods.mean(1))
                 if i == 2:
                     total = spectra.sum(0)
                     self.spectrum_y_sum = (
                         total if self.spectrum_y_sum is None else self.spectrum_y_sum + total
                     )
+                    self._velocity(periods)
+            self.kept += [first + p for p in keep]
         self.whole_periods += whole
         self.pending = [x[whole * n :].copy() for x in joined]
 
-    def estimate(self, source: Path) -> FrequencyResponse:
+    def _velocity(self, periods: np.ndarray) -> None:
+        """The range of the velocity over 1 ms (y's quantisation averages out)."""
+        span = max(1, round(1e-3 * self.ctrl.sample_rate_hz))
+        if periods.shape[1] > span:  # within each period: the kept ones need not adjoin
+            v = (periods[:, span:] - periods[:, :-span]) / (span * self.ctrl.dt_s)
+            self.velocity_range = [
+                min(self.velocity_range[0], float(v.min())),
+                max(self.velocity_range[1], float(v.max())),
+            ]
+
+    def estimate(self, source: Path, scenario: Scenario | None = None) -> FrequencyResponse:
         ctrl, n, bins = self.ctrl, self.n, self.bins
-        periods = self.whole_periods - self.transient_periods
-        if periods < 2 or self.spectrum_y_sum is None:
+        kept = np.array(self.kept, dtype=int)
+        if self.per_realization:
+            realization = (kept // self.per_realization) % self.realizations
+        else:
+            realization = np.zeros(len(kept), dtype=int)
+        groups = [np.nonzero(realization == r)[0] for r in np.unique(realization)]
+        groups = [g for g in groups if len(g) >= 2]
+        if not groups or self.spectrum_y_sum is None:
             raise LogError(
                 f"{str(source)!r} holds {self.whole_periods} whole periods of {n} samples; "
                 f"with {self.transient_periods} transient period(s) dropped that leaves "
-                f"{max(periods, 0)}, and a spread needs at least 2 steady periods"
+                f"{len(kept)}, and a spread needs at least 2 steady periods"
             )
         D, U, Y = (np.concatenate(parts) for parts in self.lines)
+        if ctrl.reference_velocity_m_per_s != 0.0:
+            U, Y = self._without_ramp(kept, realization, U, Y)
         Uc = U - D
-        per_period = {"S": U / D, "PS": Y / D, "P": Y / U, "C": -Uc / Y, "L": -Uc / U}
-        mean_d, mean_u, mean_y, mean_uc = D.mean(0), U.mean(0), Y.mean(0), Uc.mean(0)
-        responses = {
-            "S": mean_u / mean_d,
-            "PS": mean_y / mean_d,
-            "P": mean_y / mean_u,
-            "C": -mean_uc / mean_y,
-            "L": -mean_uc / mean_u,
-        }
-        spread = {
-            name: np.abs(values - values.mean(0)).std(0, ddof=1) / math.sqrt(periods)
-            for name, values in per_period.items()
-        }
-        spectrum_y = self.spectrum_y_sum / periods
-        distortion = distortion_db(spectrum_y, bins, reference_fundamental_bin(ctrl))
+        responses, spread, noise_var, nonlinear_var = _robust(D, U, Y, Uc, groups)
+        spectrum_y = self.spectrum_y_sum / len(kept)
+        fundamental = reference_fundamental_bin(ctrl)
+        known = known_disturbance_bins(ctrl, self.stage)
+        distortion = distortion_db(spectrum_y, bins, fundamental, known)
         cross = np.abs((Y * D.conj()).sum(0)) ** 2
         coherence = cross / ((np.abs(Y) ** 2).sum(0) * (np.abs(D) ** 2).sum(0))
         frequencies = bins * ctrl.excitation_grid_hz
-        return FrequencyResponse(
+        magnitude_l = np.abs(responses["L"])
+        relative = spread["L"] / magnitude_l
+        why = []
+        for i, b in enumerate(bins):
+            reasons = []
+            if int(b) in known:
+                reasons.append("a known disturbance of the stage is on this line")
+            if not relative[i] <= MAX_RELATIVE_UNCERTAINTY:
+                reasons.append(f"L uncertain by {100 * relative[i]:.1f} %")
+            if not coherence[i] >= MIN_COHERENCE:
+                reasons.append(f"coherence {coherence[i]:.3f}")
+            # With one realization, the bins beside a line are the only sign of a
+            # distortion on it; with several, their spread measures it on the line.
+            if len(groups) < 2 and distortion[i] > DISTORTION_LIMIT_DB:
+                reasons.append(f"the bins beside it at {distortion[i]:.0f} dB")
+            why.append("; ".join(reasons))
+        trusted = np.array([not w for w in why], dtype=bool)
+        with np.errstate(divide="ignore"):
+            noise_db = 10.0 * np.log10(noise_var / magnitude_l**2)
+            nonlinear_db = 10.0 * np.log10(nonlinear_var / magnitude_l**2)
+        result = FrequencyResponse(
             path=source,
             frequencies_hz=frequencies,
             responses=responses,
             spread=spread,
+            noise_db=noise_db,
+            nonlinear_db=nonlinear_db,
             coherence=coherence,
             distortion_db=distortion,
-            periods=periods,
+            trusted=trusted,
+            why_untrusted=why,
+            periods=len(kept),
             transient_periods=self.transient_periods,
-            margins=margins(frequencies, responses["L"], responses["S"]),
+            realizations=len(groups),
+            operating_point=self._operating_point(),
+            samples=self.samples,
+            saturated_samples=self.saturated,
+            margins=measured_margins(
+                frequencies, responses["L"], trusted, relative_uncertainty=relative
+            ),
         )
+        if scenario is not None:
+            estimates, label = self._model_estimates(scenario.controller)
+            add_model(result, scenario, estimates, label)
+        return result
+
+    def _without_ramp(
+        self, kept: np.ndarray, realization: np.ndarray, U: np.ndarray, Y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """U and Y less the ramp's DFT: x_k = s_k + a k + c with s periodic has the same
+        mean every period but for a N, so a is the mean step between the periods'
+        means (of consecutive periods of one realization: each has its own s); a k
+        contributes a Σ k w^k = a N/(w − 1), w = e^(−j2πn/N), at bin n."""
+        n = self.n
+        pairs = np.nonzero((np.diff(kept) == 1) & (np.diff(realization) == 0))[0]
+        w = np.exp(-2j * np.pi * self.bins / n)
+        ramp_dft = n / (w - 1.0)
+        out = []
+        for spectra, means in zip((U, Y), self.means):
+            m = np.concatenate(means)
+            slope = float(np.mean(m[pairs + 1] - m[pairs])) / n if pairs.size else 0.0
+            out.append(spectra - slope * ramp_dft)
+            if spectra is Y and self.spectrum_y_sum is not None:
+                every = np.arange(len(self.spectrum_y_sum))
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    whole = n / (np.exp(-2j * np.pi * every / n) - 1.0)
+                whole[0] = 0.0
+                self.spectrum_y_sum = self.spectrum_y_sum - len(kept) * slope * whole
+        return out[0], out[1]
+
+    def _operating_point(self) -> OperatingPoint:
+        ctrl = self.ctrl
+        if ctrl.reference_velocity_m_per_s != 0.0 and not any(ctrl.reference_amplitudes_m):
+            kind = "constant velocity"
+        elif any(a != 0.0 for a in ctrl.reference_amplitudes_m):
+            kind = "tracking reference"
+        else:
+            kind = "standstill"
+        lo, hi = self.velocity_range
+        scale = ctrl.friction_velocity_scale_m_per_s
+        if self.stage is not None:
+            scale = max(scale, self.stage.friction_velocity_scale_m_per_s)
+        constant = (lo > FRICTION_CONSTANT_SCALES * scale) or (
+            hi < -FRICTION_CONSTANT_SCALES * scale
+        )
+        return OperatingPoint(kind, lo, hi, bool(constant))
+
+    def _model_estimates(self, ctrl: ControllerParams) -> tuple[tuple[float, ...], str]:
+        if ctrl.mode is ControlMode.ADAPTIVE and self.estimates_count:
+            assert self.estimates_sum is not None
+            mean = self.estimates_sum / self.estimates_count
+            return tuple(
+                float(x) for x in mean
+            ), "linear part, controller at the mean θ̂ of the steady periods"
+        if ctrl.mode is ControlMode.ADAPTIVE:
+            return (
+                ctrl.initial_estimates,
+                "linear part, controller at θ₀ (the log has no estimates)",
+            )
+        return ctrl.initial_estimates, "linear part, controller at its fixed θ"
+
+
+def _robust(
+    D: np.ndarray, U: np.ndarray, Y: np.ndarray, Uc: np.ndarray, groups: list[np.ndarray]
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """The BLA of every response, its uncertainty, and L's noise and nonlinear
+    variances (of the BLA's mean and of one realization), from the periods grouped
+    by realization."""
+
+    def responses_of(d: Any, u: Any, y: Any, uc: Any) -> dict[str, np.ndarray]:
+        return {"S": u / d, "PS": y / d, "P": y / u, "C": -uc / y, "L": -uc / u}
+
+    per_realization = []
+    noise = {name: [] for name in RESPONSES}  # type: dict[str, list[np.ndarray]]
+    for g in groups:
+        periods = len(g)
+        per_realization.append(
+            responses_of(D[g].mean(0), U[g].mean(0), Y[g].mean(0), Uc[g].mean(0))
+        )
+        each = responses_of(D[g], U[g], Y[g], Uc[g])
+        for name in RESPONSES:
+            # The variance of this realization's mean over its periods.
+            noise[name].append(np.var(each[name], axis=0, ddof=1) / periods)
+    m = len(groups)
+    responses = {name: np.mean([r[name] for r in per_realization], axis=0) for name in RESPONSES}
+    noise_var = {name: np.mean(noise[name], axis=0) / m for name in RESPONSES}
+    if m >= 2:
+        total_var = {
+            name: np.var([r[name] for r in per_realization], axis=0, ddof=1) / m
+            for name in RESPONSES
+        }
+        # Both of the BLA (the mean over the realizations).
+        nonlinear = np.maximum(total_var["L"] - noise_var["L"], 0.0)
+    else:
+        total_var = noise_var
+        nonlinear = np.full(D.shape[1], np.nan)
+    spread = {name: np.sqrt(np.maximum(total_var[name], noise_var[name])) for name in RESPONSES}
+    return responses, spread, noise_var["L"], nonlinear
 
 
 def estimate_frf(
@@ -251,22 +567,33 @@ def estimate_frf(
     *,
     transient_periods: int = 1,
     source: Path = Path("-"),
+    scenario: Scenario | None = None,
+    estimates: np.ndarray | None = None,
 ) -> FrequencyResponse:
-    """The frequency response from d, u (= u_c + d) and y per sample, from sample 0."""
-    lines = PeriodLines(ctrl, transient_periods=transient_periods)
-    lines.add(d, u, y)
-    return lines.estimate(source)
+    """The frequency response from d, u (= u_c + d) and y per sample, from sample 0
+    (and, with the scenario, the model and the margins judged against it)."""
+    lines = PeriodLines(
+        ctrl,
+        transient_periods=transient_periods,
+        stage=None if scenario is None else scenario.stage,
+    )
+    lines.add(d, u, y, estimates)
+    return lines.estimate(source, scenario)
 
 
 def distortion_db(
-    spectrum: np.ndarray, bins: np.ndarray, fundamental: Fraction | None
+    spectrum: np.ndarray,
+    bins: np.ndarray,
+    fundamental: Fraction | None,
+    known: set[int] | frozenset[int] = frozenset(),
 ) -> np.ndarray:
     """For each excited bin, mean |Y|² over the free bins within ±max(3, 10 %) of it
-    (neither excited, nor DC, nor a multiple of the reference's fundamental) over |Y|²
-    at the bin, in dB."""
+    (neither excited, nor DC, nor a multiple of the reference's fundamental, nor a
+    known disturbance's) over |Y|² at the bin, in dB."""
     free = np.ones(len(spectrum), dtype=bool)
     free[0] = False
     free[bins] = False
+    free[[b for b in known if 0 <= b < len(spectrum)]] = False
     if fundamental is not None:
         # Bin b is on a harmonic when b / (p/q) is whole: b·q divisible by p.
         p, q = fundamental.numerator, fundamental.denominator
@@ -284,7 +611,7 @@ def distortion_db(
 
 def _signals(
     run: LoggedRun, rate_hz: float, *, first_k: int = 0
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """d, u and y per sample, from sample ``first_k`` on (0: the first of the run;
     more: a long log's next window), for the samples the log holds in order."""
     status = run.joint_states(STATUS)
@@ -307,88 +634,121 @@ def _signals(
         d = status.column("excitation_n")
     except LogError:
         raise LogError(f"{str(run.path)!r} has no excitation_n in controller/status") from None
-    return d, command.effort[:count, 0], encoder.position[:count, 0]
-
-
-def margins(frequencies_hz: np.ndarray, loop: np.ndarray, sensitivity: np.ndarray) -> Margins:
-    import control
-
-    w = 2.0 * np.pi * frequencies_hz
-    gm, pm, _sm, w_pc, w_gc, _w_sm = control.stability_margins(control.frd(loop, w))
-    magnitude_s = np.abs(sensitivity)
-    peak = int(np.argmax(magnitude_s))
-    t = np.abs(1.0 - sensitivity)
-    below = t < math.sqrt(0.5)
-    # The first line from which |T| stays below −3 dB to the top of the band.
-    above = np.nonzero(~below)[0]
-    first = int(above[-1]) + 1 if above.size else 0
-    bandwidth = float(frequencies_hz[first]) if first < len(frequencies_hz) else math.nan
-
-    def hz(w_rad: float) -> float:
-        return float(w_rad) / (2.0 * math.pi) if math.isfinite(w_rad) else math.nan
-
-    return Margins(
-        gain_margin_db=20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else math.inf,
-        gain_crossover_hz=hz(w_pc),
-        phase_margin_deg=float(pm),
-        crossover_hz=hz(w_gc),
-        sensitivity_peak_db=float(20.0 * np.log10(magnitude_s[peak])),
-        sensitivity_peak_hz=float(frequencies_hz[peak]),
-        modulus_margin=float(1.0 / magnitude_s[peak]),
-        bandwidth_hz=bandwidth,
+    estimates = run.joint_states(ESTIMATES)
+    theta = (
+        estimates.position[:count]
+        if len(estimates) >= count and np.array_equal(estimates.stamp_ns[:count], status.stamp_ns)
+        else None
     )
+    return d, command.effort[:count, 0], encoder.position[:count, 0], theta
+
+
+def figure_text(margins: LoopMargins, name: str) -> str:
+    """One figure as printed: its value and frequency, or why there is none."""
+    if margins.instability is not None:
+        return "none (" + margins.instability + ")"
+    if name in margins.unknown:
+        return "unknown"
+    value = getattr(margins, name)
+    formats = {
+        "gain_margin_db": ("{:.2f} dB", "phase_crossover_hz", "no phase crossover"),
+        "phase_margin_deg": ("{:.2f} deg", "gain_crossover_hz", "|L| never crosses 1"),
+        "sensitivity_peak_db": ("{:.2f} dB", "sensitivity_peak_hz", ""),
+        "modulus_margin": ("{:.3f}", "", ""),
+        "delay_margin_s": ("{:.3g} s", "", "|L| never crosses 1"),
+    }
+    fmt, at, none = formats[name]
+    if math.isnan(value):
+        return "unknown"
+    if math.isinf(value):
+        return f"inf ({none})"
+    text = fmt.format(value)
+    if at and math.isfinite(getattr(margins, at)):
+        text += f" at {getattr(margins, at):.1f} Hz"
+    return text
+
+
+MARGIN_NAMES = (
+    ("gain margin", "gain_margin_db"),
+    ("phase margin", "phase_margin_deg"),
+    ("delay margin", "delay_margin_s"),
+    ("|S| peak", "sensitivity_peak_db"),
+    ("modulus margin", "modulus_margin"),
+)
+
+
+def format_margins(measured: LoopMargins, model: LoopMargins | None, label: str) -> list[str]:
+    """The measured figures beside the model's exact ones, then every crossover and
+    every reason a figure is not given."""
+    lines = [f"  {'':16s} {'measured':34s} {'model (exact; ' + label + ')' if model else ''}"]
+    for title, name in MARGIN_NAMES:
+        lines.append(
+            f"  {title:16s} {figure_text(measured, name):34s} "
+            f"{figure_text(model, name) if model is not None else ''}"
+        )
+    if model is not None and model.instability is None:
+        lines.append(
+            "  model's gain crossovers:  "
+            + (
+                ", ".join(
+                    f"{c.frequency_hz:.1f} Hz (PM {c.margin:.1f} deg)"
+                    for c in model.gain_crossovers
+                )
+                or "none"
+            )
+        )
+        lines.append(
+            "  model's phase crossovers: "
+            + (
+                ", ".join(
+                    f"{c.frequency_hz:.1f} Hz (GM {c.margin:.1f} dB)"
+                    for c in model.phase_crossovers
+                )
+                or "none"
+            )
+        )
+    seen: set[str] = set()
+    for title, name in MARGIN_NAMES:
+        reason = measured.unknown.get(name)
+        if reason and reason not in seen:
+            seen.add(reason)
+            lines.append(f"  {title}: {reason}")
+    lines += [f"  note: {note}" for note in measured.notes]
+    return lines
 
 
 def format_frf(result: FrequencyResponse) -> str:
-    m = result.margins
-
-    def num(value: float, unit: str, fmt: str = ".1f") -> str:
-        return f"{value:{fmt}} {unit}" if math.isfinite(value) else "none over the lines"
-
+    trusted = int(result.trusted.sum())
     lines = [
-        f"{result.path} ({len(result.frequencies_hz)} lines, {result.periods} steady periods, "
-        f"{result.transient_periods} dropped)",
-        f"  gain margin   {num(m.gain_margin_db, 'dB')}"
-        + (f" at {m.gain_crossover_hz:.1f} Hz" if math.isfinite(m.gain_crossover_hz) else ""),
-        f"  phase margin  {num(m.phase_margin_deg, 'deg')}"
-        + (f" at {m.crossover_hz:.1f} Hz (crossover)" if math.isfinite(m.crossover_hz) else ""),
-        f"  |S| peak      {m.sensitivity_peak_db:.2f} dB at {m.sensitivity_peak_hz:.1f} Hz "
-        f"(modulus margin {m.modulus_margin:.3f})",
-        f"  bandwidth     {num(m.bandwidth_hz, 'Hz')} (|T| below -3 dB from there on)",
-        *(
-            [
-                f"  the analytic model (linear part, controller at θ₀) on the same lines: "
-                f"gain margin {num(result.model_margins.gain_margin_db, 'dB')}, phase margin "
-                f"{num(result.model_margins.phase_margin_deg, 'deg')}, |S| peak "
-                f"{result.model_margins.sensitivity_peak_db:.2f} dB"
-            ]
-            if result.model_margins is not None
-            else []
-        ),
-        f"  {'line Hz':>9s} {'|P| dB':>8s} {'∠P deg':>7s} {'|L| dB':>7s} {'∠L deg':>7s} "
-        f"{'|S| dB':>7s} {'coherence':>9s} {'dist dB':>8s}",
+        f"{result.path}: {len(result.frequencies_hz)} lines ({trusted} trusted), "
+        f"{result.realizations} realization(s), {result.periods} steady periods, "
+        f"{result.transient_periods} transient dropped"
+        + (" per realization" if result.realizations > 1 else ""),
+        f"  operating point: {result.operating_point.describe()}",
     ]
+    if result.instability:
+        lines.append(f"  no margins: {result.instability}")
+    else:
+        lines += format_margins(result.margins, result.model_margins, result.model_label)
+    lines.append(
+        f"  {'line Hz':>9s} {'|L| dB':>7s} {'∠L deg':>7s} {'model dB':>8s} {'model deg':>9s} "
+        f"{'|S| dB':>7s} {'noise dB':>8s} {'nonlin dB':>9s} {'coh':>7s}  trusted"
+    )
     for i, f in enumerate(result.frequencies_hz):
-        p, loop, s = (result.responses[name][i] for name in ("P", "L", "S"))
+        loop, s = result.responses["L"][i], result.responses["S"][i]
+        model = result.model["L"][i] if result.model is not None else complex("nan")
         lines.append(
-            f"  {f:9.1f} {20 * math.log10(abs(p)):8.2f} {math.degrees(np.angle(p)):7.1f} "
-            f"{20 * math.log10(abs(loop)):7.2f} {math.degrees(np.angle(loop)):7.1f} "
-            f"{20 * math.log10(abs(s)):7.2f} {result.coherence[i]:9.5f} "
-            f"{result.distortion_db[i]:8.1f}"
+            f"  {f:9.2f} {20 * math.log10(abs(loop)):7.2f} {math.degrees(np.angle(loop)):7.1f} "
+            f"{20 * math.log10(abs(model)) if model == model else math.nan:8.2f} "
+            f"{math.degrees(np.angle(model)) if model == model else math.nan:9.1f} "
+            f"{20 * math.log10(abs(s)):7.2f} {result.noise_db[i]:8.1f} "
+            f"{result.nonlinear_db[i]:9.1f} {result.coherence[i]:7.4f}  "
+            + ("yes" if result.trusted[i] else "no: " + result.why_untrusted[i])
         )
-    distorted = result.distortion_db > DISTORTION_LIMIT_DB
-    if distorted.any():
-        at = result.frequencies_hz[distorted]
+    if result.realizations < 2:
         lines.append(
-            f"  note: noise or nonlinear distortion within {-DISTORTION_LIMIT_DB:g} dB of the "
-            f"excitation at {int(distorted.sum())} lines ({at[0]:g}-{at[-1]:g} Hz): there "
-            "the estimate is a best linear approximation, not the loop's response"
-        )
-    if np.min(result.coherence) < 0.9:
-        low = result.frequencies_hz[result.coherence < 0.9]
-        lines.append(
-            f"  note: coherence below 0.9 at {len(low)} lines ({low[0]:g}-{low[-1]:g} Hz): "
-            "noise, quantisation, nonlinearity or adaptation; read those lines with care"
+            "  note: one realization: nonlinear distortion cannot be told from the response "
+            "(record with excitation_realizations >= 4)"
         )
     return "\n".join(lines)
 

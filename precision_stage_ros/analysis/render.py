@@ -207,70 +207,188 @@ class MissingPlotting(ImportError):
     """matplotlib (the ``plot`` extra) is not installed."""
 
 
-def plot_frf(path: Path, r: FrequencyResponse) -> None:
-    """Bode of P, C and L, Nyquist of L with the unit circle, and |S|."""
+def _bode_of(gain: Any, phase: Any, r: FrequencyResponse, name: str, label: str) -> None:
+    """Measured lines with their ±1σ band (trusted filled, untrusted hollow) over the
+    dense model curve."""
+    import numpy as np
+
+    f = r.frequencies_hz
+    h = r.responses[name]
+    sigma = np.minimum(r.spread[name] / np.abs(h), 0.99)
+    db = 20 * np.log10(np.abs(h))
+    deg = np.degrees(np.angle(h))
+    if r.model_dense is not None:
+        (curve,) = gain.semilogx(
+            r.model_dense["f"], 20 * np.log10(np.abs(r.model_dense[name])), "-", lw=1.0
+        )
+        color = curve.get_color()
+        phase.semilogx(
+            r.model_dense["f"], np.degrees(np.angle(r.model_dense[name])), "-", lw=1.0, color=color
+        )
+    else:
+        color = None
+    ok = r.trusted
+    band = gain.fill_between(
+        f,
+        db + 20 * np.log10(1 - sigma),
+        db + 20 * np.log10(1 + sigma),
+        alpha=0.25,
+        color=color,
+        lw=0,
+    )
+    color = band.get_facecolor()[0][:3] if color is None else color
+    gain.semilogx(f[ok], db[ok], "o", ms=3, color=color, label=f"{label} measured (trusted)")
+    gain.semilogx(f[~ok], db[~ok], "o", ms=3, mfc="none", color=color, label=f"{label} untrusted")
+    phase.semilogx(f[ok], deg[ok], "o", ms=3, color=color)
+    phase.semilogx(f[~ok], deg[~ok], "o", ms=3, mfc="none", color=color)
+
+
+def plot_frf(path: Path, r: FrequencyResponse, *, limit_db: float | None = None) -> None:
+    """Bode of P and L (the model as a dense curve, the lines with their ±1σ band and
+    trust), the lines' noise and nonlinear distortion, Nyquist of the dense model
+    with the lines and the unit circle, and |S| with its limit."""
     import numpy as np
 
     plt = _pyplot()
-    fig = plt.figure(figsize=(12, 8))
-    gain, phase = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 3)
-    nyquist, sens = fig.add_subplot(2, 2, 2), fig.add_subplot(2, 2, 4)
+    fig = plt.figure(figsize=(13, 10))
+    gain, phase = fig.add_subplot(3, 2, 1), fig.add_subplot(3, 2, 3)
+    nyquist, sens = fig.add_subplot(3, 2, 2), fig.add_subplot(3, 2, 4)
+    levels = fig.add_subplot(3, 2, 5)
     f = r.frequencies_hz
-    for name, label in (("P", "P (m/N)"), ("C", "C (N/m)"), ("L", "L")):
-        h = r.responses[name]
-        (line,) = gain.semilogx(f, 20 * np.log10(np.abs(h)), ".-", label=label)
-        phase.semilogx(f, np.degrees(np.angle(h)), ".-", color=line.get_color())
-        if r.model is not None:  # the analytic model, dashed, in the same colour
-            model = r.model[name]
-            gain.semilogx(f, 20 * np.log10(np.abs(model)), "--", color=line.get_color(), lw=0.8)
-            phase.semilogx(f, np.degrees(np.angle(model)), "--", color=line.get_color(), lw=0.8)
-    if r.model is not None:
-        gain.plot([], [], "k--", lw=0.8, label="model (linear part, θ₀)")
-    gain.set(ylabel="gain (dB)", title="Bode")
-    gain.legend()
-    phase.set(xlabel="frequency (Hz)", ylabel="phase (deg)")
+    _bode_of(gain, phase, r, "L", "L")
+    gain.axhline(0.0, color="k", lw=0.6)
+    phase.axhline(-180.0, color="k", lw=0.6)
+    phase.axhline(180.0, color="k", lw=0.6)
+    gain.set(ylabel="|L| (dB)", title=f"loop gain: curve = model ({r.model_label or 'none'})")
+    gain.legend(fontsize=7)
+    phase.set(xlabel="frequency (Hz)", ylabel="∠L (deg)")
+    levels.semilogx(f, 20 * np.log10(np.abs(r.responses["L"])), "k.", ms=3, label="|L|")
+    levels.semilogx(
+        f, 20 * np.log10(np.abs(r.responses["L"])) + r.noise_db, "b.", ms=3, label="noise"
+    )
+    if np.isfinite(r.nonlinear_db).any():
+        levels.semilogx(
+            f,
+            20 * np.log10(np.abs(r.responses["L"])) + r.nonlinear_db,
+            "r.",
+            ms=3,
+            label="nonlinear distortion",
+        )
+    levels.set(xlabel="frequency (Hz)", ylabel="dB", title="the lines' noise and distortion (of L)")
+    levels.legend(fontsize=7)
     loop = r.responses["L"]
-    nyquist.plot(loop.real, loop.imag, ".-", label="L")
+    if r.model_dense is not None:
+        nyquist.plot(r.model_dense["L"].real, r.model_dense["L"].imag, "-", lw=1.0, label="model")
+    nyquist.plot(loop.real[r.trusted], loop.imag[r.trusted], "o", ms=3, label="lines (trusted)")
+    nyquist.plot(
+        loop.real[~r.trusted], loop.imag[~r.trusted], "o", ms=3, mfc="none", label="untrusted"
+    )
     circle = np.linspace(0, 2 * np.pi, 200)
     nyquist.plot(np.cos(circle), np.sin(circle), "k:", lw=0.8, label="unit circle")
     nyquist.plot([-1], [0], "r+", ms=12)
     nyquist.set(xlim=(-3, 3), ylim=(-3, 3), aspect="equal", title="Nyquist of L")
-    nyquist.legend(loc="upper right")
-    sens.semilogx(f, 20 * np.log10(np.abs(r.responses["S"])), ".-", label="|S|")
-    if r.model is not None:
-        sens.semilogx(f, 20 * np.log10(np.abs(r.model["S"])), "k--", lw=0.8, label="model")
-        sens.legend()
-    sens.axhline(r.margins.sensitivity_peak_db, color="r", ls=":", lw=0.8)
-    sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)")
+    nyquist.legend(loc="upper right", fontsize=7)
+    s_db = 20 * np.log10(np.abs(r.responses["S"]))
+    if r.model_dense is not None:
+        sens.semilogx(
+            r.model_dense["f"],
+            20 * np.log10(np.abs(r.model_dense["S"])),
+            "-",
+            lw=1.0,
+            label="model",
+        )
+    sens.semilogx(f[r.trusted], s_db[r.trusted], "o", ms=3, label="lines (trusted)")
+    sens.semilogx(f[~r.trusted], s_db[~r.trusted], "o", ms=3, mfc="none", label="untrusted")
+    if limit_db is not None:
+        sens.axhline(limit_db, color="r", ls="--", lw=0.8, label=f"limit {limit_db:g} dB")
+    sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)", title="input sensitivity")
+    sens.legend(fontsize=7)
+    from .frf import figure_text
+
     m = r.margins
     fig.suptitle(
-        f"{r.path.name}: GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg at "
-        f"{m.crossover_hz:.1f} Hz, |S|max {m.sensitivity_peak_db:.2f} dB"
+        f"{r.path.name}: {r.operating_point.kind}; measured GM {figure_text(m, 'gain_margin_db')}, "
+        f"PM {figure_text(m, 'phase_margin_deg')}, |S|max {figure_text(m, 'sensitivity_peak_db')}"
+        if not r.instability
+        else f"{r.path.name}: no margins: {r.instability}",
+        fontsize=9,
     )
     fig.tight_layout()
     _save(fig, path)
 
 
-def plot_verify(path: Path, cases: Sequence[Case]) -> None:
-    """|L|, ∠L and |S| of every case of ``verify``, on one figure."""
+def plot_verify(path: Path, cases: Sequence[Case], *, limit_db: float | None = None) -> None:
+    """|L| and ∠L (model curves, measured lines) and |S| of every case, and the
+    frozen-time margins along the live runs."""
     import numpy as np
 
     plt = _pyplot()
-    fig, (gain, phase, sens) = plt.subplots(3, 1, figsize=(10, 10), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 14))
+    gain, phase, sens, track = axes
     for case in cases:
         r = case.response
         f, loop = r.frequencies_hz, r.responses["L"]
-        m = r.margins
-        label = f"{case.name}: PM {m.phase_margin_deg:.1f} deg, GM {m.gain_margin_db:.1f} dB"
-        gain.semilogx(f, 20 * np.log10(np.abs(loop)), ".-", label=label)
-        phase.semilogx(f, np.degrees(np.angle(loop)), ".-")
-        sens.semilogx(f, 20 * np.log10(np.abs(r.responses["S"])), ".-")
+        if r.model_dense is not None:
+            (curve,) = gain.semilogx(
+                r.model_dense["f"], 20 * np.log10(np.abs(r.model_dense["L"])), "-", lw=0.8
+            )
+            color = curve.get_color()
+            phase.semilogx(
+                r.model_dense["f"],
+                np.degrees(np.angle(r.model_dense["L"])),
+                "-",
+                lw=0.8,
+                color=color,
+            )
+            sens.semilogx(
+                r.model_dense["f"],
+                20 * np.log10(np.abs(r.model_dense["S"])),
+                "-",
+                lw=0.8,
+                color=color,
+            )
+        else:
+            color = None
+        ok = r.trusted
+        gain.semilogx(
+            f[ok],
+            20 * np.log10(np.abs(loop[ok])),
+            ".",
+            ms=3,
+            color=color,
+            label=f"{case.name}: {case.verdict}",
+        )
+        phase.semilogx(f[ok], np.degrees(np.angle(loop[ok])), ".", ms=3, color=color)
+        sens.semilogx(f[ok], 20 * np.log10(np.abs(r.responses["S"][ok])), ".", ms=3, color=color)
+        if case.trajectory is not None:
+            t = case.trajectory.times_s
+            gm = [
+                m.gain_margin_db if m.instability is None else np.nan
+                for m in case.trajectory.margins
+            ]
+            pm = [
+                m.phase_margin_deg if m.instability is None else np.nan
+                for m in case.trajectory.margins
+            ]
+            track.plot(t, gm, "-", color=color, label=f"{case.name}: GM (dB)")
+            track.plot(t, np.array(pm) / 3.0, "--", color=color, label=f"{case.name}: PM/3 (deg)")
     gain.axhline(0.0, color="k", lw=0.6)
     phase.axhline(-180.0, color="k", lw=0.6)
-    gain.set(ylabel="|L| (dB)", title="the loop with adaptation frozen and live")
-    gain.legend(fontsize=8)
+    gain.set(
+        ylabel="|L| (dB)",
+        title="the loop with adaptation frozen and live (curves: exact model; dots: trusted lines)",
+    )
+    gain.legend(fontsize=7)
     phase.set(ylabel="∠L (deg)")
+    if limit_db is not None:
+        sens.axhline(limit_db, color="r", ls="--", lw=0.8)
     sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)")
+    track.set(
+        xlabel="time (s)",
+        ylabel="margin",
+        title="frozen-time margins of the linear part along the live runs",
+    )
+    track.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path)
 

@@ -1,7 +1,8 @@
 """The frequency response measured in the closed loop agrees with the loop's analytic
 sampled model (analysis/linear_model.py: python-control, written from the physics and
 the law, not by running the simulation again): within 0.5 dB and 3° at every line
-where the coherence is > 0.99, and the margins within 5 %."""
+where the coherence is > 0.99, and the margins read from the lines within 5 % of the
+model's exact ones (test_margins.py checks those against a model of its own)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import pytest
 
 from precision_stage_ros.analysis import linear_model
 from precision_stage_ros.analysis.frf import measure_frf
+from precision_stage_ros.analysis.margins import RationalLoop, exact_margins
 from precision_stage_ros.errors import LogError
 from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.io.offline_log import write_simulation_log
@@ -38,7 +40,7 @@ CONTROLLER = {
     "excitation_amplitude_n": 0.5,
     "excitation_min_hz": 5.0,
     "excitation_max_hz": 3000.0,
-    "excitation_lines": 40,
+    "excitation_lines": 120,
     "excitation_period_samples": 2000,
     "reference_amplitudes_m": [0.0, 0.0],
     "initial_estimates": [MASS_KG, DAMPING, STIFFNESS, 0.0, 0.0, 0.0],
@@ -98,7 +100,7 @@ def test_the_measured_flexible_plant_is_the_model(tmp_path, sensed):
         f = result.frequencies_hz
         gain = np.abs(result.responses["P"]) * (2 * math.pi * f) ** 2  # flat for a mass
         band = (f > 150) & (f < 800)
-        # (to the nearest line: 40 lines over 5-3000 Hz are 18 % apart)
+        # (to the nearest line: 120 log-spaced lines over 5-3000 Hz, on a 5 Hz grid)
         assert f[band][np.argmin(gain[band])] == pytest.approx(400 * math.sqrt(0.7), rel=0.2)
         assert f[band][np.argmax(gain[band])] == pytest.approx(400, rel=0.2)
 
@@ -116,19 +118,30 @@ def test_the_measured_loop_and_its_margins_are_the_models(tmp_path, case):
     ratio = result.responses["L"][good] / at(loop, result.frequencies_hz[good])
     assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) < 0.5
     assert np.max(np.abs(np.degrees(np.angle(ratio)))) < 3.0
-    # The model's margins, exactly (on a dense grid up to Nyquist), against those
-    # read from the measured lines: within 5 %.
-    w = 2 * math.pi * np.logspace(0, math.log10(4999.0), 4000)
-    gm, pm, sm, w_pc, w_gc, _ = control.stability_margins(control.frd(loop, w))
+    # The model's margins, exact (analysis/margins.py, checked in test_margins.py),
+    # against those read from the measured lines: within 5 %, where the lines
+    # resolve them, and every figure the lines leave unresolved says why.
+    exact = exact_margins(RationalLoop.of(loop))
     m = result.margins
-    assert m.phase_margin_deg == pytest.approx(pm, rel=0.05)
-    assert m.crossover_hz == pytest.approx(w_gc / (2 * math.pi), rel=0.05)
-    assert m.modulus_margin == pytest.approx(sm, rel=0.05)
-    if flexible:  # the mode brings the phase through −180°: a finite gain margin
-        assert m.gain_margin_db == pytest.approx(20 * math.log10(gm), rel=0.05)
-        assert m.gain_crossover_hz == pytest.approx(w_pc / (2 * math.pi), rel=0.05)
-    else:
-        assert math.isinf(m.gain_margin_db) and math.isinf(gm)
+    for name, frequency in (
+        ("phase_margin_deg", "gain_crossover_hz"),
+        ("gain_margin_db", "phase_crossover_hz"),
+        ("sensitivity_peak_db", "sensitivity_peak_hz"),
+    ):
+        if name in m.unknown:
+            assert m.unknown[name].startswith("not resolved: "), m.unknown
+            assert math.isnan(getattr(m, name))
+            continue
+        if math.isinf(getattr(exact, name)):
+            assert math.isinf(getattr(m, name))
+            continue
+        assert getattr(m, name) == pytest.approx(getattr(exact, name), rel=0.05), name
+        assert getattr(m, frequency) == pytest.approx(getattr(exact, frequency), rel=0.05)
+    # The phase margin is resolved on this grid in each case; the rigid loop has no
+    # phase crossover, so no gain margin.
+    assert "phase_margin_deg" not in m.unknown, m.unknown
+    if not flexible:
+        assert math.isinf(m.gain_margin_db) and math.isinf(exact.gain_margin_db)
 
 
 def test_the_margins_are_those_of_the_measured_loop(tmp_path):
@@ -136,11 +149,13 @@ def test_the_margins_are_those_of_the_measured_loop(tmp_path):
     m = result.margins
     # The phase margin is read where |L| crosses 1, and there it is 180° + ∠L.
     loop_at_crossover = np.interp(
-        m.crossover_hz, result.frequencies_hz, np.abs(result.responses["L"])
+        m.gain_crossover_hz, result.frequencies_hz, np.abs(result.responses["L"])
     )
     assert loop_at_crossover == pytest.approx(1.0, rel=0.05)
     assert 0 < m.phase_margin_deg < 90 and m.gain_margin_db > 6
-    assert m.modulus_margin == pytest.approx(1 / np.max(np.abs(result.responses["S"])))
+    assert m.modulus_margin == pytest.approx(
+        1 / np.max(np.abs(result.responses["S"][result.trusted]))
+    )
 
 
 def test_a_log_without_an_excitation_is_refused(tmp_path):
@@ -227,8 +242,10 @@ def test_distortion_is_nil_on_a_linear_loop_and_named_on_a_frictional_one(tmp_pa
     linear = measured(tmp_path, {})
     measured_lines = np.isfinite(linear.distortion_db)
     assert measured_lines.sum() >= 10 and np.max(linear.distortion_db[measured_lines]) < -60
-    # The example: friction and a periodic reference. Its distortion repeats with the
-    # periods, so the coherence stays at 1, but the bins between the lines show it.
+    # The example as shipped: friction and a periodic reference, one realization. Its
+    # distortion repeats with the periods, so the coherence stays at 1, but the bins
+    # between the lines show it: those lines are not trusted, and no margin is given
+    # from lines that do not resolve it (the old grid: nothing between 246 and 428 Hz).
     example = Path(__file__).resolve().parents[2] / "config" / "flexible_stage.yaml"
     scenario = load_scenario(example).with_mode(ControlMode.FIXED)
     path = tmp_path / "example.mcap"
@@ -237,4 +254,38 @@ def test_distortion_is_nil_on_a_linear_loop_and_named_on_a_frictional_one(tmp_pa
     result = measure_frf(path)
     assert np.min(result.coherence) > 0.99
     assert np.nanmax(result.distortion_db) > -20
-    assert "noise or nonlinear distortion within 20 dB" in format_frf(result)
+    assert not result.trusted.all()
+    assert any("the bins beside it" in why for why in result.why_untrusted)
+    text = format_frf(result)
+    assert "tracking reference" in text and "friction not constant" in text
+    for name in ("gain_margin_db", "sensitivity_peak_db"):
+        assert math.isnan(getattr(result.margins, name))
+        assert result.margins.unknown[name].startswith("not resolved: ")
+
+
+def test_a_ramp_in_y_and_u_is_taken_out_exactly():
+    # Synthetic signals: y and u are the same periodic response plus a ramp each (as
+    # the spring makes them at constant velocity), d is periodic. The estimate with
+    # the ramp's reference must be the periodic one's to rounding.
+    from dataclasses import replace
+
+    from precision_stage_ros.analysis.frf import estimate_frf
+
+    ctrl = replace(
+        scenario_of({}).controller,
+        reference_velocity_m_per_s=0.01,
+        excitation_realizations=1,
+    )
+    n = ctrl.excitation_period_samples
+    k = np.arange(6 * n)
+    rng = np.random.default_rng(3)
+    d = np.tile(rng.standard_normal(n), 6)
+    y_periodic = np.tile(rng.standard_normal(n), 6) * 1e-6
+    u_periodic = d + np.tile(rng.standard_normal(n), 6)
+    plain = estimate_frf(d, u_periodic, y_periodic, replace(ctrl, reference_velocity_m_per_s=0.0))
+    ramped = estimate_frf(d, u_periodic + 2e-4 * k - 3.0, y_periodic + 1e-6 * k + 0.02, ctrl)
+    # (the ramp leaves out the ripple's bins at v/p: compare the lines both have)
+    common, a, b = np.intersect1d(ramped.frequencies_hz, plain.frequencies_hz, return_indices=True)
+    assert len(common) >= len(ramped.frequencies_hz) - 1
+    for name in ("S", "P", "L", "C"):
+        assert np.allclose(ramped.responses[name][a], plain.responses[name][b], rtol=1e-8, atol=0)

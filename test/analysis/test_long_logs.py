@@ -99,7 +99,14 @@ def test_frf_in_windows_equals_frf_whole(tmp_path, monkeypatch):
     assert windowed.periods == whole.periods
     for name, response in whole.responses.items():
         assert np.allclose(windowed.responses[name], response, rtol=1e-12, atol=0), name
-    assert windowed.margins.phase_margin_deg == pytest.approx(whole.margins.phase_margin_deg)
+    # The margins too, known or not (this log, the shipped example's, does not resolve
+    # them all: issue 26), and for the same reasons.
+    assert windowed.margins.unknown == whole.margins.unknown
+    for name in ("gain_margin_db", "phase_margin_deg", "sensitivity_peak_db"):
+        assert getattr(windowed.margins, name) == pytest.approx(
+            getattr(whole.margins, name), nan_ok=True
+        )
+    assert np.array_equal(windowed.trusted, whole.trusted)
     assert np.allclose(windowed.distortion_db, whole.distortion_db, rtol=1e-9, equal_nan=True)
 
 

@@ -19,7 +19,7 @@ def linear_scenario():
 
 
 def test_four_cases_and_the_frozen_one_is_the_fixed_loop():
-    cases = verify(linear_scenario())
+    cases, plan = verify(linear_scenario())
     assert [c.name for c in cases] == [
         "frozen at θ₀",
         "frozen at θ̂",
@@ -30,33 +30,46 @@ def test_four_cases_and_the_frozen_one_is_the_fixed_loop():
     # (73.1° at 64 Hz on the rigid stage), and no gain margin.
     frozen = cases[0].response.margins
     assert frozen.phase_margin_deg == pytest.approx(73.06, rel=0.05)
-    assert frozen.crossover_hz == pytest.approx(63.98, rel=0.05)
+    assert frozen.gain_crossover_hz == pytest.approx(63.98, rel=0.05)
     assert math.isinf(frozen.gain_margin_db)
-    assert not any(c.failures for c in cases), format_verify(cases, Limits())
-    # A linear loop that hardly adapts (θ₀ is right) is measured as linear.
-    assert all(c.linear for c in cases)
+    assert all(c.verdict == "ok" for c in cases), format_verify(cases, Limits(), plan)
+    # Measured at constant velocity, friction off: a linear loop, measured as one.
+    assert cases[0].response.operating_point.kind == "constant velocity"
+    assert cases[0].response.trusted.mean() > 0.8
 
 
 def test_a_case_below_the_limits_fails_with_the_figure():
-    cases = verify(linear_scenario(), limits=Limits(min_phase_margin_deg=80.0))
+    cases, plan = verify(linear_scenario(), limits=Limits(min_phase_margin_deg=80.0))
     assert all(any("phase margin" in f and "< 80 deg" in f for f in c.failures) for c in cases)
-    assert "FAIL: phase margin" in format_verify(cases, Limits(min_phase_margin_deg=80.0))
+    assert "FAIL: phase margin" in format_verify(cases, Limits(min_phase_margin_deg=80.0), plan)
 
 
 def test_the_command_exits_1_below_the_limits_and_2_without_an_excitation(tmp_path, capsys):
     import json
-    from pathlib import Path
 
     from precision_stage_ros.app.cli import main
 
-    example = Path(__file__).resolve().parents[2] / "config" / "flexible_stage.yaml"
-    # The shipped example falls below the default limits once it adapts (README).
-    assert main(["verify", "--params-file", str(example), "--json"]) == 1
-    result = json.loads(capsys.readouterr().out)
-    assert len(result["cases"]) == 4 and result["cases"][0]["failures"] == []
+    assert main(["verify", "--json", "--min-phase-margin-deg", "80"]) == 2  # the benchmark
+    capsys.readouterr()
     assert main(["verify", "--reduced-gain-scale", "2"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "has none" in err  # the benchmark: no excitation
+    spec = tmp_path / "linear.yaml"
+    import yaml
+
+    spec.write_text(
+        yaml.safe_dump(
+            {
+                "stage": {"ros__parameters": LINEAR_STAGE},
+                "controller": {"ros__parameters": CONTROLLER},
+            }
+        )
+    )
+    assert main(["verify", "--params-file", str(spec), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [c["verdict"] for c in result["cases"]] == ["ok"] * 4
+    assert main(["verify", "--params-file", str(spec), "--min-phase-margin-deg", "80"]) == 1
+    assert "below the limits" in capsys.readouterr().err
 
 
 def test_bad_input_is_refused():
@@ -91,7 +104,7 @@ def test_an_acceptance_file_sets_the_limits_and_a_bad_one_is_named(tmp_path):
 def test_the_plot_has_every_case(tmp_path):
     from precision_stage_ros.analysis.render import plot_verify  # matplotlib: a test need
 
-    plot_verify(tmp_path / "verify.png", verify(linear_scenario()))
+    plot_verify(tmp_path / "verify.png", verify(linear_scenario())[0])
     assert (tmp_path / "verify.png").stat().st_size > 10_000
 
 
