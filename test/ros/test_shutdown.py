@@ -256,8 +256,24 @@ def test_a_signal_during_start_up_is_a_clean_stop(tmp_path, nodes, delay_s):
     for proc in (logger, controller):
         proc.send_signal(signal.SIGINT)
     for proc in (logger, controller):
-        code = proc.wait(timeout=30)
+        lost = False
+        try:
+            code = proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            # CPython's own start-up can lose it: a KeyboardInterrupt raised while the
+            # site module runs a .pth file (the editable install's finder) becomes a
+            # RuntimeError in a class's __set_name__, which site prints ("Error
+            # processing line 1") and then goes on (fresh-clone CI, 2026-12-21). The
+            # process then runs as if never signalled; a second SIGINT must stop it,
+            # and the first must be shown to have been lost there, not in our code.
+            lost = True
+            proc.send_signal(signal.SIGINT)
+            code = proc.wait(timeout=30)
         err = proc.stderr.read().decode()
+        if lost:
+            assert "Error processing line" in err and "KeyboardInterrupt" in err, err
+            assert code == 0 and "RCLError" not in err, (code, err)
+            continue
         # Before rclpy is even imported, the interpreter's own start-up meets the signal
         # (KeyboardInterrupt, or "Fatal Python error: init_import_site" when it lands in
         # the site module: seen on a busy machine), as for any Python program. From
