@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..evaluate.simulation import simulate
-from ..model.excitation import excitation_bins
+from ..model.excitation import excitation_bins, reference_fundamental_bin
 from ..model.metrics import DEFAULT_SETTLING_TIME_S
 from ..params.config import Scenario
 from ..params.modes import ControlMode
@@ -309,6 +309,13 @@ def plan(scenario: Scenario, estimate_sets: Sequence[Sequence[float]], how: Meas
             f"{LINES_PER_MODE_BAND} lines in its half-power band; {MAX_PERIOD_S:g} s is used"
         )
     n = math.ceil(period_s * fs)
+    if how.operating_point == "reference":
+        # Tracking the reference, its harmonics are not excited: a whole number of 3 of
+        # its fundamental periods leaves two lines in three free (model/excitation.py).
+        fundamental = reference_fundamental_bin(ctrl)
+        if fundamental is not None:
+            base = round(3.0 * fs / (float(fundamental) * ctrl.excitation_grid_hz))
+            n = math.ceil(n / base) * base
     grid_hz = fs / n
     # Lines closer than the grid fall on one bin (excitation_bins keeps each once).
     extra = sorted({round(f / grid_hz) * grid_hz for f in lines_hz if 0 < f < fs / 2})

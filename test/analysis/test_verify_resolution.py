@@ -131,6 +131,14 @@ def test_the_rigid_benchmark_is_measured_to_its_exact_margins():
     response = frozen_at_theta0(scenario)
     assert_within_acceptance(response)
     assert math.isinf(response.model_margins.gain_margin_db)
+    # The old grid alone resolves this smooth loop; what the old verify did besides,
+    # measuring while the reference reverses (the benchmark's friction on), does not:
+    # the crossover's lines are not trusted there, and the figure is not given.
+    old = frozen_at_theta0(
+        scenario, Measurement(operating_point="reference", realizations=2), old_grid=True
+    )
+    assert_old_grid_misses(old)
+    assert "phase_margin_deg" in old.margins.unknown
 
 
 def test_the_shipped_example_as_issue_26_asks():
