@@ -519,6 +519,17 @@ def read_log(
         run.complete = reader.reached_data_end and not reader.problem
         run.problem = reader.problem
         run.damage = list(reader.damage)
+        if reader.reached_data_end and not reader.has_footer:
+            # The data is whole (its DataEnd was reached), the end of the file is not:
+            # cut short after the data, by as little as a byte. Nothing is lost; say so.
+            run.damage.append(
+                Damage(
+                    place=f"the end of the file (at byte {reader.size})",
+                    reason="it lacks its footer and closing magic (the file was cut short "
+                    "after its data); the file was read by scanning",
+                    lost=False,
+                )
+            )
     if not channels and (run.problem or run.damage):
         why = run.problem or run.damage[0].describe()
         raise LogError(f"{str(path)!r} is not a readable MCAP file: {why}")

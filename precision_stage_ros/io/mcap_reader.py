@@ -296,6 +296,16 @@ class McapReader:
         data = self._data
         return len(data) >= len(MAGIC) + _FOOTER.size and (bytes(data[-len(MAGIC) :]) == MAGIC)
 
+    @property
+    def has_footer(self) -> bool:
+        """Whether the file ends with a footer and the closing magic (a file cut short
+        after its data, even by one byte, does not)."""
+        return self._has_footer()
+
+    @property
+    def size(self) -> int:
+        return len(self._data)
+
     def _read_summary(self) -> None:
         """Take the summary when its CRC is present and matches; else leave a scan."""
         if not self._has_footer():

@@ -86,6 +86,13 @@ def parse_target(text: str) -> Target:
     spec = specs.get(name)
     if spec is None or not spec.core:
         raise ConfigError(f"{node}: unknown parameter {name!r} (not one the model uses)")
+    if (node, name) == ("controller", "mode"):
+        # Every scenario runs in each of the sweep's modes: varying the mode would be
+        # overwritten by them, and the rows mislabelled (issue 25).
+        raise ConfigError(
+            "controller.mode cannot be varied: a sweep runs every scenario in each mode it "
+            "compares (--mode)"
+        )
     if index is None and spec.type in _ELEMENTS:
         raise ConfigError(f"{node}.{name} is an array: name one element, {node}.{name}[0]")
     if index is not None and spec.type not in _ELEMENTS:

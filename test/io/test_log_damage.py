@@ -202,3 +202,14 @@ def test_fuzz_flips_and_truncations(capsys, small_log, original, tmp_path):
             outcomes["stated"] += 1
     print(outcomes)
     assert outcomes["refused"] and outcomes["same"]
+
+
+@pytest.mark.parametrize("cut", [1, 8])
+def test_a_log_cut_short_after_its_data_is_named(capsys, small_log, original, tmp_path, cut):
+    # Issue 25: a log cut by one byte got no note. Its data is whole (the figures are
+    # the original's), and its end is named.
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(small_log.read_bytes()[:-cut])
+    code, report, err = analyze(capsys, bad)
+    assert code == 0 and figures(report) == original
+    assert "the end of the file" in err and "cut short after its data" in err

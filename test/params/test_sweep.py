@@ -114,6 +114,8 @@ def test_a_normal_near_a_bound_is_truncated_to_the_range():
         ("stage.actuator_delay_samples=normal(2,1)", "use choice"),
         ("stage.mass_kg=choice(0.5)", "at least 2 values"),
         ("stage.mass_kg=lognormal(-0.4,0.1)", None),
+        # Issue 25: accepted, with no effect, and the rows mislabelled.
+        ("controller.mode=choice(fixed,adaptive)", "controller.mode cannot be varied"),
     ],
 )
 def test_bad_distributions_are_named(item, needle):
