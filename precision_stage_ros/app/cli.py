@@ -891,6 +891,30 @@ def add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
     )
 
 
+OUTPUT_OPTIONS = (("csv", "--csv"), ("plot", "--plot"), ("write", "--write"))
+
+
+def add_overwrite(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files (by default they are refused, as MCAP logs are)",
+    )
+
+
+def refuse_existing_outputs(args: argparse.Namespace) -> None:
+    """An output file that exists is refused before any work unless --overwrite, as an
+    MCAP log is: nothing is replaced silently (issue 25). Devices and pipes are written."""
+    if getattr(args, "overwrite", False):
+        return
+    for attribute, option in OUTPUT_OPTIONS:
+        target = getattr(args, attribute, None)
+        if isinstance(target, str) and target and Path(target).is_file():
+            raise ConfigError(
+                f"{option}: {target!r} exists; give another name, or pass --overwrite to replace it"
+            )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="precision-stage", description="Adaptive control of a high-precision motion stage."
@@ -916,7 +940,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--overwrite",
         action="store_true",
-        help="replace an existing --mcap file (by default it is refused)",
+        help="replace an existing --mcap or --csv file (by default it is refused)",
     )
     add_settling_time(sim, "RMS/peak")
     sim.set_defaults(func=cmd_simulate)
@@ -983,6 +1007,7 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--json", action="store_true")
     ana.add_argument("--csv", metavar="F", help="write the per-sample series to a CSV file")
     ana.add_argument("--plot", metavar="F.png", help="draw the summary figure (needs matplotlib)")
+    add_overwrite(ana)
     ana.set_defaults(func=cmd_analyze)
 
     from .sweep import add_parser as add_sweep
@@ -1015,6 +1040,7 @@ def build_parser() -> argparse.ArgumentParser:
     frf.add_argument("--json", action="store_true")
     frf.add_argument("--csv", metavar="F", help="every line's responses, spreads and coherence")
     frf.add_argument("--plot", metavar="F.png", help="Bode, Nyquist and |S| (needs matplotlib)")
+    add_overwrite(frf)
     frf.set_defaults(func=cmd_frf)
 
     ver = sub.add_parser(
@@ -1089,6 +1115,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="F.png",
         help="|L|, ∠L and |S| of every case, and the frozen-time margins along the live runs",
     )
+    add_overwrite(ver)
     add_settling_time(ver, "RMS/peak")
     ver.set_defaults(func=cmd_verify)
 
@@ -1098,6 +1125,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_settling_time(cmp_, "RMS/peak")
     cmp_.add_argument("--json", action="store_true")
     cmp_.add_argument("--plot", metavar="F.png", help="overlay plot (needs matplotlib)")
+    add_overwrite(cmp_)
     cmp_.set_defaults(func=cmd_compare)
 
     rep = sub.add_parser("replay", help="re-run the controller on a log; what-if re-runs")
@@ -1119,6 +1147,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lay.add_argument("file", nargs="?", help="a layout to check (default: print the layout)")
     lay.add_argument("--write", metavar="F", help="write the layout to F")
+    add_overwrite(lay)
     lay.add_argument(
         "--params-file",
         metavar="F",
@@ -1211,6 +1240,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pl.add_argument("--json", action="store_true", help="--drive: the comparison as JSON")
     pl.add_argument("--csv", metavar="F", help="--drive: logged and new answers, per sample")
+    add_overwrite(pl)
     add_settling_time(pl, "--drive's RMS")
     pl.set_defaults(func=cmd_play)
     return parser
@@ -1227,6 +1257,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        refuse_existing_outputs(args)
         return int(args.func(args))
     except DamagedLog as exc:
         hint = (

@@ -1,0 +1,43 @@
+"""Output files are never replaced silently (issue 25): an existing --csv, --plot or
+--write target is refused before any work, with one error line, unless --overwrite,
+as an existing MCAP log is."""
+
+from __future__ import annotations
+
+import pytest
+
+from precision_stage_ros.app.cli import main
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("outputs") / "run.mcap"
+    assert (
+        main(["simulate", "--mode", "fixed", "--set", "stage.duration_s=0.1", "--mcap", str(path)])
+        == 0
+    )
+    return path
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["analyze", "{log}", "--csv", "{out}"],
+        ["analyze", "{log}", "--plot", "{out}.png"],
+        ["simulate", "--set", "stage.duration_s=0.05", "--mode", "fixed", "--csv", "{out}"],
+        ["layout", "--write", "{out}"],
+        ["compare", "{log}", "{log}", "--plot", "{out}.png"],
+    ],
+)
+def test_an_existing_output_is_refused_unless_overwrite(tmp_path, capsys, short_log, argv):
+    out = tmp_path / "existing"
+    target = out.with_suffix(".png") if "{out}.png" in argv else out
+    target.write_bytes(b"keep me")
+    words = [w.format(log=short_log, out=out) for w in argv]
+    assert main(words) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "--overwrite" in err
+    assert target.read_bytes() == b"keep me"
+    assert main([*words, "--overwrite"]) == 0
+    capsys.readouterr()
+    assert target.read_bytes() != b"keep me"
