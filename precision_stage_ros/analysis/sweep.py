@@ -145,6 +145,7 @@ def write_table_csv(path: Path, result: SweepResult) -> None:
                 "diverged",
                 "passed",
                 "failed",
+                "sweep_interrupted",
             ]
         )
         for row in result.sorted_rows():
@@ -160,6 +161,8 @@ def write_table_csv(path: Path, result: SweepResult) -> None:
                     int(row.diverged),
                     "" if failed is None else int(not failed),
                     "" if failed is None else " ".join(failed),
+                    # On every row: a table read alone says that it is not the whole sweep.
+                    int(result.interrupted),
                 ]
             )
 
@@ -185,6 +188,7 @@ def table_columns(result: SweepResult) -> dict[str, list[Any]]:
     columns["diverged"] = [r.diverged for r in rows]
     if result.spec is not None:
         columns["passed"] = [not result.verdicts(r) for r in rows]
+    columns["sweep_interrupted"] = [result.interrupted for r in rows]
     return columns
 
 

@@ -221,6 +221,8 @@ def test_a_stop_keeps_the_rows_finished(tmp_path, signum, code):
     rows = table(out)
     assert summary["interrupted"] and 0 < summary["finished"] == len(rows) < 800
     assert all(r["rms_error_um"] not in ("", "nan") for r in rows)
+    # The table read alone says it is not the whole sweep (issue 25).
+    assert all(r["sweep_interrupted"] == "1" for r in rows)
 
 
 @pytest.mark.multiprocess
