@@ -56,6 +56,9 @@ class Plan:
     options: Options
 
 
+PLANNING_NOTE = 100_000
+
+
 def build_plan(args: argparse.Namespace) -> Plan:
     from ..analysis.acceptance import Options, check_lines_exist, read_spec, scenario_metrics
     from ..analysis.sweep import Job
@@ -86,7 +89,13 @@ def build_plan(args: argparse.Namespace) -> Plan:
         targets = {d.target.label: d.target for d in distributions}
     modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
     jobs: list[Job] = []
+    # Planning is about 0.1 ms a scenario (measured 2026-12-21): a million take two
+    # minutes, which a user must see going (--progress, or a terminal).
+    tell = len(points) >= PLANNING_NOTE and (args.progress or sys.stderr.isatty())
+    step = max(1, len(points) // 10)
     for pair, point in enumerate(points):
+        if tell and pair % step == 0:
+            print(f"sweep: planning {pair}/{len(points)} scenarios", file=sys.stderr, flush=True)
         scenario = apply_point(base, point, targets)
         for mode in modes:
             run = scenario.with_mode(ControlMode(mode))

@@ -21,7 +21,7 @@ import itertools
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from ..errors import ConfigError
@@ -30,8 +30,6 @@ from .schema import SCHEMAS, ParamSpec, ParamType, spec_by_name
 from .values import (
     as_values,
     check_consistent,
-    controller_params_from_values,
-    stage_params_from_values,
 )
 
 MAX_TRUNCATED = 0.01
@@ -274,20 +272,28 @@ def monte_carlo_points(
 def apply_point(
     base: Scenario, point: Mapping[str, Any], targets: Mapping[str, Target]
 ) -> Scenario:
-    """The base scenario with the point's values, checked as a params file is."""
-    values = {"stage": as_values(base.stage), "controller": as_values(base.controller)}
-    for label, value in point.items():
-        target = targets[label]
-        node = values[target.node]
-        if target.index is None:
-            node[target.name] = value
-        else:
-            items = list(node[target.name])  # type: ignore[arg-type]
-            items[target.index] = value
-            node[target.name] = tuple(items)  # type: ignore[assignment]
+    """The base scenario with the point's values, checked as a params file is: each
+    value against its parameter's spec, then the value types' own checks and the two
+    nodes' consistency. (Only the changed values are checked again: the base's were,
+    and a sweep plans a million scenarios this way.)"""
+    changes: dict[str, dict[str, Any]] = {"stage": {}, "controller": {}}
     try:
-        stage = stage_params_from_values(values["stage"])
-        controller = controller_params_from_values(values["controller"])
+        for label, value in point.items():
+            target = targets[label]
+            node = changes[target.node]
+            if target.index is None:
+                node[target.name] = target.spec.check(value)
+            else:
+                current = node.get(target.name, getattr(getattr(base, target.node), target.name))
+                items = list(current)
+                items[target.index] = value
+                node[target.name] = target.spec.check(tuple(items))
+        stage = replace(base.stage, **changes["stage"]) if changes["stage"] else base.stage
+        controller = (
+            replace(base.controller, **changes["controller"])
+            if changes["controller"]
+            else base.controller
+        )
         check_consistent(stage, controller)
     except ConfigError as exc:
         shown = ", ".join(f"{k}={v!r}" for k, v in point.items())
