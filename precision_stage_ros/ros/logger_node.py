@@ -2,7 +2,9 @@
 
 Messages are taken serialized (``raw=True``) and written unchanged, with
 log_time = the simulated time they carry (their stamp; for a message without
-one, the latest stamp seen), so a log replays in simulated time.
+one, the latest stamp seen), so a log replays in simulated time. ``stage/done``
+(the run's sample count) is logged at its last sample's time, however far behind
+the logger is when it comes: the same log time for the same run.
 """
 
 from __future__ import annotations
@@ -56,6 +58,8 @@ from ..io.topics import (
     STATUS_TOPIC,
     UINT8_MULTI_ARRAY,
     UINT64,
+    sample_index,
+    sample_time_ns,
 )
 from ..params.schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from .common import (
@@ -207,6 +211,9 @@ class LoggerNode:
         self.undecoded: dict[str, int] = {}
         self.waiter = SampleWaitSet(self.node, self.subs + self.batch_subs)
         self.latest_ns = 0
+        self.first_sample_ns: int | None = None
+        self.sample_rate_hz: float | None = None
+        """From the stage's parameter snapshot: stage/done's log time is its last sample's."""
         self.last_log_ns: dict[int, int] = {}
         self.expected_samples: int | None = None
         self.recorded_nodes: set[str] = set()
@@ -268,23 +275,9 @@ class LoggerNode:
     def _record(self, channel: int, rec: Recorded, data: bytes) -> None:
         """Write one message, at log_time = its stamp (see the module docstring)."""
         if rec.stamped:
-            try:
-                t_ns = stamp_ns(data)
-            except LogError:  # recorded all the same: the log keeps what was sent
-                self._malformed(rec.topic, len(data))
-                t_ns = self.latest_ns
-            # Only a sample's stamp (simulated time) moves it: a node's first
-            # parameter events carry its wall clock, and a fresh-clone CI run once
-            # recorded one, so that stage/done got a wall-clock log time.
-            if t_ns > self.latest_ns and (rec.per_sample or rec.topic in TIMING):
-                self.latest_ns = t_ns
-            # log_time never goes back within a channel: a node started mid-run
-            # stamps its first events with its clock before any sample (0).
-            last = self.last_log_ns.get(channel, 0)
-            if t_ns < last:
-                t_ns = last
-            else:
-                self.last_log_ns[channel] = t_ns
+            t_ns = self._stamped_ns(channel, rec, data)
+        elif rec.topic == DONE_TOPIC:
+            t_ns = self._done_ns(data)
         else:
             t_ns = self.latest_ns
         self.writer.write(channel, t_ns, data)
@@ -294,16 +287,60 @@ class LoggerNode:
             if rec.topic == DONE_TOPIC:
                 self.expected_samples = decode_uint64(data)
             elif rec.topic == PARAMETERS_TOPIC:
-                # Written at once, not at close: a log cut short by SIGKILL must
-                # still say how to re-run its scenario.
-                node, values = snapshot_values(data)
-                if values and node not in self.recorded_nodes:  # a start snapshot
-                    self.recorded_nodes.add(node)
-                    self.writer.add_parameters(node, values)
-                    if values.get("record_timing") is True:
-                        self.timing_expected = True
+                self._snapshot(data)
         except LogError:
             self._malformed(rec.topic, len(data))
+
+    def _stamped_ns(self, channel: int, rec: Recorded, data: bytes) -> int:
+        try:
+            t_ns = stamp_ns(data)
+        except LogError:  # recorded all the same: the log keeps what was sent
+            self._malformed(rec.topic, len(data))
+            t_ns = self.latest_ns
+        # Only a sample's stamp (simulated time) moves it: a node's first
+        # parameter events carry its wall clock, and a fresh-clone CI run once
+        # recorded one, so that stage/done got a wall-clock log time.
+        if t_ns > self.latest_ns and (rec.per_sample or rec.topic in TIMING):
+            self.latest_ns = t_ns
+        if rec.per_sample and self.first_sample_ns is None:
+            self.first_sample_ns = t_ns
+        # log_time never goes back within a channel: a node started mid-run
+        # stamps its first events with its clock before any sample (0).
+        last = self.last_log_ns.get(channel, 0)
+        if t_ns < last:
+            return last
+        self.last_log_ns[channel] = t_ns
+        return t_ns
+
+    def _snapshot(self, data: bytes) -> None:
+        """A node's start snapshot is written at once, not at close: a log cut short by
+        SIGKILL must still say how to re-run its scenario."""
+        node, values = snapshot_values(data)
+        if not values or node in self.recorded_nodes:
+            return
+        self.recorded_nodes.add(node)
+        self.writer.add_parameters(node, values)
+        rate = values.get("sample_rate_hz")
+        if node.rsplit("/", 1)[-1] == "stage" and isinstance(rate, float) and rate > 0:
+            self.sample_rate_hz = rate
+        if values.get("record_timing") is True:
+            self.timing_expected = True
+
+    def _done_ns(self, data: bytes) -> int:
+        """stage/done's log time: its last sample's, (count − 1) periods after the first
+        (the latest stamp when that is not known, or is later). It was the latest stamp
+        the logger had written when done came, which depended on how far behind it was
+        (43.4 against 50.2 ms for one 503-sample run: fresh-clone CI, 2026-12-21)."""
+        try:
+            count = decode_uint64(data)
+        except LogError:
+            return self.latest_ns
+        rate = self.sample_rate_hz
+        if self.first_sample_ns is None or rate is None or count < 1:
+            return self.latest_ns
+        # As the offline writer puts it: t_k of the last sample (io/offline_log.py).
+        last = sample_time_ns(sample_index(self.first_sample_ns, rate) + count - 1, rate)
+        return max(self.latest_ns, last)
 
     def _malformed(self, topic: str, size: int) -> None:
         self.node.get_logger().warning(
