@@ -37,6 +37,7 @@ def controller_sizes(params: ControllerParams) -> dict[str, int]:
         "harmonics": params.ripple_harmonics,
         "estimates": params.estimate_count,
         "excited": 0 if params.excitation == "none" else 1,
+        "dead_zone": 1 if params.adaptation_dead_zone_m_per_s > 0.0 else 0,
     }
 
 

@@ -252,7 +252,7 @@ REGRESSOR = Block(
 LAW = Block(
     "control law",
     "u_raw = θ̂ᵀY − k_s s; u = clip(u_raw, ±u_max), then the slew limit; "
-    "adaptation only while neither binds",
+    "adaptation only while neither binds (and |s| is outside the dead zone, if any)",
     (
         "model = Σ⟨i in estimates: th_{i} * y_{i}⟩",
         "energy = Σ⟨i in estimates: y_{i} * y_{i}⟩",
@@ -265,6 +265,9 @@ LAW = Block(
         "high = last_u + max_step",
         "if u < low or u > high:\n    u = low if u < low else high\n    saturated = True",
         "adapt = adaptive and not saturated",
+        # The dead zone (off unless adaptation_dead_zone_m_per_s > 0): no update while
+        # |s| is inside it, where noise, not model error, drives s.
+        "for i in dead_zone: adapt = adapt and abs(s) > dead_zone_m_per_s",
     ),
 )
 
@@ -311,6 +314,7 @@ def controller_constants(ctrl: ControllerParams) -> dict[str, object]:
         "model_velocity_scale": ctrl.friction_velocity_scale_m_per_s,
         "model_pitch": ctrl.ripple_pitch_m,
         "sigma": ctrl.leakage_sigma_per_s,
+        "dead_zone_m_per_s": ctrl.adaptation_dead_zone_m_per_s,
     }
     if ctrl.excitation != "none":
         c["excitation_table"] = excitation_table(ctrl)

@@ -98,6 +98,10 @@ class ControllerFields:
     (e.g. 0.1), then raise it, live. 0 freezes θ̂ (with leakage still on)."""
     leakage_sigma_per_s: float
     """σ-leakage pulling θ̂ toward θ₀. [1/s]"""
+    adaptation_dead_zone_m_per_s: float
+    """Dead zone on the filtered error: no update of θ̂ (leakage included) while |s| is at or
+    below this, where the encoder's noise and quantisation, not model error, drive s (the
+    lesson's robustification, beside leakage). 0: off. [m/s]"""
     force_limit_n: float
     """Actuator force limit; adaptation freezes beyond it. [N]"""
     velocity_filter_cutoff_hz: float

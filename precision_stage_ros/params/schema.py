@@ -608,6 +608,15 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
     ),
     _d("leakage_sigma_per_s", 0.05, "1/s", "σ-leakage pulling θ̂ toward θ₀.", minimum=0.0),
     _d(
+        "adaptation_dead_zone_m_per_s",
+        0.0,
+        "m/s",
+        "Dead zone on the filtered error: no update of θ̂ (leakage included) while |s| is "
+        "at or below this, where the encoder's noise and quantisation, not model error, "
+        "drive s (the lesson's robustification, beside leakage). 0: off.",
+        minimum=0.0,
+    ),
+    _d(
         "force_limit_n",
         25.0,
         "N",
