@@ -132,6 +132,8 @@ class Analysis:
     cas_um: np.ndarray = field(repr=False)
     phase_centres: np.ndarray = field(repr=False)
     phase_error_um: np.ndarray = field(repr=False)
+    scenario: Scenario | None = field(default=None, repr=False)
+    """The logged scenario (its start parameters)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -434,6 +436,7 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         frequency_hz=spectrum.frequency_hz,
         amplitude_um=spectrum.amplitude_um,
         cas_um=spectrum.cas_um,
+        scenario=scenario,
         phase_centres=(np.arange(PHASE_BINS) + 0.5) / PHASE_BINS,
         phase_error_um=phase_error,
     )

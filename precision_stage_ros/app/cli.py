@@ -199,11 +199,32 @@ def add_settling_time(parser: argparse.ArgumentParser, window: str) -> None:
     )
 
 
+def condition_reference(scenario: Scenario, args: argparse.Namespace) -> None:
+    """The reference checked against its limits and the force budget before a run
+    (model/conditioning.py): a violation is one error line, or with
+    --allow-infeasible-reference a warning each."""
+    from ..model.conditioning import check_reference
+
+    allow = bool(getattr(args, "allow_infeasible_reference", False))
+    _figures, found = check_reference(scenario.stage, scenario.controller, allow=allow)
+    for violation in found:
+        print(f"warning: {violation}", file=sys.stderr)
+
+
+def add_allow_infeasible(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--allow-infeasible-reference",
+        action="store_true",
+        help="run a reference that breaks its limits or the force budget (warned, not refused)",
+    )
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from ..params.config import parse_overrides
 
     scenario: Scenario = load_scenario(args.params_file, overrides=parse_overrides(args.set))
     settling_time_s = scenario_settling_time(args, scenario)
+    condition_reference(scenario, args)
 
     def mcap_target(mode: ControlMode) -> Path:
         target = Path(args.mcap)
@@ -287,6 +308,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
+    condition_reference(scenario, args)
     TELEMETRY_BATCH.check(args.telemetry_batch)  # ConfigError names the bounds
     placement(args.cpus)  # ConfigError names a CPU that is not there
     _require_rclpy("benchmark runs the ROS 2 nodes")
@@ -475,6 +497,12 @@ def cmd_check(args: argparse.Namespace) -> int:
     # only part of it.
     whole = Verdict("cut_short", float(len(result.cut_short)), 0.0)
     verdicts.append(whole)
+    reference = None
+    if result.scenario is not None:  # the same figures simulate and benchmark check
+        from ..model.conditioning import reference_figures, violations
+
+        reference = reference_figures(result.scenario.stage, result.scenario.controller)
+        broken = violations(reference, result.scenario.controller)
     if args.json:
         print_json(
             {
@@ -483,6 +511,9 @@ def cmd_check(args: argparse.Namespace) -> int:
                 "spec": str(args.spec),
                 "passed": all(v.passed for v in verdicts),
                 "cut_short": result.cut_short,
+                "reference": None
+                if reference is None
+                else {**reference.as_dict(), "violations": broken},
                 "criteria": [
                     {"metric": v.metric, "value": v.value, "limit": v.limit, "passed": v.passed}
                     for v in verdicts
@@ -492,6 +523,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     else:
         for reason in result.cut_short:
             print(f"note: the run was cut short: {reason}")
+        if reference is not None:
+            print(reference.describe())
+            for violation in broken:
+                print(f"note: {violation}")
         print(format_verdicts(verdicts, title=f"{result.path} ({result.mode}) against {args.spec}"))
     return EXIT_OK if all(v.passed for v in verdicts) else EXIT_FAILURE
 
@@ -943,6 +978,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace an existing --mcap or --csv file (by default it is refused)",
     )
     add_settling_time(sim, "RMS/peak")
+    add_allow_infeasible(sim)
     sim.set_defaults(func=cmd_simulate)
 
     bench = sub.add_parser(
@@ -998,6 +1034,7 @@ def build_parser() -> argparse.ArgumentParser:
         "logger's viewer; needs the viewer extra); the logs are the same",
     )
     add_settling_time(bench, "RMS/peak")
+    add_allow_infeasible(bench)
     bench.set_defaults(func=cmd_benchmark)
 
     ana = sub.add_parser("analyze", help="metrics, spectra and estimates from an MCAP log")

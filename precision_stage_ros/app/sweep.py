@@ -57,6 +57,36 @@ class Plan:
 
 
 PLANNING_NOTE = 100_000
+CONDITIONING = {
+    "controller": (
+        "reference_",
+        "lower_bounds",
+        "upper_bounds",
+        "force_limit_n",
+        "max_",
+        "travel_",
+        "sample_rate_hz",
+    ),
+    "stage": ("duration_s", "sample_rate_hz"),
+}
+
+
+def _conditions(node: str, name: str) -> bool:
+    """Whether a parameter can change the reference's figures, its limits or its budget."""
+    return any(name.startswith(prefix) for prefix in CONDITIONING.get(node, ()))
+
+
+def _conditioned(scenario: Scenario, point: dict[str, Any], allow: bool) -> int:
+    """1 when the scenario breaks its reference's limits (and ``allow``), 0 when not; a
+    ConfigError naming the scenario when it breaks them and not ``allow``."""
+    from ..model.conditioning import check_reference
+
+    try:
+        _figures, found = check_reference(scenario.stage, scenario.controller, allow=allow)
+    except ConfigError as exc:
+        shown = ", ".join(f"{k}={v!r}" for k, v in point.items())
+        raise ConfigError(f"the scenario {shown}: {exc}" if shown else str(exc)) from None
+    return 1 if found else 0
 
 
 def build_plan(args: argparse.Namespace) -> Plan:
@@ -89,6 +119,11 @@ def build_plan(args: argparse.Namespace) -> Plan:
         targets = {d.target.label: d.target for d in distributions}
     modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
     jobs: list[Job] = []
+    # Reference conditioning (model/conditioning.py): the base, and each scenario whose
+    # varied values can change the reference's figures or its limits.
+    allow = bool(args.allow_infeasible_reference)
+    infeasible = _conditioned(base, {}, allow)
+    conditioned = any(_conditions(t.node, t.name) for t in targets.values())
     # Planning is about 0.1 ms a scenario (measured 2026-12-21): a million take two
     # minutes, which a user must see going (--progress, or a terminal).
     tell = len(points) >= PLANNING_NOTE and (args.progress or sys.stderr.isatty())
@@ -97,9 +132,17 @@ def build_plan(args: argparse.Namespace) -> Plan:
         if tell and pair % step == 0:
             print(f"sweep: planning {pair}/{len(points)} scenarios", file=sys.stderr, flush=True)
         scenario = apply_point(base, point, targets)
+        if conditioned:
+            infeasible += _conditioned(scenario, point, allow)
         for mode in modes:
             run = scenario.with_mode(ControlMode(mode))
             jobs.append(Job(len(jobs), pair, mode, run.stage, run.controller))
+    if infeasible:
+        print(
+            f"warning: {infeasible} scenario(s) break the reference's limits or the force "
+            "budget (--allow-infeasible-reference)",
+            file=sys.stderr,
+        )
     spec = read_spec(args.spec) if args.spec else None
     options = spec.options if spec is not None else Options()
     if spec is not None:
@@ -430,4 +473,9 @@ def add_parser(sub: Any, modes: Iterable[str]) -> None:
         help="a progress line per chunk even when stderr is not a terminal",
     )
     sw.add_argument("--json", action="store_true", help="print the summary as JSON")
+    sw.add_argument(
+        "--allow-infeasible-reference",
+        action="store_true",
+        help="run scenarios whose reference breaks its limits or the force budget (counted)",
+    )
     sw.set_defaults(func=cmd_sweep)

@@ -178,6 +178,18 @@ class ControllerFields:
     """A constant-velocity ramp added to the reference, q_d = v t + Σ A_i sin(ω_i t): measured at
     constant velocity, friction is a constant force and the loop is linear (verify's default
     operating point). 0: none. [m/s]"""
+    max_velocity_m_per_s: float
+    """The reference's peak |q̇_d| may not exceed this (inf: no limit). [m/s]"""
+    max_acceleration_m_per_s2: float
+    """The reference's peak |q̈_d| may not exceed this (inf: no limit). [m/s²]"""
+    max_jerk_m_per_s3: float
+    """The reference's peak |q⃛_d| may not exceed this (inf: no limit). [m/s³]"""
+    travel_min_m: float
+    """The reference, and the stage's initial position, may not go below this (-inf: no limit).
+    [m]"""
+    travel_max_m: float
+    """The reference, and the stage's initial position, may not go above this (inf: no limit).
+    [m]"""
     reference_ramp_start_m: float
     """Where the ramp starts: q_d = q_0 + v t + Σ A_i sin(ω_i t) (verify centres the ramp on the
     travel). Only with a ramp (reference_velocity_m_per_s ≠ 0). [m]"""

@@ -69,6 +69,8 @@ class ParamSpec:
     """The value type's field type, when not the one ``type`` implies (an enum)."""
     max_elements: int = MAX_ARRAY_ELEMENTS
     """An array's longest (the excitation's lines are many more than a model's terms)."""
+    unbounded: bool = False
+    """An infinite value is allowed: a limit that is off (its default, ±inf)."""
 
     def coerce(self, value: object) -> ParamValue:
         """``value`` in this parameter's type (2 → 2.0 for a double), without the range
@@ -91,7 +93,7 @@ class ParamSpec:
             values = ()
         for item in values:
             assert isinstance(item, (int, float))
-            if not math.isfinite(item):
+            if math.isnan(item) or (math.isinf(item) and not self.unbounded):
                 raise ConfigError(f"{self.name}: value {value!r} is not finite")
             if self.minimum is not None and (
                 item < self.minimum or (self.min_exclusive and item == self.minimum)
@@ -854,6 +856,54 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "measured at constant velocity, friction is a constant force and the loop is "
         "linear (verify's default operating point). 0: none.",
         read_only=True,
+    ),
+    # Reference conditioning (issue 27): limits the reference is checked against before
+    # a run, off (infinite) by default.
+    _d(
+        "max_velocity_m_per_s",
+        math.inf,
+        "m/s",
+        "The reference's peak |q̇_d| may not exceed this (inf: no limit).",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+        unbounded=True,
+    ),
+    _d(
+        "max_acceleration_m_per_s2",
+        math.inf,
+        "m/s²",
+        "The reference's peak |q̈_d| may not exceed this (inf: no limit).",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+        unbounded=True,
+    ),
+    _d(
+        "max_jerk_m_per_s3",
+        math.inf,
+        "m/s³",
+        "The reference's peak |q⃛_d| may not exceed this (inf: no limit).",
+        read_only=True,
+        minimum=0.0,
+        min_exclusive=True,
+        unbounded=True,
+    ),
+    _d(
+        "travel_min_m",
+        -math.inf,
+        "m",
+        "The reference, and the stage's initial position, may not go below this (-inf: no limit).",
+        read_only=True,
+        unbounded=True,
+    ),
+    _d(
+        "travel_max_m",
+        math.inf,
+        "m",
+        "The reference, and the stage's initial position, may not go above this (inf: no limit).",
+        read_only=True,
+        unbounded=True,
     ),
     _d(
         "reference_ramp_start_m",

@@ -165,6 +165,14 @@ class ControllerParams(ControllerFields):
                     " lengthen excitation_period_samples"
                 )
             _below_nyquist_lines(self.excitation_extra_lines_hz, nyquist_hz)
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        if not self.travel_min_m < self.travel_max_m:
+            raise ConfigError(
+                f"travel_min_m: value {self.travel_min_m!r} must be below travel_max_m "
+                f"{self.travel_max_m!r}"
+            )
         if abs(self.safe_force_n) > self.force_limit_n:
             raise ConfigError(
                 f"safe_force_n: value {self.safe_force_n!r} exceeds "
@@ -304,6 +312,12 @@ def check_consistent(stage: StageParams, controller: ControllerParams) -> None:
     )
     if differ:
         raise ConfigError("stage and controller disagree: " + "; ".join(differ))
+    if not controller.travel_min_m <= stage.initial_position_m <= controller.travel_max_m:
+        raise ConfigError(
+            f"initial_position_m: value {stage.initial_position_m!r} is outside the travel "
+            f"[{controller.travel_min_m!r}, {controller.travel_max_m!r}] (travel_min_m, "
+            "travel_max_m)"
+        )
     period = controller.excitation_period_samples
     if controller.excitation != "none" and stage.samples % period:
         raise ConfigError(

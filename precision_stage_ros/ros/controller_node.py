@@ -553,8 +553,31 @@ delays our exit this much."""
 
 
 def _run(ctrl: ControllerNode) -> None:
+    _warn_of_the_reference(ctrl)
     if ctrl.wait_for_subscribers():
         ctrl.run()
+
+
+def _warn_of_the_reference(ctrl: ControllerNode) -> None:
+    """The reference against its limits and the force budget (model/conditioning.py),
+    once at start, as the CLI checks it before a run. The node only warns: the stage's
+    duration is the stage's, so the run's length is taken from the controller's own
+    view of it (its start parameters, over 60 s of reference at most)."""
+    from dataclasses import replace
+
+    from ..model.conditioning import check_reference
+    from ..params.values import StageParams, stage_params_from_values
+
+    defaults: StageParams = stage_params_from_values({})
+    seconds = min(60.0, max(defaults.duration_s, 1.0))
+    stage = replace(defaults, sample_rate_hz=ctrl.params.sample_rate_hz, duration_s=seconds)
+    try:
+        _figures, found = check_reference(stage, ctrl.params, allow=True)
+    except Exception as exc:  # a check must never stop the loop
+        ctrl.node.get_logger().warning(f"reference conditioning not checked: {exc}")
+        return
+    for violation in found:
+        ctrl.node.get_logger().warning(f"reference: {violation}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -143,6 +143,8 @@ def logs(tmp_path_factory):
                 "adaptive",
                 "--set",
                 "controller.force_limit_n=1.0",
+                # Saturated on purpose: beyond the force budget, so allowed explicitly.
+                "--allow-infeasible-reference",
                 "--mcap",
                 str(out / "clipped.mcap"),
             ]

@@ -239,6 +239,8 @@ def test_workers_and_a_dask_cluster_give_the_one_process_table(tmp_path, capsys)
         "stage.mass_kg=uniform(0.45,0.95)",
         "--distribution",
         "controller.force_limit_n=choice(1.0,5.0)",
+        # 1 N is below the bounds' force budget (3.6 N): saturating rows on purpose.
+        "--allow-infeasible-reference",
     ]
     assert sweep(tmp_path, *argv, out="one")[0] == 0
     code = main(["sweep", *argv, "--out", str(tmp_path / "two"), "--no-plot", "--workers", "2"])
