@@ -33,6 +33,16 @@ def assert_same_analysis(whole: dict, windowed: dict) -> None:
             assert np.allclose(other["mean_error_um"], value["mean_error_um"], equal_nan=True)
         elif key == "acceptance_figures":
             assert other == pytest.approx(value, rel=1e-9, nan_ok=True), key
+        elif key == "identifiability" and value is not None:
+            # Sums over windows add in another order: equal to rounding, verdicts exact.
+            for name, figures in value["estimates"].items():
+                got = other["estimates"][name]
+                assert got["verdict"] == figures["verdict"], name
+                assert got["at_bound"] == figures["at_bound"], name
+                assert got["settled_at_s"] == figures["settled_at_s"], name
+                for figure in ("share", "time_constants", "crb_std"):
+                    assert got[figure] == pytest.approx(figures[figure], rel=1e-6, abs=1e-12)
+            assert other["eigenvalues"] == pytest.approx(value["eigenvalues"], rel=1e-6, abs=1e-15)
         else:
             assert other == value, key
 

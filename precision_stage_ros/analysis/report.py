@@ -21,6 +21,7 @@ from ..params.modes import ControlMode
 from . import logs
 from .acceptance import FigureTotals, Options, line_labels, line_metric, pinned_estimates
 from .accumulate import ErrorSpectrum
+from .identifiability import Identifiability
 from .logs import (
     Interventions,
     WindowedLog,
@@ -134,6 +135,8 @@ class Analysis:
     phase_error_um: np.ndarray = field(repr=False)
     scenario: Scenario | None = field(default=None, repr=False)
     """The logged scenario (its start parameters)."""
+    identifiability: Identifiability | None = None
+    """Which estimates the run identified (analysis/identifiability.py)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -164,6 +167,9 @@ class Analysis:
             "frozen_samples": self.frozen_samples,
             "final_estimates": self.estimates,
             "true_values": self.true_values,
+            "identifiability": None
+            if self.identifiability is None
+            else self.identifiability.as_dict(),
             "spectral_lines": [
                 {
                     "label": ln.label,
@@ -237,6 +243,23 @@ class _Totals:
         self.undecodable: dict[str, int] = {}
         self.windows = 1
         self.last_sample_s = math.nan
+        from ..model.reference import reference_function
+        from ..model.regressor import Regressor
+        from .identifiability import EstimateTrack, InformationSums
+
+        self.information = InformationSums(ctrl.estimate_count, ctrl.dt_s)
+        self.track = EstimateTrack(ctrl.sample_rate_hz)
+        self._reference = reference_function(
+            ctrl.reference_amplitudes_m,
+            ctrl.reference_frequencies_hz,
+            ctrl.reference_velocity_m_per_s,
+            ctrl.reference_ramp_start_m,
+        )
+        self._regressor = Regressor(
+            ripple_harmonics=ctrl.ripple_harmonics,
+            ripple_pitch_m=ctrl.ripple_pitch_m,
+            friction_velocity_scale_m_per_s=ctrl.friction_velocity_scale_m_per_s,
+        ).evaluate
 
     def keep(self, **arrays: np.ndarray) -> None:
         if self.keep_arrays:
@@ -274,6 +297,8 @@ class _Totals:
                 true_e[same] = state.position[at[same], 0] - status.column("reference_m")[same]
             self.keep(true_error_m=true_e)
         settled_status = t >= self.settling_time_s
+        if status is not None and len(status):
+            self.information.add(self._regressor_rows(status, t, e))
         self.counts["rejected"] += int(np.count_nonzero(settled_status & ~np.isfinite(e)))
         self.counts["faulted"] += int(np.count_nonzero(a["faulted"]))
         self.counts["measured_samples"] += int(np.count_nonzero(settled_status & np.isfinite(e)))
@@ -302,6 +327,23 @@ class _Totals:
             time_s=t, error_m=e, force_n=a["u"], saturated=a["saturated"], measured_m=measured
         )
 
+    def _regressor_rows(self, status: JointStateSeries, t: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """Y at each answered sample, as the law formed it (model/regressor.py, from the
+        logged error and v̂ and the reference's closed-form derivatives; λ as started).
+        NaN where the sample was rejected (no error)."""
+        ctrl = self.scenario.controller
+        lam = ctrl.lambda_per_s
+        vhat = status.column("velocity_estimate_m_per_s")
+        reference = status.column("reference_m")
+        rows = np.full((t.size, ctrl.estimate_count), math.nan)
+        for k in np.flatnonzero(np.isfinite(e) & np.isfinite(vhat)).tolist():
+            _qd, vd, ad = self._reference(float(t[k]))
+            ek, vk = float(e[k]), float(vhat[k])
+            rows[k] = self._regressor(
+                ad - lam * (vk - vd), vd - lam * ek, ek + float(reference[k]), vk
+            )
+        return rows
+
     def _answered(
         self, status: JointStateSeries | None, estimates: JointStateSeries | None
     ) -> dict[str, np.ndarray]:
@@ -318,11 +360,11 @@ class _Totals:
         if estimates is not None and len(estimates):
             self.final = tuple(float(v) for v in estimates.position[-1])
             self.names = estimates.names
-            if self.keep_arrays:
-                history = np.full((n, estimates.position.shape[1]), math.nan)
-                at_status, at_estimates = pair_by_stamp(status.stamp_ns, estimates.stamp_ns)
-                history[at_status] = estimates.position[at_estimates]
-                self.keep(estimate_history=history)
+            history = np.full((n, estimates.position.shape[1]), math.nan)
+            at_status, at_estimates = pair_by_stamp(status.stamp_ns, estimates.stamp_ns)
+            history[at_status] = estimates.position[at_estimates]
+            self.keep(estimate_history=history)
+            self.track.add(status.column("sample_index").astype(np.int64), history)
         return {
             "t": status.column("sample_index") * self.scenario.controller.dt_s,
             "e": status.column("error_m"),
@@ -359,6 +401,26 @@ class _Totals:
         self.counts["missed"] += int(np.count_nonzero(missed))
         self.counts["unlogged"] += int(np.count_nonzero(unlogged))
         self.keep(stage_time_s=stage_t, stage_true_error_m=stage_e, missed_mask=missed)
+
+
+def _identifiability(totals: _Totals) -> Identifiability | None:
+    from .identifiability import assess, encoder_force_noise_n
+
+    ctrl, stage = totals.scenario.controller, totals.scenario.stage
+    alpha = math.exp(-2.0 * math.pi * ctrl.velocity_filter_cutoff_hz * ctrl.dt_s)
+    track = totals.track.history()
+    time_s, history = track if track is not None else (None, None)
+    return assess(
+        totals.information,
+        ctrl.estimate_names,
+        [g * ctrl.adaptation_gain_scale for g in ctrl.adaptation_gains],
+        ctrl.ks_n_s_per_m,
+        encoder_force_noise_n(stage.encoder_resolution_m, ctrl.dt_s, alpha, ctrl.ks_n_s_per_m),
+        totals.final or ctrl.initial_estimates,
+        (ctrl.lower_bounds, ctrl.upper_bounds),
+        history,
+        time_s,
+    )
 
 
 def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analysis:
@@ -437,6 +499,7 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         amplitude_um=spectrum.amplitude_um,
         cas_um=spectrum.cas_um,
         scenario=scenario,
+        identifiability=_identifiability(totals),
         phase_centres=(np.arange(PHASE_BINS) + 0.5) / PHASE_BINS,
         phase_error_um=phase_error,
     )
@@ -583,6 +646,11 @@ def format_analysis(a: Analysis) -> str:
     for name, value in a.estimates.items():
         pinned = "  (at a projection bound)" if name in a.pinned else ""
         out.append(f"    {name:<22s} {value:12.6g}  {a.true_values[name]:12.6g}{pinned}")
+    if a.identifiability is not None:
+        lines = a.identifiability.lines()
+        if a.mode != "adaptive":
+            lines[0] += " (had it adapted: the run is fixed)"
+        out += ["  " + line for line in lines]
     out.append("  spectral lines of the measured error:")
     for ln in a.lines:
         out.append(f"    {ln.label:<12s} {ln.frequency_hz:8.3f} Hz  {ln.amplitude_um:8.3f} um")

@@ -1,0 +1,77 @@
+"""Which estimates a run identified (issue 27): the verdicts on synthetic regressors
+of known rank, and on the benchmark."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from precision_stage_ros.analysis.identifiability import InformationSums, assess
+from precision_stage_ros.app.cli import main
+
+DT = 1e-4
+NAMES = ("a", "b", "c", "d")
+
+
+def verdicts(y, gains=(1e4, 1e4, 1e4, 1e4), ks=50.0):
+    sums = InformationSums(y.shape[1], DT)
+    sums.add(y[: len(y) // 2])  # in two windows, as a long log is read
+    sums.add(y[len(y) // 2 :])
+    result = assess(sums, NAMES, gains, ks, 1e-3, [0.5] * 4, ([0.0] * 4, [1.0] * 4))
+    assert result is not None
+    return result
+
+
+def test_an_unexcited_direction_and_a_collinear_one_are_not_identified():
+    t = np.arange(20_000) * DT
+    s1, s2 = np.sin(2 * np.pi * 3 * t), np.cos(2 * np.pi * 7 * t)
+    # Column c is never excited; d is a fixed mix of a and b: rank 2 of 4.
+    y = np.column_stack([s1, s2, np.zeros_like(t), 0.3 * s1 - 0.2 * s2])
+    got = {e.name: e for e in verdicts(y).estimates}
+    assert got["c"].verdict == "not identified" and got["c"].share == 0.0
+    assert got["d"].verdict == "not identified" and got["d"].share == pytest.approx(0.0, abs=1e-9)
+    # a and b are collinear with d too: none of the three has a direction of its own.
+    assert got["a"].share == pytest.approx(0.0, abs=1e-9)
+
+
+def test_orthogonal_directions_give_the_closed_form_time_constants():
+    # Sine and cosine pairs on whole cycles of the run: |y|² is constant (a² + b²), so
+    # the normalisation keeps them orthogonal, N is diagonal with N_ii = A_i²/2 / (1 +
+    # a² + b²), each share is 1, and c_i = Γ_i N_ii T / k_s.
+    t = np.arange(20_000) * DT
+    a, b = 1.0, 0.1
+    w1, w2 = 2 * np.pi * 3, 2 * np.pi * 7
+    y = np.column_stack(
+        [a * np.sin(w1 * t), a * np.cos(w1 * t), b * np.sin(w2 * t), b * np.cos(w2 * t)]
+    )
+    gains = (100.0, 300.0, 1e4, 500.0)
+    result = verdicts(y, gains=gains)
+    for i, e in enumerate(result.estimates):
+        amplitude = a if i < 2 else b
+        n_ii = amplitude**2 / 2 / (1 + a**2 + b**2)
+        assert e.share == pytest.approx(1.0, abs=1e-9)
+        assert e.time_constants == pytest.approx(gains[i] * n_ii * 2.0 / 50.0, rel=1e-9)
+    # 100·0.2475·2/50 = 0.99, 2.97, 0.99 and 0.0495: the thresholds 3 and 0.5 say
+    assert [e.verdict for e in result.estimates] == [
+        "weakly identified",
+        "weakly identified",
+        "weakly identified",
+        "not identified",
+    ]
+    assert verdicts(y, gains=(1e3, 1e3, 1e5, 1e5)).estimates[0].verdict == "identified"
+
+
+def test_the_benchmark_does_not_identify_the_mass(tmp_path, capsys):
+    # Issue 27: m̂ stays at 0.449 against 0.65, and nothing said the mass direction
+    # was never excited. Now analyze says so.
+    log = tmp_path / "adaptive.mcap"
+    assert main(["simulate", "--mode", "adaptive", "--mcap", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(log), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)["identifiability"]
+    assert result["estimates"]["mass_kg"]["verdict"] == "not identified"
+    assert result["estimates"]["stiffness_n_per_m"]["verdict"] == "not identified"
+    assert main(["analyze", str(log)]) == 0
+    assert "mass_kg: not identified" in capsys.readouterr().out
