@@ -220,7 +220,9 @@ def _scaled_inverse(m: np.ndarray) -> np.ndarray:
     d = np.sqrt(np.clip(np.diag(m), 0.0, None))
     scale = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 0.0)
     r = m * scale[:, None] * scale[None, :]
-    return np.linalg.pinv(r, rcond=1e-12, hermitian=True) * scale[:, None] * scale[None, :]
+    inverse = np.asarray(np.linalg.pinv(r, rcond=1e-12, hermitian=True), dtype=float)
+    out: np.ndarray = inverse * np.outer(scale, scale)
+    return out
 
 
 def _share_of_deficient(n: np.ndarray, i: int) -> float:

@@ -137,6 +137,10 @@ class Analysis:
     """The logged scenario (its start parameters)."""
     identifiability: Identifiability | None = None
     """Which estimates the run identified (analysis/identifiability.py)."""
+    diagnostics: dict[str, int] = field(default_factory=dict)
+    """/diagnostics reports by level (OK, WARN, ERROR, STALE): the nodes' own health."""
+    diagnostic_notes: dict[str, int] = field(default_factory=dict)
+    """Each WARN/ERROR/STALE report's node and message, with how often it came."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -170,6 +174,8 @@ class Analysis:
             "identifiability": None
             if self.identifiability is None
             else self.identifiability.as_dict(),
+            "diagnostics": dict(self.diagnostics),
+            "diagnostic_notes": dict(self.diagnostic_notes),
             "spectral_lines": [
                 {
                     "label": ln.label,
@@ -248,6 +254,9 @@ class _Totals:
         from .identifiability import EstimateTrack, InformationSums
 
         self.information = InformationSums(ctrl.estimate_count, ctrl.dt_s)
+        self.diagnostics: dict[str, int] = {}
+        self.diagnostic_notes: dict[str, int] = {}
+        """WARN, ERROR and STALE reports, by node and message, with their counts."""
         self.track = EstimateTrack(ctrl.sample_rate_hz)
         self._reference = reference_function(
             ctrl.reference_amplitudes_m,
@@ -272,8 +281,23 @@ class _Totals:
             return np.zeros(0) if empty is None else empty
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
+    def _add_diagnostics(self, run: LoggedRun) -> None:
+        from ..io.cdr import DIAGNOSTIC_LEVELS
+
+        for report in run.diagnostics:
+            level = DIAGNOSTIC_LEVELS.get(report.level, f"level {report.level}")
+            self.diagnostics[level] = self.diagnostics.get(level, 0) + 1
+            if report.level != 0:
+                note = f"{level} {report.name}: {report.message}"
+                self.diagnostic_notes[note] = self.diagnostic_notes.get(note, 0) + 1
+        if run.undecodable_diagnostics:
+            self.diagnostics["undecodable"] = (
+                self.diagnostics.get("undecodable", 0) + run.undecodable_diagnostics
+            )
+
     def add(self, run: LoggedRun, events: Interventions) -> None:
         """One window of the run (the whole run, for a log read whole)."""
+        self._add_diagnostics(run)
         for topic, series in run.series.items():
             if series.undecodable:
                 self.undecodable[topic] = self.undecodable.get(topic, 0) + len(series.undecodable)
@@ -500,6 +524,8 @@ def _finish(summary: LoggedRun, totals: _Totals, events: Interventions) -> Analy
         cas_um=spectrum.cas_um,
         scenario=scenario,
         identifiability=_identifiability(totals),
+        diagnostics=dict(totals.diagnostics),
+        diagnostic_notes=dict(totals.diagnostic_notes),
         phase_centres=(np.arange(PHASE_BINS) + 0.5) / PHASE_BINS,
         phase_error_um=phase_error,
     )
@@ -606,6 +632,15 @@ WHOLE_READ_BYTES_PER_MESSAGE = 300
 """Measured: 711-740 MB of resident memory for a 30 s log of 2.1 million messages."""
 
 
+def _format_diagnostics(a: Analysis) -> list[str]:
+    """/diagnostics's counts by level, and its five most frequent WARN/ERROR reports."""
+    if not a.diagnostics:
+        return []
+    counts = ", ".join(f"{n} {level}" for level, n in sorted(a.diagnostics.items()))
+    top = sorted(a.diagnostic_notes.items(), key=lambda kv: -kv[1])[:5]
+    return [f"  /diagnostics: {counts}", *(f"    {n} x {note}" for note, n in top)]
+
+
 def format_analysis(a: Analysis) -> str:
     where = f"nodes in {a.namespace}, " if a.namespace else ""
     out = [f"{a.path} ({where}{a.mode}, {a.samples} samples, settled from {a.settling_time_s:g} s)"]
@@ -671,6 +706,7 @@ def format_analysis(a: Analysis) -> str:
         )
     if a.timing is not None:
         out += format_timing(a.timing)
+    out += _format_diagnostics(a)
     out += _format_interventions(a.interventions)
     return "\n".join(out)
 

@@ -369,3 +369,41 @@ def decode_parameter_event(buf: bytes) -> ParameterEventRecord:
         changed_parameters=changed,
         deleted_parameters=deleted,
     )
+
+
+# --------------------------------------------------------------------------- DiagnosticArray
+
+DIAGNOSTIC_LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+class DiagnosticStatusRecord(NamedTuple):
+    """One diagnostic_msgs/DiagnosticStatus of a DiagnosticArray."""
+
+    stamp_ns: int
+    """The array's header stamp (the publishing node's clock)."""
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]
+
+
+def decode_diagnostic_array(buf: bytes) -> list[DiagnosticStatusRecord]:
+    """diagnostic_msgs/DiagnosticArray: std_msgs/Header header, DiagnosticStatus[] status
+    (byte level, string name, message, hardware_id, KeyValue[] values)."""
+    try:
+        r = _Reader(buf)
+        sec, nanosec = r.unpack("iI", 4)
+        r.string()  # frame_id
+        stamp = int(sec) * 1_000_000_000 + int(nanosec)
+        out = []
+        for _ in range(r.u32()):
+            (level,) = r.unpack("B", 1)
+            name, message, hardware_id = r.string(), r.string(), r.string()
+            values = tuple((r.string(), r.string()) for _ in range(r.u32()))
+            out.append(
+                DiagnosticStatusRecord(stamp, int(level), name, message, hardware_id, values)
+            )
+    except (struct.error, UnicodeDecodeError, LogError) as exc:
+        raise LogError(f"malformed diagnostic_msgs/DiagnosticArray: {exc}") from None
+    return out

@@ -21,8 +21,10 @@ import numpy as np
 
 from ..errors import DamagedLog, LogError
 from .cdr import (
+    DiagnosticStatusRecord,
     JointStateRecord,
     ParameterEventRecord,
+    decode_diagnostic_array,
     decode_joint_state,
     decode_parameter_event,
     joint_state_layout,
@@ -30,7 +32,7 @@ from .cdr import (
 from .mcap_reader import ChannelMessages, Damage, McapReader
 from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition
-from .topics import JOINT_STATE, PARAMETERS_TOPIC, namespace_of
+from .topics import DIAGNOSTICS, JOINT_STATE, PARAMETERS_TOPIC, namespace_of
 
 # The metadata record in which the writer says how the run ended.
 RUN_RECORD = "precision_stage_run"
@@ -318,6 +320,9 @@ class LoggedRun:
     """The parameter records on PARAMETERS_TOPIC, in file order: each node's start
     snapshot and the controller's changes as they took effect."""
     undecodable_parameter_events: int = 0
+    diagnostics: list[DiagnosticStatusRecord] = field(default_factory=list)
+    """Every status on /diagnostics (wall-clock health reports: not the run's data)."""
+    undecodable_diagnostics: int = 0
     complete: bool = True
     """False when the file ended early (no summary): it was read up to its last whole chunk."""
     problem: str = ""
@@ -471,8 +476,10 @@ def read_log(
     rows: dict[int, ChannelMessages] = {}  # the same, read through the indexes
     counted: dict[int, int] = {}  # channel id → messages, of the other channels
     events: list[bytes] = []
+    diagnostics: list[bytes] = []
     # Decided once per channel: a topic's name is not parsed again per message.
     event_channels: set[int] = set()
+    diagnostic_channels: set[int] = set()
     opened = McapReader(path) if reader is None else contextlib.nullcontext(reader)
     with opened as reader:
         by_channel = reader.messages_by_channel(window)
@@ -492,6 +499,8 @@ def read_log(
                     counted[channel_id] = len(found)
                     if topic == PARAMETERS_TOPIC:
                         events += found.as_bytes()
+                    elif topic == DIAGNOSTICS:
+                        diagnostics += found.as_bytes()
         for channel, _, payload in () if by_channel is not None else reader.messages():
             bucket = kept.get(channel.id)
             if bucket is None and channel.id not in counted:
@@ -507,12 +516,16 @@ def read_log(
                     counted[channel.id] = 0
                     if topic == PARAMETERS_TOPIC:
                         event_channels.add(channel.id)
+                    elif topic == DIAGNOSTICS:
+                        diagnostic_channels.add(channel.id)
             if bucket is not None:
                 bucket.append(payload)
             else:
                 counted[channel.id] += 1
                 if channel.id in event_channels:
                     events.append(payload)
+                elif channel.id in diagnostic_channels:
+                    diagnostics.append(payload)
         channels = dict(reader.channels)
         schemas = {i: s.name for i, s in reader.schemas.items()}
         metadata = dict(reader.metadata)
@@ -559,6 +572,11 @@ def read_log(
             run.parameter_events.append(decode_parameter_event(payload))
         except LogError:  # recorded as it came; the rest still reads
             run.undecodable_parameter_events += 1
+    for payload in diagnostics:
+        try:
+            run.diagnostics += decode_diagnostic_array(payload)
+        except LogError:  # recorded as it came: counted, not read
+            run.undecodable_diagnostics += 1
     if not run.complete and not run.problem:
         run.problem = "the file has no footer"
     # Parameter records are named after the node ("axis1/controller"): metadata

@@ -19,6 +19,10 @@ CONTROLLER_TIMING_TOPIC = "controller/timing"
 STAGE_TELEMETRY_TOPIC = "stage/telemetry"
 CONTROLLER_TELEMETRY_TOPIC = "controller/telemetry"
 PARAMETERS_TOPIC = "/precision_stage/parameters"
+# The nodes' health reports (diagnostic_msgs/DiagnosticArray, 1 Hz, wall clock): in
+# the log, as ros2 bag record -a keeps them, but not in the run's figures or replay.
+DIAGNOSTICS = "/diagnostics"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 # Flow control, not recorded: how many samples the logger holds on every per-sample
 # topic, and whether the stage is holding for it (back-pressure).
 LOGGER_PROGRESS_TOPIC = "logger/progress"

@@ -17,7 +17,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-DIAGNOSTICS_TOPIC = "/diagnostics"
+from ..io.topics import DIAGNOSTICS
+
+DIAGNOSTICS_TOPIC = DIAGNOSTICS
 PERIOD_S = 1.0
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR

@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log, ParameterEvent
 from rclpy.node import Node
 from rclpy.qos import (
@@ -44,6 +45,8 @@ from ..io.topics import (
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,
     CONTROLLER_TIMING_TOPIC,
+    DIAGNOSTIC_ARRAY,
+    DIAGNOSTICS,
     DONE_TOPIC,
     ENCODER_TOPIC,
     ESTIMATES_TOPIC,
@@ -97,6 +100,13 @@ ROSOUT_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# As ros/diagnostics.py publishes them (depth 10, reliable, volatile).
+DIAGNOSTICS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 
 
 class Recorded(NamedTuple):
@@ -137,6 +147,9 @@ RECORDED: tuple[Recorded, ...] = (
         False,
     ),
     Recorded("/rosout", Log, "rcl_interfaces/msg/Log", ROSOUT_QOS, True, False),
+    # The nodes' 1 Hz health reports, stamped with their clocks: logged at the latest
+    # sample's time, as ros2 bag record -a would keep them (issue 27).
+    Recorded(DIAGNOSTICS, DiagnosticArray, DIAGNOSTIC_ARRAY, DIAGNOSTICS_QOS, False, False),
     Recorded(
         PARAMETERS_TOPIC,
         ParameterEvent,

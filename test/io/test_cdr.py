@@ -243,3 +243,29 @@ def test_a_status_record_is_written_as_the_doubles_of_its_fields():
     assert data == encode(5, tuple(float(v) for v in record))
     assert decode_joint_state(data).position == tuple(float(v) for v in record)
     assert decode_joint_state(data).name == STATUS_FIELDS
+
+
+def test_a_diagnostic_array_decodes_as_rclpy_serialises_it():
+    # The logger records /diagnostics (issue 27); analyze reads its levels back.
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    from precision_stage_ros.io.cdr import decode_diagnostic_array
+
+    array = DiagnosticArray(
+        status=[
+            DiagnosticStatus(
+                level=b"\x01",
+                name="precision_stage: controller",
+                message="late",
+                hardware_id="precision_stage",
+                values=[KeyValue(key="p99 (us)", value="81.0")],
+            ),
+            DiagnosticStatus(level=b"\x00", name="n2", message="", hardware_id="", values=[]),
+        ]
+    )
+    array.header.stamp.sec, array.header.stamp.nanosec = 12, 500
+    (first, second) = decode_diagnostic_array(serialize_message(array))
+    assert first.stamp_ns == 12_000_000_500 and first.level == 1 and first.message == "late"
+    assert first.values == (("p99 (us)", "81.0"),)
+    assert second.level == 0 and second.name == "n2" and second.values == ()

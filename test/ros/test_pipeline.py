@@ -123,6 +123,29 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
     replay = replay_controller(open_run(result.mcap))
     assert replay.max_command_difference_n == 0.0 and replay.max_estimate_difference == 0.0
 
+    # /diagnostics is in the log (issue 27), as rosbags and mcap read it, and analyze
+    # counts its reports by level; it is not in the figures above.
+    assert log.counts.get("/diagnostics", 0) >= 1
+    assert sum(analysed.diagnostics.values()) == log.counts["/diagnostics"]
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    with result.mcap.open("rb") as handle:
+        decoded = [
+            m.status[0].level
+            for _s, _c, _m, m in make_reader(
+                handle, decoder_factories=[DecoderFactory()]
+            ).iter_decoded_messages(topics=["/diagnostics"])
+        ]
+    with AnyReader([result.mcap]) as reader:
+        wanted = [c for c in reader.connections if c.topic == "/diagnostics"]
+        levels = [
+            reader.deserialize(raw, c.msgtype).status[0].level
+            for c, _t, raw in reader.messages(connections=wanted)
+        ]
+    assert len(decoded) == len(levels) == log.counts["/diagnostics"]
+
 
 def test_rosbags_reads_every_topic(tmp_path, no_leftovers):
     rosbags = pytest.importorskip("rosbags.highlevel")
