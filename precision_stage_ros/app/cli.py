@@ -1051,6 +1051,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep(sub, MODE_CHOICES)
 
+    from .commission import add_parser as add_commission
+
+    add_commission(sub)
+
     chk = sub.add_parser(
         "check",
         help="a log against an acceptance file: each criterion PASS/FAIL; exit 1 when any fails",
