@@ -80,6 +80,12 @@ LATEST_QOS = QoSProfile(
 # On a stop, how long a node waits for its last batch of telemetry to be delivered
 # (the stage's and the controller's), and how long the logger stays to record it.
 STOP_FLUSH_S = 1.0
+STOP_COLLECT_S = 3 * STOP_FLUSH_S
+"""How long, at most, a stopped logger stays for what its peers still send, and a
+stopped stage for the logger to have it (it leaves as soon as the logger has)."""
+STOP_QUIET_S = 0.25
+"""A stopped logger that has recorded nothing new for this long, its queues drained,
+has all that was sent before the stop."""
 
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50

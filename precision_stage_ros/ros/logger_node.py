@@ -69,7 +69,8 @@ from .common import (
     DATA_QOS,
     DONE_QOS,
     LATEST_QOS,
-    STOP_FLUSH_S,
+    STOP_COLLECT_S,
+    STOP_QUIET_S,
     PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
@@ -88,11 +89,10 @@ from .viewer import Viewer
 
 BATCH_PAUSE_S = 0.005
 MEASUREMENT_WAIT_S = 3.0
-STOP_COLLECT_S = 3 * STOP_FLUSH_S
-"""How long a stopped logger stays for what its peers still send while they are on the
-graph (it leaves as soon as they have). 1 s was short once under the whole suite's load:
-the state the stage had published before the signal came was not yet read (encoder 5001,
-state 4999)."""
+# STOP_COLLECT_S (ros/common.py): how long a stopped logger stays for what its peers
+# still send while they are on the graph. 1 s was short once under the whole suite's
+# load: the state the stage had published before the signal came was not yet read
+# (encoder 5001, state 4999).
 LOGGER_NICENESS = 10
 ROSOUT_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -491,11 +491,23 @@ class LoggerNode:
         topics = [sub.topic_name for sub in self.batch_subs] + [
             self.by_topic[topic].topic_name for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
         ]
+        # The stage stays until we leave (ros/stage_node.py): so that what it sent is
+        # not taken with it, we leave once nothing new has come for STOP_QUIET_S (a
+        # backlog still arriving keeps us; seen: 769 states lost when a starved logger
+        # left with the stage, fresh-clone CI under load, 2026-12-21).
+        recorded = sum(self.writer.message_counts.values())
+        quiet_since = time.monotonic()
         while time.monotonic() < deadline and any(
             self.node.count_publishers(topic) for topic in topics
         ):
             time.sleep(BATCH_PAUSE_S)
             self._drain_all()
+            self._report_progress()  # the stage stays while we make progress
+            now = sum(self.writer.message_counts.values())
+            if now != recorded:
+                recorded, quiet_since = now, time.monotonic()
+            elif time.monotonic() - quiet_since > STOP_QUIET_S:
+                break
         self._drain_all()
 
     def _drain_all(self) -> None:
