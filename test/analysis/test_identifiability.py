@@ -75,3 +75,25 @@ def test_the_benchmark_does_not_identify_the_mass(tmp_path, capsys):
     assert result["estimates"]["stiffness_n_per_m"]["verdict"] == "not identified"
     assert main(["analyze", str(log)]) == 0
     assert "mass_kg: not identified" in capsys.readouterr().out
+
+
+def test_the_identification_scenario_identifies_every_estimate_to_2_percent(tmp_path):
+    # config/identification.yaml: a reference rich enough, within the limits (issue 27).
+    from precision_stage_ros.analysis.report import analyze
+    from precision_stage_ros.evaluate.simulation import simulate
+    from precision_stage_ros.io.offline_log import write_simulation_log
+    from precision_stage_ros.model.conditioning import check_reference
+    from precision_stage_ros.params.config import load_scenario
+
+    repo = __import__("pathlib").Path(__file__).resolve().parents[2]
+    scenario = load_scenario(repo / "config" / "identification.yaml")
+    assert check_reference(scenario.stage, scenario.controller)[1] == []
+    trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
+    log = tmp_path / "identification.mcap"
+    write_simulation_log(log, scenario, trace)
+    result = analyze(log)
+    truth = dict(zip(scenario.controller.estimate_names, scenario.stage.true_estimates()))
+    for name, value in result.estimates.items():
+        assert value == pytest.approx(truth[name], rel=0.02), name
+    assert result.identifiability is not None
+    assert {e.verdict for e in result.identifiability.estimates} == {"identified"}
