@@ -104,6 +104,11 @@ def _keyboard(stream: TextIO) -> Iterator[bool]:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
 
 
+DISCOVERY_S = 0.3
+"""How long after the start play looks for other publishers of its topics (without a
+wait for subscribers, which gives discovery its time already)."""
+
+
 class Player:
     def __init__(self, playback: Playback, *, clock: bool):
         self.playback = playback
@@ -120,6 +125,21 @@ class Player:
             self.clock_pub = self.node.create_publisher(
                 message_class(CLOCK), CLOCK_TOPIC, QoSProfile(depth=100)
             )
+
+    def warn_of_live_topics(self) -> None:
+        """A played topic that another node publishes too: its subscribers get both
+        streams merged (issue 25: play onto a live /stage/state said nothing). Said once,
+        with the count of the others."""
+        for recorded, publisher in self.publishers.items():
+            topic = self.playback.outlets[recorded].topic
+            others = self.node.count_publishers(publisher.topic_name) - 1
+            if others > 0:
+                print(
+                    f"warning: {topic} has {others} other publisher(s) on the graph: its "
+                    "subscribers get the log's messages and theirs merged (stop them, or "
+                    "--remap / --namespace the playback)",
+                    file=sys.stderr,
+                )
 
     def wait_for_subscribers(self, timeout_s: float) -> bool:
         """Until every played topic has a subscriber, or ``timeout_s``."""
@@ -244,7 +264,18 @@ def play(
                 f"{', '.join(missing)}; playing anyway",
                 file=sys.stderr,
             )
+        # Looked for once discovery had time to see the others, while playing (a wait
+        # before it would delay the start, and a Ctrl-C there).
+        import threading
+
+        look = threading.Timer(
+            0.0 if wait_for_subscribers_s > 0 else DISCOVERY_S, player.warn_of_live_topics
+        )
+        look.daemon = True
+        look.start()
         summary = player.run(rate=rate, loop=loop, stdin=stdin or sys.stdin, progress=progress)
+        look.cancel()
+        look.join(timeout=1.0)
         player.wait_for_acks()
         report(summary)
         return summary

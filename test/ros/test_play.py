@@ -169,6 +169,29 @@ def test_topics_and_remap_do_what_they_say(tmp_path, nodes, short_log):
     assert not again.get("/bench/stage/state") and not again.get("/stage/encoder")
 
 
+def test_playing_onto_a_live_topic_warns_of_the_merge(nodes, short_log):
+    # Issue 25: play onto a topic another node publishes merged the two streams in
+    # silence. A stage waiting for its controller publishes /stage/state already.
+    nodes.start(
+        "stage", "stage", {"duration_s": 0.05, "peer_timeout_s": 600.0}, stderr=subprocess.PIPE
+    )
+    done = play(
+        nodes,
+        str(short_log),
+        "--as-fast-as-possible",
+        "--topics",
+        "/stage/state",
+        "--wait-for-subscribers",
+        "2",  # none comes (the stage reads commands): 2 s for discovery, then it plays
+    )
+    assert done.returncode == 0, done.stderr
+    # (at least the stage: a node of an earlier test may still be leaving the graph)
+    assert "warning: /stage/state has " in done.stderr, done.stderr
+    assert "other publisher(s) on the graph" in done.stderr
+    nodes.procs["stage"].terminate()
+    nodes.procs["stage"].wait(timeout=60)
+
+
 def test_bad_input_is_one_line(nodes, short_log):
     for argv, needle in [
         (["--topics", "/nope"], "--topics: '/nope' is not a topic"),
