@@ -199,6 +199,43 @@ def add_settling_time(parser: argparse.ArgumentParser, window: str) -> None:
     )
 
 
+# Measured on these machines (2026-12-21): a benchmark log is 321 bytes a sample
+# (6.42 MB for 20,000, every topic with timing), and the run about 1 ms a sample of
+# wall time as fast as it goes (0.7-1.6 ms over the week, with the machine's load).
+LOG_BYTES_PER_SAMPLE = 330
+WALL_S_PER_SAMPLE = 1e-3
+LONG_RUN_SAMPLES = 200_000
+
+
+def estimate_the_run(scenario: Scenario, output_dir: Path, *, modes: int) -> None:
+    """A long benchmark says first how long it will take and how much it will write,
+    and one the disk cannot hold is refused (issue 25: a 2000 s run, 9 h and 7 GB,
+    started with no word)."""
+    import shutil
+
+    samples = scenario.stage.samples
+    if samples < LONG_RUN_SAMPLES:
+        return
+    size_b = LOG_BYTES_PER_SAMPLE * samples * modes
+    wall_s = WALL_S_PER_SAMPLE * samples * modes
+    where = output_dir if output_dir.exists() else output_dir.resolve().parent
+    while not where.exists():
+        where = where.parent
+    free_b = shutil.disk_usage(where).free
+    if size_b > free_b:
+        raise ConfigError(
+            f"the run's {modes} log(s) of {samples:,} samples need about {size_b / 1e9:.1f} GB, "
+            f"and {where} has {free_b / 1e9:.1f} GB free"
+        )
+    print(
+        f"note: {modes} run(s) of {samples:,} samples: about {wall_s / 3600:.1f} h and "
+        f"{size_b / 1e9:.1f} GB of log ({free_b / 1e9:.0f} GB free), at "
+        f"{WALL_S_PER_SAMPLE * 1e3:g} ms and {LOG_BYTES_PER_SAMPLE} bytes a sample as "
+        "measured here",
+        file=sys.stderr,
+    )
+
+
 def condition_reference(scenario: Scenario, args: argparse.Namespace) -> None:
     """The reference checked against its limits and the force budget before a run
     (model/conditioning.py): a violation is one error line, or with
@@ -309,6 +346,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
     condition_reference(scenario, args)
+    estimate_the_run(scenario, Path(args.output_dir), modes=len(modes_for(args.mode)))
     TELEMETRY_BATCH.check(args.telemetry_batch)  # ConfigError names the bounds
     placement(args.cpus)  # ConfigError names a CPU that is not there
     _require_rclpy("benchmark runs the ROS 2 nodes")

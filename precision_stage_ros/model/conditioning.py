@@ -1,7 +1,8 @@
 """Reference conditioning (the lesson's §15): is the reference one the stage can follow?
 
 Before a run, the reference q_d(t) = q_0 + v t + Σ A_i sin(ω_i t) is evaluated at every
-sample instant of the run, from its closed-form derivatives (q̇_d = v + Σ A_i ω_i
+sample instant of the run (of its first and last common period, where the sines repeat
+on the samples), from its closed-form derivatives (q̇_d = v + Σ A_i ω_i
 cos, q̈_d = −Σ A_i ω_i² sin, q⃛_d = −Σ A_i ω_i³ cos): its peak velocity, acceleration
 and jerk, and its travel, are then those the controller will be given, exactly. They
 are checked against the controller's limits (``max_velocity_m_per_s``,
@@ -16,7 +17,9 @@ it before every run and needs no numpy.
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from ..errors import ConfigError
@@ -93,7 +96,7 @@ def reference_figures(stage: StageParams, ctrl: ControllerParams) -> ReferenceFi
     peak_v = peak_a = peak_j = 0.0
     lo = hi = None
     best, best_k, best_terms = -math.inf, 0, (0.0, 0.0, 0.0)
-    for k in range(stage.samples):
+    for k in _instants(stage, components):
         t = k * dt
         q, v, a, j = q0 + v0 * t, v0, 0.0, 0.0
         for amplitude, w in components:
@@ -121,6 +124,31 @@ def reference_figures(stage: StageParams, ctrl: ControllerParams) -> ReferenceFi
         budget_terms_n=dict(zip(BUDGET_TERMS, (*best_terms, f_max, ripple_max))),
         force_limit_n=ctrl.force_limit_n,
     )
+
+
+def _instants(stage: StageParams, components: list[tuple[float, float]]) -> Iterable[int]:
+    """The sample instants to evaluate: every one, or, where the sines repeat every N₀
+    samples (their common period a whole number of samples), the first and the last N₀.
+    The sines' figures are the same in every period, and with a ramp the travel and the
+    budget's spring term are largest at one end; a 2000 s run is then 2 s of samples,
+    not 20 million."""
+    from fractions import Fraction
+
+    samples = stage.samples
+    if not components:
+        return (0, samples - 1) if samples > 1 else (0,)
+    frequencies = [Fraction(w / (2.0 * math.pi)).limit_denominator(1000) for _, w in components]
+    fundamental = frequencies[0]
+    for f in frequencies[1:]:
+        fundamental = Fraction(
+            math.gcd(fundamental.numerator * f.denominator, f.numerator * fundamental.denominator),
+            fundamental.denominator * f.denominator,
+        )
+    period = Fraction(stage.sample_rate_hz).limit_denominator(1000) / fundamental
+    if fundamental == 0 or period.denominator != 1 or 2 * period.numerator >= samples:
+        return range(samples)
+    n0 = period.numerator
+    return itertools.chain(range(n0), range(samples - n0, samples))
 
 
 def violations(figures: ReferenceFigures, ctrl: ControllerParams) -> list[str]:
