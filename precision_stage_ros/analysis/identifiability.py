@@ -255,3 +255,52 @@ def encoder_force_noise_n(resolution_m: float, dt_s: float, alpha: float, ks: fl
     whose white-noise gain is (1 − α)/√(1 − α²)."""
     sigma_difference = math.sqrt(2.0) * resolution_m / math.sqrt(12.0) / dt_s
     return ks * sigma_difference * (1.0 - alpha) / math.sqrt(1.0 - alpha * alpha)
+
+
+class LiveExcitation:
+    """The least eigenvalue of N over the last WINDOW_S of a running loop (for the
+    controller's /diagnostics): the regressor rebuilt as ``analyze`` rebuilds it, from
+    every ``every``-th sample's error, v̂ and reference (a decimated N is the same
+    excitation measure, at a tenth of the cost: about 1 µs a sample)."""
+
+    def __init__(self, ctrl: Any, *, every: int = 10):
+        from ..model.reference import reference_function
+        from ..model.regressor import Regressor
+
+        self.every = every
+        self.dt_s = ctrl.dt_s
+        self.lam = ctrl.lambda_per_s
+        self.reference = reference_function(
+            ctrl.reference_amplitudes_m,
+            ctrl.reference_frequencies_hz,
+            ctrl.reference_velocity_m_per_s,
+            ctrl.reference_ramp_start_m,
+        )
+        self.regressor = Regressor(
+            ripple_harmonics=ctrl.ripple_harmonics,
+            ripple_pitch_m=ctrl.ripple_pitch_m,
+            friction_velocity_scale_m_per_s=ctrl.friction_velocity_scale_m_per_s,
+        ).evaluate
+        self.rows: list[list[float]] = []
+        self.window_rows = max(1, round(WINDOW_S / (ctrl.dt_s * every)))
+        self.last_window = math.nan
+        self.least = math.inf
+
+    def add(self, k: int, error_m: float, vhat_m_per_s: float, reference_m: float) -> None:
+        if k % self.every or not (math.isfinite(error_m) and math.isfinite(vhat_m_per_s)):
+            return
+        _qd, vd, ad = self.reference(k * self.dt_s)
+        row = self.regressor(
+            ad - self.lam * (vhat_m_per_s - vd),
+            vd - self.lam * error_m,
+            error_m + reference_m,
+            vhat_m_per_s,
+        )
+        self.rows.append(row)
+        if len(self.rows) >= self.window_rows:
+            y = np.array(self.rows)
+            weights = 1.0 / (1.0 + np.einsum("ij,ij->i", y, y))
+            n = (y * weights[:, None]).T @ y / len(y)
+            self.last_window = float(np.linalg.eigvalsh(n)[0])
+            self.least = min(self.least, self.last_window)
+            self.rows.clear()

@@ -127,6 +127,8 @@ class ControllerNode:
         node.create_service(Trigger, "controller/reset_fault", self._on_reset_fault)
         self.snapshot_pub = publish_snapshot(node)
         self.diagnostics = Diagnostics(node, "controller")
+        self.excitation: Any = None
+        """The loop's excitation (analysis/identifiability.LiveExcitation), once it runs."""
         # Not in the per-sample wait: read only when the encoder watchdog is due.
         self.paused_sub = node.create_subscription(
             Bool, STAGE_PAUSED_TOPIC, lambda _msg: None, LATEST_QOS
@@ -321,6 +323,9 @@ class ControllerNode:
         clock_ns = time.perf_counter_ns
         computes, writes = Window(), Window()
         add_compute, add_write = computes.add, writes.add  # bound once: reset keeps them
+        from ..analysis.identifiability import LiveExcitation
+
+        excitation = self.excitation = LiveExcitation(self.params)
         faults_before = 0
         rate = self.params.sample_rate_hz
         done = False
@@ -446,6 +451,7 @@ class ControllerNode:
                         ).vector(),
                     )
                 )
+                excitation.add(k, out.error_m, out.velocity_estimate_m_per_s, out.reference_m)
                 compute_us, write_us = (ready_ns - taken_ns) / 1e3, (written_ns - ready_ns) / 1e3
                 add_compute(compute_us)
                 add_write(write_us)
@@ -504,6 +510,17 @@ class ControllerNode:
                 "mode": self.params.mode.value,
                 "fault latched": latched,
                 "faults": self.supervisor.fault_count,
+                # The least eigenvalue of the normalised information matrix over the last
+                # 0.5 s, and over the run (analysis/identifiability.py): near 0, some
+                # estimate's direction is not excited.
+                **(
+                    {
+                        "excitation least eigenvalue (0.5 s)": f"{self.excitation.last_window:.3g}",
+                        "excitation least eigenvalue (run)": f"{self.excitation.least:.3g}",
+                    }
+                    if self.excitation is not None
+                    else {}
+                ),
                 **computes.summary("compute"),
                 **writes.summary("command write"),
             },

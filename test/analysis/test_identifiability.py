@@ -97,3 +97,46 @@ def test_the_identification_scenario_identifies_every_estimate_to_2_percent(tmp_
         assert value == pytest.approx(truth[name], rel=0.02), name
     assert result.identifiability is not None
     assert {e.verdict for e in result.identifiability.estimates} == {"identified"}
+
+
+def test_the_live_excitation_is_the_decimated_information_matrix():
+    # The controller's /diagnostics figure, against N formed here from every 10th
+    # sample's regressor (Y written out from the law's definitions, not its code).
+    from precision_stage_ros.analysis.identifiability import LiveExcitation
+    from precision_stage_ros.evaluate.simulation import simulate
+    from precision_stage_ros.params.config import load_scenario
+    from precision_stage_ros.params.modes import ControlMode
+
+    s = load_scenario().with_mode(ControlMode.ADAPTIVE)
+    trace = simulate(s.stage, s.controller)
+    c = trace.columns
+    live = LiveExcitation(s.controller)
+    for k, (e, vhat, qd) in enumerate(zip(c["e"], c["vhat"], c["ref"])):
+        live.add(k, e, vhat, qd)
+    ctrl, lam = s.controller, s.controller.lambda_per_s
+    t = np.arange(len(c["e"])) * ctrl.dt_s
+    w = 2 * np.pi * np.array(ctrl.reference_frequencies_hz)[:, None]
+    a = np.array(ctrl.reference_amplitudes_m)[:, None]
+    vd = (a * w * np.cos(w * t)).sum(0)
+    ad = (-a * w * w * np.sin(w * t)).sum(0)
+    e, vhat = np.array(c["e"]), np.array(c["vhat"])
+    qm = e + np.array(c["ref"])
+    phase = 2 * np.pi * qm / ctrl.ripple_pitch_m
+    y = np.column_stack(
+        [
+            ad - lam * (vhat - vd),
+            vd - lam * e,
+            qm,
+            np.tanh(vhat / ctrl.friction_velocity_scale_m_per_s),
+            np.sin(phase),
+            np.cos(phase),
+        ]
+    )[::10]
+    least = []
+    for start in range(0, len(y) - 499, 500):
+        part = y[start : start + 500]
+        n = (part / (1 + np.sum(part * part, axis=1))[:, None]).T @ part / 500
+        least.append(np.linalg.eigvalsh(n)[0])
+    assert live.least == pytest.approx(min(least), rel=1e-6)
+    assert live.last_window == pytest.approx(least[-1], rel=1e-6)
+    assert live.least < 1e-9  # the benchmark leaves a direction unexcited

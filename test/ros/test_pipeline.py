@@ -132,6 +132,17 @@ def test_full_benchmark_run_reproduces_the_reference(tmp_path, reference_data, n
     from rosbags.highlevel import AnyReader
 
     with result.mcap.open("rb") as handle:
+        keys = {
+            kv.key
+            for _s, _c, _m, m in make_reader(
+                handle, decoder_factories=[DecoderFactory()]
+            ).iter_decoded_messages(topics=["/diagnostics"])
+            for status in m.status
+            for kv in status.values
+        }
+    # The controller's excitation figure (issue 27), beside its timing.
+    assert "excitation least eigenvalue (run)" in keys
+    with result.mcap.open("rb") as handle:
         decoded = [
             m.status[0].level
             for _s, _c, _m, m in make_reader(
