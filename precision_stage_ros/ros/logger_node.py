@@ -242,6 +242,10 @@ class LoggerNode:
         self.by_topic = {rec.topic: sub for _, rec, sub in self.channels.values()}
         self.peer_timeout_s = as_float(self.values, "peer_timeout_s")
         self.stage_watch = PeerWatch(self.peer_timeout_s)
+        self.own_stall_s = 0.0
+        """The longest the logger itself did not run (SIGSTOP, or starved of CPU), when
+        longer than the peer timeout: the stage's silence then is not the stage's."""
+        self.last_turn = time.monotonic()
         self.encoder_count_seen = 0
         # Until run() says otherwise: a signal or a failure before the end.
         self.outcome = RunRecord(
@@ -404,6 +408,17 @@ class LoggerNode:
             and not (name.rsplit("/", 1)[-1] == PLAYER_NODE and self.recorded_nodes)
         )
 
+    def _note_own_stall(self) -> None:
+        """A turn of the loop comes at least every 0.1 s (its wait's timeout) plus its
+        work: a gap longer than the peer timeout is ours (a 25 s SIGSTOP of the logger
+        was reported as the stage's loss). What was silent then was silent to a logger
+        that did not look: the stage's watch starts again."""
+        now = time.monotonic()
+        if now - self.last_turn > self.peer_timeout_s:
+            self.own_stall_s = max(self.own_stall_s, now - self.last_turn)
+            self.stage_watch.gone_since = None
+        self.last_turn = now
+
     def _stage_lost(self, busy: bool) -> bool:
         """True once no encoder sample has come for peer_timeout_s mid-run (samples
         seen, no end-of-run marker). A stage holding for us is not silent to us: it
@@ -417,6 +432,7 @@ class LoggerNode:
         return self.stage_watch.lost(flowing)
 
     def run(self) -> None:
+        self.last_turn = time.monotonic()
         drain_deadline: float | None = None
         recorded = -1
         lost = False
@@ -424,6 +440,7 @@ class LoggerNode:
             ready = self.waiter.wait(100_000_000)
             if self.waiter.interrupted:
                 break
+            self._note_own_stall()
             if ready:
                 # Latency does not matter here, CPU does: every wake-up of a
                 # wait set costs tens of µs, and the loop's two nodes share the
@@ -526,12 +543,18 @@ class LoggerNode:
             self.outcome = RunRecord(outcome="complete", expected_samples=expected)
             return
         if lost:
-            self.outcome = RunRecord(
-                outcome="stage_lost",
-                expected_samples=None,
-                reason=f"the stage stopped mid-run without ending it (no encoder sample "
-                f"for {self.peer_timeout_s:g} s); recorded {counts}",
+            reason = (
+                f"the stage stopped mid-run without ending it (no encoder sample for "
+                f"{self.peer_timeout_s:g} s); recorded {counts}"
             )
+            if self.own_stall_s:
+                reason = (
+                    f"the logger itself did not run for {self.own_stall_s:.3g} s (stopped, or "
+                    f"starved of CPU), and after it ran again no encoder sample came for "
+                    f"{self.peer_timeout_s:g} s: the run went on or ended without it; "
+                    f"recorded {counts}"
+                )
+            self.outcome = RunRecord(outcome="stage_lost", expected_samples=None, reason=reason)
             raise PipelineError(f"logger: {self.outcome.reason}; the log is marked as cut short")
         if expected is None:
             return
