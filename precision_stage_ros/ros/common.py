@@ -83,9 +83,13 @@ STOP_FLUSH_S = 1.0
 STOP_COLLECT_S = 3 * STOP_FLUSH_S
 """How long, at most, a stopped logger stays for what its peers still send, and a
 stopped stage for the logger to have it (it leaves as soon as the logger has)."""
-STOP_QUIET_S = 0.25
-"""A stopped logger that has recorded nothing new for this long, its queues drained,
-has all that was sent before the stop."""
+STOP_QUIET_S = 0.5
+"""A stopped logger that has recorded nothing new for this long (and for STOP_QUIET_TURNS
+looks at its queues), its queues drained, has all that was sent before the stop."""
+STOP_QUIET_TURNS = 20
+"""Turns of the stopped logger's collection that found nothing, in a row: under CPU hogs
+its turns are far apart, and 0.25 s of wall time with two turns in it lost 65 states
+(fresh-clone CI beside two hogs, 2026-12-21)."""
 
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50

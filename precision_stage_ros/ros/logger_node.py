@@ -71,6 +71,7 @@ from .common import (
     LATEST_QOS,
     STOP_COLLECT_S,
     STOP_QUIET_S,
+    STOP_QUIET_TURNS,
     PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
@@ -513,7 +514,7 @@ class LoggerNode:
         # backlog still arriving keeps us; seen: 769 states lost when a starved logger
         # left with the stage, fresh-clone CI under load, 2026-12-21).
         recorded = sum(self.writer.message_counts.values())
-        quiet_since = time.monotonic()
+        quiet_since, quiet_turns = time.monotonic(), 0
         while time.monotonic() < deadline and any(
             self.node.count_publishers(topic) for topic in topics
         ):
@@ -522,8 +523,10 @@ class LoggerNode:
             self._report_progress()  # the stage stays while we make progress
             now = sum(self.writer.message_counts.values())
             if now != recorded:
-                recorded, quiet_since = now, time.monotonic()
-            elif time.monotonic() - quiet_since > STOP_QUIET_S:
+                recorded, quiet_since, quiet_turns = now, time.monotonic(), 0
+                continue
+            quiet_turns += 1
+            if quiet_turns >= STOP_QUIET_TURNS and time.monotonic() - quiet_since > STOP_QUIET_S:
                 break
         self._drain_all()
 

@@ -91,6 +91,15 @@ def _catches(pid: int, signum: int) -> bool:
     return bool(int(caught.split()[1], 16) >> (signum - 1) & 1)
 
 
+def _has_participant(pid: int) -> bool:
+    """Whether the process maps a Fast DDS shared-memory segment (its participant is up)."""
+    try:
+        with open(f"/proc/{pid}/maps") as maps:
+            return any("/dev/shm/fast" in line for line in maps)
+    except OSError:
+        return False
+
+
 def test_a_play_that_seems_stuck_says_where_it_is_on_sigusr1(nodes, short_log):
     proc = subprocess.Popen(
         [sys.executable, "-m", "precision_stage_ros", "play", str(short_log), "--loop"],
@@ -101,7 +110,11 @@ def test_a_play_that_seems_stuck_says_where_it_is_on_sigusr1(nodes, short_log):
     )
     nodes.procs["play"] = proc
     deadline = time.monotonic() + 60
-    while not _catches(proc.pid, signal.SIGUSR1) and time.monotonic() < deadline:
+    # Its handler is there from main's start; what this test is about is a play that
+    # plays: wait until its DDS participant exists (a busy machine took over 1 s to
+    # build the parser and init rclpy, and the Ctrl-C below came before the playing).
+    while not (_catches(proc.pid, signal.SIGUSR1) and _has_participant(proc.pid)):
+        assert time.monotonic() < deadline, "play never started"
         time.sleep(0.05)
     proc.send_signal(signal.SIGUSR1)
     time.sleep(1.0)

@@ -71,9 +71,11 @@ def test_a_batched_run_logs_what_the_per_sample_contract_logs(tmp_path, nodes):
     assert lean_result.complete and not lean_result.cut_short, format_analysis(lean_result)
     # The same text but for the execution times (wall clock: another run's); both timed
     # every sample.
-    assert format_analysis(replace(lean_result, timing=None)).replace(
+    # (and /diagnostics, 1 Hz of wall clock: 2 reports in one run, 4 in the other)
+    wall = {"timing": None, "diagnostics": {}, "diagnostic_notes": {}}
+    assert format_analysis(replace(lean_result, **wall)).replace(
         str(batched), "LOG"
-    ) == format_analysis(replace(plain, timing=None)).replace(str(per_sample), "LOG")
+    ) == format_analysis(replace(plain, **wall)).replace(str(per_sample), "LOG")
     for result in (plain, lean_result):
         assert result.timing is not None
         assert {f.samples for f in result.timing.figures.values()} == {503}
