@@ -78,6 +78,50 @@ class Limits:
     min_phase_margin_deg: float = 30.0
     max_sensitivity_peak_db: float = 6.0
 
+    def checks(self) -> tuple[tuple[str, str, float, str, str, str], ...]:
+        """(title, figure, limit, the failing comparison, unit, the figure's frequency)."""
+        return (
+            (
+                "gain margin",
+                "gain_margin_db",
+                self.min_gain_margin_db,
+                "<",
+                "dB",
+                "phase_crossover_hz",
+            ),
+            (
+                "phase margin",
+                "phase_margin_deg",
+                self.min_phase_margin_deg,
+                "<",
+                "deg",
+                "gain_crossover_hz",
+            ),
+            (
+                "|S|max",
+                "sensitivity_peak_db",
+                self.max_sensitivity_peak_db,
+                ">",
+                "dB",
+                "sensitivity_peak_hz",
+            ),
+        )
+
+    def failures(self, m: LoopMargins, where: str) -> list[str]:
+        """Each figure of ``m`` beyond its limit, with its value and frequency (an
+        unstable loop: its instability)."""
+        if m.instability:
+            return [f"{where}: {m.instability}"]
+        out = []
+        for title, name, limit, bad, unit, at in self.checks():
+            value = getattr(m, name)
+            if (value < limit) if bad == "<" else (value > limit):
+                out.append(
+                    f"{where}: {title} {value:.2f} {unit} {bad} {limit:g} {unit} at "
+                    f"{getattr(m, at):.1f} Hz"
+                )
+        return out
+
 
 def read_limits(path: Path, given: Limits) -> Limits:
     """An acceptance file (YAML: any of Limits' fields) over ``given``; a name it does
@@ -535,12 +579,7 @@ def _judge(case: Case, limits: Limits) -> None:
         case.failures.append(r.instability)
         return
     m = r.margins
-    checks = (
-        ("gain margin", "gain_margin_db", limits.min_gain_margin_db, "<", "dB"),
-        ("phase margin", "phase_margin_deg", limits.min_phase_margin_deg, "<", "deg"),
-        ("|S|max", "sensitivity_peak_db", limits.max_sensitivity_peak_db, ">", "dB"),
-    )
-    for title, name, limit, bad, unit in checks:
+    for title, name, limit, bad, unit, _at in limits.checks():
         value = getattr(m, name)
         known = m.known(name) and not math.isnan(value)
         if known and ((value < limit) if bad == "<" else (value > limit)):

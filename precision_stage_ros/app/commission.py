@@ -176,26 +176,7 @@ class Commissioning:
         return exact_margins(RationalLoop.of(linear_model.loop(self.scenario, tuple(estimates))))
 
     def margin_failures(self, m: Any, where: str) -> list[str]:
-        limits = self.spec.margins
-        if m.instability:
-            return [f"{where}: {m.instability}"]
-        out = []
-        if m.gain_margin_db < limits.min_gain_margin_db:
-            out.append(
-                f"{where}: gain margin {m.gain_margin_db:.2f} dB < "
-                f"{limits.min_gain_margin_db:g} dB at {m.phase_crossover_hz:.1f} Hz"
-            )
-        if m.phase_margin_deg < limits.min_phase_margin_deg:
-            out.append(
-                f"{where}: phase margin {m.phase_margin_deg:.2f} deg < "
-                f"{limits.min_phase_margin_deg:g} deg at {m.gain_crossover_hz:.1f} Hz"
-            )
-        if m.sensitivity_peak_db > limits.max_sensitivity_peak_db:
-            out.append(
-                f"{where}: |S|max {m.sensitivity_peak_db:.2f} dB > "
-                f"{limits.max_sensitivity_peak_db:g} dB at {m.sensitivity_peak_hz:.1f} Hz"
-            )
-        return out
+        return list(self.spec.margins.failures(m, where))
 
     def trajectory_failures(self, result: Any, gate: Gate) -> None:
         """The exact frozen-time margins at 20 θ̂(t) along a run."""
