@@ -257,17 +257,15 @@ def encoder_force_noise_n(resolution_m: float, dt_s: float, alpha: float, ks: fl
     return ks * sigma_difference * (1.0 - alpha) / math.sqrt(1.0 - alpha * alpha)
 
 
-class LiveExcitation:
-    """The least eigenvalue of N over the last WINDOW_S of a running loop (for the
-    controller's /diagnostics): the regressor rebuilt as ``analyze`` rebuilds it, from
-    every ``every``-th sample's error, v̂ and reference (a decimated N is the same
-    excitation measure, at a tenth of the cost: about 1 µs a sample)."""
+class LoggedRegressor:
+    """Y at a sample, as the law formed it (``model/regressor.py``), from what the log
+    and the controller's status hold: the error, v̂ and the reference, with the
+    reference's closed-form derivatives at the sample's time (λ as started)."""
 
-    def __init__(self, ctrl: Any, *, every: int = 10):
+    def __init__(self, ctrl: Any):
         from ..model.reference import reference_function
         from ..model.regressor import Regressor
 
-        self.every = every
         self.dt_s = ctrl.dt_s
         self.lam = ctrl.lambda_per_s
         self.reference = reference_function(
@@ -281,6 +279,26 @@ class LiveExcitation:
             ripple_pitch_m=ctrl.ripple_pitch_m,
             friction_velocity_scale_m_per_s=ctrl.friction_velocity_scale_m_per_s,
         ).evaluate
+
+    def row(self, t_s: float, error_m: float, vhat_m_per_s: float, reference_m: float) -> Any:
+        _qd, vd, ad = self.reference(t_s)
+        return self.regressor(
+            ad - self.lam * (vhat_m_per_s - vd),
+            vd - self.lam * error_m,
+            error_m + reference_m,
+            vhat_m_per_s,
+        )
+
+
+class LiveExcitation:
+    """The least eigenvalue of N over the last WINDOW_S of a running loop (for the
+    controller's /diagnostics): Y as ``analyze`` rebuilds it (:class:`LoggedRegressor`),
+    from every ``every``-th sample (a decimated N is the same excitation measure, at a
+    tenth of the cost: about 1 µs a sample)."""
+
+    def __init__(self, ctrl: Any, *, every: int = 10):
+        self.every = every
+        self.y = LoggedRegressor(ctrl)
         self.rows: list[list[float]] = []
         self.window_rows = max(1, round(WINDOW_S / (ctrl.dt_s * every)))
         self.last_window = math.nan
@@ -289,14 +307,7 @@ class LiveExcitation:
     def add(self, k: int, error_m: float, vhat_m_per_s: float, reference_m: float) -> None:
         if k % self.every or not (math.isfinite(error_m) and math.isfinite(vhat_m_per_s)):
             return
-        _qd, vd, ad = self.reference(k * self.dt_s)
-        row = self.regressor(
-            ad - self.lam * (vhat_m_per_s - vd),
-            vd - self.lam * error_m,
-            error_m + reference_m,
-            vhat_m_per_s,
-        )
-        self.rows.append(row)
+        self.rows.append(self.y.row(k * self.y.dt_s, error_m, vhat_m_per_s, reference_m))
         if len(self.rows) >= self.window_rows:
             y = np.array(self.rows)
             weights = 1.0 / (1.0 + np.einsum("ij,ij->i", y, y))

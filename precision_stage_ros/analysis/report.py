@@ -249,26 +249,14 @@ class _Totals:
         self.undecodable: dict[str, int] = {}
         self.windows = 1
         self.last_sample_s = math.nan
-        from ..model.reference import reference_function
-        from ..model.regressor import Regressor
-        from .identifiability import EstimateTrack, InformationSums
+        from .identifiability import EstimateTrack, InformationSums, LoggedRegressor
 
         self.information = InformationSums(ctrl.estimate_count, ctrl.dt_s)
         self.diagnostics: dict[str, int] = {}
         self.diagnostic_notes: dict[str, int] = {}
         """WARN, ERROR and STALE reports, by node and message, with their counts."""
         self.track = EstimateTrack(ctrl.sample_rate_hz)
-        self._reference = reference_function(
-            ctrl.reference_amplitudes_m,
-            ctrl.reference_frequencies_hz,
-            ctrl.reference_velocity_m_per_s,
-            ctrl.reference_ramp_start_m,
-        )
-        self._regressor = Regressor(
-            ripple_harmonics=ctrl.ripple_harmonics,
-            ripple_pitch_m=ctrl.ripple_pitch_m,
-            friction_velocity_scale_m_per_s=ctrl.friction_velocity_scale_m_per_s,
-        ).evaluate
+        self._y = LoggedRegressor(ctrl)
 
     def keep(self, **arrays: np.ndarray) -> None:
         if self.keep_arrays:
@@ -352,20 +340,12 @@ class _Totals:
         )
 
     def _regressor_rows(self, status: JointStateSeries, t: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """Y at each answered sample, as the law formed it (model/regressor.py, from the
-        logged error and v̂ and the reference's closed-form derivatives; λ as started).
-        NaN where the sample was rejected (no error)."""
-        ctrl = self.scenario.controller
-        lam = ctrl.lambda_per_s
+        """Y at each answered sample (NaN where the sample was rejected: no error)."""
         vhat = status.column("velocity_estimate_m_per_s")
         reference = status.column("reference_m")
-        rows = np.full((t.size, ctrl.estimate_count), math.nan)
+        rows = np.full((t.size, self.scenario.controller.estimate_count), math.nan)
         for k in np.flatnonzero(np.isfinite(e) & np.isfinite(vhat)).tolist():
-            _qd, vd, ad = self._reference(float(t[k]))
-            ek, vk = float(e[k]), float(vhat[k])
-            rows[k] = self._regressor(
-                ad - lam * (vk - vd), vd - lam * ek, ek + float(reference[k]), vk
-            )
+            rows[k] = self._y.row(float(t[k]), float(e[k]), float(vhat[k]), float(reference[k]))
         return rows
 
     def _answered(
