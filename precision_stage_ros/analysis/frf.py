@@ -331,7 +331,6 @@ class PeriodLines:
         self.velocity_range = [math.inf, -math.inf]
         self.estimates_sum: np.ndarray | None = None
         self.estimates_count = 0
-        self.last_y = np.zeros(0)
 
     def _steady(self, period: Any) -> Any:
         """Whether each period (an int or an array of them) is a steady one."""

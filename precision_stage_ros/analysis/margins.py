@@ -28,7 +28,7 @@ lines cannot support is not given.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -636,8 +636,3 @@ def _peak_unresolved(
             "than 1 dB above a neighbouring line, or a neighbour is not trusted"
         )
     return None
-
-
-def model_margins_of(loop: RationalLoop, lines_hz: Sequence[float]) -> LoopMargins:
-    """The exact margins over the band the lines span (from a tenth of the lowest)."""
-    return exact_margins(loop, f_min_hz=max(min(lines_hz) / 10.0, 1e-3))
