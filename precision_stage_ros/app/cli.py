@@ -579,6 +579,25 @@ def cmd_frf(args: argparse.Namespace) -> int:
     return emit(args, result, write_frf_csv, format_frf, plot_frf)
 
 
+def verify_logs_dir(args: argparse.Namespace) -> Path | None:
+    """verify --logs: a directory, whose case logs are not replaced without --overwrite."""
+    if not args.logs:
+        return None
+    logs_dir = Path(args.logs)
+    if not logs_dir.is_dir():
+        raise ConfigError(f"--logs: {args.logs!r} is not a directory")
+    if not args.overwrite:
+        from ..analysis.verify import LOG_NAMES
+
+        taken = [n for n in LOG_NAMES if (logs_dir / f"{n}.mcap").exists()]
+        if taken:
+            raise ConfigError(
+                f"--logs: {str(logs_dir / (taken[0] + '.mcap'))!r} exists; give another "
+                "directory, or pass --overwrite to replace it"
+            )
+    return logs_dir
+
+
 def logged_estimates(path: str) -> list[float]:
     """The final θ̂ of an adaptive run's log (verify --estimates-from)."""
     from ..analysis.report import analyze
@@ -615,9 +634,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     )
     if args.limits:
         limits = read_limits(Path(args.limits), limits)
-    logs_dir = Path(args.logs) if args.logs else None
-    if logs_dir is not None and not logs_dir.is_dir():
-        raise ConfigError(f"--logs: {args.logs!r} is not a directory")
+    logs_dir = verify_logs_dir(args)
     how = Measurement(
         operating_point=args.operating_point,
         ramp_velocity_m_per_s=args.ramp_velocity_m_per_s,

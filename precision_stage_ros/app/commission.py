@@ -374,6 +374,11 @@ def commission(args: argparse.Namespace) -> tuple[list[Gate], float]:
     check_reference(scenario.stage, scenario.controller)
     spec = read_commission_spec(Path(args.spec))
     out = Path(args.out)
+    if (out / "report.json").exists() and not args.overwrite:
+        raise ConfigError(
+            f"--out: {str(out)!r} holds a report already; give another directory, or pass "
+            "--overwrite to replace it"
+        )
     out.mkdir(parents=True, exist_ok=True)
     work = Commissioning(args, scenario, spec)
     steps: dict[str, Callable[[Gate], None]] = {
@@ -531,4 +536,7 @@ def add_parser(sub: Any) -> None:
         help="the envelope's parameters (default: mass and friction)",
     )
     com.add_argument("--gates", metavar="G,G", help=f"only these, in order: {', '.join(GATES)}")
+    com.add_argument(
+        "--overwrite", action="store_true", help="replace the report and logs in --out"
+    )
     com.set_defaults(func=cmd_commission)

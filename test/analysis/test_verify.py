@@ -122,3 +122,16 @@ def test_a_nan_limit_and_the_estimates_of_a_fixed_run_are_refused(tmp_path, caps
     assert main(["verify", "--estimates-from", str(log)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "ran in fixed mode" in err and err.count("\n") == 1
+
+
+def test_the_case_logs_are_not_replaced_without_overwrite(tmp_path, capsys):
+    from pathlib import Path
+
+    from precision_stage_ros.app.cli import main
+
+    example = Path(__file__).resolve().parents[2] / "config" / "flexible_stage.yaml"
+    (tmp_path / "frozen-theta0.mcap").write_bytes(b"keep")
+    assert main(["verify", "--params-file", str(example), "--logs", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --logs:") and "--overwrite" in err
+    assert (tmp_path / "frozen-theta0.mcap").read_bytes() == b"keep"

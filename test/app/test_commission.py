@@ -73,3 +73,13 @@ def test_bad_input_is_one_error_line(tmp_path, capsys, extra, needle):
     assert main(["commission", "--spec", SPEC, "--out", str(tmp_path / "x"), *extra]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and needle in err, err
+
+
+def test_a_report_is_not_replaced_without_overwrite(tmp_path, capsys):
+    out = tmp_path / "com"
+    out.mkdir()
+    (out / "report.json").write_text("{}")
+    assert main(["commission", "--spec", SPEC, "--out", str(out), "--gates", "fixed"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --out:") and "--overwrite" in err
+    assert (out / "report.json").read_text() == "{}"
