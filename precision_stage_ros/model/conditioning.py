@@ -17,6 +17,7 @@ it before every run and needs no numpy.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Iterable
@@ -134,16 +135,13 @@ def _instants(stage: StageParams, components: list[tuple[float, float]]) -> Iter
     not 20 million."""
     from fractions import Fraction
 
+    from .excitation import fraction_gcd
+
     samples = stage.samples
     if not components:
         return (0, samples - 1) if samples > 1 else (0,)
     frequencies = [Fraction(w / (2.0 * math.pi)).limit_denominator(1000) for _, w in components]
-    fundamental = frequencies[0]
-    for f in frequencies[1:]:
-        fundamental = Fraction(
-            math.gcd(fundamental.numerator * f.denominator, f.numerator * fundamental.denominator),
-            fundamental.denominator * f.denominator,
-        )
+    fundamental = functools.reduce(fraction_gcd, frequencies)
     period = Fraction(stage.sample_rate_hz).limit_denominator(1000) / fundamental
     if fundamental == 0 or period.denominator != 1 or 2 * period.numerator >= samples:
         return range(samples)

@@ -66,7 +66,7 @@ def reference_fundamental_bin(params: ControllerParams) -> Fraction | None:
     ]
     if not components:
         return None
-    fundamental_hz = functools.reduce(_fraction_gcd, components)
+    fundamental_hz = functools.reduce(fraction_gcd, components)
     # The grid is f_s / N: exact as a fraction of the two.
     grid_hz = Fraction(params.sample_rate_hz).limit_denominator(1000) / (
         params.excitation_period_samples
@@ -74,7 +74,8 @@ def reference_fundamental_bin(params: ControllerParams) -> Fraction | None:
     return fundamental_hz / grid_hz
 
 
-def _fraction_gcd(a: Fraction, b: Fraction) -> Fraction:
+def fraction_gcd(a: Fraction, b: Fraction) -> Fraction:
+    """The greatest common divisor of two fractions (of frequencies: their fundamental)."""
     return Fraction(
         math.gcd(a.numerator * b.denominator, b.numerator * a.denominator),
         a.denominator * b.denominator,
