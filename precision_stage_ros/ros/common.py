@@ -77,19 +77,18 @@ LATEST_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-# On a stop, how long a node waits for its last batch of telemetry to be delivered
-# (the stage's and the controller's), and how long the logger stays to record it.
-STOP_FLUSH_S = 1.0
-STOP_COLLECT_S = 3 * STOP_FLUSH_S
-"""How long, at most, a stopped logger stays for what its peers still send, and a
-stopped stage for the logger to have it (it leaves as soon as the logger has)."""
-STOP_QUIET_S = 0.5
-"""A stopped logger that has recorded nothing new for this long (and for STOP_QUIET_TURNS
-looks at its queues), its queues drained, has all that was sent before the stop."""
-STOP_QUIET_TURNS = 20
-"""Turns of the stopped logger's collection that found nothing, in a row: under CPU hogs
-its turns are far apart, and 0.25 s of wall time with two turns in it lost 65 states
-(fresh-clone CI beside two hogs, 2026-12-21)."""
+# On a stop, how long a node waits for its readers to acknowledge everything it has sent
+# (the stage's and the controller's), and how long the logger stays to record it. A
+# message the reader's shared-memory port had no room for (a logger behind, under
+# load) is sent again only after the reader asks for it, and it asks when the next
+# periodic heartbeat comes: Fast DDS's default period is 3 s (WriterTimes). 1 s lost
+# 311 encoder samples and then 509 states of a run stopped by SIGTERM (make test
+# WORKERS=2, and the stop test beside two CPU hogs, 2026-12-21). A wait ends at once
+# when every reader has it all, so a stop is slow only when something is in repair.
+STOP_FLUSH_S = 5.0
+STOP_COLLECT_S = STOP_FLUSH_S + 2.0
+"""How long, at most, a stopped logger stays while the stage's and the controller's
+writers are on the graph (they leave as soon as it has acknowledged all they sent)."""
 
 # The lock-step loops look at pending service requests every this many samples.
 SERVICE_POLL_SAMPLES = 50
@@ -164,23 +163,33 @@ class Telemetry:
         """Subscribers on any of our topics, the measurements' included."""
         return sum(pub.get_subscription_count() for pub in self.publishers)
 
-    def flush(self, *, acked_within_s: float = 0.0) -> None:
+    def flush(self, *, acked_within_s: float = 0.0, also: Sequence[Any] = ()) -> None:
         """Publish what the batches hold. On a stop, with ``acked_within_s``, wait that
-        long for the readers to have it: the node leaves next, and a writer destroyed
-        with a message in flight loses it."""
+        long for the readers to have it, on these publishers and ``also`` (the node's
+        lock-step ones): the node leaves next, and a writer destroyed with a message
+        not yet acknowledged loses it."""
         for batcher in self.batchers:
             batcher.flush()
         # Every publisher, whether a batch went out now or not: the per-sample ones
         # may hold the message of the sample the stop came in (a fresh-clone CI run
-        # lost the stage's last state so: encoder 5001, state 4999); each wait ends
-        # at once when all is acknowledged.
+        # lost the stage's last state so: encoder 5001, state 4999).
         if acked_within_s > 0:
-            for pub in self.publishers:
-                pub.wait_for_all_acked(Duration(nanoseconds=int(acked_within_s * 1e9)))
+            wait_all_acked([*self.publishers, *also], acked_within_s)
 
     def slack_samples(self) -> int:
         """Samples that may be sent yet unpublished here: a batch not yet full."""
         return self.batch_samples - 1
+
+
+def wait_all_acked(publishers: Sequence[Any], within_s: float) -> bool:
+    """Wait until every reader has acknowledged everything these publishers sent, for at
+    most ``within_s`` in all (not each); whether they all had it in time."""
+    deadline = time.monotonic() + within_s
+    acked = True
+    for pub in publishers:
+        left_ns = max(0, int((deadline - time.monotonic()) * 1e9))
+        acked = bool(pub.wait_for_all_acked(Duration(nanoseconds=left_ns))) and acked
+    return acked
 
 
 def drive_clock_from_samples(node: Node) -> None:

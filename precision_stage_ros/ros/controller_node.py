@@ -219,9 +219,11 @@ class ControllerNode:
         (seen on fresh-clone CI: the stage refused, this controller had already
         subscribed and waited). Mid-run, its announced hold (stage/paused).
         """
+        on_graph = self.node.count_publishers(self.encoder_sub.topic_name) >= 1
         if not self.samples:
-            return self.node.count_publishers(self.encoder_sub.topic_name) >= 1
-        return self._stage_holding()
+            return on_graph
+        # The hold's notice is latched: a stage that left while holding holds no more.
+        return self._stage_holding() and on_graph
 
     def _stage_holding(self) -> bool:
         """Whether the stage announced that it holds the run for the logger (back-
@@ -303,7 +305,9 @@ class ControllerNode:
             # A batch not yet full goes out however the run ends: what was sent is
             # logged, as per sample (after a middleware error there is no one to send to).
             if self.node.context.ok():
-                self.telemetry.flush(acked_within_s=0.0 if answered else STOP_FLUSH_S)
+                self.telemetry.flush(
+                    acked_within_s=0.0 if answered else STOP_FLUSH_S, also=(self.command_pub,)
+                )
         if answered:
             self._finish()
 

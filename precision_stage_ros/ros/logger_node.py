@@ -70,8 +70,6 @@ from .common import (
     DONE_QOS,
     LATEST_QOS,
     STOP_COLLECT_S,
-    STOP_QUIET_S,
-    STOP_QUIET_TURNS,
     PeerWatch,
     SampleWaitSet,
     drive_clock_from_samples,
@@ -502,32 +500,22 @@ class LoggerNode:
     def _collect_in_flight(self) -> None:
         """On a stop, the stage and the controller may still be sending: the messages
         of the sample the signal came in (seen: the state the stage published as the
-        signal came reached us after our last drain), and the batches they had not
-        filled (io/batch.py; they wait up to STOP_FLUSH_S for us to have them). Stay
-        while they are on the graph, up to STOP_COLLECT_S, and record it all."""
+        signal came reached us after our last drain), the batches they had not filled
+        (io/batch.py), and what our shared-memory port had no room for, sent again
+        only at their next heartbeat. They stay until we have acknowledged all of it
+        (up to STOP_FLUSH_S), so we stay while they are on the graph, up to
+        STOP_COLLECT_S, and record it all. Leaving when nothing had come for 0.5 s
+        lost 311 encoder samples awaiting that repair (make test WORKERS=2)."""
         deadline = time.monotonic() + STOP_COLLECT_S
         topics = [sub.topic_name for sub in self.batch_subs] + [
             self.by_topic[topic].topic_name for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
         ]
-        # The stage stays until we leave (ros/stage_node.py): so that what it sent is
-        # not taken with it, we leave once nothing new has come for STOP_QUIET_S (a
-        # backlog still arriving keeps us; seen: 769 states lost when a starved logger
-        # left with the stage, fresh-clone CI under load, 2026-12-21).
-        recorded = sum(self.writer.message_counts.values())
-        quiet_since, quiet_turns = time.monotonic(), 0
         while time.monotonic() < deadline and any(
             self.node.count_publishers(topic) for topic in topics
         ):
             time.sleep(BATCH_PAUSE_S)
             self._drain_all()
-            self._report_progress()  # the stage stays while we make progress
-            now = sum(self.writer.message_counts.values())
-            if now != recorded:
-                recorded, quiet_since, quiet_turns = now, time.monotonic(), 0
-                continue
-            quiet_turns += 1
-            if quiet_turns >= STOP_QUIET_TURNS and time.monotonic() - quiet_since > STOP_QUIET_S:
-                break
+            self._report_progress()
         self._drain_all()
 
     def _drain_all(self) -> None:

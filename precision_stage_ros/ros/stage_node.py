@@ -63,9 +63,7 @@ from .common import (
     DONE_QOS,
     LATEST_QOS,
     SERVICE_POLL_SAMPLES,
-    STOP_COLLECT_S,
     STOP_FLUSH_S,
-    STOP_QUIET_S,
     PeerWatch,
     SampleWaitSet,
     Telemetry,
@@ -322,26 +320,14 @@ class StageNode:
         if not self.waiter.interrupted:
             self._finish(last_state)
         else:  # what was sent is logged, as per sample
-            self.telemetry.flush(acked_within_s=STOP_FLUSH_S)
-            self._stay_for_the_logger()
+            # Leaving takes with us whatever a reader has not yet acknowledged: the
+            # logger's share of the encoder too, which the controller has had. That
+            # can take seconds (ros/common.STOP_FLUSH_S), so the controller is told
+            # that we hold, not stall: its watchdog would otherwise latch, and blame
+            # us as gone after peer_timeout_s (seen once the wait was long enough).
+            self.paused_pub.publish(Bool(data=True))
+            self.telemetry.flush(acked_within_s=STOP_FLUSH_S, also=(self.encoder_pub,))
         return self.summary(wall_s, latency_ns)
-
-    def _stay_for_the_logger(self) -> None:
-        """Stopped: stay on the graph while the logger still reads us (up to
-        STOP_COLLECT_S + 1 s), since leaving takes with us what it has not read yet
-        (769 states once, a starved logger under load). It leaves once it has it all."""
-        deadline = time.monotonic() + STOP_COLLECT_S + 1.0
-        recorded, quiet_since = self.logger_recorded, time.monotonic()
-        # The encoder's readers: the logger and the controller (which leaves at once).
-        # A logger that reports no progress for longer than it waits itself is gone or
-        # done (a SIGKILLed one stays on the graph until its lease ends).
-        while self.encoder_pub.get_subscription_count() > 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-            self._read_progress()
-            if self.logger_recorded != recorded:
-                recorded, quiet_since = self.logger_recorded, time.monotonic()
-            elif time.monotonic() - quiet_since > 2 * STOP_QUIET_S:
-                break
 
     def _finish(self, last_state: tuple[bytes, bytes] | None) -> None:
         if last_state is not None:
