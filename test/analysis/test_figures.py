@@ -117,3 +117,24 @@ def test_replay_reports_the_logged_truth(capsys, light_log):
     assert logged["impaired"] is True and logged["rejected_samples"] == 3019
     assert main(argv) == 0
     assert "logged: WARNING: impaired run (3019 rejected)" in capsys.readouterr().out
+
+
+def test_a_sweep_row_of_the_light_stage_is_its_true_error(capsys, tmp_path, light_log):
+    """The sweep's row of the same scenario (run by simulate's objects, the supervisor
+    being needed) judges the same truth: the closed form's, not the measured error."""
+    import csv
+
+    rms_um, peak_um, _ = closed_form_true_error(light_log)
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--vary", "stage.mass_kg=0.001,0.65", "--out", str(out), "--no-plot"]
+    assert main([*argv, "--workers", "1"]) == 0
+    capsys.readouterr()
+    with open(out / "scenarios.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    (row,) = [r for r in rows if r["mode"] == "adaptive" and r["stage.mass_kg"] == "0.001"]
+    assert float(row["rms_error_um"]) == pytest.approx(rms_um, rel=1e-9)
+    assert float(row["peak_error_um"]) == pytest.approx(peak_um, rel=1e-9)
+    assert float(row["measured_rms_error_um"]) == pytest.approx(
+        analyze(light_log).rms_error_um, rel=1e-12
+    )
+    assert row["supervised"] == "1"
