@@ -7,6 +7,7 @@ failure, and computes the metrics from the MCAP file the logger wrote.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -47,10 +48,33 @@ from ..io.topics import (  # noqa: E402
 Progress = Callable[[int, int], None]
 
 
-FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "data" / "fastdds_loopback.xml"
+_DATA = Path(__file__).resolve().parent.parent / "data"
+FASTDDS_PROFILES = {2: _DATA / "fastdds_loopback.xml", 3: _DATA / "fastdds3_loopback.xml"}
 """Larger shared-memory buffers, writers that do not wake Fast DDS's event thread for every
-message, and UDP on 127.0.0.1 only: the file says why."""
+message, and UDP on 127.0.0.1 only (the first file says why), by Fast DDS major version:
+Fast DDS 3 (Kilted) spells the writer's times in snake case and refuses the whole file
+with the old spelling, which Fast DDS 2 (Jazzy) needs."""
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+_PROFILE_VARIABLE = {2: "FASTRTPS_DEFAULT_PROFILES_FILE", 3: "FASTDDS_DEFAULT_PROFILES_FILE"}
+
+
+def fastdds_major() -> int | None:
+    """The major version of the Fast DDS the nodes load: from the installed ROS wheels
+    (``ros-fastrtps`` 2.x, ``ros-fastdds`` 3.x), else from the library in an ament
+    prefix (a ROS distro's /opt/ros/<distro>); None when neither tells."""
+    from importlib import metadata
+
+    for wheel, major in (("ros-fastdds", 3), ("ros-fastrtps", 2)):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            if metadata.version(wheel).split(".")[0] == str(major):
+                return major
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        lib = Path(prefix) / "lib"
+        if any(lib.glob("libfastdds.so.3*")):
+            return 3
+        if any(lib.glob("libfastrtps.so.2*")):
+            return 2
+    return None
 
 
 def loopback_env(
@@ -58,14 +82,16 @@ def loopback_env(
 ) -> dict[str, str]:
     """The environment of every node process: DDS on loopback, a private domain.
 
-    ``fastdds_profile`` (benchmark's nodes): Fast DDS reads FASTDDS_PROFILE, unless
-    the environment names a profiles file of its own, which is kept."""
+    ``fastdds_profile`` (benchmark's nodes): Fast DDS reads FASTDDS_PROFILES' file for
+    its version, unless the environment names a profiles file of its own, which is
+    kept (or the version is unknown: the nodes then run on Fast DDS's defaults)."""
     env = dict(os.environ if base is None else base)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["PYTHONUNBUFFERED"] = "1"
-    if fastdds_profile and not any(env.get(name) for name in PROFILE_VARIABLES):
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILE)
+    major = fastdds_major() if fastdds_profile else None
+    if major in FASTDDS_PROFILES and not any(env.get(name) for name in PROFILE_VARIABLES):
+        env[_PROFILE_VARIABLE[major]] = str(FASTDDS_PROFILES[major])
     return env
 
 

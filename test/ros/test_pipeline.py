@@ -366,12 +366,17 @@ def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
 
 
 def test_benchmark_nodes_get_the_loopback_profile_unless_one_is_set():
-    from precision_stage_ros.app.pipeline import FASTDDS_PROFILE, loopback_env
+    from precision_stage_ros.app.pipeline import FASTDDS_PROFILES, fastdds_major, loopback_env
 
+    # Jazzy's wheels carry Fast DDS 2, Kilted's Fast DDS 3 (that the file picked is the
+    # one Fast DDS reads: test_the_loopback_profile_takes_effect, by its effect).
+    major = fastdds_major()
+    assert major in (2, 3)
+    variable = {2: "FASTRTPS_DEFAULT_PROFILES_FILE", 3: "FASTDDS_DEFAULT_PROFILES_FILE"}[major]
     env = loopback_env(7, {}, fastdds_profile=True)
-    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILE)
+    assert env[variable] == str(FASTDDS_PROFILES[major])
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in loopback_env(7, {})
+    assert variable not in loopback_env(7, {})
     for name in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
         # The caller's own profile is theirs: kept, and not joined by ours.
         own = loopback_env(7, {name: "/etc/mine.xml"}, fastdds_profile=True)
@@ -381,13 +386,14 @@ def test_benchmark_nodes_get_the_loopback_profile_unless_one_is_set():
         }
 
 
-def test_the_loopback_profile_reaches_no_other_address():
+@pytest.mark.parametrize("major", [2, 3])
+def test_the_loopback_profile_reaches_no_other_address(major):
     import xml.etree.ElementTree as ET
 
-    from precision_stage_ros.app.pipeline import FASTDDS_PROFILE
+    from precision_stage_ros.app.pipeline import FASTDDS_PROFILES
 
     ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
-    root = ET.parse(FASTDDS_PROFILE).getroot()
+    root = ET.parse(FASTDDS_PROFILES[major]).getroot()
     transports = {
         t.findtext("p:transport_id", namespaces=ns): t
         for t in root.iterfind("p:transport_descriptors/p:transport_descriptor", ns)
@@ -411,7 +417,8 @@ def test_the_loopback_profile_reaches_no_other_address():
     assert writer.get("is_default_profile") == "true"
     assert [child.tag.split("}")[1] for child in writer] == ["times"]
     (times,) = writer
-    assert [child.tag.split("}")[1] for child in times] == ["nackSupressionDuration"]
+    spelling = {2: "nackSupressionDuration", 3: "nack_supression_duration"}[major]
+    assert [child.tag.split("}")[1] for child in times] == [spelling]
 
 
 def test_the_loopback_profile_takes_effect(no_leftovers):

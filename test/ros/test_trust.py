@@ -383,11 +383,60 @@ def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
     _run, figures = read_result(log, expected_samples=20_000)
     assert figures == figures_of(result)
     # And the truth itself, from stage/state and the reference's closed form.
+    assert closed_form_true_rms_um(log) == pytest.approx(result.true_rms_error_um, rel=1e-9)
+
+
+def closed_form_true_rms_um(log: Path) -> float:
+    """x_k − q_d(t_k) over the settled samples of the benchmark's scenario, from the
+    logged stage/state and the reference's sines written out here."""
     state = read_log(log).joint_states("/stage/state")
     t_s = np.rint(state.stamp_ns / 1e5) / 1e4
     q_d = 4e-4 * np.sin(2 * np.pi * 2.0 * t_s) + 1.5e-4 * np.sin(2 * np.pi * 5.0 * t_s)
     e = (state.position[:, 0] - q_d)[t_s >= 0.2]
-    assert 1e6 * float(np.sqrt(np.mean(e**2))) == pytest.approx(result.true_rms_error_um, rel=1e-9)
+    return 1e6 * float(np.sqrt(np.mean(e**2)))
+
+
+def test_a_stalled_stage_latches_the_watchdog_and_every_command_gives_its_true_error(
+    tmp_path, nodes, capsys
+):
+    """The stage stopped for 2 s (SIGSTOP): to the controller the encoder went silent
+    for longer than encoder_timeout_s, so its watchdog latches and the stage is held at
+    the safe force for the rest of the run. benchmark's reading, check and replay each
+    give analyze's figure for it, which is the closed form's, and judge it by that."""
+    from precision_stage_ros.analysis.figures import figures_of
+    from precision_stage_ros.app.pipeline import read_result
+
+    log = tmp_path / "stage_stalled.mcap"
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
+    stage = nodes.start("stage", "stage", {"duration_s": 2.0}, stdout=subprocess.PIPE)
+    nodes.progress()
+    nodes.progress()
+    stage.send_signal(signal.SIGSTOP)
+    time.sleep(2.0)
+    stage.send_signal(signal.SIGCONT)
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=60) == 0, name
+    assert "no encoder sample for" in controller.stderr.read().decode()
+    result = analyze(log)
+    assert result.complete and not result.cut_short
+    assert result.stage_samples == 20_000 and result.faulted_samples > 0
+    truth_um = closed_form_true_rms_um(log)
+    assert result.true_rms_error_um == pytest.approx(truth_um, rel=1e-9)
+    assert truth_um > 100.0  # held at 0 N against a 0.55 mm reference
+    _run, figures = read_result(log, expected_samples=20_000)
+    assert figures == figures_of(result) and figures.impaired
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("limits:\n  rms_error_um: 10.0\n")
+    assert main(["check", str(log), "--spec", str(spec), "--json"]) == 1
+    (verdict,) = [
+        c for c in json.loads(capsys.readouterr().out)["criteria"] if c["metric"] == "rms_error_um"
+    ]
+    assert verdict["value"] == pytest.approx(truth_um, rel=1e-9) and not verdict["passed"]
+    assert main(["replay", str(log), "--set", "controller.ks_n_s_per_m=56.0", "--json"]) == 0
+    logged = json.loads(capsys.readouterr().out)["logged"]
+    assert logged["true_rms_error_um"] == pytest.approx(truth_um, rel=1e-9)
+    assert logged["impaired"] is True and logged["faulted_samples"] == result.faulted_samples
 
 
 def test_a_starved_logger_does_not_call_a_live_stage_lost(tmp_path, nodes):
