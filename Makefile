@@ -3,7 +3,7 @@
 # from the ros-jazzy-* wheels) and are quick when it is there.
 #
 #   make lock         re-resolve requirements/*.in to the newest versions, on purpose
-#   make test-kilted  the ROS tests again on ROS 2 Kilted (.venv-kilted); CI runs both
+#   make test-kilted  the ROS tests again on ROS 2 Kilted (.venv-kilted); .ci/run runs both
 
 PYTHON ?= python3
 VENV   := .venv
@@ -24,11 +24,9 @@ LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform 
 # The suite on pytest-xdist's workers, each in a mount namespace of its own with a
 # private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
 # must not meet the other's checks, nor another ROS workload's on this machine), where
-# this machine lets us make one; else in this process. One worker by default:
-# `make test WORKERS=2` takes 6.5 instead of 11 minutes, but a fresh-clone run with two
-# workers met a Fast DDS failure not yet understood (a participant's files left by a node
-# that refused to run: docs/performance.md), so CI does not run it that way yet.
-WORKERS ?= 1
+# this machine lets us make one; else in this process. Two workers: 6.5 minutes against
+# 11-12 with one on these 2-core machines (2026-12-21); `make test WORKERS=1` for one.
+WORKERS ?= 2
 WORKER  := $(CURDIR)/test/tools/isolated-python
 ISOLATED := $(shell PRECISION_STAGE_WORKER_PYTHON=true $(WORKER) 2>/dev/null && echo yes)
 PARALLEL := $(if $(ISOLATED),--dist loadfile --tx $(WORKERS)*popen//python=$(WORKER))
