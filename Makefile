@@ -42,6 +42,14 @@ define fill_venv
 	@touch $@
 endef
 
+# Foxglove's own npm client, for the live view's test (test/ros/test_viewer.py): the
+# versions and hashes of package-lock.json, as npm ci installs them.
+FOXGLOVE_CLIENT := test/tools/foxglove
+
+$(FOXGLOVE_CLIENT)/node_modules/.installed: $(FOXGLOVE_CLIENT)/package-lock.json
+	npm ci --prefix $(FOXGLOVE_CLIENT) --no-audit --no-fund --silent
+	@touch $@
+
 $(VENV)/.installed: requirements/bootstrap.lock requirements/jazzy.lock setup.py
 	$(call fill_venv,$(VENV),requirements/jazzy.lock)
 
@@ -51,14 +59,14 @@ $(KILTED)/.installed: requirements/bootstrap.lock requirements/kilted.lock setup
 demo: $(VENV)/.installed
 	$(VENV)/bin/precision-stage benchmark
 
-test: $(VENV)/.installed
+test: $(VENV)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 	$(VENV)/bin/python -m mypy
 	$(VENV)/bin/python -m ruff check precision_stage_ros test benchmarks
 	$(VENV)/bin/python -m ruff format --check precision_stage_ros test benchmarks
 	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(VENV)/bin/python \
 		$(VENV)/bin/python -m pytest --durations=25 $(PARALLEL)
 
-test-kilted: $(KILTED)/.installed
+test-kilted: $(KILTED)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(KILTED)/bin/python \
 		$(KILTED)/bin/python -m pytest -m ros $(PARALLEL)
 

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import socket
 import struct
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -243,3 +245,55 @@ def test_a_viewer_that_cannot_serve_is_one_error_line_and_no_log(tmp_path, nodes
     errors = [line for line in err.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and needle in errors[0], err
     assert not log.exists()  # nothing left for overwrite: false to refuse next time
+
+
+CLIENT = Path(__file__).resolve().parent.parent / "tools" / "foxglove" / "client.js"
+
+
+def foxglove_client(port: int, subprotocol: str, assignment: str, **popen) -> subprocess.Popen:
+    """Foxglove's own npm client (test/tools/foxglove/client.js, installed by make test)."""
+    argv = ["node", str(CLIENT), f"ws://127.0.0.1:{port}", subprotocol, assignment, "20", "120000"]
+    env = {**os.environ, "NODE_PATH": str(CLIENT.parent / "node_modules")}
+    return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True, **popen)
+
+
+def test_foxgloves_own_client_subscribes_decodes_and_sets_a_parameter(tmp_path, nodes):
+    """@foxglove/ws-protocol, as an app built on it connects: with foxglove.sdk.v1 (the
+    subprotocol the SDK's server speaks, and the README says is supported) it decodes
+    the CDR messages by the advertised schemas, and its parameter set takes effect in
+    the controller and is in the log. Offering only foxglove.websocket.v1 (the
+    library's default, Lichtblick's) is refused at the handshake, as the README says."""
+    log = tmp_path / "run.mcap"
+    port = free_port()
+    nodes.start(
+        "logger",
+        "logger",
+        {"output_path": str(log), "viewer": True, "viewer_port": port, "viewer_rate_hz": VIEW_HZ},
+    )
+    client = foxglove_client(port, SUBPROTOCOL, "/controller.ks_n_s_per_m=70.0")
+    old = foxglove_client(port, "foxglove.websocket.v1", "/controller.ks_n_s_per_m=90.0")
+    nodes.start("controller", "controller")
+    nodes.start("stage", "stage", {"duration_s": 2.0})
+    said = json.loads(client.communicate(timeout=180)[0])
+    assert client.returncode == 0, said
+    refused = json.loads(old.communicate(timeout=180)[0])
+    for name, proc in nodes.procs.items():
+        assert proc.wait(timeout=180) == 0, name
+    assert old.returncode == 3 and refused["refused"] == "HTTP 400", refused
+
+    assert said["subprotocol"] == SUBPROTOCOL and "parameters" in said["capabilities"]
+    assert {"/stage/encoder", "/controller/status", "/clock"} <= set(said["channels"])
+    assert said["decoded"]["/stage/encoder"] >= 20 and said["decoded"]["/controller/status"] > 0
+    # What it decoded is what the log holds at that stamp.
+    encoder = said["encoder"]
+    t_ns = encoder["sec"] * 1_000_000_000 + encoder["nanosec"]
+    logged = {
+        stamp: decode_joint_state(bytes(data))
+        for channel, stamp, data in McapReader(log).messages()
+        if channel.topic == "/stage/encoder"
+    }
+    assert list(logged[t_ns].position) == encoder["position"]
+    assert said["parameters"] > 20  # every parameter the server offers, the controller's among them
+    assert said["set"] == [{"name": "/controller.ks_n_s_per_m", "type": "float64", "value": 70.0}]
+    changes = logged_interventions(open_run(log), sample_rate_hz=RATE_HZ).changes
+    assert list(changes.values()) == [{"ks_n_s_per_m": 70.0}]
