@@ -208,3 +208,23 @@ def benchmark_scenario():
     from precision_stage_ros.params.config import load_scenario
 
     return load_scenario(BENCHMARK_YAML)
+
+
+TRACEBACK = "Traceback (most recent call last)"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    """No test's output shows a Python traceback (issue 25): every error a command or a
+    node meets reaches the user as one ``error:`` line. What the test process and the
+    processes that share its stderr (the nodes, unless a test reads theirs) printed is
+    looked at; a passing test that printed one fails, with it."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.when == "call" and report.passed:
+        for title, text in report.sections:
+            if TRACEBACK in text and "stderr" in title:
+                report.outcome = "failed"
+                at = text.index(TRACEBACK)
+                report.longrepr = f"{title} shows a traceback:\n{text[at : at + 3000]}"
+                break

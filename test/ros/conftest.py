@@ -94,6 +94,7 @@ class Nodes:
         _next_domain = TEST_DOMAINS.index(self.lease.domain_id) + 1
         self.env = loopback_env(self.lease.domain_id)
         self.procs: dict[str, subprocess.Popen] = {}
+        self.said: dict[str, str] = {}
         self.killed = False
 
     def start(
@@ -130,6 +131,16 @@ class Nodes:
                 stacks.append(f"--- {name}:\n{where_it_is(proc)}")
                 proc.kill()
                 proc.wait()
+        # What each node said on a stderr the test piped and did not read to its end:
+        # never a traceback (issue 25; what the nodes print to the test's own stderr
+        # is looked at by test/conftest.py's report hook).
+        for name, proc in self.procs.items():
+            if proc.stderr is not None and not proc.stderr.closed:
+                with contextlib.suppress(OSError, ValueError):
+                    self.said[name] = proc.stderr.read().decode(errors="replace")
+        tracebacks = {
+            n: t for n, t in self.said.items() if "Traceback (most recent call last)" in t
+        }
         # As the benchmark's pipeline does once its nodes have left.
         shm.remove_orphaned_port_mutexes()
         # Only this test's own leftovers: a file some live process still maps
@@ -167,6 +178,7 @@ class Nodes:
         assert not still_running, (
             f"still running at teardown, killed: {still_running}\n" + "\n".join(stacks)
         )
+        assert not tracebacks, f"a node printed a traceback: {tracebacks}"
         assert self.killed or leftovers == set(), (
             f"left in /dev/shm: {sorted(leftovers)}\n" + self._exits()
         )
@@ -176,10 +188,7 @@ class Nodes:
         not read by the test (an intermittent leftover needs this to be understood)."""
         out = []
         for name, proc in self.procs.items():
-            said = ""
-            if proc.stderr is not None and not proc.stderr.closed:
-                with contextlib.suppress(OSError, ValueError):
-                    said = proc.stderr.read().decode(errors="replace")[-2000:]
+            said = self.said.get(name, "")[-2000:]
             out.append(f"--- {name}: exit {proc.returncode}\n{said}")
         return "\n".join(out)
 
