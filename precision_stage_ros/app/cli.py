@@ -431,10 +431,15 @@ def _benchmark(
         timings.append(timing)
         summary = run.stage_summary
         part = result.as_dict()
+        # missed_samples is analyze's, from the log (result): samples whose applied force
+        # is not the controller's command. The stage's own count of commands that came
+        # after its deadline is another figure, under its own name: a late command equal
+        # to what the stage applied instead (a latched controller's 0 N) is late, but
+        # the sample was steered as the controller said (issue 25: "4 against 0").
         part.update(
             realtime_factor=summary["realtime_factor"],
             mcap=str(run.mcap),
-            missed_samples=summary["missed_samples"],
+            late_commands=summary["missed_samples"],
             latency_median_us=summary["latency_median_us"],
             latency_p99_us=summary["latency_p99_us"],
             timing=None if timing is None else timing.as_dict(),
@@ -446,13 +451,13 @@ def _benchmark(
         print_json(parts)
         return EXIT_OK
     print_figures(rows)
-    for (mode, run), timing in zip(runs, timings):
+    for (mode, run), (_mode, result), timing in zip(runs, rows, timings):
         s = run.stage_summary
         print(
             f"{mode_label(mode):>8s}: real-time factor {s['realtime_factor']:.3f}, "
             f"round trip median {s['latency_median_us']:.0f} us, "
-            f"p99 {s['latency_p99_us']:.0f} us, missed samples {s['missed_samples']}, "
-            f"log {run.mcap}"
+            f"p99 {s['latency_p99_us']:.0f} us, commands late {s['missed_samples']}, "
+            f"samples missed {result.missed_samples}, log {run.mcap}"
         )
         if timing is not None:
             # Each figure: median, p99, p99.9, max and the share over the sample period.

@@ -452,7 +452,7 @@ class StageNode:
             {
                 "samples": done,
                 "expected samples": n,
-                "missed samples": self.missed_samples,
+                "commands late": self.missed_samples,
                 "stale commands": self.stale_commands,
                 "invalid commands": self.invalid_commands,
                 "logger holds": self.logger_holds,

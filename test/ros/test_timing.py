@@ -101,7 +101,7 @@ def test_every_sample_is_timed_and_diagnostics_say_so(tmp_path, nodes, capsys):
     controller_keys = {kv.key for s in statuses if "controller" in s.name for kv in s.values}
     assert {"compute p99 (us)", "command write p99 (us)", "fault latched"} <= controller_keys
     stage_keys = {kv.key for s in statuses if "stage" in s.name for kv in s.values}
-    assert {"round trip median (us)", "missed samples"} <= stage_keys
+    assert {"round trip median (us)", "commands late"} <= stage_keys
     assert all(s.level == b"\x00" for s in statuses)  # nothing went wrong
 
 

@@ -345,6 +345,12 @@ def test_a_stalled_controller_is_counted_and_the_true_error_covers_every_sample(
 
     result = analyze(log)
     assert not result.cut_short  # every sample of the stage is in the log
+    # Two figures, each under its own name (issue 25: both were "missed", 4 against 0):
+    # the stage's count of commands that came after its deadline, and analyze's of the
+    # samples whose applied force is not the controller's command. Every such sample had
+    # a late command; a late command equal to what was applied instead (here: the
+    # latched controller's safe 0 N) left its sample steered as the controller said.
+    assert result.missed_samples <= summary["missed_samples"]
     settled = int(np.count_nonzero(result.stage_time_s >= result.settling_time_s))
     assert result.stage_samples == 20_000 and result.true_error_samples == settled
     # After the latch the stage is held at 0 N: the true error is the measure of
