@@ -29,8 +29,12 @@ from ..io.live_view import LiveView, ParameterItem
 from ..params.schema import ParamValue, as_bool, as_float, as_int, as_str
 from .param_tool import typed_value
 
-SERVICE_TIMEOUT_S = 5.0
-"""How long a read or write from the app waits for the node's answer."""
+SERVICE_TIMEOUT_S = 15.0
+"""How long a read or write from the app waits for the node's answer. The answer comes
+through the logger's own thread, in a process niced below the loop's and busy recording:
+with 5 s, a loaded machine (fresh-clone CI on Kilted, two test workers beside another
+suite) once answered the app's set with an empty list, the failure's answer; the status
+saying why was not kept then (the test keeps it now), and a timeout is the likely cause."""
 
 
 def _plain(value: Any) -> Any:

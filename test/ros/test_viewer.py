@@ -141,6 +141,8 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
         )
         answer = await app.next_json("parameterValues", "set")
         outcome["set"] = answer["parameters"]
+        # Whatever the server said of it (an empty answer comes with a status saying why).
+        outcome["set_statuses"] = [m for m in app.json if m["op"] == "status"]
         await app.send(
             op="setParameters",
             parameters=[{"name": "/controller.force_limit_n", "value": -1.0}],
@@ -182,7 +184,7 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
 
     assert outcome["set"] == [
         {"name": "/controller.ks_n_s_per_m", "type": "float64", "value": 80.0}
-    ]
+    ], outcome["set_statuses"]
     refusal = str(outcome["refusal"])
     assert "/controller refused force_limit_n = -1.0" in refusal, refusal
     assert outcome["kept"][0]["value"] > 0  # the node kept its limit
