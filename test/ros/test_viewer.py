@@ -86,15 +86,21 @@ async def connect(port: int, procs) -> object:
             await asyncio.sleep(0.2)
 
 
-def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, nodes):
+def start_viewing_logger(tmp_path, nodes, **popen) -> tuple[Path, int]:
+    """The logger recording to run.mcap and serving the view on a free port."""
     log = tmp_path / "run.mcap"
     port = free_port()
     nodes.start(
         "logger",
         "logger",
         {"output_path": str(log), "viewer": True, "viewer_port": port, "viewer_rate_hz": VIEW_HZ},
-        stderr=subprocess.PIPE,
+        **popen,
     )
+    return log, port
+
+
+def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, nodes):
+    log, port = start_viewing_logger(tmp_path, nodes, stderr=subprocess.PIPE)
     nodes.start("controller", "controller", {}, stderr=subprocess.PIPE)
     nodes.start(
         "stage", "stage", {"duration_s": DURATION_S}, stdout=subprocess.PIPE, stderr=subprocess.PIPE
@@ -265,13 +271,7 @@ def test_foxgloves_own_client_subscribes_decodes_and_sets_a_parameter(tmp_path, 
     the CDR messages by the advertised schemas, and its parameter set takes effect in
     the controller and is in the log. Offering only foxglove.websocket.v1 (the
     library's default, Lichtblick's) is refused at the handshake, as the README says."""
-    log = tmp_path / "run.mcap"
-    port = free_port()
-    nodes.start(
-        "logger",
-        "logger",
-        {"output_path": str(log), "viewer": True, "viewer_port": port, "viewer_rate_hz": VIEW_HZ},
-    )
+    log, port = start_viewing_logger(tmp_path, nodes)
     client = foxglove_client(port, SUBPROTOCOL, "/controller.ks_n_s_per_m=70.0")
     old = foxglove_client(port, "foxglove.websocket.v1", "/controller.ks_n_s_per_m=90.0")
     nodes.start("controller", "controller")
