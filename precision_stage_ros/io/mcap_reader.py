@@ -38,27 +38,25 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import LogError
-from .mcap_writer import (
-    CHANNEL,
-    CHUNK,
-    CHUNK_INDEX,
-    DATA_END,
-    FOOTER,
-    MAGIC,
-    MESSAGE,
-    MESSAGE_INDEX,
-    METADATA,
-    METADATA_INDEX,
-    SCHEMA,
-)
+from . import mcap_records as rec
+from .mcap_records import MAGIC, Opcode
 
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length of the body
+CHANNEL, CHUNK, CHUNK_INDEX = Opcode.CHANNEL, Opcode.CHUNK, Opcode.CHUNK_INDEX
+DATA_END, FOOTER, MESSAGE, METADATA = (
+    Opcode.DATA_END,
+    Opcode.FOOTER,
+    Opcode.MESSAGE,
+    Opcode.METADATA,
+)
+MESSAGE_INDEX, METADATA_INDEX, SCHEMA = Opcode.MESSAGE_INDEX, Opcode.METADATA_INDEX, Opcode.SCHEMA
+
+_RECORD_HEAD = rec.RECORD_HEAD
 _FAULT_AROUND = 64 << 10
 """A fault in a file mapping maps this much around it (Linux's fault_around_bytes)."""
 _RELEASE_BLOCK = 64 << 20
 """The data section's CRC is computed over blocks of this size, each let go after."""
-_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, CRC
-_DATA_END_SIZE = _RECORD_HEAD.size + 4
+_FOOTER = rec.FOOTER_RECORD
+_DATA_END_SIZE = _RECORD_HEAD.size + rec.DATA_END.size
 # The largest chunk this reader inflates: a damaged size field must not ask for more.
 MAX_CHUNK_BYTES = 1 << 31
 
@@ -116,7 +114,7 @@ class _Cursor:
         return values
 
 
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_U16, _U32, _U64 = rec.U16, rec.U32, rec.U64
 
 
 @dataclass(frozen=True)
@@ -213,9 +211,9 @@ def _parse_chunk_index(body: _Cursor) -> ChunkIndex:
     )
 
 
-_CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
+_CHUNK_INDEX_HEAD = rec.CHUNK_INDEX
+_CHUNK_HEAD = rec.CHUNK
+_MESSAGE_HEAD = rec.MESSAGE
 
 
 def _inflate(compression: str, data: memoryview, size: int) -> bytes:
@@ -673,8 +671,8 @@ class McapReader:
             return {}
         yield from out
         return {
-            channel_id: _RECORD_HEAD.pack(MESSAGE_INDEX, 6 + 8 * len(index))
-            + struct.pack("<HI", channel_id, 8 * len(index))
+            channel_id: _RECORD_HEAD.pack(MESSAGE_INDEX, rec.MESSAGE_INDEX.size + 8 * len(index))
+            + rec.MESSAGE_INDEX.pack(channel_id, 8 * len(index))
             + index.tobytes()
             for channel_id, index in pairs.items()
         }
@@ -834,9 +832,13 @@ class McapReader:
         data = self._data
         while at + _RECORD_HEAD.size <= end:
             opcode, length = _RECORD_HEAD.unpack_from(data, at)
-            if opcode != MESSAGE_INDEX or at + _RECORD_HEAD.size + length > end or length < 6:
+            if (
+                opcode != MESSAGE_INDEX
+                or at + _RECORD_HEAD.size + length > end
+                or length < rec.MESSAGE_INDEX.size
+            ):
                 break
-            channel_id, size = struct.unpack_from("<HI", data, at + _RECORD_HEAD.size)
+            channel_id, size = rec.MESSAGE_INDEX.unpack_from(data, at + _RECORD_HEAD.size)
             counts[channel_id] = size // 16
             at += _RECORD_HEAD.size + length
         return counts, at
@@ -881,7 +883,7 @@ class ChannelMessages:
         return ChannelMessages(channel, log_ns, bodies=bodies)
 
 
-_MESSAGE_BODY_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+_MESSAGE_BODY_HEAD = rec.MESSAGE.size  # channel id, sequence, log time, publish time
 
 
 def _indexed_messages(
@@ -901,10 +903,10 @@ def _indexed_messages(
         if offset + head + 6 > data_end:
             return None
         opcode, length = _RECORD_HEAD.unpack_from(data, offset)
-        index_channel, size = struct.unpack_from("<HI", data, offset + head)
+        index_channel, size = rec.MESSAGE_INDEX.unpack_from(data, offset + head)
         if opcode != MESSAGE_INDEX or index_channel != channel_id:
             return None
-        if size % 16 or 6 + size != length:
+        if size % rec.MESSAGE_INDEX_ENTRY.size or rec.MESSAGE_INDEX.size + size != length:
             return None
         entries = np.frombuffer(data, dtype="<u8", count=size // 8, offset=offset + head + 6)
         entries = entries.reshape(-1, 2)

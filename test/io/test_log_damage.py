@@ -16,11 +16,12 @@ import pytest
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.io.mcap_log import read_log
-from precision_stage_ros.io.mcap_writer import CHUNK, MESSAGE_INDEX, METADATA
+from precision_stage_ros.io.mcap_records import Opcode
 from precision_stage_ros.io.offline_log import write_simulation_log
 from precision_stage_ros.params.config import load_scenario
 from precision_stage_ros.params.modes import ControlMode
 
+CHUNK, MESSAGE_INDEX, METADATA = Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.METADATA
 SETTLING = ["--settling-time", "0.05"]
 FIGURES = (
     "samples",
