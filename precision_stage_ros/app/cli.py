@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import ConfigError, DamagedLog, OutputError, PipelineError, PrecisionStageError
 from ..evaluate.simulation import SimulationTrace, simulate
 from ..io.files import open_output
+from ..io.progress import ProgressLine, bar
 from ..model.metrics import (
     DEFAULT_SETTLING_TIME_S,
     TrackingMetrics,
@@ -307,29 +308,21 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-class ProgressLine:
-    """Progress of one run on stderr: redrawn in place on a terminal, every
-    25 % otherwise (so CI logs stay short)."""
+class RunProgress:
+    """Progress of one run on stderr (io/progress.py: in place on a terminal, every 25 %
+    otherwise, so CI logs stay short)."""
 
     def __init__(self, label: str):
         self.label = label
-        self.tty = sys.stderr.isatty()
-        self.last_quarter = -1
+        self.line = ProgressLine()
 
     def __call__(self, done: int, total: int) -> None:
         fraction = done / total if total else 1.0
-        if self.tty:
-            bar = "#" * int(30 * fraction)
-            end = "\n" if done >= total else ""
-            print(
-                f"\r{self.label:>8s} [{bar:<30s}] {done}/{total} samples",
-                end=end,
-                file=sys.stderr,
-                flush=True,
-            )
-        elif int(fraction * 4) > self.last_quarter:
-            self.last_quarter = int(fraction * 4)
-            print(f"{self.label:>8s}: {done}/{total} samples", file=sys.stderr, flush=True)
+        self.line.show(
+            f"{self.label:>8s} {bar(fraction)} {done}/{total} samples",
+            fraction,
+            plain=f"{self.label:>8s}: {done}/{total} samples",
+        )
 
 
 def _importable(module: str) -> bool:
@@ -421,7 +414,7 @@ def _benchmark(
             mode=mode,
             mcap_path=output_dir / f"{mode.value}.mcap",
             domain_id=domain_id,
-            progress=None if args.json else ProgressLine(mode_label(mode)),
+            progress=None if args.json else RunProgress(mode_label(mode)),
             overrides=overrides,
         )
         logged, result = read_result(

@@ -30,6 +30,7 @@ from typing import IO, TYPE_CHECKING, Any
 
 from ..errors import ConfigError, OutputError, PipelineError
 from ..io.files import open_output, replaced_whole
+from ..io.progress import ProgressLine, bar
 from ..params.config import Scenario, load_scenario, parse_overrides
 from ..params.modes import ControlMode
 from .forked import usable_cpus
@@ -166,34 +167,28 @@ def reproduce_command(plan: Plan, args: argparse.Namespace) -> Callable[[Row], s
 
 
 class Progress:
-    """Runs done, rate and ETA on stderr, redrawn in place; silent when stderr is not
-    a terminal (a CI log gets the summary only)."""
+    """Runs done, rate and ETA on stderr (io/progress.py: in place on a terminal; off
+    one silent, a CI log getting the summary only, unless ``always``)."""
 
     def __init__(self, total: int, stream: Any = None, *, always: bool = False):
-        self.stream = stream or sys.stderr
         self.total = total
         self.done = 0
         self.start = time.monotonic()
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.always = always
-        """--progress: a line per chunk even when stderr is not a terminal."""
+        self.progress = ProgressLine(stream, off_terminal="every" if always else "none")
+        """always (--progress): a line per chunk even when stderr is not a terminal."""
 
     def line(self) -> str:
         elapsed = time.monotonic() - self.start
         rate = self.done / elapsed if elapsed > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        bar = "#" * int(30 * self.done / self.total) if self.total else ""
+        share = self.done / self.total if self.total else 0.0
         return (
-            f"sweep [{bar:<30s}] {self.done}/{self.total} runs, {rate:.0f} runs/s, ETA {eta:.0f} s"
+            f"sweep {bar(share)} {self.done}/{self.total} runs, {rate:.0f} runs/s, ETA {eta:.0f} s"
         )
 
     def advance(self, count: int) -> None:
         self.done += count
-        if self.tty:
-            end = "\n" if self.done >= self.total else ""
-            print("\r" + self.line(), end=end, file=self.stream, flush=True)
-        elif self.always:
-            print(self.line(), file=self.stream, flush=True)
+        self.progress.show(self.line(), self.done / self.total if self.total else 1.0)
 
 
 def _warm(chunk_list: Sequence[Chunk]) -> None:
@@ -409,8 +404,7 @@ def _sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
     except (KeyboardInterrupt, Terminated) as exc:
         result.interrupted = True
         code = 128 + exc.signum if isinstance(exc, Terminated) else 130
-        if progress.tty:
-            print(file=sys.stderr)
+        progress.progress.end()
     finally:
         if client is not None:
             client.close()

@@ -28,6 +28,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import ConfigError
 from ..io.cdr import encode_time_only
 from ..io.playback import NS_PER_S, Pacer, Playback, Qos
+from ..io.progress import ProgressLine
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
 from .common import leaving_after
 from .rclpy_private import raw_publish
@@ -160,6 +161,7 @@ class Player:
             summary.counts[CLOCK_TOPIC] = 0
         started = time.monotonic()
         next_progress = started
+        line = None if progress is None else ProgressLine(progress, off_terminal="none")
         with _keyboard(stdin) as keyboard:
             try:
                 while True:
@@ -177,9 +179,9 @@ class Player:
                             last_clock = log_ns
                         publish[recorded](data)
                         summary.counts[outlets[recorded].topic] += 1
-                        if progress is not None and now >= next_progress:
+                        if line is not None and now >= next_progress:
                             next_progress = now + PROGRESS_EVERY_S
-                            self._progress(progress, pacer, log_ns, summary)
+                            self._progress(line, pacer, log_ns, summary)
                     summary.loops += 1
                     summary.log_s += (playback.end_ns - playback.start_ns) / NS_PER_S
                     if not loop:
@@ -187,8 +189,8 @@ class Player:
             except KeyboardInterrupt:
                 summary.interrupted = True
         summary.wall_s = time.monotonic() - started
-        if progress is not None:
-            progress.write("\n")
+        if line is not None:
+            line.end()
         return summary
 
     def _wait(self, pacer: Pacer, log_ns: int, keyboard: bool, stdin: TextIO) -> None:
@@ -209,15 +211,16 @@ class Player:
             else:
                 time.sleep(timeout)
 
-    def _progress(self, out: TextIO, pacer: Pacer, log_ns: int, summary: PlaySummary) -> None:
+    def _progress(self, out: ProgressLine, pacer: Pacer, log_ns: int, summary: PlaySummary) -> None:
         t = (log_ns - self.playback.start_ns) / NS_PER_S
         total = (self.playback.end_ns - self.playback.start_ns) / NS_PER_S
         state = "paused" if pacer.paused else "playing"
-        out.write(
-            f"\r{state}: {t:9.3f} / {total:.3f} s, {sum(summary.counts.values())} messages"
-            + (" (Space: pause/resume)" if out.isatty() else "")
+        out.show(
+            f"{state}: {t:9.3f} / {total:.3f} s, {sum(summary.counts.values())} messages"
+            + (" (Space: pause/resume)" if out.tty else ""),
+            # Not done while it plays (a loop starts again): run() ends the line.
+            min(t / total, 0.999) if total > 0 else 0.0,
         )
-        out.flush()
 
     def wait_for_acks(self, ack_timeout_s: float = ACK_TIMEOUT_S) -> None:
         """Let reliable subscribers acknowledge what was sent: a message a starved
