@@ -1341,11 +1341,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # SIGUSR1 prints where every thread is, as the nodes do (ros.common.run_node): a
+    # SIGUSR1 prints where every thread is, as the nodes do (ros.lifecycle.run_node): a
     # `play` or `benchmark` that seems stuck can be asked where (seen on fresh-clone
     # CI: a `play --drive` that did not end in 120 s, killed by the test's SIGUSR1,
     # which printed nothing). To the process's own stderr, file descriptor 2, as
-    # ros.common.shutdown's watchdog: when main is called in a process that captures
+    # ros.lifecycle.shutdown's watchdog: when main is called in a process that captures
     # sys.stderr, that has no file descriptor.
     faulthandler.register(signal.SIGUSR1, file=2, all_threads=True)
     parser = build_parser()

@@ -75,7 +75,7 @@ TYPES = {
     PARAMETERS_TOPIC: PARAMETER_EVENT,
 }
 
-# History depth of the data topics (reliable, keep-last; see ros/common.py):
+# History depth of the data topics (reliable, keep-last; see ros/qos.py):
 # a reader would have to fall this many samples behind to lose one.
 DATA_DEPTH = 20_000
 

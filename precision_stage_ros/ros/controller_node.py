@@ -45,22 +45,8 @@ from ..io.topics import CONTROLLER_TIMING_TOPIC as TIMING_TOPIC
 from ..model.safety import Fault, SupervisedController
 from ..params.schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..params.values import controller_params_from_values
-from .common import (
-    DATA_QOS,
-    DONE_QOS,
-    LATEST_QOS,
-    SERVICE_POLL_SAMPLES,
-    STOP_FLUSH_S,
-    PeerWatch,
-    SampleWaitSet,
-    Telemetry,
-    check_shared_parameters,
-    drive_clock_from_samples,
-    place_threads,
-    run_node,
-    wait_until,
-)
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Window
+from .lifecycle import drive_clock_from_samples, place_threads, run_node
 from .parameters import (
     applied_changes,
     declare_schema,
@@ -68,7 +54,11 @@ from .parameters import (
     publish_snapshot,
     publishers_of,
 )
+from .peers import PeerWatch, check_shared_parameters
+from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
 from .rclpy_private import entity_id, raw_publish, sim_time_follower, take, taker
+from .telemetry import STOP_FLUSH_S, Telemetry
+from .waitset import SERVICE_POLL_SAMPLES, SampleWaitSet, wait_until
 
 IDLE_WAIT_NS = 100_000_000
 
@@ -541,7 +531,7 @@ class ControllerNode:
             publisher.wait_for_all_acked(Duration(nanoseconds=int(finish_s * 1e9)))
         # Gone from every one of our topics, the timing batches' too: a participant
         # deleted while a reader's departure is still being discovered is the Fast DDS
-        # deadlock of ros/common.shutdown (seen again on fresh-clone CI once only the
+        # deadlock of ros/lifecycle.shutdown (seen again on fresh-clone CI once only the
         # data topics were waited for here).
         wait_until(lambda: self.telemetry.all_readers() == 0, finish_s, self.waiter)
         self._let_the_stage_leave_first()
@@ -551,7 +541,7 @@ class ControllerNode:
         and wait (up to STAGE_LEAVES_FIRST_S) until it has: then nothing leaves while
         our participant is deleted. Deleting it while the stage left (the stage went
         the moment our encoder reader did) is the Fast DDS deadlock of
-        ros/common.shutdown, seen twice on fresh-clone CI; the order is now logger,
+        ros/lifecycle.shutdown, seen twice on fresh-clone CI; the order is now logger,
         stage, controller, each leaving while the others are idle."""
         assert self.waiter is not None
         self.waiter.destroy()

@@ -44,8 +44,9 @@ from ..io.topics import (
     STATUS_TOPIC,
 )
 from ..params.values import SHARED_PARAMETERS
-from .common import DATA_QOS, DONE_QOS, leaving_after
+from .lifecycle import leaving_after
 from .parameters import SNAPSHOT_QOS
+from .qos import DATA_QOS, DONE_QOS
 from .rclpy_private import raw_publish, take
 
 

@@ -1,6 +1,6 @@
 """A stop signal that comes while a node process is still importing.
 
-Until :meth:`common.StopSignals.install` takes SIGINT and SIGTERM, Python's default
+Until :meth:`signals.StopSignals.install` takes SIGINT and SIGTERM, Python's default
 handler raises KeyboardInterrupt at whatever line runs, and at some lines the
 interpreter swallows it: raised in a callback (seen on fresh-clone CI: "Exception
 ignored in: <function _get_module_lock.<locals>.cb>", during an import), it is

@@ -65,17 +65,7 @@ from ..io.topics import (
     sample_time_ns,
 )
 from ..params.schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
-from .common import (
-    DATA_QOS,
-    DONE_QOS,
-    LATEST_QOS,
-    STOP_COLLECT_S,
-    PeerWatch,
-    SampleWaitSet,
-    drive_clock_from_samples,
-    place_threads,
-    run_node,
-)
+from .lifecycle import drive_clock_from_samples, place_threads, run_node
 from .parameters import (
     SNAPSHOT_QOS,
     declare_schema,
@@ -83,12 +73,16 @@ from .parameters import (
     qualified_name,
     snapshot_values,
 )
+from .peers import PeerWatch
+from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
 from .rclpy_private import entity_id, taker
+from .telemetry import STOP_COLLECT_S
 from .viewer import Viewer
+from .waitset import SampleWaitSet
 
 BATCH_PAUSE_S = 0.005
 MEASUREMENT_WAIT_S = 3.0
-# STOP_COLLECT_S (ros/common.py): how long a stopped logger stays for what its peers
+# STOP_COLLECT_S (ros/telemetry.py): how long a stopped logger stays for what its peers
 # still send while they are on the graph. 1 s was short once under the whole suite's
 # load: the state the stage had published before the signal came was not yet read
 # (encoder 5001, state 4999).

@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from ..errors import ConfigError, PipelineError
 from ..params.schema import SCHEMAS, ParamValue
-from .common import leaving_after
+from .lifecycle import leaving_after
 
 TRIGGER_SERVICES = ("reset_estimates", "reset_fault")
 

@@ -30,7 +30,7 @@ from ..io.cdr import encode_time_only
 from ..io.playback import NS_PER_S, Pacer, Playback, Qos
 from ..io.progress import ProgressLine
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
-from .common import leaving_after
+from .lifecycle import leaving_after
 from .rclpy_private import raw_publish
 
 NODE_NAME = PLAYER_NODE

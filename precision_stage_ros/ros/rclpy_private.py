@@ -160,7 +160,7 @@ class WaitSet:
 
 
 def detach_time_source(node: Node) -> None:
-    """Drop the node's /clock subscription (see ``common.drive_clock_from_samples``).
+    """Drop the node's /clock subscription (see ``lifecycle.drive_clock_from_samples``).
     Without a ``_time_source`` the subscription stays; it is never taken from, so
     the clock still follows only :func:`sim_time_follower`."""
     time_source = getattr(node, "_time_source", None)

@@ -135,7 +135,7 @@ def orphaned_port_mutexes() -> set[str]:
     How they come about is not yet reproduced in isolation (a sender that finds a port
     unhealthy removes the port and makes it anew; users of a port leaving together);
     removing them is safe either way, so the nodes do as they leave
-    (``common.shutdown``), and so does whoever started them once all have left."""
+    (``lifecycle.shutdown``), and so does whoever started them once all have left."""
     present = fastdds_files()
     candidates = {name for name in present if (m := _MUTEX.fullmatch(name)) and m[1] not in present}
     return candidates - in_use() if candidates else set()

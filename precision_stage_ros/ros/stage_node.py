@@ -58,25 +58,14 @@ from ..io.topics import STAGE_TIMING_TOPIC as TIMING_TOPIC
 from ..model.plant import Plant
 from ..params.schema import STAGE_SCHEMA, as_bool, as_float, as_int, as_str
 from ..params.values import StageParams, stage_params_from_values
-from .common import (
-    DATA_QOS,
-    DONE_QOS,
-    LATEST_QOS,
-    SERVICE_POLL_SAMPLES,
-    STOP_FLUSH_S,
-    PeerWatch,
-    SampleWaitSet,
-    Telemetry,
-    check_shared_parameters,
-    drive_clock_from_samples,
-    place_threads,
-    refuse_other_publishers,
-    run_node,
-    wait_until,
-)
 from .diagnostics import OK, WARN, Diagnostics, Window
+from .lifecycle import drive_clock_from_samples, place_threads, run_node
 from .parameters import declare_schema, make_validator, publish_snapshot, publishers_of
+from .peers import PeerWatch, check_shared_parameters, refuse_other_publishers
+from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
 from .rclpy_private import raw_publish, sim_time_follower, take, taker
+from .telemetry import STOP_FLUSH_S, Telemetry
+from .waitset import SERVICE_POLL_SAMPLES, SampleWaitSet, wait_until
 
 PROGRESS_STEPS = 10
 LAG_CHECK_SAMPLES = 256
@@ -322,7 +311,7 @@ class StageNode:
         else:  # what was sent is logged, as per sample
             # Leaving takes with us whatever a reader has not yet acknowledged: the
             # logger's share of the encoder too, which the controller has had. That
-            # can take seconds (ros/common.STOP_FLUSH_S), so the controller is told
+            # can take seconds (ros/telemetry.STOP_FLUSH_S), so the controller is told
             # that we hold, not stall: its watchdog would otherwise latch, and blame
             # us as gone after peer_timeout_s (seen once the wait was long enough).
             self.paused_pub.publish(Bool(data=True))

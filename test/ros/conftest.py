@@ -51,7 +51,7 @@ _next_domain = os.getpid() % len(TEST_DOMAINS)
 
 def where_it_is(proc: subprocess.Popen) -> str:
     """The Python stacks of a node that did not leave (SIGUSR1: faulthandler, see
-    ``ros.common.run_node``), when the test reads its stderr; else a note."""
+    ``ros.lifecycle.run_node``), when the test reads its stderr; else a note."""
     if proc.stderr is None:
         return "(stderr not captured: start it with stderr=subprocess.PIPE to see its stack)"
     proc.send_signal(signal.SIGUSR1)

@@ -33,12 +33,12 @@ from precision_stage_ros.io.topics import PARAMETERS_TOPIC, sample_time_ns  # no
 from precision_stage_ros.model.safety import Fault, SupervisedController  # noqa: E402
 from precision_stage_ros.params.config import default_params_file, load_scenario  # noqa: E402
 from precision_stage_ros.params.schema import STAGE_SCHEMA  # noqa: E402
-from precision_stage_ros.ros.common import DATA_QOS  # noqa: E402
 from precision_stage_ros.ros.parameters import (  # noqa: E402
     SNAPSHOT_QOS,
     declare_schema,
     publish_snapshot,
 )
+from precision_stage_ros.ros.qos import DATA_QOS  # noqa: E402
 
 from ..analysis_helpers import analyze_both_ways, replay_both_ways  # noqa: E402
 from .conftest import fastdds_shm_files  # noqa: E402

@@ -126,7 +126,7 @@ def test_a_play_that_seems_stuck_says_where_it_is_on_sigusr1(nodes, short_log):
     assert "stopped by Ctrl-C after" in out, out
 
 
-# The Fast DDS deadlock in a participant's deletion (ros.common.shutdown), stood in for.
+# The Fast DDS deadlock in a participant's deletion (ros.lifecycle.shutdown), stood in for.
 STUCK_PLAY = """
 import sys, time
 from rclpy.node import Node

@@ -115,7 +115,7 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     said = restarted.stderr.read().decode(errors="replace")
     # Its run is over and answered. Fast DDS 2.14 can deadlock deleting a participant
     # while a peer leaves (here the SIGKILLed controller, in the graph until its lease
-    # ends); common.shutdown's watchdog then ends the node with exit 1 and its stacks
+    # ends); lifecycle.shutdown's watchdog then ends the node with exit 1 and its stacks
     # (seen once on fresh-clone CI, in destroy_node). That known deadlock is not this
     # test's subject; any other exit is a failure.
     stuck_in_deletion = "Timeout (0:00:" in said and "destroy_node" in said

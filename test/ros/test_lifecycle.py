@@ -1,4 +1,5 @@
-"""The nodes' own handling of SIGINT/SIGTERM (``ros.common.StopSignals``).
+"""A node process's life (ros/lifecycle.py, ros/signals.py): its own handling of
+SIGINT/SIGTERM (``signals.StopSignals``), its threads' placement, and a shutdown that hangs.
 
 Each case runs in a fresh interpreter: the handlers are process-wide and must not
 touch the test process. rclpy's default handler shut the context down from its
@@ -32,7 +33,8 @@ PROBE = textwrap.dedent(
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import try_shutdown
-    from precision_stage_ros.ros.common import STOP, SampleWaitSet
+    from precision_stage_ros.ros.signals import STOP
+    from precision_stage_ros.ros.waitset import SampleWaitSet
 
     STOP.install()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -138,7 +140,7 @@ STUCK = textwrap.dedent(
     """
     import time
     from rclpy.node import Node
-    from precision_stage_ros.ros import common
+    from precision_stage_ros.ros import lifecycle
 
     class App:
         def __init__(self, allow):
@@ -149,7 +151,7 @@ STUCK = textwrap.dedent(
         def close(self):
             pass
 
-    raise SystemExit(common.run_node([], "probe", App, lambda app: None))
+    raise SystemExit(lifecycle.run_node([], "probe", App, lambda app: None))
     """
 )
 
@@ -216,7 +218,7 @@ def test_a_stop_signal_held_during_the_imports_is_a_stop_request():
     done = held_then(
         "os.kill(os.getpid(), signal.SIGINT)",
         "assert early_stop.held() == [signal.SIGINT]",
-        "from precision_stage_ros.ros.common import STOP",
+        "from precision_stage_ros.ros.signals import STOP",
         "STOP.install()",
         "print(STOP.requested.wait(10))",
     )
