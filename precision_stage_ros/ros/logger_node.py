@@ -74,7 +74,7 @@ from .parameters import (
     snapshot_values,
 )
 from .peers import PeerWatch
-from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
+from .qos import DATA_QOS, DIAGNOSTICS_QOS, DONE_QOS, LATEST_QOS, ROSOUT_QOS
 from .rclpy_private import entity_id, taker
 from .telemetry import STOP_COLLECT_S
 from .viewer import Viewer
@@ -87,19 +87,6 @@ MEASUREMENT_WAIT_S = 3.0
 # load: the state the stage had published before the signal came was not yet read
 # (encoder 5001, state 4999).
 LOGGER_NICENESS = 10
-ROSOUT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-# As ros/diagnostics.py publishes them (depth 10, reliable, volatile).
-DIAGNOSTICS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
 
 
 class Recorded(NamedTuple):

@@ -1,5 +1,5 @@
 """The QoS of the nodes' topics: the lock-step data, the end-of-run marker, the
-latest-value topics."""
+latest-value topics, and the logger's readers of /rosout and /diagnostics."""
 
 from __future__ import annotations
 
@@ -32,4 +32,20 @@ LATEST_QOS = QoSProfile(
     depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+# The logger's reader of /rosout, as rcl publishes it (depth 1000, reliable, transient local).
+ROSOUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+# The logger's reader of /diagnostics, as ros/diagnostics.py publishes them (reliable,
+# volatile), deeper than the writer's 10.
+DIAGNOSTICS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
 )
