@@ -245,13 +245,15 @@ def test_workers_and_a_dask_cluster_give_the_one_process_table(tmp_path, capsys)
     assert sweep(tmp_path, *argv, out="one")[0] == 0
     code = main(["sweep", *argv, "--out", str(tmp_path / "two"), "--no-plot", "--workers", "2"])
     assert code == 0
-    # Workers as processes of their own, on loopback, no dashboard.
+    # Workers as processes of their own, on loopback. The dashboard cannot be turned off
+    # here (None still serves it on 8787): on loopback and a free port, so that two
+    # suites at once do not meet on 8787 (seen: "Port 8787 is already in use").
     with LocalCluster(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",
     ) as cluster:
         code = main(
             [
