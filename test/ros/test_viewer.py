@@ -277,10 +277,11 @@ def test_foxgloves_own_client_subscribes_decodes_and_sets_a_parameter(tmp_path, 
     nodes.start("controller", "controller")
     nodes.start("stage", "stage", {"duration_s": 2.0})
     said = json.loads(client.communicate(timeout=180)[0])
-    assert client.returncode == 0, said
     refused = json.loads(old.communicate(timeout=180)[0])
     for name, proc in nodes.procs.items():
         assert proc.wait(timeout=180) == 0, name
+    # Whole, as a string: pytest would cut the dict short.
+    assert client.returncode == 0, json.dumps(said)
     assert old.returncode == 3 and refused["refused"] == "HTTP 400", refused
 
     assert said["subprotocol"] == SUBPROTOCOL and "parameters" in said["capabilities"]

@@ -22,7 +22,10 @@ const wanted = Number(messagesArg);
 const deadline = Date.now() + Number(timeoutArg);
 const TOPICS = ["/stage/encoder", "/controller/status"];
 
-const result = { server: null, capabilities: [], channels: [], decoded: {}, parameters: 0, set: null, encoder: null };
+const result = {
+  server: null, capabilities: [], channels: [], advertised: {}, decoded: {}, statuses: [],
+  parameters: 0, set: null, encoder: null,
+};
 const readers = new Map(); // subscription id -> { topic, reader }
 
 function finish(code) {
@@ -65,12 +68,16 @@ function run(client) {
   client.on("advertise", (channels) => {
     for (const channel of channels) {
       result.channels.push(channel.topic);
+      // A topic advertised again (a channel of a new id) is subscribed again; its count
+      // goes on, and how often it was advertised is in the result.
+      result.advertised[channel.topic] = (result.advertised[channel.topic] ?? 0) + 1;
       if (!TOPICS.includes(channel.topic)) continue;
       const reader = new MessageReader(parse(channel.schema, { ros2: true }));
       readers.set(client.subscribe(channel.id), { topic: channel.topic, reader });
-      result.decoded[channel.topic] = 0;
+      result.decoded[channel.topic] ??= 0;
     }
   });
+  client.on("status", (status) => result.statuses.push(status.message));
   client.on("message", ({ subscriptionId, data }) => {
     const entry = readers.get(subscriptionId);
     if (entry === undefined) return;
