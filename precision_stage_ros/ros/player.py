@@ -20,7 +20,6 @@ from typing import Any, TextIO
 
 import rclpy
 from rclpy.context import Context
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -32,6 +31,7 @@ from ..io.progress import ProgressLine
 from ..io.topics import CLOCK, CLOCK_TOPIC, PLAYER_NODE
 from .lifecycle import leaving_after
 from .rclpy_private import raw_publish
+from .telemetry import wait_all_acked
 
 NODE_NAME = PLAYER_NODE
 # A publication later than this after its due time counts as late in the summary.
@@ -226,12 +226,12 @@ class Player:
         """Let reliable subscribers acknowledge what was sent: a message a starved
         reader dropped is resent only on the next DDS heartbeat (~3 s), and leaving
         earlier loses it (seen under two CPU hogs: 393 of 500 samples)."""
-        deadline = time.monotonic() + ack_timeout_s
-        unacked = []
-        for recorded, publisher in self.publishers.items():
-            left = max(0.0, deadline - time.monotonic())
-            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                unacked.append(self.playback.outlets[recorded].topic)
+        late = wait_all_acked(list(self.publishers.values()), ack_timeout_s)
+        unacked = [
+            self.playback.outlets[recorded].topic
+            for recorded, publisher in self.publishers.items()
+            if publisher in late
+        ]
         if unacked:
             print(
                 f"warning: after {ack_timeout_s:g} s, reliable subscribers of "

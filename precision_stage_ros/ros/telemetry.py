@@ -117,12 +117,13 @@ class Telemetry:
         return self.batch_samples - 1
 
 
-def wait_all_acked(publishers: Sequence[Any], within_s: float) -> bool:
+def wait_all_acked(publishers: Sequence[Any], within_s: float) -> list[Any]:
     """Wait until every reader has acknowledged everything these publishers sent, for at
-    most ``within_s`` in all (not each); whether they all had it in time."""
+    most ``within_s`` in all (not each); the publishers whose readers had not in time."""
     deadline = time.monotonic() + within_s
-    acked = True
+    unacked = []
     for pub in publishers:
         left_ns = max(0, int((deadline - time.monotonic()) * 1e9))
-        acked = bool(pub.wait_for_all_acked(Duration(nanoseconds=left_ns))) and acked
-    return acked
+        if not pub.wait_for_all_acked(Duration(nanoseconds=left_ns)):
+            unacked.append(pub)
+    return unacked
