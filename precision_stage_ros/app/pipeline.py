@@ -54,8 +54,9 @@ FASTDDS_PROFILES = {2: _DATA / "fastdds_loopback.xml", 3: _DATA / "fastdds3_loop
 message, and UDP on 127.0.0.1 only (the first file says why), by Fast DDS major version:
 Fast DDS 3 (Kilted) spells the writer's times in snake case and refuses the whole file
 with the old spelling, which Fast DDS 2 (Jazzy) needs."""
-PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 _PROFILE_VARIABLE = {2: "FASTRTPS_DEFAULT_PROFILES_FILE", 3: "FASTDDS_DEFAULT_PROFILES_FILE"}
+"""The variable each Fast DDS major version documents for its profiles file."""
+PROFILE_VARIABLES = tuple(_PROFILE_VARIABLE.values())
 
 
 def fastdds_major() -> int | None:
