@@ -18,6 +18,14 @@ what the log holds:
   answers the app's Parameters panel; a refusal is a status message that carries
   the node's reason.
 
+Every channel is made before the server starts (the topics are the view's
+construction argument, and there is no adding one later): foxglove-sdk (0.26 to at
+least 0.30) queues a channel's advertisement to a connected client before it records
+the channel for that client, so a client that subscribes as soon as it hears of a
+channel made while it was connected can be told "Unknown channel ID" and get nothing
+on that topic. Measured with benchmarks/live_view_subscribe_race.py: 3 and 6 of 300
+such subscriptions refused in two runs, none of 300 for channels made before start.
+
 The SDK runs the server on threads of its own; a client that is slow, disconnects
 or sends junk is the SDK's to handle (it drops the client's backlog or the
 client), and never blocks :meth:`LiveView.offer`, which only hands bytes over.
@@ -85,6 +93,19 @@ def _sdk() -> Any:
     return foxglove
 
 
+@dataclass(frozen=True)
+class ViewedTopic:
+    """One recorded topic the view serves; its index in the view's topics is what
+    :meth:`LiveView.offer` takes."""
+
+    topic: str
+    type_name: str
+    per_sample: bool
+    """Decimated to rate_hz (see the module docstring); otherwise sent whole."""
+    latched: bool = False
+    """Sent again to each new subscriber (a transient-local topic)."""
+
+
 @dataclass
 class _Topic:
     channel: Any
@@ -104,6 +125,7 @@ class LiveView:
         address: str,
         port: int,
         rate_hz: float,
+        topics: Sequence[ViewedTopic],
         allow_remote: bool = False,
         parameters: ParameterAccess | None = None,
         name: str = "precision_stage_ros",
@@ -120,6 +142,9 @@ class LiveView:
         self._by_channel_id: dict[int, _Topic] = {}
         self._lock = threading.Lock()
         self._context = self._fx.Context()
+        # All channels before the server (the module docstring says why).
+        for viewed in topics:
+            self._add_topic(viewed)
         capabilities = [Capability.Time]
         if parameters is not None:
             capabilities.append(Capability.Parameters)
@@ -135,6 +160,8 @@ class LiveView:
             )
         except RuntimeError as exc:  # the SDK's FoxgloveError, e.g. the port in use
             reason = str(exc).removeprefix("FoxgloveError: ")
+            for entry in self._topics:
+                entry.channel.close()
             raise ConfigError(f"viewer: cannot serve on {address}:{port}: {reason}") from None
         self.address = address
 
@@ -147,25 +174,22 @@ class LiveView:
     def url(self) -> str:
         return f"ws://{self.address}:{self.port}"
 
-    def add_topic(
-        self, topic: str, type_name: str, *, per_sample: bool, latched: bool = False
-    ) -> int:
-        """A channel for one recorded topic; returns the index :meth:`offer` takes."""
+    def _add_topic(self, viewed: ViewedTopic) -> None:
         schema = self._fx.Schema(
-            name=type_name,
+            name=viewed.type_name,
             encoding=SCHEMA_ENCODING,
-            data=concatenated_definition(type_name).encode(),
+            data=concatenated_definition(viewed.type_name).encode(),
         )
         channel = self._fx.Channel(
-            topic, message_encoding=MESSAGE_ENCODING, schema=schema, context=self._context
+            viewed.topic, message_encoding=MESSAGE_ENCODING, schema=schema, context=self._context
         )
-        entry = _Topic(channel, per_sample, latched, clock=topic == "/clock")
+        entry = _Topic(channel, viewed.per_sample, viewed.latched, clock=viewed.topic == "/clock")
         self._topics.append(entry)
         self._by_channel_id[int(channel.id())] = entry
-        return len(self._topics) - 1
 
     def offer(self, index: int, t_ns: int, data: bytes) -> None:
-        """One recorded message (raw CDR, its log time); sent if the view takes it."""
+        """One recorded message (raw CDR, its log time) on the topic of that index in
+        the view's topics; sent if the view takes it."""
         entry = self._topics[index]
         if entry.per_sample:
             bucket = math.floor(t_ns * self.rate_hz / NS_PER_S)

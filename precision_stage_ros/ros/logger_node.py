@@ -38,6 +38,7 @@ from std_msgs.msg import UInt8MultiArray, UInt64
 from ..errors import LogError, PipelineError
 from ..io.batch import BATCH_TOPICS, decode_batch
 from ..io.cdr import decode_uint64, stamp_ns
+from ..io.live_view import ViewedTopic
 from ..io.mcap_log import McapLogWriter, QosDescription, RunRecord
 from ..io.topics import (
     CLOCK,
@@ -162,7 +163,11 @@ class LoggerNode:
         place_threads("logger", self.values)
         # First: a viewer that cannot serve (its port in use) must not leave a log
         # file behind, which overwrite: false would then refuse to replace.
-        self.viewer = Viewer(self.node, self.values) if as_bool(self.values, "viewer") else None
+        self.viewer = (
+            Viewer(self.node, self.values, self._viewed_topics())
+            if as_bool(self.values, "viewer")
+            else None
+        )
         try:
             self.writer = McapLogWriter(
                 as_str(self.values, "output_path"),
@@ -178,7 +183,7 @@ class LoggerNode:
         """Writer channel → the live view's topic index."""
         self.subs: list[Any] = []
         self.channels: dict[int, tuple[int, Recorded, Any]] = {}
-        for rec in RECORDED:
+        for index, rec in enumerate(RECORDED):
             sub = self.node.create_subscription(
                 rec.msg_type, rec.topic, lambda _m: None, rec.qos, raw=True
             )
@@ -186,12 +191,7 @@ class LoggerNode:
             self.subs.append(sub)
             self.channels[entity_id(sub)] = (channel, rec, sub)
             if self.viewer is not None:
-                self.viewed[channel] = self.viewer.view.add_topic(
-                    sub.topic_name,
-                    rec.type_name,
-                    per_sample=rec.per_sample or rec.topic in TIMING,
-                    latched=rec.topic == PARAMETERS_TOPIC,
-                )
+                self.viewed[channel] = index  # _viewed_topics is in RECORDED's order
         by_relative = {rec.topic: (channel, rec) for channel, rec, _ in self.channels.values()}
         # Batched telemetry: taken here, written to the topics its entries name.
         self.batch_subs = [
@@ -233,6 +233,19 @@ class LoggerNode:
             expected_samples=None,
             reason="the logger stopped before the stage ended the run",
         )
+
+    def _viewed_topics(self) -> list[ViewedTopic]:
+        """The live view's topics, all known before it serves (io/live_view.py says
+        why): RECORDED's, under the names the subscriptions will have."""
+        return [
+            ViewedTopic(
+                self.node.resolve_topic_name(rec.topic),
+                rec.type_name,
+                per_sample=rec.per_sample or rec.topic in TIMING,
+                latched=rec.topic == PARAMETERS_TOPIC,
+            )
+            for rec in RECORDED
+        ]
 
     def _drain(self, sub: Any, channel: int, rec: Recorded) -> None:
         take_one = taker(sub)

@@ -25,7 +25,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import qos_profile_parameter_events
 
 from ..errors import ConfigError, PipelineError
-from ..io.live_view import LiveView, ParameterItem
+from ..io.live_view import LiveView, ParameterItem, ViewedTopic
 from ..params.schema import ParamValue, as_bool, as_float, as_int, as_str
 from .param_tool import typed_value
 
@@ -139,7 +139,7 @@ def _qualified(namespace: str, name: str) -> str:
 class Viewer:
     """The logger's live view, as its parameters say (``viewer`` and the rest)."""
 
-    def __init__(self, node: Node, values: Mapping[str, ParamValue]):
+    def __init__(self, node: Node, values: Mapping[str, ParamValue], topics: Sequence[ViewedTopic]):
         target = as_str(values, "viewer_parameter_node")
         self.parameters = (
             NodeParameters(
@@ -156,6 +156,7 @@ class Viewer:
                 address=as_str(values, "viewer_address"),
                 port=as_int(values, "viewer_port"),
                 rate_hz=as_float(values, "viewer_rate_hz"),
+                topics=topics,
                 allow_remote=as_bool(values, "viewer_allow_remote"),
                 parameters=self.parameters,
             )

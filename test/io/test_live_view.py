@@ -16,7 +16,12 @@ websockets = pytest.importorskip("websockets")
 
 from precision_stage_ros.errors import ConfigError  # noqa: E402
 from precision_stage_ros.io.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
-from precision_stage_ros.io.live_view import SUBPROTOCOL, LiveView, check_address  # noqa: E402
+from precision_stage_ros.io.live_view import (  # noqa: E402
+    SUBPROTOCOL,
+    LiveView,
+    ViewedTopic,
+    check_address,
+)
 from precision_stage_ros.io.topics import JOINT_STATE, sample_time_ns  # noqa: E402
 
 MESSAGE_DATA = 1  # the protocol's binary opcodes
@@ -80,8 +85,10 @@ class Client:
         await self.ws.send(json.dumps(message))
 
 
-def _view(**kw) -> LiveView:
-    return LiveView(address="127.0.0.1", port=0, rate_hz=kw.pop("rate_hz", 200.0), **kw)
+def _view(*topics: ViewedTopic, **kw) -> LiveView:
+    return LiveView(
+        address="127.0.0.1", port=0, rate_hz=kw.pop("rate_hz", 200.0), topics=topics, **kw
+    )
 
 
 def _run(view: LiveView, body) -> None:
@@ -97,10 +104,13 @@ def _run(view: LiveView, body) -> None:
 
 
 def test_per_sample_topics_are_decimated_on_the_same_samples_and_clock_is_the_time():
-    view = _view(rate_hz=200.0)
-    state = view.add_topic("/stage/state", JOINT_STATE, per_sample=True)
-    status = view.add_topic("/controller/status", JOINT_STATE, per_sample=True)
-    clock = view.add_topic("/clock", "rosgraph_msgs/msg/Clock", per_sample=True)
+    view = _view(
+        ViewedTopic("/stage/state", JOINT_STATE, per_sample=True),
+        ViewedTopic("/controller/status", JOINT_STATE, per_sample=True),
+        ViewedTopic("/clock", "rosgraph_msgs/msg/Clock", per_sample=True),
+        rate_hz=200.0,
+    )
+    state, status, clock = 0, 1, 2
     encode = JointStateEncoder(name=["stage_x"], positions=1).encode
 
     async def body(client: Client) -> None:
@@ -142,9 +152,11 @@ def test_per_sample_topics_are_decimated_on_the_same_samples_and_clock_is_the_ti
 
 
 def test_a_latched_topic_is_sent_again_to_each_new_subscriber_and_others_whole():
-    view = _view()
-    snapshots = view.add_topic("/snap", "std_msgs/msg/UInt64", per_sample=False, latched=True)
-    events = view.add_topic("/events", "std_msgs/msg/UInt64", per_sample=False)
+    view = _view(
+        ViewedTopic("/snap", "std_msgs/msg/UInt64", per_sample=False, latched=True),
+        ViewedTopic("/events", "std_msgs/msg/UInt64", per_sample=False),
+    )
+    snapshots, events = 0, 1
     for t_ns, value in ((0, 7), (0, 8)):  # before anyone connected
         view.offer(snapshots, t_ns, struct.pack("<4xQ", value))
         view.offer(events, t_ns, struct.pack("<4xQ", value))
@@ -214,9 +226,40 @@ def test_parameters_panel_reads_sets_and_hears_a_refusal_with_the_nodes_reason()
     _run(view, body)
 
 
+def test_a_client_that_subscribes_at_once_is_told_of_every_channel_and_refused_none():
+    # foxglove-sdk refuses, now and then, a subscription to a channel made while the
+    # client was connected (io/live_view.py): the view makes all of its channels
+    # before it serves, so the first advertisement names every topic, and subscribing
+    # to all of them at once is answered on each (latched: its message is sent again
+    # to the new subscriber, so no wait for the subscription is needed), with no status.
+    topics = [
+        ViewedTopic(f"/t{i}", "std_msgs/msg/UInt64", per_sample=False, latched=True)
+        for i in range(40)
+    ]
+    view = _view(*topics)
+    for i in range(len(topics)):
+        view.offer(i, 10 + i, struct.pack("<4xQ", i))
+
+    async def body(client: Client) -> None:
+        channels = (await client.next_json("advertise"))["channels"]
+        assert sorted(c["topic"] for c in channels) == sorted(t.topic for t in topics)
+        index = {t.topic: i for i, t in enumerate(topics)}
+        await client.send(
+            op="subscribe",
+            subscriptions=[{"id": index[c["topic"]], "channelId": c["id"]} for c in channels],
+        )
+        while len(client.data) < len(topics):
+            await client.receive()
+        await client.drain(0.5)
+        assert client.data == {i: [(10 + i, struct.pack("<4xQ", i))] for i in range(len(topics))}
+        assert [m for m in client.json if m["op"] == "status"] == []
+
+    _run(view, body)
+
+
 def test_junk_from_a_client_leaves_the_server_serving():
-    view = _view()
-    topic = view.add_topic("/events", "std_msgs/msg/UInt64", per_sample=False)
+    view = _view(ViewedTopic("/events", "std_msgs/msg/UInt64", per_sample=False))
+    topic = 0
 
     async def body(client: Client) -> None:
         channels = (await client.next_json("advertise"))["channels"]
@@ -241,7 +284,7 @@ def test_a_port_in_use_is_one_error_naming_it():
         taken.listen()
         port = taken.getsockname()[1]
         with pytest.raises(ConfigError, match=f"127.0.0.1:{port}.*in use"):
-            LiveView(address="127.0.0.1", port=port, rate_hz=200.0)
+            LiveView(address="127.0.0.1", port=port, rate_hz=200.0, topics=())
 
 
 @pytest.mark.parametrize("address", ["0.0.0.0", "192.168.1.10", "::"])
