@@ -11,6 +11,9 @@ from __future__ import annotations
 import struct
 from typing import Any, NamedTuple
 
+import numpy as np
+import numpy.typing as npt
+
 from ..errors import LogError
 
 _HEADER = 4
@@ -118,6 +121,19 @@ def joint_state_layout(buf: bytes) -> list[tuple[int, int]] | None:
     return layout
 
 
+def _stamp_bytes(stamps_ns: npt.ArrayLike) -> npt.NDArray[np.uint8]:
+    """builtin_interfaces/Time of each stamp (sec int32, nanosec uint32, little-endian),
+    as the rows of an (n, 8) byte array, as ``struct``'s ``<iI`` packs ``divmod``'s."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    sec, nanosec = np.divmod(stamps, 1_000_000_000)
+    if len(stamps) and (sec.min() < -(2**31) or sec.max() >= 2**31):
+        raise ValueError("a stamp's seconds do not fit builtin_interfaces/Time's int32")
+    out = np.empty((len(stamps), 8), dtype=np.uint8)
+    out[:, :4] = sec.astype("<i4").view(np.uint8).reshape(-1, 4)
+    out[:, 4:] = nanosec.astype("<u4").view(np.uint8).reshape(-1, 4)
+    return out
+
+
 class JointStateEncoder:
     """Serialize and read JointStates of one fixed shape (names, array lengths) fast.
 
@@ -128,7 +144,18 @@ class JointStateEncoder:
     reads it (the runs skipped, and compared).
     """
 
-    __slots__ = ("name", "lengths", "size", "_pack", "_unpack", "_constants", "_checks", "_slices")
+    __slots__ = (
+        "name",
+        "lengths",
+        "size",
+        "_pack",
+        "_unpack",
+        "_constants",
+        "_checks",
+        "_slices",
+        "_template",
+        "_arrays",
+    )
 
     def __init__(
         self,
@@ -184,6 +211,8 @@ class JointStateEncoder:
             offset += 8 * length
         template = struct.pack("".join(fmt), *values)
         self.size = len(template)
+        self._template = template
+        self._arrays = tuple(arrays)
         # The constant runs: the header, then what lies between the stamp and each
         # array, and after the last (a run may be empty).
         starts = [0, _HEADER + 8] + [at + 8 * length for at, length in arrays]
@@ -218,6 +247,31 @@ class JointStateEncoder:
         header, c1, c2, c3, c4 = self._constants
         return self._pack(header, sec, nanosec, c1, *position, c2, *velocity, c3, *effort, c4)
 
+    def encode_many(
+        self,
+        stamps_ns: npt.ArrayLike,
+        position: npt.ArrayLike = (),
+        velocity: npt.ArrayLike = (),
+        effort: npt.ArrayLike = (),
+    ) -> npt.NDArray[np.uint8]:
+        """:meth:`encode` of n messages at once, as the rows of an (n, size) byte array:
+        row k is ``encode(stamps_ns[k], position[k], velocity[k], effort[k])``, byte for
+        byte (the same template; each array an (n, length) array of numbers, which are
+        written as the doubles ``float()`` gives, as :meth:`encode`'s ``struct`` does)."""
+        stamps = _stamp_bytes(stamps_ns)
+        n = len(stamps)
+        out = np.empty((n, self.size), dtype=np.uint8)
+        out[:] = np.frombuffer(self._template, dtype=np.uint8)
+        out[:, _HEADER : _HEADER + 8] = stamps
+        for (at, length), values in zip(self._arrays, (position, velocity, effort), strict=True):
+            numbers = np.asarray(values, dtype="<f8")
+            if numbers.size != n * length:
+                raise ValueError("JointState shape differs from the encoder's")
+            if length:
+                block = np.ascontiguousarray(numbers.reshape(n, length))
+                out[:, at : at + 8 * length] = block.view(np.uint8).reshape(n, 8 * length)
+        return out
+
     def read(self, buf: bytes) -> JointStateRecord:
         """``decode_joint_state(buf, with_names=False)``, in one ``struct`` step when the
         message has exactly this encoder's bytes but for the stamp and the numbers
@@ -246,10 +300,22 @@ class JointStateEncoder:
         return decode_joint_state(buf, with_names=False)
 
 
+_TIME_ONLY = struct.Struct("<4siI")
+
+
 def encode_time_only(stamp_ns: int) -> bytes:
     """A message that is just a builtin_interfaces/Time, e.g. rosgraph_msgs/Clock."""
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-    return struct.pack("<4siI", CDR_LE_HEADER, sec, nanosec)
+    return _TIME_ONLY.pack(CDR_LE_HEADER, sec, nanosec)
+
+
+def encode_time_only_many(stamps_ns: npt.ArrayLike) -> npt.NDArray[np.uint8]:
+    """:func:`encode_time_only` of n stamps, as the rows of an (n, 12) byte array."""
+    stamps = _stamp_bytes(stamps_ns)
+    out = np.empty((len(stamps), _TIME_ONLY.size), dtype=np.uint8)
+    out[:, :_HEADER] = np.frombuffer(CDR_LE_HEADER, dtype=np.uint8)
+    out[:, _HEADER:] = stamps
+    return out
 
 
 def encode_uint64(value: int) -> bytes:

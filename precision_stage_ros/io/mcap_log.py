@@ -12,12 +12,13 @@ import json
 import math
 import os
 import struct
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import DamagedLog, LogError
 from .cdr import (
@@ -192,6 +193,27 @@ class McapLogWriter:
         except OSError as exc:
             raise self._write_failed(exc) from None
         self.message_counts[topic] = seq + 1
+
+    def write_rows(
+        self,
+        channel_ids: Sequence[int],
+        log_times_ns: npt.ArrayLike,
+        payloads: Sequence[npt.NDArray[np.uint8]],
+    ) -> None:
+        """Row k: one message on each channel in turn, at log_times_ns[k], its bytes
+        row k of the channel's payload array: the file :meth:`write` makes of the same
+        messages in that order, byte for byte (ChunkedMcapWriter.add_rows)."""
+        topics = [self._topic_of[c] for c in channel_ids]
+        self._guard(
+            self._writer.add_rows,
+            channel_ids,
+            log_times_ns,
+            payloads,
+            [self.message_counts[t] for t in topics],
+        )
+        rows = len(np.asarray(log_times_ns).reshape(-1))
+        for topic in topics:
+            self.message_counts[topic] += rows
 
     def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
         self._guard(self._writer.add_metadata, name, dict(values))

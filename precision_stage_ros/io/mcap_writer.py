@@ -19,8 +19,11 @@ from __future__ import annotations
 
 import zlib
 from array import array
-from collections.abc import Callable, Mapping
-from typing import IO
+from collections.abc import Callable, Mapping, Sequence
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
 
 from . import mcap_records as rec
 from .mcap_records import MAGIC, Opcode
@@ -45,6 +48,11 @@ def _record(opcode: Opcode, body: bytes) -> bytes:
 # The per-message pack, with its opcode, bound once: the logger's hot path (looking
 # the method up on a Fields instance each call cost ~8 % per message, measured).
 _PACK_MESSAGE, _MESSAGE = rec.MESSAGE_RECORD.pack, int(Opcode.MESSAGE)
+# MESSAGE_RECORD's fields as numpy types, for add_rows' structured records.
+_HEAD_DTYPE = {
+    name: np.dtype("<" + code)
+    for name, code in zip(rec.MESSAGE_RECORD.names, rec.MESSAGE_RECORD.format[1:], strict=True)
+}
 
 
 def _compressor(compression: str) -> Callable[[bytes], bytes]:
@@ -144,6 +152,100 @@ class ChunkedMcapWriter:
         chunk += data
         self._channel_counts[channel_id] += 1
         if len(chunk) >= self._chunk_size:
+            self._finish_chunk()
+
+    def add_rows(
+        self,
+        channel_ids: Sequence[int],
+        log_times: npt.ArrayLike,
+        payloads: Sequence[npt.NDArray[np.uint8]],
+        sequences: Sequence[int],
+    ) -> None:
+        """Rows of messages, as a simulation leaves them: row k is one message on each
+        of ``channel_ids`` in turn, each at ``log_times[k]`` (its publish time too),
+        with the bytes of row k of that channel's (n, size) ``payloads`` array, and
+        sequence number ``sequences[j] + k``. The file is byte for byte the one
+        :meth:`add_message` writes called in that order (the same chunks, split after
+        the same message, and the same indexes), at numpy's speed, not Python's: the
+        rows are laid out as one structured array of message records."""
+        times = np.asarray(log_times, dtype=np.uint64).reshape(-1)
+        n, m = len(times), len(channel_ids)
+        if len(payloads) != m or len(sequences) != m or len(set(channel_ids)) != m:
+            raise ValueError(
+                "add_rows: one payload array and sequence start per channel, once each"
+            )
+        if any(p.ndim != 2 or p.shape[0] != n or p.dtype != np.uint8 for p in payloads):
+            raise ValueError("add_rows: each payload array is (rows, bytes) of uint8")
+        if n == 0 or m == 0:
+            return
+        if any(start < 0 or start + n > 2**32 for start in sequences):
+            raise ValueError("add_rows: a sequence number does not fit the record's uint32")
+        head = [(name, _HEAD_DTYPE[name]) for name in rec.MESSAGE_RECORD.names]
+        fields: list[tuple[Any, ...]] = []
+        for j, payload in enumerate(payloads):
+            fields += [(f"{name}{j}", dtype) for name, dtype in head]
+            fields.append((f"data{j}", np.uint8, (payload.shape[1],)))
+        rows = np.empty(n, dtype=np.dtype(fields))  # packed: no padding between fields
+        for j, (channel_id, payload) in enumerate(zip(channel_ids, payloads, strict=True)):
+            rows[f"opcode{j}"] = _MESSAGE
+            rows[f"length{j}"] = _MESSAGE_BODY + payload.shape[1]
+            rows[f"channel_id{j}"] = channel_id
+            rows[f"sequence{j}"] = np.arange(sequences[j], sequences[j] + n, dtype=np.uint32)
+            rows[f"log_time{j}"] = times
+            rows[f"publish_time{j}"] = times
+            rows[f"data{j}"] = payload
+        flat = rows.view(np.uint8).reshape(-1)
+        sizes = np.array([rec.MESSAGE_RECORD.size + p.shape[1] for p in payloads])
+        row_size = int(sizes.sum())
+        # Message i (row i // m, channel i % m): where its record ends in flat.
+        ends = (np.arange(n)[:, None] * row_size + np.cumsum(sizes)[None, :]).reshape(-1)
+        starts = ends - np.tile(sizes, n)
+        channel_of = np.tile(np.asarray(channel_ids, dtype=np.uint64), n)
+        first = 0  # the first message not yet in a chunk
+        while first < n * m:
+            # add_message finishes the chunk after the message that fills it.
+            room = self._chunk_size - len(self._chunk)
+            last = int(np.searchsorted(ends, int(starts[first]) + room, side="left"))
+            last = min(max(last, first), n * m - 1)
+            self._append_messages(flat, starts, ends, channel_of, times, first, last, m)
+            first = last + 1
+        for channel_id in channel_ids:
+            self._channel_counts[channel_id] += n
+
+    def _append_messages(
+        self,
+        flat: npt.NDArray[np.uint8],
+        starts: npt.NDArray[np.int64],
+        ends: npt.NDArray[np.int64],
+        channel_of: npt.NDArray[np.uint64],
+        times: npt.NDArray[np.uint64],
+        first: int,
+        last: int,
+        m: int,
+    ) -> None:
+        """Messages first..last of add_rows' into the open chunk (finished if full)."""
+        span_times = times[first // m : last // m + 1]
+        low, high = int(span_times.min()), int(span_times.max())
+        if not self._chunk:
+            self._chunk_start, self._chunk_end = low, high
+        else:
+            self._chunk_start = min(self._chunk_start, low)
+            self._chunk_end = max(self._chunk_end, high)
+        base = len(self._chunk) - int(starts[first])
+        channels = channel_of[first : last + 1]
+        offsets = starts[first : last + 1] + base
+        message_times = times[np.arange(first, last + 1) // m]
+        for channel_id in np.unique(channels).tolist():
+            mine = channels == channel_id
+            pairs = np.empty((int(mine.sum()), 2), dtype="<u8")
+            pairs[:, 0] = message_times[mine]
+            pairs[:, 1] = offsets[mine]
+            index = self._index.get(channel_id)
+            if index is None:
+                index = self._index[channel_id] = array("Q")
+            index.frombytes(pairs.tobytes())
+        self._chunk += flat[int(starts[first]) : int(ends[last])].data
+        if len(self._chunk) >= self._chunk_size:
             self._finish_chunk()
 
     def message_time_range(self) -> tuple[int, int] | None:

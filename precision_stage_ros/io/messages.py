@@ -123,24 +123,46 @@ class MessageShapes:
     """A controller/command message back (names not read), likewise."""
 
 
-def message_shapes(estimate_names: Sequence[str]) -> MessageShapes:
+class MessageEncoders(NamedTuple):
+    """The data topics' encoders themselves (``encode`` and ``encode_many``), of which
+    :class:`MessageShapes` holds the per-message calls."""
+
+    encoder: JointStateEncoder
+    state: JointStateEncoder
+    command: JointStateEncoder
+    estimates: JointStateEncoder
+    status: JointStateEncoder
+    stage_timing: JointStateEncoder
+    controller_timing: JointStateEncoder
+
+
+def message_encoders(estimate_names: Sequence[str]) -> MessageEncoders:
     joint = [JOINT_NAME]
-    encoder = JointStateEncoder(name=joint, positions=1)
-    command = JointStateEncoder(name=joint, positions=0, efforts=1)
-    return MessageShapes(
-        encoder=encoder.encode,
-        state=JointStateEncoder(name=joint, positions=1, velocities=1, efforts=1).encode,
-        command=command.encode,
-        estimates=JointStateEncoder(
-            name=tuple(estimate_names), positions=len(estimate_names)
-        ).encode,
-        status=JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)).encode,
+    return MessageEncoders(
+        encoder=JointStateEncoder(name=joint, positions=1),
+        state=JointStateEncoder(name=joint, positions=1, velocities=1, efforts=1),
+        command=JointStateEncoder(name=joint, positions=0, efforts=1),
+        estimates=JointStateEncoder(name=tuple(estimate_names), positions=len(estimate_names)),
+        status=JointStateEncoder(name=STATUS_FIELDS, positions=len(STATUS_FIELDS)),
         stage_timing=JointStateEncoder(
             name=STAGE_TIMING_FIELDS, positions=len(STAGE_TIMING_FIELDS)
-        ).encode,
+        ),
         controller_timing=JointStateEncoder(
             name=CONTROLLER_TIMING_FIELDS, positions=len(CONTROLLER_TIMING_FIELDS)
-        ).encode,
-        read_encoder=encoder.read,
-        read_command=command.read,
+        ),
+    )
+
+
+def message_shapes(estimate_names: Sequence[str]) -> MessageShapes:
+    e = message_encoders(estimate_names)
+    return MessageShapes(
+        encoder=e.encoder.encode,
+        state=e.state.encode,
+        command=e.command.encode,
+        estimates=e.estimates.encode,
+        status=e.status.encode,
+        stage_timing=e.stage_timing.encode,
+        controller_timing=e.controller_timing.encode,
+        read_encoder=e.encoder.read,
+        read_command=e.command.read,
     )

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..evaluate.simulation import SimulationTrace
 from ..params.config import Scenario
 from ..params.values import as_values
-from .cdr import encode_time_only, encode_uint64
+from .cdr import encode_time_only_many, encode_uint64
 from .mcap_log import McapLogWriter, QosDescription, RunRecord
-from .messages import StatusRecord, message_shapes
+from .messages import STATUS_FIELDS, StatusRecord, message_encoders
 from .topics import (
     CLOCK_TOPIC,
     COMMAND,
@@ -57,55 +59,48 @@ def write_simulation_log(
             )
             for topic in (CLOCK_TOPIC, ENCODER, STATE, COMMAND, ESTIMATES, STATUS, DONE)
         }
-        shapes = message_shapes(trace.estimate_names)
-        encoder, state, command = shapes.encoder, shapes.state, shapes.command
-        estimates, status = shapes.estimates, shapes.status
-        write = writer.write
+        encoders = message_encoders(trace.estimate_names)
+        n = len(trace.time_s)
         rate = scenario.stage.sample_rate_hz
-        cols = zip(
-            trace.measured_position_m.tolist(),
-            trace.true_position_m.tolist(),
-            trace.true_velocity_m_per_s.tolist(),
-            trace.force_n.tolist(),
-            trace.estimates.tolist(),
-            trace.error_m.tolist(),
-            trace.sliding_error_m_per_s.tolist(),
-            trace.unsaturated_force_n.tolist(),
-            trace.reference_m.tolist(),
-            trace.velocity_estimate_m_per_s.tolist(),
-            trace.saturated.tolist(),
-            trace.adaptation_active.tolist(),
-            trace.excitation_n.tolist(),
+        # t_k by the one definition (a list of 20,000 costs about 10 ms).
+        t_ns = np.array([sample_time_ns(k, rate) for k in range(n)], dtype=np.int64)
+        force = trace.force_n
+        # StatusRecord's fields as columns, in its order; what a simulation does not
+        # have (faults, resets, live changes) takes the record's default.
+        status_columns = {
+            **StatusRecord._field_defaults,
+            "sample_index": np.arange(n),
+            "error_m": trace.error_m,
+            "sliding_error_m_per_s": trace.sliding_error_m_per_s,
+            "unsaturated_force_n": trace.unsaturated_force_n,
+            "force_n": force,
+            "reference_m": trace.reference_m,
+            "velocity_estimate_m_per_s": trace.velocity_estimate_m_per_s,
+            "saturated": trace.saturated,
+            "adaptation_active": trace.adaptation_active,
+            "controller_started": np.arange(n) == 0,
+            "excitation_n": trace.excitation_n,
+        }
+        status = np.column_stack(
+            [np.broadcast_to(np.asarray(status_columns[f], dtype=float), n) for f in STATUS_FIELDS]
         )
-        for k, (q_m, x, v, u, theta, e, s, u_raw, q_d, v_hat, sat, act, d) in enumerate(cols):
-            t_ns = sample_time_ns(k, rate)
-            write(channels[ENCODER], t_ns, encoder(t_ns, (q_m,)))
-            write(channels[CLOCK_TOPIC], t_ns, encode_time_only(t_ns))
-            write(channels[COMMAND], t_ns, command(t_ns, (), (), (u,)))
-            write(channels[ESTIMATES], t_ns, estimates(t_ns, theta))
-            write(
-                channels[STATUS],
+        # Each sample's messages in the order the loop publishes them.
+        rows = {
+            ENCODER: encoders.encoder.encode_many(t_ns, trace.measured_position_m[:, None]),
+            CLOCK_TOPIC: encode_time_only_many(t_ns),
+            COMMAND: encoders.command.encode_many(t_ns, effort=force[:, None]),
+            ESTIMATES: encoders.estimates.encode_many(t_ns, trace.estimates),
+            STATUS: encoders.status.encode_many(t_ns, status),
+            STATE: encoders.state.encode_many(
                 t_ns,
-                status(
-                    t_ns,
-                    StatusRecord(
-                        sample_index=k,
-                        error_m=e,
-                        sliding_error_m_per_s=s,
-                        unsaturated_force_n=u_raw,
-                        force_n=u,
-                        reference_m=q_d,
-                        velocity_estimate_m_per_s=v_hat,
-                        saturated=sat,
-                        adaptation_active=act,
-                        controller_started=k == 0,
-                        excitation_n=d,
-                    ).vector(),
-                ),
-            )
-            write(channels[STATE], t_ns, state(t_ns, (x,), (v,), (u,)))
+                trace.true_position_m[:, None],
+                trace.true_velocity_m_per_s[:, None],
+                force[:, None],
+            ),
+        }
+        writer.write_rows([channels[topic] for topic in rows], t_ns, list(rows.values()))
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
-        write(channels[DONE], last, encode_uint64(len(trace.time_s)))
+        writer.write(channels[DONE], last, encode_uint64(len(trace.time_s)))
         outcome = RunRecord(outcome="complete", expected_samples=len(trace.time_s))
     finally:
         writer.close(outcome)

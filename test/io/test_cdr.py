@@ -8,7 +8,7 @@ rclpy_serialization = pytest.importorskip("rclpy.serialization")
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from precision_stage_ros.errors import LogError  # noqa: E402
-from precision_stage_ros.io.cdr import decode_joint_state, stamp_ns  # noqa: E402
+from precision_stage_ros.io.cdr import JointStateEncoder, decode_joint_state, stamp_ns  # noqa: E402
 
 
 @pytest.mark.parametrize(
@@ -269,3 +269,31 @@ def test_a_diagnostic_array_decodes_as_rclpy_serialises_it():
     assert first.stamp_ns == 12_000_000_500 and first.level == 1 and first.message == "late"
     assert first.values == (("p99 (us)", "81.0"),)
     assert second.level == 0 and second.name == "n2" and second.values == ()
+
+
+def test_encode_many_is_encode_row_by_row():
+    import numpy as np
+
+    from precision_stage_ros.io.cdr import encode_time_only, encode_time_only_many
+
+    encoder = JointStateEncoder(name=["a", "bb", "ccc"], positions=3, velocities=1, efforts=2)
+    # Whole seconds, the last nanosecond of one, negative stamps, and large ones.
+    stamps = np.array([0, 1, 999_999_999, 1_000_000_000, -1, -1_500_000_000, 2**31 * 10**9 - 1])
+    rng = np.random.default_rng(7)
+    p, v, e = rng.standard_normal((7, 3)), rng.standard_normal((7, 1)), rng.standard_normal((7, 2))
+    p[0] = (np.nan, np.inf, -0.0)
+    rows = encoder.encode_many(stamps, p, v, e)
+    for k, t in enumerate(stamps.tolist()):
+        assert bytes(rows[k]) == encoder.encode(t, tuple(p[k]), tuple(v[k]), tuple(e[k]))
+        assert bytes(encode_time_only_many(stamps)[k]) == encode_time_only(t)
+    # ints and bools are the doubles float() makes of them, as encode's struct writes them
+    counts = JointStateEncoder(name=["n", "flag"], positions=2)
+    ints = np.array([[3, True], [2**53, False]])
+    assert [bytes(r) for r in counts.encode_many([5, 6], ints)] == [
+        counts.encode(5, (3, True)),
+        counts.encode(6, (2**53, False)),
+    ]
+    with pytest.raises(ValueError, match="int32"):
+        encoder.encode_many([2**31 * 10**9], [[0.0] * 3], [[0.0]], [[0.0] * 2])
+    with pytest.raises(ValueError, match="shape"):
+        encoder.encode_many([0], [[0.0] * 2], [[0.0]], [[0.0] * 2])

@@ -118,3 +118,63 @@ def test_message_indexes_point_at_their_messages(tmp_path):
                     assert (opcode, channel, logged) == (0x05, record.channel_id, log_time)
                     checked += 1
     assert checked == len(sent)
+
+
+def _rows_and_messages(path, chunk_size, rows, before, *, by_rows):
+    """The same messages written one by one, or as rows: ``before`` messages one by
+    one first (a chunk already open), then ``rows`` rows of three channels of
+    different sizes, then one more message."""
+    import numpy as np
+
+    writer = McapLogWriter(path, chunk_size_bytes=chunk_size)
+    channels = [writer.add_topic(f"/t{j}", "sensor_msgs/msg/JointState") for j in range(3)]
+    encoders = [JointStateEncoder(name=["a"] * (j + 1), positions=j + 1) for j in range(3)]
+    for k in range(before):
+        writer.write(channels[1], 7 * k, encoders[1].encode(7 * k, (1.0, 2.0)))
+    rng = np.random.default_rng(20261221)
+    # Log times out of order and repeated, as a chunk's start and end must still come right.
+    times = (10_000 + rng.integers(0, 50, rows) * 1000).astype(np.int64)
+    values = [rng.standard_normal((rows, j + 1)) for j in range(3)]
+    if by_rows:
+        payloads = [e.encode_many(times, v) for e, v in zip(encoders, values)]
+        writer.write_rows(channels, times, payloads)
+    else:
+        for k in range(rows):
+            for c, e, v in zip(channels, encoders, values):
+                writer.write(c, int(times[k]), e.encode(int(times[k]), tuple(v[k])))
+    writer.write(channels[0], 5, encoders[0].encode(5, (0.5,)))
+    writer.close()
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("chunk_size", "rows", "before"),
+    [
+        (1 << 20, 300, 0),  # all in one chunk
+        (2048, 300, 0),  # chunks split inside rows
+        (2048, 300, 5),  # a chunk already open when the rows come
+        (200, 40, 3),  # a chunk per message or two
+        (0, 10, 2),  # every message its own chunk
+        (2048, 0, 4),  # no rows at all
+    ],
+)
+def test_rows_are_the_messages_one_by_one_byte_for_byte(tmp_path, chunk_size, rows, before):
+    # The reference is the per-message path (struct packs, one call a message); the
+    # rows path lays out numpy records and finds the chunk splits by search.
+    # (One name in two folders: the file's name is in its rosbag2 metadata.)
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    one_by_one = _rows_and_messages(tmp_path / "a/x.mcap", chunk_size, rows, before, by_rows=False)
+    as_rows = _rows_and_messages(tmp_path / "b/x.mcap", chunk_size, rows, before, by_rows=True)
+    assert as_rows == one_by_one
+
+
+def test_rows_refuse_what_they_cannot_write(tmp_path):
+    import numpy as np
+
+    writer = McapLogWriter(tmp_path / "x.mcap")
+    a = writer.add_topic("/a", "std_msgs/msg/UInt64")
+    with pytest.raises(ValueError, match="once each"):
+        writer.write_rows([a, a], [0], [np.zeros((1, 12), np.uint8)] * 2)
+    with pytest.raises(ValueError, match="uint8"):
+        writer.write_rows([a], [0, 1], [np.zeros((1, 12), np.uint8)])
+    writer.close()
