@@ -40,9 +40,10 @@ FIGURES = (
 
 @pytest.fixture(scope="module")
 def small_log(tmp_path_factory):
-    """0.3 s of the adaptive benchmark in 8 KiB chunks: many chunks, quick to read."""
+    """0.1 s of the adaptive benchmark in 8 KiB chunks: many chunks (over 100), quick
+    to read (the fuzz below reads it 200 times)."""
     out = tmp_path_factory.mktemp("damage")
-    scenario = load_scenario(overrides={"stage": {"duration_s": 0.3}}).with_mode(
+    scenario = load_scenario(overrides={"stage": {"duration_s": 0.1}}).with_mode(
         ControlMode.ADAPTIVE
     )
     trace = simulate(scenario.stage, scenario.controller, record_estimates=True)
@@ -168,8 +169,9 @@ def test_a_damaged_record_length_hides_nothing(capsys, small_log, tmp_path):
     run = read_log(bad, allow_damage=True)
     assert [d.place.split(" (")[0] for d in run.damage if d.lost] == [f"chunk 3 of {len(chunks)}"]
     # Every other chunk is still read.
-    lost = 3000 - run.counts["/stage/encoder"]
-    assert 0 < lost <= 3000 // (len(chunks) - 1) + 1
+    samples = read_log(small_log).counts["/stage/encoder"]
+    lost = samples - run.counts["/stage/encoder"]
+    assert 0 < lost <= samples // (len(chunks) - 1) + 1
 
 
 def test_fuzz_flips_and_truncations(capsys, small_log, original, tmp_path):
