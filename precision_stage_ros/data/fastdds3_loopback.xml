@@ -32,6 +32,10 @@
   </participant>
   <data_writer profile_name="precision_stage_writer" is_default_profile="true">
     <times>
+      <heartbeat_period>
+        <sec>0</sec>
+        <nanosec>100000000</nanosec>
+      </heartbeat_period>
       <nack_supression_duration>
         <sec>0</sec>
         <nanosec>5000000</nanosec>

@@ -22,6 +22,16 @@
   at once (the sample is in flight), so a sample truly lost is repaired up to 5 ms
   later; reliability, history and every other QoS stay what the nodes ask for.
 
+  Every writer's periodic heartbeat is 100 ms (Fast DDS's default: 3 s). A reader
+  acknowledges what it has, and asks for what it lacks, when a heartbeat comes; so a
+  run's last messages, which no later one brings a heartbeat for, were acknowledged only
+  up to 3 s after they were sent, and every node's stop (which waits for its readers to
+  have everything, ros/telemetry.py) waited that long, as did the repair of a message a
+  busy reader's port had no room for. Measured, 2026-12-21, a 0.2 s benchmark run four
+  times each, interleaved, beside a CI run: 5.0-8.2 s (mean 6.6) a run with 3 s, 4.2-5.9 s
+  (mean 4.8) with 100 ms. The cost: ten heartbeats a second per writer and reader, on
+  loopback, against the loop's tens of thousands of messages.
+
   Nothing leaves the machine: the only transports are shared memory and UDPv4 bound to
   127.0.0.1 (no built-in transports), as ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST asks.
 -->
@@ -52,6 +62,10 @@
   </participant>
   <data_writer profile_name="precision_stage_writer" is_default_profile="true">
     <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>100000000</nanosec>
+      </heartbeatPeriod>
       <nackSupressionDuration>
         <sec>0</sec>
         <nanosec>5000000</nanosec>

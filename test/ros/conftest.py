@@ -84,7 +84,7 @@ def lone_port_segments(names: set[str]) -> set[str]:
 class Nodes:
     """Node processes of one test, stopped and cleaned up whatever happens."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, fastdds_profile: bool = True) -> None:
         self.before = fastdds_shm_files()
         # A domain of its own for each test, and never the last test's: a node that
         # test killed stays in the graph for its DDS lease (~20 s), and a stale stage
@@ -92,7 +92,13 @@ class Nodes:
         global _next_domain
         self.lease = DomainLease(domains=TEST_DOMAINS, first=_next_domain)
         _next_domain = TEST_DOMAINS.index(self.lease.domain_id) + 1
-        self.env = loopback_env(self.lease.domain_id)
+        # As `precision-stage benchmark` runs the nodes: with the package's Fast DDS
+        # profile, whose 100 ms heartbeat lets each node's stop end as soon as its
+        # readers have everything (by Fast DDS's 3 s default a run's last message was
+        # acknowledged only 2.6 s after it was sent, and each run's stop waited that
+        # long, measured). The tests of a stop under Fast DDS's own defaults, what
+        # `ros2 run` gives, carry the fastdds_defaults marker.
+        self.env = loopback_env(self.lease.domain_id, fastdds_profile=fastdds_profile)
         self.procs: dict[str, subprocess.Popen] = {}
         self.said: dict[str, str] = {}
         self.killed = False
@@ -194,7 +200,7 @@ class Nodes:
 
 
 @pytest.fixture
-def nodes():
-    n = Nodes()
+def nodes(request):
+    n = Nodes(fastdds_profile=request.node.get_closest_marker("fastdds_defaults") is None)
     yield n
     n.cleanup()

@@ -417,8 +417,11 @@ def test_the_loopback_profile_reaches_no_other_address(major):
     assert writer.get("is_default_profile") == "true"
     assert [child.tag.split("}")[1] for child in writer] == ["times"]
     (times,) = writer
-    spelling = {2: "nackSupressionDuration", 3: "nack_supression_duration"}[major]
-    assert [child.tag.split("}")[1] for child in times] == [spelling]
+    spelling = {
+        2: ["heartbeatPeriod", "nackSupressionDuration"],
+        3: ["heartbeat_period", "nack_supression_duration"],
+    }[major]
+    assert [child.tag.split("}")[1] for child in times] == spelling
 
 
 def test_the_loopback_profile_takes_effect(no_leftovers):

@@ -20,6 +20,8 @@ from ..analysis_helpers import analyze_both_ways, replay_both_ways
 pytestmark = pytest.mark.ros  # starts ROS 2 node processes
 
 
+# Fast DDS's defaults (3 s heartbeat): the stop that once lost messages there.
+@pytest.mark.fastdds_defaults
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_mid_run_shuts_down_cleanly(tmp_path, nodes, sig):
     from mcap.reader import make_reader

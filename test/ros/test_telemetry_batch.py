@@ -83,6 +83,7 @@ def test_a_batched_run_logs_what_the_per_sample_contract_logs(tmp_path, nodes):
     assert read_log(batched).parameters("stage")["telemetry_batch_samples"] == 7
 
 
+@pytest.mark.fastdds_defaults
 def test_a_batched_run_stopped_mid_run_logs_every_sample_it_sent(tmp_path, nodes):
     # The stage also looks for its commands before it blocks, and the controller for
     # its samples: a node that finds its data without waiting must still notice the
