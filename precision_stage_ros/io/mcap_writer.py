@@ -4,7 +4,9 @@ The logger writes six messages per sample; with the ``mcap`` package's writer,
 which builds each record from small Python objects and writes, that cost about
 7 µs per message here, all of it CPU the closed loop's two processes need. This
 writer appends each message record to the open chunk with one ``struct`` pack,
-and keeps the per-channel message index in ``array``\\ s.
+and keeps the per-channel message index in ``array``\\ s. A simulation's messages,
+known whole, go as rows (:meth:`ChunkedMcapWriter.add_rows`): numpy lays out their
+records, and the file is byte for byte the one the per-message path writes.
 
 It writes what the MCAP specification calls a chunked, indexed file: header;
 schema, channel and metadata records in the data section (outside chunks, so a

@@ -1,7 +1,9 @@
 """Write a ROS-free simulation as the same MCAP a ROS run leaves.
 
 Same topics, types, stamps, QoS metadata and parameter records as the logger
-writes, so ``analyze``, ``compare`` and ``replay`` treat both alike.
+writes, so ``analyze``, ``compare`` and ``replay`` treat both alike. The messages are
+encoded and written as rows of numpy records (``encode_many``, ``write_rows``), byte for
+byte what encoding and writing them one by one gives.
 """
 
 from __future__ import annotations
