@@ -418,7 +418,7 @@ def write_report(
     out: Path, gates: Sequence[Gate], seconds: float, args: argparse.Namespace
 ) -> Path:
     from ..io.files import open_output
-    from .cli import _json_safe
+    from .commands.common import json_safe
 
     document = {
         "params_file": args.params_file,
@@ -439,7 +439,7 @@ def write_report(
         ],
     }
     with open_output(out / "report.json", "commissioning report") as handle:
-        handle.write(json.dumps(_json_safe(document), indent=2, allow_nan=False) + "\n")
+        handle.write(json.dumps(json_safe(document), indent=2, allow_nan=False) + "\n")
     lines = [
         "# Commissioning report",
         "",

@@ -336,11 +336,11 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
     """The table (CSV, and Parquet where pyarrow is), the summary, the plot; returns
     notes on what was not written and why."""
     from ..analysis.sweep import table_columns, write_table_csv
-    from .cli import _importable, _json_safe
+    from .commands.common import importable, json_safe
 
     notes = []
     write_table_csv(out / "scenarios.csv", result)
-    if _importable("pyarrow"):
+    if importable("pyarrow"):
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -348,11 +348,11 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
             pq.write_table(pa.table(table_columns(result)), target)
     else:
         notes.append("no Parquet table: pyarrow is not installed (pip install pyarrow)")
-    text = json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
     with open_output(out / "summary.json", "sweep summary") as handle:
         handle.write(text)
     if plot and result.rows:
-        if _importable("matplotlib"):
+        if importable("matplotlib"):
             from ..analysis.render import plot_sweep
 
             plot_sweep(out / "sweep.png", result)
@@ -389,7 +389,7 @@ def _sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
         result.rows.extend(rows)
         progress.advance(len(rows))
 
-    from .cli import Terminated, signals_end_the_run
+    from .commands.common import Terminated, signals_end_the_run
 
     chunk_list = chunks(plan.jobs, plan.options)
     code = 0
@@ -411,7 +411,7 @@ def _sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
     summary = summarise(result, reproduce_command(plan, args))
     notes = write_outputs(out, result, summary, plot=not args.no_plot)
     if args.json:
-        from .cli import print_json
+        from .commands.common import print_json
 
         print_json(summary)
     else:
@@ -425,7 +425,7 @@ def _sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
 
 
 def add_parser(sub: Any, modes: Iterable[str]) -> None:
-    from .cli import add_set_option
+    from .commands.common import add_set_option
 
     sw = sub.add_parser(
         "sweep",

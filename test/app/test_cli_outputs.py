@@ -50,7 +50,7 @@ def test_a_long_benchmark_says_its_time_and_size_and_a_full_disk_refuses_it(
     import shutil
     from collections import namedtuple
 
-    from precision_stage_ros.app.cli import estimate_the_run
+    from precision_stage_ros.app.commands.benchmark import estimate_the_run
     from precision_stage_ros.errors import ConfigError
     from precision_stage_ros.params.config import load_scenario
 

@@ -7,7 +7,7 @@ import io
 
 import pytest
 
-from precision_stage_ros.app.cli import RunProgress
+from precision_stage_ros.app.commands.benchmark import RunProgress
 from precision_stage_ros.app.sweep import Progress
 from precision_stage_ros.io.progress import ProgressLine, bar
 
