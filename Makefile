@@ -2,6 +2,7 @@
 # Both build .venv from the lock when it is missing or the lock changed (ROS 2 Jazzy
 # from the ros-jazzy-* wheels) and are quick when it is there.
 #
+#   make generate     rewrite what is generated from the code (the README synopsis)
 #   make lock         re-resolve requirements/*.in to the newest versions, on purpose
 #   make test-kilted  the ROS tests again on ROS 2 Kilted (.venv-kilted); .ci/run runs both
 
@@ -19,7 +20,7 @@ unexport PYTHONDONTWRITEBYTECODE
 # package is tested on; uv records the hash of every file of each pinned release.
 LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_28
 
-.PHONY: demo test test-kilted lock bench clean-venv
+.PHONY: demo test test-kilted lock bench clean-venv generate
 
 # The suite on pytest-xdist's workers, each in a mount namespace of its own with a
 # private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
@@ -69,6 +70,11 @@ test: $(VENV)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 test-kilted: $(KILTED)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(KILTED)/bin/python \
 		$(KILTED)/bin/python -m pytest -m ros $(PARALLEL)
+
+# What is generated from the code: the README's command synopsis (from the parsers).
+generate: $(VENV)/.installed
+	$(VENV)/bin/python -c "import pathlib; from precision_stage_ros.app.cli import write_synopsis; \
+		p = pathlib.Path('README.md'); p.write_text(write_synopsis(p.read_text()))"
 
 # Upgrading is a decision: this re-resolves every input to its newest release; the code
 # is fixed in the same change until `make test` passes again.

@@ -44,6 +44,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SYNOPSIS_BEGIN = "```sh"
+SYNOPSIS_MARK = "<!-- the synopsis below is generated from the parsers: make generate -->"
+
+
+def synopsis() -> str:
+    """One line per command, its usage as argparse writes it (unwrapped, without -h):
+    the README's synopsis, which test/app/test_cli_synopsis.py keeps equal to this."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    rows = []
+    for command in sub.choices.values():
+        command.formatter_class = _unwrapped
+        usage = command.format_usage().removeprefix("usage: ").replace(" [-h]", "", 1)
+        _prog, name, *options = " ".join(usage.split()).split(" ", 2)
+        rows.append((name, options[0] if options else ""))
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"precision-stage {name:<{width}} {options}".rstrip() for name, options in rows)
+
+
+def _unwrapped(prog: str) -> argparse.HelpFormatter:
+    return argparse.HelpFormatter(prog, width=10_000)
+
+
+def write_synopsis(readme: str) -> str:
+    """The README with its synopsis block (the ```sh block after SYNOPSIS_MARK) made
+    :func:`synopsis`'s."""
+    head, mark, rest = readme.partition(SYNOPSIS_MARK)
+    if not mark:
+        raise PrecisionStageError(f"the README has no {SYNOPSIS_MARK!r}")
+    start = rest.index(SYNOPSIS_BEGIN)
+    end = rest.index("```", start + len(SYNOPSIS_BEGIN))
+    return head + mark + rest[:start] + SYNOPSIS_BEGIN + "\n" + synopsis() + "\n" + rest[end:]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     # SIGUSR1 prints where every thread is, as the nodes do (ros.lifecycle.run_node): a
     # `play` or `benchmark` that seems stuck can be asked where (seen on fresh-clone
