@@ -60,7 +60,9 @@ def synopsis() -> str:
         _prog, name, *options = " ".join(usage.split()).split(" ", 2)
         rows.append((name, options[0] if options else ""))
     width = max(len(name) for name, _ in rows)
-    return "\n".join(f"precision-stage {name:<{width}} {options}".rstrip() for name, options in rows)
+    return "\n".join(
+        f"precision-stage {name:<{width}} {options}".rstrip() for name, options in rows
+    )
 
 
 def _unwrapped(prog: str) -> argparse.HelpFormatter:
