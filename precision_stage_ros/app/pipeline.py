@@ -406,7 +406,7 @@ class _Processes:
                     flush=True,
                 )
         # Every node has left: what Fast DDS left that nobody can use.
-        shm.remove_orphaned_port_mutexes()
+        shm.remove_orphaned_port_files()
         # A node that was killed, or crashed, could not remove its Fast DDS files.
         if any(proc.returncode is not None and proc.returncode < 0 for proc in self.procs.values()):
             removed = shm.remove_stale(self.shm_before, self.domain_id)

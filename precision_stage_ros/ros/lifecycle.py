@@ -211,9 +211,9 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
     finally:
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()
-    # What Fast DDS left that nobody can use (see shm.orphaned_port_mutexes).
+    # What Fast DDS left that nobody can use (shm.orphaned_port_mutexes, orphaned_ports).
     with contextlib.suppress(OSError):
-        shm.remove_orphaned_port_mutexes()
+        shm.remove_orphaned_port_files()
 
 
 @contextlib.contextmanager

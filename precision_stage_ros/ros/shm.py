@@ -141,12 +141,40 @@ def orphaned_port_mutexes() -> set[str]:
     return candidates - in_use() if candidates else set()
 
 
-def remove_orphaned_port_mutexes() -> list[str]:
-    """Remove :func:`orphaned_port_mutexes`; returns their names. Each node does as it
-    leaves, and so does whoever started the nodes once they have all left (the
-    benchmark's pipeline, the tests): nodes leaving at the same moment each see the
-    others still using the port, so the last one's look can come too early."""
-    removed = sorted(orphaned_port_mutexes())
+def orphaned_ports() -> set[str]:
+    """Port segments (``fastrtps_portN``; ``fastdds_`` from Fast DDS 3) left alone: no
+    listener's lock file (``_el``), no mutex, and no live process maps or holds them.
+    Fast DDS leaves such a port after clean exits now and then (seen in 3 of about 10
+    fresh-clone CI runs of 2026-12-20, after processes that all exited 0): a sender
+    that opens a port which no longer exists makes it anew (``SharedMemGlobal::
+    open_port``), and nobody is left to remove it. Nobody can use one either: a
+    listener holds its ``_el`` open, and whoever opens or makes a port first takes its
+    mutex (``open_port_internal`` opens or creates ``sem.<port>_mutex`` and holds it
+    while it maps the segment), so a port without one is in nobody's hands."""
+    present = fastdds_files()
+    candidates = {
+        name
+        for name in present
+        if _PORT.fullmatch(name)
+        and f"{name}_el" not in present
+        and f"sem.{name}_mutex" not in present
+    }
+    return candidates - in_use() if candidates else set()
+
+
+def remove_orphaned_port_files() -> list[str]:
+    """Remove :func:`orphaned_port_mutexes` and :func:`orphaned_ports`; returns their
+    names. Each node does as it leaves, and so does whoever started the nodes once they
+    have all left (the benchmark's pipeline, the tests): nodes leaving at the same
+    moment each see the others still using the port, so the last one's look can come
+    too early."""
+    removed = sorted(orphaned_port_mutexes() | orphaned_ports())
+    # A port someone began to open since (its mutex is there now) is theirs.
+    removed = [
+        name
+        for name in removed
+        if not (_PORT.fullmatch(name) and (SHM / f"sem.{name}_mutex").exists())
+    ]
     for name in removed:
         (SHM / name).unlink(missing_ok=True)
     return removed

@@ -10,11 +10,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
 import signal
 import subprocess
 import time
-import warnings
 
 import pytest
 
@@ -60,25 +58,6 @@ def where_it_is(proc: subprocess.Popen) -> str:
     proc.wait()
     err = proc.stderr.read()  # bytes, or text when the test started it with text=True
     return (err.decode(errors="replace") if isinstance(err, bytes) else err)[-4000:]
-
-
-def lone_port_segments(names: set[str]) -> set[str]:
-    """Port segments left alone: ``fastrtps_portN`` without its listener's lock file
-    (``_el``) or its mutex. Fast DDS leaves these when every process exits cleanly
-    (seen in 3 of about 10 fresh-clone runs; the one whose exits were recorded, after
-    two processes that both exited 0): a sender that opens a port which no longer
-    exists creates it anew (``SharedMemGlobal::open_port``), and the segment goes
-    only with its last reference. A participant that is not deleted leaves its locks
-    and mutexes too, so this pattern alone is tolerated (and removed), and only after
-    clean exits."""
-    present = shm.fastdds_files()
-    return {
-        name
-        for name in names
-        if re.fullmatch(r"fast(?:rtps|dds)_port\d+", name)
-        and f"{name}_el" not in present
-        and f"sem.{name}_mutex" not in present
-    }
 
 
 class Nodes:
@@ -148,7 +127,7 @@ class Nodes:
             n: t for n, t in self.said.items() if "Traceback (most recent call last)" in t
         }
         # As the benchmark's pipeline does once its nodes have left.
-        shm.remove_orphaned_port_mutexes()
+        shm.remove_orphaned_port_files()
         # Only this test's own leftovers: a file some live process still maps
         # (another user's ROS process, this test process's own context) is not
         # one, nor a port file of another domain.
@@ -159,26 +138,6 @@ class Nodes:
             # a failed test does not leave them behind for every later run.
             for name in leftovers:
                 (SHM / name).unlink(missing_ok=True)
-        # After exits through the nodes' own shutdown, whatever code the run earned (a
-        # node that refuses to run exits 1 or 2 cleanly: fresh-clone CI, 2026-12-20, left
-        # a lone fastrtps_port33917 so), not after a signal.
-        if (
-            not self.killed
-            and not still_running
-            and all(
-                proc.returncode is not None and proc.returncode >= 0 for proc in self.procs.values()
-            )
-        ):
-            orphans = lone_port_segments(leftovers)
-            for name in orphans:
-                (SHM / name).unlink(missing_ok=True)
-            if orphans:
-                warnings.warn(
-                    f"Fast DDS left lone port segment(s) {sorted(orphans)} after every "
-                    "process exited 0; removed",
-                    stacklevel=2,
-                )
-            leftovers -= orphans
         # A node still running at teardown did not leave when it should have.
         self.lease.release()
         assert not still_running, (

@@ -68,3 +68,32 @@ def test_a_port_mutex_goes_with_its_port_and_only_when_nobody_maps_it():
     finally:
         for name in (orphan, orphan_3, with_port, port, mapped):
             (shm.SHM / name).unlink(missing_ok=True)
+
+
+def test_a_port_left_alone_goes_and_one_anybody_has_stays():
+    # Fast DDS's own rules (SharedMemGlobal): a listener holds the port's _el open,
+    # and whoever opens or makes a port holds its mutex meanwhile.
+    alone = make(f"fastrtps_port{65150 + 21}")
+    alone_3 = make(f"fastdds_port{65150 + 22}")  # Fast DDS 3 (Kilted)
+    listened = make(f"fastrtps_port{65150 + 23}")
+    listener = make(f"fastrtps_port{65150 + 23}_el")
+    being_opened = make(f"fastrtps_port{65150 + 24}")
+    its_mutex = make(f"sem.fastrtps_port{65150 + 24}_mutex")
+    mapped = make(f"fastrtps_port{65150 + 25}")
+    names = (alone, alone_3, listened, listener, being_opened, its_mutex, mapped)
+    try:
+        with open(shm.SHM / mapped, "r+b") as handle:
+            view = mmap.mmap(handle.fileno(), 0)
+            try:
+                found = shm.orphaned_ports()
+                removed = shm.remove_orphaned_port_files()
+            finally:
+                view.close()
+        assert {alone, alone_3} <= found and {alone, alone_3} <= set(removed)
+        assert not {listened, being_opened, mapped} & (found | set(removed))
+        for kept in (listened, listener, being_opened, its_mutex, mapped):
+            assert (shm.SHM / kept).exists()
+        assert not (shm.SHM / alone).exists() and not (shm.SHM / alone_3).exists()
+    finally:
+        for name in names:
+            (shm.SHM / name).unlink(missing_ok=True)
