@@ -193,7 +193,7 @@ def placement(
     stage's ``command_spin_us`` when its CPU is its own.
 
     ``auto`` on two usable CPUs, A and B the first two, depends on the stage's
-    pacing (measured on these 2-core machines: docs/architecture.md, Process
+    pacing (measured on these 2-core machines: docs/performance.md, Process
     topology). In lock-step, ``A/B/A``: the controller on a core of its own, the
     stage and the logger on the other; against the stage apart (``A/B/B``, the
     earlier default) a higher RTF in 8 of 10 interleaved rounds over two days

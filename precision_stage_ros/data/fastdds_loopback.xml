@@ -5,7 +5,7 @@
   own): larger shared-memory buffers, writers that do not wake Fast DDS's event thread
   for every message, and UDP on the loopback interface only.
 
-  Why (docs/architecture.md, Process topology): the logger reads eight messages a
+  Why (docs/performance.md, Process topology): the logger reads eight messages a
   sample on a CPU it shares, and falls behind in bursts, which the default shared-memory
   transport (512 KiB a segment, 512 descriptors a port) may not hold. Measured, not
   explained: interleaved here, RTF 0.136-0.286 (median 0.217) with the defaults against

@@ -190,7 +190,7 @@ CPU_AFFINITY = ParamSpec(
     "Fast DDS's), set once its parameters are read; [-1] leaves them as the node was "
     "started (e.g. by taskset). `benchmark` sets it unless told --cpus none: on two "
     "cores the controller on one, the stage and the logger on the other (paced: the stage "
-    "on one, the others on the other; measured: docs/architecture.md, Process topology).",
+    "on one, the others on the other; measured: docs/performance.md, Process topology).",
     read_only=True,
     minimum=-1,
     core=False,
@@ -539,7 +539,7 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         "halted CPU costs tens of µs (more on a virtual machine); looking keeps the "
         "stage's CPU awake for the answer. Only for a stage with a CPU of its own: "
         "`benchmark` sets 1000 when it places the stage so (measured: docs/"
-        "architecture.md, Process topology). 0: block at once.",
+        "performance.md, Process topology). 0: block at once.",
         read_only=True,
         minimum=0.0,
         maximum=1_000_000.0,
@@ -977,7 +977,7 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
         "the CPU between looks, before blocking on it (the stage's command_spin_us, on "
         "this side). Only for a controller with a CPU of its own; `benchmark` leaves it "
         "at 0, since on 2 cores it shortened the round trip's median but not the run "
-        "(measured: docs/architecture.md, Process topology). 0: block at once.",
+        "(measured: docs/performance.md, Process topology). 0: block at once.",
         read_only=True,
         minimum=0.0,
         maximum=1_000_000.0,
