@@ -23,6 +23,7 @@ from rclpy.utilities import remove_ros_args, try_shutdown
 from ..errors import ConfigError, LogError, PrecisionStageError
 from ..params.config import read_params_document
 from . import shm
+from .hard_exit import HardExit
 from .rclpy_private import (
     RCLError,
     detach_time_source,
@@ -196,19 +197,36 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
     watchdog.daemon = True
     watchdog.start()
     # The timer is Python: it runs only if the deletion lets go of the GIL. Seen on
-    # fresh-clone CI: a controller spun for 5 minutes in destroy_node holding it, and
-    # the timer never ran. faulthandler's watchdog is a C thread that needs no GIL:
-    # past a further 10 s it prints every thread's stack and leaves with exit code 1
-    # (the shared-memory files are then left to whoever started the node: the
-    # pipeline and the tests remove those no process maps).
-    # To the process's own stderr (file descriptor 2): `param` and `call` may run in a
-    # process that captures sys.stderr (the tests), which has no descriptor then.
-    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 10.0, exit=True, file=2)
+    # fresh-clone CI (Jazzy, and Kilted's stage beside a second stage leaving): a node
+    # spun for minutes in destroy_node holding it, and the timer never ran. So C timers
+    # that need no GIL (hard_exit.py) do the same a moment later: remove the files only
+    # this node holds (known now, while its participant is whole) and leave with the
+    # code the run earned; faulthandler's C thread first prints every thread's stack.
+    # Where such timers cannot be made, faulthandler ends the node 10 s later, with
+    # exit code 1 (its files then left to whoever started it: the pipeline and the
+    # tests remove those no process maps). To the process's own stderr (file
+    # descriptor 2): `param` and `call` may run in a process that captures sys.stderr
+    # (the tests), which has no descriptor then.
+    hard = HardExit()
+    try:
+        mine = sorted(str(shm.SHM / name) for name in shm.held_only_by_this_process())
+    except OSError:
+        mine = []
+    armed = hard.arm(
+        unlink_at_s=SHUTDOWN_GRACE_S + 1.0,
+        unlink=mine,
+        exit_at_s=SHUTDOWN_GRACE_S + 1.5,
+        code=exit_code,
+    )
+    faulthandler.dump_traceback_later(
+        SHUTDOWN_GRACE_S + (0.5 if armed else 10.0), exit=not armed, file=2
+    )
     try:
         if node is not None:
             node.destroy_node()
         try_shutdown(context=context)
     finally:
+        hard.cancel()
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()
     # What Fast DDS left that nobody can use (shm.orphaned_port_mutexes, orphaned_ports).

@@ -187,12 +187,12 @@ def test_a_destruction_that_hangs_holding_the_gil_still_ends(nodes):
         text=True,
         timeout=120,
     )
-    # faulthandler's C watchdog: every thread's stack, then exit 1, 10 s after the grace.
-    # It left by _exit, its files behind it, as after SIGKILL: teardown removes them,
-    # as the pipeline does after its runs.
-    nodes.killed = True
-    assert done.returncode == 1, done.stderr
-    assert "Timeout (0:00:12)!" in done.stderr and "in shutdown" in done.stderr
+    # No Python runs, so C timers (ros/hard_exit.py) do the grace timer's work: after
+    # faulthandler's C thread has printed every thread's stack (0.5 s past the grace),
+    # they remove the files only this node held and leave with the code its run earned
+    # (0, as the test above), 1.5 s past the grace: the teardown finds no file left.
+    assert done.returncode == 0, done.stderr
+    assert "Timeout (0:00:02.500000)!" in done.stderr and "in shutdown" in done.stderr
 
 
 def held_then(*lines: str) -> subprocess.CompletedProcess:

@@ -115,13 +115,11 @@ def test_killing_and_restarting_the_controller_keeps_the_stage_safe(tmp_path, no
     assert stage.wait(timeout=60) == 0
     code = restarted.wait(timeout=60)
     said = restarted.stderr.read().decode(errors="replace")
-    # Its run is over and answered. Fast DDS 2.14 can deadlock deleting a participant
+    # Its run is over and answered: 0. Fast DDS can deadlock deleting a participant
     # while a peer leaves (here the SIGKILLed controller, in the graph until its lease
-    # ends); lifecycle.shutdown's watchdog then ends the node with exit 1 and its stacks
-    # (seen once on fresh-clone CI, in destroy_node). That known deadlock is not this
-    # test's subject; any other exit is a failure.
-    stuck_in_deletion = "Timeout (0:00:" in said and "destroy_node" in said
-    assert code == 0 or (code == 1 and stuck_in_deletion), (code, said[-3000:])
+    # ends; seen once on fresh-clone CI, in destroy_node); lifecycle.shutdown's
+    # watchdogs then end the node with that same code, the GIL held or not.
+    assert code == 0, (code, said[-3000:])
     assert nodes.procs["logger"].wait(timeout=60) == 0
 
     summary = lines[-1]["summary"]
