@@ -33,6 +33,8 @@ from .topics import (
 
 _DATA_QOS = QosDescription(history="keep_last", depth=DATA_DEPTH)
 _DONE_QOS = QosDescription(history="keep_last", depth=1, durability="transient_local")
+_BLOCK_SAMPLES = 8192
+"""Samples encoded and written at once (about 8 MB of messages)."""
 
 
 def write_simulation_log(
@@ -83,24 +85,28 @@ def write_simulation_log(
             "controller_started": np.arange(n) == 0,
             "excitation_n": trace.excitation_n,
         }
-        status = np.column_stack(
-            [np.broadcast_to(np.asarray(status_columns[f], dtype=float), n) for f in STATUS_FIELDS]
-        )
-        # Each sample's messages in the order the loop publishes them.
-        rows = {
-            ENCODER: encoders.encoder.encode_many(t_ns, trace.measured_position_m[:, None]),
-            CLOCK_TOPIC: encode_time_only_many(t_ns),
-            COMMAND: encoders.command.encode_many(t_ns, effort=force[:, None]),
-            ESTIMATES: encoders.estimates.encode_many(t_ns, trace.estimates),
-            STATUS: encoders.status.encode_many(t_ns, status),
-            STATE: encoders.state.encode_many(
-                t_ns,
-                trace.true_position_m[:, None],
-                trace.true_velocity_m_per_s[:, None],
-                force[:, None],
-            ),
-        }
-        writer.write_rows([channels[topic] for topic in rows], t_ns, list(rows.values()))
+        fields = [np.asarray(status_columns[f], dtype=float) for f in STATUS_FIELDS]
+        # Each sample's messages in the order the loop publishes them, a block of
+        # samples at a time: the encoded block is about 1 KB a sample, so a whole
+        # 10-minute run at once would take gigabytes.
+        for a in range(0, n, _BLOCK_SAMPLES):
+            b = min(n, a + _BLOCK_SAMPLES)
+            t = t_ns[a:b]
+            status = np.column_stack([np.broadcast_to(f, n)[a:b] for f in fields])
+            rows = {
+                ENCODER: encoders.encoder.encode_many(t, trace.measured_position_m[a:b, None]),
+                CLOCK_TOPIC: encode_time_only_many(t),
+                COMMAND: encoders.command.encode_many(t, effort=force[a:b, None]),
+                ESTIMATES: encoders.estimates.encode_many(t, trace.estimates[a:b]),
+                STATUS: encoders.status.encode_many(t, status),
+                STATE: encoders.state.encode_many(
+                    t,
+                    trace.true_position_m[a:b, None],
+                    trace.true_velocity_m_per_s[a:b, None],
+                    force[a:b, None],
+                ),
+            }
+            writer.write_rows([channels[topic] for topic in rows], t, list(rows.values()))
         last = sample_time_ns(max(0, len(trace.time_s) - 1), rate)
         writer.write(channels[DONE], last, encode_uint64(len(trace.time_s)))
         outcome = RunRecord(outcome="complete", expected_samples=len(trace.time_s))
