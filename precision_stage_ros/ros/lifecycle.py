@@ -207,6 +207,10 @@ def shutdown(node: Node | None, *, exit_code: int = 0, context: Context | None =
     # tests remove those no process maps). To the process's own stderr (file
     # descriptor 2): `param` and `call` may run in a process that captures sys.stderr
     # (the tests), which has no descriptor then.
+    # What the node printed is out before any of these ends it (they _exit: no flush).
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stream.flush()
     hard = HardExit()
     try:
         mine = sorted(str(shm.SHM / name) for name in shm.held_only_by_this_process())
