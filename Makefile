@@ -25,8 +25,8 @@ LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform 
 # The suite on pytest-xdist's workers, each in a mount namespace of its own with a
 # private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
 # must not meet the other's checks, nor another ROS workload's on this machine), where
-# this machine lets us make one; else in this process. Two workers: 6.0 minutes from a
-# fresh clone on these 2-core machines, quiet (2026-12-21; 11-12 with one that morning,
+# this machine lets us make one; else in this process. Two workers: 5.6-6.0 minutes from
+# a fresh clone on these 2-core machines, quiet (2026-12-21; 11-12 with one that morning,
 # before the suite's cuts); `make test WORKERS=1` for one.
 WORKERS ?= 2
 WORKER  := $(CURDIR)/test/tools/isolated-python
