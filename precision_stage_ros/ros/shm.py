@@ -136,9 +136,7 @@ def orphaned_port_mutexes() -> set[str]:
     unhealthy removes the port and makes it anew; users of a port leaving together);
     removing them is safe either way, so the nodes do as they leave
     (``lifecycle.shutdown``), and so does whoever started them once all have left."""
-    present = fastdds_files()
-    candidates = {name for name in present if (m := _MUTEX.fullmatch(name)) and m[1] not in present}
-    return candidates - in_use() if candidates else set()
+    return _orphans(fastdds_files(), mutexes=True, ports=False)
 
 
 def orphaned_ports() -> set[str]:
@@ -151,13 +149,22 @@ def orphaned_ports() -> set[str]:
     listener holds its ``_el`` open, and whoever opens or makes a port first takes its
     mutex (``open_port_internal`` opens or creates ``sem.<port>_mutex`` and holds it
     while it maps the segment), so a port without one is in nobody's hands."""
-    present = fastdds_files()
+    return _orphans(fastdds_files(), mutexes=False, ports=True)
+
+
+def _orphans(present: set[str], *, mutexes: bool, ports: bool) -> set[str]:
+    """The orphaned port mutexes and/or ports among ``present``, with one look at who
+    uses what (``in_use`` reads every process's maps and descriptors)."""
     candidates = {
         name
         for name in present
-        if _PORT.fullmatch(name)
-        and f"{name}_el" not in present
-        and f"sem.{name}_mutex" not in present
+        if (mutexes and (m := _MUTEX.fullmatch(name)) and m[1] not in present)
+        or (
+            ports
+            and _PORT.fullmatch(name)
+            and f"{name}_el" not in present
+            and f"sem.{name}_mutex" not in present
+        )
     }
     return candidates - in_use() if candidates else set()
 
@@ -168,7 +175,7 @@ def remove_orphaned_port_files() -> list[str]:
     have all left (the benchmark's pipeline, the tests): nodes leaving at the same
     moment each see the others still using the port, so the last one's look can come
     too early."""
-    removed = sorted(orphaned_port_mutexes() | orphaned_ports())
+    removed = sorted(_orphans(fastdds_files(), mutexes=True, ports=True))
     # A port someone began to open since (its mutex is there now) is theirs.
     removed = [
         name
