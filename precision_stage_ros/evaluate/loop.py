@@ -115,9 +115,9 @@ def _lines(
     and writing them out costs milliseconds)."""
     sizes, sensed = dict(size_items), dict(sensed_items)
     each = codegen.statements
-    theta = "List⟨i in estimates: th_{i}⟩"
+    theta = codegen.names("th", sizes["estimates"])
     start = [
-        f"{theta}, = (List⟨i in estimates: th0_{{i}}⟩,)",
+        f"{theta}, = ({codegen.names('th0', sizes['estimates'])},)",
         "x = x0; v = v0; vhat = 0.0; previous_qm = 0.0; last_u = 0.0; scale = 1.0",
         *each([PLANT_STATE], sizes),
     ]
@@ -148,12 +148,7 @@ def _lines(
     sample += each([EXCITATION], sizes)
     sample += codegen.renamed(list(record), sensed)  # sample k, as the caller records it
     sample += each(plant, sizes)
-    expand = codegen.expand
-    return (
-        tuple(expand(line, sizes) for line in start),
-        tuple(expand(line, sizes) for line in sample),
-        expand(theta, sizes),
-    )
+    return tuple(start), tuple(sample), theta
 
 
 def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[..., Any]:
@@ -167,7 +162,7 @@ def compile_closed_loop(stage: StageParams, ctrl: ControllerParams) -> Callable[
         "sat[k] = saturated; act[k] = adapt",
         *(["d_c[k] = d"] if excited else []),
         "if est is not None:",
-        "    est.append([List⟨i in estimates: th_{i}⟩])",
+        f"    est.append([{codegen.names('th', len(ctrl.initial_estimates))}])",
     ]
     text = closed_loop_text(stage, ctrl, bail=["raise NeedsSupervision(k)"], record=record)
     # With an excitation, run() also takes d's column (d_c).

@@ -1,92 +1,236 @@
 """Functions written out from the model's equations (:mod:`.equations`).
 
-An equation block is a list of Python statements over named symbols, with two
-notations for what repeats with the scenario's sizes (harmonics, reference and
-noise terms, estimates):
+An equation block is an ordinary Python function (decorated with :func:`block`),
+which the linter, the type checker and an editor read like any other: its
+parameters are the symbols it reads (the state, the constants and the sizes), its
+body the statements, its ``return`` the symbols it writes. To run it for one
+scenario, the body is written out (unrolled) for the scenario's sizes:
 
-- ``for j in ripple: <statement>; <statement>`` — the statements, once for each
-  j (1-based for harmonics, 0-based for the rest; see :data:`.equations.SIZES`),
-  with ``{expression}`` replaced by its value: ``y_{2*j+2}`` is ``y_4`` for j = 1;
-- ``Σ⟨i in reference: <term>⟩`` — the sum of the term over i, left to right, as
-  a flat chain of ``+`` (an empty sum drops out of the chain; alone it is 0.0);
-- ``List⟨i in estimates: <term>⟩`` — the terms separated by commas.
+- ``for j in range(…)`` whose bounds are sizes: the body once for each j, with j's
+  value in its place; ``if <sizes>:`` is kept or dropped (a feature on or off);
+- ``name[…]`` where ``name`` is a :data:`Vector` or :data:`Matrix` parameter and the
+  index is a number once the loop variables are in: the symbol ``name_<index>``
+  (``y[2 * j + 2]`` is ``y_4`` for j = 1, ``phi[i][j]`` is ``phi_0_1``);
+- ``total(term for i in range(n))``: the terms as one chain of ``+``, left to right
+  (empty, 0.0); ``total(a, (… for i in …), (… for j in …))`` is one chain of them all,
+  as Python computes it;
+- ``each(term for i in range(n))``: the terms as a tuple.
 
-Everything is written out (unrolled) with the constants bound as globals of the
-generated function, because a Python loop over four to ten elements, or an
-attribute lookup, costs more than the arithmetic. The text is registered with
+Everything is written out, with the constants bound as globals of the generated
+function, because a Python loop over four to ten elements, or an attribute
+lookup, costs more than the arithmetic. The text is registered with
 :mod:`linecache`, so a traceback shows the generated line.
 """
 
 from __future__ import annotations
 
+import ast
+import copy
+import functools
 import hashlib
+import inspect
 import linecache
-import re
-from collections.abc import Callable, Mapping, Sequence
+import textwrap
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeAlias, TypeVar
 
-_REPEAT = re.compile(r"(Σ|List)⟨(\w+) in (\w+): ([^⟩]*)⟩")
-_FIELD = re.compile(r"\{([^{}]+)\}")
-_EMPTY = "∅"
+Vector: TypeAlias = list[float]
+"""A parameter of a block that stands for numbered symbols: ``th[i]`` is ``th_<i>``."""
+Matrix: TypeAlias = list[list[float]]
+"""Numbered twice: ``phi[i][j]`` is ``phi_<i>_<j>``."""
+
+_T = TypeVar("_T")
+_DIMENSIONS = {"Vector": 1, "Matrix": 2}
 _CODE: dict[str, Any] = {}  # source → code object: the text depends only on the sizes
 
 
-@dataclass(frozen=True)
+def total(*parts: float | Iterable[float]) -> float:
+    """Σ of the terms, left to right from the first (what the written-out chain of
+    ``+`` computes); a part is one term or an iterable of terms."""
+    out: float | None = None
+    for part in parts:
+        for term in part if isinstance(part, Iterable) else (part,):
+            out = term if out is None else out + term
+    return 0.0 if out is None else out
+
+
+def each(terms: Iterable[_T]) -> tuple[_T, ...]:
+    """The terms as a tuple."""
+    return tuple(terms)
+
+
+@dataclass(frozen=True, eq=False)
 class Block:
-    """One equation of the model, as the statements that compute it."""
+    """One equation of the model: the lesson's form, and the function that computes it."""
 
     name: str
     equation: str
-    """The equation as the lesson writes it (documentation; shown in the golden text)."""
-    statements: tuple[str, ...]
+    """The equation as the lesson writes it (documentation; shown in the generated text)."""
+    function: Callable[..., Any]
+
+    @functools.cached_property
+    def _parsed(self) -> tuple[tuple[ast.stmt, ...], dict[str, int]]:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(self.function)))
+        definition = tree.body[0]
+        assert isinstance(definition, ast.FunctionDef)
+        arguments = definition.args
+        dimensions = {
+            a.arg: _DIMENSIONS[a.annotation.id]
+            for a in (*arguments.posonlyargs, *arguments.args, *arguments.kwonlyargs)
+            if isinstance(a.annotation, ast.Name) and a.annotation.id in _DIMENSIONS
+        }
+        body = list(definition.body)
+        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            body = body[1:]  # the docstring
+        if body and isinstance(body[-1], ast.Return):
+            body = body[:-1]  # what the block writes: documentation for the generator
+        return tuple(body), dimensions
+
+    def lines(self, sizes: Mapping[str, int]) -> list[str]:
+        """The body written out for ``sizes``, one line per simple statement."""
+        return list(self._lines(tuple(sorted(sizes.items()))))
+
+    @functools.lru_cache(maxsize=256)  # noqa: B019 (the blocks are module constants)
+    def _lines(self, size_items: tuple[tuple[str, int], ...]) -> tuple[str, ...]:
+        # Cached: a parameter change at run time writes the functions out again with
+        # the same sizes (measured: 28-37 ms for the flexible stage's loop, plant and
+        # law uncached, against 7-11 ms with the earlier text templates; 3.3 ms cached).
+        body, dimensions = self._parsed
+        out: list[str] = []
+        for statement in _Unroller(dict(size_items), {}, dimensions).statements(body):
+            out.extend(ast.unparse(statement).split("\n"))
+        return tuple(out)
 
 
-def _fill(template: str, index: str, value: int) -> str:
-    return _FIELD.sub(lambda m: str(eval(m.group(1), {index: value})), template)
+def block(name: str, equation: str) -> Callable[[Callable[..., Any]], Block]:
+    """Make a function an equation block (see the module's text)."""
+
+    def make(function: Callable[..., Any]) -> Block:
+        return Block(name, equation, function)
+
+    return make
 
 
-def _indices(size_name: str, sizes: Mapping[str, int]) -> range:
-    count = sizes[size_name]
-    # Harmonics are numbered from 1 as in the lesson (a_s,1 …); the rest from 0.
-    return range(1, count + 1) if size_name in ("ripple", "harmonics") else range(count)
+def _value(node: ast.expr, names: Mapping[str, int]) -> Any:
+    """The value of an expression over sizes and loop variables only."""
+    code = compile(ast.fix_missing_locations(ast.Expression(copy.deepcopy(node))), "<size>", "eval")
+    return eval(code, {"__builtins__": {"range": range, "len": len}}, dict(names))
 
 
-def _expand_sums(text: str, sizes: Mapping[str, int]) -> str:
-    def one(match: re.Match[str]) -> str:
-        kind, index, size_name, term = match.groups()
-        terms = [_fill(term, index, i) for i in _indices(size_name, sizes)]
-        if kind == "List":
-            return ", ".join(terms)
-        return " + ".join(terms) if terms else _EMPTY
+def _only(node: ast.AST, names: Mapping[str, int]) -> bool:
+    """Whether ``node`` reads nothing but ``names`` (and ``range``)."""
+    return all(n.id in names or n.id == "range" for n in ast.walk(node) if isinstance(n, ast.Name))
 
-    text = _REPEAT.sub(one, text)
-    if _EMPTY in text:
-        text = text.replace(f" + {_EMPTY}", "").replace(f"{_EMPTY} + ", "")
-        text = text.replace(_EMPTY, "0.0")
-    return text
+
+def _generator(node: ast.expr) -> tuple[str, ast.expr, ast.expr] | None:
+    """(variable, iterable, term) of ``(term for variable in iterable)``."""
+    if not (isinstance(node, ast.GeneratorExp) and len(node.generators) == 1):
+        return None
+    loop = node.generators[0]
+    if loop.ifs or not isinstance(loop.target, ast.Name):
+        raise SyntaxError(f"{ast.unparse(node)}: one loop variable, no condition")
+    return loop.target.id, loop.iter, node.elt
+
+
+class _Unroller(ast.NodeTransformer):
+    def __init__(
+        self, sizes: Mapping[str, int], bound: Mapping[str, int], dimensions: Mapping[str, int]
+    ):
+        self.sizes = sizes
+        self.bound = bound  # the loop variables' values
+        self.dimensions = dict(dimensions)
+
+    def _with(self, variable: str, value: int) -> _Unroller:
+        return _Unroller(self.sizes, {**self.bound, variable: value}, self.dimensions)
+
+    def _static(self, node: ast.expr) -> bool:
+        return _only(node, {**self.sizes, **self.bound})
+
+    def _range(self, node: ast.expr) -> Sequence[int]:
+        if not self._static(node):
+            raise SyntaxError(f"{ast.unparse(node)}: a loop's bounds must be sizes")
+        values = _value(node, {**self.sizes, **self.bound})
+        assert isinstance(values, range)
+        return values
+
+    def statements(self, body: Sequence[ast.stmt]) -> list[ast.stmt]:
+        out: list[ast.stmt] = []
+        for statement in body:
+            if isinstance(statement, ast.For) and isinstance(statement.target, ast.Name):
+                for value in self._range(statement.iter):
+                    out += self._with(statement.target.id, value).statements(statement.body)
+            elif isinstance(statement, ast.If) and self._static(statement.test):
+                on = _value(statement.test, {**self.sizes, **self.bound})
+                out += self.statements(statement.body if on else statement.orelse)
+            elif isinstance(statement, ast.If):
+                copied = copy.deepcopy(statement)
+                copied.test = self.visit(copied.test)
+                copied.body = self.statements(statement.body)
+                copied.orelse = self.statements(statement.orelse)
+                out.append(copied)
+            else:
+                out.append(self.visit(copy.deepcopy(statement)))
+        return out
+
+    def visit_Name(self, node: ast.Name) -> ast.expr:
+        if node.id in self.bound:
+            return ast.Constant(self.bound[node.id])
+        return node
+
+    def visit_Subscript(self, node: ast.Subscript) -> ast.expr:
+        self.generic_visit(node)
+        base = node.value
+        if not (isinstance(base, ast.Name) and base.id in self.dimensions):
+            return node
+        if not _only(node.slice, {}):
+            raise SyntaxError(f"{ast.unparse(node)}: a symbol's index must be a number")
+        name = f"{base.id}_{_value(node.slice, {})}"
+        if self.dimensions[base.id] > 1:
+            self.dimensions[name] = self.dimensions[base.id] - 1
+        return ast.Name(name, node.ctx)
+
+    def visit_Call(self, node: ast.Call) -> ast.expr:
+        kind = node.func.id if isinstance(node.func, ast.Name) else ""
+        if kind not in ("total", "each"):
+            self.generic_visit(node)
+            return node
+        terms: list[ast.expr] = []
+        for part in node.args:
+            parts = _generator(part)
+            if parts is None:
+                terms.append(self.visit(part))
+                continue
+            variable, iterable, term = parts
+            terms += [
+                self._with(variable, value).visit(copy.deepcopy(term))
+                for value in self._range(iterable)
+            ]
+        if kind == "each":
+            return ast.Tuple(terms, ast.Load())
+        if not terms:
+            return ast.Constant(0.0)
+        out = terms[0]
+        for term in terms[1:]:
+            out = ast.BinOp(out, ast.Add(), term)
+        return out
+
+
+def names(prefix: str, count: int) -> str:
+    """``th_0, th_1, …``: the symbols of a :data:`Vector` parameter, written out."""
+    return ", ".join(f"{prefix}_{i}" for i in range(count))
 
 
 def statements(blocks: Sequence[Block], sizes: Mapping[str, int]) -> list[str]:
     """The blocks' statements written out for ``sizes``, one per line (compound
     statements keep their own indented lines)."""
     out: list[str] = []
-    for block in blocks:
-        lines: list[str] = []
-        for statement in block.statements:
-            head, _, body = statement.partition(": ")
-            match = re.fullmatch(r"for (\w+) in (\w+)", head)
-            if match is None:
-                lines.extend(_expand_sums(statement, sizes).split("\n"))
-                continue
-            index, size_name = match.groups()
-            for i in _indices(size_name, sizes):
-                for part in body.split("; "):
-                    lines.append(_expand_sums(_fill(part, index, i), sizes))
+    for one in blocks:
+        lines = one.lines(sizes)
         # A block whose statements all repeat zero times (a feature that is off)
         # leaves nothing behind, not even its heading.
         if lines:
-            out.append(f"# {block.name}: {block.equation}")
+            out.append(f"# {one.name}: {one.equation}")
             out.extend(lines)
     return out
 
@@ -95,16 +239,13 @@ def renamed(lines: Sequence[str], names: Mapping[str, str]) -> list[str]:
     """``lines`` with each whole symbol in ``names`` replaced (``x`` but not ``x0``)."""
     if not names:
         return list(lines)
+    import re
+
     pattern = re.compile(r"\b(" + "|".join(map(re.escape, names)) + r")\b")
     return [
         line if line.lstrip().startswith("#") else pattern.sub(lambda m: names[m.group(1)], line)
         for line in lines
     ]
-
-
-def expand(text: str, sizes: Mapping[str, int]) -> str:
-    """One line with its Σ⟨…⟩ and List⟨…⟩ written out."""
-    return _expand_sums(text, sizes)
 
 
 def function(
@@ -119,9 +260,9 @@ def function(
 ) -> Callable[..., Any]:
     """``def name(*args)``: the prologue, the blocks' statements, ``return returns``."""
     lines = [f"def {name}({', '.join(args)}):"]
-    lines += indent([expand(line, sizes) for line in prologue], 1)
+    lines += indent(prologue, 1)
     lines += indent(statements(blocks, sizes), 1)
-    lines.append(f"    return {expand(returns, sizes)}")
+    lines.append(f"    return {returns}")
     return compile_function(name, lines, constants)
 
 

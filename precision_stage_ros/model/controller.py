@@ -63,14 +63,13 @@ def control_function(params: ControllerParams) -> Callable[..., Any]:
     sizes = controller_sizes(params)
     lines = [
         "def control(tc, qm, vhat, theta, last_u, scale):",
-        "    " + codegen.expand("List⟨i in estimates: th_{i}⟩, = theta", sizes),
+        f"    {codegen.names('th', sizes['estimates'])}, = theta",
     ]
     lines += codegen.indent(codegen.statements([REFERENCE, ERRORS, REGRESSOR, LAW], sizes), 1)
     lines.append("    if adapt:")
     lines += codegen.indent(codegen.statements([UPDATE], sizes), 2)
     lines.append(
-        "    return u, ur, e, s, qd, saturated, adapt, "
-        + codegen.expand("[List⟨i in estimates: th_{i}⟩]", sizes)
+        f"    return u, ur, e, s, qd, saturated, adapt, [{codegen.names('th', sizes['estimates'])}]"
     )
     return codegen.compile_function("control", lines, controller_constants(params))
 

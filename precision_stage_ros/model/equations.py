@@ -1,29 +1,33 @@
 """The model's equations, each written once: the stage, the encoder, the
 reference, the velocity filter, the control law and the adaptation update.
 
-Read each block as the equation it states (the lesson's, and
-``benchmark.md``'s order within a sample). The statements are plain Python
-over named symbols; ``for j in ripple: …`` repeats statements per harmonic and
-``Σ⟨i in reference: …⟩`` is a sum written out left to right (see
-:mod:`.codegen`). The objects the ROS nodes run (``Plant``, ``Encoder``,
-``AdaptiveController``…) call functions written from these blocks, and the
-offline closed loop (:mod:`precision_stage_ros.fast.loop`) is the same blocks in
-one function, so both evaluate the same expressions in the same order and agree
-bit for bit. A change to an equation is a change here only.
+Each equation is a plain function (read it as the equation it states, in the
+lesson's and ``benchmark.md``'s order within a sample), wrapped in a
+:class:`.codegen.Block` with the lesson's form of it. Its parameters are the
+symbols it reads: the state, the constants (a :data:`.codegen.Vector` for the
+numbered ones, ``th[i]`` for θ̂_i) and the sizes (how many harmonics, reference
+terms, noise terms, estimates; a feature that is off has size 0). :mod:`.codegen`
+writes the bodies out for a scenario's sizes. The objects the ROS nodes run
+(``Plant``, ``Encoder``, ``AdaptiveController``…) call functions written from
+these blocks, and the offline closed loop (:mod:`precision_stage_ros.evaluate.loop`)
+and the batch kernel (:mod:`precision_stage_ros.evaluate.batch`) are the same
+blocks in one function, so all evaluate the same expressions in the same order and
+agree bit for bit. A change to an equation is a change here only.
 
 The symbols' values come from the parameters through the ``*_constants``
-functions below, written next to the blocks that use them; the sizes (how many
-harmonics, reference terms, noise terms, estimates) through :func:`sizes`.
+functions below, written next to the blocks that use them; the sizes through
+``plant_sizes``, ``controller_sizes`` and ``encoder_sizes``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from math import cos, sin, tanh
 
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams, StageParams
-from .codegen import Block
+from .codegen import Block, Matrix, Vector, each, total
 from .excitation import excitation_table
 from .linear import zero_order_hold
 
@@ -31,61 +35,149 @@ TWO_PI = 2.0 * math.pi
 
 # -- the stage ----------------------------------------------------------------
 
+
+def actuator(
+    u: float,
+    delay_line: tuple[float, ...],
+    lag_force: float,
+    *,
+    delayed: int,
+    lagged: int,
+    lag_beta: float,
+    lag_gain: float,
+) -> tuple[float, tuple[float, ...], float]:
+    if delayed:
+        delay_line = delay_line + (u,)
+        u = delay_line[0]
+        delay_line = delay_line[1:]
+    if lagged:
+        lag_force = lag_beta * lag_force + lag_gain * u
+        u = lag_force
+    return u, delay_line, lag_force
+
+
 ACTUATOR = Block(
     "actuator",
     "the force at the plant: u ← u_(k−n) (delay line of n samples), then "
     "u ← f_k = β f_(k−1) + (1 − β) u (current loop, β = exp(−2π f_cl dt))",
-    (
-        "for i in delayed: delay_line = delay_line + (u,); u = delay_line[0]; "
-        "delay_line = delay_line[1:]",
-        "for i in lagged: lag_force = lag_beta * lag_force + lag_gain * u; u = lag_force",
-    ),
+    actuator,
 )
+
+
+def plant_forces(
+    x: float,
+    v: float,
+    *,
+    coulomb: float,
+    plant_velocity_scale: float,
+    ripple: int,
+    two_pi_j: Vector,
+    plant_pitch: float,
+    ripple_sin: Vector,
+    ripple_cos: Vector,
+) -> float:
+    friction = coulomb * tanh(v / plant_velocity_scale)
+    for j in range(1, ripple + 1):
+        plant_phase = two_pi_j[j] * x / plant_pitch
+        friction += ripple_sin[j] * sin(plant_phase)
+        friction += ripple_cos[j] * cos(plant_phase)
+    return friction
+
 
 PLANT = Block(
     "plant",
     "m q̈ + b q̇ + k q + f_c tanh(q̇/v_s) + Σ_j [a_s,j sin(2πjq/p) + a_c,j cos(2πjq/p)] "
     "= u + A sin(2π f_d t)",
-    (
-        "friction = coulomb * tanh(v / plant_velocity_scale)",
-        "for j in ripple: plant_phase_{j} = two_pi_j_{j} * x / plant_pitch; "
-        "friction += ripple_sin_{j} * sin(plant_phase_{j}); "
-        "friction += ripple_cos_{j} * cos(plant_phase_{j})",
-    ),
+    plant_forces,
 )
+
+
+def rigid_motion(
+    x: float,
+    v: float,
+    u: float,
+    t: float,
+    friction: float,
+    *,
+    mass: float,
+    damping: float,
+    stiffness: float,
+    disturbance_amplitude: float,
+    disturbance_w: float,
+    dt: float,
+) -> tuple[float, float]:
+    acceleration = (
+        u - damping * v - stiffness * x - friction + disturbance_amplitude * sin(disturbance_w * t)
+    ) / mass
+    v = v + dt * acceleration
+    x = x + dt * v
+    return x, v
+
 
 RIGID_MOTION = Block(
     "rigid body",
     "semi-implicit Euler (v first, then x with the new v), as the reference",
-    (
-        "acceleration = (u - damping * v - stiffness * x - friction "
-        "+ disturbance_amplitude * sin(disturbance_w * t)) / mass",
-        "v = v + dt * acceleration",
-        "x = x + dt * v",
-    ),
+    rigid_motion,
 )
+
+
+def flexible_motion(
+    x: float,
+    v: float,
+    x_load: float,
+    v_load: float,
+    u: float,
+    t: float,
+    friction: float,
+    *,
+    disturbance_amplitude: float,
+    disturbance_w: float,
+    body_states: int,
+    phi: Matrix,
+    gamma: Vector,
+) -> tuple[float, float, float, float]:
+    w = u - friction + disturbance_amplitude * sin(disturbance_w * t)
+    x, v, x_load, v_load = each(
+        phi[i][0] * x + phi[i][1] * v + phi[i][2] * x_load + phi[i][3] * v_load + gamma[i] * w
+        for i in range(body_states)
+    )
+    return x, v, x_load, v_load
+
 
 FLEXIBLE_MOTION = Block(
     "flexible mode",
     "motor (x, v) and load (x_l, v_l) bodies, k_s (x − x_l) + c_s (v − v_l) between them; "
     "the linear part exact over the sample, [x v x_l v_l]⁺ = Φ [x v x_l v_l] + Γ w, "
     "w = u − friction + A sin(2π f_d t) held over it",
-    (
-        "w = u - friction + disturbance_amplitude * sin(disturbance_w * t)",
-        "x, v, x_load, v_load = (List⟨i in body_states: phi_{i}_0 * x + phi_{i}_1 * v "
-        "+ phi_{i}_2 * x_load + phi_{i}_3 * v_load + gamma_{i} * w⟩)",
-    ),
+    flexible_motion,
 )
+
+
+def plant_state(
+    *,
+    x0: float,
+    v0: float,
+    delay_zeros: tuple[float, ...],
+    delayed: int,
+    lagged: int,
+    flexible: int,
+) -> tuple[tuple[float, ...], float, float, float]:
+    # Only the state of the features that are on exists (the sizes are 0 or 1).
+    if delayed:
+        delay_line = delay_zeros
+    if lagged:
+        lag_force = 0.0
+    if flexible:
+        x_load = x0
+        v_load = v0
+    return delay_line, lag_force, x_load, v_load
+
 
 PLANT_STATE = Block(
     "plant state",
     "at t = 0: no command in the delay line, no force in the current loop, the load at rest "
     "where the motor is",
-    (
-        "for i in delayed: delay_line = delay_zeros",
-        "for i in lagged: lag_force = 0.0",
-        "for i in flexible: x_load = x0; v_load = v0",
-    ),
+    plant_state,
 )
 
 
@@ -143,19 +235,37 @@ def plant_constants(stage: StageParams) -> dict[str, object]:
 
 # -- the encoder --------------------------------------------------------------
 
+
+def encoder_noise(
+    t: float,
+    *,
+    noise_sin: int,
+    noise_sin_a: Vector,
+    noise_sin_w: Vector,
+    noise_cos: int,
+    noise_cos_a: Vector,
+    noise_cos_w: Vector,
+) -> float:
+    noise = total(
+        0.0,
+        (noise_sin_a[i] * sin(noise_sin_w[i] * t) for i in range(noise_sin)),
+        (noise_cos_a[i] * cos(noise_cos_w[i] * t) for i in range(noise_cos)),
+    )
+    return noise
+
+
 ENCODER_NOISE = Block(
-    "encoder noise",
-    "n(t) = Σ_i a_i sin(2π f_i t) + Σ_i b_i cos(2π g_i t)",
-    (
-        "noise = 0.0 + Σ⟨i in noise_sin: noise_sin_a_{i} * sin(noise_sin_w_{i} * t)⟩"
-        " + Σ⟨i in noise_cos: noise_cos_a_{i} * cos(noise_cos_w_{i} * t)⟩",
-    ),
+    "encoder noise", "n(t) = Σ_i a_i sin(2π f_i t) + Σ_i b_i cos(2π g_i t)", encoder_noise
 )
 
+
+def encoder(x: float, noise: float, *, resolution: float) -> float:
+    qm = round((x + noise) / resolution) * resolution
+    return qm
+
+
 ENCODER = Block(
-    "encoder",
-    "q_m = resolution · round((q + n(t)) / resolution), ties to even",
-    ("qm = round((x + noise) / resolution) * resolution",),
+    "encoder", "q_m = resolution · round((q + n(t)) / resolution), ties to even", encoder
 )
 
 
@@ -177,17 +287,38 @@ def encoder_constants(
 
 # -- the controller -----------------------------------------------------------
 
+
+def reference(
+    tc: float,
+    ref_sin: Vector,
+    ref_cos: Vector,
+    *,
+    reference: int,
+    ramp: int,
+    ref_w: Vector,
+    ref_a: Vector,
+    ref_aw: Vector,
+    ref_naw2: Vector,
+    ref_q0: float,
+    ref_v: float,
+) -> tuple[float, float, float]:
+    for i in range(reference):
+        ref_sin[i] = sin(ref_w[i] * tc)
+        ref_cos[i] = cos(ref_w[i] * tc)
+    qd = total(ref_a[i] * ref_sin[i] for i in range(reference))
+    vd = total(ref_aw[i] * ref_cos[i] for i in range(reference))
+    ad = total(ref_naw2[i] * ref_sin[i] for i in range(reference))
+    if ramp:
+        qd = qd + (ref_q0 + ref_v * tc)
+        vd = vd + ref_v
+    return qd, vd, ad
+
+
 REFERENCE = Block(
     "reference",
     "q_d = Σ_i A_i sin(ω_i t) + (q_0 + v t), q̇_d = Σ_i A_i ω_i cos(ω_i t) + v, "
     "q̈_d = Σ_i −A_i ω_i² sin(ω_i t) (the ramp q_0 + v t only where v ≠ 0)",
-    (
-        "for i in reference: ref_sin_{i} = sin(ref_w_{i} * tc); ref_cos_{i} = cos(ref_w_{i} * tc)",
-        "qd = Σ⟨i in reference: ref_a_{i} * ref_sin_{i}⟩",
-        "vd = Σ⟨i in reference: ref_aw_{i} * ref_cos_{i}⟩",
-        "ad = Σ⟨i in reference: ref_naw2_{i} * ref_sin_{i}⟩",
-        "for i in ramp: qd = qd + (ref_q0 + ref_v * tc); vd = vd + ref_v",
-    ),
+    reference,
 )
 
 
@@ -211,10 +342,17 @@ def reference_constants(
     return c
 
 
+def velocity_filter(
+    vhat: float, qm: float, previous_qm: float, *, alpha: float, cdt: float
+) -> float:
+    vhat = alpha * vhat + (1.0 - alpha) * ((qm - previous_qm) / cdt)
+    return vhat
+
+
 VELOCITY_FILTER = Block(
     "velocity filter",
     "v̂ ← α v̂ + (1 − α) (q_m − q_m,prev) / dt, α = exp(−2π f_c dt)",
-    ("vhat = alpha * vhat + (1.0 - alpha) * ((qm - previous_qm) / cdt)",),
+    velocity_filter,
 )
 
 
@@ -223,73 +361,142 @@ def smoothing_factor(cutoff_hz: float, dt_s: float) -> float:
     return math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
 
 
+def errors(
+    qm: float, vhat: float, qd: float, vd: float, ad: float, *, lam: float
+) -> tuple[float, float, float, float, float]:
+    e = qm - qd
+    ed = vhat - vd
+    s = ed + lam * e
+    qr_dd = ad - lam * ed
+    qr_d = vd - lam * e
+    return e, ed, s, qr_dd, qr_d
+
+
 ERRORS = Block(
     "errors",
     "e = q_m − q_d, ė = v̂ − q̇_d, s = ė + λ e, q̇_r = q̇_d − λ e, q̈_r = q̈_d − λ ė",
-    (
-        "e = qm - qd",
-        "ed = vhat - vd",
-        "s = ed + lam * e",
-        "qr_dd = ad - lam * ed",
-        "qr_d = vd - lam * e",
-    ),
+    errors,
 )
+
+
+def regressor(
+    qr_dd: float,
+    qr_d: float,
+    qm: float,
+    vhat: float,
+    y: Vector,
+    *,
+    model_velocity_scale: float,
+    harmonics: int,
+    two_pi_j: Vector,
+    model_pitch: float,
+) -> Vector:
+    y[0] = qr_dd
+    y[1] = qr_d
+    y[2] = qm
+    y[3] = tanh(vhat / model_velocity_scale)
+    for j in range(1, harmonics + 1):
+        phase = two_pi_j[j] * qm / model_pitch
+        y[2 * j + 2] = sin(phase)
+        y[2 * j + 3] = cos(phase)
+    return y
+
 
 REGRESSOR = Block(
     "regressor",
     "Y = [q̈_r, q̇_r, q_m, tanh(v̂/v_s), sin(2πq_m/p), cos(2πq_m/p), …, "
     "sin(2πN_h q_m/p), cos(2πN_h q_m/p)]",
-    (
-        "y_0 = qr_dd",
-        "y_1 = qr_d",
-        "y_2 = qm",
-        "y_3 = tanh(vhat / model_velocity_scale)",
-        "for j in harmonics: phase_{j} = two_pi_j_{j} * qm / model_pitch; "
-        "y_{2*j+2} = sin(phase_{j}); y_{2*j+3} = cos(phase_{j})",
-    ),
+    regressor,
 )
+
+
+def law(
+    s: float,
+    y: Vector,
+    th: Vector,
+    last_u: float,
+    scale: float,
+    *,
+    estimates: int,
+    ks: float,
+    limit: float,
+    max_step: float,
+    adaptive: bool,
+    dead_zone: int,
+    dead_zone_m_per_s: float,
+) -> tuple[float, float, float, bool, bool]:
+    model = total(th[i] * y[i] for i in range(estimates))
+    energy = total(y[i] * y[i] for i in range(estimates))
+    ur = model - ks * s
+    u = -limit if ur < -limit else (limit if ur > limit else ur)
+    saturated = not abs(ur) <= limit
+    # A soft start scales the law's force: it is then not the law's, so no update.
+    if scale != 1.0:
+        u *= scale
+        saturated = True
+    low = last_u - max_step
+    high = last_u + max_step
+    if u < low or u > high:
+        u = low if u < low else high
+        saturated = True
+    adapt = adaptive and not saturated
+    # The dead zone (off unless adaptation_dead_zone_m_per_s > 0): no update while
+    # |s| is inside it, where noise, not model error, drives s.
+    if dead_zone:
+        adapt = adapt and abs(s) > dead_zone_m_per_s
+    return u, ur, energy, saturated, adapt
+
 
 LAW = Block(
     "control law",
     "u_raw = θ̂ᵀY − k_s s; u = clip(u_raw, ±u_max), then the slew limit; "
     "adaptation only while neither binds (and |s| is outside the dead zone, if any)",
-    (
-        "model = Σ⟨i in estimates: th_{i} * y_{i}⟩",
-        "energy = Σ⟨i in estimates: y_{i} * y_{i}⟩",
-        "ur = model - ks * s",
-        "u = -limit if ur < -limit else (limit if ur > limit else ur)",
-        "saturated = not abs(ur) <= limit",
-        # A soft start scales the law's force: it is then not the law's, so no update.
-        "if scale != 1.0:\n    u *= scale\n    saturated = True",
-        "low = last_u - max_step",
-        "high = last_u + max_step",
-        "if u < low or u > high:\n    u = low if u < low else high\n    saturated = True",
-        "adapt = adaptive and not saturated",
-        # The dead zone (off unless adaptation_dead_zone_m_per_s > 0): no update while
-        # |s| is inside it, where noise, not model error, drives s.
-        "for i in dead_zone: adapt = adapt and abs(s) > dead_zone_m_per_s",
-    ),
+    law,
 )
+
+
+def update(
+    s: float,
+    y: Vector,
+    th: Vector,
+    energy: float,
+    *,
+    estimates: int,
+    cdt: float,
+    neg_gain: Vector,
+    sigma: float,
+    th0: Vector,
+    lo: Vector,
+    hi: Vector,
+) -> Vector:
+    norm = 1.0 + energy
+    for i in range(estimates):
+        new = th[i] + cdt * (neg_gain[i] * y[i] * s / norm - sigma * (th[i] - th0[i]))
+        th[i] = hi[i] if new > hi[i] else (lo[i] if new < lo[i] else new)
+    return th
+
 
 UPDATE = Block(
     "adaptation update",
     "θ̂ ← clip(θ̂ + dt (−Γ Y s / (1 + YᵀY) − σ (θ̂ − θ₀)), lower, upper)",
-    (
-        "norm = 1.0 + energy",
-        "for i in estimates: "
-        "th_new_{i} = th_{i} + cdt * (neg_gain_{i} * y_{i} * s / norm"
-        " - sigma * (th_{i} - th0_{i})); "
-        "th_{i} = hi_{i} if th_new_{i} > hi_{i}"
-        " else (lo_{i} if th_new_{i} < lo_{i} else th_new_{i})",
-    ),
+    update,
 )
+
+
+def excitation(
+    k: int, u: float, *, excited: int, excitation_table: Sequence[float], excitation_period: int
+) -> tuple[float, float]:
+    if excited:
+        d = excitation_table[k % excitation_period]
+        u = u + d
+    return u, d
 
 
 EXCITATION = Block(
     "excitation",
     "u = u_c + d_k at the plant input, d_k = d_(k mod N) from one period of the "
     "multisine (after the law: the slew limit and the update see u_c)",
-    ("for i in excited: d = excitation_table[k % excitation_period]; u = u + d",),
+    excitation,
 )
 
 

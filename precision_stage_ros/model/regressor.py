@@ -33,7 +33,7 @@ class Regressor:
             "regressor",
             ("qr_dd", "qr_d", "qm", "vhat"),
             [REGRESSOR],
-            "[List⟨i in estimates: y_{i}⟩]",
+            f"[{codegen.names('y', sizes['estimates'])}]",
             constants=constants,
             sizes=sizes,
         )

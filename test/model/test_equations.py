@@ -11,7 +11,8 @@ import pytest
 
 from precision_stage_ros.evaluate.loop import compile_closed_loop
 from precision_stage_ros.model import codegen
-from precision_stage_ros.model.equations import LAW, UPDATE, Block
+from precision_stage_ros.model.codegen import Block, Vector, each, total
+from precision_stage_ros.model.equations import LAW, UPDATE
 from precision_stage_ros.model.reference import reference_function
 from precision_stage_ros.params.config import load_scenario
 
@@ -27,14 +28,14 @@ def test_dot_energy_and_update_equal_loops(n):
     rng = np.random.default_rng(n)
     gains = rng.uniform(0, 1e4, n)
     nominal, lower, upper = rng.uniform(-1, 1, n), -np.ones(n), np.ones(n)
-    unpack = ["List⟨i in estimates: th_{i}⟩, = theta", "List⟨i in estimates: y_{i}⟩, = y"]
-    dot_energy = codegen.function(
-        "dot_energy",
-        ("theta", "y"),
-        [Block("dot", "θᵀY, YᵀY", LAW.statements[:2])],
+    unpack = [f"{codegen.names('th', n)}, = theta", f"{codegen.names('y', n)}, = y"]
+    law = codegen.function(
+        "law",
+        ("theta", "y", "s", "last_u", "scale"),
+        [LAW],
         "model, energy",
-        constants={},
-        sizes=vectors(n),
+        constants={"ks": 0.0, "limit": 1e300, "max_step": 1e300, "adaptive": True},
+        sizes={**vectors(n), "dead_zone": 0},
         prologue=unpack,
     )
     constants = {"cdt": 1e-4, "sigma": 0.05}
@@ -51,7 +52,7 @@ def test_dot_energy_and_update_equal_loops(n):
         "update",
         ("theta", "y", "s", "energy"),
         [UPDATE],
-        "[List⟨i in estimates: th_{i}⟩]",
+        f"[{codegen.names('th', n)}]",
         constants=constants,
         sizes=vectors(n),
         prologue=unpack,
@@ -64,7 +65,7 @@ def test_dot_energy_and_update_equal_loops(n):
         for t_i, y_i in zip(theta, y):
             dot += t_i * y_i
             energy += y_i * y_i
-        assert dot_energy(theta, y) == (dot, energy)
+        assert law(theta, y, s, 0.0, 1.0) == (dot, energy)
         norm = 1.0 + energy
         expected = [
             min(max(t + 1e-4 * (-g * y_i * s / norm - 0.05 * (t - c)), lo), hi)
@@ -90,30 +91,80 @@ def test_an_empty_reference_is_zero():
     assert reference_function([], [])(0.3) == (0.0, 0.0, 0.0)
 
 
+def _demo(
+    x: float,
+    c: Vector,
+    d: Vector,
+    p: Vector,
+    y: Vector,
+    *,
+    terms: int,
+    none: int,
+    ripple: int,
+    flag: int,
+) -> tuple[float, ...]:
+    a = total(0.0, (c[i] * x for i in range(terms)), (d[i] for i in range(none)))
+    for j in range(1, ripple + 1):
+        p[j] = 2 * j * x
+        y[2 * j + 2] = p[j]
+    b = total(d[i] for i in range(none))
+    if a > b:
+        a = b
+    if flag:
+        b = a
+    pair = each(c[i] + x for i in range(terms))
+    tail = x + total(c[i] * (x + 1.0) for i in range(terms))
+    return a, b, pair, tail
+
+
 def test_the_notation_unrolls_as_documented():
-    block = Block(
-        "demo",
-        "",
-        (
-            "a = 0.0 + Σ⟨i in terms: c_{i} * x⟩ + Σ⟨i in none: d_{i}⟩",
-            "for j in ripple: p_{j} = {2*j} * x; y_{2*j+2} = p_{j}",
-            "b = Σ⟨i in none: d_{i}⟩",
-            "if a > b:\n    a = b",
-        ),
+    lines = codegen.statements(
+        [Block("demo", "a Σ", _demo)], {"terms": 2, "none": 0, "ripple": 2, "flag": 0}
     )
-    lines = codegen.statements([block], {"terms": 2, "none": 0, "ripple": 2})
     assert lines == [
-        "# demo: ",
+        "# demo: a Σ",
         "a = 0.0 + c_0 * x + c_1 * x",
-        "p_1 = 2 * x",
+        "p_1 = 2 * 1 * x",
         "y_4 = p_1",
-        "p_2 = 4 * x",
+        "p_2 = 2 * 2 * x",
         "y_6 = p_2",
         "b = 0.0",
         "if a > b:",
         "    a = b",
+        "pair = (c_0 + x, c_1 + x)",
+        "tail = x + (c_0 * (x + 1.0) + c_1 * (x + 1.0))",
     ]
-    assert codegen.expand("[List⟨i in terms: y_{i}⟩]", {"terms": 3}) == "[y_0, y_1, y_2]"
+    assert codegen.names("y", 3) == "y_0, y_1, y_2"
+
+
+def test_a_block_run_as_python_is_its_written_out_function():
+    """The plain-Python reading of a block (``total`` summing left to right) and its
+    written-out text compute the same numbers."""
+    rng = np.random.default_rng(7)
+    sizes = {"terms": 3, "none": 0, "ripple": 2, "flag": 1}
+    for _ in range(50):
+        x = float(rng.standard_normal())
+        c = list(rng.standard_normal(3))
+        constants = {f"c_{i}": c[i] for i in range(3)}
+        written = codegen.function(
+            "demo",
+            ("x",),
+            [Block("demo", "", _demo)],
+            "a, b, pair, tail",
+            constants=constants,
+            sizes=sizes,
+        )
+        assert written(x) == _demo(x, c, [], [0.0] * 3, [0.0] * 8, **sizes)
+
+
+def test_a_loop_whose_bounds_are_not_sizes_is_refused():
+    def bad(x: float, *, n: float) -> float:
+        for _ in range(int(x)):
+            x += 1.0
+        return x
+
+    with pytest.raises(SyntaxError, match="bounds must be sizes"):
+        codegen.statements([Block("bad", "", bad)], {})
 
 
 def test_a_traceback_shows_the_generated_line():
