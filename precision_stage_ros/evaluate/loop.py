@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..model import codegen
+from ..model.codegen import Vector
 from ..model.controller import controller_sizes
 from ..model.encoder import encoder_arguments, encoder_sizes
 from ..model.equations import (
@@ -42,6 +43,34 @@ from ..model.equations import (
 )
 from ..model.plant import plant_sizes, sensed_body
 from ..params.values import ControllerParams, StageParams
+
+
+def start(
+    th: Vector, *, estimates: int, th0: Vector, x0: float, v0: float
+) -> tuple[Vector, float, float, float, float, float, float]:
+    for i in range(estimates):
+        th[i] = th0[i]
+    x = x0
+    v = v0
+    vhat = 0.0
+    previous_qm = 0.0
+    last_u = 0.0
+    scale = 1.0
+    return th, x, v, vhat, previous_qm, last_u, scale
+
+
+START = codegen.Block(
+    "start", "θ̂ = θ₀, the stage at x₀ and v₀, the filter and the slew limit at rest", start
+)
+
+
+def clock(k: int, *, dt: float, cdt: float) -> tuple[float, float]:
+    t = k * dt
+    tc = k * cdt
+    return t, tc
+
+
+CLOCK = codegen.Block("clock", "t_k = k·dt (the stage's), and the controller's", clock)
 
 
 class NeedsSupervision(Exception):
@@ -72,10 +101,10 @@ def closed_loop_text(
     bail: Sequence[str],
     record: Sequence[str],
 ) -> ClosedLoopText:
-    """The blocks of :mod:`..model.equations` in the lock-step order; only the lines
-    between them (state, the supervisor's bail-outs, the caller's ``bail`` statements
-    and the recording of sample k, ``record``, over the symbols ``t x v qm qd e u ur s
-    vhat saturated adapt d``) are here."""
+    """The blocks of :mod:`..model.equations` (and :data:`START`, :data:`CLOCK`) in the
+    lock-step order. Only the control flow between them is text here: the supervisor's
+    checks, the filter's priming, the caller's ``bail`` statements and the recording of
+    sample k, ``record``, over the symbols ``t x v qm qd e u ur s vhat saturated adapt d``."""
     encoder = encoder_arguments(stage)
     sizes = {**plant_sizes(stage), **controller_sizes(ctrl), **encoder_sizes(encoder)}
     constants: dict[str, object] = {
@@ -116,19 +145,14 @@ def _lines(
     sizes, sensed = dict(size_items), dict(sensed_items)
     each = codegen.statements
     theta = codegen.names("th", sizes["estimates"])
-    start = [
-        f"{theta}, = ({codegen.names('th0', sizes['estimates'])},)",
-        "x = x0; v = v0; vhat = 0.0; previous_qm = 0.0; last_u = 0.0; scale = 1.0",
-        *each([PLANT_STATE], sizes),
-    ]
+    start = each([START, PLANT_STATE], sizes)
     bailing = codegen.indent(list(bail), 1)
-    sample = ["t = k * dt"]
+    sample = each([CLOCK], sizes)
     # The encoder sees the body the scenario says (and the recorded state is its).
     sample += codegen.renamed(each([ENCODER_NOISE, ENCODER], sizes), sensed)
     sample += [  # the supervisor's checks: only plausible samples stay on this path
         "if not isfinite(qm) or (k > 0 and not abs(qm - previous_qm) <= max_jump):",
         *bailing,
-        "tc = k * cdt",
     ]
     sample += each([REFERENCE], sizes)
     sample += [
