@@ -2,7 +2,7 @@
 # Both build .venv from the lock when it is missing or the lock changed (ROS 2 Jazzy
 # from the ros-jazzy-* wheels) and are quick when it is there.
 #
-#   make generate     rewrite what is generated from the code (the README synopsis)
+#   make generate     rewrite what is generated from the code (fields, parameter tables, synopsis)
 #   make lock         re-resolve requirements/*.in to the newest versions, on purpose
 #   make test-kilted  the ROS tests again on ROS 2 Kilted (.venv-kilted); .ci/run runs both
 
@@ -72,8 +72,10 @@ test-kilted: $(KILTED)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(KILTED)/bin/python \
 		$(KILTED)/bin/python -m pytest -m ros $(PARALLEL)
 
-# What is generated from the code: the README's command synopsis (from the parsers).
+# What is generated from the code: params/fields.py and the README's parameter tables (from
+# the schema), the README's command synopsis (from the parsers).
 generate: $(VENV)/.installed
+	$(VENV)/bin/python -m precision_stage_ros.params.generate README.md
 	$(VENV)/bin/python -c "import pathlib; from precision_stage_ros.app.cli import write_synopsis; \
 		p = pathlib.Path('README.md'); p.write_text(write_synopsis(p.read_text()))"
 

@@ -1,9 +1,11 @@
 """The loop's analytic sampled model, in python-control transfer functions.
 
 Written from the physics and the law, on purpose not from the simulation's code
-(``model/equations.py`` and its Φ): it is what a measured frequency response is
-checked against, so it must be able to disagree. The linear part only: the
-plant's mass, damping, stiffness, flexible mode, current loop and delay; the law's
+(``model/stage_equations.py`` and its Φ): it is what a measured frequency response is
+checked against, so it must be able to disagree. It shares only the bodies' masses,
+springs and dampers (``model/flexible.py``, whose springs are checked on their own
+against numpy's eigenvalues of the bodies). The linear part only: the plant's mass,
+damping, stiffness, flexible modes, current loop and delay; the law's
 velocity filter and its θ̂ᵀY − k_s s terms in q̈_r, q̇_r and q with the reference at
 0. Friction, ripple and their estimates are left out (they have no linear part at
 rest; see the README on what a friction compensator does to a measurement).
@@ -14,6 +16,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ..model.flexible import bodies
 from ..params.config import Scenario
 from ..params.values import ControllerParams, StageParams
 
@@ -37,25 +40,31 @@ def rigid_plant(stage: StageParams) -> Any:
 
 
 def flexible_plant(stage: StageParams) -> Any:
-    """Motor and load bodies joined by k_s and c_s (f_r their coupled resonance,
-    k_s = μω_r², c_s = 2ζμω_r, μ = m_motor m_load / M), the force on the motor, the
-    input held over each sample (a zero-order hold); y = the body the encoder is on."""
+    """The motor body and a load body per flexible mode, each load joined to the motor by
+    its spring k_i and damper c_i (the bodies' masses, springs and dampers are
+    :func:`..model.flexible.bodies`: for one mode k_s = μω_r², c_s = 2ζμω_r,
+    μ = m_motor m_load / M; for more, solved so that the free bodies resonate at the
+    modes' frequencies), the force on the motor, the input held over each sample (a
+    zero-order hold); y = the body the encoder is on (the first load's, if not the motor)."""
     control = _control()
-    total = stage.mass_kg
-    m_load = stage.flexible_mode_mass_ratio * total
-    m_motor = total - m_load
-    mu = m_motor * m_load / total
-    w = 2.0 * math.pi * stage.flexible_mode_frequency_hz
-    k_s, c_s = mu * w**2, 2.0 * stage.flexible_mode_damping_ratio * mu * w
+    body = bodies(stage)
+    motor, loads = body.motor_mass_kg, body.loads
     b, k = stage.damping_n_s_per_m, stage.stiffness_n_per_m
-    a = [
-        [0.0, 1.0, 0.0, 0.0],
-        [-(k + k_s) / m_motor, -(b + c_s) / m_motor, k_s / m_motor, c_s / m_motor],
-        [0.0, 0.0, 0.0, 1.0],
-        [k_s / m_load, c_s / m_load, -k_s / m_load, -c_s / m_load],
-    ]
-    c = [[1.0, 0.0, 0.0, 0.0]] if stage.encoder_location == "motor" else [[0.0, 0.0, 1.0, 0.0]]
-    continuous = control.ss(a, [[0.0], [1.0 / m_motor], [0.0], [0.0]], c, [[0.0]])
+    n = 2 + 2 * len(loads)
+    a = [[0.0] * n for _ in range(n)]
+    a[0][1] = 1.0
+    a[1][0] = -(k + sum(load.spring_n_per_m for load in loads)) / motor
+    a[1][1] = -(b + sum(load.damper_n_s_per_m for load in loads)) / motor
+    for i, load in enumerate(loads):
+        x_i, v_i, m = 2 + 2 * i, 3 + 2 * i, load.mass_kg
+        k_s, c_s = load.spring_n_per_m, load.damper_n_s_per_m
+        a[1][x_i], a[1][v_i] = k_s / motor, c_s / motor
+        a[x_i][v_i] = 1.0
+        a[v_i][0], a[v_i][1], a[v_i][x_i], a[v_i][v_i] = k_s / m, c_s / m, -k_s / m, -c_s / m
+    sensed = 0 if stage.encoder_location == "motor" else 2
+    c = [[1.0 if j == sensed else 0.0 for j in range(n)]]
+    force = [[1.0 / motor if i == 1 else 0.0] for i in range(n)]
+    continuous = control.ss(a, force, c, [[0.0]])
     return control.c2d(continuous, stage.dt_s, method="zoh")
 
 
@@ -73,7 +82,7 @@ def actuator(stage: StageParams) -> Any:
 def plant(stage: StageParams) -> Any:
     """P(z), from the force command to the measured position."""
     control = _control()
-    body = flexible_plant(stage) if stage.flexible_mode_frequency_hz > 0 else rigid_plant(stage)
+    body = flexible_plant(stage) if stage.mass_modes() else rigid_plant(stage)
     return control.tf(body) * actuator(stage)
 
 

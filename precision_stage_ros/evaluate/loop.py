@@ -26,22 +26,24 @@ from ..model.codegen import Vector
 from ..model.controller import controller_sizes
 from ..model.encoder import encoder_arguments, encoder_sizes
 from ..model.equations import (
-    ENCODER,
-    ENCODER_NOISE,
     ERRORS,
     EXCITATION,
     LAW,
-    PLANT_STATE,
     REFERENCE,
     REGRESSOR,
     UPDATE,
     VELOCITY_FILTER,
     controller_constants,
+)
+from ..model.plant import plant_sizes, sensed_body
+from ..model.stage_equations import (
+    ENCODER,
+    ENCODER_NOISE,
+    PLANT_STATE,
     encoder_constants,
     plant_blocks,
     plant_constants,
 )
-from ..model.plant import plant_sizes, sensed_body
 from ..params.values import ControllerParams, StageParams
 
 

@@ -30,6 +30,7 @@ import functools
 import hashlib
 import inspect
 import linecache
+import math
 import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -39,6 +40,10 @@ Vector: TypeAlias = list[float]
 """A parameter of a block that stands for numbered symbols: ``th[i]`` is ``th_<i>``."""
 Matrix: TypeAlias = list[list[float]]
 """Numbered twice: ``phi[i][j]`` is ``phi_<i>_<j>``."""
+
+TWO_PI = 2.0 * math.pi
+MATH = {"sin": math.sin, "cos": math.cos, "tanh": math.tanh}
+"""The functions the written-out blocks call (``round`` is the builtin: ties to even)."""
 
 _T = TypeVar("_T")
 _DIMENSIONS = {"Vector": 1, "Matrix": 2}

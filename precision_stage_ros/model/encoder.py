@@ -1,5 +1,5 @@
 """The encoder: deterministic nanometre noise, then quantisation
-(:data:`.equations.ENCODER_NOISE`, :data:`.equations.ENCODER`)."""
+(:data:`.stage_equations.ENCODER_NOISE`, :data:`.stage_equations.ENCODER`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from typing import Any
 
 from ..params.values import StageParams
 from . import codegen
-from .equations import ENCODER, ENCODER_NOISE, MATH, encoder_constants
+from .codegen import MATH
+from .stage_equations import ENCODER, ENCODER_NOISE, encoder_constants
 
 
 def encoder_arguments(stage: StageParams) -> dict[str, Any]:

@@ -1,5 +1,5 @@
-"""The simulated single-axis stage: :func:`.equations.plant_blocks` (the actuator,
-the forces, and the rigid body or the two bodies of a flexible mode)."""
+"""The simulated single-axis stage: :func:`.stage_equations.plant_blocks` (the actuator,
+the forces, and the rigid body or the motor and load bodies of the flexible modes)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from typing import NamedTuple
 
 from ..params.values import StageParams
 from . import codegen
-from .equations import MATH, PLANT_STATE, plant_blocks, plant_constants
+from .codegen import MATH
+from .stage_equations import PLANT_STATE, plant_blocks, plant_constants
 
 
 class PlantState(NamedTuple):
@@ -18,13 +19,13 @@ class PlantState(NamedTuple):
 def plant_sizes(params: StageParams) -> dict[str, int]:
     """How often each repeated statement of the plant's blocks is written: a
     feature that is off (0) writes nothing, so the default plant is the reference's."""
-    flexible = params.flexible_mode_frequency_hz > 0
+    loads = len(params.mass_modes())
     return {
         "ripple": min(len(params.ripple_sin_n), len(params.ripple_cos_n)),
         "delayed": 1 if params.actuator_delay_samples else 0,
         "lagged": 1 if params.current_loop_bandwidth_hz > 0 else 0,
-        "flexible": 1 if flexible else 0,
-        "body_states": 4 if flexible else 0,
+        "loads": loads,
+        "body_states": 2 + 2 * loads if loads else 0,
     }
 
 
@@ -34,15 +35,15 @@ def plant_state_names(params: StageParams) -> tuple[str, ...]:
     return (
         ("delay_line",) * sizes["delayed"]
         + ("lag_force",) * sizes["lagged"]
-        + ("x_load", "v_load") * sizes["flexible"]
+        + tuple(f"{name}_{b}" for b in range(sizes["loads"]) for name in ("x_load", "v_load"))
     )
 
 
 def sensed_body(params: StageParams) -> dict[str, str]:
-    """The renaming that makes the encoder (and the recorded true state) see the load
-    body instead of the motor's: empty for a rigid stage or a collocated encoder."""
-    if params.flexible_mode_frequency_hz > 0 and params.encoder_location == "load":
-        return {"x": "x_load", "v": "v_load"}
+    """The renaming that makes the encoder (and the recorded true state) see the (first)
+    load body instead of the motor's: empty for a rigid stage or a collocated encoder."""
+    if params.mass_modes() and params.encoder_location == "load":
+        return {"x": "x_load_0", "v": "v_load_0"}
     return {}
 
 
@@ -94,7 +95,7 @@ class Plant:
                 sizes=sizes,
             )
             self._extra = tuple(initial())
-        self._sensed = extra.index("x_load") if sensed_body(params) else -1
+        self._sensed = extra.index("x_load_0") if sensed_body(params) else -1
 
     @property
     def state(self) -> PlantState:
@@ -119,10 +120,10 @@ class Plant:
 
     @property
     def bodies(self) -> tuple[float, ...]:
-        """(x, v) of the motor body, then of the load body (the motor's again when rigid)."""
+        """(x, v) of the motor body, then of the first load body (the motor's again when rigid)."""
         names = plant_state_names(self.params)
         motor = self._motor if self._extra else (self.position_m, self.velocity_m_per_s)
-        if "x_load" not in names:
+        if "x_load_0" not in names:
             return (*motor, *motor)
-        i = names.index("x_load")
+        i = names.index("x_load_0")
         return (*motor, *self._extra[i : i + 2])  # type: ignore[arg-type]

@@ -7,7 +7,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from . import codegen
-from .equations import MATH, REFERENCE, reference_constants, reference_sizes
+from .codegen import MATH
+from .equations import REFERENCE, reference_constants, reference_sizes
 
 
 class ReferenceSample(NamedTuple):

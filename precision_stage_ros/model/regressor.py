@@ -5,7 +5,8 @@
 from __future__ import annotations
 
 from . import codegen
-from .equations import MATH, REGRESSOR, TWO_PI
+from .codegen import MATH, TWO_PI
+from .equations import REGRESSOR
 
 
 def regressor_size(ripple_harmonics: int) -> int:

@@ -72,6 +72,13 @@ class StageFields:
     flexible_mode_mass_ratio: float
     """The load's share of mass_kg, m_load/mass_kg, in (0, 1); the motor body has the rest, the
     force, friction, ripple, damping and stiffness."""
+    flexible_modes: tuple[float, ...]
+    """More flexible modes, as (frequency_hz, damping_ratio, mass_ratio) triples, [f₂, ζ₂, r₂,
+    f₃, ζ₃, r₃, …]: each one more load body on its own spring and damper to the motor body, r
+    its share of mass_kg. The frequencies are the coupled (free-free) resonances of all the
+    bodies together, with flexible_mode_frequency_hz's if that is on; the springs are solved
+    to give them exactly. Distinct, below the Nyquist frequency, and the loads' mass ratios
+    sum below 1. [] adds none."""
     encoder_location: str
     """Which body the encoder (and stage/state) sees with a flexible mode: `motor` (collocated)
     or `load` (non-collocated)."""

@@ -1,8 +1,10 @@
 """Write the value types' fields from the schema, as generate_parameter_library does.
 
-``python -m precision_stage_ros.params.generate`` rewrites ``params/fields.py``;
-``test/params/test_generate.py`` fails when that file is not what this writes,
-so a parameter is declared once (in ``schema.py``) and its field follows.
+``python -m precision_stage_ros.params.generate [README.md]`` rewrites
+``params/fields.py`` (and the README's parameter tables, when given the README);
+``test/params/test_generate.py`` and ``test/test_docs.py`` fail when those are not
+what this writes, so a parameter is declared once (in ``schema.py``) and its field
+and its documentation follow. ``make generate`` runs it.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
-from .schema import CONTROLLER_SCHEMA, STAGE_SCHEMA, ParamSpec, ParamType
+from .schema import CONTROLLER_SCHEMA, SCHEMAS, STAGE_SCHEMA, ParamSpec, ParamType, markdown_table
 
 FIELDS_FILE = Path(__file__).with_name("fields.py")
 
@@ -80,11 +82,28 @@ def fields_source() -> str:
     )
 
 
-def main() -> int:
+TABLES_BEGIN, TABLES_END = "<!-- parameters:begin -->\n", "\n<!-- parameters:end -->"
+
+
+def parameter_tables() -> str:
+    """The README's parameter section: one table per node."""
+    return "\n\n".join(markdown_table(n, s) for n, s in SCHEMAS.items())
+
+
+def with_parameter_tables(readme: str) -> str:
+    begin = readme.index(TABLES_BEGIN) + len(TABLES_BEGIN)
+    return readme[:begin] + parameter_tables() + readme[readme.index(TABLES_END) :]
+
+
+def main(argv: Sequence[str] = ()) -> int:
     FIELDS_FILE.write_text(fields_source(), encoding="utf-8")
     print(f"wrote {FIELDS_FILE}", file=sys.stderr)
+    for name in argv:
+        path = Path(name)
+        path.write_text(with_parameter_tables(path.read_text(encoding="utf-8")), encoding="utf-8")
+        print(f"wrote {path}'s parameter tables", file=sys.stderr)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -436,6 +436,18 @@ STAGE_SCHEMA: tuple[ParamSpec, ...] = (
         min_exclusive=True,
         maximum=1.0,
     ),
+    _a(
+        "flexible_modes",
+        (),
+        "",
+        "More flexible modes, as (frequency_hz, damping_ratio, mass_ratio) triples, "
+        "[f₂, ζ₂, r₂, f₃, ζ₃, r₃, …]: each one more load body on its own spring and damper "
+        "to the motor body, r its share of mass_kg. The frequencies are the coupled "
+        "(free-free) resonances of all the bodies together, with flexible_mode_frequency_hz's "
+        "if that is on; the springs are solved to give them exactly. Distinct, below the "
+        "Nyquist frequency, and the loads' mass ratios sum below 1. [] adds none.",
+        read_only=True,
+    ),
     ParamSpec(
         name="encoder_location",
         type=ParamType.STRING,

@@ -25,6 +25,17 @@ from .schema import (
 )
 
 
+@dataclass(frozen=True)
+class FlexibleMode:
+    """One load body on a spring and damper to the motor body (see ``flexible_modes``)."""
+
+    frequency_hz: float
+    """Its coupled (free-free) resonance, with every other body present."""
+    damping_ratio: float
+    mass_ratio: float
+    """m_load / mass_kg."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class StageParams(StageFields):
     """The simulated stage: plant, encoder, disturbance and run length (the fields
@@ -71,6 +82,7 @@ class StageParams(StageFields):
                 f"flexible_mode_mass_ratio: value {self.flexible_mode_mass_ratio!r} must "
                 "be < 1 (the motor body keeps the rest of mass_kg)"
             )
+        _check_flexible_modes(self.flexible_modes, self.mass_modes(), nyquist_hz)
         if samples > MAX_SAMPLES:
             raise ConfigError(
                 f"duration_s: value {self.duration_s!r} is {samples:.4g} samples at "
@@ -89,6 +101,25 @@ class StageParams(StageFields):
     @property
     def ripple_harmonics(self) -> int:
         return len(self.ripple_sin_n)
+
+    def mass_modes(self) -> tuple[FlexibleMode, ...]:
+        """Every flexible mode, in the order of the load bodies: flexible_mode_* first (if its
+        frequency is above 0), then the triples of ``flexible_modes``."""
+        first = (
+            (
+                FlexibleMode(
+                    self.flexible_mode_frequency_hz,
+                    self.flexible_mode_damping_ratio,
+                    self.flexible_mode_mass_ratio,
+                ),
+            )
+            if self.flexible_mode_frequency_hz > 0
+            else ()
+        )
+        more = self.flexible_modes
+        return first + tuple(
+            FlexibleMode(*more[i : i + 3]) for i in range(0, len(more) - len(more) % 3, 3)
+        )
 
     def true_estimates(self) -> tuple[float, ...]:
         """The plant's true values, in the controller's estimate order."""
@@ -250,6 +281,38 @@ def _below_nyquist(
 def _alias(f_hz: float, rate_hz: float) -> float:
     folded = abs(f_hz) % rate_hz
     return min(folded, rate_hz - folded)
+
+
+def _check_flexible_modes(
+    triples: tuple[float, ...], modes: tuple[FlexibleMode, ...], nyquist_hz: float
+) -> None:
+    name = "flexible_modes"
+    if len(triples) % 3:
+        raise ConfigError(
+            f"{name}: value {list(triples)!r} has {len(triples)} elements, not a whole number "
+            "of (frequency_hz, damping_ratio, mass_ratio) triples"
+        )
+    for mode in modes[len(modes) - len(triples) // 3 :]:
+        if not (math.isfinite(mode.frequency_hz) and 0.0 < mode.frequency_hz < nyquist_hz):
+            raise ConfigError(
+                f"{name}: frequency {mode.frequency_hz!r} Hz is not in (0, {nyquist_hz:g}) Hz "
+                "(above 0 and below the Nyquist frequency)"
+            )
+        if not (math.isfinite(mode.damping_ratio) and mode.damping_ratio >= 0.0):
+            raise ConfigError(f"{name}: damping ratio {mode.damping_ratio!r} must be ≥ 0")
+        if not (math.isfinite(mode.mass_ratio) and 0.0 < mode.mass_ratio < 1.0):
+            raise ConfigError(f"{name}: mass ratio {mode.mass_ratio!r} must be in (0, 1)")
+    frequencies = sorted(m.frequency_hz for m in modes)
+    if any(b <= a for a, b in zip(frequencies, frequencies[1:])):
+        raise ConfigError(
+            f"{name}: the flexible modes' frequencies {frequencies!r} Hz are not distinct"
+        )
+    loads = sum(m.mass_ratio for m in modes)
+    if len(modes) > 1 and loads >= 1.0:
+        raise ConfigError(
+            f"{name}: the load bodies' mass ratios sum to {loads!r}; they must sum below 1 "
+            "(the motor body keeps the rest of mass_kg)"
+        )
 
 
 def _same_length(name_a: str, a: tuple[float, ...], name_b: str, b: tuple[float, ...]) -> None:
