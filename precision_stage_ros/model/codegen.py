@@ -25,12 +25,12 @@ lookup, costs more than the arithmetic. The text is registered with
 from __future__ import annotations
 
 import ast
-import copy
 import functools
 import hashlib
 import inspect
 import linecache
 import math
+import operator
 import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -76,9 +76,7 @@ class Block:
 
     @functools.cached_property
     def _parsed(self) -> tuple[tuple[ast.stmt, ...], dict[str, int]]:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(self.function)))
-        definition = tree.body[0]
-        assert isinstance(definition, ast.FunctionDef)
+        definition = _definition(self.function)
         arguments = definition.args
         dimensions = {
             a.arg: _DIMENSIONS[a.annotation.id]
@@ -108,6 +106,28 @@ class Block:
         return tuple(out)
 
 
+def _definition(function: Callable[..., Any]) -> ast.FunctionDef:
+    """The ``def`` of a module-level function, parsed from its own lines only (measured:
+    parsing the three modules of blocks whole took 10 of a first writing-out's 20 ms;
+    inspect.getsource tokenizes the file again for each function)."""
+    filename = inspect.getsourcefile(function)
+    lines = linecache.getlines(filename) if filename else []
+    first = function.__code__.co_firstlineno - 1
+    if lines[first : first + 1] and lines[first].startswith("def "):
+        end = first + 1
+        # The body and the signature's continuation are indented; its `) -> …:` is not.
+        while end < len(lines) and (
+            not lines[end].strip() or lines[end][0] in " \t)" or lines[end].startswith("#")
+        ):
+            end += 1
+        source = "".join(lines[first:end])
+    else:  # decorated, nested, or without a file
+        source = textwrap.dedent(inspect.getsource(function))
+    definition = ast.parse(source).body[0]
+    assert isinstance(definition, ast.FunctionDef)
+    return definition
+
+
 def block(name: str, equation: str) -> Callable[[Callable[..., Any]], Block]:
     """Make a function an equation block (see the module's text)."""
 
@@ -117,10 +137,43 @@ def block(name: str, equation: str) -> Callable[[Callable[..., Any]], Block]:
     return make
 
 
+_OPERATORS: dict[type, Callable[[Any, Any], Any]] = {
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.FloorDiv: operator.floordiv,
+    ast.Mod: operator.mod,
+    ast.Eq: operator.eq,
+    ast.NotEq: operator.ne,
+    ast.Lt: operator.lt,
+    ast.LtE: operator.le,
+    ast.Gt: operator.gt,
+    ast.GtE: operator.ge,
+}
+
+
 def _value(node: ast.expr, names: Mapping[str, int]) -> Any:
-    """The value of an expression over sizes and loop variables only."""
-    code = compile(ast.fix_missing_locations(ast.Expression(copy.deepcopy(node))), "<size>", "eval")
-    return eval(code, {"__builtins__": {"range": range, "len": len}}, dict(names))
+    """The value of an expression over sizes and loop variables only: integer arithmetic,
+    comparisons, ``and``/``or``/``not`` and ``range(…)`` (evaluated here: compiling each
+    index cost more than the rest of the writing out)."""
+    if isinstance(node, ast.Constant):
+        return node.value
+    if isinstance(node, ast.Name):
+        return names[node.id]
+    if isinstance(node, ast.BinOp) and type(node.op) in _OPERATORS:
+        return _OPERATORS[type(node.op)](_value(node.left, names), _value(node.right, names))
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.Not)):
+        value = _value(node.operand, names)
+        return -value if isinstance(node.op, ast.USub) else not value
+    if isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _OPERATORS:
+        compare = _OPERATORS[type(node.ops[0])]
+        return compare(_value(node.left, names), _value(node.comparators[0], names))
+    if isinstance(node, ast.BoolOp):
+        values = [_value(v, names) for v in node.values]
+        return all(values) if isinstance(node.op, ast.And) else any(values)
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "range":
+        return range(*(_value(arg, names) for arg in node.args))
+    raise SyntaxError(f"{ast.unparse(node)}: not an expression of sizes")
 
 
 def _only(node: ast.AST, names: Mapping[str, int]) -> bool:
@@ -138,7 +191,20 @@ def _generator(node: ast.expr) -> tuple[str, ast.expr, ast.expr] | None:
     return loop.target.id, loop.iter, node.elt
 
 
-class _Unroller(ast.NodeTransformer):
+def _rebuilt(node: ast.AST, fields: Mapping[str, Any]) -> Any:
+    """A node like ``node`` with ``fields`` (and its line numbers, which unparsing reads)."""
+    new = node.__class__(**fields)
+    for name in node._attributes:
+        if hasattr(node, name):
+            setattr(new, name, getattr(node, name))
+    return new
+
+
+class _Unroller:
+    """Writes statements out for sizes and loop variables. It never changes the block's
+    own syntax tree: a node that changes is rebuilt, one that does not is shared (copying
+    the trees first took more than half of a first writing-out)."""
+
     def __init__(
         self, sizes: Mapping[str, int], bound: Mapping[str, int], dimensions: Mapping[str, int]
     ):
@@ -169,14 +235,35 @@ class _Unroller(ast.NodeTransformer):
                 on = _value(statement.test, {**self.sizes, **self.bound})
                 out += self.statements(statement.body if on else statement.orelse)
             elif isinstance(statement, ast.If):
-                copied = copy.deepcopy(statement)
-                copied.test = self.visit(copied.test)
-                copied.body = self.statements(statement.body)
-                copied.orelse = self.statements(statement.orelse)
-                out.append(copied)
+                fields = {
+                    "test": self.visit(statement.test),
+                    "body": self.statements(statement.body),
+                    "orelse": self.statements(statement.orelse),
+                }
+                out.append(_rebuilt(statement, fields))
             else:
-                out.append(self.visit(copy.deepcopy(statement)))
+                out.append(self.visit(statement))
         return out
+
+    def visit(self, node: Any) -> Any:
+        method = getattr(self, "visit_" + node.__class__.__name__, None)
+        return method(node) if method is not None else self._children(node)
+
+    def _children(self, node: ast.AST) -> Any:
+        fields: dict[str, Any] = {}
+        changed = False
+        for name in node._fields:
+            value = getattr(node, name, None)
+            if isinstance(value, list):
+                new: Any = [self.visit(v) if isinstance(v, ast.AST) else v for v in value]
+                changed = changed or any(a is not b for a, b in zip(new, value))
+            elif isinstance(value, ast.AST):
+                new = self.visit(value)
+                changed = changed or new is not value
+            else:
+                new = value
+            fields[name] = new
+        return _rebuilt(node, fields) if changed else node
 
     def visit_Name(self, node: ast.Name) -> ast.expr:
         if node.id in self.bound:
@@ -184,7 +271,8 @@ class _Unroller(ast.NodeTransformer):
         return node
 
     def visit_Subscript(self, node: ast.Subscript) -> ast.expr:
-        self.generic_visit(node)
+        node = self._children(node)
+        assert isinstance(node, ast.Subscript)
         base = node.value
         if not (isinstance(base, ast.Name) and base.id in self.dimensions):
             return node
@@ -198,8 +286,8 @@ class _Unroller(ast.NodeTransformer):
     def visit_Call(self, node: ast.Call) -> ast.expr:
         kind = node.func.id if isinstance(node.func, ast.Name) else ""
         if kind not in ("total", "each"):
-            self.generic_visit(node)
-            return node
+            kept: ast.expr = self._children(node)
+            return kept
         terms: list[ast.expr] = []
         for part in node.args:
             parts = _generator(part)
@@ -207,10 +295,7 @@ class _Unroller(ast.NodeTransformer):
                 terms.append(self.visit(part))
                 continue
             variable, iterable, term = parts
-            terms += [
-                self._with(variable, value).visit(copy.deepcopy(term))
-                for value in self._range(iterable)
-            ]
+            terms += [self._with(variable, value).visit(term) for value in self._range(iterable)]
         if kind == "each":
             return ast.Tuple(terms, ast.Load())
         if not terms:
