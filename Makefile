@@ -72,12 +72,12 @@ test-kilted: $(KILTED)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(KILTED)/bin/python \
 		$(KILTED)/bin/python -m pytest -m ros $(PARALLEL)
 
-# What is generated from the code: params/fields.py and the README's parameter tables (from
-# the schema), the README's command synopsis (from the parsers).
+# What is generated from the code: params/fields.py and docs/parameters.md's tables (from the
+# schema), the command synopsis in README.md and docs/cli.md (from the parsers).
 generate: $(VENV)/.installed
-	$(VENV)/bin/python -m precision_stage_ros.params.generate README.md
+	$(VENV)/bin/python -m precision_stage_ros.params.generate docs/parameters.md
 	$(VENV)/bin/python -c "import pathlib; from precision_stage_ros.app.cli import write_synopsis; \
-		p = pathlib.Path('README.md'); p.write_text(write_synopsis(p.read_text()))"
+		[p.write_text(write_synopsis(p.read_text())) for p in map(pathlib.Path, ('README.md', 'docs/cli.md'))]"
 
 # Upgrading is a decision: this re-resolves every input to its newest release; the code
 # is fixed in the same change until `make test` passes again.

@@ -4,7 +4,8 @@ to the equations or the code generator must not make worse (issue 28).
 - ``simulate --mode both``: the whole process (start-up, generation, both runs);
 - the node's per-sample CPU: the objects the stage and controller nodes run (Plant,
   Encoder, SupervisedController), one sample each, without ROS, for the benchmark and
-  for the flexible stage;
+  for the flexible stage (a second run in the process: the steady cost); and the first
+  run's extra CPU, the objects' set-up (writing their functions out);
 - the batch kernel's runs/s on the 2 s benchmark, compiled (compile excluded).
 
 Each figure is measured A, B, A, B, … in one run (the machine's speed drifts), and the
@@ -35,10 +36,12 @@ if what == "node":
     from precision_stage_ros.evaluate.simulation import simulate
     for config in ("config/benchmark.yaml", "config/flexible_stage.yaml"):
         scenario = load_scenario(sys.argv[1] + "/" + config)
-        start = time.process_time()
-        trace = simulate(scenario.stage, scenario.controller, fast=False)
-        cpu = time.process_time() - start
-        print(config, 1e6 * cpu / len(trace.error_m))
+        cpu = []
+        for _ in range(2):  # the first writes the functions out; the second is the steady cost
+            start = time.process_time()
+            trace = simulate(scenario.stage, scenario.controller, fast=False)
+            cpu.append(time.process_time() - start)
+        print(config, 1e6 * cpu[1] / len(trace.error_m), 1e3 * (cpu[0] - cpu[1]))
 elif what == "batch":
     import dataclasses
     from precision_stage_ros.evaluate.batch import simulate_batch
@@ -75,9 +78,12 @@ def main() -> int:
                 time.perf_counter() - start
             )
             for line in run([python, "-c", PROBE, str(tree), "node"], tree).splitlines():
-                config, value = line.split()
+                config, per_sample, first = line.split()
                 figures.setdefault((f"node CPU per sample, µs ({config})", label), []).append(
-                    float(value)
+                    float(per_sample)
+                )
+                figures.setdefault((f"objects' set-up, ms ({config})", label), []).append(
+                    float(first)
                 )
             value = run([python, "-c", PROBE, str(tree), "batch"], tree).split()[1]
             figures.setdefault(("batch kernel, runs/s", label), []).append(float(value))

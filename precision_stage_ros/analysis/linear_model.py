@@ -8,7 +8,7 @@ against numpy's eigenvalues of the bodies). The linear part only: the plant's ma
 damping, stiffness, flexible modes, current loop and delay; the law's
 velocity filter and its θ̂ᵀY − k_s s terms in q̈_r, q̇_r and q with the reference at
 0. Friction, ripple and their estimates are left out (they have no linear part at
-rest; see the README on what a friction compensator does to a measurement).
+rest; see docs/modelling.md on what a friction compensator does to a measurement).
 """
 
 from __future__ import annotations

@@ -50,7 +50,8 @@ SYNOPSIS_MARK = "<!-- the synopsis below is generated from the parsers: make gen
 
 def synopsis() -> str:
     """One line per command, its usage as argparse writes it (unwrapped, without -h):
-    the README's synopsis, which test/app/test_cli_synopsis.py keeps equal to this."""
+    the synopsis in README.md and docs/cli.md, which test/app/test_cli_synopsis.py keeps
+    equal to this."""
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     rows = []
@@ -70,11 +71,11 @@ def _unwrapped(prog: str) -> argparse.HelpFormatter:
 
 
 def write_synopsis(readme: str) -> str:
-    """The README with its synopsis block (the ```sh block after SYNOPSIS_MARK) made
-    :func:`synopsis`'s."""
+    """The document (README.md, docs/cli.md) with its synopsis block (the ```sh block
+    after SYNOPSIS_MARK) made :func:`synopsis`'s."""
     head, mark, rest = readme.partition(SYNOPSIS_MARK)
     if not mark:
-        raise PrecisionStageError(f"the README has no {SYNOPSIS_MARK!r}")
+        raise PrecisionStageError(f"the document has no {SYNOPSIS_MARK!r}")
     start = rest.index(SYNOPSIS_BEGIN)
     end = rest.index("```", start + len(SYNOPSIS_BEGIN))
     return head + mark + rest[:start] + SYNOPSIS_BEGIN + "\n" + synopsis() + "\n" + rest[end:]

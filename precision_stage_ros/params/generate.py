@@ -1,7 +1,7 @@
 """Write the value types' fields from the schema, as generate_parameter_library does.
 
-``python -m precision_stage_ros.params.generate [README.md]`` rewrites
-``params/fields.py`` (and the README's parameter tables, when given the README);
+``python -m precision_stage_ros.params.generate [docs/parameters.md]`` rewrites
+``params/fields.py`` (and the parameter tables of the file it is given);
 ``test/params/test_generate.py`` and ``test/test_docs.py`` fail when those are not
 what this writes, so a parameter is declared once (in ``schema.py``) and its field
 and its documentation follow. ``make generate`` runs it.
@@ -86,7 +86,7 @@ TABLES_BEGIN, TABLES_END = "<!-- parameters:begin -->\n", "\n<!-- parameters:end
 
 
 def parameter_tables() -> str:
-    """The README's parameter section: one table per node."""
+    """docs/parameters.md's parameter section: one table per node."""
     return "\n\n".join(markdown_table(n, s) for n, s in SCHEMAS.items())
 
 

@@ -4,7 +4,7 @@ Each :class:`ParamSpec` gives a parameter's type, default, unit, range,
 read-only flag and description. Everything else is generated from these
 tables: the ROS ``ParameterDescriptor``s (``ros/parameters.py``), the value
 checks used by the params-file loader and the on-set callbacks, and the
-parameter table in the README (``precision-stage params --markdown``).
+parameter tables in docs/parameters.md (``make generate``).
 
 The defaults are the reference benchmark (``shared/reference/benchmark.md``);
 ``config/benchmark.yaml`` spells the same values out for ``--params-file``.
@@ -207,7 +207,7 @@ TELEMETRY_BATCH = ParamSpec(
     "controller/estimates and controller/status from the controller) go N samples at "
     "a time on stage/telemetry and controller/telemetry, and the logger writes each to "
     "its own topic, so the log is the same. Live, only stage/encoder and "
-    "controller/command are then per sample (README, Topics).",
+    "controller/command are then per sample (docs/nodes.md, Topics).",
     read_only=True,
     minimum=1,
     maximum=1000,
@@ -1166,7 +1166,7 @@ def check_values(
 
 
 def markdown_table(node: str, schema: Sequence[ParamSpec]) -> str:
-    """The README's parameter table for one node, generated from its schema."""
+    """The parameter table for one node (docs/parameters.md), generated from its schema."""
     lines = [
         f"#### `{node}`",
         "",

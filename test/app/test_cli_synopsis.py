@@ -6,15 +6,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import pytest
+
 from precision_stage_ros.app.cli import build_parser, synopsis, write_synopsis
 from precision_stage_ros.app.commands import NAMES
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+REPO = Path(__file__).resolve().parents[2]
 
 
-def test_the_readme_synopsis_is_the_parsers():
-    text = README.read_text()
-    assert write_synopsis(text) == text, "the README's synopsis is stale: run `make generate`"
+@pytest.mark.parametrize("name", ["README.md", "docs/cli.md"])
+def test_the_synopsis_is_the_parsers(name):
+    text = (REPO / name).read_text()
+    assert write_synopsis(text) == text, f"{name}'s synopsis is stale: run `make generate`"
 
 
 def test_the_synopsis_has_every_command_once_in_order():
