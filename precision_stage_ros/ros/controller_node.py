@@ -54,7 +54,7 @@ from .parameters import (
     publish_snapshot,
     publishers_of,
 )
-from .peers import PeerWatch, check_shared_parameters
+from .peers import DISCOVERY_GRACE_S, PeerWatch, check_shared_parameters
 from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
 from .rclpy_private import entity_id, raw_publish, sim_time_follower, take, taker
 from .telemetry import STOP_FLUSH_S, Telemetry
@@ -128,6 +128,9 @@ class ControllerNode:
         self.done_sub: Any = None
         self.waiter: SampleWaitSet | None = None
         self.samples = 0
+        self.repeated_sample: int | None = None
+        """The first sample that came again or out of order while stage/encoder showed one
+        publisher: a second stage the graph has not shown yet, or a restarted stage."""
         self.stage_watch = PeerWatch(as_float(self.values, "peer_timeout_s"))
         self.last_change_sample = -1
         # What happened between samples, reported with the next one (StatusRecord).
@@ -460,13 +463,9 @@ class ControllerNode:
                     self.record_applied_changes(t_ns, events.changed)
                 if fault:  # Fault.NONE is 0: nearly every sample, one test
                     if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
-                        stages = publishers_of(node, ENCODER_TOPIC)
-                        if len(stages) > 1:
-                            raise PipelineError(
-                                f"controller: sample {k} came again or out of order, and "
-                                f"stage/encoder has {len(stages)} publishers ({', '.join(stages)})"
-                                ": another stage shares this topic; leaving"
-                            )
+                        if self.repeated_sample is None:
+                            self.repeated_sample = k
+                        self._refuse_second_stage()
                     if fault is not Fault.LATCHED:
                         node.get_logger().warning(
                             f"sample {k} rejected ({fault.name}), holding {out.force_n:g} N",
@@ -477,6 +476,8 @@ class ControllerNode:
                 last_sample_at = now
                 idle = False
                 if k % SERVICE_POLL_SAMPLES == 0:
+                    if self.repeated_sample is not None:
+                        self._refuse_second_stage()
                     waiter.poll_services()
                     if self.diagnostics.due():
                         self._report(computes, writes, fault_count - faults_before, latched)
@@ -486,7 +487,28 @@ class ControllerNode:
                 # A backlog (after a stall) or the end: the wait would say so too.
                 data = take_encoder() if done else None
                 taken_ns = clock_ns()
+        if self.repeated_sample is not None:
+            # The graph may show a second stage only now (seen on fresh-clone CI: a
+            # second stage whose discovery took over 2 s ran 257 samples beside the
+            # first, and every check while they came showed one publisher; the run then
+            # ended with a stage/done and the controller left with 0).
+            self._refuse_second_stage(wait_s=DISCOVERY_GRACE_S)
         return True
+
+    def _refuse_second_stage(self, wait_s: float = 0.0) -> None:
+        """PipelineError when stage/encoder has more than one publisher, after a sample
+        came again or out of order (waiting up to ``wait_s`` for the graph to show one)."""
+        assert self.waiter is not None
+        deadline = time.monotonic() + wait_s
+        while len(stages := publishers_of(self.node, ENCODER_TOPIC)) <= 1:
+            if time.monotonic() >= deadline or self.waiter.interrupted:
+                return
+            self.waiter.wait(20_000_000, with_services=False)
+        raise PipelineError(
+            f"controller: sample {self.repeated_sample} came again or out of order, and "
+            f"stage/encoder has {len(stages)} publishers ({', '.join(stages)}): another "
+            "stage shares this topic; leaving"
+        )
 
     def _report(self, computes: Window, writes: Window, new_faults: int, latched: bool) -> None:
         """/diagnostics: the last second's timing and the fault state."""

@@ -125,9 +125,17 @@ def test_a_second_stage_on_the_loop_never_passes_for_one_run(tmp_path, nodes):
             assert proc.wait(timeout=30) == 0
         return
     # It ran: the controller named the two stages and left; both stages ended.
-    assert controller.wait(timeout=60) == 1
-    assert "another stage shares this topic" in controller.stderr.read().decode()
-    assert code == 1 and first.wait(timeout=60) == 1, err
+    controller_code = controller.wait(timeout=60)
+    controller_err = controller.stderr.read().decode()
+    first_code = first.wait(timeout=60)
+    said = (
+        f"second stage: exit {code}, stderr {err!r}\ncontroller: exit {controller_code}, "
+        f"stderr {controller_err!r}\nfirst stage: exit {first_code}, "
+        f"stderr {first.stderr.read().decode()!r}"
+    )
+    assert controller_code == 1, said
+    assert "another stage shares this topic" in controller_err, said
+    assert code == 1 and first_code == 1, said
     nodes.procs["logger"].wait(timeout=60)
     result = analyze(log)
     assert result.cut_short, format_analysis(result)
