@@ -25,7 +25,7 @@ from ..params.values import ControllerParams
 
 if TYPE_CHECKING:
     from ..evaluate.simulation import SimulationTrace
-    from .report import Analysis
+    from .result import Analysis
 
 
 @dataclass(frozen=True, kw_only=True)

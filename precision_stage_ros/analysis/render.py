@@ -8,7 +8,8 @@ from typing import Any
 
 from ..errors import OutputError
 from .frf import FrequencyResponse
-from .report import Analysis, intervention_lines
+from .report_text import intervention_lines
+from .result import Analysis
 from .signals import spans
 from .sweep import SweepResult
 from .timing import TimingReport

@@ -31,7 +31,7 @@ from .logs import (
 from .signals import pair_by_stamp
 
 if TYPE_CHECKING:
-    from .report import Analysis
+    from .result import Analysis
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -16,21 +16,10 @@ from precision_stage_ros.analysis import linear_model
 from precision_stage_ros.errors import ConfigError
 from precision_stage_ros.model.flexible import bodies, load_rates, resonances
 from precision_stage_ros.model.plant import Plant
-from precision_stage_ros.params.config import load_scenario
 
-DT_S = 1e-4
-FREE = {
-    "damping_n_s_per_m": 0.0,
-    "stiffness_n_per_m": 0.0,
-    "coulomb_friction_n": 0.0,
-    "ripple_sin_n": [],
-    "ripple_cos_n": [],
-    "disturbance_amplitude_n": 0.0,
-}
-
-
-def stage(**overrides):
-    return load_scenario(overrides={"stage": {**FREE, **overrides}}).stage
+# The free stage of the plant's other first-principles tests: no damping, stiffness,
+# friction, ripple or disturbance unless a test sets them.
+from .test_plant_dynamics import DT_S, stage
 
 
 def two_modes(f1=250.0, f2=700.0, **overrides):

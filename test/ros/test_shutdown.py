@@ -45,7 +45,8 @@ def test_signal_mid_run_shuts_down_cleanly(tmp_path, nodes, sig):
         assert summary.statistics.message_count > 0
     # And analyze tells the truth of it: a finished file of a run that was stopped,
     # every sample the stage ran counted, the gap to the scenario's 50 000 named.
-    from precision_stage_ros.analysis.report import analyze, format_analysis
+    from precision_stage_ros.analysis.report import analyze
+    from precision_stage_ros.analysis.report_text import format_analysis
 
     result = analyze(log)
     text = format_analysis(result)

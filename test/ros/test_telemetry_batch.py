@@ -15,7 +15,8 @@ pytest.importorskip("rclpy")
 from mcap.reader import make_reader
 
 from precision_stage_ros.analysis.logs import read_log
-from precision_stage_ros.analysis.report import analyze, format_analysis
+from precision_stage_ros.analysis.report import analyze
+from precision_stage_ros.analysis.report_text import format_analysis
 from precision_stage_ros.io.topics import PER_SAMPLE_TOPICS
 
 from .conftest import Nodes

@@ -20,7 +20,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from precision_stage_ros.analysis.report import analyze, format_analysis
+from precision_stage_ros.analysis.report import analyze
+from precision_stage_ros.analysis.report_text import format_analysis
 from precision_stage_ros.app.cli import main
 from precision_stage_ros.io.mcap_log import read_log
 

@@ -20,7 +20,8 @@ from .common import (
 
 def run(args: argparse.Namespace) -> int:
     from ...analysis.render import plot_analysis
-    from ...analysis.report import analyze, format_analysis, whole_read_bytes, write_analysis_csv
+    from ...analysis.report import analyze, whole_read_bytes
+    from ...analysis.report_text import format_analysis, write_analysis_csv
 
     check_plot_destination(args.plot)
     arrays = bool(args.plot or args.csv)

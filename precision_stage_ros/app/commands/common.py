@@ -27,7 +27,7 @@ from ..arrayprint import array_str
 
 if TYPE_CHECKING:
     from ...analysis.figures import RunFigures
-    from ...analysis.report import Analysis
+    from ...analysis.result import Analysis
 
 
 EXIT_OK = 0

@@ -22,7 +22,8 @@ from .common import (
 
 def run(args: argparse.Namespace) -> int:
     from ...analysis.render import plot_compare
-    from ...analysis.report import analyze, format_compare
+    from ...analysis.report import analyze
+    from ...analysis.report_text import format_compare
 
     check_plot_destination(args.plot)
     results = [
