@@ -30,7 +30,9 @@ from .cdr import (
     decode_parameter_event,
     joint_state_layout,
 )
-from .mcap_reader import ChannelMessages, Damage, McapReader
+from .mcap_bulk import ChannelMessages
+from .mcap_parse import Damage
+from .mcap_reader import McapReader
 from .mcap_writer import ChunkedMcapWriter
 from .msgdef import concatenated_definition
 from .topics import DIAGNOSTICS, JOINT_STATE, PARAMETERS_TOPIC, namespace_of

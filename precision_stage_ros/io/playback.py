@@ -22,7 +22,8 @@ from pathlib import Path
 import yaml
 
 from ..errors import ConfigError, LogError
-from .mcap_reader import Damage, McapReader
+from .mcap_parse import Damage
+from .mcap_reader import McapReader
 from .topics import CLOCK_TOPIC
 
 RATE_RANGE = (0.1, 100.0)
