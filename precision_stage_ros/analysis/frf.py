@@ -29,14 +29,14 @@ A line is trusted where the uncertainty of L is below 3.5 % of |L| (0.3 dB, 2°)
 is coherent with d, the bins beside it are quiet, and no known disturbance of the
 stage (its sine, its sensor's sines, the ripple at the ramp's velocity) sits on it.
 The margins are :mod:`.margins`': exactly from the analytic model, and from the
-trusted lines only where they resolve each crossing.
+trusted lines only where they resolve each crossing. The result type is
+:mod:`.frf_result`'s, its text and CSV :mod:`.frf_text`'s.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -47,164 +47,23 @@ from ..errors import ConfigError, LogError
 from ..io.mcap_log import LoggedRun
 from ..io.mcap_reader import McapReader
 from ..io.topics import COMMAND, ENCODER, ESTIMATES, STATUS
-from ..model.excitation import excitation_bins, ramp_ripple_bins, reference_fundamental_bin
+from ..model.excitation import excitation_bins, reference_fundamental_bin
 from ..params.config import Scenario
 from ..params.modes import ControlMode
 from ..params.values import ControllerParams, StageParams
+from .frf_result import (
+    DISTORTION_LIMIT_DB,
+    FRICTION_CONSTANT_SCALES,
+    MAX_RELATIVE_UNCERTAINTY,
+    MIN_COHERENCE,
+    RESPONSES,
+    FrequencyResponse,
+    OperatingPoint,
+    add_model,
+    known_disturbance_bins,
+)
 from .logs import WindowedLog, logged_scenario, open_run
-from .margins import LoopMargins, RationalLoop, exact_margins, measured_margins
-
-RESPONSES = ("S", "PS", "P", "C", "L")
-# A line whose neighbouring free bins carry more than 1 % of its power (−20 dB) is
-# measured with an error of up to ±10 % in |·| from what lies there.
-DISTORTION_LIMIT_DB = -20.0
-# The uncertainty of L a trusted line may have: 3.5 % is 0.3 dB and 2°, so that
-# margins read between two such lines are within the 1 dB and 3° a sign-off needs.
-MAX_RELATIVE_UNCERTAINTY = 0.035
-MIN_COHERENCE = 0.95
-# Friction is a constant force where |v| stays above this many velocity scales:
-# tanh(20) is 1 − 8e-18, 1.0 in a double.
-FRICTION_CONSTANT_SCALES = 20.0
-
-
-def finite(x: float) -> float | None:
-    """A figure for JSON and CSV: None where it was not measured (nan) or is unbounded."""
-    return float(x) if math.isfinite(x) else None
-
-
-@dataclass
-class OperatingPoint:
-    """Where the loop was measured: at rest, at constant velocity or while tracking."""
-
-    kind: str
-    """``standstill``, ``constant velocity`` or ``tracking reference``."""
-    velocity_min_m_per_s: float
-    velocity_max_m_per_s: float
-    """The stage's velocity over the steady periods (from y, over 1 ms)."""
-    friction_constant: bool
-    """|v| stayed above 20 velocity scales: friction was a constant force."""
-
-    def describe(self) -> str:
-        text = (
-            f"{self.kind}; velocity {self.velocity_min_m_per_s * 1e3:.2f} to "
-            f"{self.velocity_max_m_per_s * 1e3:.2f} mm/s"
-        )
-        if self.friction_constant:
-            return text + ", friction a constant force"
-        return text + (
-            ", friction not constant (the velocity comes near zero): the lines are a "
-            "best linear approximation of a loop with a relay in it"
-        )
-
-
-@dataclass
-class FrequencyResponse:
-    path: Path
-    frequencies_hz: np.ndarray
-    responses: dict[str, np.ndarray]
-    """S, PS, P, C and L (complex, the BLA) at each line."""
-    spread: dict[str, np.ndarray]
-    """The uncertainty (standard deviation) of each, absolute, per line: noise and
-    nonlinear distortion together."""
-    noise_db: np.ndarray
-    """Per line: the noise part of L's uncertainty (a standard deviation of the BLA),
-    relative to |L|, in dB."""
-    nonlinear_db: np.ndarray
-    """Per line: the nonlinear distortion's part of it, relative to |L|, in dB; nan
-    with one realization (-inf: none measurable)."""
-    coherence: np.ndarray
-    """Of y with d, per line."""
-    distortion_db: np.ndarray
-    """Per line: the power of y at the bins around it that are neither excited nor
-    known (the reference's harmonics, the stage's disturbances), against the line's
-    own, in dB; nan where no such bin is near."""
-    trusted: np.ndarray
-    """Per line: whether its L is trusted (module docstring)."""
-    why_untrusted: list[str]
-    """Per line: "" where trusted, else why not."""
-    periods: int
-    transient_periods: int
-    realizations: int
-    operating_point: OperatingPoint
-    samples: int
-    saturated_samples: int
-    margins: LoopMargins
-    """From the trusted lines, each figure only where they resolve it."""
-    model: dict[str, np.ndarray] | None = None
-    """The analytic model's P, C, L and S at the lines (analysis/linear_model.py: the
-    linear part; the controller at the estimates of ``model_label``)."""
-    model_margins: LoopMargins | None = None
-    """The model's, exact (analysis/margins.py)."""
-    model_label: str = ""
-    model_dense: dict[str, np.ndarray] | None = None
-    """The model on a dense grid (``f`` and P, C, L, S there): the curve the lines
-    are drawn against, resolved around every lightly damped pole and zero."""
-    estimates: dict[str, float] = field(default_factory=dict)
-    """The estimates the model's controller holds."""
-
-    @property
-    def instability(self) -> str | None:
-        """Why the run has no margins at all: an unstable model or a saturated force."""
-        reasons = []
-        if self.model_margins is not None and self.model_margins.instability:
-            reasons.append(f"{self.model_margins.instability} (the model, {self.model_label})")
-        if self.saturated_samples:
-            reasons.append(
-                f"the force saturated in {self.saturated_samples:,} of {self.samples:,} samples"
-            )
-        return "; ".join(reasons) or None
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "log": str(self.path),
-            "periods": self.periods,
-            "transient_periods": self.transient_periods,
-            "realizations": self.realizations,
-            "operating_point": {
-                **vars(self.operating_point),
-                "description": self.operating_point.describe(),
-            },
-            "samples": self.samples,
-            "saturated_samples": self.saturated_samples,
-            "instability": self.instability,
-            "margins": self.margins.as_dict(),
-            "model": self.model_label or None,
-            "model_estimates": self.estimates,
-            "model_margins": None if self.model_margins is None else self.model_margins.as_dict(),
-            "lines": [
-                {
-                    "frequency_hz": float(f),
-                    "trusted": bool(self.trusted[i]),
-                    "why_untrusted": self.why_untrusted[i],
-                    "coherence": float(self.coherence[i]),
-                    "distortion_db": finite(float(self.distortion_db[i])),
-                    "noise_db": finite(float(self.noise_db[i])),
-                    "nonlinear_db": finite(float(self.nonlinear_db[i])),
-                    **{
-                        f"{name}_{part}": value
-                        for name in RESPONSES
-                        for part, value in (
-                            ("db", float(20 * np.log10(abs(self.responses[name][i])))),
-                            ("deg", float(np.degrees(np.angle(self.responses[name][i])))),
-                            ("spread", float(self.spread[name][i])),
-                        )
-                    },
-                    **(
-                        {
-                            f"model_{name}_{part}": value
-                            for name in ("L", "S")
-                            for part, value in (
-                                ("db", float(20 * np.log10(abs(self.model[name][i])))),
-                                ("deg", float(np.degrees(np.angle(self.model[name][i])))),
-                            )
-                        }
-                        if self.model is not None
-                        else {}
-                    ),
-                }
-                for i, f in enumerate(self.frequencies_hz)
-            ],
-        }
+from .margins import measured_margins
 
 
 def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyResponse:
@@ -234,63 +93,6 @@ def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyRes
             long_log.whole()
     assert lines is not None
     return lines.estimate(Path(path), scenario)
-
-
-def add_model(
-    result: FrequencyResponse, scenario: Scenario, estimates: tuple[float, ...], label: str
-) -> None:
-    """The analytic model at the measured lines, its exact margins, and the measured
-    margins judged against it."""
-    from . import linear_model
-
-    dt = scenario.stage.dt_s
-    f = result.frequencies_hz
-    loop_tf = linear_model.loop(scenario, estimates)
-    p = linear_model.frequency_response(linear_model.plant(scenario.stage), f, dt)
-    c = linear_model.frequency_response(
-        linear_model.controller(scenario.controller, estimates), f, dt
-    )
-    loop = c * p
-    result.model = {"P": p, "C": c, "L": loop, "S": 1.0 / (1.0 + loop)}
-    rational = RationalLoop.of(loop_tf)
-    result.model_margins = exact_margins(rational, f_min_hz=max(float(f[0]) / 10.0, 1e-3))
-    dense = rational.grid(max(float(f[0]) / 2.0, 1e-3), min(float(f[-1]) * 2.0, 0.499 / dt))
-    dense_p = RationalLoop.of(linear_model.plant(scenario.stage))(dense)
-    dense_c = RationalLoop.of(linear_model.controller(scenario.controller, estimates))(dense)
-    dense_l = rational(dense)
-    result.model_dense = {
-        "f": dense,
-        "P": dense_p,
-        "C": dense_c,
-        "L": dense_l,
-        "S": 1 / (1 + dense_l),
-    }
-    result.model_label = label
-    result.estimates = dict(zip(scenario.controller.estimate_names, estimates))
-    result.margins = measured_margins(
-        f,
-        result.responses["L"],
-        result.trusted,
-        model=rational,
-        model_margins=result.model_margins,
-        relative_uncertainty=result.spread["L"] / np.abs(result.responses["L"]),
-    )
-
-
-def known_disturbance_bins(ctrl: ControllerParams, stage: StageParams | None) -> set[int]:
-    """Bins where the stage puts a deterministic signal of its own: its disturbance's
-    sine, its sensor's sines, and the ripple at the ramp's velocity."""
-    grid = ctrl.excitation_grid_hz
-    bins = set(ramp_ripple_bins(ctrl))
-    if stage is not None:
-        sines = [(stage.disturbance_amplitude_n, stage.disturbance_frequency_hz)]
-        sines += list(zip(stage.noise_sin_amplitudes_m, stage.noise_sin_frequencies_hz))
-        sines += list(zip(stage.noise_cos_amplitudes_m, stage.noise_cos_frequencies_hz))
-        for amplitude, f in sines:
-            if amplitude != 0.0 and 0.0 < f < ctrl.sample_rate_hz / 2.0:
-                # Where it is not on the grid it leaks to the bins either side.
-                bins |= {math.floor(f / grid), math.ceil(f / grid)}
-    return bins
 
 
 class PeriodLines:
@@ -640,125 +442,3 @@ def _signals(
         else None
     )
     return d, command.effort[:count, 0], encoder.position[:count, 0], theta
-
-
-def figure_text(margins: LoopMargins, name: str) -> str:
-    """One figure as printed: its value and frequency, or why there is none."""
-    if margins.instability is not None:
-        return "none (" + margins.instability + ")"
-    if name in margins.unknown:
-        return "unknown"
-    value = getattr(margins, name)
-    formats = {
-        "gain_margin_db": ("{:.2f} dB", "phase_crossover_hz", "no phase crossover"),
-        "phase_margin_deg": ("{:.2f} deg", "gain_crossover_hz", "|L| never crosses 1"),
-        "sensitivity_peak_db": ("{:.2f} dB", "sensitivity_peak_hz", ""),
-        "modulus_margin": ("{:.3f}", "", ""),
-        "delay_margin_s": ("{:.3g} s", "", "|L| never crosses 1"),
-    }
-    fmt, at, none = formats[name]
-    if math.isnan(value):
-        return "unknown"
-    if math.isinf(value):
-        return f"inf ({none})"
-    text = fmt.format(value)
-    if at and math.isfinite(getattr(margins, at)):
-        text += f" at {getattr(margins, at):.1f} Hz"
-    return text
-
-
-MARGIN_NAMES = (
-    ("gain margin", "gain_margin_db"),
-    ("phase margin", "phase_margin_deg"),
-    ("delay margin", "delay_margin_s"),
-    ("|S| peak", "sensitivity_peak_db"),
-    ("modulus margin", "modulus_margin"),
-)
-
-
-def format_margins(measured: LoopMargins, model: LoopMargins | None, label: str) -> list[str]:
-    """The measured figures beside the model's exact ones, then every crossover and
-    every reason a figure is not given."""
-    lines = [f"  {'':16s} {'measured':34s} {'model (exact; ' + label + ')' if model else ''}"]
-    for title, name in MARGIN_NAMES:
-        lines.append(
-            f"  {title:16s} {figure_text(measured, name):34s} "
-            f"{figure_text(model, name) if model is not None else ''}"
-        )
-    if model is not None and model.instability is None:
-        lines.append(
-            "  model's gain crossovers:  "
-            + (
-                ", ".join(
-                    f"{c.frequency_hz:.1f} Hz (PM {c.margin:.1f} deg)"
-                    for c in model.gain_crossovers
-                )
-                or "none"
-            )
-        )
-        lines.append(
-            "  model's phase crossovers: "
-            + (
-                ", ".join(
-                    f"{c.frequency_hz:.1f} Hz (GM {c.margin:.1f} dB)"
-                    for c in model.phase_crossovers
-                )
-                or "none"
-            )
-        )
-    seen: set[str] = set()
-    for title, name in MARGIN_NAMES:
-        reason = measured.unknown.get(name)
-        if reason and reason not in seen:
-            seen.add(reason)
-            lines.append(f"  {title}: {reason}")
-    lines += [f"  note: {note}" for note in measured.notes]
-    return lines
-
-
-def format_frf(result: FrequencyResponse) -> str:
-    trusted = int(result.trusted.sum())
-    lines = [
-        f"{result.path}: {len(result.frequencies_hz)} lines ({trusted} trusted), "
-        f"{result.realizations} realization(s), {result.periods} steady periods, "
-        f"{result.transient_periods} transient dropped"
-        + (" per realization" if result.realizations > 1 else ""),
-        f"  operating point: {result.operating_point.describe()}",
-    ]
-    if result.instability:
-        lines.append(f"  no margins: {result.instability}")
-    else:
-        lines += format_margins(result.margins, result.model_margins, result.model_label)
-    lines.append(
-        f"  {'line Hz':>9s} {'|L| dB':>7s} {'∠L deg':>7s} {'model dB':>8s} {'model deg':>9s} "
-        f"{'|S| dB':>7s} {'noise dB':>8s} {'nonlin dB':>9s} {'coh':>7s}  trusted"
-    )
-    for i, f in enumerate(result.frequencies_hz):
-        loop, s = result.responses["L"][i], result.responses["S"][i]
-        model = result.model["L"][i] if result.model is not None else complex("nan")
-        lines.append(
-            f"  {f:9.2f} {20 * math.log10(abs(loop)):7.2f} {math.degrees(np.angle(loop)):7.1f} "
-            f"{20 * math.log10(abs(model)) if model == model else math.nan:8.2f} "
-            f"{math.degrees(np.angle(model)) if model == model else math.nan:9.1f} "
-            f"{20 * math.log10(abs(s)):7.2f} {result.noise_db[i]:8.1f} "
-            f"{result.nonlinear_db[i]:9.1f} {result.coherence[i]:7.4f}  "
-            + ("yes" if result.trusted[i] else "no: " + result.why_untrusted[i])
-        )
-    if result.realizations < 2:
-        lines.append(
-            "  note: one realization: nonlinear distortion cannot be told from the response "
-            "(record with excitation_realizations >= 4)"
-        )
-    return "\n".join(lines)
-
-
-def write_frf_csv(path: Path, result: FrequencyResponse) -> None:
-    import csv
-
-    from ..io.files import open_output
-
-    rows = result.as_dict()["lines"]
-    with open_output(path, "CSV") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OutputError
-from .frf import FrequencyResponse
+from .frf_result import FrequencyResponse
 from .report_text import intervention_lines
 from .result import Analysis
 from .signals import spans
@@ -304,7 +304,7 @@ def plot_frf(path: Path, r: FrequencyResponse, *, limit_db: float | None = None)
         sens.axhline(limit_db, color="r", ls="--", lw=0.8, label=f"limit {limit_db:g} dB")
     sens.set(xlabel="frequency (Hz)", ylabel="|S| (dB)", title="input sensitivity")
     sens.legend(fontsize=7)
-    from .frf import figure_text
+    from .frf_text import figure_text
 
     m = r.margins
     fig.suptitle(

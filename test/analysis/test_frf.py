@@ -237,7 +237,7 @@ def test_the_analytic_model_from_first_principles():
 def test_distortion_is_nil_on_a_linear_loop_and_named_on_a_frictional_one(tmp_path):
     from pathlib import Path
 
-    from precision_stage_ros.analysis.frf import format_frf
+    from precision_stage_ros.analysis.frf_text import format_frf
 
     linear = measured(tmp_path, {})
     measured_lines = np.isfinite(linear.distortion_db)

@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from precision_stage_ros.analysis.verify import Limits, format_verify, verify
+from precision_stage_ros.analysis.verify import Limits, verify
+from precision_stage_ros.analysis.verify_text import format_verify
 from precision_stage_ros.errors import ConfigError
 from precision_stage_ros.params.config import load_scenario
 

@@ -16,7 +16,9 @@ from pathlib import Path
 import pytest
 
 from precision_stage_ros.analysis.frf import estimate_frf
-from precision_stage_ros.analysis.verify import Limits, Measurement, format_verify, plan, verify
+from precision_stage_ros.analysis.verify import Limits, verify
+from precision_stage_ros.analysis.verify_plan import Measurement, plan
+from precision_stage_ros.analysis.verify_text import format_verify
 from precision_stage_ros.errors import ConfigError
 from precision_stage_ros.evaluate.simulation import simulate
 from precision_stage_ros.params.config import Scenario, load_scenario
@@ -47,7 +49,7 @@ def frozen_at_theta0(scenario: Scenario, how: Measurement | None = None, old_gri
     the_plan = plan(scenario, [ctrl.initial_estimates], how)
     params = the_plan.controller
     if old_grid:
-        from precision_stage_ros.analysis.verify import with_controller
+        from precision_stage_ros.analysis.verify_plan import with_controller
 
         params = with_controller(
             params,

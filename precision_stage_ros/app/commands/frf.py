@@ -16,7 +16,8 @@ from .common import (
 
 
 def run(args: argparse.Namespace) -> int:
-    from ...analysis.frf import format_frf, measure_frf, write_frf_csv
+    from ...analysis.frf import measure_frf
+    from ...analysis.frf_text import format_frf, write_frf_csv
     from ...analysis.render import plot_frf
 
     check_plot_destination(args.plot)

@@ -30,7 +30,9 @@ from .common import (
 
 def run(args: argparse.Namespace) -> int:
     from ...analysis.render import plot_verify
-    from ...analysis.verify import Limits, Measurement, format_verify, read_limits, verify
+    from ...analysis.verify import Limits, read_limits, verify
+    from ...analysis.verify_plan import Measurement
+    from ...analysis.verify_text import format_verify
 
     need_python_control("verify")
     scenario = load_scenario(Path(args.params_file) if args.params_file else None)
@@ -71,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     for warning in the_plan.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if args.json:
-        from ...analysis.verify import verify_document
+        from ...analysis.verify_text import verify_document
 
         print_json(verify_document(cases, the_plan, limits, args.operating_point))
     else:
