@@ -63,7 +63,7 @@ from .frf_result import (
     known_disturbance_bins,
 )
 from .logs import WindowedLog, logged_scenario, open_run
-from .margins import measured_margins
+from .measured_margins import measured_margins
 
 
 def measure_frf(path: str | Path, *, transient_periods: int = 1) -> FrequencyResponse:

@@ -14,7 +14,8 @@ import numpy as np
 from ..model.excitation import ramp_ripple_bins
 from ..params.config import Scenario
 from ..params.values import ControllerParams, StageParams
-from .margins import LoopMargins, RationalLoop, exact_margins, measured_margins
+from .margins import LoopMargins, RationalLoop, exact_margins
+from .measured_margins import measured_margins
 
 RESPONSES = ("S", "PS", "P", "C", "L")
 # A line whose neighbouring free bins carry more than 1 % of its power (−20 dB) is

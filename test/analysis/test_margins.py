@@ -16,7 +16,8 @@ import pytest
 import scipy.linalg
 
 from precision_stage_ros.analysis import linear_model
-from precision_stage_ros.analysis.margins import RationalLoop, exact_margins, measured_margins
+from precision_stage_ros.analysis.margins import RationalLoop, exact_margins
+from precision_stage_ros.analysis.measured_margins import measured_margins
 from precision_stage_ros.params.config import load_scenario
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "config" / "flexible_stage.yaml"
