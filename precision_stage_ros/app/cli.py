@@ -19,7 +19,6 @@ from .commands import NAMES
 from .commands.common import (
     EXIT_OK,
     EXIT_USAGE,
-    MODE_CHOICES,
     Terminated,
     refuse_existing_outputs,
 )
@@ -31,16 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in NAMES:
-        if name == "sweep":
-            from .sweep import add_parser as add_sweep
-
-            add_sweep(sub, MODE_CHOICES)
-        elif name == "commission":
-            from .commission import add_parser as add_commission
-
-            add_commission(sub)
-        else:
-            importlib.import_module(f".commands.{name}", __package__).add_parser(sub)
+        importlib.import_module(f".commands.{name}", __package__).add_parser(sub)
     return parser
 
 
