@@ -16,7 +16,8 @@ from ..evaluate.simulation import SimulationTrace
 from ..params.config import Scenario
 from ..params.values import as_values
 from .cdr import encode_time_only_many, encode_uint64
-from .mcap_log import McapLogWriter, QosDescription, RunRecord
+from .mcap_log import QosDescription, RunRecord
+from .mcap_log_writer import McapLogWriter
 from .messages import STATUS_FIELDS, StatusRecord, message_encoders
 from .topics import (
     CLOCK_TOPIC,

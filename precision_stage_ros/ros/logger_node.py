@@ -39,7 +39,8 @@ from ..errors import LogError, PipelineError
 from ..io.batch import BATCH_TOPICS, decode_batch
 from ..io.cdr import decode_uint64, stamp_ns
 from ..io.live_view import ViewedTopic
-from ..io.mcap_log import McapLogWriter, QosDescription, RunRecord
+from ..io.mcap_log import QosDescription, RunRecord
+from ..io.mcap_log_writer import McapLogWriter
 from ..io.topics import (
     CLOCK,
     CLOCK_TOPIC,

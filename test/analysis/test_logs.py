@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from precision_stage_ros.app.cli import main
-from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
+from precision_stage_ros.io.mcap_log import read_log
+from precision_stage_ros.io.mcap_log_writer import McapLogWriter
 from precision_stage_ros.io.topics import COMMAND, ENCODER, ESTIMATES, PER_SAMPLE_TOPICS, STATUS
 
 

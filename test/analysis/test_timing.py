@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from precision_stage_ros.analysis.report import analyze
 from precision_stage_ros.analysis.report_text import format_analysis
 from precision_stage_ros.app.cli import main
-from precision_stage_ros.io.mcap_log import McapLogWriter
+from precision_stage_ros.io.mcap_log_writer import McapLogWriter
 from precision_stage_ros.io.messages import (
     ControllerTimingRecord,
     StageTimingRecord,

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from precision_stage_ros.app.cli import main
-from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
+from precision_stage_ros.io.mcap_log import read_log
+from precision_stage_ros.io.mcap_log_writer import McapLogWriter
 from precision_stage_ros.io.mcap_reader import McapReader
 
 

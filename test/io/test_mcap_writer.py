@@ -8,7 +8,8 @@ import zlib
 import pytest
 
 from precision_stage_ros.io.cdr import JointStateEncoder
-from precision_stage_ros.io.mcap_log import McapLogWriter, read_log
+from precision_stage_ros.io.mcap_log import read_log
+from precision_stage_ros.io.mcap_log_writer import McapLogWriter
 
 
 def _write(path, compression, chunk_size=2048):
