@@ -34,12 +34,8 @@ def main() -> int:
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from precision_stage_ros.analysis.report import analyze
-    from precision_stage_ros.app.pipeline import (
-        DomainLease,
-        describe_placement,
-        placement,
-        run_pipeline,
-    )
+    from precision_stage_ros.app.pipeline import describe_placement, run_pipeline
+    from precision_stage_ros.app.ros_env import DomainLease, placement
     from precision_stage_ros.evaluate.simulation import simulate
     from precision_stage_ros.params.config import default_params_file, load_scenario
     from precision_stage_ros.params.modes import ControlMode

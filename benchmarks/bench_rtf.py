@@ -30,14 +30,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from precision_stage_ros.app.pipeline import (
-    DomainLease,
-    describe_placement,
-    loopback_env,
-    node_command,
-    placement,
-    with_telemetry_batch,
-)
+from precision_stage_ros.app.pipeline import describe_placement, node_command, with_telemetry_batch
+from precision_stage_ros.app.ros_env import DomainLease, loopback_env, placement
 from precision_stage_ros.errors import ConfigError
 from precision_stage_ros.params.config import default_params_file, load_scenario
 from precision_stage_ros.params.modes import ControlMode

@@ -17,7 +17,7 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-from precision_stage_ros.app.pipeline import DomainLease
+from precision_stage_ros.app.ros_env import DomainLease
 
 # The tests' ROS domains (benchmark runs take 140..232). Each is leased through a lock
 # file held while in use, so that test runs and pytest-xdist workers side by side on one

@@ -16,7 +16,8 @@ import time
 
 import pytest
 
-from precision_stage_ros.app.pipeline import DomainLease, loopback_env, node_command
+from precision_stage_ros.app.pipeline import node_command
+from precision_stage_ros.app.ros_env import DomainLease, loopback_env
 from precision_stage_ros.params.config import default_params_file
 from precision_stage_ros.ros import shm
 

@@ -26,7 +26,8 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from precision_stage_ros.app.pipeline import loopback_env, node_command  # noqa: E402
+from precision_stage_ros.app.pipeline import node_command  # noqa: E402
+from precision_stage_ros.app.ros_env import loopback_env  # noqa: E402
 from precision_stage_ros.io.cdr import JointStateEncoder, decode_joint_state  # noqa: E402
 from precision_stage_ros.io.messages import STATUS_FIELDS  # noqa: E402
 from precision_stage_ros.io.topics import PARAMETERS_TOPIC, sample_time_ns  # noqa: E402

@@ -226,7 +226,8 @@ def test_nodes_in_a_namespace(tmp_path, nodes):
 def test_the_logger_never_replaces_a_recording(tmp_path, no_leftovers):
     import subprocess
 
-    from precision_stage_ros.app.pipeline import loopback_env, node_command
+    from precision_stage_ros.app.pipeline import node_command
+    from precision_stage_ros.app.ros_env import loopback_env
 
     log = tmp_path / "run.mcap"
     log.write_bytes(b"yesterday's run")
@@ -284,7 +285,8 @@ def test_where_a_stuck_process_was_is_read_from_its_stack_dump():
 
 
 def test_the_default_placement_gives_the_controller_a_core_of_its_own():
-    from precision_stage_ros.app.pipeline import STAGE_SPIN_US, describe_placement, placement
+    from precision_stage_ros.app.pipeline import describe_placement
+    from precision_stage_ros.app.ros_env import STAGE_SPIN_US, placement
 
     # Two CPUs: the controller alone; the stage shares its CPU with the logger,
     # so it blocks (looking would keep the logger off that CPU).
@@ -317,7 +319,8 @@ def test_the_default_placement_gives_the_controller_a_core_of_its_own():
 
 
 def test_a_placement_given_per_node_looks_only_on_a_cpu_of_its_own():
-    from precision_stage_ros.app.pipeline import STAGE_SPIN_US, describe_placement, placement
+    from precision_stage_ros.app.pipeline import describe_placement
+    from precision_stage_ros.app.ros_env import STAGE_SPIN_US, placement
 
     # The controller apart: the stage shares its CPU with the logger, so it blocks
     # (looking would keep the logger off that CPU).
@@ -344,11 +347,8 @@ def test_a_placement_given_per_node_looks_only_on_a_cpu_of_its_own():
 
 
 def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
-    from precision_stage_ros.app.pipeline import (
-        describe_placement,
-        placement,
-        with_telemetry_batch,
-    )
+    from precision_stage_ros.app.pipeline import describe_placement, with_telemetry_batch
+    from precision_stage_ros.app.ros_env import placement
 
     assert with_telemetry_batch({}, 1) == {}
     lean = with_telemetry_batch(placement("none"), 25)
@@ -366,7 +366,7 @@ def test_the_lean_profile_is_set_on_the_stage_and_the_controller():
 
 
 def test_benchmark_nodes_get_the_loopback_profile_unless_one_is_set():
-    from precision_stage_ros.app.pipeline import FASTDDS_PROFILES, fastdds_major, loopback_env
+    from precision_stage_ros.app.ros_env import FASTDDS_PROFILES, fastdds_major, loopback_env
 
     # Jazzy's wheels carry Fast DDS 2, Kilted's Fast DDS 3 (that the file picked is the
     # one Fast DDS reads: test_the_loopback_profile_takes_effect, by its effect).
@@ -390,7 +390,7 @@ def test_benchmark_nodes_get_the_loopback_profile_unless_one_is_set():
 def test_the_loopback_profile_reaches_no_other_address(major):
     import xml.etree.ElementTree as ET
 
-    from precision_stage_ros.app.pipeline import FASTDDS_PROFILES
+    from precision_stage_ros.app.ros_env import FASTDDS_PROFILES
 
     ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
     root = ET.parse(FASTDDS_PROFILES[major]).getroot()
@@ -432,7 +432,7 @@ def test_the_loopback_profile_takes_effect(no_leftovers):
     import subprocess
     import sys
 
-    from precision_stage_ros.app.pipeline import PROFILE_VARIABLES, loopback_env
+    from precision_stage_ros.app.ros_env import PROFILE_VARIABLES, loopback_env
 
     base = {k: v for k, v in os.environ.items() if k not in PROFILE_VARIABLES}
     script = (

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 
 def run(args: argparse.Namespace) -> int:
     from ...params.config import default_params_file
-    from ..pipeline import DomainLease, placement
+    from ..ros_env import DomainLease, placement
 
     params_file = Path(args.params_file) if args.params_file else default_params_file()
     scenario = load_scenario(params_file)  # fail fast, before any process starts
@@ -60,13 +60,8 @@ def _benchmark(
     domain_id: int,
 ) -> int:
     from ...analysis.timing import format_timing, timing_report
-    from ..pipeline import (
-        describe_placement,
-        placement,
-        read_result,
-        run_pipeline,
-        with_telemetry_batch,
-    )
+    from ..pipeline import describe_placement, read_result, run_pipeline, with_telemetry_batch
+    from ..ros_env import placement
 
     # Where the nodes run best depends on who keeps time (see placement).
     paced = read_params_file(params_file)["stage"].get("pacing") == "realtime"
