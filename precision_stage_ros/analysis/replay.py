@@ -6,7 +6,6 @@ import math
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,10 +27,8 @@ from .logs import (
     logged_interventions,
     logged_scenario,
 )
+from .result import Analysis
 from .signals import pair_by_stamp
-
-if TYPE_CHECKING:
-    from .result import Analysis
 
 
 @dataclass(frozen=True, kw_only=True)
