@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from ..errors import DamagedLog, PrecisionStageError
 from .commands import NAMES
@@ -24,11 +25,22 @@ from .commands.common import (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """No abbreviated options: ``verify --set X`` must be refused, not taken as
+    ``--settling-time X`` (verify has no --set; argparse would accept the prefix)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="precision-stage", description="Adaptive control of a high-precision motion stage."
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=_Parser
+    )
     for name in NAMES:
         importlib.import_module(f".commands.{name}", __package__).add_parser(sub)
     return parser

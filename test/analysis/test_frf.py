@@ -105,12 +105,17 @@ def test_the_measured_flexible_plant_is_the_model(tmp_path, sensed):
         assert f[band][np.argmax(gain[band])] == pytest.approx(400, rel=0.2)
 
 
-@pytest.mark.parametrize("case", ["rigid", "flexible", "flexible+actuator"])
+@pytest.mark.parametrize("case", ["rigid", "flexible", "flexible+actuator", "two modes"])
 def test_the_measured_loop_and_its_margins_are_the_models(tmp_path, case):
     flexible = case != "rigid"
-    stage = {"flexible_mode_frequency_hz": 400.0, "flexible_mode_damping_ratio": 0.05}
+    stage: dict[str, object] = {
+        "flexible_mode_frequency_hz": 400.0,
+        "flexible_mode_damping_ratio": 0.05,
+    }
     if case == "flexible+actuator":
         stage.update(actuator_delay_samples=1, current_loop_bandwidth_hz=1500.0)
+    if case == "two modes":  # a second load body: the springs solved for both resonances
+        stage.update(flexible_modes=[1200.0, 0.05, 0.05])
     stage = stage if flexible else {}
     result = measured(tmp_path, stage)
     loop = linear_model.loop(scenario_of(stage))

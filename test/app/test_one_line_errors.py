@@ -195,3 +195,20 @@ def test_a_sine_above_nyquist_is_refused_not_aliased(capsys, setting, needle):
     assert code == 2
     line = one_error_line(err)
     assert "is not below the Nyquist frequency (5000 Hz" in line and needle in line
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["verify", "--set", "stage.mass_kg=0.5"], "--set"),  # was --settling-time
+        (["simulate", "--settling", "0.3"], "--settling"),
+        (["analyze", "--skip", "x.mcap"], "--skip"),
+    ],
+)
+def test_an_abbreviated_option_is_refused_not_guessed(capsys, argv, option):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"unrecognized arguments: {option}" in err
+    assert "Traceback" not in err
