@@ -27,10 +27,10 @@ if __name__ == "__main__":  # a node process: no stop signal lost during the imp
 
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 from rclpy.node import Node
@@ -40,8 +40,7 @@ from std_msgs.msg import Bool, UInt64
 
 from ..errors import PipelineError
 from ..evaluate.simulation import make_encoder
-from ..io.cdr import encode_time_only, make_record
-from ..io.messages import StageTimingRecord, message_shapes
+from ..io.messages import message_shapes
 from ..io.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -51,23 +50,23 @@ from ..io.topics import (
     STAGE_PAUSED_TOPIC,
     STAGE_TELEMETRY_TOPIC,
     STATE_TOPIC,
-    sample_index,
-    sample_time_ns,
 )
 from ..io.topics import STAGE_TIMING_TOPIC as TIMING_TOPIC
 from ..model.plant import Plant
 from ..params.schema import STAGE_SCHEMA, as_bool, as_float, as_int, as_str
 from ..params.values import StageParams, stage_params_from_values
 from .diagnostics import OK, WARN, Diagnostics, Window
+from .durations import RunDurations
 from .lifecycle import drive_clock_from_samples, place_threads, run_node
-from .parameters import declare_schema, make_validator, publish_snapshot, publishers_of
+from .parameters import declare_schema, make_validator, publish_snapshot
 from .peers import PeerWatch, check_shared_parameters, refuse_other_publishers
 from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
-from .rclpy_private import raw_publish, sim_time_follower, take, taker
+from .rclpy_private import take, taker
+from .stage_lockstep import loop_lockstep
+from .stage_paced import loop_paced
 from .telemetry import STOP_FLUSH_S, Telemetry
 from .waitset import SERVICE_POLL_SAMPLES, SampleWaitSet, wait_until
 
-PROGRESS_STEPS = 10
 LAG_CHECK_SAMPLES = 256
 
 
@@ -129,6 +128,8 @@ class StageNode:
         self.logger_hold_s = 0.0
         self.missed_samples = 0
         self.stale_commands = 0
+        self.newest: tuple[int, float] = (-1, 0.0)
+        """pacing: realtime: the newest command taken (its sample, its force)."""
         self.invalid_commands = 0
         self.samples_done = 0
         # Peers that vanish mid-run end it (after peer_timeout_s), rather than a run
@@ -247,55 +248,6 @@ class StageNode:
             self.logger_holds += 1
             self.logger_hold_s += time.perf_counter() - started
 
-    def _await_command(self, t_ns: int) -> tuple[float, bool]:
-        """(force, answered) for sample t_ns."""
-        started = time.perf_counter_ns()
-        answer = self._take_command(t_ns, started)
-        if self.command_spin_ns:
-            # The CPU time spent looking (the summary's command_spin_s).
-            self.spin_ns += min(time.perf_counter_ns() - started, self.command_spin_ns)
-        return answer
-
-    def _take_command(self, t_ns: int, started: int) -> tuple[float, bool]:
-        deadline = started + int(self.command_timeout_s * 1e9)
-        # Look first (command_spin_us), then block: see the parameter's description.
-        spin_until = started + self.command_spin_ns
-        take_command = self.take_command
-        waiter = self.waiter
-        while True:
-            data = take_command()
-            while data is not None:
-                command = self.shapes.read_command(data)
-                if command.stamp_ns == self.last_answered_ns:
-                    # A controller answers each sample once: a second answer to the
-                    # last one is a second controller (another run, or node set).
-                    self.peer_lost = (
-                        f"sample {t_ns} ns was answered twice: controller/command has the "
-                        f"publishers {', '.join(publishers_of(self.node, COMMAND_TOPIC))}; "
-                        "another controller shares this topic, so the run ended"
-                    )
-                    return 0.0, False
-                if command.stamp_ns == t_ns:
-                    self.last_answered_ns = t_ns
-                    force = command.effort[0] if command.effort else math.nan
-                    if not math.isfinite(force):
-                        self.invalid_commands += 1
-                        return 0.0, True
-                    return float(force), True
-                self.stale_commands += 1
-                data = take_command()
-            now = time.perf_counter_ns()
-            if now >= deadline:
-                return 0.0, False
-            if now < spin_until:
-                if waiter.stop_requested():
-                    return 0.0, False
-                os.sched_yield()
-                continue
-            waiter.wait(deadline - now, with_services=False)
-            if waiter.interrupted:
-                return 0.0, False
-
     def run(self) -> dict[str, Any]:
         p = self.params
         plant = Plant(p)
@@ -303,7 +255,7 @@ class StageNode:
         n, dt, rate = p.samples, p.dt_s, p.sample_rate_hz
         latency_ns = RunDurations()
         wall_start = time.perf_counter()
-        loop = self._loop_paced if self.pacing == "realtime" else self._loop
+        loop = partial(loop_paced if self.pacing == "realtime" else loop_lockstep, self)
         last_state = loop(n, dt, rate, plant, encoder, latency_ns)
         wall_s = time.perf_counter() - wall_start
         if not self.waiter.interrupted:
@@ -341,68 +293,6 @@ class StageNode:
             elif time.monotonic() > deadline:
                 break
             self.waiter.wait(5_000_000)
-
-    def _loop(
-        self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
-    ) -> tuple[bytes, bytes] | None:
-        """The samples; returns the last state and timing messages, not yet published."""
-        encoder_cdr, state_cdr = self.shapes.encoder, self.shapes.state
-        timing_cdr = self.shapes.stage_timing
-        recording = TIMING_TOPIC in self.telemetry.send
-        timing_pub = self.telemetry.send.get(TIMING_TOPIC, _not_recorded)
-        clock_ns = time.perf_counter_ns
-        progress_every = max(1, n // PROGRESS_STEPS)
-        lag_every = self._lag_every()
-        encoder_pub = raw_publish(self.encoder_pub)
-        clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
-        follow_sim_time = sim_time_follower(self.node)
-        previous_state: bytes | None = None
-        previous_timing = b""
-        add_round_trip, add_integration = self.round_trips.add, self.integrations.add
-        for k in range(n):
-            if k % lag_every == 0:
-                self._hold_for_logger(k)
-                if self.waiter.interrupted or self.peer_lost:
-                    break
-            t_ns = sample_time_ns(k, rate)
-            t = k * dt
-            x, v = plant.position_m, plant.velocity_m_per_s
-            measured = encoder.measure(x, t)
-            sent = clock_ns()
-            encoder_pub(encoder_cdr(t_ns, (measured,)))
-            # The controller is at work now; what follows overlaps with it.
-            if previous_state is not None:
-                state_pub(previous_state)
-                timing_pub(previous_timing)
-            clock_pub(encode_time_only(t_ns))
-            follow_sim_time(t_ns)
-            force, answered = self._await_command(t_ns)
-            if self.waiter.stop_requested() or self.peer_lost:
-                break
-            round_trip_ns = clock_ns() - sent
-            latency_ns.add(round_trip_ns)
-            add_round_trip(round_trip_ns / 1e3)
-            if not answered:
-                self.missed_samples += 1
-            # Unanswered samples for peer_timeout_s (a restarted controller is back
-            # well within it): the controller is gone, stopped or stuck.
-            self._watch_controller(answered, k, n)
-            previous_state = state_cdr(t_ns, (x,), (v,), (force,))
-            stepping = clock_ns()
-            plant.step(force, t, dt)
-            integration_us = (clock_ns() - stepping) / 1e3
-            add_integration(integration_us)
-            if recording:
-                previous_timing = timing_cdr(
-                    t_ns,
-                    make_record(
-                        StageTimingRecord,
-                        (k, round_trip_ns / 1e3, integration_us, math.nan, k if answered else -1),
-                    ).vector(),
-                )
-            if self._sample_done(k, n, progress_every):
-                break
-        return None if previous_state is None else (previous_state, previous_timing)
 
     def _lag_every(self) -> int:
         # Often enough that the lag cannot run far past the bound between two looks.
@@ -452,95 +342,6 @@ class StageNode:
         self.round_trips.reset()
         self.integrations.reset()
 
-    # -- pacing: realtime -------------------------------------------------------
-
-    def _loop_paced(
-        self, n: int, dt: float, rate: float, plant: Plant, encoder: Any, latency_ns: Any
-    ) -> tuple[bytes, bytes] | None:
-        """The samples against the wall clock: sample k released at t₀ + k·dt, the
-        newest command that has come by the end of its period applied over it."""
-        encoder_cdr, state_cdr = self.shapes.encoder, self.shapes.state
-        timing_cdr = self.shapes.stage_timing
-        timing_pub = self.telemetry.send.get(TIMING_TOPIC, _not_recorded)
-        encoder_pub = raw_publish(self.encoder_pub)
-        clock_pub, state_pub = self.telemetry.send[CLOCK_TOPIC], self.telemetry.send[STATE_TOPIC]
-        follow_sim_time = sim_time_follower(self.node)
-        clock_ns = time.perf_counter_ns
-        period_ns = round(1e9 / rate)
-        progress_every = max(1, n // PROGRESS_STEPS)
-        lag_every = self._lag_every()
-        previous: tuple[bytes, bytes] | None = None
-        applied_sample, applied_force = -1, 0.0
-        self.newest = (-1, 0.0)
-        start_ns = clock_ns()  # the clock starts with the run, never before
-        for k in range(n):
-            if k % lag_every == 0:
-                # A hold for the logger stops the clock: the schedule resumes after it.
-                start_ns += self._hold_paced(k)
-                if self.waiter.interrupted or self.peer_lost:
-                    break
-            release_ns = start_ns + k * period_ns
-            _sleep_until(release_ns)
-            late_ns = clock_ns() - release_ns
-            self.release_late.add(late_ns)
-            t_ns = sample_time_ns(k, rate)
-            t = k * dt
-            x, v = plant.position_m, plant.velocity_m_per_s
-            sent = clock_ns()
-            encoder_pub(encoder_cdr(t_ns, (encoder.measure(x, t),)))
-            if previous is not None:
-                state_pub(previous[0])
-                timing_pub(previous[1])
-            clock_pub(encode_time_only(t_ns))
-            follow_sim_time(t_ns)
-            arrived_ns = self._commands_until(release_ns + period_ns, k, rate)
-            if self.waiter.stop_requested() or self.peer_lost:
-                break
-            round_trip_ns = arrived_ns - sent if arrived_ns is not None else -1
-            if round_trip_ns >= 0:
-                latency_ns.add(round_trip_ns)
-            else:
-                self.missed_samples += 1  # a deadline miss
-            applied_sample, applied_force = self._choose((applied_sample, applied_force))
-            self._watch_controller(self.newest[0] >= k - 1, k, n)
-            state = state_cdr(t_ns, (x,), (v,), (applied_force,))
-            stepping = clock_ns()
-            plant.step(applied_force, t, dt)
-            integration_ns = clock_ns() - stepping
-            if round_trip_ns >= 0:
-                self.round_trips.add(round_trip_ns / 1e3)
-            self.integrations.add(integration_ns / 1e3)
-            timing = timing_cdr(
-                t_ns,
-                make_record(
-                    StageTimingRecord,
-                    (
-                        k,
-                        round_trip_ns / 1e3 if round_trip_ns >= 0 else math.nan,
-                        integration_ns / 1e3,
-                        late_ns / 1e3,
-                        applied_sample,
-                    ),
-                ).vector(),
-            )
-            previous = (state, timing)
-            if self._sample_done(k, n, progress_every):
-                break
-        return previous
-
-    def _hold_paced(self, k: int) -> int:
-        """The hold for the logger, if one is due; how long it took (ns)."""
-        held_s = self.logger_hold_s
-        self._hold_for_logger(k)
-        return round((self.logger_hold_s - held_s) * 1e9)
-
-    def _choose(self, applied: tuple[int, float]) -> tuple[int, float]:
-        """(sample, force) applied over this sample: the newest command if it is new
-        (from this sample on), else late_command_policy's."""
-        if self.newest[0] > applied[0]:
-            return self.newest
-        return applied if self.hold_late else (-1, 0.0)
-
     def _watch_controller(self, answering: bool, k: int, n: int) -> None:
         if self.controller_watch.lost(answering):
             self.peer_lost = (
@@ -548,43 +349,6 @@ class StageNode:
                 f"{self.controller_watch.timeout_s:g} s); the run ended at sample "
                 f"{k + 1} of {n}"
             )
-
-    def _commands_until(self, deadline_ns: int, k: int, rate: float) -> int | None:
-        """Take the commands that come until ``deadline_ns`` (at least those already
-        here); keep the newest in ``self.newest``. Returns when sample k's own command
-        came (perf_counter ns), or None when it did not come in time."""
-        take_command, waiter = self.take_command, self.waiter
-        arrived: int | None = None
-        # As in lock-step, command_spin_us: look (take, yield) this long before blocking.
-        spin_until = time.perf_counter_ns() + self.command_spin_ns
-        while True:
-            data = take_command()
-            while data is not None:
-                command = self.shapes.read_command(data)
-                j = sample_index(command.stamp_ns, rate)
-                force = command.effort[0] if command.effort else math.nan
-                if not math.isfinite(force):
-                    self.invalid_commands += 1
-                    force = 0.0
-                if j > self.newest[0]:
-                    self.newest = (j, float(force))
-                else:
-                    self.stale_commands += 1
-                if j == k and arrived is None:
-                    arrived = time.perf_counter_ns()
-                data = take_command()
-            now = time.perf_counter_ns()
-            if now >= deadline_ns or arrived is not None and self.newest[0] >= k:
-                # Sample k has its command: nothing newer can come in its period.
-                return arrived
-            if now < spin_until:
-                if waiter.stop_requested():
-                    return arrived
-                os.sched_yield()
-                continue
-            waiter.wait(deadline_ns - now, with_services=False)
-            if waiter.interrupted:
-                return arrived
 
     def summary(self, wall_s: float, latency_ns: RunDurations) -> dict[str, Any]:
         sim_s = self.samples_done * self.params.dt_s
@@ -613,73 +377,6 @@ class StageNode:
     def close(self) -> None:
         self.waiter.destroy()
         self.progress_waiter.destroy()
-
-
-class RunDurations:
-    """A whole run's durations for the summary in bounded memory, whatever the run's
-    length (a 10-minute run is 6 million samples; they were kept and sorted once):
-    a histogram of 1 µs bins up to 10 ms and 100 µs bins up to 1 s, the max exact.
-    Pure Python per sample (one int() and one increment): no numpy call in the loop,
-    whose stall would show as a late sample."""
-
-    FINE_US = 10_000
-    COARSE_US = 1_000_000
-    COARSE_BIN_US = 100
-
-    def __init__(self) -> None:
-        self.fine = [0] * self.FINE_US
-        self.coarse = [0] * (self.COARSE_US // self.COARSE_BIN_US)
-        self.over = 0
-        self.count = 0
-        self.max_ns = -1
-
-    def add(self, value_ns: int) -> None:
-        self.count += 1
-        if value_ns > self.max_ns:
-            self.max_ns = value_ns
-        us = value_ns // 1000
-        if us < self.FINE_US:
-            self.fine[us if us > 0 else 0] += 1
-        elif us < self.COARSE_US:
-            self.coarse[us // self.COARSE_BIN_US] += 1
-        else:
-            self.over += 1
-
-    def percentile_us(self, q: float) -> float:
-        """The upper edge of the bin that holds the q-th percentile (NaN: no values)."""
-        if not self.count:
-            return math.nan
-        rank = min(self.count, int(q / 100.0 * self.count) + 1)
-        seen = 0
-        for i, n in enumerate(self.fine):
-            seen += n
-            if seen >= rank:
-                return float(i + 1)
-        for i, n in enumerate(self.coarse):
-            seen += n
-            if seen >= rank:
-                return float((i + 1) * self.COARSE_BIN_US)
-        return self.max_ns / 1000.0
-
-    def max_us(self) -> float:
-        return self.max_ns / 1000.0 if self.count else math.nan
-
-
-SPIN_BEFORE_RELEASE_NS = 200_000
-"""Sleep until this long before a release, then look at the clock until it: a sleep's
-wake-up here is late by 50-100 µs (a timer's slack and the wake-up of a halted vCPU)."""
-
-
-def _sleep_until(release_ns: int) -> None:
-    now = time.perf_counter_ns()
-    if release_ns - now > SPIN_BEFORE_RELEASE_NS:
-        time.sleep((release_ns - now - SPIN_BEFORE_RELEASE_NS) / 1e9)
-    while time.perf_counter_ns() < release_ns:
-        pass
-
-
-def _not_recorded(_message: bytes) -> None:
-    """record_timing false: the timing goes nowhere (and is not made)."""
 
 
 def _run(stage: StageNode) -> None:
