@@ -15,8 +15,6 @@ if __name__ == "__main__":  # a node process: no stop signal lost during the imp
 
     early_stop.hold()
 
-import math
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -28,9 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, UInt64
 from std_srvs.srv import Trigger
 
-from ..errors import LogError, PipelineError
-from ..io.cdr import make_record
-from ..io.messages import ControllerTimingRecord, StatusRecord, message_shapes
+from ..errors import PipelineError
 from ..io.topics import (
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,
@@ -39,12 +35,12 @@ from ..io.topics import (
     ESTIMATES_TOPIC,
     STAGE_PAUSED_TOPIC,
     STATUS_TOPIC,
-    sample_index,
 )
 from ..io.topics import CONTROLLER_TIMING_TOPIC as TIMING_TOPIC
-from ..model.safety import Fault, SupervisedController
+from ..model.safety import SupervisedController
 from ..params.schema import CONTROLLER_SCHEMA, ParamValue, as_bool, as_float, as_int
 from ..params.values import controller_params_from_values
+from .controller_loop import answer_samples
 from .diagnostics import ERROR, OK, WARN, Diagnostics, Window
 from .lifecycle import drive_clock_from_samples, place_threads, run_node
 from .parameters import (
@@ -54,13 +50,11 @@ from .parameters import (
     publish_snapshot,
     publishers_of,
 )
-from .peers import DISCOVERY_GRACE_S, PeerWatch, check_shared_parameters
+from .peers import PeerWatch, check_shared_parameters
 from .qos import DATA_QOS, DONE_QOS, LATEST_QOS
-from .rclpy_private import entity_id, raw_publish, sim_time_follower, take, taker
+from .rclpy_private import take
 from .telemetry import STOP_FLUSH_S, Telemetry
-from .waitset import SERVICE_POLL_SAMPLES, SampleWaitSet, wait_until
-
-IDLE_WAIT_NS = 100_000_000
+from .waitset import SampleWaitSet, wait_until
 
 
 class BoundaryEvents(NamedTuple):
@@ -293,7 +287,7 @@ class ControllerNode:
         until every answer is delivered."""
         answered = False
         try:
-            answered = self._answer_samples()
+            answered = answer_samples(self)
         finally:
             # A batch not yet full goes out however the run ends: what was sent is
             # logged, as per sample (after a middleware error there is no one to send to).
@@ -303,197 +297,6 @@ class ControllerNode:
                 )
         if answered:
             self._finish()
-
-    def _answer_samples(self) -> bool:
-        """The loop; False when a stop signal ended it."""
-        assert self.waiter is not None
-        waiter, encoder_sub, node = self.waiter, self.encoder_sub, self.node
-        follow_sim_time = sim_time_follower(node)
-        shapes = message_shapes(self.params.estimate_names)
-        command_cdr, estimates_cdr, status_cdr = shapes.command, shapes.estimates, shapes.status
-        timing_cdr = shapes.controller_timing
-        read_encoder = shapes.read_encoder
-        publish_command = raw_publish(self.command_pub)
-        publish_estimates = self.telemetry.send[ESTIMATES_TOPIC]
-        publish_status = self.telemetry.send[STATUS_TOPIC]
-        publish_timing = self.telemetry.send.get(TIMING_TOPIC)
-        clock_ns = time.perf_counter_ns
-        computes, writes = Window(), Window()
-        add_compute, add_write = computes.add, writes.add  # bound once: reset keeps them
-        from ..analysis.identifiability import LiveExcitation
-
-        excitation = self.excitation = LiveExcitation(self.params)
-        faults_before = 0
-        rate = self.params.sample_rate_hz
-        done = False
-        idle = True
-        last_sample_at: float | None = None
-        last_ran_at = time.monotonic()
-        encoder_ready, done_ready = entity_id(encoder_sub), entity_id(self.done_sub)
-        take_encoder = taker(encoder_sub)
-        spin_ns = int(as_float(self.values, "encoder_spin_us") * 1000)
-        yield_cpu = os.sched_yield
-        while not done:
-            data = None
-            if spin_ns and not idle:
-                # Mid-run, look for the next sample first (encoder_spin_us): the
-                # CPU stays awake for it instead of halting and being woken.
-                spin_until = clock_ns() + spin_ns
-                data = take_encoder()
-                while data is None and clock_ns() < spin_until:
-                    if waiter.stop_requested():
-                        return False
-                    yield_cpu()
-                    data = take_encoder()
-            if data is None:
-                # Mid-run, samples arrive every few hundred µs and services are
-                # polled every SERVICE_POLL_SAMPLES; when idle, the wait serves them.
-                # In lock-step one sample is queued at a time, so the loop waits, then
-                # takes what the wait says is there: no take that finds nothing
-                # (~3 µs each) on the way from the encoder sample to the command.
-                ready = waiter.wait(IDLE_WAIT_NS, with_services=idle)
-                if waiter.interrupted:
-                    return False
-                if done_ready in ready and take(self.done_sub) is not None:
-                    done = True  # answer whatever is still queued, then stop
-                data = take_encoder() if done or encoder_ready in ready else None
-            taken_ns = clock_ns()
-            now = time.monotonic()
-            # How long this loop itself did not run (SIGSTOP, a starved CPU): a gap
-            # that is ours, not the encoder's, and the watchdog says so.
-            own_gap_s, last_ran_at = now - last_ran_at, now
-            # The stage sends a sample at least every command_timeout_s, unless it
-            # announced a hold: silence past peer_timeout_s means it is gone.
-            if data is None and self.stage_watch.lost(self._stage_present()):
-                if not self.samples:
-                    raise PipelineError(
-                        f"controller: the stage left before the run began (stage/encoder "
-                        f"has had no publisher for {self.stage_watch.timeout_s:g} s); leaving"
-                    )
-                raise PipelineError(
-                    f"controller: the stage stopped mid-run after {self.samples} samples "
-                    f"without ending the run (no encoder sample for "
-                    f"{self.stage_watch.timeout_s:g} s); leaving"
-                )
-            if (
-                last_sample_at is not None
-                and now - last_sample_at > self.encoder_timeout_s
-                and (data is None or own_gap_s > self.encoder_timeout_s)
-            ):
-                if self._stage_holding():
-                    last_sample_at = now  # not a stall: see stage/paused
-                    continue
-                self._latch_watchdog(
-                    f"the controller itself did not run for {own_gap_s:.3g} s (stopped, or "
-                    f"starved of CPU)"
-                    if own_gap_s > self.encoder_timeout_s
-                    else f"no encoder sample for {now - last_sample_at:.3g} s"
-                )
-                last_sample_at = None  # reported once per stall
-            idle = True
-            while data is not None:
-                try:
-                    sample = read_encoder(data)
-                except LogError as exc:
-                    # No stamp, so no answer: the stage's timeout applies 0 N.
-                    self.supervisor.reject_unreadable()
-                    node.get_logger().warning(
-                        f"unreadable encoder message: {exc}", throttle_duration_sec=1.0
-                    )
-                    data = take_encoder() if done else None
-                    taken_ns = clock_ns()
-                    continue
-                t_ns = sample.stamp_ns
-                k = sample_index(t_ns, rate)
-                now = time.monotonic()
-                if now - last_ran_at > self.encoder_timeout_s and self.samples:
-                    # This sample waited in our queue while we did not run: our stall.
-                    self._latch_watchdog(
-                        f"the controller itself did not run for "
-                        f"{now - last_ran_at:.3g} s (stopped, or starved "
-                        f"of CPU)"
-                    )
-                last_ran_at = now
-                events = self.apply_pending(k)
-                position = sample.position[0] if sample.position else math.nan
-                out, fault, fault_count, latched = self.supervisor.step(k, position)
-                command = command_cdr(t_ns, (), (), (out.force_n,))
-                ready_ns = clock_ns()
-                publish_command(command)
-                written_ns = clock_ns()
-                follow_sim_time(t_ns)
-                publish_estimates(estimates_cdr(t_ns, self.core.estimates))
-                publish_status(
-                    status_cdr(
-                        t_ns,
-                        StatusRecord(
-                            sample_index=k,
-                            error_m=out.error_m,
-                            sliding_error_m_per_s=out.sliding_error_m_per_s,
-                            unsaturated_force_n=out.unsaturated_force_n,
-                            force_n=out.force_n,
-                            reference_m=out.reference_m,
-                            velocity_estimate_m_per_s=out.velocity_estimate_m_per_s,
-                            saturated=out.saturated,
-                            adaptation_active=out.adaptation_active,
-                            fault=fault,
-                            fault_count=fault_count,
-                            fault_latched=latched,
-                            last_change_sample=self.last_change_sample,
-                            controller_started=events.started,
-                            estimates_reset=events.estimates_reset,
-                            fault_reset=events.fault_reset,
-                            watchdog_expired=events.watchdog_expired,
-                            excitation_n=out.excitation_n,
-                        ).vector(),
-                    )
-                )
-                excitation.add(k, out.error_m, out.velocity_estimate_m_per_s, out.reference_m)
-                compute_us, write_us = (ready_ns - taken_ns) / 1e3, (written_ns - ready_ns) / 1e3
-                add_compute(compute_us)
-                add_write(write_us)
-                if publish_timing is not None:
-                    publish_timing(
-                        timing_cdr(
-                            t_ns,
-                            make_record(ControllerTimingRecord, (k, compute_us, write_us)).vector(),
-                        )
-                    )
-                if events.changed:
-                    self.record_applied_changes(t_ns, events.changed)
-                if fault:  # Fault.NONE is 0: nearly every sample, one test
-                    if fault in (Fault.DUPLICATE_SAMPLE, Fault.OUT_OF_ORDER_SAMPLE):
-                        if self.repeated_sample is None:
-                            self.repeated_sample = k
-                        self._refuse_second_stage()
-                    if fault is not Fault.LATCHED:
-                        node.get_logger().warning(
-                            f"sample {k} rejected ({fault.name}), holding {out.force_n:g} N",
-                            throttle_duration_sec=1.0,
-                        )
-                self.samples += 1
-                self.stage_watch.lost(True)
-                last_sample_at = now
-                idle = False
-                if k % SERVICE_POLL_SAMPLES == 0:
-                    if self.repeated_sample is not None:
-                        self._refuse_second_stage()
-                    waiter.poll_services()
-                    if self.diagnostics.due():
-                        self._report(computes, writes, fault_count - faults_before, latched)
-                        computes.reset()
-                        writes.reset()
-                        faults_before = fault_count
-                # A backlog (after a stall) or the end: the wait would say so too.
-                data = take_encoder() if done else None
-                taken_ns = clock_ns()
-        if self.repeated_sample is not None:
-            # The graph may show a second stage only now (seen on fresh-clone CI: a
-            # second stage whose discovery took over 2 s ran 257 samples beside the
-            # first, and every check while they came showed one publisher; the run then
-            # ended with a stage/done and the controller left with 0).
-            self._refuse_second_stage(wait_s=DISCOVERY_GRACE_S)
-        return True
 
     def _refuse_second_stage(self, wait_s: float = 0.0) -> None:
         """PipelineError when stage/encoder has more than one publisher, after a sample

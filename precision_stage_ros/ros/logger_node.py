@@ -19,139 +19,51 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Log, ParameterEvent
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_parameter_events,
-)
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt8MultiArray, UInt64
 
-from ..errors import LogError, PipelineError
+from ..errors import LogError
 from ..io.batch import BATCH_TOPICS, decode_batch
 from ..io.cdr import decode_uint64, stamp_ns
 from ..io.live_view import ViewedTopic
-from ..io.mcap_log import QosDescription, RunRecord
+from ..io.mcap_log import RunRecord
 from ..io.mcap_log_writer import McapLogWriter
 from ..io.topics import (
-    CLOCK,
-    CLOCK_TOPIC,
     COMMAND_TOPIC,
     CONTROLLER_TELEMETRY_TOPIC,
-    CONTROLLER_TIMING_TOPIC,
-    DIAGNOSTIC_ARRAY,
-    DIAGNOSTICS,
     DONE_TOPIC,
     ENCODER_TOPIC,
-    ESTIMATES_TOPIC,
-    JOINT_STATE,
     LOGGER_PROGRESS_TOPIC,
-    PARAMETER_EVENT,
     PARAMETERS_TOPIC,
     PLAYER_NODE,
     STAGE_TELEMETRY_TOPIC,
-    STAGE_TIMING_TOPIC,
-    STATE_TOPIC,
-    STATUS_TOPIC,
     UINT8_MULTI_ARRAY,
-    UINT64,
     sample_index,
     sample_time_ns,
 )
 from ..params.schema import LOGGER_SCHEMA, as_bool, as_float, as_int, as_str
 from .lifecycle import drive_clock_from_samples, place_threads, run_node
+from .logger_ending import BATCH_PAUSE_S, collect_in_flight, collect_measurements, conclude
 from .parameters import (
-    SNAPSHOT_QOS,
     declare_schema,
     publish_snapshot,
     qualified_name,
     snapshot_values,
 )
 from .peers import PeerWatch
-from .qos import DATA_QOS, DIAGNOSTICS_QOS, DONE_QOS, LATEST_QOS, ROSOUT_QOS
+from .qos import DATA_QOS, LATEST_QOS
 from .rclpy_private import entity_id, taker
-from .telemetry import STOP_COLLECT_S
+from .recorded import RECORDED, TIMING, Recorded, describe
 from .viewer import Viewer
 from .waitset import SampleWaitSet
 
-BATCH_PAUSE_S = 0.005
-MEASUREMENT_WAIT_S = 3.0
 # STOP_COLLECT_S (ros/telemetry.py): how long a stopped logger stays for what its peers
 # still send while they are on the graph. 1 s was short once under the whole suite's
 # load: the state the stage had published before the signal came was not yet read
 # (encoder 5001, state 4999).
 LOGGER_NICENESS = 10
-
-
-class Recorded(NamedTuple):
-    topic: str
-    msg_type: Any
-    type_name: str
-    qos: QoSProfile
-    stamped: bool
-    """The serialized message opens with a builtin_interfaces/Time."""
-    per_sample: bool
-    """Exactly one message per sample: the run is complete when all have arrived."""
-
-
-TIMING = (STAGE_TIMING_TOPIC, CONTROLLER_TIMING_TOPIC)
-
-# The per-sample topics the stage publishes itself: one message each per sample,
-# whatever the controller does.
-STAGE_SAMPLE_TOPICS = (CLOCK_TOPIC, ENCODER_TOPIC, STATE_TOPIC)
-
-RECORDED: tuple[Recorded, ...] = (
-    Recorded(CLOCK_TOPIC, Clock, CLOCK, DATA_QOS, True, True),
-    Recorded(ENCODER_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
-    Recorded(STATE_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
-    Recorded(COMMAND_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
-    Recorded(ESTIMATES_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
-    Recorded(STATUS_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, True),
-    # Measurements of the run, one per sample but not its data: a log without them
-    # (an older node, play of a simulated log) is still whole.
-    Recorded(STAGE_TIMING_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, False),
-    Recorded(CONTROLLER_TIMING_TOPIC, JointState, JOINT_STATE, DATA_QOS, True, False),
-    Recorded(DONE_TOPIC, UInt64, UINT64, DONE_QOS, False, False),
-    Recorded(
-        "/parameter_events",
-        ParameterEvent,
-        PARAMETER_EVENT,
-        qos_profile_parameter_events,
-        True,
-        False,
-    ),
-    Recorded("/rosout", Log, "rcl_interfaces/msg/Log", ROSOUT_QOS, True, False),
-    # The nodes' 1 Hz health reports, stamped with their clocks: logged at the latest
-    # sample's time, as ros2 bag record -a would keep them (issue 27).
-    Recorded(DIAGNOSTICS, DiagnosticArray, DIAGNOSTIC_ARRAY, DIAGNOSTICS_QOS, False, False),
-    Recorded(
-        PARAMETERS_TOPIC,
-        ParameterEvent,
-        PARAMETER_EVENT,
-        SNAPSHOT_QOS,
-        True,
-        False,
-    ),
-)
-
-
-def _describe(qos: QoSProfile) -> QosDescription:
-    return QosDescription(
-        history="keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
-        depth=0 if qos.history == HistoryPolicy.KEEP_ALL else int(qos.depth),
-        reliability="reliable" if qos.reliability == ReliabilityPolicy.RELIABLE else "best_effort",
-        durability="transient_local"
-        if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        else "volatile",
-    )
 
 
 class LoggerNode:
@@ -188,7 +100,7 @@ class LoggerNode:
             sub = self.node.create_subscription(
                 rec.msg_type, rec.topic, lambda _m: None, rec.qos, raw=True
             )
-            channel = self.writer.add_topic(sub.topic_name, rec.type_name, qos=_describe(rec.qos))
+            channel = self.writer.add_topic(sub.topic_name, rec.type_name, qos=describe(rec.qos))
             self.subs.append(sub)
             self.channels[entity_id(sub)] = (channel, rec, sub)
             if self.viewer is not None:
@@ -275,7 +187,7 @@ class LoggerNode:
                 )
                 if sub.topic_name not in self.undecoded:
                     self.undecoded[sub.topic_name] = self.writer.add_topic(
-                        sub.topic_name, UINT8_MULTI_ARRAY, qos=_describe(DATA_QOS)
+                        sub.topic_name, UINT8_MULTI_ARRAY, qos=describe(DATA_QOS)
                     )
                 self.writer.write(self.undecoded[sub.topic_name], self.latest_ns, data)
                 continue
@@ -464,106 +376,16 @@ class LoggerNode:
         # Whatever already arrived goes into the file too.
         self._drain_all()
         if self.waiter.interrupted:
-            self._collect_in_flight()
+            collect_in_flight(self)
         elif not lost:
-            self._collect_measurements()
-        self._conclude(lost)
-
-    def _collect_measurements(self) -> None:
-        """The timing travels in batches of 100 samples, behind the data: wait (up to
-        MEASUREMENT_WAIT_S) until each timing topic holds as many messages as the data it
-        times, stage/timing the stage's samples and controller/timing the answers (seen:
-        a run whose log lacked 900 of its 20 000 controller timings, the logger having
-        left as soon as the data was whole)."""
-        if not self.timing_expected:
-            return
-        counts = self.writer.message_counts
-        pairs = [
-            (self.by_topic[timing].topic_name, self.by_topic[data].topic_name)
-            for timing, data in (
-                (STAGE_TIMING_TOPIC, STATE_TOPIC),
-                (CONTROLLER_TIMING_TOPIC, STATUS_TOPIC),
-            )
-        ]
-        deadline = time.monotonic() + MEASUREMENT_WAIT_S
-        while any(counts[t] < counts[d] for t, d in pairs) and time.monotonic() < deadline:
-            self.waiter.wait(20_000_000)
-            if self.waiter.interrupted:
-                break
-            self._drain_all()
-
-    def _collect_in_flight(self) -> None:
-        """On a stop, the stage and the controller may still be sending: the messages
-        of the sample the signal came in (seen: the state the stage published as the
-        signal came reached us after our last drain), the batches they had not filled
-        (io/batch.py), and what our shared-memory port had no room for, sent again
-        only at their next heartbeat. They stay until we have acknowledged all of it
-        (up to STOP_FLUSH_S), so we stay while they are on the graph, up to
-        STOP_COLLECT_S, and record it all. Leaving when nothing had come for 0.5 s
-        lost 311 encoder samples awaiting that repair (make test WORKERS=2)."""
-        deadline = time.monotonic() + STOP_COLLECT_S
-        topics = [sub.topic_name for sub in self.batch_subs] + [
-            self.by_topic[topic].topic_name for topic in (ENCODER_TOPIC, COMMAND_TOPIC)
-        ]
-        while time.monotonic() < deadline and any(
-            self.node.count_publishers(topic) for topic in topics
-        ):
-            time.sleep(BATCH_PAUSE_S)
-            self._drain_all()
-            self._report_progress()
-        self._drain_all()
+            collect_measurements(self)
+        conclude(self, lost)
 
     def _drain_all(self) -> None:
         for channel, rec, sub in self.channels.values():
             self._drain(sub, channel, rec)
         for sub in self.batch_subs:
             self._drain_batches(sub)
-
-    def _conclude(self, lost: bool) -> None:
-        """Say in the log how the run ended; a run that did not end well is an error."""
-        if self.waiter.interrupted:
-            return  # a signal: the default outcome says so (the graph may be gone)
-        counts = {topic: self.writer.message_counts[topic] for topic in self.per_sample_topics}
-        expected = self.expected_samples
-        if self.complete():
-            self.outcome = RunRecord(outcome="complete", expected_samples=expected)
-            return
-        if lost:
-            reason = (
-                f"the stage stopped mid-run without ending it (no encoder sample for "
-                f"{self.peer_timeout_s:g} s); recorded {counts}"
-            )
-            if self.own_stall_s:
-                reason = (
-                    f"the logger itself did not run for {self.own_stall_s:.3g} s (stopped, or "
-                    f"starved of CPU), and after it ran again no encoder sample came for "
-                    f"{self.peer_timeout_s:g} s: the run went on or ended without it; "
-                    f"recorded {counts}"
-                )
-            self.outcome = RunRecord(outcome="stage_lost", expected_samples=None, reason=reason)
-            raise PipelineError(f"logger: {self.outcome.reason}; the log is marked as cut short")
-        if expected is None:
-            return
-        missing = self.missing_snapshots()
-        stage_topics = [self.by_topic[topic].topic_name for topic in STAGE_SAMPLE_TOPICS]
-        if not missing and all(counts[topic] >= expected for topic in stage_topics):
-            # Every sample of the stage is here. The controller's topics may hold
-            # fewer: samples it did not answer in time (the stage applied 0 N and
-            # counted them); the log holds every answer that was sent.
-            answered = min(counts[topic] for topic in counts if topic not in stage_topics)
-            self.outcome = RunRecord(
-                outcome="complete",
-                expected_samples=expected,
-                reason=f"the log holds {answered} answers of the controller for {expected} samples",
-            )
-            return
-        self.outcome = RunRecord(
-            outcome="incomplete",
-            expected_samples=expected,
-            reason=f"after the end of the run ({expected} samples) the logger had "
-            f"{counts}" + (f" and no parameter record of {', '.join(missing)}" if missing else ""),
-        )
-        raise PipelineError(f"logger: {self.outcome.reason}")
 
     def close(self) -> None:
         if self.viewer is not None:

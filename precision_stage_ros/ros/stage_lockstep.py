@@ -4,11 +4,6 @@ encoder sample, wait for its command (``await_command``), integrate. Functions o
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # a node process: no stop signal lost during the imports
-    from precision_stage_ros.ros import early_stop
-
-    early_stop.hold()
-
 import math
 import os
 import time

@@ -5,11 +5,6 @@ whose lock-step loop is untouched beside them."""
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # a node process: no stop signal lost during the imports
-    from precision_stage_ros.ros import early_stop
-
-    early_stop.hold()
-
 import math
 import os
 import time
