@@ -23,6 +23,7 @@ from ..evaluate.batch import sample_times, simulate_batch
 from ..io.files import open_output
 from ..params.values import ControllerParams, StageParams
 from .acceptance import FIXED_METRICS, Options, Spec, judge
+from .proportion import Share
 
 CHUNK_SCENARIOS = 32
 """Scenarios per chunk: about 0.2 s of work for the 2 s benchmark, small enough to
@@ -237,9 +238,17 @@ def summarise(result: SweepResult, reproduce: Callable[[Row], str]) -> dict[str,
             },
         }
         if result.spec is not None:
-            passed = sum(not result.verdicts(r) for r in rows)
+            failed = [result.verdicts(r) or [] for r in rows]
+            passed = sum(not f for f in failed)
             entry["passing"] = passed / len(rows)
             entry["passed"] = passed
+            # The share failing, with its 95 % interval: overall, and per criterion (a
+            # diverged run fails every one).
+            entry["failing"] = Share(len(rows) - passed, len(rows)).as_dict()
+            entry["criteria"] = {
+                name: Share(sum(name in f or "diverged" in f for f in failed), len(rows)).as_dict()
+                for name in result.spec.limits
+            }
         summary["modes"][mode] = entry
     improvement = adaptive_improvement(result)
     if improvement.size:
@@ -250,6 +259,10 @@ def summarise(result: SweepResult, reproduce: Callable[[Row], str]) -> dict[str,
             "share_improved": float(np.mean(improvement > 0.0)),
         }
     return summary
+
+
+def _share_text(share: Mapping[str, Any]) -> str:
+    return Share(int(share["count"]), int(share["runs"])).describe()
 
 
 def _nan_last(value: float) -> float:
@@ -283,6 +296,10 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         if "passing" in entry:
             line += f"; passing {entry['passed']}/{entry['runs']} ({100 * entry['passing']:.1f} %)"
         out.append(line)
+        if "criteria" in entry:
+            out.append(f"            failing any criterion: {_share_text(entry['failing'])}")
+            for name, share in entry["criteria"].items():
+                out.append(f"              {name:<26s} {_share_text(share)}")
         worst = entry["worst"]
         shown = ", ".join(f"{k}={v!r}" for k, v in worst["parameters"].items())
         out.append(f"            worst: RMS {worst['figures']['rms_error_um']:.3f} um at {shown}")

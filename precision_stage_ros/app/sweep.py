@@ -339,6 +339,11 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
     from .commands.common import importable, json_safe
 
     notes = []
+    # --overwrite replaces every output: one this sweep does not write (a plot with
+    # --no-plot, the Parquet without pyarrow) must not stay beside the new table as if
+    # it were this sweep's (it was listed under "written to").
+    for name in OUTPUTS:
+        (out / name).unlink(missing_ok=True)
     write_table_csv(out / "scenarios.csv", result)
     if importable("pyarrow"):
         import pyarrow as pa

@@ -345,3 +345,38 @@ def test_a_scenario_that_diverges_is_a_row_marked_diverged(tmp_path, capsys):
     assert all(r["passed"] == "1" for r in rows if r["diverged"] == "0")
     assert "2 run(s) diverged" in text
     assert json.loads((out / "summary.json").read_text())["diverged"] == 2
+
+
+def test_overwrite_leaves_no_output_of_the_sweep_before(tmp_path, capsys):
+    """A plot from an earlier sweep is not kept (and listed as written) beside a new
+    table made with --no-plot."""
+    argv = ["sweep", *SHORT, "--vary", "stage.mass_kg=0.5,0.6", "--workers", "1"]
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 0
+    had_plot = (tmp_path / "out" / "sweep.png").exists()
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "out"), "--overwrite", "--no-plot"]) == 0
+    out = capsys.readouterr().out
+    assert not (tmp_path / "out" / "sweep.png").exists()
+    assert "sweep.png" not in out.splitlines()[-1], (had_plot, out)
+
+
+def test_the_share_failing_each_criterion_is_the_tables_with_wilsons_interval(tmp_path):
+    """summary.json's per-criterion counts are the table's own (each row's failed
+    criteria, counted here), and each interval is Wilson's (scipy's, written apart)."""
+    from scipy.stats import binomtest
+
+    code, out = sweep(
+        tmp_path, *SHORT, "--vary", "controller.ks_n_s_per_m=5,55,400", "--spec", str(SPEC)
+    )
+    assert code == 0
+    rows = table(out)
+    summary = json.loads((out / "summary.json").read_text())
+    for mode, entry in summary["modes"].items():
+        mine = [r for r in rows if r["mode"] == mode]
+        failed = [r["failed"].split() for r in mine]
+        assert entry["failing"]["count"] == sum(bool(f) for f in failed)
+        for name, share in entry["criteria"].items():
+            count = sum(name in f or "diverged" in f for f in failed)
+            assert (share["count"], share["runs"]) == (count, len(mine)), name
+            ci = binomtest(count, len(mine)).proportion_ci(method="wilson")
+            assert share["ci95"] == pytest.approx([ci.low, ci.high], abs=1e-12)
