@@ -220,14 +220,16 @@ def test_a_stage_that_leaves_before_the_run_is_not_waited_for_forever(tmp_path, 
     log = tmp_path / "never-started.mcap"
     nodes.start("logger", "logger", {"output_path": str(log)})
     controller = nodes.start("controller", "controller", QUICK, stderr=subprocess.PIPE)
+    # 15 s for the stage to see the two readers there are: beside busy_suite and a
+    # second suite on the 2 cores (fresh-clone CI, 2026-12-21) it saw none in 5 s.
     stage = nodes.start(
         "stage",
         "stage",
-        {"encoder_subscribers": 3, "subscriber_timeout_s": 5.0},
+        {"encoder_subscribers": 3, "subscriber_timeout_s": 15.0},
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
-    assert stage.wait(timeout=60) == 1
+    assert stage.wait(timeout=90) == 1
     assert "stage/encoder has 2 of 3" in stage.stderr.read().decode()
     assert stage.stdout.read() == b""  # not a sample was run
     assert controller.wait(timeout=30) == 1
@@ -430,8 +432,10 @@ def test_a_stalled_stage_latches_the_watchdog_and_every_command_gives_its_true_e
     stage.send_signal(signal.SIGSTOP)
     time.sleep(2.0)
     stage.send_signal(signal.SIGCONT)
+    # A no-hang guard, not a speed check: the 2 s run took 83 s beside busy_suite and a
+    # second suite on the 2 cores (fresh-clone CI, 2026-12-21), past a 60 s wait.
     for name, proc in nodes.procs.items():
-        assert proc.wait(timeout=60) == 0, name
+        assert proc.wait(timeout=240) == 0, name
     assert "no encoder sample for" in controller.stderr.read().decode()
     result = analyze(log)
     assert result.complete and not result.cut_short
