@@ -45,7 +45,17 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def _kernel_cache() -> None:
+    # The batch kernels' cache (evaluate/kernel_cache.py): the suite's own, never the
+    # user's (~/.cache): a directory per worker, made fresh each session.
+    import tempfile
+
+    if "PRECISION_STAGE_CACHE" not in os.environ:
+        os.environ["PRECISION_STAGE_CACHE"] = tempfile.mkdtemp(prefix="precision_stage_kernels-")
+
+
 def pytest_configure(config: pytest.Config) -> None:
+    _kernel_cache()
     # The ROS layers skip where rclpy is absent (a core-only checkout); where the
     # ROS wheels are meant to be installed (`make test`, CI), that is a failure,
     # never a green run with the ROS tests silently left out.

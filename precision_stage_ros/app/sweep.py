@@ -193,7 +193,8 @@ class Progress:
 
 def _warm(chunk_list: Sequence[Chunk]) -> None:
     """Compile each structure's kernel here, before workers are forked (they inherit it)."""
-    from ..evaluate.batch import kernel, numba_available, structure_of
+    from ..evaluate.batch import kernel, needs_compile, numba_available, structure_of
+    from ..evaluate.kernel_cache import cache_directory
 
     if not numba_available():
         return
@@ -203,6 +204,14 @@ def _warm(chunk_list: Sequence[Chunk]) -> None:
             structure, _ = structure_of(job.stage, job.controller)
             if structure not in seen:
                 seen.add(structure)
+                if needs_compile(structure):
+                    # A cold start: said, once per structure (a warm one says nothing).
+                    print(
+                        "sweep: compiling the batch kernel (once: numba keeps it in "
+                        f"{cache_directory()} for the next sweep)",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 kernel(structure)
 
 

@@ -27,8 +27,10 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import DivergedError
@@ -150,22 +152,107 @@ def _round_half_even() -> Callable[[float], float]:
 
 
 def kernel(structure: Structure) -> Callable[..., Any]:
-    """The compiled ``run_batch`` of a structure (compiled once per process)."""
+    """The compiled ``run_batch`` of a structure: from numba's cache on disk when it is
+    there (:mod:`.kernel_cache`), compiled and kept there when not, compiled in memory
+    when the cache cannot be used; once per process."""
     compiled = _KERNELS.get(structure)
     if compiled is None:
-        import numba
-
-        namespace: dict[str, object] = {
-            "sin": math.sin,
-            "cos": math.cos,
-            "tanh": math.tanh,
-            "isfinite": math.isfinite,
-            "round": _round_half_even(),
-            **{name: _frozen(value) for name, value in structure.fixed},
-        }
-        python = codegen.compile_function("run_batch", structure.source.splitlines(), namespace)
-        compiled = _KERNELS[structure] = numba.njit(cache=False, nogil=True)(python)
+        compiled = _cached_kernel(structure) or _memory_kernel(structure)
+        _KERNELS[structure] = compiled
     return compiled
+
+
+def kernel_file(structure: Structure) -> Path | None:
+    """The kernel's module in the cache, written if it is not there (None: the cache
+    cannot be used, and the reason has been warned of once)."""
+    from . import kernel_cache
+
+    try:
+        fixed = [(name, _frozen(value)) for name, value in structure.fixed]
+        return kernel_cache.written(kernel_cache.module_text(structure.source, fixed))
+    except (OSError, TypeError) as exc:
+        _warn_once(
+            f"warning: the batch kernel cache {str(kernel_cache.cache_directory())!r} cannot "
+            f"be used ({exc}); compiling in memory (set {kernel_cache.CACHE_VARIABLE})"
+        )
+        return None
+
+
+def needs_compile(structure: Structure) -> bool:
+    """Whether :func:`kernel` will compile (no entry of numba's for it, or no cache)."""
+    from . import kernel_cache
+
+    if structure in _KERNELS:
+        return False
+    path = kernel_file(structure)
+    return path is None or not kernel_cache.cached(path)
+
+
+def _cached_kernel(structure: Structure) -> Callable[..., Any] | None:
+    from . import kernel_cache
+
+    path = kernel_file(structure)
+    if path is None:
+        return None
+    for attempt in range(2):
+        try:
+            run = kernel_cache.imported(path)
+            _warm_up(run, structure)
+            return run
+        except Exception as exc:  # numba raises on an entry of its cache that is damaged
+            for entry in kernel_cache.numba_entries(path):
+                entry.unlink(missing_ok=True)
+            if attempt:
+                _warn_once(
+                    f"warning: the cached batch kernel {str(path)!r} does not load ({exc}); "
+                    "compiling in memory"
+                )
+    return None
+
+
+def _memory_kernel(structure: Structure) -> Callable[..., Any]:
+    import numba
+
+    namespace: dict[str, object] = {
+        "sin": math.sin,
+        "cos": math.cos,
+        "tanh": math.tanh,
+        "isfinite": math.isfinite,
+        "round": _round_half_even(),
+        **{name: _frozen(value) for name, value in structure.fixed},
+    }
+    python = codegen.compile_function("run_batch", structure.source.splitlines(), namespace)
+    compiled: Callable[..., Any] = numba.njit(cache=False, nogil=True)(python)
+    return compiled
+
+
+def _warm_up(run: Callable[..., Any], structure: Structure) -> None:
+    """Compile (or load) ``run`` for the array types :func:`simulate_batch` passes, on
+    a batch of no scenarios."""
+    import numpy as np
+
+    samples = structure.samples
+    empty = [np.zeros((0, samples)) for _ in range(5)]
+    run(
+        np.zeros((0, len(structure.columns))),
+        empty[0],
+        empty[1],
+        np.zeros((0, samples), dtype=np.bool_),
+        empty[2],
+        empty[3],
+        empty[4],
+        np.zeros((0, structure.estimates)),
+        np.zeros(0, dtype=np.int64),
+    )
+
+
+_WARNED: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _WARNED:
+        _WARNED.add(message)
+        print(message, file=sys.stderr)
 
 
 def _frozen(value: object) -> object:
