@@ -1,6 +1,6 @@
 """Functions written out from the model's equations (:mod:`.equations`).
 
-An equation block is an ordinary Python function (decorated with :func:`block`),
+An equation block is an ordinary Python function (wrapped in a :class:`Block`),
 which the linter, the type checker and an editor read like any other: its
 parameters are the symbols it reads (the state, the constants and the sizes), its
 body the statements, its ``return`` the symbols it writes. To run it for one
@@ -13,8 +13,7 @@ scenario, the body is written out (unrolled) for the scenario's sizes:
   (``y[2 * j + 2]`` is ``y_4`` for j = 1, ``phi[i][j]`` is ``phi_0_1``);
 - ``total(term for i in range(n))``: the terms as one chain of ``+``, left to right
   (empty, 0.0); ``total(a, (… for i in …), (… for j in …))`` is one chain of them all,
-  as Python computes it;
-- ``each(term for i in range(n))``: the terms as a tuple.
+  as Python computes it.
 
 Everything is written out, with the constants bound as globals of the generated
 function, because a Python loop over four to ten elements, or an attribute
@@ -31,10 +30,11 @@ import inspect
 import linecache
 import math
 import operator
+import re
 import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeAlias, TypeVar
+from typing import Any, TypeAlias
 
 Vector: TypeAlias = list[float]
 """A parameter of a block that stands for numbered symbols: ``th[i]`` is ``th_<i>``."""
@@ -45,7 +45,6 @@ TWO_PI = 2.0 * math.pi
 MATH = {"sin": math.sin, "cos": math.cos, "tanh": math.tanh}
 """The functions the written-out blocks call (``round`` is the builtin: ties to even)."""
 
-_T = TypeVar("_T")
 _DIMENSIONS = {"Vector": 1, "Matrix": 2}
 _CODE: dict[str, Any] = {}  # source → code object: the text depends only on the sizes
 
@@ -58,11 +57,6 @@ def total(*parts: float | Iterable[float]) -> float:
         for term in part if isinstance(part, Iterable) else (part,):
             out = term if out is None else out + term
     return 0.0 if out is None else out
-
-
-def each(terms: Iterable[_T]) -> tuple[_T, ...]:
-    """The terms as a tuple."""
-    return tuple(terms)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,8 +91,8 @@ class Block:
     @functools.lru_cache(maxsize=256)  # noqa: B019 (the blocks are module constants)
     def _lines(self, size_items: tuple[tuple[str, int], ...]) -> tuple[str, ...]:
         # Cached: a parameter change at run time writes the functions out again with
-        # the same sizes (measured: 28-37 ms for the flexible stage's loop, plant and
-        # law uncached, against 7-11 ms with the earlier text templates; 3.3 ms cached).
+        # the same sizes (measured for the benchmark's loop, plant, law and encoder: a
+        # first writing-out 14-19 ms, against 5-6 ms with the earlier text templates).
         body, dimensions = self._parsed
         out: list[str] = []
         for statement in _Unroller(dict(size_items), {}, dimensions).statements(body):
@@ -126,15 +120,6 @@ def _definition(function: Callable[..., Any]) -> ast.FunctionDef:
     definition = ast.parse(source).body[0]
     assert isinstance(definition, ast.FunctionDef)
     return definition
-
-
-def block(name: str, equation: str) -> Callable[[Callable[..., Any]], Block]:
-    """Make a function an equation block (see the module's text)."""
-
-    def make(function: Callable[..., Any]) -> Block:
-        return Block(name, equation, function)
-
-    return make
 
 
 _OPERATORS: dict[type, Callable[[Any, Any], Any]] = {
@@ -284,8 +269,7 @@ class _Unroller:
         return ast.Name(name, node.ctx)
 
     def visit_Call(self, node: ast.Call) -> ast.expr:
-        kind = node.func.id if isinstance(node.func, ast.Name) else ""
-        if kind not in ("total", "each"):
+        if not (isinstance(node.func, ast.Name) and node.func.id == "total"):
             kept: ast.expr = self._children(node)
             return kept
         terms: list[ast.expr] = []
@@ -296,8 +280,6 @@ class _Unroller:
                 continue
             variable, iterable, term = parts
             terms += [self._with(variable, value).visit(term) for value in self._range(iterable)]
-        if kind == "each":
-            return ast.Tuple(terms, ast.Load())
         if not terms:
             return ast.Constant(0.0)
         out = terms[0]
@@ -329,8 +311,6 @@ def renamed(lines: Sequence[str], names: Mapping[str, str]) -> list[str]:
     """``lines`` with each whole symbol in ``names`` replaced (``x`` but not ``x0``)."""
     if not names:
         return list(lines)
-    import re
-
     pattern = re.compile(r"\b(" + "|".join(map(re.escape, names)) + r")\b")
     return [
         line if line.lstrip().startswith("#") else pattern.sub(lambda m: names[m.group(1)], line)

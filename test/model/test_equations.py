@@ -11,7 +11,7 @@ import pytest
 
 from precision_stage_ros.evaluate.loop import compile_closed_loop
 from precision_stage_ros.model import codegen
-from precision_stage_ros.model.codegen import Block, Vector, each, total
+from precision_stage_ros.model.codegen import Block, Vector, total
 from precision_stage_ros.model.equations import LAW, UPDATE
 from precision_stage_ros.model.reference import reference_function
 from precision_stage_ros.params.config import load_scenario
@@ -112,9 +112,8 @@ def _demo(
         a = b
     if flag:
         b = a
-    pair = each(c[i] + x for i in range(terms))
     tail = x + total(c[i] * (x + 1.0) for i in range(terms))
-    return a, b, pair, tail
+    return a, b, tail
 
 
 def test_the_notation_unrolls_as_documented():
@@ -131,7 +130,6 @@ def test_the_notation_unrolls_as_documented():
         "b = 0.0",
         "if a > b:",
         "    a = b",
-        "pair = (c_0 + x, c_1 + x)",
         "tail = x + (c_0 * (x + 1.0) + c_1 * (x + 1.0))",
     ]
     assert codegen.names("y", 3) == "y_0, y_1, y_2"
@@ -150,7 +148,7 @@ def test_a_block_run_as_python_is_its_written_out_function():
             "demo",
             ("x",),
             [Block("demo", "", _demo)],
-            "a, b, pair, tail",
+            "a, b, tail",
             constants=constants,
             sizes=sizes,
         )
