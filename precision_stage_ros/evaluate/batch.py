@@ -162,9 +162,19 @@ def kernel(structure: Structure) -> Callable[..., Any]:
     return compiled
 
 
+_FILES: dict[Structure, Path | None] = {}
+
+
 def kernel_file(structure: Structure) -> Path | None:
     """The kernel's module in the cache, written if it is not there (None: the cache
-    cannot be used, and the reason has been warned of once)."""
+    cannot be used, and the reason has been warned of once); once per process (the
+    sweep asks before it compiles, and again to compile)."""
+    if structure not in _FILES:
+        _FILES[structure] = _written(structure)
+    return _FILES[structure]
+
+
+def _written(structure: Structure) -> Path | None:
     from . import kernel_cache
 
     try:

@@ -111,7 +111,7 @@ def written(text: str, directory: Path | None = None) -> Path:
         on_disk = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         on_disk = None
-    if on_disk is not None and _digest(on_disk) == _digest(text) and on_disk == text:
+    if on_disk == text:  # its name is the text's hash: the same text is the same kernel
         return path
     # Damaged or absent: numba's entries for it are not trusted either.
     for entry in numba_entries(path):
