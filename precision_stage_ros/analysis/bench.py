@@ -19,6 +19,7 @@ from ..io.files import open_output
 from ..io.mcap_log import JointStateSeries, LoggedRun
 from ..io.topics import COMMAND, ESTIMATES, STATUS
 from ..model.metrics import DEFAULT_SETTLING_TIME_S, tracking_metrics
+from .json_fields import own_fields
 from .logs import logged_scenario
 from .signals import pair_by_stamp
 
@@ -55,11 +56,14 @@ class BenchResult:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "samples": self.samples,
-            "max_command_difference_n": self.max_command_difference_n,
-            "max_command_difference_at_s": self.max_command_difference_at_s,
-            "rms_command_difference_n": self.rms_command_difference_n,
-            "max_estimate_difference": self.max_estimate_difference,
+            **own_fields(
+                self,
+                "samples",
+                "max_command_difference_n",
+                "max_command_difference_at_s",
+                "rms_command_difference_n",
+                "max_estimate_difference",
+            ),
             "logged": {
                 "rms_error_um": self.logged_rms_error_um,
                 "max_force_n": self.logged_max_force_n,

@@ -14,6 +14,7 @@ import numpy as np
 from ..model.excitation import ramp_ripple_bins
 from ..params.config import Scenario
 from ..params.values import ControllerParams, StageParams
+from .json_fields import own_fields
 from .margins import LoopMargins, RationalLoop, exact_margins
 from .measured_margins import measured_margins
 
@@ -120,16 +121,12 @@ class FrequencyResponse:
     def as_dict(self) -> dict[str, Any]:
         return {
             "log": str(self.path),
-            "periods": self.periods,
-            "transient_periods": self.transient_periods,
-            "realizations": self.realizations,
+            **own_fields(self, "periods", "transient_periods", "realizations"),
             "operating_point": {
                 **vars(self.operating_point),
                 "description": self.operating_point.describe(),
             },
-            "samples": self.samples,
-            "saturated_samples": self.saturated_samples,
-            "instability": self.instability,
+            **own_fields(self, "samples", "saturated_samples", "instability"),
             "margins": self.margins.as_dict(),
             "model": self.model_label or None,
             "model_estimates": self.estimates,

@@ -12,6 +12,7 @@ import numpy as np
 from ..params.config import Scenario
 from .acceptance import Options
 from .identifiability import Identifiability
+from .json_fields import own_fields
 from .logs import (
     Interventions,
 )
@@ -126,30 +127,29 @@ class Analysis:
     def as_dict(self) -> dict[str, Any]:
         return {
             "log": str(self.path),
-            "namespace": self.namespace,
-            "mode": self.mode,
-            "samples": self.samples,
-            "expected_samples": self.expected_samples,
-            "stage_samples": self.stage_samples,
+            **own_fields(self, "namespace", "mode", "samples", "expected_samples", "stage_samples"),
             "complete": not self.cut_short,
-            "cut_short": self.cut_short,
-            "damage": self.damage,
-            "settling_time_s": self.settling_time_s,
-            "true_error_samples": self.true_error_samples,
-            "measured_error_samples": self.measured_error_samples,
-            "unanswered_samples": self.unanswered_samples,
-            "rejected_samples": self.rejected_samples,
-            "missed_samples": self.missed_samples,
-            "unlogged_answers": self.unlogged_answers,
-            "faulted_samples": self.faulted_samples,
-            "rms_error_um": self.rms_error_um,
-            "peak_error_um": self.peak_error_um,
-            "true_rms_error_um": self.true_rms_error_um,
-            "true_peak_error_um": self.true_peak_error_um,
-            "max_force_n": self.max_force_n,
-            "saturated_samples": self.saturated_samples,
-            "saturation_duty": self.saturation_duty,
-            "frozen_samples": self.frozen_samples,
+            **own_fields(
+                self,
+                "cut_short",
+                "damage",
+                "settling_time_s",
+                "true_error_samples",
+                "measured_error_samples",
+                "unanswered_samples",
+                "rejected_samples",
+                "missed_samples",
+                "unlogged_answers",
+                "faulted_samples",
+                "rms_error_um",
+                "peak_error_um",
+                "true_rms_error_um",
+                "true_peak_error_um",
+                "max_force_n",
+                "saturated_samples",
+                "saturation_duty",
+                "frozen_samples",
+            ),
             "final_estimates": self.estimates,
             "true_values": self.true_values,
             "identifiability": None

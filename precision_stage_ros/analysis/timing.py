@@ -25,6 +25,7 @@ from ..io.mcap_log import LoggedRun
 from ..io.messages import CONTROLLER_TIMING_FIELDS, STAGE_TIMING_FIELDS
 from ..io.topics import CONTROLLER_TIMING, STAGE_TIMING
 from .accumulate import Quantiles
+from .json_fields import own_fields
 
 SERIES = (
     (STAGE_TIMING, "round_trip_us", "stage round trip"),
@@ -54,14 +55,9 @@ class TimingFigure:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "label": self.label,
-            "samples": self.samples,
-            "median_us": self.median_us,
-            "p99_us": self.p99_us,
+            **own_fields(self, "label", "samples", "median_us", "p99_us"),
             "p99_9_us": self.p999_us,
-            "max_us": self.max_us,
-            "over_period": self.over_period,
-            "worst_sample": self.worst_sample,
+            **own_fields(self, "max_us", "over_period", "worst_sample"),
         }
 
 
