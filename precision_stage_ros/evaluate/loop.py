@@ -36,6 +36,7 @@ from ..model.equations import (
     controller_constants,
 )
 from ..model.plant import plant_sizes, sensed_body
+from ..model.safety import JUMP_CHECK
 from ..model.stage_equations import (
     ENCODER,
     ENCODER_NOISE,
@@ -104,8 +105,9 @@ def closed_loop_text(
     record: Sequence[str],
 ) -> ClosedLoopText:
     """The blocks of :mod:`..model.equations` (and :data:`START`, :data:`CLOCK`) in the
-    lock-step order. Only the control flow between them is text here: the supervisor's
-    checks, the filter's priming, the caller's ``bail`` statements and the recording of
+    lock-step order. Only the control flow between them is text here: which of the
+    supervisor's checks bail (its jump test is :data:`..model.safety.JUMP_CHECK`), the
+    filter's priming, the caller's ``bail`` statements and the recording of
     sample k, ``record``, over the symbols ``t x v qm qd e u ur s vhat saturated adapt d``."""
     encoder = encoder_arguments(stage)
     sizes = {**plant_sizes(stage), **controller_sizes(ctrl), **encoder_sizes(encoder)}
@@ -152,8 +154,9 @@ def _lines(
     sample = each([CLOCK], sizes)
     # The encoder sees the body the scenario says (and the recorded state is its).
     sample += codegen.renamed(each([ENCODER_NOISE, ENCODER], sizes), sensed)
+    sample += each([JUMP_CHECK], sizes)
     sample += [  # the supervisor's checks: only plausible samples stay on this path
-        "if not isfinite(qm) or (k > 0 and not abs(qm - previous_qm) <= max_jump):",
+        "if not isfinite(qm) or (k > 0 and not plausible):",
         *bailing,
     ]
     sample += each([REFERENCE], sizes)

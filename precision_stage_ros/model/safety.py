@@ -18,7 +18,23 @@ from enum import IntEnum
 from typing import NamedTuple
 
 from ..params.values import ControllerParams
+from .codegen import Block
 from .controller import AdaptiveController, ControlOutput, make_tuple
+
+
+def jump_check(qm: float, previous_qm: float, *, max_jump: float) -> bool:
+    plausible = abs(qm - previous_qm) <= max_jump
+    return plausible
+
+
+JUMP_CHECK = Block(
+    "jump check",
+    "|q_k − q_prev| ≤ Δq_max (q_prev: the last accepted sample's; a NaN is not plausible)",
+    jump_check,
+)
+"""The supervisor's test of a finite sample against the last accepted one: the
+objects call it (:meth:`SupervisedController.step`), the offline loop and the batch
+kernel have it written out (a sample that fails it leaves their fast path)."""
 
 
 class Fault(IntEnum):
@@ -121,9 +137,8 @@ class SupervisedController:
                 return Fault.DUPLICATE_SAMPLE
             if k < self._last_k:
                 return Fault.OUT_OF_ORDER_SAMPLE
-        if (
-            self._last_position is not None
-            and abs(q - self._last_position) > self.controller.params.max_position_jump_m
+        if self._last_position is not None and not jump_check(
+            q, self._last_position, max_jump=self.controller.params.max_position_jump_m
         ):
             return _POSITION_JUMP
         return _ACCEPTED
