@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..evaluate.batch import sample_times, simulate_batch
+from ..evaluate.batch import sample_times, shared_columns, simulate_batch
 from ..io.files import open_output
 from ..params.values import ControllerParams, StageParams
 from .acceptance import FIXED_METRICS, Options, Spec, judge
@@ -46,6 +46,9 @@ class Job:
 class Chunk:
     jobs: tuple[Job, ...]
     options: Options
+    shared: frozenset[str] | None = None
+    """The columns whose terms each batch may compute once (``batch.shared_columns``
+    of the sweep's first chunk: every chunk runs the same kernel)."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +66,9 @@ def run_chunk(chunk: Chunk) -> list[Row]:
     """Every job of the chunk through the batch loop, and its acceptance figures."""
     from .acceptance import run_figures
 
-    results = simulate_batch([(job.stage, job.controller) for job in chunk.jobs])
+    results = simulate_batch(
+        [(job.stage, job.controller) for job in chunk.jobs], shared=chunk.shared
+    )
     rows = []
     for job, result in zip(chunk.jobs, results):
         figures = run_figures(
@@ -85,7 +90,17 @@ def run_chunk(chunk: Chunk) -> list[Row]:
 
 
 def chunks(jobs: Sequence[Job], options: Options, size: int = CHUNK_SCENARIOS) -> list[Chunk]:
-    return [Chunk(tuple(jobs[i : i + size]), options) for i in range(0, len(jobs), size)]
+    # What the sweep's scenarios agree on (judged on up to SHARED_PROBES of them, spread
+    # over the whole sweep, as a grid's outer values are) is shared by every chunk, the
+    # last and smallest too, whose own agreement would ask for a kernel of its own. A
+    # chunk whose rows disagree after all computes those terms per scenario
+    # (batch._group checks): a hint, never trusted.
+    probes = [*jobs[:: max(1, len(jobs) // SHARED_PROBES)], *jobs[-1:]]
+    shared = shared_columns([(job.stage, job.controller) for job in probes])
+    return [Chunk(tuple(jobs[i : i + size]), options, shared) for i in range(0, len(jobs), size)]
+
+
+SHARED_PROBES = 256
 
 
 @dataclass

@@ -193,15 +193,15 @@ class Progress:
 
 def _warm(chunk_list: Sequence[Chunk]) -> None:
     """Compile each structure's kernel here, before workers are forked (they inherit it)."""
-    from ..evaluate.batch import kernel, needs_compile, numba_available, structure_of
+    from ..evaluate.batch import kernel, kernel_structures, needs_compile, numba_available
     from ..evaluate.kernel_cache import cache_directory
 
     if not numba_available():
         return
     seen = set()
     for chunk in chunk_list:
-        for job in chunk.jobs:
-            structure, _ = structure_of(job.stage, job.controller)
+        jobs = [(job.stage, job.controller) for job in chunk.jobs]
+        for structure in kernel_structures(jobs, chunk.shared):
             if structure not in seen:
                 seen.add(structure)
                 if needs_compile(structure):

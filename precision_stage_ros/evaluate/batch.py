@@ -28,7 +28,7 @@ from __future__ import annotations
 import functools
 import math
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +37,7 @@ from ..errors import DivergedError
 from ..model import codegen
 from ..params.values import ControllerParams, StageParams, check_consistent
 from .loop import closed_loop_text
+from .shared_terms import SharedTerms, shared_terms
 from .simulation import simulate, true_errors
 
 if TYPE_CHECKING:
@@ -61,14 +62,26 @@ class Structure:
     """The symbols every scenario of the batch must share (ints, tables)."""
     samples: int
     estimates: int
+    terms: int = 0
+    """The shared terms' table's columns (:mod:`.shared_terms`; 0: no table)."""
+
+
+TABLE_BYTES = 64 << 20
+"""The largest table of shared terms a batch makes (64 MB: 20 000 samples of the
+benchmark's 6 terms take 1 MB). A longer scenario is run without one, every term
+computed per scenario, as before: the same figures, at the kernel's old speed."""
 
 
 def _per_scenario(value: object) -> bool:
     return isinstance(value, (float, bool))
 
 
-def structure_of(stage: StageParams, ctrl: ControllerParams) -> tuple[Structure, list[float]]:
-    """The scenario's :class:`Structure` and its row of the parameter matrix."""
+def structure_of(
+    stage: StageParams, ctrl: ControllerParams, shared: Collection[str] = ()
+) -> tuple[Structure, list[float]]:
+    """The scenario's :class:`Structure` and its row of the parameter matrix.
+    ``shared``: the columns every scenario of the batch has the same value in; the
+    terms they alone decide are computed once per batch (:mod:`.shared_terms`)."""
     text = closed_loop_text(stage, ctrl, bail=BAIL, record=RECORD)
     columns = tuple(sorted(k for k, v in text.constants.items() if _per_scenario(v)))
     fixed = tuple(
@@ -76,21 +89,44 @@ def structure_of(stage: StageParams, ctrl: ControllerParams) -> tuple[Structure,
             (k, v) for k, v in text.constants.items() if not _per_scenario(v) and not callable(v)
         )
     )
-    loads = [
-        f"{name} = P[n, {i}] != 0.0"
-        if isinstance(text.constants[name], bool)
-        else f"{name} = P[n, {i}]"
-        for i, name in enumerate(columns)
+
+    def loads(names: Collection[str]) -> list[str]:
+        return [
+            f"{name} = P[n, {i}] != 0.0"
+            if isinstance(text.constants[name], bool)
+            else f"{name} = P[n, {i}]"
+            for i, name in enumerate(columns)
+            if name in names
+        ]
+
+    terms = (
+        shared_terms(
+            tuple(text.start),
+            tuple(text.sample),
+            frozenset((*shared, *(name for name, _ in fixed))),
+        )
+        if shared
+        else SharedTerms(tuple(text.sample), (), 0)
+    )
+    if terms.terms and stage.samples * terms.terms * 8 > TABLE_BYTES:
+        terms = SharedTerms(tuple(text.sample), (), 0)
+    table = [
+        "    if P.shape[0] > 0:  # the shared terms, from the first row (all rows agree)",
+        "        n = 0",
+        *codegen.indent(loads(shared), 2),
+        "        for k in range(samples):",
+        *codegen.indent(list(terms.table), 3),
     ]
     estimates = len(ctrl.initial_estimates)
     lines = [
-        "def run_batch(P, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):",
+        "def run_batch(P, TAB, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):",
+        *(table if terms.terms else []),
         "    for n in range(P.shape[0]):",
-        *codegen.indent(loads, 2),
+        *codegen.indent(loads(columns), 2),
         *codegen.indent(text.start, 2),
         "        status[n] = 0",
         "        for k in range(samples):",
-        *codegen.indent(text.sample, 3),
+        *codegen.indent(list(terms.sample), 3),
         f"        final = ({text.theta},)",
         f"        for i in range({estimates}):",
         "            est_out[n, i] = final[i]",
@@ -102,6 +138,7 @@ def structure_of(stage: StageParams, ctrl: ControllerParams) -> tuple[Structure,
         fixed=fixed,
         samples=stage.samples,
         estimates=estimates,
+        terms=terms.terms,
     )
     return structure, row
 
@@ -245,6 +282,7 @@ def _warm_up(run: Callable[..., Any], structure: Structure) -> None:
     empty = [np.zeros((0, samples)) for _ in range(5)]
     run(
         np.zeros((0, len(structure.columns))),
+        np.zeros((samples, structure.terms)),
         empty[0],
         empty[1],
         np.zeros((0, samples), dtype=np.bool_),
@@ -276,8 +314,12 @@ def _frozen(value: object) -> object:
 
 
 def _group(
-    scenarios: Sequence[tuple[StageParams, ControllerParams]],
+    scenarios: Sequence[tuple[StageParams, ControllerParams]], shared: Collection[str] | None
 ) -> Iterator[tuple[Structure, list[int], list[list[float]]]]:
+    """The scenarios by structure; each group's kernel computes the terms of the columns
+    its rows agree on (and ``shared`` allows: None, any) once for the group."""
+    import numpy as np
+
     groups: dict[Structure, tuple[list[int], list[list[float]]]] = {}
     for index, (stage, ctrl) in enumerate(scenarios):
         check_consistent(stage, ctrl)
@@ -286,20 +328,59 @@ def _group(
         members.append(index)
         rows.append(row)
     for structure, (members, rows) in groups.items():
+        agree = _agreeing(structure.columns, np.array(rows, dtype=float))
+        if shared is not None:
+            agree &= set(shared)
+        if agree:
+            structure, _ = structure_of(*scenarios[members[0]], shared=agree)
         yield structure, members, rows
 
 
+def kernel_structures(
+    scenarios: Sequence[tuple[StageParams, ControllerParams]], shared: Collection[str] | None
+) -> list[Structure]:
+    """The structures whose kernels :func:`simulate_batch` runs for this batch."""
+    return [structure for structure, _, _ in _group(scenarios, shared)]
+
+
+def _agreeing(columns: Sequence[str], rows: np.ndarray) -> set[str]:
+    """The columns with one value in every row (a NaN agrees with nothing)."""
+    same = (rows == rows[:1]).all(axis=0)
+    return {name for name, agrees in zip(columns, same.tolist()) if agrees}
+
+
+def shared_columns(scenarios: Sequence[tuple[StageParams, ControllerParams]]) -> frozenset[str]:
+    """The columns these scenarios agree on, structure by structure: what a sweep gives
+    every chunk's :func:`simulate_batch` (``shared``), so that its chunks, small or
+    large, run one kernel (a chunk of one scenario agrees on every column)."""
+    import numpy as np
+
+    by_structure: dict[Structure, list[list[float]]] = {}
+    for stage, ctrl in scenarios:
+        structure, row = structure_of(stage, ctrl)
+        by_structure.setdefault(structure, []).append(row)
+    out: set[str] = set()
+    for structure, rows in by_structure.items():
+        out |= _agreeing(structure.columns, np.array(rows, dtype=float))
+    return frozenset(out)
+
+
 def simulate_batch(
-    scenarios: Sequence[tuple[StageParams, ControllerParams]], *, use_numba: bool | None = None
+    scenarios: Sequence[tuple[StageParams, ControllerParams]],
+    *,
+    use_numba: bool | None = None,
+    shared: Collection[str] | None = None,
 ) -> list[BatchResult]:
-    """Each scenario's run, in the order given (see the module's text)."""
+    """Each scenario's run, in the order given (see the module's text). ``shared``
+    (see :func:`shared_columns`): the columns whose terms may be computed once for the
+    batch, where its rows agree on them; None: wherever they agree."""
     import numpy as np
 
     if use_numba is None:
         use_numba = numba_available()
     results: list[BatchResult | None] = [None] * len(scenarios)
     if use_numba:
-        for structure, members, rows in _group(scenarios):
+        for structure, members, rows in _group(scenarios, shared):
             count, samples = len(members), structure.samples
             e_out = np.zeros((count, samples))
             u_out = np.zeros((count, samples))
@@ -311,6 +392,7 @@ def simulate_batch(
             status = np.zeros(count, dtype=np.int64)
             kernel(structure)(
                 np.array(rows, dtype=float),
+                np.zeros((samples, structure.terms)),
                 e_out,
                 u_out,
                 sat_out,

@@ -187,6 +187,16 @@ def run_cli(*argv, **kwargs):
     )
 
 
+def first_progress_line(proc: subprocess.Popen) -> str:
+    """The first line of the progress on stderr, after the cold start's note (the
+    suite's cache may not have this sweep's kernel yet)."""
+    assert proc.stderr is not None
+    line = proc.stderr.readline()
+    if line.startswith("sweep: compiling the batch kernel"):
+        line = proc.stderr.readline()
+    return line
+
+
 @pytest.mark.multiprocess
 @pytest.mark.parametrize(
     ("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
@@ -206,7 +216,7 @@ def test_a_stop_keeps_the_rows_finished(tmp_path, signum, code):
     )
     try:
         assert proc.stderr is not None
-        line = proc.stderr.readline()  # the first chunk is done: some rows exist
+        line = first_progress_line(proc)  # the first chunk is done: some rows exist
         assert "runs" in line, line
         proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=120)
@@ -303,7 +313,7 @@ def test_a_second_sweep_on_the_same_out_is_refused_while_the_first_runs(tmp_path
     )  # fmt: skip
     try:
         assert first.stderr is not None
-        assert "runs" in first.stderr.readline()  # running, and holding --out
+        assert "runs" in first_progress_line(first)  # running, and holding --out
         for extra in ([], ["--overwrite"]):
             code = main(["sweep", *SHORT, "--vary", "stage.mass_kg=0.5,0.6", "--out", str(out),
                          "--no-plot", *extra])  # fmt: skip

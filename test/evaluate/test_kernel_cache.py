@@ -18,7 +18,7 @@ from precision_stage_ros.evaluate import batch
 scenario = load_scenario(overrides={"stage": {"duration_s": 0.2}})
 runs = [(dataclasses.replace(scenario.stage, mass_kg=0.5 + 0.05 * i), scenario.controller)
         for i in range(3)]
-structure, _ = batch.structure_of(*runs[0])
+(structure,) = batch.kernel_structures(runs, None)
 compile_due = batch.needs_compile(structure)
 results = batch.simulate_batch(runs)
 stats = getattr(batch.kernel(structure), "stats", None)
@@ -57,7 +57,7 @@ def in_memory_rows() -> list:
         (dataclasses.replace(scenario.stage, mass_kg=0.5 + 0.05 * i), scenario.controller)
         for i in range(3)
     ]
-    structure, _ = batch.structure_of(*runs[0])
+    (structure,) = batch.kernel_structures(runs, None)
     memory = batch._memory_kernel(structure)
     batch._KERNELS[structure] = memory
     try:
