@@ -39,27 +39,48 @@ def per_process(name: str) -> Iterator[tuple[int, str]]:
                 continue
 
 
-def _in_maps(maps: str) -> set[str]:
-    """The shared-memory files a /proc/PID/maps text names."""
+Identity = tuple[int, int]
+"""A file's (device, inode). Who uses a file is told by what it is, not by its name: a
+process in another mount namespace (a test worker with a /dev/shm of its own, a
+container) maps a ``fastrtps_port7000_el`` of its own, which is not ours (seen: a node
+beside the suite's other worker kept the files it should have removed as it left)."""
+
+
+def _in_maps(maps: str) -> set[Identity]:
+    """The /dev/shm files a /proc/PID/maps text maps, by identity (its device and
+    inode columns: ``address perms offset MAJOR:MINOR INODE path``)."""
     out = set()
     for line in maps.splitlines():
-        at = line.find("/dev/shm/")
-        if at >= 0:
-            out.add(line[at + len("/dev/shm/") :].split(" (deleted)")[0])
+        if "/dev/shm/" not in line:
+            continue
+        fields = line.split(maxsplit=5)
+        if len(fields) < 6:
+            continue
+        major, _, minor = fields[3].partition(":")
+        try:
+            out.add((os.makedev(int(major, 16), int(minor, 16)), int(fields[4])))
+        except ValueError:
+            continue
     return out
 
 
-def mapped_files() -> set[str]:
-    """Shared-memory files some live process has mapped now (from /proc/*/maps)."""
+def _held_open(fds: list[Path]) -> set[Identity]:
+    """The /dev/shm files that these /proc/PID/fd entries are open on, by identity."""
     out = set()
-    for _pid, maps in per_process("maps"):
-        out |= _in_maps(maps)
+    for fd in fds:
+        try:
+            if not os.readlink(fd).startswith("/dev/shm/"):
+                continue
+            st = os.stat(fd)  # the file itself, in whichever namespace it is
+        except OSError:
+            continue
+        out.add((st.st_dev, st.st_ino))
     return out
 
 
-def used_by(pid: int | str) -> set[str]:
-    """The shared-memory files process ``pid`` (or "self") maps or holds open now
-    (the lock files of Fast DDS's ports are held open, not mapped)."""
+def _identities(pid: int | str) -> set[Identity]:
+    """The /dev/shm files process ``pid`` (or "self") maps or holds open now (the lock
+    files of Fast DDS's ports are held open, not mapped)."""
     proc = Path("/proc") / str(pid)
     try:
         out = _in_maps((proc / "maps").read_text())
@@ -72,28 +93,45 @@ def used_by(pid: int | str) -> set[str]:
     return out | _held_open(fds)
 
 
-def _held_open(fds: list[Path]) -> set[str]:
-    """The shared-memory files that these /proc/PID/fd entries are open on."""
-    out = set()
-    for fd in fds:
+def _present() -> dict[Identity, str]:
+    """This namespace's Fast DDS files, by identity."""
+    out = {}
+    for name in fastdds_files():
         try:
-            target = os.readlink(fd)
+            st = os.stat(SHM / name)
         except OSError:
-            continue
-        if target.startswith("/dev/shm/"):
-            out.add(target[len("/dev/shm/") :])
+            continue  # gone meanwhile
+        out[(st.st_dev, st.st_ino)] = name
     return out
+
+
+def mapped_files() -> set[str]:
+    """Fast DDS files of this /dev/shm that some live process maps now."""
+    present = _present()
+    used: set[Identity] = set()
+    for _pid, maps in per_process("maps"):
+        used |= _in_maps(maps)
+    return {name for identity, name in present.items() if identity in used}
+
+
+def used_by(pid: int | str) -> set[str]:
+    """The Fast DDS files of this /dev/shm that process ``pid`` (or "self") maps or
+    holds open now."""
+    used = _identities(pid)
+    return {name for identity, name in _present().items() if identity in used}
 
 
 def held_only_by_this_process() -> set[str]:
     """Fast DDS files this process uses and no other live process does, with the
     named semaphores of such ports (mapped only while in use, they go with their port):
     what a participant that cannot be deleted leaves for nobody else."""
-    own = {name for name in used_by("self") if name.startswith(_PREFIXES)}
+    present = _present()
+    own = _identities("self") & present.keys()
     for entry in Path("/proc").iterdir():
-        if entry.name.isdigit() and int(entry.name) != os.getpid():
-            own -= used_by(entry.name)
-    return own | {f"sem.{name}_mutex" for name in own if _PORT.fullmatch(name)}
+        if own and entry.name.isdigit() and int(entry.name) != os.getpid():
+            own -= _identities(entry.name)
+    names = {present[identity] for identity in own}
+    return names | {f"sem.{name}_mutex" for name in names if _PORT.fullmatch(name)}
 
 
 def may_be_in_domain(name: str, domain_id: int) -> bool:
@@ -114,13 +152,12 @@ def in_use() -> set[str]:
     """Shared-memory files some live process maps or holds open now: a participant's
     lock files (``_el``) are held open and never mapped, so maps alone would call a
     live participant's locks stale (another run's, beside this one)."""
-    out = mapped_files()
+    present = _present()
+    used: set[Identity] = set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
-            try:
-                out |= _held_open(list((entry / "fd").iterdir()))
-            except OSError:
-                continue  # gone meanwhile, or not ours to read
+            used |= _identities(entry.name)
+    out = {name for identity, name in present.items() if identity in used}
     # A port's named mutex is mapped only while it is taken, but it is the port's as
     # long as the port is in use (seen: a test process's own participant kept port
     # 7000, whose mutex a node had made anew, and that mutex was taken for stale).

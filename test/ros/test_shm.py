@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import mmap
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -97,3 +99,57 @@ def test_a_port_left_alone_goes_and_one_anybody_has_stays():
     finally:
         for name in names:
             (shm.SHM / name).unlink(missing_ok=True)
+
+
+NAMESAKE = r"""
+import sys
+held = open(sys.argv[1], "wb")  # a file of the same name in the child's own /dev/shm
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+
+def _in_own_namespace(code: str, *args: str) -> list[str]:
+    """``python -c code args`` in a mount namespace with a /dev/shm of its own, as
+    test/tools/isolated-python runs the suite's workers."""
+    userns = "" if os.getuid() == 0 else "--user --map-root-user"
+    return [
+        "sh",
+        "-c",
+        f"exec unshare {userns} --mount --propagation private -- sh -c "
+        '\'mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec "$0" "$@"\' "$@"',
+        "sh",
+        sys.executable,
+        "-c",
+        code,
+        *args,
+    ]
+
+
+def test_a_namesake_in_another_mount_namespace_is_not_ours():
+    # Seen on fresh-clone CI: a node leaving kept its fastrtps_port7000_el because a
+    # node of the suite's other worker (its own /dev/shm) held one of that name too.
+    name = make(f"fastrtps_port{65150 + 30}_el")
+    child = subprocess.Popen(
+        _in_own_namespace(NAMESAKE, str(shm.SHM / name)),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout is not None
+        if child.stdout.readline().strip() != "ready":
+            child.kill()
+            _, err = child.communicate()
+            pytest.skip(f"this machine makes no mount namespace, so no namesake: {err}")
+        # The child holds its namesake open; nobody holds ours.
+        assert name not in shm.in_use()
+        assert name in shm.stale_files(set(), DOMAIN)
+        with open(shm.SHM / name, "rb"):
+            assert name in shm.in_use()
+            assert name in shm.held_only_by_this_process()  # the namesake is not a holder
+    finally:
+        if child.poll() is None:
+            child.communicate(input="", timeout=30)
+        (shm.SHM / name).unlink(missing_ok=True)
