@@ -51,7 +51,7 @@ class Chunk:
     of the sweep's first chunk: every chunk runs the same kernel)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Row:
     index: int
     pair: int
@@ -90,17 +90,45 @@ def run_chunk(chunk: Chunk) -> list[Row]:
 
 
 def chunks(jobs: Sequence[Job], options: Options, size: int = CHUNK_SCENARIOS) -> list[Chunk]:
-    # What the sweep's scenarios agree on (judged on up to SHARED_PROBES of them, spread
-    # over the whole sweep, as a grid's outer values are) is shared by every chunk, the
-    # last and smallest too, whose own agreement would ask for a kernel of its own. A
-    # chunk whose rows disagree after all computes those terms per scenario
-    # (batch._group checks): a hint, never trusted.
-    probes = [*jobs[:: max(1, len(jobs) // SHARED_PROBES)], *jobs[-1:]]
-    shared = shared_columns([(job.stage, job.controller) for job in probes])
+    shared = shared_hint(jobs[:: max(1, len(jobs) // SHARED_PROBES)])
     return [Chunk(tuple(jobs[i : i + size]), options, shared) for i in range(0, len(jobs), size)]
 
 
 SHARED_PROBES = 256
+"""How many of a sweep's runs, spread over the whole sweep (as a grid's outer values
+are), judge which columns it shares."""
+
+
+def shared_hint(probes: Sequence[Job]) -> frozenset[str]:
+    """The columns the sweep's scenarios agree on (judged on ``probes``): shared by every
+    chunk, the last and smallest too, whose own agreement would ask for a kernel of its
+    own. A chunk whose rows disagree after all computes those terms per scenario
+    (batch._group checks): a hint, never trusted."""
+    return shared_columns([(job.stage, job.controller) for job in probes])
+
+
+class FailingTally:
+    """Per mode, the runs so far and those failing the spec (--until-ci's stop)."""
+
+    def __init__(self, modes: Sequence[str]):
+        self.failing = dict.fromkeys(modes, 0)
+        self.runs = dict.fromkeys(modes, 0)
+
+    def add(self, result: SweepResult, rows: Sequence[Row]) -> None:
+        for row in rows:
+            self.runs[row.mode] += 1
+            self.failing[row.mode] += bool(result.verdicts(row))
+
+    def widths(self) -> dict[str, float]:
+        """Each mode's 95 % interval width of the share failing (NaN: no runs yet)."""
+        out = {}
+        for mode, runs in self.runs.items():
+            low, high = Share(self.failing[mode], runs).interval()
+            out[mode] = high - low
+        return out
+
+    def narrower_than(self, width: float) -> bool:
+        return all(w < width for w in self.widths().values())
 
 
 @dataclass
@@ -187,10 +215,12 @@ def _cell(value: object) -> object:
     return repr(value) if isinstance(value, float) else value
 
 
-def table_columns(result: SweepResult) -> dict[str, list[Any]]:
-    """The table as columns (for Parquet)."""
-    metrics = result.metrics()
-    rows = result.sorted_rows()
+def table_columns(
+    result: SweepResult, rows: Sequence[Row] | None = None, metrics: Sequence[str] | None = None
+) -> dict[str, list[Any]]:
+    """The table as columns (for Parquet): of ``rows`` (default: all, in index order)."""
+    metrics = result.metrics() if metrics is None else metrics
+    rows = result.sorted_rows() if rows is None else rows
     columns: dict[str, list[Any]] = {
         "index": [r.index for r in rows],
         "pair": [r.pair for r in rows],
@@ -320,6 +350,21 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         out.append(f"            worst: RMS {worst['figures']['rms_error_um']:.3f} um at {shown}")
         if worst["command"]:
             out.append(f"            re-run: {worst['command']}")
+    until = summary.get("until_ci")
+    if until:
+        widths = ", ".join(f"{mode} {100 * w:.2f} %" for mode, w in until["widths"].items())
+        if until["reached"]:
+            out.append(
+                f"  --until-ci {until['width']:g}: every interval narrower after "
+                f"{until['scenarios']} of at most {until['max_scenarios']} scenarios "
+                f"(widths: {widths})"
+            )
+        else:
+            out.append(
+                f"  WARNING: --until-ci {until['width']:g} not reached: "
+                f"{until['scenarios']} scenarios (the most --samples allows, or stopped) "
+                f"leave intervals {widths} wide; the shares above are that uncertain"
+            )
     imp = summary.get("adaptive_improvement_percent")
     if imp:
         out.append(

@@ -23,7 +23,7 @@ import shlex
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # numpy's: imported when a sweep runs (simulate's start-up ha
     from ..analysis.sweep import Chunk, Job, Row, SweepResult
     from ..params.sweep import Target
 
+PARQUET_ROWS = 16_384
 OUTPUTS = ("scenarios.csv", "scenarios.parquet", "summary.json", "sweep.png")
 LOCK_NAME = ".sweep.lock"
 """Held (flock) by the sweep writing to the directory, for as long as it runs."""
@@ -52,9 +53,29 @@ class Plan:
     points: list[dict[str, Any]]
     kind: str
     modes: tuple[str, ...]
-    jobs: list[Job]
     spec: Spec | None
     options: Options
+    until_ci: float | None = None
+    """--until-ci: stop once every mode's share failing has a 95 % interval this narrow."""
+
+    @property
+    def runs(self) -> int:
+        return len(self.points) * len(self.modes)
+
+    def jobs(self, pairs: range) -> list[Job]:
+        """The runs of these points, made when they are about to run (a million
+        scenarios' parameters held at once would take gigabytes)."""
+        from ..analysis.sweep import Job
+        from ..params.sweep import apply_point
+
+        out = []
+        for pair in pairs:
+            scenario = apply_point(self.base, self.points[pair], self.targets)
+            for m, mode in enumerate(self.modes):
+                run = scenario.with_mode(ControlMode(mode))
+                index = pair * len(self.modes) + m
+                out.append(Job(index, pair, mode, run.stage, run.controller))
+        return out
 
 
 PLANNING_NOTE = 100_000
@@ -92,7 +113,6 @@ def _conditioned(scenario: Scenario, point: dict[str, Any], allow: bool) -> int:
 
 def build_plan(args: argparse.Namespace) -> Plan:
     from ..analysis.acceptance import Options, check_lines_exist, read_spec, scenario_metrics
-    from ..analysis.sweep import Job
     from ..params.sweep import (
         apply_point,
         grid_points,
@@ -119,9 +139,11 @@ def build_plan(args: argparse.Namespace) -> Plan:
         kind = "monte carlo"
         targets = {d.target.label: d.target for d in distributions}
     modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
-    jobs: list[Job] = []
+    spec = read_spec(args.spec) if args.spec else None
+    until_ci = _until_ci(args, spec)
     # Reference conditioning (model/conditioning.py): the base, and each scenario whose
-    # varied values can change the reference's figures or its limits.
+    # varied values can change the reference's figures or its limits. Every point is
+    # made once here, so that a bad one is refused before any work starts.
     allow = bool(args.allow_infeasible_reference)
     infeasible = _conditioned(base, {}, allow)
     conditioned = any(_conditions(t.node, t.name) for t in targets.values())
@@ -135,20 +157,37 @@ def build_plan(args: argparse.Namespace) -> Plan:
         scenario = apply_point(base, point, targets)
         if conditioned:
             infeasible += _conditioned(scenario, point, allow)
-        for mode in modes:
-            run = scenario.with_mode(ControlMode(mode))
-            jobs.append(Job(len(jobs), pair, mode, run.stage, run.controller))
     if infeasible:
         print(
             f"warning: {infeasible} scenario(s) break the reference's limits or the force "
             "budget (--allow-infeasible-reference)",
             file=sys.stderr,
         )
-    spec = read_spec(args.spec) if args.spec else None
     options = spec.options if spec is not None else Options()
     if spec is not None:
         check_lines_exist(spec, scenario_metrics(base.stage, base.controller))
-    return Plan(base, targets, points, kind, modes, jobs, spec, options)
+    return Plan(base, targets, points, kind, modes, spec, options, until_ci)
+
+
+def _until_ci(args: argparse.Namespace, spec: Spec | None) -> float | None:
+    """--until-ci's width, checked: a ConfigError naming what is wrong."""
+    width = getattr(args, "until_ci", None)
+    if width is None:
+        return None
+    if spec is None:
+        raise ConfigError(
+            f"--until-ci {width:g}: needs --spec F.yaml (the share failing it is what narrows)"
+        )
+    if args.vary:
+        raise ConfigError(
+            f"--until-ci {width:g}: is for Monte Carlo (--distribution); a grid has its size"
+        )
+    if not (0.0 < width < 1.0):
+        raise ConfigError(
+            f"--until-ci {width:g}: the interval's width is a share, between 0 and 1 "
+            "(exclusive); e.g. 0.02 for ±1 %"
+        )
+    return float(width)
 
 
 def reproduce_command(plan: Plan, args: argparse.Namespace) -> Callable[[Row], str]:
@@ -224,30 +263,43 @@ def _quiet_worker() -> None:
         signal.signal(signum, signal.SIG_DFL)
 
 
-def run_local(
-    chunk_list: Sequence[Chunk], workers: int, on_rows: Callable[[list[Row]], None]
-) -> None:
-    from ..analysis.sweep import run_chunk
+class LocalRunner:
+    """Chunks on this process or on forked workers, a round at a time. The workers are
+    forked once, after the first round's kernels are compiled here (they inherit them;
+    a structure first seen in a later round is compiled by the worker that meets it)."""
 
-    _warm(chunk_list)
-    if workers <= 1 or len(chunk_list) < 2 or not hasattr(os, "fork"):
-        for chunk in chunk_list:
-            on_rows(run_chunk(chunk))
-        return
-    import multiprocessing
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.pool: Any = None
+        self.warmed = False
 
-    pool = multiprocessing.get_context("fork").Pool(
-        min(workers, len(chunk_list)), initializer=_quiet_worker
-    )
-    try:
-        for rows in pool.imap_unordered(run_chunk, chunk_list):
+    def run(self, chunk_list: Sequence[Chunk], on_rows: Callable[[list[Row]], None]) -> None:
+        from ..analysis.sweep import run_chunk
+
+        if not self.warmed:
+            _warm(chunk_list)
+            self.warmed = True
+        if self.pool is None and self.workers > 1 and len(chunk_list) > 1 and hasattr(os, "fork"):
+            import multiprocessing
+
+            self.pool = multiprocessing.get_context("fork").Pool(
+                self.workers, initializer=_quiet_worker
+            )
+        if self.pool is None:
+            for chunk in chunk_list:
+                on_rows(run_chunk(chunk))
+            return
+        for rows in self.pool.imap_unordered(run_chunk, chunk_list):
             on_rows(rows)
-        pool.close()
-    except BaseException:
-        pool.terminate()
-        raise
-    finally:
-        pool.join()
+
+    def close(self, *, interrupted: bool) -> None:
+        if self.pool is None:
+            return
+        if interrupted:
+            self.pool.terminate()
+        else:
+            self.pool.close()
+        self.pool.join()
 
 
 def connect(address: str) -> Any:
@@ -358,8 +410,18 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        # In row groups of PARQUET_ROWS: the table is never held whole as columns (a
+        # 100,000-scenario Monte Carlo's 200,000 rows as Python lists took 100s of MB).
+        rows, metrics = result.sorted_rows(), result.metrics()
         with replaced_whole(out / "scenarios.parquet", "Parquet table") as target:
-            pq.write_table(pa.table(table_columns(result)), target)
+            writer = None
+            for start in range(0, max(1, len(rows)), PARQUET_ROWS):
+                table = pa.table(table_columns(result, rows[start : start + PARQUET_ROWS], metrics))
+                if writer is None:
+                    writer = pq.ParquetWriter(target, table.schema)
+                writer.write_table(table.cast(writer.schema))
+            if writer is not None:
+                writer.close()
     else:
         notes.append("no Parquet table: pyarrow is not installed (pip install pyarrow)")
     text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
@@ -375,8 +437,42 @@ def write_outputs(out: Path, result: SweepResult, summary: dict[str, Any], plot:
     return notes
 
 
+ROUND_CHUNKS = 128
+"""Chunks made and sent per round: 4,096 runs, their parameters a few tens of MB; a
+million-scenario sweep never holds all of its runs' parameters at once."""
+FIRST_ROUND_CHUNKS = 8
+"""--until-ci's first round (256 runs); each next is twice the last, up to ROUND_CHUNKS:
+the interval is looked at after each, so a sweep that narrows early stops early."""
+
+
+def per_chunk(plan: Plan) -> int:
+    """Points per chunk (CHUNK_SCENARIOS runs, both modes of a point in one chunk)."""
+    from ..analysis.sweep import CHUNK_SCENARIOS
+
+    return max(1, CHUNK_SCENARIOS // len(plan.modes))
+
+
+def _round_chunks(plan: Plan, growing: bool) -> Iterator[tuple[range, list[Chunk]]]:
+    """The sweep's points a round at a time, with the chunks of their runs."""
+    from ..analysis.sweep import SHARED_PROBES, Chunk, shared_hint
+
+    pairs, step = len(plan.points), per_chunk(plan)
+    shared = shared_hint(plan.jobs(range(0, pairs, max(1, pairs // SHARED_PROBES))))
+    start, chunks = 0, FIRST_ROUND_CHUNKS if growing else ROUND_CHUNKS
+    while start < pairs:
+        stop = min(pairs, start + chunks * step)
+        yield (
+            range(start, stop),
+            [
+                Chunk(tuple(plan.jobs(range(a, min(a + step, stop)))), plan.options, shared)
+                for a in range(start, stop, step)
+            ],
+        )
+        start, chunks = stop, min(ROUND_CHUNKS, 2 * chunks)
+
+
 def sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
-    from ..analysis.sweep import SweepResult, chunks, format_summary, summarise
+    from ..analysis.sweep import FailingTally, SweepResult, summarise
 
     workers = args.workers if args.workers is not None else usable_cpus()
     if workers < 1:
@@ -387,36 +483,73 @@ def sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
         points=plan.points,
         modes=plan.modes,
         kind=plan.kind,
-        expected=len(plan.jobs),
+        expected=plan.runs,
         spec=plan.spec,
     )
-    progress = Progress(len(plan.jobs), always=args.progress)
+    progress = Progress(plan.runs, always=args.progress)
+    tally = FailingTally(plan.modes) if plan.until_ci is not None else None
 
     def on_rows(rows: list[Row]) -> None:
         result.rows.extend(rows)
         progress.advance(len(rows))
+        if tally is not None:
+            tally.add(result, rows)
 
     from .commands.common import Terminated, signals_end_the_run
 
-    chunk_list = chunks(plan.jobs, plan.options)
+    pairs = len(plan.points)
+    runner = None if client is not None else LocalRunner(min(workers, -(-pairs // per_chunk(plan))))
     code = 0
+    done = 0
     try:
         # SIGTERM (and SIGHUP) as Ctrl-C: the workers are stopped and the rows finished
         # are written, marked (before, SIGTERM lost every row, exit 143).
         with signals_end_the_run():
-            if client is not None:
-                run_dask(client, chunk_list, on_rows)
-            else:
-                run_local(chunk_list, workers, on_rows)
+            for part, chunk_list in _round_chunks(plan, tally is not None):
+                if runner is not None:
+                    runner.run(chunk_list, on_rows)
+                else:
+                    run_dask(client, chunk_list, on_rows)
+                done = part.stop
+                if tally is not None and tally.narrower_than(plan.until_ci or 0.0):
+                    break
     except (KeyboardInterrupt, Terminated) as exc:
         result.interrupted = True
         code = 128 + exc.signum if isinstance(exc, Terminated) else 130
         progress.progress.end()
     finally:
+        if runner is not None:
+            runner.close(interrupted=result.interrupted)
         if client is not None:
             client.close()
+    if tally is not None and not result.interrupted:
+        # The sweep is the points it ran: a table and a summary of those, in full.
+        result.points = plan.points[:done]
+        result.expected = done * len(plan.modes)
     summary = summarise(result, reproduce_command(plan, args))
+    if tally is not None and plan.until_ci is not None:
+        summary["until_ci"] = {
+            "width": plan.until_ci,
+            "reached": tally.narrower_than(plan.until_ci),
+            "scenarios": done,
+            "max_scenarios": pairs,
+            "widths": tally.widths(),
+        }
     notes = write_outputs(out, result, summary, plot=not args.no_plot)
+    _report(args, out, summary, notes, interrupted=result.interrupted)
+    return code
+
+
+def _report(
+    args: argparse.Namespace,
+    out: Path,
+    summary: dict[str, Any],
+    notes: list[str],
+    *,
+    interrupted: bool,
+) -> None:
+    from ..analysis.sweep import format_summary
+
     if args.json:
         from .commands.common import print_json
 
@@ -426,6 +559,5 @@ def sweep(args: argparse.Namespace, plan: Plan, out: Path) -> int:
         print(f"  written to {out}/: {', '.join(n for n in OUTPUTS if (out / n).exists())}")
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
-    if result.interrupted:
+    if interrupted:
         print("error: interrupted; the rows finished are kept", file=sys.stderr)
-    return code

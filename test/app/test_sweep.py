@@ -155,12 +155,28 @@ def test_plots_for_each_kind(tmp_path, capsys):
         ),
         (["--vary", "stage.mass_kg=0.5,0.6", "--scheduler", "tcp://127.0.0.1:9"], "cannot reach"),
         (["--vary", "stage.mass_kg=0.5,0.6", "--workers", "0"], "--workers"),
+        (["--distribution", "stage.mass_kg=uniform(0.5,0.6)", "--until-ci", "0.05"], "--spec"),
+        (
+            ["--vary", "stage.mass_kg=0.5,0.6", "--spec", "{acceptance}", "--until-ci", "0.05"],
+            "is for Monte Carlo",
+        ),
+        *(
+            (
+                ["--distribution", "stage.mass_kg=uniform(0.5,0.6)", "--spec", "{acceptance}"]
+                + ["--until-ci", width],
+                "between 0 and 1",
+            )
+            for width in ("0", "1", "-0.1", "1.5", "nan")
+        ),
     ],
 )
 def test_bad_input_stops_before_any_work(tmp_path, capsys, argv, needle):
     (tmp_path / "spec.yaml").write_text("limits: {speed: 1}")
     (tmp_path / "lines.yaml").write_text("limits: {line_reference_7_um: 1}")
-    argv = [a.format(spec=tmp_path / "spec.yaml", lines=tmp_path / "lines.yaml") for a in argv]
+    argv = [
+        a.format(spec=tmp_path / "spec.yaml", lines=tmp_path / "lines.yaml", acceptance=SPEC)
+        for a in argv
+    ]
     code = main(["sweep", *argv, "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("error: ") and needle in err and err.count("\n") == 1
@@ -390,3 +406,71 @@ def test_the_share_failing_each_criterion_is_the_tables_with_wilsons_interval(tm
             assert (share["count"], share["runs"]) == (count, len(mine)), name
             ci = binomtest(count, len(mine)).proportion_ci(method="wilson")
             assert share["ci95"] == pytest.approx([ci.low, ci.high], abs=1e-12)
+
+
+def test_until_ci_stops_once_every_interval_is_that_narrow(tmp_path, capsys):
+    """It stops after the first round whose every interval (Wilson's, from the table's
+    own verdicts, by scipy) is narrower than W: not before (the intervals of the rounds
+    before, from the table's first rows, were not), and its rows are a plain sweep's of
+    as many draws (the same seed, the same first draws)."""
+    from scipy.stats import binomtest
+
+    def widths(rows):
+        out = {}
+        for mode in ("fixed", "adaptive"):
+            mine = [r for r in rows if r["mode"] == mode]
+            failing = sum(r["passed"] == "0" for r in mine)
+            ci = binomtest(failing, len(mine)).proportion_ci(method="wilson")
+            out[mode] = ci.high - ci.low
+        return out
+
+    # ks from 5 to 400: some fixed runs fail the spec and some pass.
+    vary = ["--distribution", "controller.ks_n_s_per_m=uniform(5,400)", "--seed", "3"]
+    code, out = sweep(
+        tmp_path, *SHORT, *vary, "--samples", "3000", "--spec", str(SPEC), "--until-ci", "0.12"
+    )
+    said = capsys.readouterr().out
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    until = summary["until_ci"]
+    rows = table(out)
+    done = until["scenarios"]
+    assert until["reached"] and until["max_scenarios"] == 3000 and done < 3000
+    assert len(rows) == 2 * done == summary["finished"] == summary["scenarios"]
+    assert "every interval narrower after" in said
+    assert until["widths"] == pytest.approx(widths(rows), abs=1e-12)
+    assert all(w < 0.12 for w in until["widths"].values())
+    # The rounds: 128 draws, then 256, 512, 1024 more... It stopped at a round's end,
+    # and at the round's end before, some interval was still 0.12 or wider.
+    ends = [128, 384, 896, 1920]
+    assert done in ends
+    for before in ends[: ends.index(done)]:
+        assert max(widths([r for r in rows if int(r["pair"]) < before]).values()) >= 0.12
+    assert done > 128  # this spread needs more than one round: the test covers a second
+    code, plain = sweep(tmp_path, *SHORT, *vary, "--samples", str(done), out="plain")
+    capsys.readouterr()
+    metrics = ("rms_error_um", "peak_error_um", "max_force_n")
+    assert [[r[m] for m in metrics] for r in table(plain)] == [
+        [r[m] for m in metrics] for r in rows
+    ]
+
+
+def test_until_ci_that_is_not_a_number_is_argparses_usage_error(tmp_path, capsys):
+    argv = ["--distribution", "stage.mass_kg=uniform(0.5,0.6)", "--until-ci", "wide"]
+    with pytest.raises(SystemExit) as exited:
+        main(["sweep", *argv, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert exited.value.code == 2 and "argument --until-ci: invalid float value: 'wide'" in err
+
+
+def test_until_ci_not_reached_says_how_wide_it_stayed(tmp_path, capsys):
+    vary = ["--distribution", "controller.ks_n_s_per_m=uniform(5,400)"]
+    code, out = sweep(
+        tmp_path, *SHORT, *vary, "--samples", "20", "--spec", str(SPEC), "--until-ci", "0.001"
+    )
+    said = capsys.readouterr().out
+    assert code == 0
+    until = json.loads((out / "summary.json").read_text())["until_ci"]
+    assert not until["reached"] and until["scenarios"] == 20
+    assert all(w >= 0.001 for w in until["widths"].values())
+    assert "WARNING: --until-ci 0.001 not reached" in said and len(table(out)) == 40

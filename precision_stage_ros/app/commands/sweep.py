@@ -47,6 +47,13 @@ def add_parser(sub: Any) -> None:
     sw.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
     sw.add_argument("--mode", choices=list(MODE_CHOICES), default="both")
     sw.add_argument("--spec", metavar="F.yaml", help="an acceptance file: count passes")
+    sw.add_argument(
+        "--until-ci",
+        type=float,
+        metavar="W",
+        help="Monte Carlo with --spec: draw in rounds until every mode's 95 %% interval "
+        "of the share failing is narrower than W (0 < W < 1), at most --samples",
+    )
     sw.add_argument("--out", metavar="DIR", default="sweep", help="output directory (./sweep)")
     sw.add_argument("--overwrite", action="store_true", help="replace the outputs in --out")
     sw.add_argument("--workers", type=int, metavar="N", help="local processes (default: cores)")
