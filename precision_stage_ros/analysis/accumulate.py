@@ -22,6 +22,7 @@ many parts, the sums are added part by part (rounding differs in the last bits).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 
@@ -139,20 +140,14 @@ class LineFit:
     count: int = 0
     parts: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     """The one part given, kept (by reference) for the least-squares fallback."""
+    keep_basis: bool = True
+    """The instants are time, which a sweep's runs share (see :func:`_basis`)."""
 
     def add(self, t: np.ndarray, e: np.ndarray) -> None:
         if e.size == 0:
             return
-        w = 2.0 * math.pi * self.f_hz * t
-        sin, cos = np.sin(w), np.cos(w)
-        s_sum, c_sum = float(np.add.reduce(sin)), float(np.add.reduce(cos))
-        self.gram += np.array(
-            [
-                [_dot(sin, sin), _dot(sin, cos), s_sum],
-                [_dot(sin, cos), _dot(cos, cos), c_sum],
-                [s_sum, c_sum, float(e.size)],
-            ]
-        )
+        sin, cos, gram = _basis(self.f_hz, t, keep=self.keep_basis)
+        self.gram += gram
         self.rhs += np.array([_dot(sin, e), _dot(cos, e), float(np.add.reduce(e))])
         self.count += int(e.size)
         self.parts = [(t, e)] if not self.parts and self.count == e.size else []
@@ -173,6 +168,43 @@ class LineFit:
         return float(math.hypot(coef[0], coef[1]))
 
 
+_BASES: dict[tuple[float, int, bytes], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+_BASES_KEPT = 16
+
+
+def _basis(f_hz: float, t: np.ndarray, *, keep: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """sin(ωt), cos(ωt) and their part of the normal equations, for these instants. The
+    same for every run of a sweep with these sample times (its runs share them): kept,
+    keyed by the instants' own bytes (their digest), a few at a time. Measured: the lines'
+    fits were 70 % of a sweep run's figures, 2 of its 7 ms (2026-12-22). ``keep``: False
+    for instants no other run has (the ripple's encoder phase)."""
+    key = (
+        (f_hz, t.size, hashlib.blake2b(np.ascontiguousarray(t).data, digest_size=16).digest())
+        if keep
+        else None
+    )
+    found = _BASES.pop(key, None) if key is not None else None
+    if found is not None and key is not None:
+        _BASES[key] = found  # the most recently used, last
+    else:
+        w = 2.0 * math.pi * f_hz * t
+        sin, cos = np.sin(w), np.cos(w)
+        s_sum, c_sum = float(np.add.reduce(sin)), float(np.add.reduce(cos))
+        gram = np.array(
+            [
+                [_dot(sin, sin), _dot(sin, cos), s_sum],
+                [_dot(sin, cos), _dot(cos, cos), c_sum],
+                [s_sum, c_sum, float(t.size)],
+            ]
+        )
+        found = (sin, cos, gram)
+        if key is not None:
+            if len(_BASES) >= _BASES_KEPT:
+                del _BASES[next(iter(_BASES))]  # the least recently used
+            _BASES[key] = found
+    return found
+
+
 def line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:
     """The least-squares amplitude of a sinusoid at exactly f_hz in e(t)."""
     fit = LineFit(f_hz)
@@ -187,7 +219,7 @@ class RippleFit:
     less, the harmonic is confounded with the tracking error)."""
 
     pitch_m: float
-    fit: LineFit = field(default_factory=lambda: LineFit(1.0))
+    fit: LineFit = field(default_factory=lambda: LineFit(1.0, keep_basis=False))
     lowest: float = math.inf
     highest: float = -math.inf
 

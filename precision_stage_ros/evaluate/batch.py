@@ -83,33 +83,52 @@ def structure_of(
     ``shared``: the columns every scenario of the batch has the same value in; the
     terms they alone decide are computed once per batch (:mod:`.shared_terms`)."""
     text = closed_loop_text(stage, ctrl, bail=BAIL, record=RECORD)
-    columns = tuple(sorted(k for k, v in text.constants.items() if _per_scenario(v)))
+    constants = text.constants
+    columns = tuple(sorted(k for k, v in constants.items() if _per_scenario(v)))
     fixed = tuple(
-        sorted(
-            (k, v) for k, v in text.constants.items() if not _per_scenario(v) and not callable(v)
-        )
+        sorted((k, v) for k, v in constants.items() if not _per_scenario(v) and not callable(v))
     )
+    flags = frozenset(name for name in columns if isinstance(constants[name], bool))
+    structure = _structure(
+        (tuple(text.start), tuple(text.sample), text.theta),
+        columns,
+        flags,
+        fixed,
+        frozenset(shared),
+        stage.samples,
+        len(ctrl.initial_estimates),
+    )
+    return structure, [float(constants[name]) for name in columns]  # type: ignore[arg-type]
+
+
+@functools.lru_cache(maxsize=64)
+def _structure(
+    text: tuple[tuple[str, ...], tuple[str, ...], str],
+    columns: tuple[str, ...],
+    flags: frozenset[str],
+    fixed: tuple[tuple[str, Any], ...],
+    shared: frozenset[str],
+    samples: int,
+    estimates: int,
+) -> Structure:
+    """The kernel of a structure (cached: a sweep asks for it per scenario, and writing
+    it out cost a third of a millisecond a scenario, measured 2026-12-22)."""
+    start, sample, theta = text
 
     def loads(names: Collection[str]) -> list[str]:
         return [
-            f"{name} = P[n, {i}] != 0.0"
-            if isinstance(text.constants[name], bool)
-            else f"{name} = P[n, {i}]"
+            f"{name} = P[n, {i}] != 0.0" if name in flags else f"{name} = P[n, {i}]"
             for i, name in enumerate(columns)
             if name in names
         ]
 
     terms = (
-        shared_terms(
-            tuple(text.start),
-            tuple(text.sample),
-            frozenset((*shared, *(name for name, _ in fixed))),
-        )
+        shared_terms(start, sample, shared | {name for name, _ in fixed})
         if shared
-        else SharedTerms(tuple(text.sample), (), 0)
+        else SharedTerms(sample, (), 0)
     )
-    if terms.terms and stage.samples * terms.terms * 8 > TABLE_BYTES:
-        terms = SharedTerms(tuple(text.sample), (), 0)
+    if terms.terms and samples * terms.terms * 8 > TABLE_BYTES:
+        terms = SharedTerms(sample, (), 0)
     table = [
         "    if P.shape[0] > 0:  # the shared terms, from the first row (all rows agree)",
         "        n = 0",
@@ -117,30 +136,27 @@ def structure_of(
         "        for k in range(samples):",
         *codegen.indent(list(terms.table), 3),
     ]
-    estimates = len(ctrl.initial_estimates)
     lines = [
         "def run_batch(P, TAB, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):",
         *(table if terms.terms else []),
         "    for n in range(P.shape[0]):",
         *codegen.indent(loads(columns), 2),
-        *codegen.indent(text.start, 2),
+        *codegen.indent(list(start), 2),
         "        status[n] = 0",
         "        for k in range(samples):",
         *codegen.indent(list(terms.sample), 3),
-        f"        final = ({text.theta},)",
+        f"        final = ({theta},)",
         f"        for i in range({estimates}):",
         "            est_out[n, i] = final[i]",
     ]
-    row = [float(text.constants[name]) for name in columns]  # type: ignore[arg-type]
-    structure = Structure(
+    return Structure(
         source="\n".join(lines) + "\n",
         columns=columns,
         fixed=fixed,
-        samples=stage.samples,
+        samples=samples,
         estimates=estimates,
         terms=terms.terms,
     )
-    return structure, row
 
 
 @dataclass(frozen=True)

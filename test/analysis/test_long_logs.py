@@ -141,6 +141,28 @@ def test_a_line_fit_over_parts_is_the_fit_over_the_whole():
     assert whole.amplitude == pytest.approx(2e-6, rel=1e-3)
 
 
+def test_a_line_fit_of_instants_seen_before_is_the_fit_made_afresh():
+    """A sweep's runs share their instants, so the sines of them are kept (accumulate.
+    _basis); another run's error at the same instants, or other instants of the same
+    length, fit as an independent least-squares fit does, to the bit."""
+    rng = np.random.default_rng(5)
+    t = np.arange(5_000) * 1e-4
+    shifted = t + 1e-4  # as many instants, other ones
+    for instants in (t, t, shifted, t):
+        e = 3e-6 * np.sin(2 * math.pi * 41.0 * instants + rng.uniform(0, 6))
+        e += 1e-7 * rng.standard_normal(instants.size)
+        fit = LineFit(41.0)
+        fit.add(instants, e)
+        w = 2 * math.pi * 41.0 * instants
+        design = np.column_stack([np.sin(w), np.cos(w), np.ones_like(instants)])
+        gram, rhs = design.T @ design, design.T @ e
+        coef = np.linalg.solve(gram, rhs)
+        assert fit.amplitude == pytest.approx(math.hypot(coef[0], coef[1]), rel=1e-9)
+        afresh = LineFit(41.0, keep_basis=False)
+        afresh.add(instants, e)
+        assert fit.amplitude == afresh.amplitude  # the kept sines are the same numbers
+
+
 def test_quantiles_of_a_known_series():
     values = np.arange(1, 100_001, dtype=float) * 0.01  # 0.01 .. 1000 us, uniform
     k = np.arange(values.size)
