@@ -22,7 +22,6 @@ many parts, the sums are added part by part (rounding differs in the last bits).
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 
@@ -168,41 +167,38 @@ class LineFit:
         return float(math.hypot(coef[0], coef[1]))
 
 
-_BASES: dict[tuple[float, int, bytes], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+_Basis = tuple[np.ndarray, np.ndarray, np.ndarray]
+_BASES: dict[tuple[float, int, float, float], tuple[np.ndarray, _Basis]] = {}
 _BASES_KEPT = 16
 
 
-def _basis(f_hz: float, t: np.ndarray, *, keep: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _basis(f_hz: float, t: np.ndarray, *, keep: bool) -> _Basis:
     """sin(ωt), cos(ωt) and their part of the normal equations, for these instants. The
-    same for every run of a sweep with these sample times (its runs share them): kept,
-    keyed by the instants' own bytes (their digest), a few at a time. Measured: the lines'
-    fits were 70 % of a sweep run's figures, 2 of its 7 ms (2026-12-22). ``keep``: False
-    for instants no other run has (the ripple's encoder phase)."""
-    key = (
-        (f_hz, t.size, hashlib.blake2b(np.ascontiguousarray(t).data, digest_size=16).digest())
-        if keep
-        else None
+    same for every run of a sweep with these sample times (its runs share them): kept, a
+    few at a time, and used again only for instants equal to these, element by element
+    (a 20,000-sample comparison costs a tenth of the sines). Measured: the lines' fits
+    were 70 % of a sweep run's figures, 2 of its 7 ms (2026-12-22). ``keep``: False for
+    instants no other run has (the ripple's encoder phase)."""
+    key = (f_hz, t.size, float(t[0]), float(t[-1])) if keep and t.size else None
+    kept = _BASES.pop(key, None) if key is not None else None
+    if kept is not None and key is not None and np.array_equal(kept[0], t):
+        _BASES[key] = kept  # the most recently used, last
+        return kept[1]
+    w = 2.0 * math.pi * f_hz * t
+    sin, cos = np.sin(w), np.cos(w)
+    s_sum, c_sum = float(np.add.reduce(sin)), float(np.add.reduce(cos))
+    gram = np.array(
+        [
+            [_dot(sin, sin), _dot(sin, cos), s_sum],
+            [_dot(sin, cos), _dot(cos, cos), c_sum],
+            [s_sum, c_sum, float(t.size)],
+        ]
     )
-    found = _BASES.pop(key, None) if key is not None else None
-    if found is not None and key is not None:
-        _BASES[key] = found  # the most recently used, last
-    else:
-        w = 2.0 * math.pi * f_hz * t
-        sin, cos = np.sin(w), np.cos(w)
-        s_sum, c_sum = float(np.add.reduce(sin)), float(np.add.reduce(cos))
-        gram = np.array(
-            [
-                [_dot(sin, sin), _dot(sin, cos), s_sum],
-                [_dot(sin, cos), _dot(cos, cos), c_sum],
-                [s_sum, c_sum, float(t.size)],
-            ]
-        )
-        found = (sin, cos, gram)
-        if key is not None:
-            if len(_BASES) >= _BASES_KEPT:
-                del _BASES[next(iter(_BASES))]  # the least recently used
-            _BASES[key] = found
-    return found
+    if key is not None:
+        if len(_BASES) >= _BASES_KEPT:
+            del _BASES[next(iter(_BASES))]  # the least recently used
+        _BASES[key] = (t.copy(), (sin, cos, gram))
+    return sin, cos, gram
 
 
 def line_amplitude(t: np.ndarray, e: np.ndarray, f_hz: float) -> float:

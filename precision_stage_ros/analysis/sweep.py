@@ -94,7 +94,7 @@ def chunks(jobs: Sequence[Job], options: Options, size: int = CHUNK_SCENARIOS) -
     return [Chunk(tuple(jobs[i : i + size]), options, shared) for i in range(0, len(jobs), size)]
 
 
-SHARED_PROBES = 256
+SHARED_PROBES = 64
 """How many of a sweep's runs, spread over the whole sweep (as a grid's outer values
 are), judge which columns it shares."""
 

@@ -148,7 +148,9 @@ def test_a_line_fit_of_instants_seen_before_is_the_fit_made_afresh():
     rng = np.random.default_rng(5)
     t = np.arange(5_000) * 1e-4
     shifted = t + 1e-4  # as many instants, other ones
-    for instants in (t, t, shifted, t):
+    inside = t.copy()
+    inside[1234] += 0.5e-4  # the same ends and length, another instant inside
+    for instants in (t, t, shifted, t, inside, t):
         e = 3e-6 * np.sin(2 * math.pi * 41.0 * instants + rng.uniform(0, 6))
         e += 1e-7 * rng.standard_normal(instants.size)
         fit = LineFit(41.0)
