@@ -96,14 +96,17 @@ def test_a_second_stage_on_the_loop_never_passes_for_one_run(tmp_path, nodes):
     run ends. Either way every node leaves, and analyze says the log is not one
     whole run."""
     log = tmp_path / "two.mcap"
-    nodes.start("logger", "logger", {"output_path": str(log), "peer_timeout_s": 1.0})
-    controller = nodes.start(
-        "controller", "controller", {"peer_timeout_s": 1.0}, stderr=subprocess.PIPE
-    )
+    # The default peer timeouts (5 s): with 1 s, a logger starved for 1.6 s on a busy
+    # machine (fresh-clone CI beside other work, 2026-12-22) then saw no sample for 1 s
+    # and left with exit 1 before the test's SIGINT, in the path where the second stage
+    # is refused and the run goes on. The other path ends by the peer timeouts too, 5 s
+    # later each.
+    nodes.start("logger", "logger", {"output_path": str(log)})
+    controller = nodes.start("controller", "controller", stderr=subprocess.PIPE)
     first = nodes.start(
         "stage",
         "stage",
-        {"duration_s": 10.0, "peer_timeout_s": 1.0},
+        {"duration_s": 10.0},
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
@@ -111,7 +114,7 @@ def test_a_second_stage_on_the_loop_never_passes_for_one_run(tmp_path, nodes):
     second = nodes.start(
         "second",
         "stage",
-        {"duration_s": 10.0, "peer_timeout_s": 1.0},
+        {"duration_s": 10.0},
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
