@@ -124,7 +124,7 @@ def main() -> int:
         parquet = pq.ParquetFile(out / "scenarios.parquet")
         rows, groups = parquet.metadata.num_rows, parquet.metadata.num_row_groups
         passed = sum(
-            int(b.column("passed").to_numpy().sum())
+            int(b.column("passed").to_numpy(zero_copy_only=False).sum())
             for b in parquet.iter_batches(columns=["passed"])
         )
     runs = summary["finished"]
