@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import time
@@ -264,15 +265,22 @@ def test_a_signal_during_start_up_is_a_clean_stop(tmp_path, nodes, delay_s):
             # CPython's own start-up can lose it: a KeyboardInterrupt raised while the
             # site module runs a .pth file (the editable install's finder) becomes a
             # RuntimeError in a class's __set_name__, which site prints ("Error
-            # processing line 1") and then goes on (fresh-clone CI, 2026-12-21). The
-            # process then runs as if never signalled; a second SIGINT must stop it,
-            # and the first must be shown to have been lost there, not in our code.
+            # processing line 1") and then goes on (fresh-clone CI, 2026-12-21); or it
+            # lands in the import system's module-lock callback, which CPython prints
+            # as "Exception ignored in: <function _get_module_lock.<locals>.cb" and
+            # goes on (fresh-clone CI, Kilted, 2026-12-22). The process then runs as if
+            # never signalled; a second SIGINT must stop it, and the first must be
+            # shown to have been lost there, in CPython, not in our code.
             lost = True
             proc.send_signal(signal.SIGINT)
             code = proc.wait(timeout=30)
         err = proc.stderr.read().decode()
         if lost:
-            assert "Error processing line" in err and "KeyboardInterrupt" in err, err
+            in_cpython = "Error processing line" in err or (
+                "Exception ignored in" in err and "<frozen importlib._bootstrap>" in err
+            )
+            assert in_cpython and "KeyboardInterrupt" in err, err
+            assert not re.search(r'File "[^"]*precision_stage_ros/', err), err  # not ours
             assert code == 0 and "RCLError" not in err, (code, err)
             continue
         # Before rclpy is even imported, the interpreter's own start-up meets the signal
