@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Callable, Mapping, Sequence
+from array import array
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,12 +52,54 @@ class Chunk:
     of the sweep's first chunk: every chunk runs the same kernel)."""
 
 
+class Figures(Mapping[str, float]):
+    """A run's figures, compact: the names (and their index) shared by every run that has
+    them, the values packed doubles: a third of a dict of Python floats (20 figures: 328
+    B against 944 B), which made the rows of a 100,000-scenario Monte Carlo most of the
+    sweep's memory (650 MB in all on 2 local workers, 2026-12-22)."""
+
+    __slots__ = ("_index", "_values")
+    _SHARED: dict[tuple[str, ...], dict[str, int]] = {}
+
+    def __init__(self, figures: Mapping[str, float]):
+        self._index = self._shared(tuple(figures))
+        self._values = array("d", (float(v) for v in figures.values()))
+
+    @classmethod
+    def _shared(cls, names: tuple[str, ...]) -> dict[str, int]:
+        index = cls._SHARED.get(names)
+        if index is None:
+            index = cls._SHARED[names] = {name: i for i, name in enumerate(names)}
+        return index
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[self._index[name]]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._index)
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Sent from a worker: the names are shared again where the row lands.
+        return (_figures, (tuple(self._index), self._values.tobytes()))
+
+
+def _figures(names: tuple[str, ...], packed: bytes) -> Figures:
+    out = Figures.__new__(Figures)
+    out._index = Figures._shared(names)
+    out._values = array("d")
+    out._values.frombytes(packed)
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class Row:
     index: int
     pair: int
     mode: str
-    figures: dict[str, float]
+    figures: Mapping[str, float]
     supervised: bool
     diverged: bool = False
     """The run left the floating-point range: every figure NaN, every criterion failed."""
@@ -85,7 +128,16 @@ def run_chunk(chunk: Chunk) -> list[Row]:
         )
         if result.diverged:
             figures = {name: math.nan for name in figures}
-        rows.append(Row(job.index, job.pair, job.mode, figures, result.supervised, result.diverged))
+        rows.append(
+            Row(
+                job.index,
+                job.pair,
+                job.mode,
+                Figures(figures),
+                result.supervised,
+                result.diverged,
+            )
+        )
     return rows
 
 
@@ -278,7 +330,7 @@ def summarise(result: SweepResult, reproduce: Callable[[Row], str]) -> dict[str,
                 "by": "rms_error_um",
                 "index": worst.index,
                 "parameters": result.points[worst.pair],
-                "figures": worst.figures,
+                "figures": dict(worst.figures),
                 "command": reproduce(worst),
             },
         }
