@@ -25,7 +25,6 @@ SHM = shm.SHM
 
 
 fastdds_shm_files = shm.fastdds_files
-mapped_shm_files = shm.mapped_files
 _per_process = shm.per_process
 
 
