@@ -105,15 +105,6 @@ def _present() -> dict[Identity, str]:
     return out
 
 
-def mapped_files() -> set[str]:
-    """Fast DDS files of this /dev/shm that some live process maps now."""
-    present = _present()
-    used: set[Identity] = set()
-    for _pid, maps in per_process("maps"):
-        used |= _in_maps(maps)
-    return {name for identity, name in present.items() if identity in used}
-
-
 def used_by(pid: int | str) -> set[str]:
     """The Fast DDS files of this /dev/shm that process ``pid`` (or "self") maps or
     holds open now."""
