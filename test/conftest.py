@@ -45,13 +45,29 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+_OWN_KERNEL_CACHE: list[str] = []
+
+
 def _kernel_cache() -> None:
     # The batch kernels' cache (evaluate/kernel_cache.py): the suite's own, never the
-    # user's (~/.cache): a directory per worker, made fresh each session.
+    # user's (~/.cache): one directory per session, made fresh by the process that
+    # starts the session (xdist's workers inherit it) and removed by it at the end
+    # (3.4 MB a session; sixty of them were left in /tmp before).
     import tempfile
 
     if "PRECISION_STAGE_CACHE" not in os.environ:
-        os.environ["PRECISION_STAGE_CACHE"] = tempfile.mkdtemp(prefix="precision_stage_kernels-")
+        path = tempfile.mkdtemp(prefix="precision_stage_kernels-")
+        os.environ["PRECISION_STAGE_CACHE"] = path
+        _OWN_KERNEL_CACHE.append(path)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    import shutil
+
+    for path in _OWN_KERNEL_CACHE:
+        shutil.rmtree(path, ignore_errors=True)
+        os.environ.pop("PRECISION_STAGE_CACHE", None)
+    _OWN_KERNEL_CACHE.clear()
 
 
 def pytest_configure(config: pytest.Config) -> None:
