@@ -76,24 +76,28 @@ def scenarios(runs: int):
 
 
 def time_kernel(runs: int, repeat: int) -> tuple[float, float]:
-    """(runs/s simulation only, runs/s with the acceptance figures), one process."""
-    from precision_stage_ros.analysis.sweep import Job, chunks, run_chunk
+    """(runs/s simulation only, runs/s with the acceptance figures), one process. The
+    second is the sweep command's own path: its plan of ``runs`` masses (adaptive) and
+    the chunks of its rounds (app/sweep._round_chunks), each through run_chunk."""
+    from precision_stage_ros.analysis.sweep import run_chunk
+    from precision_stage_ros.app.cli import build_parser
+    from precision_stage_ros.app.sweep import _round_chunks, build_plan
     from precision_stage_ros.evaluate.batch import simulate_batch
 
     pairs = scenarios(runs)
     simulate_batch(pairs[:1])  # compile
+    argv = ["sweep", "--vary", f"stage.mass_kg=0.45:0.95:{runs}", "--mode", "adaptive"]
+    plan = build_plan(build_parser().parse_args(argv))
     best_sim = best_all = float("inf")
-    jobs = [Job(i, i, "adaptive", s, c) for i, (s, c) in enumerate(pairs)]
-    from precision_stage_ros.analysis.acceptance import Options
-
     for _ in range(repeat):
         t0 = time.perf_counter()
         for i in range(0, runs, 32):
             simulate_batch(pairs[i : i + 32])
         best_sim = min(best_sim, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        for chunk in chunks(jobs, Options()):
-            run_chunk(chunk)
+        for _part, chunk_list in _round_chunks(plan, growing=False):
+            for chunk in chunk_list:
+                run_chunk(chunk)
         best_all = min(best_all, time.perf_counter() - t0)
     return runs / best_sim, runs / best_all
 

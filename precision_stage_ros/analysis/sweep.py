@@ -141,11 +141,6 @@ def run_chunk(chunk: Chunk) -> list[Row]:
     return rows
 
 
-def chunks(jobs: Sequence[Job], options: Options, size: int = CHUNK_SCENARIOS) -> list[Chunk]:
-    shared = shared_hint(jobs[:: max(1, len(jobs) // SHARED_PROBES)])
-    return [Chunk(tuple(jobs[i : i + size]), options, shared) for i in range(0, len(jobs), size)]
-
-
 SHARED_PROBES = 64
 """How many of a sweep's runs, spread over the whole sweep (as a grid's outer values
 are), judge which columns it shares."""
