@@ -9,7 +9,8 @@ when numba is installed (the ``batch`` extra). It is the same statements as
 ``simulate``'s loop, in the same order, over the same C library's ``sin``,
 ``cos`` and ``tanh``: each scenario's figures equal its own ``simulate``'s
 (``test/evaluate/test_batch.py`` checks 60 random scenarios, saturating ones
-among them).
+among them). The loop runs two scenarios side by side (:mod:`.lanes`), each on
+its own renamed symbols: the same statements again.
 
 What the fast path cannot do it leaves to ``simulate``: a scenario whose sample
 needs the safety supervisor (a non-finite or implausible sample, a law with no
@@ -36,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import DivergedError
 from ..model import codegen
 from ..params.values import ControllerParams, StageParams, check_consistent
+from .lanes import paired_loop
 from .loop import closed_loop_text
 from .shared_terms import SharedTerms, shared_terms
 from .simulation import simulate, true_errors
@@ -136,18 +138,13 @@ def _structure(
         "        for k in range(samples):",
         *codegen.indent(list(terms.table), 3),
     ]
+    per_scenario = [*loads(columns), *start, "status[n] = 0"]
+    final = [f"final = ({theta},)", f"for i in range({estimates}):", "    est_out[n, i] = final[i]"]
     lines = [
         "def run_batch(P, TAB, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):",
         *(table if terms.terms else []),
-        "    for n in range(P.shape[0]):",
-        *codegen.indent(loads(columns), 2),
-        *codegen.indent(list(start), 2),
-        "        status[n] = 0",
-        "        for k in range(samples):",
-        *codegen.indent(list(terms.sample), 3),
-        f"        final = ({theta},)",
-        f"        for i in range({estimates}):",
-        "            est_out[n, i] = final[i]",
+        # Two scenarios at a time (lanes.py: the same statements, 1.3 times the speed).
+        *paired_loop(per_scenario, terms.sample, final),
     ]
     return Structure(
         source="\n".join(lines) + "\n",

@@ -110,7 +110,8 @@ def test_a_hint_the_rows_contradict_is_not_trusted():
     every_column = set(structure_of(*scenarios[0])[0].columns)
     (structure,) = kernel_structures(scenarios, every_column)
     # The disturbance's amplitude varies: its product is not shared, its sine is.
-    assert structure.terms == 6 and "disturbance_amplitude * TAB[k, 5]" in structure.source
+    # (each lane's, evaluate/lanes.py)
+    assert structure.terms == 6 and "disturbance_amplitude__a * TAB[k, 5]" in structure.source
     _assert_own_simulate(scenarios, simulate_batch(scenarios, shared=every_column))
 
 
