@@ -30,6 +30,20 @@ CHUNK_SCENARIOS = 32
 """Scenarios per chunk: about 0.2 s of work for the 2 s benchmark, small enough to
 balance two workers and to show progress, large enough that sending one costs
 nothing beside it."""
+CHUNK_BYTES = 512 << 20
+"""The most a chunk's runs hold at once: the batch keeps each run's signals whole (the
+error, force, measured and true position, reference and saturation flag, and the true
+error made from them: BYTES_PER_SAMPLE a sample). 32 runs of 10 minutes at 10 kHz would
+need 9.4 GB per worker; a chunk of long runs is made smaller instead (chunk_runs)."""
+BYTES_PER_SAMPLE = 6 * 8 + 1
+
+
+def chunk_runs(samples: int) -> int:
+    """How many runs of ``samples`` samples one chunk takes: CHUNK_SCENARIOS, or as many
+    as fit CHUNK_BYTES (one at least)."""
+    fit = CHUNK_BYTES // (BYTES_PER_SAMPLE * max(1, samples))
+    return max(1, min(CHUNK_SCENARIOS, fit))
+
 
 PERCENTILES = (5, 50, 95)
 

@@ -56,6 +56,8 @@ class Plan:
     options: Options
     until_ci: float | None = None
     """--until-ci: stop once every mode's share failing has a 95 % interval this narrow."""
+    longest_samples: int = 0
+    """The samples of the sweep's longest run (how many runs a chunk can hold)."""
 
     @property
     def runs(self) -> int:
@@ -150,10 +152,12 @@ def build_plan(args: argparse.Namespace) -> Plan:
     # minutes, which a user must see going (--progress, or a terminal).
     tell = len(points) >= PLANNING_NOTE and (args.progress or sys.stderr.isatty())
     step = max(1, len(points) // 10)
+    longest = base.stage.samples
     for pair, point in enumerate(points):
         if tell and pair % step == 0:
             print(f"sweep: planning {pair}/{len(points)} scenarios", file=sys.stderr, flush=True)
         scenario = apply_point(base, point, targets)
+        longest = max(longest, scenario.stage.samples)
         if conditioned:
             infeasible += _conditioned(scenario, point, allow)
     if infeasible:
@@ -165,7 +169,7 @@ def build_plan(args: argparse.Namespace) -> Plan:
     options = spec.options if spec is not None else Options()
     if spec is not None:
         check_lines_exist(spec, scenario_metrics(base.stage, base.controller))
-    return Plan(base, targets, points, kind, modes, spec, options, until_ci)
+    return Plan(base, targets, points, kind, modes, spec, options, until_ci, longest)
 
 
 def _until_ci(args: argparse.Namespace, spec: Spec | None) -> float | None:
@@ -312,10 +316,11 @@ the interval is looked at after each, so a sweep that narrows early stops early.
 
 
 def per_chunk(plan: Plan) -> int:
-    """Points per chunk (CHUNK_SCENARIOS runs, both modes of a point in one chunk)."""
-    from ..analysis.sweep import CHUNK_SCENARIOS
+    """Points per chunk (``chunk_runs`` runs of the longest, both modes of a point in
+    one chunk)."""
+    from ..analysis.sweep import chunk_runs
 
-    return max(1, CHUNK_SCENARIOS // len(plan.modes))
+    return max(1, chunk_runs(plan.longest_samples) // len(plan.modes))
 
 
 def _round_chunks(plan: Plan, growing: bool) -> Iterator[tuple[range, list[Chunk]]]:

@@ -474,3 +474,24 @@ def test_until_ci_not_reached_says_how_wide_it_stayed(tmp_path, capsys):
     assert not until["reached"] and until["scenarios"] == 20
     assert all(w >= 0.001 for w in until["widths"].values())
     assert "WARNING: --until-ci 0.001 not reached" in said and len(table(out)) == 40
+
+
+def test_a_chunk_of_long_runs_holds_what_its_memory_bound_allows():
+    """A chunk keeps its runs' signals whole (analysis/sweep.CHUNK_BYTES): 32 runs of the
+    2 s benchmark, but a sweep that reaches 10-minute runs (6,000,000 samples, 294 MB of
+    signals each) takes one point a chunk; the bound follows the longest run, which a
+    --vary of the duration sets."""
+    from precision_stage_ros.analysis.sweep import BYTES_PER_SAMPLE, CHUNK_BYTES
+    from precision_stage_ros.app.cli import build_parser
+    from precision_stage_ros.app.sweep import build_plan, per_chunk
+
+    def plan(*argv):
+        return build_plan(build_parser().parse_args(["sweep", *argv]))
+
+    short = plan("--vary", "stage.mass_kg=0.5,0.6")
+    assert short.longest_samples == 20_000 and per_chunk(short) == 16  # 32 runs, both modes
+    long = plan("--vary", "stage.duration_s=2,600")
+    assert long.longest_samples == 6_000_000 and per_chunk(long) == 1
+    minute = plan("--vary", "stage.duration_s=2,60", "--mode", "adaptive")
+    runs, run_bytes = per_chunk(minute), BYTES_PER_SAMPLE * 600_000
+    assert runs * run_bytes <= CHUNK_BYTES < (runs + 1) * run_bytes
