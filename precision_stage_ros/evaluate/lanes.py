@@ -19,8 +19,9 @@ the sample in its ``else``.
 from __future__ import annotations
 
 import ast
-import re
 from collections.abc import Sequence
+
+from ..model import codegen
 
 LANES = ("a", "b")
 """The lanes' suffixes: two (see the module's text for four)."""
@@ -46,15 +47,6 @@ def _all_names(statements: Sequence[ast.stmt]) -> set[str]:
         for node in ast.walk(statement)
         if isinstance(node, ast.Name)
     }
-
-
-def _renamed(lines: Sequence[str], names: set[str], suffix: str) -> list[str]:
-    """``lines`` with each whole symbol in ``names`` (never an attribute, ``P.shape``)
-    given the lane's suffix: a regular expression over the text, a hundredth of the time
-    of renaming copies of the statements' trees (0.27 s a kernel, paid by every worker
-    of a sweep, measured 2026-12-22)."""
-    pattern = re.compile(r"(?<![.\w])(" + "|".join(map(re.escape, sorted(names))) + r")\b")
-    return [pattern.sub(lambda m: f"{m.group(1)}__{suffix}", line) for line in lines]
 
 
 def _parse(lines: Sequence[str]) -> list[ast.stmt]:
@@ -113,7 +105,10 @@ def paired_loop(
         renamed = {f"{name}__{suffix}" for name in names}
         if renamed & taken:
             raise ValueError(f"lane names already in the kernel: {sorted(renamed & taken)}")
-        lane_setup, lane_sample, lane_tail = (_renamed(part, names, suffix) for part in one)
+        # By the text, a hundredth of the time of renaming copies of the trees (0.27 s
+        # a kernel, which every worker of a sweep paid, measured 2026-12-22).
+        mapping = {name: f"{name}__{suffix}" for name in names}
+        lane_setup, lane_sample, lane_tail = (codegen.renamed(part, mapping) for part in one)
         live = f"{LIVE}__{suffix}"
         # An odd last scenario fills both lanes: the same statements on the same row
         # write the same values twice (a third copy of the loop for it alone doubled

@@ -308,10 +308,11 @@ def statements(blocks: Sequence[Block], sizes: Mapping[str, int]) -> list[str]:
 
 
 def renamed(lines: Sequence[str], names: Mapping[str, str]) -> list[str]:
-    """``lines`` with each whole symbol in ``names`` replaced (``x`` but not ``x0``)."""
+    """``lines`` with each whole symbol in ``names`` replaced (``x`` but not ``x0``, nor
+    an attribute: ``P.shape`` keeps its ``shape``)."""
     if not names:
         return list(lines)
-    pattern = re.compile(r"\b(" + "|".join(map(re.escape, names)) + r")\b")
+    pattern = re.compile(r"(?<![.\w])(" + "|".join(map(re.escape, names)) + r")\b")
     return [
         line if line.lstrip().startswith("#") else pattern.sub(lambda m: names[m.group(1)], line)
         for line in lines
