@@ -32,6 +32,28 @@ IDLE_WAIT_NS = 100_000_000
 """The longest wait between samples (ns), so that a stop or a stalled stage is seen."""
 
 
+def watchdog_reason(*, silent_s: float, own_gap_s: float, queued: bool, timeout_s: float) -> str:
+    """Why the watchdog latches, from what the loop saw on waking: the encoder silent for
+    ``silent_s``, the loop itself not run for ``own_gap_s``, a sample ``queued`` or not.
+
+    - A sample waited in our queue: the stall was ours alone.
+    - Nothing queued after a gap of our own past the timeout: the encoder was silent too,
+      and which began it cannot be told from here (our DDS threads did not run either).
+      Both facts, never only ours: a stage stopped while a busy machine starved the
+      controller was reported as the controller's stall alone (fresh-clone CI beside
+      busy_suite, 2026-12-22).
+    - Otherwise the encoder's silence."""
+    own = f"the controller itself did not run for {own_gap_s:.3g} s (stopped, or starved of CPU)"
+    if queued:
+        return own
+    if own_gap_s > timeout_s:
+        return (
+            f"no encoder sample for {silent_s:.3g} s, {own_gap_s:.3g} s of it while "
+            f"the controller itself did not run (stopped, or starved of CPU)"
+        )
+    return f"no encoder sample for {silent_s:.3g} s"
+
+
 def answer_samples(controller: ControllerNode) -> bool:
     """The loop; False when a stop signal ended it."""
     assert controller.waiter is not None
@@ -111,12 +133,13 @@ def answer_samples(controller: ControllerNode) -> bool:
             if controller._stage_holding():
                 last_sample_at = now  # not a stall: see stage/paused
                 continue
-            controller._latch_watchdog(
-                f"the controller itself did not run for {own_gap_s:.3g} s (stopped, or "
-                f"starved of CPU)"
-                if own_gap_s > controller.encoder_timeout_s
-                else f"no encoder sample for {now - last_sample_at:.3g} s"
+            reason = watchdog_reason(
+                silent_s=now - last_sample_at,
+                own_gap_s=own_gap_s,
+                queued=data is not None,
+                timeout_s=controller.encoder_timeout_s,
             )
+            controller._latch_watchdog(reason)
             last_sample_at = None  # reported once per stall
         idle = True
         while data is not None:

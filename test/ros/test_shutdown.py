@@ -225,13 +225,15 @@ def test_the_stage_holds_for_a_stalled_logger(tmp_path, nodes):
     # end: 0.34 s of the 1.5 s on a busy machine, fresh-clone CI 2026-12-22; no timing
     # is asserted).
     assert summary["logger_holds"] >= 1 and summary["logger_hold_s"] > 0.0
-    # The hold is never taken for an encoder stall.
-    assert "no encoder sample" not in errors, errors
+    # The hold is never taken for an encoder stall (unless the controller was held up
+    # itself, below, when it says so and cannot tell whose the silence was).
+    own_stall = "the controller itself did not run" in errors
+    assert own_stall or "no encoder sample" not in errors, errors
     run = read_log(log)
     for topic in PER_SAMPLE_TOPICS:
         assert run.counts[topic] == 10_000, topic
     status = run.joint_states("/controller/status")
-    if "the controller itself did not run" in errors:
+    if own_stall:
         # The controller was held up itself (seen once, on a fresh-clone CI run: 1 s,
         # the length of Fast DDS's shared-memory health check when a stopped reader's
         # port is full). It said so, latched, and the run counts what that cost.
