@@ -47,10 +47,18 @@ class StopSignals:
             return
         read_fd, write_fd = os.pipe()
         os.set_blocking(write_fd, False)
+        # The pipe first, then the handlers: from set_wakeup_fd on, every signal is in
+        # the pipe, and each signal.signal() first hands a signal still pending to the
+        # handler it replaces (early_stop's, which writes it down). The other order lost
+        # a SIGINT that came between the swap and set_wakeup_fd, to a handler that does
+        # nothing and a pipe not yet there (a node started and signalled 0.6 s later,
+        # when it installs: fresh-clone CI, 2026-12-22). A signal in this order's
+        # window is at worst counted twice (written down and piped): one request more
+        # toward FORCE_AFTER, never a request lost.
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
         for signum in self.SIGNALS:
             # The Python-level handler has nothing to do: the pipe carries the signal.
             signal.signal(signum, _ignore_signal)
-        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
         self._thread = threading.Thread(
             target=self._take, args=(read_fd,), name="stop-signals", daemon=True
         )
