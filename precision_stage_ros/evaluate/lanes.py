@@ -102,12 +102,12 @@ def paired_loop(
     loop: list[str] = []
     ends: list[str] = []
     for offset, suffix in enumerate(LANES):
-        renamed = {f"{name}__{suffix}" for name in names}
-        if renamed & taken:
-            raise ValueError(f"lane names already in the kernel: {sorted(renamed & taken)}")
+        mapping = {name: f"{name}__{suffix}" for name in names}
+        clash = set(mapping.values()) & taken
+        if clash:
+            raise ValueError(f"lane names already in the kernel: {sorted(clash)}")
         # By the text, a hundredth of the time of renaming copies of the trees (0.27 s
         # a kernel, which every worker of a sweep paid, measured 2026-12-22).
-        mapping = {name: f"{name}__{suffix}" for name in names}
         lane_setup, lane_sample, lane_tail = (codegen.renamed(part, mapping) for part in one)
         live = f"{LIVE}__{suffix}"
         # An odd last scenario fills both lanes: the same statements on the same row
