@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 PROBE = r"""
 import dataclasses, json, sys
@@ -70,41 +73,60 @@ def in_memory_rows() -> list:
     ]
 
 
-def test_a_second_process_compiles_nothing_and_gets_the_same_rows(tmp_path):
-    cold, _ = probe(tmp_path)
-    warm, _ = probe(tmp_path)
-    assert cold["compile_due"] and cold["misses"] >= 1 and cold["hits"] == 0
+# A cold compile costs 5-7 s of a worker (the paired-lanes kernel; 2026-12-22), so the
+# module compiles into one cache once, and each test damages a copy of it: copytree
+# keeps the files' mtimes, which numba's index checks against the module's.
+@pytest.fixture(scope="module")
+def cold(tmp_path_factory) -> tuple[Path, dict]:
+    cache = tmp_path_factory.mktemp("cold-cache")
+    result, _ = probe(cache)
+    return cache, result
+
+
+@pytest.fixture(scope="module")
+def memory_rows() -> list:
+    return in_memory_rows()
+
+
+@pytest.fixture
+def filled(cold, tmp_path) -> Path:
+    """A cache as the cold process left it, this test's own to damage."""
+    return Path(shutil.copytree(cold[0], tmp_path / "cache"))
+
+
+def test_a_second_process_compiles_nothing_and_gets_the_same_rows(cold, filled, memory_rows):
+    _, first = cold
+    warm, _ = probe(filled)
+    assert first["compile_due"] and first["misses"] >= 1 and first["hits"] == 0
     assert not warm["compile_due"] and warm["hits"] >= 1 and warm["misses"] == 0
-    assert not any(cold["supervised"])
-    assert warm["rows"] == cold["rows"] == in_memory_rows()
+    assert not any(first["supervised"])
+    assert warm["rows"] == first["rows"] == memory_rows
 
 
-def test_a_damaged_module_is_written_again(tmp_path):
-    cold, _ = probe(tmp_path)
-    (module,) = tmp_path.glob("k_*.py")
+def test_a_damaged_module_is_written_again(cold, filled):
+    (module,) = filled.glob("k_*.py")
     module.write_text(module.read_text().replace("np.rint(value)", "value"))
-    again, _ = probe(tmp_path)
-    assert again["compile_due"] and again["rows"] == cold["rows"]
+    again, _ = probe(filled)
+    assert again["compile_due"] and again["rows"] == cold[1]["rows"]
     assert "np.rint(value)" in module.read_text()
 
 
-def test_a_damaged_numba_entry_is_removed_and_compiled_again(tmp_path):
-    cold, _ = probe(tmp_path)
-    entries = list((tmp_path / "__pycache__").glob("k_*.nb[ic]"))
+def test_a_damaged_numba_entry_is_removed_and_compiled_again(cold, filled):
+    entries = list((filled / "__pycache__").glob("k_*.nb[ic]"))
     assert entries
     for entry in entries:
         entry.write_bytes(b"garbage")
-    again, err = probe(tmp_path)
-    assert again["rows"] == cold["rows"]
-    warm, _ = probe(tmp_path)  # and the entries written anew serve the next one
-    assert warm["hits"] >= 1 and warm["rows"] == cold["rows"]
+    again, err = probe(filled)
+    assert again["rows"] == cold[1]["rows"]
+    warm, _ = probe(filled)  # and the entries written anew serve the next one
+    assert warm["hits"] >= 1 and warm["rows"] == cold[1]["rows"]
 
 
-def test_a_cache_that_cannot_be_written_compiles_in_memory_with_one_warning(tmp_path):
+def test_a_cache_that_cannot_be_written_compiles_in_memory_with_one_warning(tmp_path, memory_rows):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")
     result, err = probe(blocker / "cache")
     warnings = [line for line in err.splitlines() if line.strip()]
     assert len(warnings) == 1 and warnings[0].startswith("warning: the batch kernel cache")
     assert "compiling in memory" in warnings[0]
-    assert result["rows"] == in_memory_rows()
+    assert result["rows"] == memory_rows
