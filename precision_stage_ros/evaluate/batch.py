@@ -66,12 +66,23 @@ class Structure:
     estimates: int
     terms: int = 0
     """The shared terms' table's columns (:mod:`.shared_terms`; 0: no table)."""
+    block: int = 0
+    """The table's rows when it is filled a block at a time (0: one row a sample)."""
+
+    @property
+    def table_rows(self) -> int:
+        """The rows of the table the kernel is passed."""
+        return self.block or self.samples
 
 
 TABLE_BYTES = 64 << 20
-"""The largest table of shared terms a batch makes (64 MB: 20 000 samples of the
-benchmark's 6 terms take 1 MB). A longer scenario is run without one, every term
-computed per scenario, as before: the same figures, at the kernel's old speed."""
+"""The largest table of shared terms a batch makes whole (64 MB: 20 000 samples of the
+benchmark's 6 terms take 1 MB; a 10-minute run at 10 kHz would take 288 MB). A longer
+scenario's table is filled a block of :data:`TABLE_BLOCK` samples at a time, by each
+pair of lanes as it reaches the block: the terms computed once per two scenarios, not
+once per batch, in 196 kB."""
+TABLE_BLOCK = 4096
+"""A block's samples (a power of two: sample k's row is ``k & 4095``)."""
 
 
 def _per_scenario(value: object) -> bool:
@@ -99,6 +110,7 @@ def structure_of(
         frozenset(shared),
         stage.samples,
         len(ctrl.initial_estimates),
+        (TABLE_BYTES, TABLE_BLOCK),  # read here, so that the cache key holds them
     )
     return structure, [float(constants[name]) for name in columns]  # type: ignore[arg-type]
 
@@ -112,40 +124,57 @@ def _structure(
     shared: frozenset[str],
     samples: int,
     estimates: int,
+    table: tuple[int, int],
 ) -> Structure:
     """The kernel of a structure (cached: a sweep asks for it per scenario, and writing
     it out cost a third of a millisecond a scenario, measured 2026-12-22)."""
     start, sample, theta = text
+    table_bytes, table_block = table
 
-    def loads(names: Collection[str]) -> list[str]:
+    def loads(names: Collection[str], row: str = "n") -> list[str]:
         return [
-            f"{name} = P[n, {i}] != 0.0" if name in flags else f"{name} = P[n, {i}]"
+            f"{name} = P[{row}, {i}] != 0.0" if name in flags else f"{name} = P[{row}, {i}]"
             for i, name in enumerate(columns)
             if name in names
         ]
 
-    terms = (
-        shared_terms(start, sample, shared | {name for name, _ in fixed})
-        if shared
-        else SharedTerms(sample, (), 0)
-    )
-    if terms.terms and samples * terms.terms * 8 > TABLE_BYTES:
-        terms = SharedTerms(sample, (), 0)
-    table = [
-        "    if P.shape[0] > 0:  # the shared terms, from the first row (all rows agree)",
-        "        n = 0",
-        *codegen.indent(loads(shared), 2),
-        "        for k in range(samples):",
-        *codegen.indent(list(terms.table), 3),
-    ]
+    known = shared | {name for name, _ in fixed}
+    terms = shared_terms(start, sample, known) if shared else SharedTerms(sample, (), 0)
+    block = 0
+    if terms.terms and samples * terms.terms * 8 > table_bytes:
+        if table_block <= 0 or table_block & (table_block - 1):
+            raise ValueError(f"the table's block of {table_block} samples is not a power of 2")
+        block = table_block
+        terms = shared_terms(start, sample, known, f"k & {block - 1}")
     per_scenario = [*loads(columns), *start, "status[n] = 0"]
     final = [f"final = ({theta},)", f"for i in range({estimates}):", "    est_out[n, i] = final[i]"]
-    lines = [
-        "def run_batch(P, TAB, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):",
-        *(table if terms.terms else []),
-        # Two scenarios at a time (lanes.py: the same statements, 1.3 times the speed).
-        *paired_loop(per_scenario, terms.sample, final),
-    ]
+    head = "def run_batch(P, TAB, e_out, u_out, sat_out, q_out, x_out, qd_out, est_out, status):"
+    if not terms.terms:
+        lines = [head, *paired_loop(per_scenario, terms.sample, final)]
+    elif not block:
+        lines = [
+            head,
+            "    if P.shape[0] > 0:  # the shared terms, from the first row (all rows agree)",
+            "        n = 0",
+            *codegen.indent(loads(shared), 2),
+            "        for k in range(samples):",
+            *codegen.indent(list(terms.table), 3),
+            # Two scenarios at a time (lanes.py: the same statements, 1.3 times the speed).
+            *paired_loop(per_scenario, terms.sample, final),
+        ]
+    else:
+        # The pair fills the next block as it reaches it, from its first row's shared
+        # columns (every row agrees), with the very statements a whole table's fill runs
+        # on sample kt: the same doubles, so every row keeps its bits.
+        fill = [
+            f"if k & {block - 1} == 0:",
+            f"    for kt in range(k, min(k + {block}, samples)):",
+            *codegen.indent(codegen.renamed(terms.table, {"k": "kt"}), 2),
+        ]
+        pair = paired_loop(
+            per_scenario, terms.sample, final, per_pair=loads(shared, "n0"), each_sample=fill
+        )
+        lines = [head, *pair]
     return Structure(
         source="\n".join(lines) + "\n",
         columns=columns,
@@ -153,6 +182,7 @@ def _structure(
         samples=samples,
         estimates=estimates,
         terms=terms.terms,
+        block=block,
     )
 
 
@@ -295,7 +325,7 @@ def _warm_up(run: Callable[..., Any], structure: Structure) -> None:
     empty = [np.zeros((0, samples)) for _ in range(5)]
     run(
         np.zeros((0, len(structure.columns))),
-        np.zeros((samples, structure.terms)),
+        np.zeros((structure.table_rows, structure.terms)),
         empty[0],
         empty[1],
         np.zeros((0, samples), dtype=np.bool_),
@@ -405,7 +435,7 @@ def simulate_batch(
             status = np.zeros(count, dtype=np.int64)
             kernel(structure)(
                 np.array(rows, dtype=float),
-                np.zeros((samples, structure.terms)),
+                np.zeros((structure.table_rows, structure.terms)),
                 e_out,
                 u_out,
                 sat_out,

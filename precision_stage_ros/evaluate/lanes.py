@@ -82,12 +82,21 @@ def _without_breaks(statements: Sequence[ast.stmt], live: str) -> list[ast.stmt]
 
 
 def paired_loop(
-    per_scenario: Sequence[str], sample: Sequence[str], final: Sequence[str]
+    per_scenario: Sequence[str],
+    sample: Sequence[str],
+    final: Sequence[str],
+    *,
+    per_pair: Sequence[str] = (),
+    each_sample: Sequence[str] = (),
 ) -> list[str]:
     """The kernel's loop over its scenarios two at a time, at the function's depth:
     ``per_scenario`` (the row's loads and the state at t = 0), ``sample`` (sample k,
     its bails ending in ``break``) and ``final`` (after the samples) are the
-    one-lane loop's, over ``n``; scenarios ``n0`` and ``n0 + 1`` run side by side."""
+    one-lane loop's, over ``n``; scenarios ``n0`` and ``n0 + 1`` run side by side.
+    ``per_pair`` (once a pair, after its lanes' set-up) and ``each_sample`` (at the
+    top of sample k, before either lane) are the pair's own, not renamed: what both
+    lanes read (a block of the shared terms' table); a lane's names all carry its
+    suffix, so these never meet them."""
     setup, body, tail = _parse(per_scenario), _parse(sample), _parse(final)
     everything = [*setup, *body, *tail]
     taken = _all_names(everything)
@@ -120,7 +129,9 @@ def paired_loop(
         loop += lane_sample
         ends += lane_tail
     alive = " or ".join(f"{LIVE}__{suffix}" for suffix in LANES)
+    lines += codegen.indent(per_pair, 2)
     lines.append("        for k in range(samples):")
+    lines += codegen.indent(each_sample, 3)
     lines += loop
     lines += [f"            if not ({alive}):", "                break"]
     lines += ends

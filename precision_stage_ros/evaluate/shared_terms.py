@@ -67,30 +67,32 @@ def _has_call(node: ast.AST) -> bool:
     )
 
 
-def _load(column: int) -> ast.expr:
-    return ast.parse(f"{TABLE}[k, {column}]", mode="eval").body
+def _load(column: int, index: str) -> ast.expr:
+    return ast.parse(f"{TABLE}[{index}, {column}]", mode="eval").body
 
 
 class _Hoister(ast.NodeTransformer):
     """Replaces the largest shared sub-expressions holding a call with table loads."""
 
-    def __init__(self, known: set[str], terms: list[ast.expr]):
-        self.known, self.terms = known, terms
+    def __init__(self, known: set[str], terms: list[ast.expr], index: str):
+        self.known, self.terms, self.index = known, terms, index
 
     def visit(self, node: ast.AST) -> ast.AST:
         if isinstance(node, ast.expr) and _has_call(node) and _reads(node) <= self.known:
             self.terms.append(node)
-            return ast.copy_location(_load(len(self.terms) - 1), node)
+            return ast.copy_location(_load(len(self.terms) - 1, self.index), node)
         visited: ast.AST = super().visit(node)
         return visited
 
 
 @functools.lru_cache(maxsize=64)
 def shared_terms(
-    start: tuple[str, ...], sample: tuple[str, ...], shared: frozenset[str]
+    start: tuple[str, ...], sample: tuple[str, ...], shared: frozenset[str], index: str = "k"
 ) -> SharedTerms:
     """``sample``'s statements (after ``start``'s) with the terms that read only
-    ``shared`` symbols (and what is computed from them alone) read from the table."""
+    ``shared`` symbols (and what is computed from them alone) read from the table.
+    ``index``: sample k's row of the table (``k``; ``k & 4095`` for a table of 4,096
+    rows filled a block at a time), in the loads and in the stores alike."""
     start_body = ast.parse("\n".join(start)).body
     body = ast.parse("\n".join(sample)).body
     start_names = _assigned(start_body)
@@ -121,14 +123,16 @@ def shared_terms(
             table.append(statement)
             if _has_call(statement.value):
                 terms.append(statement.value)
-                table.append(_store(len(terms) - 1, ast.Name(id=target, ctx=ast.Load())))
-                out.append(ast.Assign(targets=statement.targets, value=_load(len(terms) - 1)))
+                table.append(_store(len(terms) - 1, ast.Name(id=target, ctx=ast.Load()), index))
+                out.append(
+                    ast.Assign(targets=statement.targets, value=_load(len(terms) - 1, index))
+                )
             else:
                 out.append(statement)
             continue
         before = len(terms)
-        rewritten = _Hoister(known, terms).visit(statement)
-        table.extend(_store(j, terms[j]) for j in range(before, len(terms)))
+        rewritten = _Hoister(known, terms, index).visit(statement)
+        table.extend(_store(j, terms[j], index) for j in range(before, len(terms)))
         out.append(rewritten)  # type: ignore[arg-type]
     if not terms:
         return SharedTerms(sample=tuple(sample), table=(), terms=0)
@@ -140,8 +144,8 @@ def shared_terms(
     )
 
 
-def _store(column: int, value: ast.expr) -> ast.stmt:
-    store = ast.parse(f"{TABLE}[k, {column}] = 0.0").body[0]
+def _store(column: int, value: ast.expr, index: str) -> ast.stmt:
+    store = ast.parse(f"{TABLE}[{index}, {column}] = 0.0").body[0]
     assert isinstance(store, ast.Assign)
     store.value = value
     return store

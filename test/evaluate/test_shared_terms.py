@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from precision_stage_ros.evaluate import batch
 from precision_stage_ros.evaluate.batch import kernel_structures, simulate_batch, structure_of
@@ -115,9 +116,30 @@ def test_a_hint_the_rows_contradict_is_not_trusted():
     _assert_own_simulate(scenarios, simulate_batch(scenarios, shared=every_column))
 
 
-def test_a_table_too_large_is_not_made(monkeypatch):
-    scenarios = _mass_sweep(2, duration_s=0.05)
+def test_a_table_too_large_to_make_whole_is_filled_in_blocks_to_the_bit(monkeypatch):
+    """500 samples in blocks of 64 (seven whole and a part), five rows (the odd last
+    one fills both lanes), the second row bailing (the supervisor's case) while its
+    pair's other lane runs on through the blocks after it."""
     monkeypatch.setattr(batch, "TABLE_BYTES", 1000)  # 500 samples x 6 terms need 24 kB
+    monkeypatch.setattr(batch, "TABLE_BLOCK", 64)
+    scenarios = _mass_sweep(5, duration_s=0.05)
+    stage, ctrl = scenarios[1]
+    scenarios[1] = (stage, replace(ctrl, max_position_jump_m=1e-7))
     (structure,) = kernel_structures(scenarios, None)
-    assert structure.terms == 0 and "TAB[k," not in structure.source
-    _assert_own_simulate(scenarios, simulate_batch(scenarios))
+    assert (structure.terms, structure.block, structure.table_rows) == (6, 64, 64)
+    assert "TAB[k & 63, 0]" in structure.source and "TAB[k," not in structure.source
+    results = simulate_batch(scenarios)
+    assert [r.supervised for r in results] == [False, True, False, False, False]
+    for (stage, ctrl), result in zip(scenarios, results):
+        trace = simulate(stage, ctrl)  # (the supervised row's rejected samples are NaN)
+        np.testing.assert_array_equal(result.error_m, trace.error_m)
+        np.testing.assert_array_equal(result.force_n, trace.force_n)
+        np.testing.assert_array_equal(result.measured_m, trace.measured_position_m)
+        assert result.final_estimates == trace.final_estimates
+
+
+def test_a_block_that_is_not_a_power_of_two_is_refused(monkeypatch):
+    monkeypatch.setattr(batch, "TABLE_BYTES", 1000)
+    monkeypatch.setattr(batch, "TABLE_BLOCK", 100)
+    with pytest.raises(ValueError, match="100 samples"):
+        kernel_structures(_mass_sweep(2, duration_s=0.05), None)
