@@ -25,10 +25,11 @@ LOCK_FLAGS := --quiet --generate-hashes --python-version 3.11 --python-platform 
 # The suite on pytest-xdist's workers, each in a mount namespace of its own with a
 # private /dev/shm (test/tools/isolated-python: Fast DDS's files of one worker's tests
 # must not meet the other's checks, nor another ROS workload's on this machine), where
-# this machine lets us make one; else in this process. Two workers: 5.6-6.0 minutes from
-# a fresh clone on these 2-core machines, quiet (2026-12-21; 11-12 with one that morning,
-# before the suite's cuts); `make test WORKERS=1` for one.
-WORKERS ?= 2
+# this machine lets us make one; else in this process. Three workers on these 2-core
+# machines: the ROS tests spend much of their time waiting on their nodes, so two left
+# the cores idle (2026-12-22, quiet, back to back: pytest 381 s with two workers, 300 s
+# with three, which used 177 % of a core); `make test WORKERS=1` for one.
+WORKERS ?= 3
 WORKER  := $(CURDIR)/test/tools/isolated-python
 ISOLATED := $(shell PRECISION_STAGE_WORKER_PYTHON=true $(WORKER) 2>/dev/null && echo yes)
 PARALLEL := $(if $(ISOLATED),--dist loadfile --tx $(WORKERS)*popen//python=$(WORKER))
