@@ -38,6 +38,11 @@ ARGS = [
 
 def timed(tree: Path, cache: Path, out: Path) -> float:
     env = {**os.environ, "PRECISION_STAGE_CACHE": str(cache)}
+    # A user's interpreter keeps the bytecode of what it imports; with
+    # PYTHONDONTWRITEBYTECODE set, every call compiled some 660 modules (numba, scipy,
+    # numpy) from source again: 0.76 s of a 1.4 s `sweep --samples 2` (cProfile,
+    # 2026-12-24). The warm-up call below writes it for both trees.
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     start = time.perf_counter()
     subprocess.run(
         [sys.executable, "-c", SWEEP, str(tree), *ARGS, "--out", str(out)],
@@ -60,7 +65,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         warm = {name: root / f"warm-{i}" for i, name in enumerate(trees)}
-        for name, tree in trees.items():  # fill each warm cache once
+        for name, tree in trees.items():  # fill each warm cache (and the bytecode) once
             timed(tree, warm[name], root / "out")
         for r in range(args.rounds):
             for kind in ("warm", "cold"):
