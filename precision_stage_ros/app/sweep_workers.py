@@ -14,12 +14,12 @@ from ..errors import PipelineError
 
 if TYPE_CHECKING:
     from ..analysis.sweep import Chunk, Row
+    from ..evaluate.batch import Structure
 
 
 def _warm(chunk_list: Sequence[Chunk]) -> None:
     """Compile each structure's kernel here, before workers are forked (they inherit it)."""
     from ..evaluate.batch import kernel, kernel_structures, needs_compile, numba_available
-    from ..evaluate.kernel_cache import cache_directory
 
     if not numba_available():
         return
@@ -31,13 +31,25 @@ def _warm(chunk_list: Sequence[Chunk]) -> None:
                 seen.add(structure)
                 if needs_compile(structure):
                     # A cold start: said, once per structure (a warm one says nothing).
-                    print(
-                        "sweep: compiling the batch kernel (once: numba keeps it in "
-                        f"{cache_directory()} for the next sweep)",
-                        file=sys.stderr,
-                        flush=True,
-                    )
+                    print(compile_note(structure), file=sys.stderr, flush=True)
                 kernel(structure)
+
+
+def compile_note(structure: Structure) -> str:
+    """The cold start's line: where numba keeps the kernel, or, where the cache cannot
+    be used (warned of already, with the reason), that the next sweep compiles again."""
+    from ..evaluate.batch import kernel_file
+
+    path = kernel_file(structure)
+    if path is None:
+        return (
+            "sweep: compiling the batch kernel in memory (no cache: the next sweep "
+            "compiles it again)"
+        )
+    return (
+        f"sweep: compiling the batch kernel (once: numba keeps it in {path.parent} for the "
+        "next sweep)"
+    )
 
 
 def _quiet_worker() -> None:
