@@ -71,7 +71,7 @@ test: $(VENV)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 
 test-kilted: $(KILTED)/.installed $(FOXGLOVE_CLIENT)/node_modules/.installed
 	PRECISION_STAGE_REQUIRE_ROS=1 PRECISION_STAGE_WORKER_PYTHON=$(CURDIR)/$(KILTED)/bin/python \
-		$(KILTED)/bin/python -m pytest -m ros $(PARALLEL)
+		$(KILTED)/bin/python -m pytest -m "ros or rclpy" $(PARALLEL)
 
 # What is generated from the code: params/fields.py and docs/parameters.md's tables (from the
 # schema), the command synopsis in README.md and docs/cli.md (from the parsers).

@@ -53,6 +53,7 @@ def test_a_batch_goes_out_when_every_topic_has_its_samples_and_holds_them_in_ord
     assert [len(decode_batch(message)) for message in sent] == [6, 6, 2]
 
 
+@pytest.mark.rclpy
 def test_a_batch_is_a_uint8_multi_array_that_ros_reads():
     rclpy_serialization = pytest.importorskip("rclpy.serialization")
     from std_msgs.msg import UInt8MultiArray

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 rclpy_serialization = pytest.importorskip("rclpy.serialization")
+pytestmark = pytest.mark.rclpy  # run again on Kilted (make test-kilted)
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from precision_stage_ros.errors import LogError  # noqa: E402

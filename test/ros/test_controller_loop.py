@@ -7,8 +7,9 @@ from __future__ import annotations
 import pytest
 
 pytest.importorskip("rclpy")
-
 from precision_stage_ros.ros.controller_loop import watchdog_reason
+
+pytestmark = pytest.mark.rclpy  # run again on Kilted (make test-kilted)
 
 OWN = "the controller itself did not run"
 SILENT = "no encoder sample for"

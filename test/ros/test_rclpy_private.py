@@ -1,12 +1,19 @@
-"""rclpy's private API is used in ``ros/rclpy_private.py`` alone, and written nowhere.
+"""rclpy's private API is used in ``ros/rclpy_private.py`` alone, and written nowhere;
+where an rclpy lacks a name of it, the module falls back to the public API and does the
+same, or refuses to import, naming what is missing.
 
 Those are the names that change between distros (the suite runs on Jazzy and Kilted):
-read as the AST, so a docstring or a comment that names one does not count.
+read as the AST, so a docstring or a comment that names one does not count. An rclpy
+without them is made by hiding names of the real one from the module (a probe process).
 """
 
 from __future__ import annotations
 
 import ast
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +23,10 @@ import precision_stage_ros
 pytest.importorskip("rclpy")
 
 from precision_stage_ros.ros import rclpy_private
+
+# Each test needs rclpy, whose private names are what changes between distros: the
+# Kilted job runs them again (`make test-kilted`: -m "ros or rclpy").
+pytestmark = pytest.mark.rclpy
 
 PACKAGE = Path(precision_stage_ros.__file__).parent
 REPO = PACKAGE.parent
@@ -102,3 +113,131 @@ def test_the_finder_sees_a_read_a_write_and_an_import(tmp_path):
 def test_this_rclpy_has_every_fast_path():
     # The distros tested (Jazzy, Kilted) have all of them; a fallback is for others.
     assert rclpy_private.MISSING == ()
+
+
+# A process whose rclpy lacks the names given (comma-separated in argv[1]): the C
+# extension the module reads is swapped, while it is imported, for a view of it that
+# hides them (rclpy's own modules keep the real one). Then the fast paths' users: a
+# serialized message published and taken back through the module's wait set, and the
+# node's sim-time clock set through its follower.
+FALLBACK_PROBE = r"""
+import importlib, json, sys
+import rclpy
+from rclpy.guard_condition import GuardCondition
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import UInt64
+
+hidden = set(filter(None, sys.argv[1].split(",")))
+singleton = importlib.import_module("rclpy.impl.implementation_singleton")
+real = singleton.rclpy_implementation
+
+
+class Without:
+    def __init__(self, inner, prefix):
+        self._inner, self._prefix = inner, prefix
+
+    def __getattr__(self, name):
+        if self._prefix + name in hidden:
+            raise AttributeError(name)
+        value = getattr(self._inner, name)
+        if not self._prefix and name in ("Publisher", "Clock", "Subscription", "Service",
+                                         "WaitSet"):
+            return Without(value, name + ".")
+        return value
+
+    def __call__(self, *args, **kwargs):
+        return self._inner(*args, **kwargs)
+
+
+# rclpy's modules bind the extension when first imported: each the module imports is
+# imported before the swap, and none may have bound the view.
+for name in ("clock", "clock_type", "context", "guard_condition", "node", "parameter",
+             "publisher", "service", "subscription", "time"):
+    importlib.import_module("rclpy." + name)
+singleton.rclpy_implementation = Without(real, "")
+try:
+    from precision_stage_ros.ros import rclpy_private
+finally:
+    singleton.rclpy_implementation = real
+bound = [n for n, m in list(sys.modules.items())
+         if n.startswith("rclpy") and isinstance(getattr(m, "_rclpy", None), Without)]
+assert not bound, f"rclpy's own modules took the view: {bound}"
+
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node(
+    "fallback_probe", parameter_overrides=[Parameter("use_sim_time", value=True)]
+)
+publisher = node.create_publisher(UInt64, "fallback_probe", 10)
+subscription = node.create_subscription(UInt64, "fallback_probe", lambda m: None, 10, raw=True)
+waits = rclpy_private.WaitSet(
+    node.context, [subscription], [], GuardCondition(None, None, node.context)
+)
+for _ in range(1000):  # matched within the process; up to 10 s, a no-hang guard
+    if publisher.get_subscription_count():
+        break
+    waits.wait(10_000_000)
+publish, take = rclpy_private.raw_publish(publisher), rclpy_private.taker(subscription)
+for k in (1, 2, 3):
+    publish(serialize_message(UInt64(data=k)))
+taken = []
+for _ in range(500):  # up to 5 s; a no-hang guard
+    if len(taken) == 3:
+        break
+    if waits.wait(10_000_000):
+        message = take()
+        while message is not None:
+            taken.append(message)
+            message = take()
+rclpy_private.detach_time_source(node)
+follow = rclpy_private.sim_time_follower(node)
+follow(123_456_789_012)
+now_ns = node.get_clock().now().nanoseconds
+node.destroy_node()
+rclpy.shutdown()
+print(json.dumps({"missing": list(rclpy_private.MISSING), "now_ns": now_ns,
+                  "taken": [bytes(m).hex() for m in taken],
+                  "sent": [serialize_message(UInt64(data=k)).hex() for k in (1, 2, 3)]}))
+"""
+
+FALLBACKS = ("Clock.set_ros_time_override", "Publisher.publish_raw", "rcl_time_point_t")
+
+
+def run_fallback_probe(env: dict, hidden: tuple[str, ...]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", FALLBACK_PROBE, ",".join(hidden)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(
+    "hidden", [(), FALLBACKS, ("Publisher.publish_raw",), ("rcl_time_point_t",)]
+)
+def test_where_a_fast_path_is_missing_the_public_api_does_the_same(nodes, hidden):
+    done = run_fallback_probe(nodes.env, hidden)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert result["missing"] == sorted(hidden)
+    # What was published is what was taken, byte for byte, and the clock reads the
+    # stamp it was given, whichever path did it.
+    assert result["taken"] == result["sent"]
+    assert result["now_ns"] == 123_456_789_012
+
+
+@pytest.mark.parametrize(
+    ("hidden", "named"),
+    [
+        (("WaitSet",), "WaitSet, WaitSet.add_subscription"),
+        (("Subscription.take_message",), "Subscription.take_message"),
+        (("Service.service_take_request", "RCLError"), "RCLError, Service.service_take_request"),
+    ],
+)
+def test_without_what_no_public_api_replaces_the_import_fails_naming_it(hidden, named):
+    done = run_fallback_probe({**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, hidden)
+    assert done.returncode != 0
+    assert f"ImportError: this rclpy lacks what the lock-step nodes need: {named}" in done.stderr

@@ -10,6 +10,7 @@ import sys
 import pytest
 
 pytest.importorskip("rclpy")
+pytestmark = pytest.mark.rclpy  # run again on Kilted (make test-kilted)
 
 # Every call install makes to the signal module is wrapped so that a SIGINT can be
 # raised just before or just after it: point N is the N-th of those instants.
