@@ -8,6 +8,7 @@ node's reason; a client that sends junk changes nothing in the run or its log.""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import socket
@@ -99,6 +100,22 @@ def start_viewing_logger(tmp_path, nodes, **popen) -> tuple[Path, int]:
     return log, port
 
 
+def what_each_said(nodes) -> list[str]:
+    """Each node's exit and the end of its stderr, once it has left (up to 60 s: the run
+    ends by itself); one still running is left to the fixture, which shows its stacks."""
+    said = []
+    for name, proc in nodes.procs.items():
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=60)
+        if proc.returncode is None:
+            said.append(f"--- {name}: still running")
+        else:
+            said.append(
+                f"--- {name}: exit {proc.returncode}\n{proc.stderr.read().decode()[-3000:]}"
+            )
+    return said
+
+
 def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, nodes):
     log, port = start_viewing_logger(tmp_path, nodes, stderr=subprocess.PIPE)
     nodes.start("controller", "controller", {}, stderr=subprocess.PIPE)
@@ -107,6 +124,7 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
     )
     procs = list(nodes.procs.values())
     outcome: dict[str, object] = {}
+    rounds: list[str] = []  # what the app asked and was told, for a failure's message
 
     async def session() -> None:
         ws = await connect(port, procs)
@@ -130,9 +148,14 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
         # (Empty, with a status saying why, until the controller is on the graph.)
         values: dict[str, object] = {}
         while "/controller.ks_n_s_per_m" not in values:
+            asked = time.monotonic()
             await app.send(op="getParameters", parameterNames=[], id="all")
             answer = await app.next_json("parameterValues", "all")
             values = {p["name"]: p["value"] for p in answer["parameters"]}
+            rounds.append(
+                f"getParameters answered {len(values)} in {time.monotonic() - asked:.2f} s; "
+                f"statuses so far {[m.get('message') for m in app.json if m['op'] == 'status']}"
+            )
         started = load_scenario().controller
         assert values["/controller.ks_n_s_per_m"] == started.ks_n_s_per_m
         assert values["/controller.mode"] == started.mode.value
@@ -184,7 +207,17 @@ def test_the_app_sees_the_log_and_sets_the_controllers_parameters(tmp_path, node
         outcome["data"] = app.data
         outcome["times"] = app.times
 
-    asyncio.run(session())
+    session_start = time.monotonic()
+    try:
+        asyncio.run(session())
+    except Exception as exc:
+        # Seen once (fresh-clone CI r1 of e3c026b, quiet, 2026-12-24): the server closed
+        # the connection while the app still asked for the controller's parameters, the
+        # run (complete in its log) over by then. What each side said, for the next time.
+        raise AssertionError(
+            f"the app's session failed after {time.monotonic() - session_start:.1f} s: {exc!r}\n"
+            + "\n".join(rounds + what_each_said(nodes))
+        ) from exc
     for name, proc in nodes.procs.items():
         assert proc.wait(timeout=180) == 0, (name, proc.stderr.read().decode()[-2000:])
 
