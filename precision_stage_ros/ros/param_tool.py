@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import rclpy
@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 from ..errors import ConfigError, PipelineError
 from ..params.schema import SCHEMAS, ParamValue
 from .lifecycle import leaving_after
+from .service_reads import read_answer
 
 TRIGGER_SERVICES = ("reset_estimates", "reset_fault")
 
@@ -70,7 +71,17 @@ class _Session:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
+    def read(self, ask: Callable[[], Any], what: str) -> Any:
+        """A read, asked again while unanswered (:mod:`.service_reads`)."""
+        return read_answer(
+            ask,
+            lambda: self.executor.spin_once(timeout_sec=0.05),
+            timeout_s=self.timeout_s,
+            what=what,
+        )
+
     def wait(self, future: Any, what: str) -> Any:
+        """A write's one answer (asked twice, it would be applied twice)."""
         deadline = time.monotonic() + self.timeout_s
         while not future.done():
             if time.monotonic() > deadline:
@@ -115,12 +126,12 @@ def param_command(
     with _Session(timeout_s).open() as session:
         client = session.parameters(node)
         if action == "list":
-            names = sorted(session.wait(client.list_parameters(), f"{node} list").result.names)
-            values = session.wait(client.get_parameters(names), f"{node} get").values
+            names = sorted(session.read(client.list_parameters, f"{node} list").result.names)
+            values = session.read(lambda: client.get_parameters(names), f"{node} get").values
             yield from (f"{n}: {_shown(v)}" for n, v in zip(names, values))
         elif action == "get":
             assert name is not None
-            got = session.wait(client.get_parameters([name]), f"{node} get").values
+            got = session.read(lambda: client.get_parameters([name]), f"{node} get").values
             if not got or got[0].type == 0:  # PARAMETER_NOT_SET
                 raise ConfigError(f"{node} has no parameter {name!r}")
             yield f"{name}: {_shown(got[0])}"

@@ -14,7 +14,8 @@ applies it at its next sample boundary and records it, exactly as for those.
 from __future__ import annotations
 
 import threading
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent
@@ -28,6 +29,7 @@ from ..errors import ConfigError, PipelineError
 from ..io.live_view import LiveView, ParameterItem, ViewedTopic
 from ..params.schema import ParamValue, as_bool, as_float, as_int, as_str
 from .param_tool import typed_value
+from .service_reads import read_answer
 
 SERVICE_TIMEOUT_S = 15.0
 """How long a read or write from the app waits for the node's answer. The answer comes
@@ -64,6 +66,7 @@ class NodeParameters:
         self.thread.start()
 
     def _wait(self, future: Any, what: str) -> Any:
+        """A write's one answer (asked twice, it would be applied twice)."""
         done = threading.Event()
         future.add_done_callback(lambda _f: done.set())
         if not done.wait(SERVICE_TIMEOUT_S):
@@ -80,14 +83,21 @@ class NodeParameters:
             raise ConfigError(f"{name!r} is not a parameter of {self.target}")
         return name[len(self.prefix) :]
 
+    def _read(self, ask: Callable[[], Any], what: str) -> Any:
+        """A read, asked again while unanswered (:mod:`.service_reads`); the executor
+        spins on its own thread, so the wait only sleeps."""
+        return read_answer(
+            ask, lambda: time.sleep(0.01), timeout_s=SERVICE_TIMEOUT_S, what=f"{self.target} {what}"
+        )
+
     def get(self, names: Sequence[str]) -> list[ParameterItem]:
         self._services()
         if names:
             bare = [self._bare(n) for n in names]
         else:
-            listed = self._wait(self.client.list_parameters(), "list_parameters")
+            listed = self._read(self.client.list_parameters, "list_parameters")
             bare = sorted(listed.result.names)
-        got = self._wait(self.client.get_parameters(bare), "get_parameters").values
+        got = self._read(lambda: self.client.get_parameters(bare), "get_parameters").values
         return [
             (self.prefix + n, _plain(parameter_value_to_python(v)))
             for n, v in zip(bare, got)
